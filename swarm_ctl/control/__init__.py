@@ -1,0 +1,1 @@
+"""Control laws: IBVS through the robot Jacobian, the predator-prey swarm term, saturation."""

@@ -1,0 +1,1 @@
+"""Target estimation (UKF on filterpy)."""

@@ -1,0 +1,1 @@
+"""Frames and the camera model: the one place every frame conversion lives."""
