@@ -1,0 +1,1 @@
+"""MAVLink link layer: UDP transport (:mod:`.transport`) and the agent's vehicle link."""

@@ -1,0 +1,150 @@
+"""MavlinkEndpoint over real loopback UDP: URLs, per-sender sequence numbers, bad-frame counting."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from swarm_ctl.errors import LinkError, LinkTimeout
+from swarm_ctl.link.transport import MavlinkEndpoint, RateLimitedLog, parse_url
+
+
+def run_async(fn):
+    """Run an async test body in a fresh event loop (no pytest-asyncio dependency)."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        return asyncio.run(asyncio.wait_for(fn(*args, **kwargs), 20.0))
+
+    return wrapper
+
+
+def _hb() -> mavlink2.MAVLink_heartbeat_message:
+    return mavlink2.MAVLink_heartbeat_message(
+        mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+
+
+def test_parse_url():
+    u = parse_url("udpin://0.0.0.0:14540")
+    assert (u.mode, u.host, u.port) == ("udpin", "0.0.0.0", 14540)
+    u = parse_url("udpout://127.0.0.1:14580")
+    assert (u.mode, u.address) == ("udpout", ("127.0.0.1", 14580))
+    assert parse_url("udp://:14550").mode == "udpin"
+    for bad in ("tcp://1.2.3.4:5", "udpin://host", "udpin:14540", "udpout://0.0.0.0:1", "udpin://h:70000"):
+        with pytest.raises(LinkError):
+            parse_url(bad)
+
+
+@run_async
+async def test_udpin_learns_remote_and_answers():
+    server = await MavlinkEndpoint.from_url("udpin://127.0.0.1:0")
+    port = server.local_address[1]
+    client = await MavlinkEndpoint.from_url(f"udpout://127.0.0.1:{port}")
+    try:
+        assert server.remote_address is None
+        server.send(_hb(), 1, 1)  # no remote yet: dropped, counted
+        assert server.stats.dropped_no_remote == 1
+        client.send(_hb(), 255, 190)
+        msg, addr = await server.recv(timeout_s=2.0)
+        assert msg.get_type() == "HEARTBEAT" and msg.get_srcSystem() == 255 and msg.get_srcComponent() == 190
+        assert server.remote_address == client.local_address == addr
+        server.send(_hb(), 1, 1)
+        reply, _ = await client.recv(timeout_s=2.0)
+        assert reply.get_srcSystem() == 1
+    finally:
+        server.close()
+        client.close()
+
+
+@run_async
+async def test_sequence_numbers_per_sender():
+    rx = await MavlinkEndpoint.open(("127.0.0.1", 0))
+    tx = await MavlinkEndpoint.open(("127.0.0.1", 0), remote=rx.local_address)
+    try:
+        for _ in range(3):
+            tx.send(_hb(), 1, 1)
+            tx.send(_hb(), 1, 100)
+        seqs: dict[int, list[int]] = {1: [], 100: []}
+        for _ in range(6):
+            msg, _ = await rx.recv(timeout_s=2.0)
+            seqs[msg.get_srcComponent()].append(msg.get_seq())
+        assert seqs == {1: [0, 1, 2], 100: [0, 1, 2]}
+    finally:
+        rx.close()
+        tx.close()
+
+
+@run_async
+async def test_bad_frames_counted_and_link_survives():
+    got: list[mavlink2.MAVLink_message] = []
+    rx = await MavlinkEndpoint.open(("127.0.0.1", 0), on_message=lambda m, a: got.append(m))
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        good = _hb().pack(mavlink2.MAVLink(None, 7, 1))
+        bad_crc = bytearray(good)
+        bad_crc[-1] ^= 0xFF
+        unknown = bytearray(_hb().pack(mavlink2.MAVLink(None, 7, 1)))
+        unknown[7] = 0x55  # msgid low byte -> an id the dialect does not know (CRC can't be checked)
+        unknown[8] = 0x55
+        junk = b"\x00garbage\xff" * 5
+        for payload in (junk, bytes(bad_crc), good[:7], bytes(unknown), b"\xfd" * 300, good):
+            raw.sendto(payload, rx.local_address)
+        async with asyncio.timeout(3.0):
+            while not got:
+                await asyncio.sleep(0.01)
+        assert [m.get_srcSystem() for m in got] == [7]
+        assert rx.faults["garbage"] >= 1
+        assert rx.faults["bad crc"] >= 1
+        assert rx.faults["truncated frame"] >= 1
+        assert rx.faults["unknown message id"] >= 1
+    finally:
+        raw.close()
+        rx.close()
+
+
+@run_async
+async def test_recv_timeout_and_queue_bound():
+    rx = await MavlinkEndpoint.open(("127.0.0.1", 0), queue_size=2)
+    tx = await MavlinkEndpoint.open(("127.0.0.1", 0), remote=rx.local_address)
+    try:
+        with pytest.raises(LinkTimeout):
+            await rx.recv(timeout_s=0.05)
+        for _ in range(5):
+            tx.send(_hb(), 1, 1)
+        async with asyncio.timeout(3.0):
+            while rx.stats.datagrams_in < 5:
+                await asyncio.sleep(0.01)
+        assert rx.stats.dropped_queue_full == 3
+        m1, _ = await rx.recv(timeout_s=1.0)
+        assert m1.get_seq() == 3  # oldest dropped
+    finally:
+        rx.close()
+        tx.close()
+
+
+@run_async
+async def test_bind_conflict_raises_link_error():
+    a = await MavlinkEndpoint.open(("127.0.0.1", 0))
+    try:
+        with pytest.raises(LinkError):
+            await MavlinkEndpoint.open(a.local_address)
+    finally:
+        a.close()
+
+
+def test_rate_limited_log(caplog):
+    import logging
+    now = [0.0]
+    rl = RateLimitedLog(logging.getLogger("t"), interval_s=10.0, clock=lambda: now[0])
+    with caplog.at_level(logging.WARNING, logger="t"):
+        for i in range(100):
+            now[0] = i * 0.1
+            rl.fault("bad crc", "x")
+        now[0] = 20.0
+        rl.fault("bad crc", "x")
+    assert rl.counts["bad crc"] == 101
+    assert len(caplog.records) == 2
