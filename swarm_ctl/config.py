@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from swarm_ctl.errors import ConfigError
 from swarm_ctl.geometry.camera import PinholeCamera
@@ -144,3 +144,167 @@ def load_yaml(path: str | Path, model: type[BaseModel] = CoreConfig) -> BaseMode
     if data is not None and not isinstance(data, dict):
         raise ConfigError(str(p), "top level must be a mapping")
     return validate(model, data, source=str(p))
+
+
+# --- mission (agent) configuration: owned by the agent helper -------------------------------------
+
+#: Endpoint URL schemes understood by the link layer (MAVSDK style).
+ENDPOINT_SCHEMES = ("udpin", "udpout", "udp", "tcpin", "tcpout", "tcp", "serial")
+
+
+class VehicleEndpointConfig(_Section):
+    """One vehicle: MAVLink endpoint URL (``udpin://0.0.0.0:14540``) and its autopilot system id."""
+
+    url: str = Field(description="MAVSDK-style endpoint, e.g. udpin://0.0.0.0:14540")
+    system_id: int = Field(ge=1, le=255, description="MAVLink system id of the autopilot")
+    name: str | None = Field(None, description="label in logs and status (default vehicle<sysid>)")
+
+    @model_validator(mode="after")
+    def _check_url(self) -> VehicleEndpointConfig:
+        scheme, sep, rest = self.url.partition("://")
+        if not sep or scheme not in ENDPOINT_SCHEMES or not rest:
+            raise ValueError(f"url must look like <scheme>://<address> with scheme in {ENDPOINT_SCHEMES}, "
+                             f"got {self.url!r}")
+        if scheme != "serial":
+            host, colon, port = rest.rpartition(":")
+            if not colon or not port.isdigit() or not 0 < int(port) < 65536:
+                raise ValueError(f"url must end with :<port 1..65535>, got {self.url!r}")
+        return self
+
+    @property
+    def label(self) -> str:
+        return self.name or f"vehicle{self.system_id}"
+
+
+def sitl_vehicles(count: int, base_port: int = 14540, host: str = "0.0.0.0") -> list[VehicleEndpointConfig]:
+    """PX4-SITL multi-vehicle layout: instance i listens on ``udpin://host:base_port+i``, system id i+1."""
+    if count < 1 or count > 254:
+        raise ConfigError("vehicles", f"count must be in 1..254, got {count}")
+    return [VehicleEndpointConfig(url=f"udpin://{host}:{base_port + i}", system_id=i + 1)
+            for i in range(count)]
+
+
+FailsafeAction = Literal["land", "rtl", "hold"]
+
+
+class FailsafeConfig(_Section):
+    """Failsafe timeouts and actions (each event logs one line; see swarm_ctl.agent.safety)."""
+
+    link_lost_s: float = Field(1.5, gt=0, description="no vehicle telemetry this long = link lost")
+    link_lost_abort_s: float = Field(30.0, gt=0, description="link lost longer than this ends the mission")
+    target_lost_s: float = Field(3.0, gt=0, description="no detection (own or shared) for this long")
+    target_lost_action: Literal["hold", "orbit"] = Field("orbit", description="hold / orbit last estimate")
+    orbit_speed_m_s: float = Field(3.0, gt=0, description="tangential speed while orbiting the last estimate")
+    neighbour_lost_s: float = Field(3.0, gt=0, description="a neighbour silent this long is dropped")
+    neighbour_lost_action: Literal["continue", "hold"] = Field(
+        "continue", description="continue (the swarm term re-spaces the others) or hold")
+    low_battery_pct: float = Field(20.0, ge=0, le=100, description="battery remaining below this -> action")
+    low_battery_action: FailsafeAction = Field("rtl", description="action on low battery")
+
+
+class GeofenceConfig(_Section):
+    """Cylinder about home: horizontal radius and an altitude band (m above home)."""
+
+    radius_m: float = Field(1500.0, gt=0)
+    min_altitude_m: float = Field(5.0, ge=0)
+    max_altitude_m: float = Field(150.0, gt=0)
+    margin_m: float = Field(10.0, ge=0, description="outward velocity is removed inside this margin")
+    return_speed_m_s: float = Field(2.0, gt=0, description="speed back inside once outside the fence")
+
+    @model_validator(mode="after")
+    def _check(self) -> GeofenceConfig:
+        if self.min_altitude_m >= self.max_altitude_m:
+            raise ValueError("min_altitude_m must be smaller than max_altitude_m")
+        return self
+
+
+class SwarmBusConfig(_Section):
+    """Neighbour bus: MAVLink over UDP multicast (default, loopback) or broadcast."""
+
+    mode: Literal["multicast", "broadcast"] = "multicast"
+    group: str = Field("239.255.145.1", description="multicast group (mode multicast)")
+    port: int = Field(14660, gt=0, lt=65536)
+    interface: str = Field("127.0.0.1", description="local interface address (loopback by default)")
+    broadcast_address: str = Field("127.255.255.255", description="destination in mode broadcast")
+    ttl: int = Field(1, ge=0, le=255)
+    rate_hz: float = Field(10.0, gt=0, le=100)
+    stale_after_s: float | None = Field(None, gt=0, description="default: failsafe.neighbour_lost_s")
+    component_id: int = Field(191, ge=1, le=255, description="source component of bus messages")
+
+
+class DetectionConfig(_Section):
+    """Where detections come from."""
+
+    source: Literal["tracking_status", "image", "none"] = "tracking_status"
+    camera_component_id: int = Field(100, ge=1, le=255, description="MAV_COMP_ID_CAMERA")
+    frame_url: str | None = Field(None, description="frame stream of the renderer")
+    detector: str = Field("colour", description="'colour' or 'module:Class' implementing ImageDetector")
+    hsv_low: tuple[int, int, int] = (0, 120, 70)
+    hsv_high: tuple[int, int, int] = (10, 255, 255)
+    min_area_px: int = Field(4, ge=1)
+
+
+class DeadlinesConfig(_Section):
+    """Per-phase deadlines of the lifecycle (seconds of vehicle time)."""
+
+    connect_s: float = Field(10.0, gt=0)
+    position_s: float = Field(20.0, gt=0)
+    arm_s: float = Field(15.0, gt=0)
+    takeoff_s: float = Field(90.0, gt=0)
+    offboard_s: float = Field(15.0, gt=0)
+    stop_s: float = Field(180.0, gt=0, description="end action until landed/disarmed (or holding)")
+    offboard_prestream_s: float = Field(1.2, gt=0, description="setpoints streamed before asking OFFBOARD")
+
+
+class MissionConfig(CoreConfig):
+    """A mission: the core config (gains etc., paper defaults) plus vehicles, lifecycle and safety."""
+
+    vehicles: list[VehicleEndpointConfig] = Field(min_length=1)
+    altitude_m: float | None = Field(None, gt=0, description="default control.altitude_m")
+    end_action: FailsafeAction = "land"
+    failsafe: FailsafeConfig = FailsafeConfig()
+    geofence: GeofenceConfig = GeofenceConfig()
+    bus: SwarmBusConfig = SwarmBusConfig()
+    detection: DetectionConfig = DetectionConfig()
+    deadlines: DeadlinesConfig = DeadlinesConfig()
+    log_dir: str = Field("runs/mission", description="per-step JSON lines go to <log_dir>/<vehicle>.jsonl")
+    runtime_dir: str | None = Field(None, description="control socket + PID file (default $XDG_RUNTIME_DIR)")
+    link: Literal["pymavlink", "mavsdk"] = "pymavlink"
+    accept_airborne: bool = Field(True, description="an already-flying vehicle skips arm/take-off")
+    telemetry_rate_hz: float = Field(50.0, gt=0, description="requested LOCAL_POSITION_NED / ATTITUDE rate")
+
+    @field_validator("vehicles")
+    @classmethod
+    def _unique_vehicles(cls, vehicles: list[VehicleEndpointConfig]) -> list[VehicleEndpointConfig]:
+        ids = [v.system_id for v in vehicles]
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        if dup:
+            raise ValueError(f"duplicate system_id {dup}")
+        urls = [v.url for v in vehicles]
+        dup_u = sorted({u for u in urls if urls.count(u) > 1})
+        if dup_u:
+            raise ValueError(f"duplicate url {dup_u}")
+        return vehicles
+
+    @model_validator(mode="after")
+    def _check_mission(self) -> MissionConfig:
+        alt = self.mission_altitude_m
+        if not self.geofence.min_altitude_m <= alt <= self.geofence.max_altitude_m:
+            raise ValueError(f"altitude_m: {alt} outside geofence band "
+                             f"[{self.geofence.min_altitude_m}, {self.geofence.max_altitude_m}]")
+        return self
+
+    @property
+    def mission_altitude_m(self) -> float:
+        return self.altitude_m if self.altitude_m is not None else self.control.altitude_m
+
+    @property
+    def bus_stale_after_s(self) -> float:
+        stale = self.bus.stale_after_s
+        return stale if stale is not None else self.failsafe.neighbour_lost_s
+
+    def core(self) -> CoreConfig:
+        """The pure core's part (control altitude follows the mission altitude)."""
+        control = self.control.model_copy(update={"altitude_m": self.mission_altitude_m})
+        return CoreConfig(camera=self.camera, control=control, swarm=self.swarm, limits=self.limits,
+                          estimator=self.estimator)
