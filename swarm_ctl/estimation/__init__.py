@@ -1,1 +1,21 @@
-"""Target estimation (UKF on filterpy)."""
+"""Target estimation (UKF on filterpy) and decentralised fusion (covariance intersection)."""
+
+from swarm_ctl.estimation.target_ukf import (
+    CameraObservation,
+    Rejection,
+    TargetEstimate,
+    TargetUKF,
+    UpdateResult,
+    covariance_intersection,
+    cv_predict,
+)
+
+__all__ = [
+    "CameraObservation",
+    "Rejection",
+    "TargetEstimate",
+    "TargetUKF",
+    "UpdateResult",
+    "covariance_intersection",
+    "cv_predict",
+]

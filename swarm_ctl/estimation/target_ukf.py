@@ -1,0 +1,673 @@
+"""Target estimator: an unscented Kalman filter (filterpy) on pixel detections from known-pose cameras.
+
+State (NED, m and m/s)::
+
+    x = [n, e, d, v_n, v_e, v_d]
+
+Process model — constant velocity driven by continuous white acceleration of power spectral
+density ``q = σ_a²`` per axis (``σ_a = EstimatorConfig.accel_noise_m_s2``)::
+
+    x(t+Δt) = F x(t),   F = [[I, Δt·I], [0, I]]
+    Q(Δt)   = q · [[Δt³/3 · I, Δt²/2 · I], [Δt²/2 · I, Δt · I]]
+
+Why constant velocity: a ground vehicle's acceleration is unknown and bounded; the CV model with
+white-acceleration noise is the standard minimal model that still estimates the velocity the
+controller feeds forward (the paper's ``V_q``), and its continuous-time Q stays consistent for the
+variable Δt of a dropout.  The paper's test target *accelerates* (``v_q = [|t sin t|, |t cos t|, 0]``,
+so ‖a‖ grows like t): with ``σ_a`` = 3 m/s² the estimate lags a little; raise ``accel_noise_m_s2``
+for such targets (a constant-acceleration model would add 3 states and 40% cost for little gain
+once detections arrive at ≥ 10 Hz).
+
+Measurement — the detection's pixel centre in each camera ``k`` with known pose
+(``c_k`` = camera position NED, ``R_NC,k`` from :func:`swarm_ctl.geometry.frames.rot_ned_from_camera`)::
+
+    p_C = R_NCᵀ (p − c)                       (frames.ned_to_camera)
+    z_k = [u, v] = π(p_C)                     (geometry.camera.PinholeCamera.project_many)
+    R_k = σ_px² I₂
+
+Several cameras in one update are stacked: ``z = [z_1, …, z_K, (d_ground)]``, ``R = blkdiag(R_k, σ_g²)``.
+The optional ground prior is the pseudo-measurement ``d = ground_down_m`` with ``σ_g = ground_sigma_m``
+(the target is on the ground plane); it gives a single camera its range.
+
+Per-camera Mahalanobis gating uses the 2×2 diagonal block ``S_k`` of the joint innovation
+covariance (which equals the single-camera innovation covariance because R is block diagonal)::
+
+    d²_k = (z_k − ẑ_k)ᵀ S_k⁻¹ (z_k − ẑ_k)  >  gate_chi2   ->  rejected ("gated")
+
+Bad *data* never raises: non-finite values, stale or future time stamps, detections outside the
+image, predictions behind the camera and gated outliers are rejected and listed with a reason in
+the :class:`UpdateResult`.  Caller bugs (wrong shapes, time running backwards) raise
+:class:`~swarm_ctl.errors.EstimatorError`.
+
+Decentralised fusion of neighbours' estimates: :func:`covariance_intersection`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter, unscented_transform
+from scipy.optimize import minimize_scalar
+
+from swarm_ctl.config import EstimatorConfig
+from swarm_ctl.errors import DegenerateGeometry, EstimatorError
+from swarm_ctl.geometry.camera import MIN_DEPTH_M, PinholeCamera
+from swarm_ctl.geometry.frames import ned_to_camera
+
+log = logging.getLogger(__name__)
+
+DIM_X = 6
+
+#: Rejection reasons (machine-readable tags in :class:`Rejection`).
+REASON_NONFINITE = "nonfinite"
+REASON_STALE = "stale"
+REASON_FUTURE = "future"
+REASON_OUTSIDE_IMAGE = "outside_image"
+REASON_BEHIND_CAMERA = "behind_camera"
+REASON_GATED = "gated"
+REASON_NOT_INITIALISED = "not_initialised"
+
+#: Observations whose time stamps differ by less than this are processed as one stacked update.
+_SAME_TIME_S = 1e-6
+
+# Merwe scaled sigma points: α = 0.5 keeps the points near the mean (13 points spread ±1.22σ),
+# β = 2 is optimal for Gaussians, κ = 0.
+_ALPHA, _BETA, _KAPPA = 0.5, 2.0, 0.0
+
+
+def _upper_cholesky(a: np.ndarray) -> np.ndarray:
+    """Upper factor ``U`` with ``Uᵀ U = a`` (filterpy adds the *rows* of U); numpy's beats scipy's."""
+    return np.linalg.cholesky(a).T
+
+
+class _VectorisedSigmaPoints(MerweScaledSigmaPoints):
+    """filterpy's Merwe scaled sigma points, generated without the per-row Python loop.
+
+    ``X_0 = x,  X_{1..n} = x + U_k,  X_{n+1..2n} = x − U_k``,  ``Uᵀ U = (n + λ) P``  (same order and
+    weights as :class:`filterpy.kalman.MerweScaledSigmaPoints`).
+    """
+
+    def __init__(self, n: int, alpha: float, beta: float, kappa: float) -> None:
+        super().__init__(n, alpha, beta, kappa, sqrt_method=_upper_cholesky)
+        self._scale = alpha**2 * (n + kappa)  # n + λ
+
+    def sigma_points(self, x, P):
+        U = np.linalg.cholesky(self._scale * P).T
+        return np.concatenate([x[None, :], x + U, x - U])
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class CameraObservation:
+    """One detection: pixel centre ``uv_px`` (2,) seen by a camera at ``cam_pos_ned_m`` (3,) with
+    attitude ``R_NC`` (3, 3) (camera -> NED) at time ``t_s``; ``sigma_px`` overrides the configured
+    pixel noise (1-σ, px).
+
+    Shapes are checked here (:class:`EstimatorError`); non-finite *values* are accepted and later
+    rejected by the filter with reason ``"nonfinite"``.
+    """
+
+    uv_px: np.ndarray
+    cam_pos_ned_m: np.ndarray
+    R_NC: np.ndarray
+    t_s: float
+    sigma_px: float | None = None
+    _finite: bool = field(init=False, repr=False, default=False)
+
+    def __post_init__(self) -> None:
+        for name, shape in (("uv_px", (2,)), ("cam_pos_ned_m", (3,)), ("R_NC", (3, 3))):
+            try:
+                arr = np.asarray(getattr(self, name), dtype=float)
+            except (TypeError, ValueError) as exc:
+                raise EstimatorError(f"CameraObservation.{name} is not numeric: {exc}") from None
+            if arr.shape != shape:
+                raise EstimatorError(f"CameraObservation.{name} must have shape {shape}, got {arr.shape}")
+            object.__setattr__(self, name, arr)
+        try:
+            object.__setattr__(self, "t_s", float(self.t_s))
+        except (TypeError, ValueError):
+            raise EstimatorError(f"CameraObservation.t_s must be a number, got {self.t_s!r}") from None
+        if self.sigma_px is not None:
+            s = float(self.sigma_px)
+            if not s > 0:  # also catches NaN
+                raise EstimatorError(f"CameraObservation.sigma_px must be > 0, got {self.sigma_px!r}")
+            object.__setattr__(self, "sigma_px", s)
+
+        # a sum of floats is finite iff every term is (inf − inf = nan); huge values count as non-finite
+        total = float(self.uv_px.sum() + self.cam_pos_ned_m.sum() + self.R_NC.sum()) + self.t_s
+        object.__setattr__(self, "_finite", math.isfinite(total))
+
+    def finite(self) -> bool:
+        """True if every value (pixels, pose, time) is finite."""
+        return self._finite
+
+
+@dataclass(frozen=True, slots=True)
+class Rejection:
+    """Observation ``index`` (position in the sequence given to :meth:`TargetUKF.update`) was not used."""
+
+    index: int
+    reason: str
+    detail: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class UpdateResult:
+    """Outcome of :meth:`TargetUKF.update`.
+
+    ``accepted``: indices used; ``rejected``: the others, with reasons; ``mahalanobis2``: the gate
+    statistic d² per index where it was computed (accepted and gated observations);
+    ``initialised_now``: the filter was initialised from these observations (they were consumed
+    by the initialisation, not applied as a measurement update); ``ground_prior``: the ground
+    pseudo-measurement was applied.
+    """
+
+    t_s: float
+    accepted: tuple[int, ...] = ()
+    rejected: tuple[Rejection, ...] = ()
+    mahalanobis2: dict[int, float] = field(default_factory=dict)
+    initialised_now: bool = False
+    ground_prior: bool = False
+
+    @property
+    def reasons(self) -> dict[int, str]:
+        """``{index: reason}`` of the rejected observations."""
+        return {r.index: r.reason for r in self.rejected}
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class TargetEstimate:
+    """Snapshot of the estimate at ``t_s``: ``mean`` (6,) = [p_ned_m, v_ned_m_s], ``cov`` (6, 6)."""
+
+    t_s: float
+    mean: np.ndarray
+    cov: np.ndarray
+
+    @property
+    def pos_ned_m(self) -> np.ndarray:
+        return self.mean[:3]
+
+    @property
+    def vel_ned_m_s(self) -> np.ndarray:
+        return self.mean[3:]
+
+
+# --- pure model functions -------------------------------------------------------------------------
+def cv_transition(dt_s: float) -> np.ndarray:
+    """``F(Δt) = [[I, Δt I], [0, I]]`` (6, 6)."""
+    F = np.eye(DIM_X)
+    F[0, 3] = F[1, 4] = F[2, 5] = dt_s
+    return F
+
+
+_Q_PP = np.kron(np.array([[1.0, 0.0], [0.0, 0.0]]), np.eye(3))
+_Q_PV = np.kron(np.array([[0.0, 1.0], [1.0, 0.0]]), np.eye(3))
+_Q_VV = np.kron(np.array([[0.0, 0.0], [0.0, 1.0]]), np.eye(3))
+
+
+def cv_process_noise(dt_s: float, accel_noise_m_s2: float) -> np.ndarray:
+    """``Q = σ_a² [[Δt³/3 I, Δt²/2 I], [Δt²/2 I, Δt I]]`` (6, 6), continuous white acceleration."""
+    q = accel_noise_m_s2**2
+    return (q * dt_s**3 / 3.0) * _Q_PP + (q * dt_s**2 / 2.0) * _Q_PV + (q * dt_s) * _Q_VV
+
+
+def cv_predict(mean, cov, dt_s: float, accel_noise_m_s2: float) -> tuple[np.ndarray, np.ndarray]:
+    """Linear CV prediction ``(F x, F P Fᵀ + Q)`` — e.g. to bring a neighbour's shared estimate to
+    the local time before :func:`covariance_intersection`."""
+    x = _check_vec("mean", mean, DIM_X)
+    P = _check_cov("cov", cov, DIM_X)
+    if not (math.isfinite(dt_s) and dt_s >= 0):
+        raise EstimatorError(f"dt_s must be finite and >= 0, got {dt_s!r}")
+    F = cv_transition(dt_s)
+    return F @ x, F @ P @ F.T + cv_process_noise(dt_s, accel_noise_m_s2)
+
+
+def _check_vec(name: str, value, n: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (n,):
+        raise EstimatorError(f"{name} must have shape ({n},), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise EstimatorError(f"{name} must be finite, got {arr!r}")
+    return arr
+
+
+def _check_cov(name: str, value, n: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (n, n):
+        raise EstimatorError(f"{name} must have shape ({n}, {n}), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise EstimatorError(f"{name} must be finite")
+    if not np.allclose(arr, arr.T, rtol=1e-6, atol=1e-9):
+        raise EstimatorError(f"{name} must be symmetric")
+    try:
+        np.linalg.cholesky(arr)
+    except np.linalg.LinAlgError:
+        raise EstimatorError(f"{name} must be positive definite") from None
+    return arr
+
+
+def covariance_intersection(mean_a, cov_a, mean_b, cov_b) -> tuple[np.ndarray, np.ndarray, float]:
+    """Fuse two Gaussian estimates of the same state whose cross-correlation is unknown.
+
+    Covariance intersection (Julier & Uhlmann 1997)::
+
+        P⁻¹ = ω P_a⁻¹ + (1 − ω) P_b⁻¹
+        x   = P (ω P_a⁻¹ x_a + (1 − ω) P_b⁻¹ x_b),      ω = argmin_{ω∈[0,1]} tr P(ω)
+
+    Why it is safe: for *any* cross-covariance P_ab consistent with P_a and P_b, the CI result is
+    consistent (P ⪰ the true error covariance), because the ellipsoid of P contains the
+    intersection of the ellipsoids of P_a and P_b.  A plain Kalman/information sum assumes the two
+    errors are independent; neighbours that exchange estimates repeatedly share the same detections
+    (data incest), so that sum would double-count information and become over-confident.  CI never
+    returns a covariance smaller than the better input's along every direction.
+
+    Shapes: means (n,), covariances (n, n) symmetric positive definite. Returns ``(x, P, ω)``.
+    """
+    xa = np.asarray(mean_a, dtype=float)
+    n = xa.shape[0] if xa.ndim == 1 else -1
+    if n < 1:
+        raise EstimatorError(f"mean_a must be a vector, got shape {xa.shape}")
+    xa = _check_vec("mean_a", xa, n)
+    xb = _check_vec("mean_b", mean_b, n)
+    Pa = _check_cov("cov_a", cov_a, n)
+    Pb = _check_cov("cov_b", cov_b, n)
+    Ia = np.linalg.inv(Pa)
+    Ib = np.linalg.inv(Pb)
+
+    def trace_of(w: float) -> float:
+        # tr P(ω) with P(ω) = (ω P_a⁻¹ + (1 − ω) P_b⁻¹)⁻¹
+        return float(np.trace(np.linalg.inv(w * Ia + (1.0 - w) * Ib)))
+
+    res = minimize_scalar(trace_of, bounds=(0.0, 1.0), method="bounded", options={"xatol": 1e-6})
+    w = float(res.x)
+    # the end points are exact choices (one estimate dominates): prefer them if they are no worse
+    for end in (0.0, 1.0):
+        if trace_of(end) <= trace_of(w):
+            w = end
+    info = w * Ia + (1.0 - w) * Ib
+    P = np.linalg.inv(info)
+    P = 0.5 * (P + P.T)
+    x = P @ (w * Ia @ xa + (1.0 - w) * Ib @ xb)
+    return x, P, w
+
+
+class _VectorisedUKF(UnscentedKalmanFilter):
+    """filterpy's UKF with the process sigma points propagated in one matrix product (linear CV model)."""
+
+    def compute_process_sigmas(self, dt, fx=None, **fx_args):  # noqa: ARG002 - filterpy signature
+        sigmas = self.points_fn.sigma_points(self.x, self.P)
+        # X_f = X Fᵀ (each row is a sigma point)
+        self.sigmas_f = sigmas @ cv_transition(dt).T
+
+
+def _fx_cv(x: np.ndarray, dt: float) -> np.ndarray:
+    return cv_transition(dt) @ x
+
+
+def _hx_unused(x: np.ndarray) -> np.ndarray:  # the update is done in TargetUKF._update_group
+    return x[:2]
+
+
+class TargetUKF:
+    """UKF of a ground target's NED position and velocity from pixel detections (see module doc).
+
+    Typical use (one vehicle, 10 Hz)::
+
+        ukf = TargetUKF(cfg.estimator, cfg.camera.model())
+        ukf.initialise(pos_ned_m, vel_ned_m_s, t_s)             # or let update() initialise
+        res = ukf.update([CameraObservation(uv, cam_pos, R_NC, t_s)], t_s)
+        ukf.predict(t_next_s)                                     # dropout: predict only
+        ukf.pos_ned_m, ukf.vel_ned_m_s, ukf.P, ukf.pos_sigma_m
+
+    If :meth:`update` is called before initialisation it initialises from the finite observations
+    (ray/ground-plane intersection for one, least-squares triangulation for several) and marks the
+    result ``initialised_now``.
+    """
+
+    def __init__(self, cfg: EstimatorConfig, camera: PinholeCamera) -> None:
+        if not isinstance(cfg, EstimatorConfig):
+            raise EstimatorError(f"cfg must be an EstimatorConfig, got {type(cfg).__name__}")
+        if not isinstance(camera, PinholeCamera):
+            raise EstimatorError(f"camera must be a PinholeCamera, got {type(camera).__name__}")
+        self.cfg = cfg
+        self.camera = camera
+        points = _VectorisedSigmaPoints(DIM_X, _ALPHA, _BETA, _KAPPA)
+        self._ukf = _VectorisedUKF(dim_x=DIM_X, dim_z=2, dt=0.1, hx=_hx_unused, fx=_fx_cv, points=points,
+                                   sqrt_fn=_upper_cholesky)
+        self._wm = points.Wm
+        self._wc = points.Wc
+        self._t_s = 0.0
+        self._initialised = False
+        self._sigmas_fresh = False
+
+    # --- state access -------------------------------------------------------------------------
+    @property
+    def initialised(self) -> bool:
+        return self._initialised
+
+    @property
+    def t_s(self) -> float:
+        """Time of the current estimate (s)."""
+        return self._t_s
+
+    @property
+    def x(self) -> np.ndarray:
+        """State (6,) = [n, e, d, v_n, v_e, v_d] (copy)."""
+        return self._ukf.x.copy()
+
+    @property
+    def pos_ned_m(self) -> np.ndarray:
+        return self._ukf.x[:3].copy()
+
+    @property
+    def vel_ned_m_s(self) -> np.ndarray:
+        return self._ukf.x[3:].copy()
+
+    @property
+    def P(self) -> np.ndarray:
+        """State covariance (6, 6) (copy)."""
+        return self._ukf.P.copy()
+
+    @property
+    def pos_sigma_m(self) -> np.ndarray:
+        """1-σ of north, east, down (3,)."""
+        return np.sqrt(np.diag(self._ukf.P)[:3])
+
+    @property
+    def vel_sigma_m_s(self) -> np.ndarray:
+        return np.sqrt(np.diag(self._ukf.P)[3:])
+
+    @property
+    def trace_pos_m2(self) -> float:
+        return float(np.trace(self._ukf.P[:3, :3]))
+
+    @property
+    def trace_P(self) -> float:
+        return float(np.trace(self._ukf.P))
+
+    def estimate(self) -> TargetEstimate:
+        """Snapshot (mean, covariance, time) — what a vehicle shares with its neighbours."""
+        return TargetEstimate(self._t_s, self._ukf.x.copy(), self._ukf.P.copy())
+
+    # --- initialisation -----------------------------------------------------------------------
+    def initialise(self, pos_ned_m, vel_ned_m_s, t_s: float, pos_sigma_m=None, vel_sigma_m_s=None) -> None:
+        """Start from a prior: mean (p, v), diagonal covariance from the sigmas (scalars or (3,);
+        defaults ``init_pos_sigma_m`` / ``init_vel_sigma_m_s``)."""
+        p = _check_vec("pos_ned_m", pos_ned_m, 3)
+        v = _check_vec("vel_ned_m_s", vel_ned_m_s, 3)
+        cfg = self.cfg
+        ps = self._sigma3("pos_sigma_m", cfg.init_pos_sigma_m if pos_sigma_m is None else pos_sigma_m)
+        vs = self._sigma3("vel_sigma_m_s", cfg.init_vel_sigma_m_s if vel_sigma_m_s is None else vel_sigma_m_s)
+        if not math.isfinite(float(t_s)):
+            raise EstimatorError(f"t_s must be finite, got {t_s!r}")
+        self.set_state(np.concatenate([p, v]), np.diag(np.concatenate([ps, vs]) ** 2), t_s)
+
+    def set_state(self, mean, cov, t_s: float) -> None:
+        """Overwrite the estimate (e.g. with a fused one); marks the filter initialised."""
+        self._ukf.x = _check_vec("mean", mean, DIM_X).copy()
+        self._ukf.P = _check_cov("cov", cov, DIM_X).copy()
+        self._t_s = float(t_s)
+        self._initialised = True
+        self._sigmas_fresh = False
+
+    @staticmethod
+    def _sigma3(name: str, value) -> np.ndarray:
+        arr = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy() if np.ndim(value) == 0 else \
+            np.asarray(value, dtype=float)
+        if arr.shape != (3,) or not np.isfinite(arr).all() or np.any(arr <= 0):
+            raise EstimatorError(f"{name} must be a positive finite scalar or (3,), got {value!r}")
+        return arr
+
+    def _ray_ned(self, obs: CameraObservation) -> np.ndarray:
+        """Unit ray direction in NED through the detection: ``R_NC [x1, x2, 1] / ‖·‖``."""
+        d = obs.R_NC @ np.append(self.camera.normalized(obs.uv_px), 1.0)
+        return d / np.linalg.norm(d)
+
+    def initialise_from_observation(self, obs: CameraObservation | Sequence[CameraObservation]) -> None:
+        """Initialise from detections: one -> intersection of its ray with the ground plane
+        ``d = ground_down_m``; several -> least-squares intersection of their rays
+        (``p = (Σ A_k)⁻¹ Σ A_k c_k``, ``A_k = I − r_k r_kᵀ``), falling back to the ground plane when
+        the rays are nearly parallel.  Velocity starts at 0 with ``init_vel_sigma_m_s``.
+
+        Raises :class:`DegenerateGeometry` (``reason``: ``nonfinite``, ``ray_misses_ground``,
+        ``behind_camera``) when no position can be formed.
+        """
+        seq = [obs] if isinstance(obs, CameraObservation) else list(obs)
+        if not seq or not all(isinstance(o, CameraObservation) for o in seq):
+            raise EstimatorError("initialise_from_observation needs CameraObservation(s)")
+        if not all(o.finite() for o in seq):
+            raise DegenerateGeometry(REASON_NONFINITE, "observation has non-finite values")
+        t_s = max(o.t_s for o in seq)
+        rays = [self._ray_ned(o) for o in seq]
+        sig_p = self.cfg.init_pos_sigma_m
+        p = None
+        sigmas = np.array([sig_p, sig_p, sig_p])
+        if len(seq) >= 2:
+            A = np.zeros((3, 3))
+            b = np.zeros(3)
+            for o, r in zip(seq, rays, strict=True):
+                Ak = np.eye(3) - np.outer(r, r)
+                A += Ak
+                b += Ak @ o.cam_pos_ned_m
+            if np.linalg.eigvalsh(A)[0] > 1e-3 * len(seq):
+                p = np.linalg.solve(A, b)
+                depths = [float((p - o.cam_pos_ned_m) @ r) for o, r in zip(seq, rays, strict=True)]
+                if min(depths) < MIN_DEPTH_M:
+                    p = None
+        if p is None:
+            o, r = seq[0], rays[0]
+            # c + s r with c_d + s r_d = ground_down_m
+            if abs(r[2]) < 1e-9:
+                raise DegenerateGeometry("ray_misses_ground", "detection ray is horizontal")
+            s = (self.cfg.ground_down_m - o.cam_pos_ned_m[2]) / r[2]
+            if s < MIN_DEPTH_M:
+                raise DegenerateGeometry("ray_misses_ground", "detection ray points away from the ground")
+            p = o.cam_pos_ned_m + s * r
+            sigmas[2] = self.cfg.ground_sigma_m
+        vs = self.cfg.init_vel_sigma_m_s
+        self.set_state(np.concatenate([p, np.zeros(3)]),
+                       np.diag(np.concatenate([sigmas, [vs, vs, vs]]) ** 2), t_s)
+        log.debug("initialised target estimate at %s from %d observation(s)", p, len(seq))
+
+    # --- predict ------------------------------------------------------------------------------
+    def predict(self, t_s: float) -> None:
+        """Propagate to absolute time ``t_s`` (≥ current time; equal -> no-op) with the CV model."""
+        self._require_initialised("predict")
+        t_s = float(t_s)
+        if not math.isfinite(t_s):
+            raise EstimatorError(f"t_s must be finite, got {t_s!r}")
+        dt = t_s - self._t_s
+        if dt < -_SAME_TIME_S:
+            raise EstimatorError(f"time went backwards: predict to {t_s} s, estimate at {self._t_s} s")
+        if dt <= 0.0:
+            return
+        self._ukf.Q = cv_process_noise(dt, self.cfg.accel_noise_m_s2)
+        self._ukf.predict(dt=dt)
+        self._t_s = t_s
+        self._sigmas_fresh = True  # filterpy left the sigma points of the prior in sigmas_f
+
+    def _require_initialised(self, what: str) -> None:
+        if not self._initialised:
+            raise EstimatorError(f"{what}() before the filter was initialised")
+
+    # --- update -------------------------------------------------------------------------------
+    def update(self, observations: Sequence[CameraObservation], t_s: float) -> UpdateResult:
+        """Predict to ``t_s`` and apply the valid detections; returns what was used and why not.
+
+        Observations are screened (non-finite -> ``nonfinite``; ``t_s − obs.t_s > stale_after_s`` ->
+        ``stale``; ``obs.t_s > t_s`` -> ``future``; pixel outside the image -> ``outside_image``),
+        grouped by time stamp and applied in time order (a group older than the current estimate is
+        applied at the estimate's time), each group as one stacked measurement plus the ground
+        prior; inside a group, cameras whose prediction is behind them (``behind_camera``) or whose
+        d² exceeds ``gate_chi2`` (``gated``) are dropped.  An empty sequence is a pure prediction.
+        """
+        if isinstance(observations, CameraObservation):
+            raise EstimatorError("update() takes a sequence of CameraObservation, not a single one")
+        obs_list = list(observations)
+        for i, o in enumerate(obs_list):
+            if not isinstance(o, CameraObservation):
+                raise EstimatorError(f"observations[{i}] is {type(o).__name__}, not CameraObservation")
+        t_s = float(t_s)
+        if not math.isfinite(t_s):
+            raise EstimatorError(f"t_s must be finite, got {t_s!r}")
+        if self._initialised and t_s < self._t_s - _SAME_TIME_S:
+            raise EstimatorError(f"time went backwards: update at {t_s} s, estimate at {self._t_s} s")
+
+        rejected: list[Rejection] = []
+        good: list[int] = []
+        w_px, h_px = self.camera.width_px, self.camera.height_px
+        for i, o in enumerate(obs_list):
+            if not o.finite():
+                rejected.append(Rejection(i, REASON_NONFINITE))
+            elif t_s - o.t_s > self.cfg.stale_after_s:
+                rejected.append(Rejection(i, REASON_STALE, f"{t_s - o.t_s:.3f} s old"))
+            elif o.t_s > t_s + _SAME_TIME_S:
+                rejected.append(Rejection(i, REASON_FUTURE, f"{o.t_s - t_s:.3f} s ahead"))
+            elif not (0.0 <= o.uv_px[0] <= w_px and 0.0 <= o.uv_px[1] <= h_px):
+                rejected.append(Rejection(i, REASON_OUTSIDE_IMAGE))
+            else:
+                good.append(i)
+
+        if not self._initialised:
+            return self._auto_initialise(obs_list, good, rejected, t_s)
+
+        accepted: list[int] = []
+        d2: dict[int, float] = {}
+        used_ground = False
+        # group by time stamp, oldest first
+        good.sort(key=lambda i: obs_list[i].t_s)
+        k = 0
+        while k < len(good):
+            t_group = obs_list[good[k]].t_s
+            group = [good[k]]
+            k += 1
+            while k < len(good) and obs_list[good[k]].t_s - t_group < _SAME_TIME_S:
+                group.append(good[k])
+                k += 1
+            self.predict(max(t_group, self._t_s))
+            acc, rej, dd = self._update_group([obs_list[i] for i in group], group)
+            accepted += acc
+            rejected += rej
+            d2.update(dd)
+            used_ground |= self.cfg.ground_prior
+        self.predict(t_s)
+        if not good and self.cfg.ground_prior:
+            self._update_group([], [])
+            used_ground = True
+        rejected.sort(key=lambda r: r.index)
+        return UpdateResult(t_s, tuple(sorted(accepted)), tuple(rejected), d2, False, used_ground)
+
+    def _auto_initialise(self, obs_list, good, rejected, t_s) -> UpdateResult:
+        usable = [obs_list[i] for i in good]
+        if usable and (self.cfg.ground_prior or len(usable) >= 2):
+            try:
+                self.initialise_from_observation(usable)
+            except DegenerateGeometry as exc:
+                rejected = rejected + [Rejection(i, exc.reason, "initialisation failed") for i in good]
+                return UpdateResult(t_s, (), tuple(sorted(rejected, key=lambda r: r.index)))
+            self.predict(t_s)  # initialised at the latest observation time (<= t_s)
+            return UpdateResult(t_s, tuple(good), tuple(rejected), {}, True, False)
+        why = "one detection gives no range without the ground prior"
+        rejected = rejected + [Rejection(i, REASON_NOT_INITIALISED, why) for i in good]
+        return UpdateResult(t_s, (), tuple(sorted(rejected, key=lambda r: r.index)))
+
+    def _update_group(self, group: list[CameraObservation], indices: list[int]
+                      ) -> tuple[list[int], list[Rejection], dict[int, float]]:
+        """One stacked UKF update at the current time (all ``group`` observations taken now)."""
+        ukf = self._ukf
+        x, P = ukf.x, ukf.P
+        # sigma points of (x, P), shape (13, 6); predict() already computed them
+        sigmas = ukf.sigmas_f if self._sigmas_fresh else ukf.points_fn.sigma_points(x, P)
+        n_cam = len(group)
+        rejected: list[Rejection] = []
+        d2: dict[int, float] = {}
+        if n_cam:
+            if n_cam == 1:
+                cam_pos, R_NC = group[0].cam_pos_ned_m[None], group[0].R_NC[None]
+            else:
+                cam_pos = np.stack([o.cam_pos_ned_m for o in group])  # (K, 3)
+                R_NC = np.stack([o.R_NC for o in group])  # (K, 3, 3)
+            # p_C = R_NCᵀ (p − c) for every camera k and sigma point j: (K, 13, 3)
+            p_cam = ned_to_camera(sigmas[None, :, :3], cam_pos[:, None, :], R_NC[:, None, :, :])
+            uv, valid = self.camera.project_many(p_cam)  # (K, 13, 2), (K, 13)
+            ok = valid.all(axis=1)
+        else:
+            ok = np.zeros(0, dtype=bool)
+        cams = [k for k in range(n_cam) if ok[k]]
+        for k in range(n_cam):
+            if not ok[k]:
+                rejected.append(Rejection(indices[k], REASON_BEHIND_CAMERA,
+                                          "predicted target (or its uncertainty) is behind the camera"))
+        if not cams and not self.cfg.ground_prior:
+            return [], rejected, d2
+
+        # stacked measurement sigma points Z (13, m), measurement z (m,), noise R (m, m)
+        cols = [uv[k] for k in cams]
+        z_parts = [group[k].uv_px for k in cams]
+        r_diag = [np.full(2, (group[k].sigma_px or self.cfg.pixel_noise_px) ** 2) for k in cams]
+        if self.cfg.ground_prior:
+            cols.append(sigmas[:, 2:3])
+            z_parts.append(np.array([self.cfg.ground_down_m]))
+            r_diag.append(np.array([self.cfg.ground_sigma_m**2]))
+        Z = np.concatenate(cols, axis=1)
+        z = np.concatenate(z_parts)
+        # ẑ = Σ W_m Z_j,  S = Σ W_c (Z_j − ẑ)(Z_j − ẑ)ᵀ + R,  R = diag(σ²)
+        zp, S = unscented_transform(Z, self._wm, self._wc)
+        S[np.diag_indices_from(S)] += np.concatenate(r_diag)
+        # P_xz = Σ W_c (X_j − x)(Z_j − ẑ)ᵀ
+        Pxz = ((sigmas - x).T * self._wc) @ (Z - zp)
+        y = z - zp
+
+        keep_rows: list[int] = []
+        accepted: list[int] = []
+        for slot, k in enumerate(cams):
+            rows = slice(2 * slot, 2 * slot + 2)
+            (a, b), (c, d) = S[rows, rows].tolist()
+            y0, y1 = y[rows].tolist()
+            # d² = yᵀ S_k⁻¹ y for the 2×2 block, in closed form
+            dk = (d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / (a * d - b * c)
+            d2[indices[k]] = dk
+            if dk > self.cfg.gate_chi2:
+                rejected.append(Rejection(indices[k], REASON_GATED, f"d2={dk:.1f} > {self.cfg.gate_chi2}"))
+            else:
+                keep_rows += [2 * slot, 2 * slot + 1]
+                accepted.append(indices[k])
+        if self.cfg.ground_prior:
+            keep_rows.append(Z.shape[1] - 1)
+        if not keep_rows:
+            return accepted, rejected, d2
+        if len(keep_rows) != Z.shape[1]:
+            S = S[np.ix_(keep_rows, keep_rows)]
+            Pxz = Pxz[:, keep_rows]
+            y = y[keep_rows]
+        # K = P_xz S⁻¹;  x⁺ = x + K y;  P⁺ = P − K S Kᵀ
+        K = np.linalg.solve(S, Pxz.T).T
+        x_new = x + K @ y
+        P_new = P - K @ S @ K.T
+        ukf.x = x_new
+        ukf.P = 0.5 * (P_new + P_new.T)
+        self._sigmas_fresh = False
+        return accepted, rejected, d2
+
+    # --- fusion -------------------------------------------------------------------------------
+    def fuse(self, other: TargetEstimate) -> float:
+        """Fuse a neighbour's shared estimate by covariance intersection; returns ω.
+
+        The older of the two is first propagated with :func:`cv_predict` to the newer time (the
+        local filter is advanced with :meth:`predict` if the neighbour's estimate is newer).
+        """
+        self._require_initialised("fuse")
+        if not isinstance(other, TargetEstimate):
+            raise EstimatorError(f"fuse() needs a TargetEstimate, got {type(other).__name__}")
+        mean, cov = other.mean, other.cov
+        if other.t_s > self._t_s:
+            self.predict(other.t_s)
+        elif other.t_s < self._t_s:
+            mean, cov = cv_predict(mean, cov, self._t_s - other.t_s, self.cfg.accel_noise_m_s2)
+        x, P, w = covariance_intersection(self._ukf.x, self._ukf.P, mean, cov)
+        self._ukf.x, self._ukf.P = x, P
+        self._sigmas_fresh = False
+        return w
