@@ -1,0 +1,373 @@
+"""Swarm bus: agents share position, velocity, target estimate and status with their neighbours.
+
+Wire format — standard MAVLink 2 messages (pymavlink codec), source system = the agent's vehicle
+system id, source component = ``bus.component_id`` (191, onboard computer):
+
+* ``GLOBAL_POSITION_INT`` (33) — the agent's own position (lat/lon degE7, alt mm AMSL) and NED
+  velocity (cm/s). Geodetic because each vehicle's local NED has its own origin (its home).
+* ``FOLLOW_TARGET`` (144) — the agent's target estimate: lat/lon/alt, NED velocity, and
+  ``position_cov`` = variances (m²) of the north, east, down position; ``custom_state`` bit 0 = the
+  agent's own camera sees the target now. ``est_capabilities`` = POS | VEL. FOLLOW_TARGET has no
+  velocity covariance, so ``acc`` carries the variances of v_N, v_E, v_D (m²/s²) — ACCEL is *not*
+  set in ``est_capabilities``, so a standard reader ignores the field.
+
+  The variances are a *conservative diagonal bound* of the full 6×6 covariance P:
+  ``c · diag(P)`` with ``c = λ_max(D^{-1/2} P D^{-1/2})`` (D = diag P), the smallest c with
+  ``c·D ⪰ P``. A receiver fusing it by covariance intersection therefore never becomes
+  over-confident, although the cross-correlations are not transmitted.
+* ``HEARTBEAT`` (0) at 1 Hz — MAV_TYPE_ONBOARD_CONTROLLER; ``custom_mode`` = agent phase code,
+  ``system_status`` = MAV_STATE (ACTIVE tracking, CRITICAL in a failsafe).
+
+Transport: UDP multicast on the loopback interface by default (group/port configurable), or UDP
+broadcast. Every agent receives its own datagrams back; they are recognised by system id and
+ignored. A message carrying our system id that we did not send means a duplicate system id on
+the network: it is logged loudly (once) and counted in :attr:`SwarmBus.duplicate_sysid`.
+
+The neighbour table (:class:`PeerTable`) is pure: updates with explicit times, neighbours within
+range γ, stale peers dropped after a timeout (each drop returned so the caller can log it once).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import socket
+import struct
+from collections import deque
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from swarm_ctl.config import SwarmBusConfig
+from swarm_ctl.geometry.frames import geodetic_to_ned, ned_to_geodetic
+
+log = logging.getLogger(__name__)
+
+FOLLOW_TARGET_POS = 1
+FOLLOW_TARGET_VEL = 2
+CUSTOM_STATE_SEES_TARGET = 1
+
+
+@dataclass(frozen=True, slots=True)
+class Home:
+    """Geodetic origin of a vehicle's local NED frame (degrees, metres AMSL)."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class TargetShare:
+    """A neighbour's target estimate, already converted into *our* NED frame."""
+
+    t_s: float
+    pos_ned_m: np.ndarray
+    vel_ned_m_s: np.ndarray
+    cov: np.ndarray  # (6, 6) diagonal [pos m², vel m²/s²] from FOLLOW_TARGET.position_cov / acc
+
+    @property
+    def mean(self) -> np.ndarray:
+        return np.concatenate([self.pos_ned_m, self.vel_ned_m_s])
+    sees_target: bool
+
+
+@dataclass(frozen=True, slots=True)
+class PeerState:
+    """Latest known state of one neighbour, in *our* NED frame; times in our clock's seconds."""
+
+    system_id: int
+    t_s: float
+    pos_ned_m: np.ndarray
+    vel_ned_m_s: np.ndarray
+    target: TargetShare | None = None
+    status: int = 0
+    status_t_s: float = 0.0
+    system_status: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class OwnState:
+    """What an agent publishes about itself (own NED frame)."""
+
+    pos_ned_m: np.ndarray
+    vel_ned_m_s: np.ndarray
+    yaw_rad: float = 0.0
+    target_pos_ned_m: np.ndarray | None = None
+    target_vel_ned_m_s: np.ndarray | None = None
+    target_cov: np.ndarray | None = None  # (6, 6) full covariance of [pos, vel]
+    sees_target: bool = False
+    status: int = 0
+    system_status: int = mavlink2.MAV_STATE_ACTIVE
+
+
+class PeerTable:
+    """Neighbour table (pure, explicit times). One entry per system id."""
+
+    def __init__(self, own_system_id: int, stale_after_s: float) -> None:
+        self.own_system_id = own_system_id
+        self.stale_after_s = stale_after_s
+        self._peers: dict[int, PeerState] = {}
+
+    def __len__(self) -> int:
+        return len(self._peers)
+
+    def get(self, system_id: int) -> PeerState | None:
+        return self._peers.get(system_id)
+
+    def all(self) -> list[PeerState]:
+        return list(self._peers.values())
+
+    def update_position(self, system_id: int, t_s: float, pos_ned_m, vel_ned_m_s) -> None:
+        if system_id == self.own_system_id:
+            return
+        old = self._peers.get(system_id)
+        pos = np.asarray(pos_ned_m, float)
+        vel = np.asarray(vel_ned_m_s, float)
+        if old is None:
+            self._peers[system_id] = PeerState(system_id, t_s, pos, vel)
+        else:
+            self._peers[system_id] = replace(old, t_s=t_s, pos_ned_m=pos, vel_ned_m_s=vel)
+
+    def update_target(self, system_id: int, share: TargetShare) -> None:
+        old = self._peers.get(system_id)
+        if system_id == self.own_system_id or old is None:
+            return  # a target share only counts once we know where the peer is
+        self._peers[system_id] = replace(old, target=share)
+
+    def update_status(self, system_id: int, t_s: float, status: int, system_status: int) -> None:
+        old = self._peers.get(system_id)
+        if system_id == self.own_system_id or old is None:
+            return
+        self._peers[system_id] = replace(old, status=status, status_t_s=t_s, system_status=system_status)
+
+    def prune(self, now_s: float) -> list[int]:
+        """Drop peers not heard for ``stale_after_s``; return their system ids (log each once)."""
+        gone = [sid for sid, p in self._peers.items() if now_s - p.t_s > self.stale_after_s]
+        for sid in gone:
+            del self._peers[sid]
+        return gone
+
+    def neighbours(self, own_pos_ned_m, range_m: float, now_s: float | None = None) -> list[PeerState]:
+        """Fresh peers within ``range_m`` (γ) of ``own_pos_ned_m``, nearest first."""
+        own = np.asarray(own_pos_ned_m, float)
+        out = []
+        for p in self._peers.values():
+            if now_s is not None and now_s - p.t_s > self.stale_after_s:
+                continue
+            d = float(np.linalg.norm(p.pos_ned_m - own))
+            if d <= range_m:
+                out.append((d, p))
+        out.sort(key=lambda dp: dp[0])
+        return [p for _, p in out]
+
+    def target_shares(self, now_s: float, max_age_s: float) -> list[tuple[int, TargetShare]]:
+        """Fresh shared target estimates (``now − t ≤ max_age_s``)."""
+        return [(p.system_id, p.target) for p in self._peers.values()
+                if p.target is not None and now_s - p.target.t_s <= max_age_s]
+
+
+# --------------------------------------------------------------------------------------------
+# encoding (pure)
+# --------------------------------------------------------------------------------------------
+def conservative_diagonal(cov) -> np.ndarray:
+    """Variances ``c · diag(P)`` with ``c = λ_max(D^{-1/2} P D^{-1/2})`` so that ``diag(c·d) ⪰ P``.
+
+    Non-finite or non-positive diagonals become a large variance (1e4) — never NaN on the wire.
+    """
+    P = np.asarray(cov, float)
+    d = np.diag(P).copy()
+    if not np.all(np.isfinite(P)) or np.any(d <= 0):
+        return np.full(P.shape[0], 1e4)
+    s = 1.0 / np.sqrt(d)
+    corr = 0.5 * (P + P.T) * s[:, None] * s[None, :]
+    c = max(1.0, float(np.linalg.eigvalsh(corr)[-1]))
+    return np.minimum(c * d, 1e8)
+
+
+def encode_own_state(own: OwnState, home: Home, time_boot_ms: int) -> list[mavlink2.MAVLink_message]:
+    """OwnState -> GLOBAL_POSITION_INT (+ FOLLOW_TARGET when there is an estimate)."""
+    lat, lon, alt = ned_to_geodetic(own.pos_ned_m, home.lat_deg, home.lon_deg, home.alt_m)
+    v = np.nan_to_num(np.asarray(own.vel_ned_m_s, float))
+    hdg = int(round(np.degrees(own.yaw_rad) % 360.0 * 100)) % 36000
+    t_ms = int(time_boot_ms) & 0xFFFFFFFF
+    msgs: list[mavlink2.MAVLink_message] = [mavlink2.MAVLink_global_position_int_message(
+        t_ms, int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)), int(round(float(alt) * 1000)),
+        int(round(-float(own.pos_ned_m[2]) * 1000)),
+        *(int(np.clip(round(c * 100), -32768, 32767)) for c in v), hdg)]
+    if own.target_pos_ned_m is not None:
+        tlat, tlon, talt = ned_to_geodetic(own.target_pos_ned_m, home.lat_deg, home.lon_deg, home.alt_m)
+        tv = (np.zeros(3) if own.target_vel_ned_m_s is None
+              else np.nan_to_num(np.asarray(own.target_vel_ned_m_s, float)))
+        var = np.full(6, 1e4) if own.target_cov is None else conservative_diagonal(own.target_cov)
+        msgs.append(mavlink2.MAVLink_follow_target_message(
+            t_ms, FOLLOW_TARGET_POS | FOLLOW_TARGET_VEL, int(round(float(tlat) * 1e7)),
+            int(round(float(tlon) * 1e7)), float(talt), [float(x) for x in tv], [float(x) for x in var[3:]],
+            [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [float(x) for x in var[:3]],
+            CUSTOM_STATE_SEES_TARGET if own.sees_target else 0))
+    return msgs
+
+
+def encode_status(own: OwnState) -> mavlink2.MAVLink_message:
+    return mavlink2.MAVLink_heartbeat_message(
+        mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, int(own.status) & 0xFFFFFFFF,
+        int(own.system_status), 3)
+
+
+def decode_into(table: PeerTable, msg: mavlink2.MAVLink_message, home: Home, now_s: float) -> bool:
+    """Apply one bus message to ``table`` (positions converted into our NED about ``home``)."""
+    sid = msg.get_srcSystem()
+    mid = msg.get_msgId()
+    if mid == mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+        pos = geodetic_to_ned(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0, home.lat_deg, home.lon_deg,
+                              home.alt_m)
+        table.update_position(sid, now_s, pos, np.array([msg.vx, msg.vy, msg.vz], float) / 100.0)
+        return True
+    if mid == mavlink2.MAVLINK_MSG_ID_FOLLOW_TARGET:
+        if not msg.est_capabilities & FOLLOW_TARGET_POS:
+            return False
+        pos = geodetic_to_ned(msg.lat / 1e7, msg.lon / 1e7, msg.alt, home.lat_deg, home.lon_deg, home.alt_m)
+        vel = np.array(msg.vel, float) if msg.est_capabilities & FOLLOW_TARGET_VEL else np.zeros(3)
+        var = np.concatenate([np.array(msg.position_cov, float), np.array(msg.acc, float)])
+        cov = np.diag(np.clip(np.nan_to_num(var, nan=1e4, posinf=1e8), 1e-6, 1e8))
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
+            return False
+        table.update_target(sid, TargetShare(now_s, pos, vel, cov, bool(msg.custom_state & 1)))
+        return True
+    if mid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT and msg.type == mavlink2.MAV_TYPE_ONBOARD_CONTROLLER:
+        table.update_status(sid, now_s, msg.custom_mode, msg.system_status)
+        return True
+    return False
+
+
+# --------------------------------------------------------------------------------------------
+# the bus (I/O)
+# --------------------------------------------------------------------------------------------
+def _open_socket(cfg: SwarmBusConfig) -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    if hasattr(socket, "SO_REUSEPORT"):
+        with contextlib.suppress(OSError):
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+    if cfg.mode == "multicast":
+        s.bind((cfg.group, cfg.port))
+        mreq = struct.pack("4s4s", socket.inet_aton(cfg.group), socket.inet_aton(cfg.interface))
+        s.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, mreq)
+        s.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton(cfg.interface))
+        s.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+        s.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, cfg.ttl)
+    else:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
+        s.bind(("", cfg.port))
+    s.setblocking(False)
+    return s
+
+
+class _BusProtocol(asyncio.DatagramProtocol):
+    def __init__(self, bus: SwarmBus) -> None:
+        self._bus = bus
+
+    def datagram_received(self, data: bytes, addr) -> None:  # type: ignore[override]
+        self._bus._on_datagram(data)
+
+    def error_received(self, exc: Exception) -> None:
+        log.debug("swarm bus socket error: %s", exc)
+
+
+@dataclass(slots=True)
+class BusStats:
+    sent: int = 0
+    received: int = 0
+    own_echo: int = 0
+    bad: int = 0
+    send_errors: int = 0
+    dropped_peers: list[int] = field(default_factory=list)
+
+
+class SwarmBus:
+    """One agent's endpoint on the swarm bus. ``home`` must be set before messages are used."""
+
+    def __init__(self, cfg: SwarmBusConfig, system_id: int, stale_after_s: float, clock) -> None:
+        self.cfg = cfg
+        self.system_id = system_id
+        self.clock = clock
+        self.table = PeerTable(system_id, stale_after_s)
+        self.home: Home | None = None
+        self.stats = BusStats()
+        self.duplicate_sysid = 0
+        self._codec = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=cfg.component_id)
+        self._parser = mavlink2.MAVLink(None)
+        self._parser.robust_parsing = True
+        self._sent_seq: deque[int] = deque(maxlen=64)
+        self._transport: asyncio.DatagramTransport | None = None
+        self._dest = (cfg.group if cfg.mode == "multicast" else cfg.broadcast_address, cfg.port)
+        self._last_status_s = -1e9
+
+    async def open(self) -> SwarmBus:
+        loop = asyncio.get_running_loop()
+        sock = _open_socket(self.cfg)
+        self._transport, _ = await loop.create_datagram_endpoint(lambda: _BusProtocol(self), sock=sock)
+        log.debug("swarm bus %s %s:%d open for system %d", self.cfg.mode, *self._dest, self.system_id)
+        return self
+
+    def close(self) -> None:
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+
+    def _send(self, msg: mavlink2.MAVLink_message) -> None:
+        if self._transport is None:
+            return
+        buf = msg.pack(self._codec)
+        self._sent_seq.append(buf[4])  # MAVLink 2: seq is byte 4
+        self._codec.seq = (self._codec.seq + 1) % 256
+        try:
+            self._transport.sendto(buf, self._dest)
+            self.stats.sent += 1
+        except OSError as exc:
+            self.stats.send_errors += 1
+            log.debug("swarm bus send failed: %s", exc)
+
+    def publish(self, own: OwnState, time_boot_ms: int, status_period_s: float = 1.0) -> None:
+        """Send our state (and the status HEARTBEAT once per ``status_period_s``)."""
+        if self.home is None:
+            return
+        for m in encode_own_state(own, self.home, time_boot_ms):
+            self._send(m)
+        now = self.clock.now()
+        if now - self._last_status_s >= status_period_s:
+            self._last_status_s = now
+            self._send(encode_status(own))
+
+    def _on_datagram(self, data: bytes) -> None:
+        try:
+            msgs = self._parser.parse_buffer(data) or []
+        except Exception:  # pymavlink raises assorted errors on garbage: count, never crash
+            self.stats.bad += 1
+            self._parser = mavlink2.MAVLink(None)
+            self._parser.robust_parsing = True
+            return
+        now = self.clock.now()
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.stats.bad += 1
+                continue
+            if m.get_srcSystem() == self.system_id:
+                if m.get_srcComponent() == self.cfg.component_id and m.get_seq() in self._sent_seq:
+                    self.stats.own_echo += 1
+                else:
+                    if self.duplicate_sysid == 0:
+                        log.error("swarm bus: another agent uses system id %d — duplicate system ids "
+                                  "on one network; fix the mission config", self.system_id)
+                    self.duplicate_sysid += 1
+                continue
+            self.stats.received += 1
+            if self.home is not None:
+                decode_into(self.table, m, self.home, now)
+
+    def prune(self) -> list[int]:
+        gone = self.table.prune(self.clock.now())
+        self.stats.dropped_peers.extend(gone)
+        return gone
