@@ -83,9 +83,9 @@ class VehiclesConfig(_Section):
 
     count: int | None = Field(None, ge=1, le=250)
     items: tuple[VehicleSpec, ...] = (
-        VehicleSpec(north_m=300.0, east_m=0.0, heading_deg=-120.0),
-        VehicleSpec(north_m=0.0, east_m=50.0, heading_deg=-120.0),
-        VehicleSpec(north_m=0.0, east_m=-100.0, heading_deg=150.0),
+        VehicleSpec(system_id=1, north_m=300.0, east_m=0.0, heading_deg=-120.0),
+        VehicleSpec(system_id=2, north_m=0.0, east_m=50.0, heading_deg=-120.0),
+        VehicleSpec(system_id=3, north_m=0.0, east_m=-100.0, heading_deg=150.0),
     )
     layout: Literal["ring", "line", "grid", "random"] = "ring"
     layout_center_ne_m: tuple[float, float] = (0.0, 0.0)
