@@ -1,0 +1,60 @@
+"""Per-step log: one JSON object per control tick per vehicle (``<log_dir>/<vehicle>.jsonl``).
+
+Keys (units in the names): ``t_s`` (vehicle time), ``mode``, ``e_x``, ``e_y``, ``e_z``, ``e_a``
+(the paper's normalised errors, ``null`` when the target is not predicted in view),
+``cmd_vel_ned_m_s``, ``meas_vel_ned_m_s``, ``pos_ned_m``, ``yaw_rate_cmd_rad_s``,
+``gimbal_pitch_rad``, ``target_pos_ned_m``, ``target_vel_ned_m_s``, ``target_cov_trace``,
+``detected`` (own detection this tick), ``neighbours`` (system ids within γ).
+NaN/inf become ``null`` so every line is strict JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def _clean(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return [_clean(v) for v in x.tolist()]
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        f = float(x)
+        return round(f, 6) if math.isfinite(f) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+class StepLogger:
+    """Append-only JSON-lines writer; flushes every ``flush_every`` lines and on close."""
+
+    def __init__(self, path: str | Path, flush_every: int = 10) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = self.path.open("a", encoding="utf-8")
+        self._n = 0
+        self._flush_every = flush_every
+
+    def write(self, record: dict[str, Any]) -> None:
+        self._f.write(json.dumps({k: _clean(v) for k, v in record.items()}, separators=(",", ":")) + "\n")
+        self._n += 1
+        if self._n % self._flush_every == 0:
+            self._f.flush()
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self._f.flush()
+            self._f.close()
+
+
+def read_steps(path: str | Path) -> list[dict[str, Any]]:
+    """Read a step log back (for metrics, plots and tests)."""
+    return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
