@@ -1,0 +1,279 @@
+"""Vectorised kinematic model of N multirotors (numpy arrays, one :meth:`Fleet.step` for all).
+
+This is *not* rigid-body dynamics: it models what PX4's position/velocity controllers make a
+multirotor do, as seen in telemetry (what an offboard client can observe).
+
+Per vehicle i (arrays over i; NED world frame, metres, seconds, radians):
+
+* **Guidance** (PX4 ``mc_pos_control`` P loop, ``MPC_XY_P`` = 0.95, ``MPC_Z_P`` = 1.0)::
+
+      v_des = v_ff + K_p ⊙ (p_sp − p)      (position terms only where p_sp is finite)
+      ‖v_des,xy‖ ≤ v_xy,max,  −v_up,max ≤ v_des,z ≤ v_dn,max
+
+* **Horizontal velocity response**: two first-order lags in parallel, calibrated on PX4 SITL
+  (SIH): "a 2 m/s north step reaches ≈ 1.6–1.75 m/s after 5 s and ≈ 1.9 m/s after 10–15 s,
+  5.9–7.6 m covered in the first 5 s" (``/work/shared/PX4_NOTES.md``). A single lag cannot match
+  both the quick initial rise and the slow tail, so::
+
+      v̇_f = (v_des − v_f) / τ_f,  v̇_s = (v_des − v_s) / τ_s,  v_xy = a v_f + (1 − a) v_s
+      with τ_f = 0.5 s, τ_s = 6 s, a = 0.61, and ‖Δv_xy‖ ≤ MPC_ACC_HOR · dt
+
+  A 2 m/s step then gives v(5 s) = 1.66 m/s, v(10 s) = 1.85 m/s, v(15 s) = 1.94 m/s, and 6.8 m
+  in 5 s.  (The slow tail is PX4's velocity-integrator catching up with drag in SIH.)
+* **Vertical**: one first-order lag ``v̇_z = (v_des,z − v_z)/τ_z`` (τ_z = 0.4 s), |a_z| ≤ 3 m/s².
+* **Yaw**: ``ψ̇ = clip(K_ψ wrap(ψ_sp − ψ), ±ψ̇_max)`` when a yaw setpoint is given, else
+  ``ψ̇ = clip(ψ̇_sp, ±ψ̇_max)``.
+* **Tilt** (for ATTITUDE only): roll/pitch that produce the horizontal acceleration plus a linear
+  drag term, ``θ = −atan((a_fwd + c_d v_fwd)/g)``, ``φ = atan((a_right + c_d v_right)/g)``.
+* **Ground contact** at ``down = 0`` (home ground): no penetration, no sliding; motors off in the
+  air means a fall (``v̇_z = g``, capped).
+* **Gimbal** (earth-frame pitch/yaw, stabilised, roll 0): rate-limited tracking of an angle
+  setpoint or a rate setpoint; yaw either locked in the earth frame or relative to the heading.
+* **Disturbances** (optional, injected generator): wind = constant + Ornstein–Uhlenbeck gust; the
+  position controller rejects most of it, a residual ``c_w (w + g)`` drift remains. GPS error is
+  an OU process of σ = ``gps_noise_m`` (τ = 2 s) reported by telemetry, never fed back into truth.
+
+The physics step ``dt`` is independent of any telemetry rate (the runner steps at
+``physics.rate_hz``; telemetry samples the latest state).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm_ctl.errors import ConfigError
+
+G_M_S2 = 9.80665
+
+
+@dataclass(frozen=True, slots=True)
+class ResponseModel:
+    """Time constants and gains of the kinematic model (defaults calibrated as in the module doc)."""
+
+    tau_fast_s: float = 0.5
+    tau_slow_s: float = 6.0
+    fast_fraction: float = 0.61
+    tau_z_s: float = 0.4
+    acc_z_max_m_s2: float = 3.0
+    kp_xy_1_s: float = 0.95  # MPC_XY_P
+    kp_z_1_s: float = 1.0  # MPC_Z_P
+    kp_yaw_1_s: float = 2.8  # MC_YAW_P
+    drag_1_s: float = 0.1  # tilt needed per m/s of steady speed (display only)
+    max_fall_m_s: float = 20.0
+    wind_coupling: float = 0.05
+    gust_tau_s: float = 3.0
+    gps_tau_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("tau_fast_s", "tau_slow_s", "tau_z_s", "acc_z_max_m_s2", "gust_tau_s", "gps_tau_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"response.{name}", f"must be a positive finite number, got {v!r}")
+        if not 0.0 <= self.fast_fraction <= 1.0:
+            raise ConfigError("response.fast_fraction", "must be within 0..1")
+
+
+class Fleet:
+    """State, setpoints and limits of N vehicles as numpy arrays (index i = vehicle i).
+
+    State: ``pos_ned_m`` (N,3), ``vel_ned_m_s`` (N,3), ``acc_ned_m_s2`` (N,3), ``yaw_rad`` (N,),
+    ``yaw_rate_rad_s`` (N,), ``roll_rad``/``pitch_rad`` (N,), ``gimbal_pitch_rad``/``gimbal_yaw_rad``
+    (N,, earth frame), ``on_ground`` (N,) bool, ``gps_err_ned_m`` (N,3).
+
+    Setpoints (written by the PX4 mode machines, read by :meth:`step`):
+    ``sp_pos_ned_m`` (N,3; NaN = no position term on that axis), ``sp_vel_ned_m_s`` (N,3, feed-forward),
+    ``sp_yaw_rad`` (N,; NaN = use ``sp_yaw_rate_rad_s``), ``sp_yaw_rate_rad_s`` (N,),
+    ``sp_speed_xy_m_s`` / ``sp_speed_up_m_s`` (N,; NaN = the parameter limit, used by takeoff/RTL
+    profiles), ``motors_on`` (N,) bool, ``hold_xy`` (N,) bool (ignore horizontal setpoints: takeoff
+    ramp), gimbal: ``gimbal_sp_pitch_rad``, ``gimbal_sp_yaw_rad`` (NaN = use the rate),
+    ``gimbal_sp_pitch_rate_rad_s``, ``gimbal_sp_yaw_rate_rad_s``, ``gimbal_yaw_lock`` (True: the yaw
+    setpoint is earth-frame, else relative to the heading).
+
+    Limits (PX4 parameters, per vehicle): ``max_speed_xy_m_s`` (MPC_XY_VEL_MAX), ``max_speed_up_m_s``
+    (MPC_Z_VEL_MAX_UP), ``max_speed_down_m_s`` (MPC_Z_VEL_MAX_DN), ``max_acc_xy_m_s2`` (MPC_ACC_HOR),
+    ``max_yaw_rate_rad_s`` (MPC_YAWRAUTO_MAX), ``gimbal_rate_rad_s``, ``gimbal_pitch_min/max_rad``.
+    """
+
+    def __init__(self, pos_ned_m, yaw_rad, *, gimbal_pitch_rad=0.0, rng: np.random.Generator | None = None,
+                 response: ResponseModel | None = None, wind_ned_m_s=(0.0, 0.0, 0.0),
+                 wind_gust_sigma_m_s: float = 0.0, gps_noise_m: float = 0.0,
+                 ground_down_m: float = 0.0) -> None:
+        p = np.array(pos_ned_m, dtype=float).reshape(-1, 3)
+        n = p.shape[0]
+        if not np.all(np.isfinite(p)):
+            raise ConfigError("vehicles.pos_ned_m", "start positions must be finite")
+        self.n = n
+        self.response = response or ResponseModel()
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.ground_down_m = float(ground_down_m)
+        p[:, 2] = np.minimum(p[:, 2], self.ground_down_m)
+        self.pos_ned_m = p
+        self.vel_ned_m_s = np.zeros((n, 3))
+        self._v_fast = np.zeros((n, 2))
+        self._v_slow = np.zeros((n, 2))
+        self.acc_ned_m_s2 = np.zeros((n, 3))
+        self.yaw_rad = np.broadcast_to(np.asarray(yaw_rad, float), (n,)).copy()
+        self.yaw_rate_rad_s = np.zeros(n)
+        self.roll_rad = np.zeros(n)
+        self.pitch_rad = np.zeros(n)
+        self.on_ground = p[:, 2] >= self.ground_down_m - 1e-6
+        self.gimbal_pitch_rad = np.broadcast_to(np.asarray(gimbal_pitch_rad, float), (n,)).copy()
+        self.gimbal_yaw_rad = self.yaw_rad.copy()
+        # setpoints
+        self.sp_pos_ned_m = p.copy()
+        self.sp_vel_ned_m_s = np.zeros((n, 3))
+        self.sp_yaw_rad = self.yaw_rad.copy()
+        self.sp_yaw_rate_rad_s = np.zeros(n)
+        self.sp_speed_xy_m_s = np.full(n, np.nan)
+        self.sp_speed_up_m_s = np.full(n, np.nan)
+        self.motors_on = ~self.on_ground
+        self.hold_xy = np.zeros(n, bool)
+        self.gimbal_sp_pitch_rad = self.gimbal_pitch_rad.copy()
+        self.gimbal_sp_yaw_rad = np.zeros(n)
+        self.gimbal_sp_pitch_rate_rad_s = np.zeros(n)
+        self.gimbal_sp_yaw_rate_rad_s = np.zeros(n)
+        self.gimbal_yaw_lock = np.zeros(n, bool)
+        # limits (PX4 defaults)
+        self.max_speed_xy_m_s = np.full(n, 12.0)
+        self.max_speed_up_m_s = np.full(n, 3.0)
+        self.max_speed_down_m_s = np.full(n, 1.5)
+        self.max_acc_xy_m_s2 = np.full(n, 5.0)
+        self.max_yaw_rate_rad_s = np.full(n, math.radians(60.0))
+        self.gimbal_rate_rad_s = np.full(n, math.radians(90.0))
+        self.gimbal_pitch_min_rad = np.full(n, math.radians(-90.0))
+        self.gimbal_pitch_max_rad = np.full(n, math.radians(30.0))
+        # disturbances
+        self.wind_ned_m_s = np.asarray(wind_ned_m_s, float).reshape(3)
+        self.wind_gust_sigma_m_s = float(wind_gust_sigma_m_s)
+        self.gps_noise_m = float(gps_noise_m)
+        self.gust_ned_m_s = np.zeros((n, 3))
+        self.gps_err_ned_m = np.zeros((n, 3))
+        if self.gps_noise_m > 0:
+            self.gps_err_ned_m = self.rng.standard_normal((n, 3)) * self.gps_noise_m
+
+    # ------------------------------------------------------------------------------------------
+    def reset_velocity_state(self, i: int) -> None:
+        """Forget the velocity-lag history of vehicle i (e.g. when it is placed on the ground)."""
+        self._v_fast[i] = self.vel_ned_m_s[i, :2]
+        self._v_slow[i] = self.vel_ned_m_s[i, :2]
+
+    def step(self, dt_s: float) -> None:
+        """Advance every vehicle by ``dt_s`` seconds (see the module docstring for the equations)."""
+        if not (dt_s > 0 and math.isfinite(dt_s)):
+            raise ValueError(f"dt_s must be a positive finite number, got {dt_s!r}")
+        r = self.response
+        dt = float(dt_s)
+        p, v = self.pos_ned_m, self.vel_ned_m_s
+        v_old = v.copy()
+
+        # v_des = v_ff + K_p (p_sp − p) where p_sp is finite
+        err = self.sp_pos_ned_m - p
+        kp = np.array([r.kp_xy_1_s, r.kp_xy_1_s, r.kp_z_1_s])
+        pos_term = np.where(np.isfinite(err), err * kp, 0.0)
+        v_des = np.where(np.isfinite(self.sp_vel_ned_m_s), self.sp_vel_ned_m_s, 0.0) + pos_term
+        v_des[self.hold_xy, :2] = 0.0
+
+        # ‖v_des,xy‖ ≤ min(v_xy,max, profile limit);  −v_up ≤ v_des,z ≤ v_dn
+        lim_xy = np.fmin(self.max_speed_xy_m_s, self.sp_speed_xy_m_s)
+        sp_xy = np.hypot(v_des[:, 0], v_des[:, 1])
+        scale = np.where(sp_xy > lim_xy, lim_xy / np.maximum(sp_xy, 1e-12), 1.0)
+        v_des[:, :2] *= scale[:, None]
+        lim_up = np.fmin(self.max_speed_up_m_s, self.sp_speed_up_m_s)
+        v_des[:, 2] = np.clip(v_des[:, 2], -lim_up, self.max_speed_down_m_s)
+
+        # two parallel first-order lags (xy), with |Δv_xy| ≤ a_max dt
+        a = r.fast_fraction
+        dvf = (v_des[:, :2] - self._v_fast) * (1.0 - math.exp(-dt / r.tau_fast_s))
+        dvs = (v_des[:, :2] - self._v_slow) * (1.0 - math.exp(-dt / r.tau_slow_s))
+        dv = a * dvf + (1.0 - a) * dvs
+        dv_n = np.hypot(dv[:, 0], dv[:, 1])
+        lim = self.max_acc_xy_m_s2 * dt
+        k = np.where(dv_n > lim, lim / np.maximum(dv_n, 1e-12), 1.0)
+        self._v_fast += dvf * k[:, None]
+        self._v_slow += dvs * k[:, None]
+        v_xy = a * self._v_fast + (1.0 - a) * self._v_slow
+
+        # vertical: v̇_z = (v_des,z − v_z)/τ_z, |a_z| ≤ a_z,max
+        dvz = (v_des[:, 2] - v[:, 2]) * (1.0 - math.exp(-dt / r.tau_z_s))
+        dvz = np.clip(dvz, -r.acc_z_max_m_s2 * dt, r.acc_z_max_m_s2 * dt)
+        v_z = v[:, 2] + dvz
+
+        # motors off: free fall in the air, nothing on the ground
+        off = ~self.motors_on
+        if np.any(off):
+            v_z = np.where(off, np.minimum(v[:, 2] + G_M_S2 * dt, r.max_fall_m_s), v_z)
+            v_xy = np.where(off[:, None], v[:, :2] * math.exp(-dt), v_xy)
+            self._v_fast[off] = v_xy[off]
+            self._v_slow[off] = v_xy[off]
+
+        v_new = np.column_stack([v_xy, v_z])
+        drift = np.zeros_like(v_new)
+        if self.wind_gust_sigma_m_s > 0:
+            # OU gust: dg = −g/τ dt + σ sqrt(2 dt/τ) N(0, 1)
+            self.gust_ned_m_s += (-self.gust_ned_m_s * dt / r.gust_tau_s
+                                  + self.wind_gust_sigma_m_s * math.sqrt(2 * dt / r.gust_tau_s)
+                                  * self.rng.standard_normal((self.n, 3)))
+        if self.wind_gust_sigma_m_s > 0 or np.any(self.wind_ned_m_s):
+            drift = r.wind_coupling * (self.wind_ned_m_s + self.gust_ned_m_s)
+            drift[self.on_ground] = 0.0
+
+        # p += ½ (v_old + v_new) dt + drift dt
+        p += 0.5 * (v_old + v_new) * dt + drift * dt
+        # ground contact: no penetration, no sliding
+        ground = p[:, 2] >= self.ground_down_m
+        p[ground, 2] = self.ground_down_m
+        v_new[ground, 2] = np.minimum(v_new[ground, 2], 0.0)
+        resting = ground & (v_des[:, 2] >= -1e-3)
+        v_new[resting, :2] = 0.0
+        self._v_fast[resting] = 0.0
+        self._v_slow[resting] = 0.0
+        self.on_ground = ground
+        self.acc_ned_m_s2 = (v_new - v_old) / dt
+        self.vel_ned_m_s = v_new
+
+        # yaw: ψ̇ = clip(K wrap(ψ_sp − ψ), ±max) or clip(ψ̇_sp, ±max)
+        yaw_err = (self.sp_yaw_rad - self.yaw_rad + np.pi) % (2 * np.pi) - np.pi
+        rate = np.where(np.isfinite(self.sp_yaw_rad), r.kp_yaw_1_s * np.nan_to_num(yaw_err),
+                        np.nan_to_num(self.sp_yaw_rate_rad_s))
+        rate = np.clip(rate, -self.max_yaw_rate_rad_s, self.max_yaw_rate_rad_s)
+        rate[off | resting] = 0.0
+        self.yaw_rate_rad_s = rate
+        self.yaw_rad = (self.yaw_rad + rate * dt + np.pi) % (2 * np.pi) - np.pi
+
+        # tilt: θ = −atan((a_fwd + c_d v_fwd)/g), φ = atan((a_right + c_d v_right)/g)
+        c, s = np.cos(self.yaw_rad), np.sin(self.yaw_rad)
+        ax = self.acc_ned_m_s2[:, 0] + r.drag_1_s * v_new[:, 0]
+        ay = self.acc_ned_m_s2[:, 1] + r.drag_1_s * v_new[:, 1]
+        a_fwd, a_right = c * ax + s * ay, -s * ax + c * ay
+        self.pitch_rad = np.where(ground, 0.0, -np.arctan(a_fwd / G_M_S2))
+        self.roll_rad = np.where(ground, 0.0, np.arctan(a_right / G_M_S2))
+
+        self._step_gimbal(dt)
+        if self.gps_noise_m > 0:
+            # OU GPS error: de = −e/τ dt + σ sqrt(2 dt/τ) N(0, 1)
+            self.gps_err_ned_m += (-self.gps_err_ned_m * dt / r.gps_tau_s
+                                   + self.gps_noise_m * math.sqrt(2 * dt / r.gps_tau_s)
+                                   * self.rng.standard_normal((self.n, 3)))
+
+    def _step_gimbal(self, dt: float) -> None:
+        lim = self.gimbal_rate_rad_s * dt
+        # pitch: angle setpoint if finite, else rate setpoint
+        tgt = self.gimbal_sp_pitch_rad
+        d_angle = np.clip(np.nan_to_num(tgt - self.gimbal_pitch_rad), -lim, lim)
+        d_rate = np.clip(np.nan_to_num(self.gimbal_sp_pitch_rate_rad_s) * dt, -lim, lim)
+        self.gimbal_pitch_rad = np.clip(self.gimbal_pitch_rad + np.where(np.isfinite(tgt), d_angle, d_rate),
+                                        self.gimbal_pitch_min_rad, self.gimbal_pitch_max_rad)
+        # yaw: earth-frame target = sp (locked) or vehicle yaw + sp (follow)
+        ytgt = np.where(self.gimbal_yaw_lock, self.gimbal_sp_yaw_rad, self.yaw_rad + self.gimbal_sp_yaw_rad)
+        yerr = (ytgt - self.gimbal_yaw_rad + np.pi) % (2 * np.pi) - np.pi
+        d_yaw = np.where(np.isfinite(ytgt), np.clip(np.nan_to_num(yerr), -lim, lim),
+                         np.clip(np.nan_to_num(self.gimbal_sp_yaw_rate_rad_s) * dt, -lim, lim))
+        self.gimbal_yaw_rad = (self.gimbal_yaw_rad + d_yaw + np.pi) % (2 * np.pi) - np.pi
+
+    # ------------------------------------------------------------------------------------------
+    def reported_pos_ned_m(self) -> np.ndarray:
+        """Position as the vehicle's estimator reports it: truth + GPS error (N, 3)."""
+        return self.pos_ned_m + self.gps_err_ned_m if self.gps_noise_m > 0 else self.pos_ned_m
