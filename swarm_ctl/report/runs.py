@@ -1,0 +1,530 @@
+"""One run's record, its metrics, and the ``runs/<UTC stamp>/`` results directory.
+
+:class:`RunRecord` is the common per-step record both the pure closed-loop simulation
+(:func:`from_sim_result`) and the emulated demo (:func:`from_step_logs`: agent JSON-lines step logs
+plus, optionally, the emulator's ground truth) are converted into. Shapes (T steps, N vehicles)::
+
+    t_s               (T,)        time since start (s)
+    uav_pos_ned_m     (T, N, 3)   UAV (camera) positions, world NED (m)
+    uav_vel_ned_m_s   (T, N, 3)   UAV velocities, NED (m/s)
+    uav_yaw_rad       (T, N)      headings ψ (NED yaw, from north towards east = paper θz)
+    target_pos_ned_m  (T, 3)      true target position, NED (m)
+    target_vel_ned_m_s(T, 3)      true target velocity, NED (m/s)
+    uv_px             (T, N, 2)   target pixel centre in each camera; NaN where unseen
+
+:func:`compute_metrics` evaluates the paper's metrics with :mod:`swarm_ctl.metrics` (never
+re-implemented here); :func:`write_run` writes ``metrics.csv`` (one row per step × vehicle),
+``summary.json`` and the PNG figures of :mod:`swarm_ctl.report.plots`;
+:func:`demo_summary_text` formats a summary for the terminal.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm_ctl.geometry.camera import PinholeCamera
+
+log = logging.getLogger(__name__)
+
+#: The paper's convergence threshold on max_i e_a (issue 5: "max e_a < 1e-3 for the rest of the run").
+CONVERGENCE_THRESHOLD = 1e-3
+#: Speeds are "matched" when |‖v_c‖/‖v_q‖ − 1| stays within this (issue 2: "within 5%").
+SPEED_MATCH_TOLERANCE = 0.05
+#: Below this target speed the speed ratio is undefined (NaN) and matching uses this floor.
+MIN_TARGET_SPEED_M_S = 0.1
+
+CSV_COLUMNS = (
+    "iteration", "t_s", "vehicle",
+    "pos_n_m", "pos_e_m", "pos_d_m",
+    "vel_n_m_s", "vel_e_m_s", "vel_d_m_s", "speed_m_s", "yaw_rad",
+    "target_pos_n_m", "target_pos_e_m", "target_pos_d_m",
+    "target_vel_n_m_s", "target_vel_e_m_s", "target_vel_d_m_s", "target_speed_m_s",
+    "u_px", "v_px", "e_x", "e_y", "e_z", "e_a",
+)
+
+
+class RunRecordError(ValueError):
+    """A run record (or the data it is built from) is malformed; the message names the field."""
+
+
+def _arr(name: str, value: Any, shape: tuple[int | None, ...], allow_nan: bool = False) -> np.ndarray:
+    a = np.array(value, dtype=float)  # copy: the record owns its arrays
+    if a.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, a.shape, strict=True)):
+        want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
+        raise RunRecordError(f"{name} must have shape {want}, got {a.shape}")
+    bad = np.isinf(a) if allow_nan else ~np.isfinite(a)
+    if np.any(bad):
+        raise RunRecordError(f"{name} must be finite{' (NaN allowed)' if allow_nan else ''}")
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class RunRecord:
+    """Per-step arrays of one closed-loop run (T steps, N vehicles); see the module docstring.
+
+    ``camera`` and ``desired_distance_m`` (d_q) are what the metrics need; ``fov_deg`` is the view
+    angle credited to each camera (80° in the paper, = the camera's horizontal FOV); ``info`` holds
+    JSON-serialisable provenance (source, scenario, seed, mode, ...). Optional arrays: commanded
+    velocity ``cmd_vel_ned_m_s`` (T, N, 3) and each vehicle's target estimate
+    ``target_est_pos_ned_m`` (T, N, 3) (NaN allowed in both).
+    """
+
+    t_s: np.ndarray
+    uav_pos_ned_m: np.ndarray
+    uav_vel_ned_m_s: np.ndarray
+    uav_yaw_rad: np.ndarray
+    target_pos_ned_m: np.ndarray
+    target_vel_ned_m_s: np.ndarray
+    uv_px: np.ndarray
+    dt_s: float
+    camera: PinholeCamera = field(default_factory=PinholeCamera)
+    desired_distance_m: float = 100.0
+    fov_deg: float | None = None
+    info: Mapping[str, Any] = field(default_factory=dict)
+    cmd_vel_ned_m_s: np.ndarray | None = None
+    target_est_pos_ned_m: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        t = _arr("t_s", self.t_s, (None,))
+        if t.size == 0:
+            raise RunRecordError("t_s must hold at least one step")
+        if t.size > 1 and np.any(np.diff(t) <= 0):
+            raise RunRecordError("t_s must be strictly increasing")
+        T = t.size
+        pos = _arr("uav_pos_ned_m", self.uav_pos_ned_m, (T, None, 3))
+        N = pos.shape[1]
+        if N == 0:
+            raise RunRecordError("uav_pos_ned_m must hold at least one vehicle")
+        sets = {
+            "t_s": t,
+            "uav_pos_ned_m": pos,
+            "uav_vel_ned_m_s": _arr("uav_vel_ned_m_s", self.uav_vel_ned_m_s, (T, N, 3)),
+            "uav_yaw_rad": _arr("uav_yaw_rad", self.uav_yaw_rad, (T, N)),
+            "target_pos_ned_m": _arr("target_pos_ned_m", self.target_pos_ned_m, (T, 3)),
+            "target_vel_ned_m_s": _arr("target_vel_ned_m_s", self.target_vel_ned_m_s, (T, 3)),
+            "uv_px": _arr("uv_px", self.uv_px, (T, N, 2), allow_nan=True),
+        }
+        for name in ("cmd_vel_ned_m_s", "target_est_pos_ned_m"):
+            if getattr(self, name) is not None:
+                sets[name] = _arr(name, getattr(self, name), (T, N, 3), allow_nan=True)
+        if not (math.isfinite(self.dt_s) and self.dt_s > 0):
+            raise RunRecordError(f"dt_s must be positive and finite, got {self.dt_s!r}")
+        if not (math.isfinite(self.desired_distance_m) and self.desired_distance_m > 0):
+            raise RunRecordError(f"desired_distance_m must be positive, got {self.desired_distance_m!r}")
+        fov = math.degrees(self.camera.hfov_rad) if self.fov_deg is None else float(self.fov_deg)
+        if not (0 < fov <= 360):
+            raise RunRecordError(f"fov_deg must be in (0, 360], got {fov!r}")
+        sets["fov_deg"] = fov
+        sets["dt_s"] = float(self.dt_s)
+        sets["info"] = dict(self.info)
+        for k, v in sets.items():
+            object.__setattr__(self, k, v)
+
+    @property
+    def steps(self) -> int:
+        return int(self.t_s.shape[0])
+
+    @property
+    def n_vehicles(self) -> int:
+        return int(self.uav_pos_ned_m.shape[1])
+
+
+@dataclass(frozen=True, eq=False)
+class RunMetrics:
+    """The paper's metrics of a :class:`RunRecord`, per step (computed by :mod:`swarm_ctl.metrics`).
+
+    ``e_x, e_y, e_z, e_a``: (T, N), NaN where the camera does not see the target (e_z is defined
+    from the geometry and is never NaN). ``coverage_total_deg`` / ``coverage_effective_deg``: (T,)
+    total (fov·N) and effective (union of the cameras' angular sectors around the target) view
+    angle. ``min_separation_m``: (T,) closest UAV pair (inf for N = 1). ``speed_ratio``: (T, N)
+    ‖v_c‖ / ‖v_q‖ (NaN while the target is at rest). ``converged_iteration``: first iteration from
+    which max_i e_a < threshold for the rest of the run, None if never. ``speed_matched_iteration``:
+    same for max_i speed-matching error < :data:`SPEED_MATCH_TOLERANCE`. ``angular_evenness``: (T,)
+    1 = UAVs evenly spaced in bearing around the target, 0 = all on one bearing.
+    """
+
+    e_x: np.ndarray
+    e_y: np.ndarray
+    e_z: np.ndarray
+    e_a: np.ndarray
+    coverage_total_deg: np.ndarray
+    coverage_effective_deg: np.ndarray
+    min_separation_m: np.ndarray
+    speed_ratio: np.ndarray
+    converged_iteration: int | None
+    speed_matched_iteration: int | None
+    threshold: float = CONVERGENCE_THRESHOLD
+    angular_evenness: np.ndarray | None = None
+
+
+def first_iteration_holding(ok: np.ndarray) -> int | None:
+    """First index k with ``ok[j]`` for every j ≥ k (None if ``ok[-1]`` is False). ``ok``: (T,) bool."""
+    ok = np.asarray(ok, dtype=bool)
+    if ok.size == 0 or not ok[-1]:
+        return None
+    bad = np.flatnonzero(~ok)
+    return 0 if bad.size == 0 else int(bad[-1] + 1)
+
+
+def compute_metrics(record: RunRecord, threshold: float = CONVERGENCE_THRESHOLD) -> RunMetrics:
+    """Evaluate the paper's metrics on every step of ``record`` with :mod:`swarm_ctl.metrics`.
+
+    Steps where a camera does not see the target (NaN ``uv_px``) get NaN e_x, e_y, e_a, count as
+    "not converged", and that camera is left out of the total / effective view angle of that step.
+    """
+    from swarm_ctl import metrics as M
+
+    seen = np.isfinite(record.uv_px).all(axis=-1)  # (T, N)
+    centre = np.array([record.camera.cu_px, record.camera.cv_px])
+    uv = np.where(seen[..., None], record.uv_px, centre)
+    rel = record.target_pos_ned_m[:, None, :] - record.uav_pos_ned_m  # p_q/c = p_q − p_c
+    ve = M.view_errors(uv, rel, record.camera, record.desired_distance_m)
+    e_x = np.where(seen, ve.e_x, np.nan)
+    e_y = np.where(seen, ve.e_y, np.nan)
+    e_a = np.where(seen, ve.e_a, np.nan)
+    w = math.radians(record.fov_deg)
+    bearings = M.bearings_from_target(record.uav_pos_ned_m, record.target_pos_ned_m)
+    total = np.degrees(M.total_view_angle_rad(seen, w))
+    effective = np.degrees(M.effective_view_angle_rad(bearings, w, valid=seen))
+    evenness = M.angular_spacing_evenness(bearings)
+    min_sep = M.spacing(record.uav_pos_ned_m).min_m
+    tspeed = np.linalg.norm(record.target_vel_ned_m_s, axis=-1)
+    moving = tspeed >= MIN_TARGET_SPEED_M_S
+    ratio = np.where(moving[:, None], np.linalg.norm(record.uav_vel_ned_m_s, axis=-1)
+                     / np.where(moving, tspeed, 1.0)[:, None], np.nan)
+    match_err = M.speed_matching_error(record.uav_vel_ned_m_s, record.target_vel_ned_m_s,
+                                       MIN_TARGET_SPEED_M_S)
+    conv = M.converged_iteration(np.where(seen, ve.e_a, np.finfo(float).max), threshold)
+    matched = first_iteration_holding(np.max(match_err, axis=-1) < SPEED_MATCH_TOLERANCE)
+    return RunMetrics(e_x=e_x, e_y=e_y, e_z=ve.e_z, e_a=e_a, coverage_total_deg=total,
+                      coverage_effective_deg=effective, min_separation_m=min_sep, speed_ratio=ratio,
+                      converged_iteration=conv, speed_matched_iteration=matched, threshold=threshold,
+                      angular_evenness=evenness)
+
+
+def _json_value(v: Any) -> Any:
+    """NaN/inf -> None, numpy scalars/arrays -> Python, recursively (strict JSON)."""
+    if isinstance(v, Mapping):
+        return {str(k): _json_value(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_json_value(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return [_json_value(x) for x in v.tolist()]
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        f = float(v)
+        return f if math.isfinite(f) else None
+    if isinstance(v, Path):
+        return str(v)
+    return v
+
+
+def _final(a: np.ndarray, i: int) -> float:
+    """Last finite value of column ``i`` of a (T, N) array (NaN if never finite)."""
+    col = a[:, i]
+    idx = np.flatnonzero(np.isfinite(col))
+    return float(col[idx[-1]]) if idx.size else float("nan")
+
+
+def summarize(record: RunRecord, metrics: RunMetrics | None = None) -> dict[str, Any]:
+    """``summary.json`` content: run shape, convergence, per-vehicle finals, coverage, separation.
+
+    Per-vehicle ``e_x, e_y, e_a`` are the values at the final step (NaN -> null when the target is not
+    seen there), ``speed_ratio`` = ‖v_c‖/‖v_q‖ at the final step; coverage is at the final step;
+    ``min_separation_m`` is the minimum over the whole run (null for one vehicle).
+    """
+    m = compute_metrics(record) if metrics is None else metrics
+    last = record.steps - 1
+    vehicles = []
+    for i in range(record.n_vehicles):
+        vehicles.append({
+            "vehicle": i,
+            "e_x": float(m.e_x[last, i]),
+            "e_y": float(m.e_y[last, i]),
+            "e_z": float(m.e_z[last, i]),
+            "e_a": float(m.e_a[last, i]),
+            "speed_m_s": float(np.linalg.norm(record.uav_vel_ned_m_s[last, i])),
+            "speed_ratio": float(m.speed_ratio[last, i]),
+            "seen_fraction": float(np.mean(np.isfinite(record.uv_px[:, i]).all(axis=-1))),
+        })
+    sep = m.min_separation_m[np.isfinite(m.min_separation_m)]
+    summary = {
+        "n_vehicles": record.n_vehicles,
+        "dt_s": record.dt_s,
+        "steps": record.steps,
+        "duration_s": float(record.t_s[-1] - record.t_s[0]),
+        "convergence_threshold": m.threshold,
+        "converged_iteration": m.converged_iteration,
+        "converged_time_s": None if m.converged_iteration is None else m.converged_iteration * record.dt_s,
+        "speed_matched_iteration": m.speed_matched_iteration,
+        "speed_match_tolerance": SPEED_MATCH_TOLERANCE,
+        "target_speed_m_s": float(np.linalg.norm(record.target_vel_ned_m_s[last])),
+        "vehicles": vehicles,
+        "fov_deg": record.fov_deg,
+        "coverage_total_deg": float(m.coverage_total_deg[last]),
+        "coverage_effective_deg": float(m.coverage_effective_deg[last]),
+        "coverage_ideal_deg": float(min(360.0, record.fov_deg * record.n_vehicles)),
+        "min_separation_m": float(sep.min()) if sep.size else None,
+        "final_min_separation_m": float(m.min_separation_m[last]) if np.isfinite(m.min_separation_m[last])
+        else None,
+        "angular_evenness": None if m.angular_evenness is None else float(m.angular_evenness[last]),
+        "info": dict(record.info),
+    }
+    return _json_value(summary)
+
+
+# --- results directory ----------------------------------------------------------------------------
+def utc_stamp(now: datetime) -> str:
+    """``YYYYmmddTHHMMSSZ`` of an aware datetime (converted to UTC)."""
+    return now.astimezone(UTC).strftime("%Y%m%dT%H%M%SZ")
+
+
+def new_run_dir(out_dir: str | Path = "runs", now: Callable[[], datetime] | None = None) -> Path:
+    """Create and return ``out_dir/<UTC stamp>/`` (``-1``, ``-2``… appended if it already exists)."""
+    stamp = utc_stamp((now or (lambda: datetime.now(UTC)))())
+    base = Path(out_dir)
+    base.mkdir(parents=True, exist_ok=True)
+    for k in range(1000):
+        d = base / (stamp if k == 0 else f"{stamp}-{k}")
+        try:
+            d.mkdir()
+            return d
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"could not create a fresh run directory under {base}")
+
+
+def _fmt(x: float) -> str:
+    return "" if not math.isfinite(x) else repr(float(x))
+
+
+def write_metrics_csv(record: RunRecord, metrics: RunMetrics, path: str | Path) -> Path:
+    """One row per step × vehicle with the columns :data:`CSV_COLUMNS` (empty cell = NaN/unseen)."""
+    p = Path(path)
+    speed = np.linalg.norm(record.uav_vel_ned_m_s, axis=-1)
+    tspeed = np.linalg.norm(record.target_vel_ned_m_s, axis=-1)
+    with p.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CSV_COLUMNS)
+        for k in range(record.steps):
+            tp, tv = record.target_pos_ned_m[k], record.target_vel_ned_m_s[k]
+            for i in range(record.n_vehicles):
+                pp, vv, uv = record.uav_pos_ned_m[k, i], record.uav_vel_ned_m_s[k, i], record.uv_px[k, i]
+                w.writerow([k, _fmt(record.t_s[k]), i, *map(_fmt, pp), *map(_fmt, vv), _fmt(speed[k, i]),
+                            _fmt(record.uav_yaw_rad[k, i]), *map(_fmt, tp), *map(_fmt, tv), _fmt(tspeed[k]),
+                            *map(_fmt, uv), _fmt(metrics.e_x[k, i]), _fmt(metrics.e_y[k, i]),
+                            _fmt(metrics.e_z[k, i]), _fmt(metrics.e_a[k, i])])
+    return p
+
+
+@dataclass(frozen=True)
+class RunPaths:
+    """Where :func:`write_run` put things."""
+
+    run_dir: Path
+    metrics_csv: Path
+    summary_json: Path
+    plots: Mapping[str, Path]
+
+
+def write_run(record: RunRecord, out_dir: str | Path = "runs", plots: bool = True,
+              now: Callable[[], datetime] | None = None,
+              run_dir: str | Path | None = None) -> tuple[RunPaths, dict[str, Any]]:
+    """Write ``metrics.csv``, ``summary.json`` and (if ``plots``) the run PNGs.
+
+    Into ``run_dir`` if given, else a new ``out_dir/<UTC stamp>/``. Returns the paths and the summary.
+    """
+    d = Path(run_dir) if run_dir is not None else new_run_dir(out_dir, now)
+    d.mkdir(parents=True, exist_ok=True)
+    m = compute_metrics(record)
+    summary = summarize(record, m)
+    csv_path = write_metrics_csv(record, m, d / "metrics.csv")
+    json_path = d / "summary.json"
+    json_path.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    figs: dict[str, Path] = {}
+    if plots:
+        from swarm_ctl.report.plots import plot_run
+
+        figs = plot_run(record, m.e_a, d, converged_iteration=m.converged_iteration, threshold=m.threshold,
+                        speed_matched_iteration=m.speed_matched_iteration)
+    log.info("run written to %s", d)
+    return RunPaths(d, csv_path, json_path, figs), summary
+
+
+# --- terminal text --------------------------------------------------------------------------------
+def _num(v: Any, fmt: str) -> str:
+    return "—" if v is None else format(v, fmt)
+
+
+def demo_summary_text(summary: Mapping[str, Any], paths: RunPaths | None = None) -> str:
+    """Plain-text summary of a run for the terminal (what ``swarm-ctl demo`` prints)."""
+    conv = summary.get("converged_iteration")
+    dt = summary.get("dt_s", 0.0)
+    lines = [
+        f"{summary['n_vehicles']} UAVs, {summary['steps']} steps of {dt:g} s",
+        "converged (max e_a < {:g}) at iteration {}".format(summary.get("convergence_threshold", 1e-3),
+                                                          "never" if conv is None else
+                                                          f"{conv} ({conv * dt:.1f} s)"),
+        "speeds matched (±{:.0%}) at iteration {}".format(
+            summary.get("speed_match_tolerance", SPEED_MATCH_TOLERANCE),
+            _num(summary.get("speed_matched_iteration"), "d").replace("—", "never")),
+        "coverage: effective {}° of ideal {}°, total {}°".format(
+            _num(summary.get("coverage_effective_deg"), ".1f"),
+            _num(summary.get("coverage_ideal_deg"), ".0f"),
+            _num(summary.get("coverage_total_deg"), ".0f")),
+        f"min separation: {_num(summary.get('min_separation_m'), '.1f')} m",
+        "",
+        f"{'UAV':>3} {'e_x':>9} {'e_y':>9} {'e_z':>9} {'e_a':>9} {'speed m/s':>9} {'v/v_q':>6}",
+    ]
+    for v in summary.get("vehicles", []):
+        lines.append(f"{v['vehicle']:>3} {_num(v['e_x'], '9.2e')} {_num(v['e_y'], '9.2e')} "
+                     f"{_num(v['e_z'], '9.2e')} {_num(v['e_a'], '9.2e')} {_num(v['speed_m_s'], '9.2f')} "
+                     f"{_num(v['speed_ratio'], '6.3f')}")
+    if paths is not None:
+        lines += ["", f"results: {paths.run_dir}", f"  {paths.metrics_csv.name}, {paths.summary_json.name}"
+                  + "".join(f", {p.name}" for p in paths.plots.values())]
+    return "\n".join(lines)
+
+
+# --- converters ------------------------------------------------------------------------------------
+def from_arrays(**kwargs: Any) -> RunRecord:
+    """Build a :class:`RunRecord` from keyword arrays (validated by the record itself)."""
+    return RunRecord(**kwargs)
+
+
+def _read_jsonl(path: Path) -> list[dict[str, Any]]:
+    rows = []
+    with path.open() as fh:
+        for n, line in enumerate(fh, 1):
+            line = line.strip()
+            if not line:
+                continue
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError as exc:
+                raise RunRecordError(f"{path}:{n}: not valid JSON ({exc.msg})") from None
+    return rows
+
+
+def _vec(row: Mapping[str, Any], keys: Sequence[str], n: int, where: str) -> np.ndarray:
+    for k in keys:
+        if k in row and row[k] is not None:
+            v = np.asarray(row[k], dtype=float)
+            if v.shape != (n,):
+                raise RunRecordError(f"{where}: {k} must have {n} components, got {v.shape}")
+            return v
+    return np.full(n, np.nan)
+
+
+def _scalar(row: Mapping[str, Any], keys: Sequence[str]) -> float:
+    for k in keys:
+        if k in row and row[k] is not None:
+            return float(row[k])
+    return float("nan")
+
+
+def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = None,
+                   dt_s: float | None = None, camera: PinholeCamera | None = None,
+                   desired_distance_m: float = 100.0, info: Mapping[str, Any] | None = None) -> RunRecord:
+    """Agent JSON-lines step logs (one file per vehicle, in vehicle order) -> :class:`RunRecord`.
+
+    Each line of a vehicle's log is one control step with (aliases accepted in brackets)::
+
+        t_s [t]                       time (s) — rows are aligned across vehicles by step index
+        pos_ned_m [measured_pos_ned_m]    (3,)  measured position
+        vel_ned_m_s [measured_vel_ned_m_s] (3,) measured velocity
+        yaw_rad                       heading (NED yaw)
+        uv_px                         (2,) detected pixel centre, or null when unseen
+        cmd_vel_ned_m_s [commanded_vel_ned_m_s] (3,) optional
+        target_est_pos_ned_m [target_pos_est_ned_m] (3,) optional
+        target_pos_ned_m, target_vel_ned_m_s  optional ground truth (if no ``truth_path``)
+
+    ``truth_path`` (the emulator's ground truth, JSON lines with ``t_s``, ``target_pos_ned_m``,
+    ``target_vel_ned_m_s``) is interpolated linearly onto the first vehicle's step times. The record
+    is cut to the shortest log. ``dt_s`` defaults to the median step of the first log.
+    """
+    files = [Path(p) for p in paths]
+    if not files:
+        raise RunRecordError("from_step_logs needs at least one step log")
+    logs = [_read_jsonl(f) for f in files]
+    T = min(len(rows) for rows in logs)
+    if T == 0:
+        empty = [str(f) for f, rows in zip(files, logs, strict=True) if not rows]
+        raise RunRecordError(f"empty step log: {', '.join(empty)}")
+    N = len(files)
+    t = np.empty(T)
+    pos = np.empty((T, N, 3))
+    vel = np.empty((T, N, 3))
+    yaw = np.empty((T, N))
+    uv = np.full((T, N, 2), np.nan)
+    cmd = np.full((T, N, 3), np.nan)
+    est = np.full((T, N, 3), np.nan)
+    tp = np.full((T, 3), np.nan)
+    tv = np.full((T, 3), np.nan)
+    for i, (f, rows) in enumerate(zip(files, logs, strict=True)):
+        for k in range(T):
+            r = rows[k]
+            where = f"{f}:{k + 1}"
+            if i == 0:
+                t[k] = _scalar(r, ("t_s", "t"))
+                tp[k] = _vec(r, ("target_pos_ned_m", "target_true_pos_ned_m"), 3, where)
+                tv[k] = _vec(r, ("target_vel_ned_m_s", "target_true_vel_ned_m_s"), 3, where)
+            pos[k, i] = _vec(r, ("pos_ned_m", "measured_pos_ned_m"), 3, where)
+            vel[k, i] = _vec(r, ("vel_ned_m_s", "measured_vel_ned_m_s"), 3, where)
+            yaw[k, i] = _scalar(r, ("yaw_rad",))
+            uv[k, i] = _vec(r, ("uv_px",), 2, where)
+            cmd[k, i] = _vec(r, ("cmd_vel_ned_m_s", "commanded_vel_ned_m_s"), 3, where)
+            est[k, i] = _vec(r, ("target_est_pos_ned_m", "target_pos_est_ned_m"), 3, where)
+    if truth_path is not None:
+        truth = _read_jsonl(Path(truth_path))
+        if not truth:
+            raise RunRecordError(f"empty ground-truth log: {truth_path}")
+        tt = np.array([_scalar(r, ("t_s", "t")) for r in truth])
+        order = np.argsort(tt)
+        tt = tt[order]
+        for name, dest in (("target_pos_ned_m", tp), ("target_vel_ned_m_s", tv)):
+            vals = np.array([_vec(truth[j], (name,), 3, f"{truth_path}:{j + 1}") for j in order])
+            for c in range(3):
+                dest[:, c] = np.interp(t, tt, vals[:, c])
+    for name, a in (("t_s", t), ("pos_ned_m", pos), ("vel_ned_m_s", vel), ("yaw_rad", yaw),
+                    ("target_pos_ned_m (truth)", tp), ("target_vel_ned_m_s (truth)", tv)):
+        if not np.all(np.isfinite(a)):
+            raise RunRecordError(f"step logs lack {name} on some steps")
+    if dt_s is None:
+        dt_s = float(np.median(np.diff(t))) if T > 1 else 0.1
+    return RunRecord(t_s=t, uav_pos_ned_m=pos, uav_vel_ned_m_s=vel, uav_yaw_rad=yaw, target_pos_ned_m=tp,
+                     target_vel_ned_m_s=tv, uv_px=uv, dt_s=dt_s, camera=camera or PinholeCamera(),
+                     desired_distance_m=desired_distance_m,
+                     info={"source": "step_logs", "logs": [str(f) for f in files], **(info or {})},
+                     cmd_vel_ned_m_s=cmd, target_est_pos_ned_m=est)
+
+
+def from_sim_result(result: Any, info: Mapping[str, Any] | None = None) -> RunRecord:
+    """CORE's :class:`swarm_ctl.sim.SimResult` -> :class:`RunRecord`.
+
+    Camera, d_q and Δt come from the result's ``cfg`` (a :class:`~swarm_ctl.config.CoreConfig`); the
+    controller's target estimate (``est_pos_ned_m``) is kept as ``target_est_pos_ned_m``.
+    """
+    cfg = result.cfg
+    return RunRecord(
+        t_s=result.t_s, uav_pos_ned_m=result.pos_ned_m, uav_vel_ned_m_s=result.vel_ned_m_s,
+        uav_yaw_rad=result.yaw_rad, target_pos_ned_m=result.target_pos_ned_m,
+        target_vel_ned_m_s=result.target_vel_ned_m_s, uv_px=result.uv_px, dt_s=cfg.control.dt_s,
+        camera=cfg.camera.model(), desired_distance_m=cfg.control.desired_distance_m,
+        info={"source": "sim", "mode": cfg.control.mode, **(info or {})},
+        target_est_pos_ned_m=getattr(result, "est_pos_ned_m", None),
+    )

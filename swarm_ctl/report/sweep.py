@@ -1,0 +1,527 @@
+"""Sweeps: N UAVs × seeds × target motions through a pluggable runner, in parallel.
+
+A **runner** is any picklable callable ``runner(spec: RunSpec) -> RunRecord`` (see :class:`Runner`).
+:class:`SimRunner` runs CORE's pure closed-loop simulation (:mod:`swarm_ctl.sim`); an emulated
+runner (emulator + agents over MAVLink) plugs in the same way — it only has to return a
+:class:`~swarm_ctl.report.runs.RunRecord` (e.g. via :func:`~swarm_ctl.report.runs.from_step_logs`).
+
+Each job (:func:`run_one`) runs one spec and reduces its record to one flat row (final errors,
+convergence, coverage, separation) inside the worker, so only small dicts cross process
+boundaries. Backends (:func:`run_sweep`):
+
+* ``"process"`` (default) — :class:`concurrent.futures.ProcessPoolExecutor`, ``max_workers``
+  defaults to ``os.cpu_count()``;
+* ``"serial"`` — in this process (debugging, tiny grids);
+* ``"ray"`` / ``"dask"`` — an existing cluster at ``address`` (imported lazily; optional extra
+  ``swarm-ctl[cluster]``). Workers need ``swarm_ctl`` importable.
+
+:func:`aggregate` reduces rows to one line per (motion, start, N) with mean ± std over seeds;
+:func:`write_sweep` writes ``runs.csv``, ``table.csv``, ``table.md`` and, per motion, the paper's
+Figs. 7–8 (:func:`~swarm_ctl.report.plots.plot_sweep_errors`,
+:func:`~swarm_ctl.report.plots.plot_sweep_coverage`).
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import logging
+import math
+import os
+import time
+import traceback
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from swarm_ctl.report.runs import RunRecord, compute_metrics, summarize
+
+log = logging.getLogger(__name__)
+
+BACKENDS = ("process", "serial", "ray", "dask")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a sweep.
+
+    ``motion`` names the target motion (``"paper"``: v_q(t) = [|t sin t|, |t cos t|, 0]; others as the
+    runner supports), ``start`` the initial placement (``"paper"``: the paper's three UAVs, only for
+    N ≤ 3; ``"random"``: drawn from ``np.random.default_rng(seed)``), ``steps`` × ``dt_s`` the
+    duration. ``options`` are passed through to the runner (JSON-serialisable values).
+    """
+
+    n_vehicles: int
+    seed: int = 0
+    motion: str = "paper"
+    start: str = "random"
+    steps: int = 200
+    dt_s: float = 0.1
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if int(self.n_vehicles) < 1:
+            raise ValueError(f"RunSpec.n_vehicles must be >= 1, got {self.n_vehicles!r}")
+        if int(self.steps) < 1:
+            raise ValueError(f"RunSpec.steps must be >= 1, got {self.steps!r}")
+        if not (math.isfinite(self.dt_s) and self.dt_s > 0):
+            raise ValueError(f"RunSpec.dt_s must be positive, got {self.dt_s!r}")
+
+
+@runtime_checkable
+class Runner(Protocol):
+    """Plug-in contract: ``runner(spec) -> RunRecord``; must be picklable (a module-level class)."""
+
+    name: str
+
+    def __call__(self, spec: RunSpec) -> RunRecord: ...
+
+
+# --- target motions (velocity profiles v_q(t) for the pure simulation) ----------------------------
+@dataclass(frozen=True)
+class PaperVelocity:
+    """The paper's ``v_q(t) = [|t sin t|, |t cos t|, 0]`` (m/s, NED)."""
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        return np.array([abs(t_s * math.sin(t_s)), abs(t_s * math.cos(t_s)), 0.0])
+
+
+@dataclass(frozen=True)
+class LineVelocity:
+    """Constant ``v_q = s [cos ψ, sin ψ, 0]``."""
+
+    speed_m_s: float = 5.0
+    heading_rad: float = 0.0
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        return self.speed_m_s * np.array([math.cos(self.heading_rad), math.sin(self.heading_rad), 0.0])
+
+
+@dataclass(frozen=True)
+class CircleVelocity:
+    """Circle of radius r at speed s: ``v_q = s [−sin ωt, cos ωt, 0]``, ω = s / r."""
+
+    speed_m_s: float = 5.0
+    radius_m: float = 60.0
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        w = self.speed_m_s / self.radius_m
+        return self.speed_m_s * np.array([-math.sin(w * t_s), math.cos(w * t_s), 0.0])
+
+
+@dataclass(frozen=True)
+class FigureEightVelocity:
+    """Gerono lemniscate ``p = [a sin ωt, (a/2) sin 2ωt]`` -> ``v_q = aω [cos ωt, cos 2ωt, 0]``,
+    ω chosen so the peak speed ``√2 a ω`` equals ``speed_m_s``."""
+
+    speed_m_s: float = 8.0
+    size_m: float = 80.0
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        w = self.speed_m_s / (math.sqrt(2.0) * self.size_m)
+        return self.size_m * w * np.array([math.cos(w * t_s), math.cos(2.0 * w * t_s), 0.0])
+
+
+@dataclass(frozen=True)
+class StillVelocity:
+    """A target at rest."""
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        return np.zeros(3)
+
+
+MOTIONS: Mapping[str, Callable[[], Callable[[float], np.ndarray]]] = {
+    "paper": PaperVelocity,
+    "line": LineVelocity,
+    "circle": CircleVelocity,
+    "figure8": FigureEightVelocity,
+    "still": StillVelocity,
+}
+
+#: The paper's first case (NED): UAV positions and headings (TEAM_NOTES paper -> NED mapping).
+PAPER_START_POS_NED_M = ((300.0, 0.0, -50.0), (0.0, 50.0, -50.0), (0.0, -100.0, -50.0))
+PAPER_START_YAW_RAD = (-2.0 * math.pi / 3.0, -2.0 * math.pi / 3.0, 5.0 * math.pi / 6.0)
+
+
+def random_start(n: int, rng: np.random.Generator, min_radius_m: float = 50.0, max_radius_m: float = 400.0,
+                 altitude_m: float = 50.0, min_gap_m: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
+    """N random start positions (NED, altitude ``altitude_m``) uniform in area in the annulus
+    ``min_radius_m ≤ ‖(N, E)‖ ≤ max_radius_m`` around the origin, pairwise ≥ ``min_gap_m`` apart, and
+    headings uniform in [−π, π) — so the target usually starts outside most cameras' view."""
+    pos = np.zeros((0, 3))
+    for _ in range(10000):
+        if len(pos) == n:
+            break
+        r = math.sqrt(rng.uniform(min_radius_m**2, max_radius_m**2))
+        a = rng.uniform(-math.pi, math.pi)
+        p = np.array([r * math.cos(a), r * math.sin(a), -altitude_m])
+        if len(pos) == 0 or np.min(np.linalg.norm(pos - p, axis=1)) >= min_gap_m:
+            pos = np.vstack([pos, p])
+    else:  # pragma: no cover - only for absurd densities
+        raise ValueError(f"cannot place {n} UAVs {min_gap_m} m apart in the start annulus")
+    return pos, rng.uniform(-math.pi, math.pi, size=n)
+
+
+@dataclass(frozen=True)
+class SimRunner:
+    """Runs a :class:`RunSpec` through CORE's pure simulation (:func:`swarm_ctl.sim.simulate`).
+
+    ``mode``: the controller's ``control.mode`` (``"nullspace"`` or the paper's plain sum
+    ``"paper"``); ``limits``: ``"paper"`` (:func:`swarm_ctl.sim.paper_core_config`, wide enough for
+    the paper's accelerating target) or ``"px4"`` (PX4 defaults from :class:`~swarm_ctl.config.CoreConfig`);
+    ``estimator``, ``pixel_noise_px``, ``dropout_prob``, ``velocity_lag_s`` are passed to ``simulate``
+    (the noise / dropout generator is seeded from the spec's seed).
+    """
+
+    mode: str | None = None
+    limits: str = "paper"
+    estimator: str = "truth"
+    pixel_noise_px: float = 0.0
+    dropout_prob: float = 0.0
+    velocity_lag_s: float = 0.0
+    name: str = "sim"
+
+    def config(self, dt_s: float):
+        from swarm_ctl.config import ControlConfig, CoreConfig
+        from swarm_ctl.sim import paper_core_config
+
+        if self.limits not in ("paper", "px4"):
+            raise ValueError(f"SimRunner.limits must be 'paper' or 'px4', got {self.limits!r}")
+        base = paper_core_config() if self.limits == "paper" else CoreConfig()
+        ctl = base.control.model_dump()
+        ctl["dt_s"] = dt_s
+        if self.mode is not None:
+            ctl["mode"] = self.mode
+        return base.model_copy(update={"control": ControlConfig(**ctl)})
+
+    def __call__(self, spec: RunSpec) -> RunRecord:
+        from swarm_ctl.report.runs import from_sim_result
+        from swarm_ctl.sim import Scenario, simulate
+
+        if spec.motion not in MOTIONS:
+            raise ValueError(f"unknown target motion {spec.motion!r}; known: {', '.join(MOTIONS)}")
+        rng = np.random.default_rng(spec.seed)
+        if spec.start == "paper":
+            if spec.n_vehicles > len(PAPER_START_POS_NED_M):
+                raise ValueError(f"start 'paper' defines {len(PAPER_START_POS_NED_M)} UAVs, "
+                                 f"got n_vehicles={spec.n_vehicles}")
+            pos = np.array(PAPER_START_POS_NED_M[:spec.n_vehicles])
+            yaw = np.array(PAPER_START_YAW_RAD[:spec.n_vehicles])
+        elif spec.start == "random":
+            pos, yaw = random_start(spec.n_vehicles, rng)
+        else:
+            raise ValueError(f"RunSpec.start must be 'paper' or 'random', got {spec.start!r}")
+        scenario = Scenario(uav_pos_ned_m=tuple(map(tuple, pos.tolist())), uav_yaw_rad=tuple(yaw.tolist()),
+                            target_velocity=MOTIONS[spec.motion](), steps=int(spec.steps))
+        result = simulate(self.config(spec.dt_s), scenario, estimator=self.estimator,
+                          pixel_noise_px=self.pixel_noise_px, dropout_prob=self.dropout_prob,
+                          velocity_lag_s=self.velocity_lag_s, rng=rng)
+        return from_sim_result(result, info={"runner": self.name, "seed": spec.seed, "motion": spec.motion,
+                                             "start": spec.start, "estimator": self.estimator,
+                                             "limits": self.limits})
+
+
+def grid(n_vehicles: Iterable[int], seeds: Iterable[int], motions: Iterable[str] = ("paper",),
+         start: str = "random", steps: int = 200, dt_s: float = 0.1,
+         options: Mapping[str, Any] | None = None) -> list[RunSpec]:
+    """The cartesian product motions × N × seeds as :class:`RunSpec` s."""
+    return [RunSpec(n, s, m, start, steps, dt_s, dict(options or {}))
+            for m, n, s in itertools.product(list(motions), list(n_vehicles), list(seeds))]
+
+
+def _row_from_summary(spec: RunSpec, summary: Mapping[str, Any]) -> dict[str, Any]:
+    veh = summary["vehicles"]
+
+    def stat(key: str, fn: Callable) -> float | None:
+        vals = np.array([np.nan if v[key] is None else v[key] for v in veh], dtype=float)
+        vals = vals[np.isfinite(vals)]
+        return float(fn(vals)) if vals.size else None
+
+    return {
+        "motion": spec.motion,
+        "start": spec.start,
+        "n_vehicles": spec.n_vehicles,
+        "seed": spec.seed,
+        "steps": summary["steps"],
+        "converged_iteration": summary["converged_iteration"],
+        "speed_matched_iteration": summary["speed_matched_iteration"],
+        "e_x": stat("e_x", np.mean),
+        "e_y": stat("e_y", np.mean),
+        "e_z": stat("e_z", np.mean),
+        "e_a_max": stat("e_a", np.max),
+        "speed_ratio_mean": stat("speed_ratio", np.mean),
+        "seen_all_final": all(v["e_a"] is not None for v in veh),
+        "coverage_total_deg": summary["coverage_total_deg"],
+        "coverage_effective_deg": summary["coverage_effective_deg"],
+        "coverage_ideal_deg": summary["coverage_ideal_deg"],
+        "min_separation_m": summary["min_separation_m"],
+        "error": None,
+    }
+
+
+def run_one(runner: Runner, spec: RunSpec) -> dict[str, Any]:
+    """Run ``spec`` with ``runner`` and reduce it to one flat row; a failing run gives a row with
+    ``error`` set (the sweep goes on) rather than killing the pool."""
+    t0 = time.perf_counter()
+    try:
+        record = runner(spec)
+        row = _row_from_summary(spec, summarize(record, compute_metrics(record)))
+    except Exception as exc:  # noqa: BLE001 - reported in the row, logged with traceback
+        log.warning("run %s failed: %s", spec, exc)
+        row = {"motion": spec.motion, "start": spec.start, "n_vehicles": spec.n_vehicles, "seed": spec.seed,
+               "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(limit=5)}
+    row["runner"] = getattr(runner, "name", type(runner).__name__)
+    row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def run_sweep(runner: Runner, specs: Sequence[RunSpec], backend: str = "process",
+              max_workers: int | None = None, address: str | None = None,
+              progress: Callable[[int, int, dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+    """Run every spec through ``runner`` on ``backend``; rows come back in ``specs`` order.
+
+    ``progress(done, total, row)`` is called as rows complete (process/serial backends).
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    specs = list(specs)
+    total = len(specs)
+    if backend in ("ray", "dask"):
+        if not address:
+            raise ValueError(f"backend {backend!r} needs an address (e.g. ray://head:10001, tcp://sched:8786)")
+        return (_run_ray if backend == "ray" else _run_dask)(runner, specs, address)
+    rows: list[dict[str, Any] | None] = [None] * total
+    if backend == "serial" or total <= 1:
+        for i, s in enumerate(specs):
+            rows[i] = run_one(runner, s)
+            if progress:
+                progress(i + 1, total, rows[i])
+        return rows  # type: ignore[return-value]
+    workers = max(1, min(max_workers or os.cpu_count() or 1, total))
+    from concurrent.futures import as_completed
+
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futs = {pool.submit(run_one, runner, s): i for i, s in enumerate(specs)}
+        for done, fut in enumerate(as_completed(futs), 1):
+            rows[futs[fut]] = fut.result()
+            if progress:
+                progress(done, total, rows[futs[fut]])
+    return rows  # type: ignore[return-value]
+
+
+def _run_ray(runner: Runner, specs: list[RunSpec], address: str) -> list[dict[str, Any]]:
+    try:
+        import ray
+    except ImportError as exc:  # pragma: no cover - optional extra
+        raise ImportError("the ray backend needs `pip install 'swarm-ctl[cluster]'` (ray)") from exc
+    if not ray.is_initialized():
+        ray.init(address=address)
+    remote = ray.remote(run_one)
+    ref_runner = ray.put(runner)
+    return ray.get([remote.remote(ref_runner, s) for s in specs])
+
+
+def _run_dask(runner: Runner, specs: list[RunSpec], address: str) -> list[dict[str, Any]]:
+    try:
+        from dask.distributed import Client
+    except ImportError as exc:  # pragma: no cover - optional extra
+        raise ImportError("the dask backend needs `pip install 'swarm-ctl[cluster]'` "
+                          "(dask[distributed])") from exc
+    with Client(address) as client:
+        futs = client.map(run_one, [runner] * len(specs), specs, pure=False)
+        return client.gather(futs)
+
+
+# --- aggregation and output -----------------------------------------------------------------------
+_AGG_KEYS = ("e_x", "e_y", "e_z", "e_a_max", "speed_ratio_mean", "coverage_total_deg",
+             "coverage_effective_deg", "min_separation_m", "converged_iteration", "speed_matched_iteration")
+
+
+def aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (motion, start, N): ``<key>_mean`` / ``<key>_std`` over successful seeds, plus
+    ``runs``, ``failed``, ``converged_fraction``, ``coverage_ratio_min`` (min over seeds of
+    effective / ideal) and ``full_360_fraction`` (effective ≥ 359.5°)."""
+    groups: dict[tuple, list[Mapping[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((r["motion"], r["start"], r["n_vehicles"]), []).append(r)
+    out = []
+    for (motion, start, n), rs in sorted(groups.items()):
+        ok = [r for r in rs if not r.get("error")]
+        agg: dict[str, Any] = {"motion": motion, "start": start, "n_vehicles": n, "runs": len(rs),
+                               "failed": len(rs) - len(ok)}
+        for key in _AGG_KEYS:
+            vals = np.array([np.nan if r.get(key) is None else r[key] for r in ok], dtype=float)
+            vals = vals[np.isfinite(vals)]
+            agg[f"{key}_mean"] = float(vals.mean()) if vals.size else None
+            agg[f"{key}_std"] = float(vals.std()) if vals.size else None
+            if key.endswith("_iteration"):
+                agg[f"{key}_max"] = float(vals.max()) if vals.size else None
+        agg["converged_fraction"] = (sum(r.get("converged_iteration") is not None for r in ok) / len(ok)) \
+            if ok else None
+        ratios = [r["coverage_effective_deg"] / r["coverage_ideal_deg"] for r in ok
+                  if r.get("coverage_effective_deg") is not None and r.get("coverage_ideal_deg")]
+        agg["coverage_ratio_min"] = min(ratios) if ratios else None
+        agg["full_360_fraction"] = (sum((r.get("coverage_effective_deg") or 0.0) >= 359.5 for r in ok)
+                                    / len(ok)) if ok else None
+        out.append(agg)
+    return out
+
+
+def _cell(v: Any, fmt: str = ".3g") -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, float):
+        return format(v, fmt)
+    return str(v)
+
+
+def markdown_table(agg_rows: Sequence[Mapping[str, Any]]) -> str:
+    """The aggregated table as GitHub markdown (means ± std over seeds)."""
+    head = ("motion", "start", "N", "runs", "conv. frac", "conv. iter (mean/max)", "e_x", "e_y", "e_z",
+            "max e_a", "v/v_q", "total °", "effective °", "eff/ideal (min)", "360° frac", "min sep m")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    def pm(r: Mapping[str, Any], k: str, fmt: str) -> str:
+        m, s = r.get(f"{k}_mean"), r.get(f"{k}_std")
+        return "—" if m is None else f"{m:{fmt}} ± {s:{fmt}}"
+
+    for r in agg_rows:
+        conv = "—" if r.get("converged_iteration_mean") is None else \
+            f"{r['converged_iteration_mean']:.0f} / {r['converged_iteration_max']:.0f}"
+        lines.append("| " + " | ".join([
+            str(r["motion"]), str(r["start"]), str(r["n_vehicles"]), f"{r['runs']}" +
+            (f" ({r['failed']} failed)" if r["failed"] else ""),
+            _cell(r.get("converged_fraction"), ".2f"), conv, pm(r, "e_x", ".2e"), pm(r, "e_y", ".2e"),
+            pm(r, "e_z", ".2e"), _cell(r.get("e_a_max_mean"), ".1e"), pm(r, "speed_ratio_mean", ".3f"),
+            _cell(r.get("coverage_total_deg_mean"), ".0f"), pm(r, "coverage_effective_deg", ".1f"),
+            _cell(r.get("coverage_ratio_min"), ".3f"), _cell(r.get("full_360_fraction"), ".2f"),
+            _cell(r.get("min_separation_m_mean"), ".1f"),
+        ]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _write_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
+    keys: list[str] = []
+    for r in rows:
+        keys += [k for k in r if k not in keys and k != "traceback"]
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in keys})
+    return path
+
+
+@dataclass(frozen=True)
+class SweepPaths:
+    """Files written by :func:`write_sweep`."""
+
+    out_dir: Path
+    runs_csv: Path
+    table_csv: Path
+    table_md: Path
+    figures: Mapping[str, Path]
+
+
+def write_sweep(rows: Sequence[Mapping[str, Any]], out_dir: str | Path, fov_deg: float = 80.0,
+                plots: bool = True, specs: Sequence[RunSpec] | None = None) -> SweepPaths:
+    """Write the per-run rows, the aggregated table (CSV + markdown) and Figs. 7–8 per motion/start."""
+    d = Path(out_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    agg = aggregate(rows)
+    runs_csv = _write_csv(rows, d / "runs.csv")
+    table_csv = _write_csv(agg, d / "table.csv")
+    table_md = d / "table.md"
+    table_md.write_text(markdown_table(agg))
+    if specs is not None:
+        import json
+
+        (d / "specs.json").write_text(json.dumps([asdict(s) for s in specs], indent=1) + "\n")
+    figs: dict[str, Path] = {}
+    if plots:
+        from swarm_ctl.report.plots import plot_sweep_coverage, plot_sweep_errors
+
+        for motion, start in sorted({(r["motion"], r["start"]) for r in agg}):
+            sel = [r for r in agg if r["motion"] == motion and r["start"] == start
+                   and r.get("e_x_mean") is not None]
+            if not sel:
+                continue
+            tag = f"{motion}_{start}"
+            title = f"target motion '{motion}', {start} starts"
+            figs[f"errors_{tag}"] = plot_sweep_errors(sel, d / f"errors_vs_n_{tag}.png", title=title)
+            figs[f"coverage_{tag}"] = plot_sweep_coverage(sel, d / f"coverage_vs_n_{tag}.png",
+                                                          fov_deg=fov_deg, title=title)
+    return SweepPaths(d, runs_csv, table_csv, table_md, figs)
+
+
+# --- command line (shared by tools/sweep.py and a `swarm-ctl sweep` subcommand) --------------------
+def parse_int_list(text: str) -> list[int]:
+    """``"1-10"`` -> 1..10, ``"1,3,5"`` -> [1, 3, 5], mixed ``"1-3,6"`` allowed."""
+    out: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        if "-" in part:
+            a, b = part.split("-", 1)
+            out += list(range(int(a), int(b) + 1))
+        else:
+            out.append(int(part))
+    if not out:
+        raise ValueError(f"empty integer list {text!r}")
+    return out
+
+
+def load_runner(name: str, options: Mapping[str, Any] | None = None) -> Runner:
+    """``"sim"`` -> :class:`SimRunner`; ``"package.module:Class"`` -> that class, instantiated with
+    ``**options`` (how an emulated runner plugs in)."""
+    if name == "sim":
+        return SimRunner(**dict(options or {}))
+    if ":" not in name:
+        raise ValueError(f"runner must be 'sim' or 'package.module:Class', got {name!r}")
+    import importlib
+
+    mod, _, attr = name.partition(":")
+    cls = getattr(importlib.import_module(mod), attr)
+    return cls(**dict(options or {}))
+
+
+def add_arguments(parser) -> None:
+    """Add the sweep options to an :class:`argparse.ArgumentParser`."""
+    parser.add_argument("--vehicles", "-n", default="1-10", help="N values, e.g. 1-10 or 3,6 (default 1-10)")
+    parser.add_argument("--seeds", type=int, default=3, help="seeds 0..S-1 per N (default 3)")
+    parser.add_argument("--motions", default="paper", help="comma-separated target motions (default paper)")
+    parser.add_argument("--start", default="random", choices=("random", "paper"),
+                        help="initial placement (paper: only N <= 3)")
+    parser.add_argument("--steps", type=int, default=200, help="steps per run (default 200, as the paper)")
+    parser.add_argument("--dt", type=float, default=0.1, help="step Δt in s (default 0.1)")
+    parser.add_argument("--runner", default="sim", help="'sim' (pure simulation) or package.module:Class")
+    parser.add_argument("--backend", default="process", choices=BACKENDS)
+    parser.add_argument("--workers", type=int, default=None,
+                        help="process-pool size (default: os.cpu_count())")
+    parser.add_argument("--address", default=None, help="Ray / Dask scheduler address for those backends")
+    parser.add_argument("--out", default=None, help="output directory (default runs/sweep-<UTC stamp>)")
+    parser.add_argument("--no-plots", action="store_true")
+
+
+def run_from_args(args, now: Callable[[], Any] | None = None) -> tuple[SweepPaths, list[dict[str, Any]]]:
+    """Build the grid from parsed ``args``, run it and write the outputs; returns paths and the table."""
+    from datetime import UTC, datetime
+
+    from swarm_ctl.report.runs import utc_stamp
+
+    specs = grid(parse_int_list(args.vehicles), range(args.seeds),
+                 [m.strip() for m in args.motions.split(",") if m.strip()], args.start, args.steps, args.dt)
+    runner = load_runner(args.runner)
+    t0 = time.perf_counter()
+    rows = run_sweep(runner, specs, backend=args.backend, max_workers=args.workers, address=args.address,
+                     progress=lambda d, t, r: log.info("%d/%d N=%s seed=%s %s", d, t, r["n_vehicles"],
+                                                       r["seed"], r.get("error") or "ok"))
+    log.info("%d runs in %.1f s", len(rows), time.perf_counter() - t0)
+    stamp = utc_stamp((now or (lambda: datetime.now(UTC)))())
+    out = Path(args.out) if args.out else Path("runs") / f"sweep-{stamp}"
+    paths = write_sweep(rows, out, plots=not args.no_plots, specs=specs)
+    return paths, aggregate(rows)

@@ -1,0 +1,37 @@
+#!/usr/bin/env python3
+"""Sweep N UAVs × seeds × target motions and reproduce the paper's Figs. 7–8 plus a table.
+
+    .venv/bin/python tools/sweep.py                       # N = 1..10, 3 seeds, paper motion, pure sim
+    .venv/bin/python tools/sweep.py -n 3,6 --seeds 5 --motions paper,figure8 --out runs/my-sweep
+    .venv/bin/python tools/sweep.py --backend ray --address ray://head:10001   # needs swarm-ctl[cluster]
+
+Writes runs.csv (one row per run), table.csv / table.md (mean ± std over seeds per N) and
+errors_vs_n_*.png / coverage_vs_n_*.png into --out (default runs/sweep-<UTC stamp>).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from swarm_ctl.report.sweep import add_arguments, run_from_args
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(parser)
+    parser.add_argument("-v", "--verbose", action="store_true")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    paths, _ = run_from_args(args)
+    print(paths.table_md.read_text())
+    print(f"sweep written to {paths.out_dir}: {paths.runs_csv.name}, {paths.table_csv.name}, "
+          f"{paths.table_md.name}" + "".join(f", {p.name}" for p in paths.figures.values()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
