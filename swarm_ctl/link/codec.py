@@ -1,0 +1,162 @@
+"""Pure MAVLink encode/decode helpers of the vehicle link (no sockets, no asyncio).
+
+* :func:`velocity_ned_setpoint` builds SET_POSITION_TARGET_LOCAL_NED (84) for a NED velocity + yaw
+  rate, with :data:`VELOCITY_YAW_RATE_TYPE_MASK` (= 0x05C7 = 1479: ignore position, acceleration
+  and yaw; use vx, vy, vz, yaw_rate).
+* :func:`gimbal_pitch_yaw_message` builds GIMBAL_MANAGER_SET_PITCHYAW (287) (radians, rad/s; NaN =
+  "ignore this field", allowed there by the MAVLink spec).
+* :func:`gimbal_earth_yaw_pitch` turns GIMBAL_DEVICE_ATTITUDE_STATUS (285) into earth-frame
+  (yaw, pitch) via :mod:`swarm_ctl.geometry.frames`.
+* :func:`command_long` builds COMMAND_LONG (76) from up to seven finite-or-NaN params.
+
+Everything raises ``ValueError`` on non-finite values where a value is used — a NaN yaw has
+crashed vehicles entering offboard (PX4 #7313).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from swarm_ctl.geometry import frames
+
+#: SET_POSITION_TARGET_*: every "ignore" bit except vx, vy, vz and yaw_rate.
+VELOCITY_YAW_RATE_TYPE_MASK: int = (
+    mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+)
+
+#: GIMBAL_MANAGER_SET_PITCHYAW flags: yaw is absolute in the earth frame (new flag + legacy lock).
+GIMBAL_EARTH_FRAME_FLAGS: int = (mavlink.GIMBAL_MANAGER_FLAGS_YAW_LOCK
+                                 | mavlink.GIMBAL_MANAGER_FLAGS_YAW_IN_EARTH_FRAME)
+#: GIMBAL_MANAGER_SET_PITCHYAW flags: yaw relative to the vehicle heading.
+GIMBAL_VEHICLE_FRAME_FLAGS: int = mavlink.GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME
+
+#: COMPONENT_ARM_DISARM param2 magic that forces arming/disarming (MAVLink common.xml).
+FORCE_ARM_DISARM_MAGIC: float = 21196.0
+
+_UINT32 = 1 << 32
+
+
+def require_finite(name: str, value) -> np.ndarray:
+    """``value`` as a float array, or ``ValueError`` naming ``name`` if any entry is NaN/inf."""
+    arr = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return arr
+
+
+def velocity_ned_setpoint(vel_ned_m_s, yaw_rate_rad_s: float, *, target_system: int,
+                          target_component: int, time_boot_ms: int
+                          ) -> mavlink.MAVLink_set_position_target_local_ned_message:
+    """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED using only (vx, vy, vz, yaw_rate).
+
+    ``vel_ned_m_s`` is (north, east, down) in m/s; ``yaw_rate_rad_s`` positive turns clockwise
+    seen from above. Ignored fields are sent as 0, never NaN. Raises ``ValueError`` on a
+    non-finite or mis-shaped input.
+    """
+    v = require_finite("vel_ned_m_s", vel_ned_m_s)
+    if v.shape != (3,):
+        raise ValueError(f"vel_ned_m_s must have shape (3,), got {v.shape}")
+    r = float(require_finite("yaw_rate_rad_s", yaw_rate_rad_s))
+    return mavlink.MAVLink_set_position_target_local_ned_message(
+        int(time_boot_ms) % _UINT32, target_system, target_component, mavlink.MAV_FRAME_LOCAL_NED,
+        VELOCITY_YAW_RATE_TYPE_MASK,
+        0.0, 0.0, 0.0,
+        float(v[0]), float(v[1]), float(v[2]),
+        0.0, 0.0, 0.0,
+        0.0, r)
+
+
+def _finite_or_nan(name: str, value: float) -> float:
+    x = float(value)
+    if math.isinf(x):
+        raise ValueError(f"{name} must be finite or NaN (= ignore), got {value!r}")
+    return x
+
+
+def gimbal_pitch_yaw_message(pitch_rad: float, yaw_rad: float, pitch_rate_rad_s: float,
+                             yaw_rate_rad_s: float, *, target_system: int, target_component: int,
+                             yaw_in_earth_frame: bool = True, gimbal_device_id: int = 0
+                             ) -> mavlink.MAVLink_gimbal_manager_set_pitchyaw_message:
+    """GIMBAL_MANAGER_SET_PITCHYAW (287): angles in rad, rates in rad/s, NaN = ignore the field.
+
+    Pitch < 0 looks down (MAVLink). ``yaw_in_earth_frame`` selects an absolute (north-referenced)
+    yaw, else yaw is relative to the vehicle heading. Infinite values raise ``ValueError``; an
+    all-NaN command (nothing to do) also raises. ``gimbal_device_id`` 0 = all gimbals.
+    """
+    vals = {"pitch_rad": pitch_rad, "yaw_rad": yaw_rad, "pitch_rate_rad_s": pitch_rate_rad_s,
+            "yaw_rate_rad_s": yaw_rate_rad_s}
+    p, y, pr, yr = (_finite_or_nan(k, v) for k, v in vals.items())
+    if all(math.isnan(x) for x in (p, y, pr, yr)):
+        raise ValueError("gimbal command has every field NaN (nothing to command)")
+    flags = GIMBAL_EARTH_FRAME_FLAGS if yaw_in_earth_frame else GIMBAL_VEHICLE_FRAME_FLAGS
+    return mavlink.MAVLink_gimbal_manager_set_pitchyaw_message(
+        target_system, target_component, flags, gimbal_device_id, p, y, pr, yr)
+
+
+def gimbal_earth_yaw_pitch(q_wxyz: Sequence[float], flags: int,
+                           vehicle_yaw_rad: float | None) -> tuple[float | None, float]:
+    """GIMBAL_DEVICE_ATTITUDE_STATUS quaternion -> earth-frame ``(yaw_rad, pitch_rad)``.
+
+    ``R_NG = R(q)`` when the yaw is in the earth frame (flag YAW_IN_EARTH_FRAME, or legacy
+    YAW_LOCK without YAW_IN_VEHICLE_FRAME), else ``R_NG = Rz(ψ_vehicle) · R(q)``; then
+    ``(yaw, pitch, roll) = euler_zyx(R_NG)``. The yaw is None when it is vehicle-relative and the
+    vehicle yaw is unknown. Raises ``ValueError`` (GeometryError) on a zero/non-finite quaternion.
+    """
+    R = frames.rot_from_quat_wxyz(np.asarray(q_wxyz, dtype=float))
+    earth = bool(flags & mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME) or (
+        bool(flags & mavlink.GIMBAL_DEVICE_FLAGS_YAW_LOCK)
+        and not flags & mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME)
+    if not earth:
+        if vehicle_yaw_rad is None:
+            yaw, pitch, _ = frames.euler_zyx_from_rot(R)
+            return None, float(pitch)
+        R = frames.rot_ned_from_body(vehicle_yaw_rad) @ R
+    yaw, pitch, _ = frames.euler_zyx_from_rot(R)
+    return float(frames.wrap_pi(yaw)), float(pitch)
+
+
+def command_long(command: int, params: Sequence[float], *, target_system: int, target_component: int,
+                 confirmation: int = 0) -> mavlink.MAVLink_command_long_message:
+    """COMMAND_LONG with ``params`` padded to seven with 0.0.
+
+    NaN is allowed (many commands define NaN as "use current/default"); inf is refused.
+    """
+    if len(params) > 7:
+        raise ValueError(f"COMMAND_LONG takes at most 7 params, got {len(params)}")
+    p = [_finite_or_nan(f"param{i + 1}", v) for i, v in enumerate(params)] + [0.0] * (7 - len(params))
+    return mavlink.MAVLink_command_long_message(target_system, target_component, int(command),
+                                                int(confirmation) % 256, *p)
+
+
+def message_id(message: int | str) -> int:
+    """A MAVLink message id from an id or a name (``"HOME_POSITION"`` -> 242)."""
+    if isinstance(message, int):
+        return message
+    mid = getattr(mavlink, f"MAVLINK_MSG_ID_{message.upper()}", None)
+    if mid is None:
+        raise ValueError(f"unknown MAVLink message name {message!r}")
+    return int(mid)
+
+
+def result_name(result: int | None) -> str:
+    """``"TEMPORARILY_REJECTED"`` for MAV_RESULT 1; ``"no ACK"`` for None."""
+    if result is None:
+        return "no ACK"
+    entry = mavlink.enums["MAV_RESULT"].get(result)
+    return entry.name.removeprefix("MAV_RESULT_") if entry else str(result)
+
+
+def command_name(command: int) -> str:
+    """``"DO_SET_MODE"`` for MAV_CMD 176 (the number when unknown)."""
+    entry = mavlink.enums["MAV_CMD"].get(command)
+    return entry.name.removeprefix("MAV_CMD_") if entry else str(command)
