@@ -1,0 +1,474 @@
+"""Target UKF (swarm_ctl.estimation.target_ukf): convergence, dropouts, gating, rejection reasons,
+linear oracles (exact CV prediction, linear ground update, EKF limit), NEES consistency and
+covariance-intersection fusion."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from swarm_ctl.config import CameraConfig, EstimatorConfig
+from swarm_ctl.errors import DegenerateGeometry, EstimatorError
+from swarm_ctl.estimation.target_ukf import (
+    CameraObservation,
+    TargetEstimate,
+    TargetUKF,
+    covariance_intersection,
+    cv_predict,
+    cv_process_noise,
+    cv_transition,
+)
+from swarm_ctl.geometry.frames import look_at_yaw_pitch, ned_to_camera, rot_ned_from_camera
+
+CAM = CameraConfig().model()
+DT = 0.1
+ALT_DOWN = -50.0
+
+
+# --- synthetic world -------------------------------------------------------------------------------
+def cv_target(t: float, p0=(0.0, 0.0, 0.0), v=(5.0, 2.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    v = np.asarray(v, float)
+    return np.asarray(p0, float) + v * t, v
+
+
+def turning_target(t: float, radius_m: float = 40.0, speed_m_s: float = 8.0) -> tuple[np.ndarray, np.ndarray]:
+    w = speed_m_s / radius_m
+    p = np.array([radius_m * math.sin(w * t), radius_m * (1.0 - math.cos(w * t)), 0.0])
+    v = np.array([speed_m_s * math.cos(w * t), speed_m_s * math.sin(w * t), 0.0])
+    return p, v
+
+
+def camera_offsets(n: int, horiz_m: float = 86.6, first_deg: float = 200.0) -> np.ndarray:
+    """n cameras evenly around the target, 100 m slant range at 50 m altitude."""
+    ang = np.radians(first_deg) + 2 * np.pi * np.arange(n) / n
+    return np.stack([horiz_m * np.cos(ang), horiz_m * np.sin(ang), np.full(n, ALT_DOWN)], axis=1)
+
+
+def observe(p_true, cam_pos, t_s, rng, sigma_px=2.0, point_at=None) -> CameraObservation:
+    """A detection of ``p_true`` by a camera at ``cam_pos`` looking at ``point_at`` (default: the truth)."""
+    yaw, pitch = look_at_yaw_pitch(cam_pos, p_true if point_at is None else point_at)
+    R_NC = rot_ned_from_camera(yaw, pitch)
+    uv = CAM.project(ned_to_camera(p_true, cam_pos, R_NC)) + rng.normal(0.0, sigma_px, 2)
+    return CameraObservation(uv, cam_pos, R_NC, t_s)
+
+
+def run(ukf: TargetUKF, target, offsets, rng, steps: int, t0: float = 0.0, dropout=None):
+    """Run ``steps`` 10 Hz updates; cameras follow the true target at fixed offsets (as the swarm does)
+    and point at it with a 3 m aiming error. Returns arrays of position/velocity errors and sigmas."""
+    pos_err, vel_err, sig = [], [], []
+    for k in range(steps):
+        t = t0 + k * DT
+        p, v = target(t)
+        if dropout is not None and dropout[0] <= t < dropout[1]:
+            ukf.predict(t)
+        else:
+            aim = p + rng.normal(0.0, 3.0, 3) * np.array([1, 1, 0])
+            obs = [observe(p, p + off, t, rng, point_at=aim) for off in offsets]
+            res = ukf.update(obs, t)
+            assert not res.rejected or all(r.reason == "gated" for r in res.rejected), res
+        pos_err.append(ukf.pos_ned_m - p)
+        vel_err.append(ukf.vel_ned_m_s - v)
+        sig.append(ukf.pos_sigma_m)
+    return np.array(pos_err), np.array(vel_err), np.array(sig)
+
+
+def rms(a: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum(a**2, axis=-1))))
+
+
+# --- convergence -----------------------------------------------------------------------------------
+def test_one_camera_with_ground_prior_converges_on_constant_velocity_target():
+    rng = np.random.default_rng(11)
+    ukf = TargetUKF(EstimatorConfig(accel_noise_m_s2=0.5), CAM)
+    pe, ve, _ = run(ukf, cv_target, camera_offsets(1), rng, steps=300)
+    # first update initialised the filter from the ray / ground-plane intersection
+    assert rms(pe[-100:]) < 0.8
+    assert rms(ve[-100:]) < 0.6
+    assert np.all(np.abs(pe[-100:, 2]) < 0.5)  # on the ground
+
+
+def test_one_camera_with_ground_prior_tracks_turning_target():
+    rng = np.random.default_rng(12)
+    ukf = TargetUKF(EstimatorConfig(), CAM)
+    pe, ve, _ = run(ukf, turning_target, camera_offsets(1), rng, steps=300)
+    assert rms(pe[-150:]) < 1.2
+    assert rms(ve[-150:]) < 2.0  # 8 m/s on a 40 m circle; velocity noise is set by accel_noise_m_s2
+
+
+def test_three_cameras_without_ground_prior_converge_constant_velocity():
+    rng = np.random.default_rng(13)
+    ukf = TargetUKF(EstimatorConfig(ground_prior=False, accel_noise_m_s2=0.5), CAM)
+    pe, ve, sig = run(ukf, cv_target, camera_offsets(3), rng, steps=300)
+    assert rms(pe[-100:]) < 0.6
+    assert rms(ve[-100:]) < 0.6
+    assert sig[-1, 2] < 0.5  # the height is observed by triangulation alone
+
+
+def test_three_cameras_without_ground_prior_track_turning_target():
+    rng = np.random.default_rng(14)
+    ukf = TargetUKF(EstimatorConfig(ground_prior=False), CAM)
+    pe, ve, _ = run(ukf, turning_target, camera_offsets(3), rng, steps=300)
+    assert rms(pe[-150:]) < 0.8
+    assert rms(ve[-150:]) < 2.0
+
+
+def test_single_camera_without_ground_prior_cannot_initialise():
+    rng = np.random.default_rng(15)
+    ukf = TargetUKF(EstimatorConfig(ground_prior=False), CAM)
+    p, _ = cv_target(0.0)
+    res = ukf.update([observe(p, p + camera_offsets(1)[0], 0.0, rng)], 0.0)
+    assert not ukf.initialised
+    assert res.accepted == () and res.reasons == {0: "not_initialised"}
+
+
+def test_initialise_from_observation_ray_ground_intersection_is_exact_without_noise():
+    rng = np.random.default_rng(16)
+    ukf = TargetUKF(EstimatorConfig(), CAM)
+    p = np.array([12.0, -7.0, 0.0])
+    obs = observe(p, p + np.array([-60.0, 30.0, -50.0]), 2.0, rng, sigma_px=0.0, point_at=p + 5.0)
+    ukf.initialise_from_observation(obs)
+    np.testing.assert_allclose(ukf.pos_ned_m, p, atol=1e-9)
+    np.testing.assert_allclose(ukf.vel_ned_m_s, 0.0)
+    assert ukf.t_s == 2.0 and ukf.initialised
+    assert ukf.pos_sigma_m[2] == pytest.approx(EstimatorConfig().ground_sigma_m)
+
+
+def test_initialise_from_several_observations_triangulates_off_the_ground():
+    rng = np.random.default_rng(17)
+    ukf = TargetUKF(EstimatorConfig(ground_prior=False), CAM)
+    p = np.array([3.0, 4.0, -10.0])  # 10 m above the ground plane
+    obs = [observe(p, p + off, 1.0, rng, sigma_px=0.0) for off in camera_offsets(3)]
+    ukf.initialise_from_observation(obs)
+    np.testing.assert_allclose(ukf.pos_ned_m, p, atol=1e-6)
+
+
+def test_initialise_from_observation_above_horizon_raises():
+    ukf = TargetUKF(EstimatorConfig(), CAM)
+    R_NC = rot_ned_from_camera(0.0, math.radians(20.0))  # looking up
+    with pytest.raises(DegenerateGeometry) as info:
+        ukf.initialise_from_observation(CameraObservation(np.array([320.5, 240.5]), np.array([0, 0, -50.0]),
+                                                          R_NC, 0.0))
+    assert info.value.reason == "ray_misses_ground"
+
+
+# --- dropouts --------------------------------------------------------------------------------------
+def test_survives_two_second_dropout_and_reconverges():
+    rng = np.random.default_rng(21)
+    ukf = TargetUKF(EstimatorConfig(), CAM)
+    pe, ve, sig = run(ukf, turning_target, camera_offsets(1), rng, steps=250, dropout=(15.0, 17.0))
+    k0, k1 = 150, 170  # indices of the dropout
+    horiz_sig = np.linalg.norm(sig[:, :2], axis=1)
+    assert np.all(np.diff(horiz_sig[k0:k1]) > 0)  # covariance grows while predicting only
+    assert horiz_sig[k1 - 1] > 2.0 * horiz_sig[k0 - 1]
+    assert np.linalg.norm(pe[k1 - 1]) < 10.0  # the prediction stayed usable
+    assert rms(pe[k1 + 20:]) < 2.0  # re-converged within 2 s of the detections coming back
+    assert horiz_sig[-1] < 1.5 * horiz_sig[k0 - 1]
+
+
+def test_predict_to_absolute_time_with_variable_dt():
+    ukf = TargetUKF(EstimatorConfig(), CAM)
+    ukf.initialise([0, 0, 0], [2.0, -1.0, 0.0], t_s=10.0, pos_sigma_m=1.0, vel_sigma_m_s=0.5)
+    ukf.predict(10.3)
+    ukf.predict(10.3)  # same time: no-op
+    ukf.predict(12.0)
+    np.testing.assert_allclose(ukf.pos_ned_m, [4.0, -2.0, 0.0])
+    assert ukf.t_s == 12.0
+    with pytest.raises(EstimatorError, match="backwards"):
+        ukf.predict(11.0)
+
+
+def test_empty_update_is_prediction_plus_ground_prior():
+    ukf = TargetUKF(EstimatorConfig(), CAM)
+    ukf.initialise([0, 0, 3.0], [1.0, 0, 0], t_s=0.0)
+    res = ukf.update([], 1.0)
+    assert res.accepted == () and res.rejected == () and res.ground_prior
+    assert ukf.t_s == 1.0 and ukf.pos_ned_m[0] == pytest.approx(1.0)
+    assert abs(ukf.pos_ned_m[2]) < 0.1  # pulled onto the ground plane
+
+
+# --- gating and rejection reasons -----------------------------------------------------------------
+def _converged_filter(seed: int, n_cams: int = 1, cfg: EstimatorConfig | None = None):
+    rng = np.random.default_rng(seed)
+    ukf = TargetUKF(cfg or EstimatorConfig(), CAM)
+    run(ukf, cv_target, camera_offsets(n_cams), rng, steps=100)
+    return ukf, rng
+
+
+def _predicted_copy(ukf: TargetUKF, t_s: float) -> TargetUKF:
+    twin = TargetUKF(ukf.cfg, CAM)
+    twin.set_state(ukf.x, ukf.P, ukf.t_s)
+    twin.predict(t_s)
+    return twin
+
+
+def test_outlier_is_gated_and_does_not_move_the_estimate():
+    cfg = EstimatorConfig(ground_prior=False)
+    ukf, rng = _converged_filter(31, n_cams=3, cfg=cfg)
+    t = 10.0
+    p, _ = cv_target(t)
+    obs = [observe(p, p + off, t, rng) for off in camera_offsets(3)]
+    bad = CameraObservation(obs[1].uv_px + np.array([60.0, -45.0]), obs[1].cam_pos_ned_m, obs[1].R_NC, t)
+    twin = TargetUKF(cfg, CAM)
+    twin.set_state(ukf.x, ukf.P, ukf.t_s)
+    res = ukf.update([obs[0], bad, obs[2]], t)
+    assert res.accepted == (0, 2)
+    assert res.reasons == {1: "gated"}
+    assert res.mahalanobis2[1] > cfg.gate_chi2 > max(res.mahalanobis2[0], res.mahalanobis2[2])
+    # identical to an update with the two good cameras only
+    twin.update([obs[0], obs[2]], t)
+    np.testing.assert_allclose(ukf.x, twin.x, atol=1e-9)
+    np.testing.assert_allclose(ukf.P, twin.P, atol=1e-9)
+
+
+def test_single_camera_outlier_leaves_prediction_plus_ground_prior():
+    ukf, rng = _converged_filter(32)
+    t = 10.0
+    p, _ = cv_target(t)
+    good = observe(p, p + camera_offsets(1)[0], t, rng)
+    bad = CameraObservation(good.uv_px + np.array([0.0, 120.0]), good.cam_pos_ned_m, good.R_NC, t)
+    twin = _predicted_copy(ukf, t)
+    twin.update([], t)
+    res = ukf.update([bad], t)
+    assert res.reasons == {0: "gated"} and res.accepted == ()
+    np.testing.assert_allclose(ukf.x, twin.x, atol=1e-9)
+
+
+def test_nan_stale_future_outside_and_behind_are_rejected_with_reasons():
+    ukf, rng = _converged_filter(33)
+    t = 10.0
+    p, _ = cv_target(t)
+    cam_pos = p + camera_offsets(1)[0]
+    good = observe(p, cam_pos, t, rng)
+    nan_uv = CameraObservation(np.array([np.nan, 200.0]), cam_pos, good.R_NC, t)
+    inf_pose = CameraObservation(good.uv_px, np.array([np.inf, 0.0, -50.0]), good.R_NC, t)
+    stale = CameraObservation(good.uv_px, cam_pos, good.R_NC, t - 0.6)
+    future = CameraObservation(good.uv_px, cam_pos, good.R_NC, t + 0.2)
+    outside = CameraObservation(np.array([700.0, 100.0]), cam_pos, good.R_NC, t)
+    yaw, pitch = look_at_yaw_pitch(cam_pos, p)
+    away = CameraObservation(good.uv_px, cam_pos, rot_ned_from_camera(yaw + math.pi, -pitch), t)
+    res = ukf.update([nan_uv, good, inf_pose, stale, future, outside, away], t)
+    assert res.accepted == (1,)
+    assert res.reasons == {0: "nonfinite", 2: "nonfinite", 3: "stale", 4: "future", 5: "outside_image",
+                           6: "behind_camera"}
+    assert np.all(np.isfinite(ukf.x)) and np.all(np.isfinite(ukf.P))
+
+
+def test_late_but_not_stale_observations_are_applied_in_time_order():
+    ukf, rng = _converged_filter(34)
+    p1, _ = cv_target(10.0)
+    p2, _ = cv_target(10.2)
+    off = camera_offsets(1)[0]
+    o1 = observe(p1, p1 + off, 10.0, rng)
+    o2 = observe(p2, p2 + off, 10.2, rng)
+    res = ukf.update([o2, o1], 10.3)
+    assert res.accepted == (0, 1)
+    assert ukf.t_s == pytest.approx(10.3)
+    p3, _ = cv_target(10.3)
+    assert np.linalg.norm(ukf.pos_ned_m - p3) < 2.0
+
+
+# --- caller bugs raise --------------------------------------------------------------------------------
+def test_caller_bugs_raise_estimator_error():
+    R = np.eye(3)
+    with pytest.raises(EstimatorError, match="uv_px"):
+        CameraObservation(np.zeros(3), np.zeros(3), R, 0.0)
+    with pytest.raises(EstimatorError, match="R_NC"):
+        CameraObservation(np.zeros(2), np.zeros(3), np.eye(2), 0.0)
+    with pytest.raises(EstimatorError, match="sigma_px"):
+        CameraObservation(np.zeros(2), np.zeros(3), R, 0.0, sigma_px=0.0)
+    ukf = TargetUKF(EstimatorConfig(), CAM)
+    with pytest.raises(EstimatorError, match="initialised"):
+        ukf.predict(1.0)
+    obs = CameraObservation(np.array([320.0, 240.0]), np.zeros(3), R, 0.0)
+    with pytest.raises(EstimatorError, match="sequence"):
+        ukf.update(obs, 0.0)  # type: ignore[arg-type]
+    with pytest.raises(EstimatorError, match="observations\\[0\\]"):
+        ukf.update([np.zeros(2)], 0.0)  # type: ignore[list-item]
+    ukf.initialise([0, 0, 0], [0, 0, 0], t_s=5.0)
+    with pytest.raises(EstimatorError, match="backwards"):
+        ukf.update([], 4.0)
+    with pytest.raises(EstimatorError, match="pos_ned_m"):
+        ukf.initialise([0, 0], [0, 0, 0], t_s=0.0)
+    with pytest.raises(EstimatorError, match="positive definite"):
+        ukf.set_state(np.zeros(6), -np.eye(6), 0.0)
+    with pytest.raises(EstimatorError):
+        TargetUKF(EstimatorConfig(), object())  # type: ignore[arg-type]
+
+
+# --- linear oracles and consistency ---------------------------------------------------------------
+def test_ukf_prediction_equals_linear_kf_prediction():
+    rng = np.random.default_rng(41)
+    A = rng.normal(size=(6, 6))
+    P0 = A @ A.T + 0.5 * np.eye(6)
+    x0 = rng.normal(size=6) * 10
+    ukf = TargetUKF(EstimatorConfig(), CAM)
+    ukf.set_state(x0, P0, 1.0)
+    ukf.predict(1.37)
+    x_kf, P_kf = cv_predict(x0, P0, 0.37, EstimatorConfig().accel_noise_m_s2)
+    F = cv_transition(0.37)
+    np.testing.assert_allclose(x_kf, F @ x0)
+    np.testing.assert_allclose(ukf.x, x_kf, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(ukf.P, P_kf, rtol=1e-9, atol=1e-9)
+
+
+def test_process_noise_is_additive_over_split_intervals():
+    # continuous white acceleration: predicting 0.2 s in one step == two 0.1 s steps
+    x0, P0 = np.zeros(6), np.eye(6)
+    xa, Pa = cv_predict(x0, P0, 0.2, 3.0)
+    xb, Pb = cv_predict(*cv_predict(x0, P0, 0.1, 3.0), 0.1, 3.0)
+    np.testing.assert_allclose(Pa, Pb, atol=1e-12)
+    Q = cv_process_noise(0.1, 3.0)
+    assert Q[0, 0] == pytest.approx(9 * 0.1**3 / 3) and Q[0, 3] == pytest.approx(9 * 0.1**2 / 2)
+    assert Q[3, 3] == pytest.approx(0.9) and np.allclose(Q, Q.T)
+
+
+def test_ground_prior_update_equals_linear_kf_update():
+    rng = np.random.default_rng(42)
+    A = rng.normal(size=(6, 6))
+    P0 = A @ A.T + np.eye(6)
+    x0 = rng.normal(size=6)
+    cfg = EstimatorConfig(ground_down_m=1.5, ground_sigma_m=0.7)
+    ukf = TargetUKF(cfg, CAM)
+    ukf.set_state(x0, P0, 0.0)
+    ukf.update([], 0.0)  # only the ground pseudo-measurement d = 1.5 ± 0.7
+    H = np.array([[0, 0, 1.0, 0, 0, 0]])
+    S = H @ P0 @ H.T + cfg.ground_sigma_m**2
+    K = P0 @ H.T / S
+    x_kf = x0 + (K * (cfg.ground_down_m - x0[2])).ravel()
+    P_kf = P0 - K @ H @ P0
+    np.testing.assert_allclose(ukf.x, x_kf, atol=1e-10)
+    np.testing.assert_allclose(ukf.P, P_kf, atol=1e-10)
+
+
+def _numerical_jacobian(f, x, eps=1e-6):
+    f0 = f(x)
+    J = np.zeros((f0.size, x.size))
+    for i in range(x.size):
+        dx = np.zeros_like(x)
+        dx[i] = eps
+        J[:, i] = (f(x + dx) - f(x - dx)) / (2 * eps)
+    return J
+
+
+def test_camera_update_approaches_ekf_for_small_covariance():
+    """With a tight prior the UT is a linearisation: the stacked 2-camera + ground update must match
+    the EKF update built from finite differences of the shared pinhole projection."""
+    rng = np.random.default_rng(43)
+    cfg = EstimatorConfig(pixel_noise_px=2.0)
+    p = np.array([5.0, -3.0, 0.0])
+    offs = camera_offsets(2)
+    obs = [observe(p, p + off, 0.0, rng, point_at=p + np.array([2.0, 1.0, 0.0])) for off in offs]
+    x0 = np.concatenate([p + np.array([0.05, -0.04, 0.01]), [1.0, 0.5, 0.0]])
+    P0 = np.diag([0.02, 0.03, 0.01, 0.01, 0.01, 0.01]) ** 2 * 100
+
+    def h(x):
+        zs = [CAM.project(ned_to_camera(x[:3], o.cam_pos_ned_m, o.R_NC)) for o in obs]
+        return np.concatenate(zs + [x[2:3]])
+
+    H = _numerical_jacobian(h, x0)
+    R = np.diag([4.0, 4.0, 4.0, 4.0, cfg.ground_sigma_m**2])
+    z = np.concatenate([o.uv_px for o in obs] + [[cfg.ground_down_m]])
+    S = H @ P0 @ H.T + R
+    K = P0 @ H.T @ np.linalg.inv(S)
+    x_ekf = x0 + K @ (z - h(x0))
+    P_ekf = P0 - K @ S @ K.T
+
+    ukf = TargetUKF(cfg, CAM)
+    ukf.set_state(x0, P0, 0.0)
+    res = ukf.update(obs, 0.0)
+    assert res.accepted == (0, 1)
+    np.testing.assert_allclose(ukf.x, x_ekf, atol=2e-4)
+    np.testing.assert_allclose(ukf.P, P_ekf, rtol=2e-3, atol=1e-8)
+
+
+def test_nees_is_consistent_over_seeds():
+    """Truth drawn from the filter's own CV + white-acceleration model; 3 cameras, no ground prior.
+    The average normalised estimation error squared (6 dof) must sit in its χ² band."""
+    cfg = EstimatorConfig(ground_prior=False, accel_noise_m_s2=1.0, pixel_noise_px=2.0)
+    nees = []
+    for seed in range(16):
+        rng = np.random.default_rng(100 + seed)
+        x = np.array([0.0, 0.0, 0.0, 4.0, -2.0, 0.0])
+        Q = cv_process_noise(DT, cfg.accel_noise_m_s2)
+        Lq = np.linalg.cholesky(Q)
+        F = cv_transition(DT)
+        ukf = TargetUKF(cfg, CAM)
+        P0 = np.diag([3.0, 3.0, 3.0, 2.0, 2.0, 2.0]) ** 2
+        ukf.set_state(x + np.linalg.cholesky(P0) @ rng.normal(size=6), P0, 0.0)
+        for k in range(1, 80):
+            x = F @ x + Lq @ rng.normal(size=6)
+            obs = [observe(x[:3], x[:3] + off, k * DT, rng, sigma_px=cfg.pixel_noise_px)
+                   for off in camera_offsets(3)]
+            ukf.update(obs, k * DT)
+            if k >= 40:
+                e = ukf.x - x
+                nees.append(float(e @ np.linalg.solve(ukf.P, e)))
+    mean_nees = float(np.mean(nees))  # 5.8 with these seeds
+    # 16 independent runs × 40 correlated samples: accept a generous band around 6
+    assert 4.5 < mean_nees < 8.0, mean_nees
+
+
+# --- fusion -------------------------------------------------------------------------------------------
+def _random_spd(rng, n, scale=1.0):
+    A = rng.normal(size=(n, n))
+    return scale * (A @ A.T + 0.3 * np.eye(n))
+
+
+def test_covariance_intersection_is_consistent_for_any_cross_correlation():
+    rng = np.random.default_rng(51)
+    for _ in range(25):
+        n = 6
+        J = _random_spd(rng, 2 * n)  # a joint error covariance with arbitrary cross terms
+        Pa, Pb, Pab = J[:n, :n], J[n:, n:], J[:n, n:]
+        x, P, w = covariance_intersection(np.zeros(n), Pa, np.ones(n), Pb)
+        assert 0.0 <= w <= 1.0
+        # the fused error is Ka e_a + Kb e_b with Ka = ω P Pa⁻¹, Kb = (1 − ω) P Pb⁻¹
+        Ka = w * P @ np.linalg.inv(Pa)
+        Kb = (1 - w) * P @ np.linalg.inv(Pb)
+        np.testing.assert_allclose(Ka + Kb, np.eye(n), atol=1e-8)  # unbiased
+        true_cov = Ka @ Pa @ Ka.T + Kb @ Pb @ Kb.T + Ka @ Pab @ Kb.T + Kb @ Pab.T @ Ka.T
+        assert np.linalg.eigvalsh(P - true_cov).min() > -1e-8
+        assert np.trace(P) <= min(np.trace(Pa), np.trace(Pb)) + 1e-9
+
+
+def test_covariance_intersection_hand_cases():
+    # identical estimates: nothing gained (a naive KF sum would halve the covariance)
+    P = np.diag([4.0, 1.0])
+    x, Pf, _ = covariance_intersection([1.0, 2.0], P, [1.0, 2.0], P)
+    np.testing.assert_allclose(x, [1.0, 2.0])
+    np.testing.assert_allclose(Pf, P, atol=1e-9)
+    # one estimate far better in every direction: it is taken as is (ω = 1)
+    x, Pf, w = covariance_intersection([0.0, 0.0], np.eye(2), [5.0, 5.0], 100 * np.eye(2))
+    assert w == 1.0
+    np.testing.assert_allclose(x, [0.0, 0.0])
+    # complementary estimates (good in different axes): fused is better than either in trace
+    Pa, Pb = np.diag([1.0, 100.0]), np.diag([100.0, 1.0])
+    x, Pf, w = covariance_intersection([0.0, 0.0], Pa, [2.0, 2.0], Pb)
+    assert w == pytest.approx(0.5, abs=1e-4)
+    assert np.trace(Pf) < 100.0 and np.all(np.diag(Pf) < 2.0 + 1e-6)
+
+
+def test_covariance_intersection_rejects_bad_input():
+    with pytest.raises(EstimatorError, match="cov_b"):
+        covariance_intersection(np.zeros(2), np.eye(2), np.zeros(2), np.eye(3))
+    with pytest.raises(EstimatorError, match="mean_b"):
+        covariance_intersection(np.zeros(2), np.eye(2), [np.nan, 0.0], np.eye(2))
+    with pytest.raises(EstimatorError, match="positive definite"):
+        covariance_intersection(np.zeros(2), np.eye(2), np.zeros(2), np.diag([1.0, -1.0]))
+
+
+def test_fuse_neighbour_estimate_at_different_time():
+    ukf = TargetUKF(EstimatorConfig(), CAM)
+    ukf.initialise([0, 0, 0], [1.0, 0, 0], t_s=2.0, pos_sigma_m=[1.0, 10.0, 1.0], vel_sigma_m_s=1.0)
+    neighbour = TargetEstimate(1.9, np.array([0.0, 0.5, 0.0, 1.0, 0.0, 0.0]),
+                               np.diag([10.0, 1.0, 1.0, 1.0, 1.0, 1.0]) ** 2)
+    before = ukf.P
+    w = ukf.fuse(neighbour)
+    assert 0.0 < w < 1.0 and ukf.t_s == 2.0
+    assert ukf.pos_sigma_m[1] < math.sqrt(before[1, 1])  # gained the neighbour's good axis
+    assert np.trace(ukf.P) < np.trace(before)
+    newer = TargetEstimate(2.5, ukf.x, ukf.P)
+    ukf.fuse(newer)
+    assert ukf.t_s == 2.5
