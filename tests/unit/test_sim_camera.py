@@ -157,3 +157,59 @@ def test_from_scenario_config():
     cam = SyntheticCamera.from_config(sc.camera, sc.rng("camera"))
     assert cam.pixel_noise_px == 2.0 and cam.miss_probability == 0.2
     assert cam.occlusions == ((40.0, 45.0, ()),)
+
+
+# --- rendering and the frame transport (sim_bridge.render) -------------------------------------
+def test_render_round_trip_matches_pinhole_rectangle():
+    from sim_bridge.render import FrameReceiver, FrameSender, detect_red_target, render_frame
+
+    rx = FrameReceiver(0)
+    tx = FrameSender(rx.port)
+    try:
+        cases = [(np.array([-80.0, 20.0, -50.0]), 0.2, -0.05, 0.5),
+                 (np.array([30.0, -40.0, -60.0]), -0.1, 0.1, -1.0)]
+        for k, (c, dyaw, dpitch, heading) in enumerate(cases):
+            yaw, pitch = look_at_yaw_pitch(c, TARGET)
+            yaw, pitch = float(yaw) + dyaw, float(pitch) + dpitch
+            img = render_frame(CAM, c, yaw, pitch, TARGET, heading)
+            assert img.shape == (480, 640, 3) and img.dtype == np.uint8
+            tx.send(7, 123456 + k, img)
+            frame = rx.recv(timeout_s=5.0)
+            assert (frame.sysid, frame.time_us) == (7, 123456 + k)
+            bb = detect_red_target(frame.image)
+            assert bb is not None
+            proj = project_box(CAM, c[None], [yaw], [pitch], TARGET, heading)
+            assert proj.valid[0]
+            np.testing.assert_allclose(CAM.box_centre(*bb), proj.centre_px[0], atol=1.5)
+            np.testing.assert_allclose(bb[0], proj.top_left_px[0], atol=2.0)
+            np.testing.assert_allclose(bb[1], proj.bottom_right_px[0], atol=2.0)
+    finally:
+        tx.close()
+        rx.close()
+
+
+def test_render_ground_texture_is_world_fixed_and_target_free():
+    from sim_bridge.render import detect_red_target, render_frame
+
+    c = np.array([0.0, 0.0, -50.0])
+    away = np.array([1000.0, 1000.0, 0.0])  # target far outside the view
+    a = render_frame(CAM, c, 0.0, -math.pi / 2 + 0.01, away)
+    b = render_frame(CAM, c + [5.0, 0.0, 0.0], 0.0, -math.pi / 2 + 0.01, away)
+    assert detect_red_target(a) is None
+    assert np.mean(a != b) > 0.05  # the camera moved, so the ground moved in the image
+
+
+def test_frame_reassembler_faults_and_loss():
+    from sim_bridge.render import FrameReassembler, encode_chunks
+
+    noisy = np.random.default_rng(0).integers(0, 255, (480, 640, 3), dtype=np.uint8)
+    chunks = encode_chunks(3, 9, 42, noisy, jpeg_quality=95)
+    assert len(chunks) > 1 and all(len(ch) < 65000 for ch in chunks)
+    r = FrameReassembler()
+    assert r.feed(b"garbage") is None and r.feed(b"X" * 64) is None
+    assert r.faults == 2
+    assert all(r.feed(ch) is None for ch in chunks[1:])  # first chunk lost: nothing completes
+    frame = None
+    for ch in encode_chunks(3, 10, 43, noisy, jpeg_quality=95):
+        frame = r.feed(ch) or frame
+    assert frame is not None and frame.frame_id == 10 and frame.image.shape == (480, 640, 3)
