@@ -18,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import math
 import time
+from collections import deque
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -86,40 +87,37 @@ class VehicleClock:
     the slope between the first and the latest sample once they are ≥ ``min_span_s`` apart.
     """
 
-    def __init__(self, mono: Callable[[], float] = time.monotonic, min_span_s: float = 2.0) -> None:
+    def __init__(self, mono: Callable[[], float] = time.monotonic, min_span_s: float = 2.0,
+                 window: int = 50) -> None:
         self._mono = mono
         self._min_span_s = min_span_s
         self._first: tuple[float, float] | None = None  # (mono, t_vehicle)
         self._rate = 1.0
         self._offset = -mono()  # t_v = offset + rate * mono
-        self._best_age = 0
+        self._recent: deque[tuple[float, float]] = deque(maxlen=window)
 
     @property
     def speed(self) -> float:
         return self._rate
 
+    @property
+    def synced(self) -> bool:
+        return self._first is not None
+
     def observe(self, time_boot_ms: int, mono_s: float | None = None) -> None:
         """Feed one vehicle timestamp received at local time ``mono_s`` (default: now)."""
         m = self._mono() if mono_s is None else mono_s
         tv = time_boot_ms / 1000.0
-        if self._first is None:
-            self._first = (m, tv)
-            self._offset = tv - m
-            return
-        m0, tv0 = self._first
-        if tv < tv0:  # vehicle rebooted
+        if self._first is None or tv < self._first[1]:  # first sample, or the vehicle rebooted
             self._first = (m, tv)
             self._rate = 1.0
-            self._offset = tv - m
-            return
-        if m - m0 >= self._min_span_s / max(self._rate, 1e-6) and tv - tv0 > 0:
+            self._recent.clear()
+        m0, tv0 = self._first
+        if m - m0 >= self._min_span_s and tv > tv0:
             self._rate = (tv - tv0) / (m - m0)
-        # offset = max over samples of (tv - r m): the sample with the least delay
-        cand = tv - self._rate * m
-        self._best_age += 1
-        if cand > self._offset or self._best_age > 200:
-            self._offset = cand
-            self._best_age = 0
+        self._recent.append((m, tv))
+        # offset = max over recent samples of (t_v − r·mono): the least-delayed sample
+        self._offset = max(v - self._rate * mm for mm, v in self._recent)
 
     def now(self) -> float:
         return self._offset + self._rate * self._mono()
@@ -164,9 +162,8 @@ async def rate_loop(clock: Clock, rate_hz: float, stats: LoopStats | None = None
         yield Tick(k, scheduled, now)
         k += 1
         now = clock.now()
-        # t_{k} already past: skip to the first future deadline, keep the phase
-        if now >= t0 + k * period + period:
-            skip = int((now - (t0 + k * period)) // period)
-            st.missed += skip
-            k += skip
+        # deadlines already past are skipped: k ← max(k, ⌈(now − t0)/T⌉), the phase is kept
+        k_next = max(k, math.ceil((now - t0) / period - 1e-6))
+        st.missed += k_next - k
+        k = k_next
         await clock.sleep_until(t0 + k * period)

@@ -1,0 +1,64 @@
+"""MissionConfig: errors name the field; SITL layout; defaults compose the core config."""
+
+import pytest
+
+from swarm_ctl.config import CoreConfig, MissionConfig, load_yaml, sitl_vehicles, validate
+from swarm_ctl.errors import ConfigError
+
+ONE = [{"url": "udpin://0.0.0.0:24540", "system_id": 1}]
+
+
+def test_sitl_layout_ports_and_system_ids():
+    v = sitl_vehicles(3, base_port=30000)
+    assert [x.url for x in v] == [f"udpin://0.0.0.0:{30000 + i}" for i in range(3)]
+    assert [x.system_id for x in v] == [1, 2, 3]
+
+
+def test_defaults_compose_core_and_follow_mission_altitude():
+    m = validate(MissionConfig, {"vehicles": ONE, "altitude_m": 30})
+    assert isinstance(m, CoreConfig)
+    assert m.core().control.altitude_m == 30
+    assert m.core().control.lambda_gain == 1.0 and m.swarm.spacing_m == 200.0  # paper Table 1
+    assert m.end_action == "land" and m.bus.interface == "127.0.0.1"
+
+
+@pytest.mark.parametrize("data, field", [
+    ({}, "vehicles"),
+    ({"vehicles": []}, "vehicles"),
+    ({"vehicles": [{"url": "tcp:/x", "system_id": 1}]}, "vehicles.0"),
+    ({"vehicles": [{"url": "udpin://0.0.0.0:14540", "system_id": 0}]}, "vehicles.0.system_id"),
+    ({"vehicles": ONE + [{"url": "udpin://0.0.0.0:24541", "system_id": 1}]}, "vehicles"),
+    ({"vehicles": ONE, "end_action": "explode"}, "end_action"),
+    ({"vehicles": ONE, "failsafe": {"target_lost_s": -1}}, "failsafe.target_lost_s"),
+    ({"vehicles": ONE, "failsafe": {"target_lost_action": "panic"}}, "failsafe.target_lost_action"),
+    ({"vehicles": ONE, "geofence": {"min_altitude_m": 50, "max_altitude_m": 40}}, "geofence"),
+    ({"vehicles": ONE, "bus": {"port": 70000}}, "bus.port"),
+    ({"vehicles": ONE, "bogus": 1}, "bogus"),
+    ({"vehicles": ONE, "control": {"lambda_gain": 0}}, "control.lambda_gain"),
+])
+def test_errors_name_the_field(data, field):
+    with pytest.raises(ConfigError) as exc:
+        validate(MissionConfig, data)
+    assert exc.value.field == field
+
+
+def test_altitude_outside_fence_band_is_refused():
+    with pytest.raises(ConfigError, match="altitude_m"):
+        validate(MissionConfig, {"vehicles": ONE, "altitude_m": 500})
+
+
+def test_yaml_error_names_file_and_field(tmp_path):
+    p = tmp_path / "m.yaml"
+    p.write_text("vehicles:\n  - url: udpin://0.0.0.0:24540\n    system_id: 1\n"
+                 "failsafe:\n  low_battery_pct: 120\n")
+    with pytest.raises(ConfigError) as exc:
+        load_yaml(p, MissionConfig)
+    assert str(p) in str(exc.value) and "failsafe.low_battery_pct" in str(exc.value)
+
+
+def test_shipped_mission_configs_validate():
+    from pathlib import Path
+    files = sorted(Path(__file__).resolve().parents[2].glob("configs/mission_*.yaml"))
+    assert files
+    for f in files:
+        assert isinstance(load_yaml(f, MissionConfig), MissionConfig)

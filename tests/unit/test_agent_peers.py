@@ -1,0 +1,122 @@
+"""Swarm bus: pure neighbour table and encoding round trips; a real loopback multicast exchange."""
+
+import asyncio
+import socket
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from swarm_ctl.agent.clock import MonotonicClock
+from swarm_ctl.agent.peers import (
+    Home,
+    OwnState,
+    PeerTable,
+    SwarmBus,
+    conservative_diagonal,
+    decode_into,
+    encode_own_state,
+    encode_status,
+)
+from swarm_ctl.config import SwarmBusConfig
+
+HOME = Home(42.30, -83.23, 180.0)
+
+
+def _roundtrip(msgs, table, home=HOME, t=0.0, sysid=2):
+    codec = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=191)
+    parser = mavlink2.MAVLink(None)
+    for m in msgs:
+        for back in parser.parse_buffer(m.pack(codec)) or []:
+            decode_into(table, back, home, t)
+
+
+def test_table_staleness_range_and_own_id():
+    t = PeerTable(own_system_id=1, stale_after_s=2.0)
+    t.update_position(1, 0.0, [0, 0, 0], [0, 0, 0])  # own id ignored
+    t.update_position(2, 0.0, [100, 0, -50], [0, 0, 0])
+    t.update_position(3, 1.5, [2000, 0, -50], [0, 0, 0])
+    assert len(t) == 2
+    assert [p.system_id for p in t.neighbours([0, 0, -50], range_m=1000.0)] == [2]
+    assert [p.system_id for p in t.neighbours([0, 0, -50], 1000.0, now_s=2.5)] == []  # 2 is stale
+    assert t.prune(2.5) == [2]
+    assert t.prune(2.6) == []  # dropped once
+    assert [p.system_id for p in t.all()] == [3]
+
+
+def test_encoding_roundtrip_between_different_homes():
+    home2 = Home(42.30, -83.229, 180.0)  # ~82 m east of HOME
+    own = OwnState(np.array([10.0, 20.0, -50.0]), np.array([1.0, -2.0, 0.5]), yaw_rad=0.3,
+                   target_pos_ned_m=np.array([100.0, 0.0, 0.0]), target_vel_ned_m_s=np.array([2.0, 1.0, 0.0]),
+                   target_cov=np.diag([4.0, 9.0, 1.0, 0.25, 0.25, 0.01]), sees_target=True, status=3)
+    table = PeerTable(own_system_id=1, stale_after_s=5.0)
+    _roundtrip(encode_own_state(own, HOME, 1234) + [encode_status(own)], table, home=home2, t=1.0)
+    p = table.get(2)
+    east_offset = float(np.asarray(__import__("swarm_ctl.geometry.frames", fromlist=["x"]).geodetic_to_ned(
+        HOME.lat_deg, HOME.lon_deg, HOME.alt_m, home2.lat_deg, home2.lon_deg, home2.alt_m))[1])
+    assert p.pos_ned_m == pytest.approx([10.0, 20.0 + east_offset, -50.0], abs=0.05)
+    assert p.vel_ned_m_s == pytest.approx([1.0, -2.0, 0.5], abs=0.01)
+    assert p.target.pos_ned_m == pytest.approx([100.0, east_offset, 0.0], abs=0.05)
+    assert p.target.vel_ned_m_s == pytest.approx([2.0, 1.0, 0.0])
+    assert np.diag(p.target.cov) == pytest.approx([4.0, 9.0, 1.0, 0.25, 0.25, 0.01], rel=1e-5)
+    assert p.target.sees_target and p.status == 3
+
+
+def test_conservative_diagonal_dominates_full_covariance():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        A = rng.normal(size=(6, 6))
+        P = A @ A.T + 0.1 * np.eye(6)
+        d = conservative_diagonal(P)
+        assert np.linalg.eigvalsh(np.diag(d) - P).min() > -1e-9
+    assert np.all(conservative_diagonal(np.full((6, 6), np.nan)) == 1e4)
+
+
+def _free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+@pytest.mark.parametrize("mode", ["multicast", "broadcast"])
+def test_bus_exchange_on_loopback_ignores_own_messages(mode):
+    async def main():
+        cfg = SwarmBusConfig(mode=mode, port=_free_udp_port(), group="239.255.145.77")
+        clock = MonotonicClock()
+        a = await SwarmBus(cfg, 1, 2.0, clock).open()
+        b = await SwarmBus(cfg, 2, 2.0, clock).open()
+        a.home = b.home = HOME
+        try:
+            async with asyncio.timeout(3.0):
+                while b.table.get(1) is None or a.table.get(2) is None:
+                    a.publish(OwnState(np.array([1.0, 2.0, -30.0]), np.zeros(3)), 0)
+                    b.publish(OwnState(np.array([5.0, 2.0, -30.0]), np.zeros(3)), 0)
+                    await asyncio.sleep(0.02)
+            assert a.table.get(1) is None and a.stats.own_echo > 0 and a.duplicate_sysid == 0
+            assert b.table.get(1).pos_ned_m == pytest.approx([1.0, 2.0, -30.0], abs=0.05)
+        finally:
+            a.close()
+            b.close()
+
+    asyncio.run(main())
+
+
+def test_bus_detects_duplicate_system_id():
+    async def main():
+        cfg = SwarmBusConfig(port=_free_udp_port(), group="239.255.145.78")
+        clock = MonotonicClock()
+        a = await SwarmBus(cfg, 4, 2.0, clock).open()
+        b = await SwarmBus(cfg, 4, 2.0, clock).open()
+        a.home = b.home = HOME
+        try:
+            async with asyncio.timeout(3.0):
+                while a.duplicate_sysid == 0:
+                    b.publish(OwnState(np.zeros(3), np.zeros(3)), 0)
+                    await asyncio.sleep(0.02)
+        finally:
+            a.close()
+            b.close()
+
+    asyncio.run(main())
