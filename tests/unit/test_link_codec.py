@@ -1,0 +1,91 @@
+"""Link codec: type_mask, setpoint / gimbal / command encoding through real pymavlink bytes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from swarm_ctl.geometry import frames
+from swarm_ctl.link import codec
+
+
+def _roundtrip(msg):
+    tx = mavlink.MAVLink(None, srcSystem=7, srcComponent=191)
+    rx = mavlink.MAVLink(None, 0, 0)
+    out = rx.parse_buffer(msg.pack(tx))
+    assert out and len(out) == 1
+    return out[0]
+
+
+def test_velocity_yaw_rate_type_mask_is_0x05c7():
+    assert codec.VELOCITY_YAW_RATE_TYPE_MASK == 0x05C7 == 1479
+    used = (mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+            | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+    assert codec.VELOCITY_YAW_RATE_TYPE_MASK & used == 0
+
+
+def test_velocity_setpoint_on_the_wire():
+    msg = _roundtrip(codec.velocity_ned_setpoint(np.array([1.5, -2.0, 0.25]), 0.1, target_system=3,
+                                                 target_component=1, time_boot_ms=(1 << 32) + 5))
+    assert msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+    assert (msg.target_system, msg.target_component, msg.time_boot_ms) == (3, 1, 5)
+    assert msg.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED and msg.type_mask == 0x05C7
+    assert (msg.vx, msg.vy, msg.vz, msg.yaw_rate) == pytest.approx((1.5, -2.0, 0.25, 0.1))
+    values = [msg.x, msg.y, msg.z, msg.afx, msg.afy, msg.afz, msg.yaw]
+    assert all(math.isfinite(v) and v == 0.0 for v in values)  # ignored fields: 0, never NaN
+
+
+@pytest.mark.parametrize("vel,rate", [([math.nan, 0, 0], 0.0), ([0, 0, math.inf], 0.0), ([0, 0, 0], math.nan),
+                                      ([0, 0], 0.0), ([[0, 0, 0]], 0.0)])
+def test_velocity_setpoint_rejects_bad_values(vel, rate):
+    with pytest.raises(ValueError):
+        codec.velocity_ned_setpoint(vel, rate, target_system=1, target_component=1, time_boot_ms=0)
+
+
+def test_gimbal_message_nan_means_ignore():
+    msg = _roundtrip(codec.gimbal_pitch_yaw_message(-0.7, math.nan, math.nan, 0.2, target_system=2,
+                                                    target_component=1))
+    assert msg.pitch == pytest.approx(-0.7) and math.isnan(msg.yaw) and math.isnan(msg.pitch_rate)
+    assert msg.yaw_rate == pytest.approx(0.2)
+    assert msg.flags == codec.GIMBAL_EARTH_FRAME_FLAGS
+    with pytest.raises(ValueError):
+        codec.gimbal_pitch_yaw_message(math.inf, 0, 0, 0, target_system=2, target_component=1)
+    with pytest.raises(ValueError):
+        codec.gimbal_pitch_yaw_message(math.nan, math.nan, math.nan, math.nan, target_system=2,
+                                       target_component=1)
+
+
+@pytest.mark.parametrize("yaw,pitch", [(0.0, -0.5), (2.0, -1.2), (-3.0, 0.3)])
+def test_gimbal_attitude_earth_frame(yaw, pitch):
+    q = frames.quat_wxyz_from_rot(frames.rot_ned_from_body(yaw, pitch))
+    y, p = codec.gimbal_earth_yaw_pitch(q, mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME, None)
+    assert (y, p) == pytest.approx((yaw, pitch))
+
+
+def test_gimbal_attitude_vehicle_frame_adds_vehicle_yaw():
+    q = frames.quat_wxyz_from_rot(frames.rot_ned_from_body(0.5, -0.4))
+    y, p = codec.gimbal_earth_yaw_pitch(q, mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME, 1.0)
+    assert (y, p) == pytest.approx((1.5, -0.4))
+    y, p = codec.gimbal_earth_yaw_pitch(q, mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME, None)
+    assert y is None and p == pytest.approx(-0.4)
+    with pytest.raises(ValueError):
+        codec.gimbal_earth_yaw_pitch([math.nan] * 4, 0, 0.0)
+
+
+def test_command_long_padding_and_names():
+    msg = _roundtrip(codec.command_long(mavlink.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, math.nan], target_system=4,
+                                        target_component=1, confirmation=2))
+    assert msg.command == 22 and msg.confirmation == 2 and math.isnan(msg.param4) and msg.param7 == 0.0
+    with pytest.raises(ValueError):
+        codec.command_long(400, [0.0] * 8, target_system=1, target_component=1)
+    with pytest.raises(ValueError):
+        codec.command_long(400, [math.inf], target_system=1, target_component=1)
+    assert codec.message_id("home_position") == mavlink.MAVLINK_MSG_ID_HOME_POSITION
+    with pytest.raises(ValueError):
+        codec.message_id("NO_SUCH_MESSAGE")
+    assert codec.result_name(mavlink.MAV_RESULT_TEMPORARILY_REJECTED) == "TEMPORARILY_REJECTED"
+    assert codec.result_name(None) == "no ACK"
+    assert codec.command_name(mavlink.MAV_CMD_DO_SET_MODE) == "DO_SET_MODE"
