@@ -74,7 +74,8 @@ class RunRecord:
     """Per-step arrays of one closed-loop run (T steps, N vehicles); see the module docstring.
 
     ``camera`` and ``desired_distance_m`` (d_q) are what the metrics need; ``fov_deg`` is the view
-    angle credited to each camera (80° in the paper, = the camera's horizontal FOV); ``info`` holds
+    angle credited to each camera (the paper's 80°, :data:`swarm_ctl.metrics.CAMERA_VIEW_ANGLE_RAD`;
+    ``None`` = the camera's horizontal FOV, 80.0002° for Table 1's intrinsics); ``info`` holds
     JSON-serialisable provenance (source, scenario, seed, mode, ...). Optional arrays: commanded
     velocity ``cmd_vel_ned_m_s`` (T, N, 3) and each vehicle's target estimate
     ``target_est_pos_ned_m`` (T, N, 3) (NaN allowed in both).
@@ -90,7 +91,7 @@ class RunRecord:
     dt_s: float
     camera: PinholeCamera = field(default_factory=PinholeCamera)
     desired_distance_m: float = 100.0
-    fov_deg: float | None = None
+    fov_deg: float | None = 80.0
     info: Mapping[str, Any] = field(default_factory=dict)
     cmd_vel_ned_m_s: np.ndarray | None = None
     target_est_pos_ned_m: np.ndarray | None = None
@@ -437,79 +438,155 @@ def _scalar(row: Mapping[str, Any], keys: Sequence[str]) -> float:
     return float("nan")
 
 
+def _nearest_rows(rows: Sequence[Mapping[str, Any]], times: np.ndarray, t_grid: np.ndarray) -> list[int]:
+    """Index of the row whose time is nearest to each grid time (``times`` sorted)."""
+    j = np.clip(np.searchsorted(times, t_grid), 1, max(len(times) - 1, 1))
+    prev = np.maximum(j - 1, 0)
+    j = np.minimum(j, len(times) - 1)
+    return np.where(np.abs(times[prev] - t_grid) <= np.abs(times[j] - t_grid), prev, j).tolist()
+
+
+def _interp(t_grid: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Linear interpolation of (K, ...) samples at sorted times ``t`` onto ``t_grid``."""
+    flat = values.reshape(values.shape[0], -1)
+    out = np.stack([np.interp(t_grid, t, flat[:, c]) for c in range(flat.shape[1])], axis=-1)
+    return out.reshape((t_grid.size,) + values.shape[1:])
+
+
+def project_target(camera: PinholeCamera, uav_pos_ned_m, cam_yaw_rad, cam_pitch_rad,
+                   target_pos_ned_m) -> np.ndarray:
+    """True pixel position of the target in each camera, NaN where it is not in the image.
+
+    ``uv = π(R_NCᵀ (p_q − p_c))`` with ``R_NC = rot_ned_from_camera(yaw, pitch)`` (earth-frame gimbal
+    attitude). Shapes: positions (T, N, 3) / (T, 3), angles (T, N) -> (T, N, 2).
+    """
+    from swarm_ctl.geometry.frames import ned_to_camera, rot_ned_from_camera
+
+    R_NC = rot_ned_from_camera(np.asarray(cam_yaw_rad, float), np.asarray(cam_pitch_rad, float))
+    p_c = ned_to_camera(np.asarray(target_pos_ned_m, float)[:, None, :], uav_pos_ned_m, R_NC)
+    uv, valid = camera.project_many(p_c)
+    ok = valid & camera.in_fov(uv)
+    return np.where(ok[..., None], uv, np.nan)
+
+
 def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = None,
                    dt_s: float | None = None, camera: PinholeCamera | None = None,
-                   desired_distance_m: float = 100.0, info: Mapping[str, Any] | None = None) -> RunRecord:
-    """Agent JSON-lines step logs (one file per vehicle, in vehicle order) -> :class:`RunRecord`.
+                   desired_distance_m: float = 100.0, fov_deg: float | None = 80.0,
+                   info: Mapping[str, Any] | None = None) -> RunRecord:
+    """Agent step logs (one JSON-lines file per vehicle, in vehicle order) + emulator truth -> record.
 
-    Each line of a vehicle's log is one control step with (aliases accepted in brackets)::
+    The iterations are the control ticks of the first vehicle's log (``t_s``). Every time is in one
+    time base (the emulator's simulation clock).
 
-        t_s [t]                       time (s) — rows are aligned across vehicles by step index
-        pos_ned_m [measured_pos_ned_m]    (3,)  measured position
-        vel_ned_m_s [measured_vel_ned_m_s] (3,) measured velocity
-        yaw_rad                       heading (NED yaw)
-        uv_px                         (2,) detected pixel centre, or null when unseen
-        cmd_vel_ned_m_s [commanded_vel_ned_m_s] (3,) optional
-        target_est_pos_ned_m [target_pos_est_ned_m] (3,) optional
-        target_pos_ned_m, target_vel_ned_m_s  optional ground truth (if no ``truth_path``)
+    **With** ``truth_path`` (the emulator's ground truth; JSON lines, one per tick)::
 
-    ``truth_path`` (the emulator's ground truth, JSON lines with ``t_s``, ``target_pos_ned_m``,
-    ``target_vel_ned_m_s``) is interpolated linearly onto the first vehicle's step times. The record
-    is cut to the shortest log. ``dt_s`` defaults to the median step of the first log.
+        {"t_s": 12.3, "target_pos_ned_m": [3], "target_vel_ned_m_s": [3],
+         "vehicles": [{"pos_ned_m": [3], "vel_ned_m_s": [3], "yaw_rad": ψ,
+                       "gimbal_pitch_rad": θ, "gimbal_yaw_rad": optional (earth frame; default ψ)}, ...]}
+
+    UAV and target states are the truth interpolated linearly onto the ticks, and ``uv_px`` is the
+    true projection of the target (NaN outside the image) — what a perfect detector reports, so the
+    errors measure control, not detection. The agents' logs add ``cmd_vel_ned_m_s`` and their target
+    estimate (``target_pos_ned_m`` in the agent log, :mod:`swarm_ctl.agent.steplog`) by nearest tick.
+
+    **Without** truth the record comes from the agent logs alone: ``pos_ned_m``,
+    ``meas_vel_ned_m_s`` (or ``vel_ned_m_s``), ``yaw_rad`` and ``uv_px`` (null when unseen) are
+    required, and the target is the first vehicle's *estimate* (``info["target"] = "estimate"``).
+
+    ``dt_s`` defaults to the median tick interval. Raises :class:`RunRecordError` naming the file.
     """
     files = [Path(p) for p in paths]
     if not files:
         raise RunRecordError("from_step_logs needs at least one step log")
     logs = [_read_jsonl(f) for f in files]
-    T = min(len(rows) for rows in logs)
-    if T == 0:
-        empty = [str(f) for f, rows in zip(files, logs, strict=True) if not rows]
-        raise RunRecordError(f"empty step log: {', '.join(empty)}")
+    for f, rows in zip(files, logs, strict=True):
+        if not rows:
+            raise RunRecordError(f"empty step log: {f}")
     N = len(files)
-    t = np.empty(T)
-    pos = np.empty((T, N, 3))
-    vel = np.empty((T, N, 3))
-    yaw = np.empty((T, N))
-    uv = np.full((T, N, 2), np.nan)
-    cmd = np.full((T, N, 3), np.nan)
-    est = np.full((T, N, 3), np.nan)
-    tp = np.full((T, 3), np.nan)
-    tv = np.full((T, 3), np.nan)
-    for i, (f, rows) in enumerate(zip(files, logs, strict=True)):
-        for k in range(T):
-            r = rows[k]
-            where = f"{f}:{k + 1}"
-            if i == 0:
-                t[k] = _scalar(r, ("t_s", "t"))
-                tp[k] = _vec(r, ("target_pos_ned_m", "target_true_pos_ned_m"), 3, where)
-                tv[k] = _vec(r, ("target_vel_ned_m_s", "target_true_vel_ned_m_s"), 3, where)
-            pos[k, i] = _vec(r, ("pos_ned_m", "measured_pos_ned_m"), 3, where)
-            vel[k, i] = _vec(r, ("vel_ned_m_s", "measured_vel_ned_m_s"), 3, where)
-            yaw[k, i] = _scalar(r, ("yaw_rad",))
-            uv[k, i] = _vec(r, ("uv_px",), 2, where)
-            cmd[k, i] = _vec(r, ("cmd_vel_ned_m_s", "commanded_vel_ned_m_s"), 3, where)
-            est[k, i] = _vec(r, ("target_est_pos_ned_m", "target_pos_est_ned_m"), 3, where)
+    cam = camera or PinholeCamera()
+    times = []
+    for f, rows in zip(files, logs, strict=True):
+        tt = np.array([_scalar(r, ("t_s", "t")) for r in rows])
+        if not np.all(np.isfinite(tt)) or np.any(np.diff(tt) < 0):
+            raise RunRecordError(f"{f}: t_s must be present, finite and non-decreasing")
+        times.append(tt)
+    t = times[0]
+    extra: dict[str, Any] = {}
     if truth_path is not None:
         truth = _read_jsonl(Path(truth_path))
         if not truth:
             raise RunRecordError(f"empty ground-truth log: {truth_path}")
         tt = np.array([_scalar(r, ("t_s", "t")) for r in truth])
-        order = np.argsort(tt)
+        order = np.argsort(tt, kind="stable")
+        truth = [truth[j] for j in order]
         tt = tt[order]
-        for name, dest in (("target_pos_ned_m", tp), ("target_vel_ned_m_s", tv)):
-            vals = np.array([_vec(truth[j], (name,), 3, f"{truth_path}:{j + 1}") for j in order])
-            for c in range(3):
-                dest[:, c] = np.interp(t, tt, vals[:, c])
-    for name, a in (("t_s", t), ("pos_ned_m", pos), ("vel_ned_m_s", vel), ("yaw_rad", yaw),
-                    ("target_pos_ned_m (truth)", tp), ("target_vel_ned_m_s (truth)", tv)):
-        if not np.all(np.isfinite(a)):
-            raise RunRecordError(f"step logs lack {name} on some steps")
+        keep = (t >= tt[0]) & (t <= tt[-1])
+        if not np.any(keep):
+            raise RunRecordError(f"{truth_path}: its times [{tt[0]}, {tt[-1]}] do not cover the step logs")
+        t = t[keep]
+        where = str(truth_path)
+
+        def veh(j: int, key: str, n: int, default: float | None = None) -> np.ndarray:
+            vs = truth[j].get("vehicles")
+            if not isinstance(vs, list) or len(vs) < N:
+                raise RunRecordError(f"{where}:{j + 1}: 'vehicles' must list {N} vehicles")
+            out = np.empty((N, n))
+            for i in range(N):
+                v = vs[i].get(key)
+                if v is None and default is not None:
+                    out[i] = default
+                elif v is None and key == "gimbal_yaw_rad":
+                    out[i] = vs[i]["yaw_rad"]
+                else:
+                    out[i] = np.asarray(v, float).reshape(n) if v is not None else np.nan
+            return out
+
+        J = range(len(truth))
+        tp = _interp(t, tt, np.array([_vec(r, ("target_pos_ned_m",), 3, where) for r in truth]))
+        tv = _interp(t, tt, np.array([_vec(r, ("target_vel_ned_m_s",), 3, where) for r in truth]))
+        pos = _interp(t, tt, np.array([veh(j, "pos_ned_m", 3) for j in J]))
+        vel = _interp(t, tt, np.array([veh(j, "vel_ned_m_s", 3) for j in J]))
+        yaw_raw = np.array([veh(j, "yaw_rad", 1)[:, 0] for j in J])
+        gyaw_raw = np.array([veh(j, "gimbal_yaw_rad", 1)[:, 0] for j in J])
+        pitch = _interp(t, tt, np.array([veh(j, "gimbal_pitch_rad", 1, 0.0)[:, 0] for j in J]))
+        yaw = _interp(t, tt, np.unwrap(yaw_raw, axis=0))
+        gyaw = _interp(t, tt, np.unwrap(gyaw_raw, axis=0))
+        yaw = (yaw + np.pi) % (2 * np.pi) - np.pi
+        uv = project_target(cam, pos, gyaw, pitch, tp)
+        extra["target"] = "truth"
+        extra["truth"] = str(truth_path)
+    else:
+        T = t.size
+        pos, vel, yaw, uv = np.empty((T, N, 3)), np.empty((T, N, 3)), np.empty((T, N)), np.empty((T, N, 2))
+        for i, (f, rows) in enumerate(zip(files, logs, strict=True)):
+            idx = _nearest_rows(rows, times[i], t)
+            for k, j in enumerate(idx):
+                r, w = rows[j], f"{f}:{j + 1}"
+                pos[k, i] = _vec(r, ("pos_ned_m",), 3, w)
+                vel[k, i] = _vec(r, ("meas_vel_ned_m_s", "vel_ned_m_s"), 3, w)
+                yaw[k, i] = _scalar(r, ("yaw_rad",))
+                uv[k, i] = _vec(r, ("uv_px",), 2, w)
+        idx0 = _nearest_rows(logs[0], times[0], t)
+        tp = np.array([_vec(logs[0][j], ("target_pos_ned_m",), 3, str(files[0])) for j in idx0])
+        tv = np.array([_vec(logs[0][j], ("target_vel_ned_m_s",), 3, str(files[0])) for j in idx0])
+        extra["target"] = "estimate"
+        for name, a in (("pos_ned_m", pos), ("meas_vel_ned_m_s", vel), ("yaw_rad", yaw),
+                        ("target_pos_ned_m", tp), ("target_vel_ned_m_s", tv)):
+            if not np.all(np.isfinite(a)):
+                raise RunRecordError(f"step logs lack {name} on some steps (and no truth_path was given)")
+    T = t.size
+    cmd = np.full((T, N, 3), np.nan)
+    est = np.full((T, N, 3), np.nan)
+    for i, (f, rows) in enumerate(zip(files, logs, strict=True)):
+        for k, j in enumerate(_nearest_rows(rows, times[i], t)):
+            cmd[k, i] = _vec(rows[j], ("cmd_vel_ned_m_s",), 3, f"{f}:{j + 1}")
+            est[k, i] = _vec(rows[j], ("target_pos_ned_m",), 3, f"{f}:{j + 1}")
     if dt_s is None:
         dt_s = float(np.median(np.diff(t))) if T > 1 else 0.1
-    return RunRecord(t_s=t, uav_pos_ned_m=pos, uav_vel_ned_m_s=vel, uav_yaw_rad=yaw, target_pos_ned_m=tp,
-                     target_vel_ned_m_s=tv, uv_px=uv, dt_s=dt_s, camera=camera or PinholeCamera(),
-                     desired_distance_m=desired_distance_m,
-                     info={"source": "step_logs", "logs": [str(f) for f in files], **(info or {})},
+    return RunRecord(t_s=t - t[0], uav_pos_ned_m=pos, uav_vel_ned_m_s=vel, uav_yaw_rad=yaw,
+                     target_pos_ned_m=tp, target_vel_ned_m_s=tv, uv_px=uv, dt_s=dt_s, camera=cam,
+                     desired_distance_m=desired_distance_m, fov_deg=fov_deg,
+                     info={"source": "step_logs", "logs": [str(f) for f in files], **extra, **(info or {})},
                      cmd_vel_ned_m_s=cmd, target_est_pos_ned_m=est)
 
 
