@@ -143,7 +143,7 @@ class LinkConfig:
             raise ValueError(f"LinkConfig.ack_backoff must be >= 1, got {self.ack_backoff!r}")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class HomePosition:
     """HOME_POSITION: geodetic (deg, deg, m AMSL) and the same point in the local NED frame (m)."""
 
@@ -159,20 +159,22 @@ def _ro(values: Iterable[float]) -> np.ndarray:
     return arr
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class VehicleState:
     """Snapshot of one vehicle's mirrored state (None = not received yet).
 
     Times (``*_s``) are the link's event-loop clock; ``updated_s[name]`` is when field ``name``
-    last changed source message. ``time_boot_ms`` is the vehicle's clock from its last timestamped
-    message (received at ``time_boot_host_s``); ``time_scale`` estimates vehicle seconds per host
-    second (1 for real PX4, more for an emulator running faster than real time).
+    was last updated; ``last_message_s`` is the last message of any kind from the autopilot (a
+    finer link-loss signal than the 1 Hz heartbeat). ``time_boot_ms`` is the vehicle's clock from
+    its last timestamped message (received at ``time_boot_host_s``); ``time_scale`` estimates
+    vehicle seconds per host second (1 for real PX4, more for an emulator faster than real time).
     Angles in radians, NED, attitude ZYX (yaw from north towards east). Gimbal (yaw, pitch) is in
     the earth frame, pitch < 0 looking down.
     """
 
     system_id: int
     heartbeat_s: float | None = None
+    last_message_s: float | None = None
     custom_mode: int | None = None
     mode: FlightMode | None = None
     armed: bool | None = None
@@ -709,7 +711,15 @@ class VehicleLink:
 
         async def attempt(remaining: float) -> None:
             self._require_stream()
-            await self.set_mode(FlightMode.OFFBOARD, timeout_s=min(remaining, self.config.command_deadline_s))
+            try:
+                await self.set_mode(FlightMode.OFFBOARD,
+                                    timeout_s=min(remaining, self.config.command_deadline_s))
+            except LinkTimeout as exc:
+                # ACCEPTED but no HEARTBEAT in OFFBOARD (multi-vehicle races): try again if time remains
+                if isinstance(exc, CommandTimeout) or deadline - loop.time() <= self.config.mode_confirm_s:
+                    raise
+                log.warning("%s: OFFBOARD not confirmed (%s), retrying", self.name, exc)
+                raise CommandError(mavlink.MAV_CMD_DO_SET_MODE, _TEMP_REJECTED, str(exc)) from exc
 
         await self._retry_temporarily_rejected(attempt, deadline, "OFFBOARD")
 
@@ -912,13 +922,26 @@ class VehicleLink:
         now = self.now_s()
         mtype = msg.get_type()
         comp = msg.get_srcComponent()
-        if comp == self.autopilot_component_id:
+        if mtype == "GIMBAL_DEVICE_ATTITUDE_STATUS":  # from the gimbal device or the autopilot
+            try:
+                yaw, pitch = codec.gimbal_earth_yaw_pitch(msg.q, msg.flags, self._fields.get("yaw_rad"))
+            except ValueError:
+                return  # NaN quaternion = attitude unknown
+            self._set(now, gimbal_pitch_rad=pitch, **({} if yaw is None else {"gimbal_yaw_rad": yaw}))
+            self._notify()
+        elif comp == self.autopilot_component_id:
             if mtype == "HEARTBEAT":
+                if msg.type in (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER) or \
+                        msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+                    return  # not an autopilot's heartbeat
                 if not self._check_autopilot_address(addr, now):
                     return
-                self._on_heartbeat(msg, now)
             elif self._autopilot_addr is not None and addr != self._autopilot_addr:
                 return  # a second autopilot with our system id: ignore its telemetry
+            self._fields["last_message_s"] = now
+            self._snapshot = None
+            if mtype == "HEARTBEAT":
+                self._on_heartbeat(msg, now)
             elif mtype == "COMMAND_ACK":
                 self._on_ack(msg)
                 return
@@ -959,13 +982,6 @@ class VehicleLink:
             else:
                 return
             self._notify()
-        elif mtype == "GIMBAL_DEVICE_ATTITUDE_STATUS":
-            try:
-                yaw, pitch = codec.gimbal_earth_yaw_pitch(msg.q, msg.flags, self._fields.get("yaw_rad"))
-            except ValueError:
-                return  # NaN quaternion = attitude unknown
-            self._set(now, gimbal_pitch_rad=pitch, **({} if yaw is None else {"gimbal_yaw_rad": yaw}))
-            self._notify()
         elif mtype == "COMMAND_ACK" and msg.command in self._ack_queues:
             self._on_ack(msg)  # an ACK from another component we addressed (camera, gimbal)
 
@@ -986,9 +1002,6 @@ class VehicleLink:
         return False
 
     def _on_heartbeat(self, msg: MAVLinkMessage, now: float) -> None:
-        if msg.type in (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER) or \
-                msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
-            return
         first = self._fields.get("heartbeat_s") is None
         custom = int(msg.custom_mode)
         armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
