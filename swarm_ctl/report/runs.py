@@ -40,6 +40,8 @@ log = logging.getLogger(__name__)
 CONVERGENCE_THRESHOLD = 1e-3
 #: Speeds are "matched" when |‖v_c‖/‖v_q‖ − 1| stays within this (issue 2: "within 5%").
 SPEED_MATCH_TOLERANCE = 0.05
+#: Coverage counts as reached at this fraction of the ideal min(360°, fov·N) (issue 5: "≥ 99%").
+COVERAGE_FRACTION = 0.99
 #: Below this target speed the speed ratio is undefined (NaN) and matching uses this floor.
 MIN_TARGET_SPEED_M_S = 0.1
 
@@ -153,6 +155,8 @@ class RunMetrics:
     which max_i e_a < threshold for the rest of the run, None if never. ``speed_matched_iteration``:
     same for max_i speed-matching error < :data:`SPEED_MATCH_TOLERANCE`. ``angular_evenness``: (T,)
     1 = UAVs evenly spaced in bearing around the target, 0 = all on one bearing.
+    ``coverage_reached_iteration``: first iteration from which the effective view angle stays
+    ≥ :data:`COVERAGE_FRACTION` × min(360°, fov·N).
     """
 
     e_x: np.ndarray
@@ -167,6 +171,7 @@ class RunMetrics:
     speed_matched_iteration: int | None
     threshold: float = CONVERGENCE_THRESHOLD
     angular_evenness: np.ndarray | None = None
+    coverage_reached_iteration: int | None = None
 
 
 def first_iteration_holding(ok: np.ndarray) -> int | None:
@@ -208,10 +213,12 @@ def compute_metrics(record: RunRecord, threshold: float = CONVERGENCE_THRESHOLD)
                                        MIN_TARGET_SPEED_M_S)
     conv = M.converged_iteration(np.where(seen, ve.e_a, np.finfo(float).max), threshold)
     matched = first_iteration_holding(np.max(match_err, axis=-1) < SPEED_MATCH_TOLERANCE)
+    ideal = min(360.0, record.fov_deg * record.n_vehicles)
+    covered = first_iteration_holding(effective >= COVERAGE_FRACTION * ideal)
     return RunMetrics(e_x=e_x, e_y=e_y, e_z=ve.e_z, e_a=e_a, coverage_total_deg=total,
                       coverage_effective_deg=effective, min_separation_m=min_sep, speed_ratio=ratio,
                       converged_iteration=conv, speed_matched_iteration=matched, threshold=threshold,
-                      angular_evenness=evenness)
+                      angular_evenness=evenness, coverage_reached_iteration=covered)
 
 
 def _json_value(v: Any) -> Any:
@@ -279,6 +286,8 @@ def summarize(record: RunRecord, metrics: RunMetrics | None = None) -> dict[str,
         "coverage_total_deg": float(m.coverage_total_deg[last]),
         "coverage_effective_deg": float(m.coverage_effective_deg[last]),
         "coverage_ideal_deg": float(min(360.0, record.fov_deg * record.n_vehicles)),
+        "coverage_reached_iteration": m.coverage_reached_iteration,
+        "coverage_fraction": COVERAGE_FRACTION,
         "min_separation_m": float(sep.min()) if sep.size else None,
         "final_min_separation_m": float(m.min_separation_m[last]) if np.isfinite(m.min_separation_m[last])
         else None,

@@ -258,6 +258,8 @@ def _row_from_summary(spec: RunSpec, summary: Mapping[str, Any]) -> dict[str, An
         "coverage_total_deg": summary["coverage_total_deg"],
         "coverage_effective_deg": summary["coverage_effective_deg"],
         "coverage_ideal_deg": summary["coverage_ideal_deg"],
+        "coverage_reached_iteration": summary["coverage_reached_iteration"],
+        "angular_evenness": summary["angular_evenness"],
         "min_separation_m": summary["min_separation_m"],
         "error": None,
     }
@@ -338,12 +340,15 @@ def _run_dask(runner: Runner, specs: list[RunSpec], address: str) -> list[dict[s
 
 # --- aggregation and output -----------------------------------------------------------------------
 _AGG_KEYS = ("e_x", "e_y", "e_z", "e_a_max", "speed_ratio_mean", "coverage_total_deg",
-             "coverage_effective_deg", "min_separation_m", "converged_iteration", "speed_matched_iteration")
+             "coverage_effective_deg", "angular_evenness", "min_separation_m", "converged_iteration",
+             "speed_matched_iteration", "coverage_reached_iteration")
 
 
 def aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """One row per (motion, start, N): ``<key>_mean`` / ``<key>_std`` over successful seeds, plus
-    ``runs``, ``failed``, ``converged_fraction``, ``coverage_ratio_min`` (min over seeds of
+    ``runs``, ``failed``, ``converged_fraction`` / ``speed_matched_fraction`` /
+    ``coverage_reached_fraction`` (share of seeds where it happened), ``<iteration>_max``,
+    ``min_separation_m_min`` (worst seed), ``coverage_ratio_min`` (min over seeds of
     effective / ideal) and ``full_360_fraction`` (effective ≥ 359.5°)."""
     groups: dict[tuple, list[Mapping[str, Any]]] = {}
     for r in rows:
@@ -360,8 +365,11 @@ def aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
             agg[f"{key}_std"] = float(vals.std()) if vals.size else None
             if key.endswith("_iteration"):
                 agg[f"{key}_max"] = float(vals.max()) if vals.size else None
-        agg["converged_fraction"] = (sum(r.get("converged_iteration") is not None for r in ok) / len(ok)) \
-            if ok else None
+            if key == "min_separation_m":
+                agg[f"{key}_min"] = float(vals.min()) if vals.size else None
+        for key in ("converged_iteration", "speed_matched_iteration", "coverage_reached_iteration"):
+            frac = sum(r.get(key) is not None for r in ok) / len(ok) if ok else None
+            agg[key.replace("_iteration", "_fraction")] = frac
         ratios = [r["coverage_effective_deg"] / r["coverage_ideal_deg"] for r in ok
                   if r.get("coverage_effective_deg") is not None and r.get("coverage_ideal_deg")]
         agg["coverage_ratio_min"] = min(ratios) if ratios else None
@@ -380,25 +388,31 @@ def _cell(v: Any, fmt: str = ".3g") -> str:
 
 
 def markdown_table(agg_rows: Sequence[Mapping[str, Any]]) -> str:
-    """The aggregated table as GitHub markdown (means ± std over seeds)."""
-    head = ("motion", "start", "N", "runs", "conv. frac", "conv. iter (mean/max)", "e_x", "e_y", "e_z",
-            "max e_a", "v/v_q", "total °", "effective °", "eff/ideal (min)", "360° frac", "min sep m")
+    """The aggregated table as GitHub markdown (means ± std over seeds; "a / b" = mean / max over
+    the seeds where it happened; "—" = never)."""
+    head = ("motion", "start", "N", "runs", "converged", "conv. iter", "speed-match iter", "e_x", "e_y",
+            "e_z", "v/v_q", "total °", "effective °", "eff/ideal (min)", "≥99% ideal from iter",
+            "360° frac", "evenness", "min sep m (worst)")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
     def pm(r: Mapping[str, Any], k: str, fmt: str) -> str:
         m, s = r.get(f"{k}_mean"), r.get(f"{k}_std")
         return "—" if m is None else f"{m:{fmt}} ± {s:{fmt}}"
 
+    def it(r: Mapping[str, Any], k: str) -> str:
+        m = r.get(f"{k}_mean")
+        return "—" if m is None else f"{m:.0f} / {r[f'{k}_max']:.0f}"
+
     for r in agg_rows:
-        conv = "—" if r.get("converged_iteration_mean") is None else \
-            f"{r['converged_iteration_mean']:.0f} / {r['converged_iteration_max']:.0f}"
         lines.append("| " + " | ".join([
-            str(r["motion"]), str(r["start"]), str(r["n_vehicles"]), f"{r['runs']}" +
-            (f" ({r['failed']} failed)" if r["failed"] else ""),
-            _cell(r.get("converged_fraction"), ".2f"), conv, pm(r, "e_x", ".2e"), pm(r, "e_y", ".2e"),
-            pm(r, "e_z", ".2e"), _cell(r.get("e_a_max_mean"), ".1e"), pm(r, "speed_ratio_mean", ".3f"),
-            _cell(r.get("coverage_total_deg_mean"), ".0f"), pm(r, "coverage_effective_deg", ".1f"),
-            _cell(r.get("coverage_ratio_min"), ".3f"), _cell(r.get("full_360_fraction"), ".2f"),
-            _cell(r.get("min_separation_m_mean"), ".1f"),
+            str(r["motion"]), str(r["start"]), str(r["n_vehicles"]),
+            f"{r['runs']}" + (f" ({r['failed']} failed)" if r["failed"] else ""),
+            _cell(r.get("converged_fraction"), ".0%"), it(r, "converged_iteration"),
+            it(r, "speed_matched_iteration"), pm(r, "e_x", ".1e"), pm(r, "e_y", ".1e"), pm(r, "e_z", ".1e"),
+            pm(r, "speed_ratio_mean", ".3f"), _cell(r.get("coverage_total_deg_mean"), ".0f"),
+            pm(r, "coverage_effective_deg", ".1f"), _cell(r.get("coverage_ratio_min"), ".3f"),
+            it(r, "coverage_reached_iteration"), _cell(r.get("full_360_fraction"), ".0%"),
+            pm(r, "angular_evenness", ".2f"), _cell(r.get("min_separation_m_min"), ".1f"),
         ]) + " |")
     return "\n".join(lines) + "\n"
 
