@@ -50,6 +50,8 @@ class ScriptedPX4:
     double_ack_modes: bool = True
     drop_acks: dict[int, int] = field(default_factory=dict)   # command -> ACKs to drop first
     never_ack: set[int] = field(default_factory=set)
+    silent_accept: set[int] = field(default_factory=set)  # act on it but never ACK
+    in_progress_s: dict[int, float] = field(default_factory=dict)  # IN_PROGRESS, final ACK later
     mode: FlightMode = FlightMode.HOLD
     armed: bool = False
     landed: bool = True
@@ -118,6 +120,17 @@ class ScriptedPX4:
         elif t == "COMMAND_LONG" and msg.target_system == self.sysid:
             self.commands.append(msg)
             if msg.command in self.never_ack:
+                return
+            if msg.command in self.silent_accept:
+                self.ack = lambda *_: None  # swallow every ACK of this command
+                try:
+                    self._command(msg)
+                finally:
+                    del self.ack
+                return
+            if msg.command in self.in_progress_s:
+                self.ack(msg, mavlink.MAV_RESULT_IN_PROGRESS)
+                asyncio.get_running_loop().call_later(self.in_progress_s[msg.command], self._command, msg)
                 return
             if self.drop_acks.get(msg.command, 0) > 0:
                 self.drop_acks[msg.command] -= 1
@@ -353,6 +366,40 @@ async def test_subscription_filters_component():
             assert msg.get_srcComponent() == mavlink.MAV_COMP_ID_CAMERA and msg.point_x == pytest.approx(0.4)
             with pytest.raises(LinkTimeout):
                 await sub.get(timeout_s=0.2)
+    finally:
+        peer.stop()
+        await link.close()
+
+
+@run_async()
+async def test_in_progress_waits_without_resending():
+    peer = ScriptedPX4(in_progress_s={mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: 0.6})
+    link, peer = await _pair(peer)
+    try:
+        await link.wait_ready(timeout_s=5.0)
+        await link.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 10.0)
+        assert sum(c.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL for c in peer.commands) == 1
+    finally:
+        peer.stop()
+        await link.close()
+
+
+@run_async()
+async def test_lost_mode_ack_forgiven_when_heartbeat_shows_mode_and_disarm_revert():
+    peer = ScriptedPX4(silent_accept={mavlink.MAV_CMD_DO_SET_MODE})
+    link, peer = await _pair(peer)
+    try:
+        await link.wait_ready(timeout_s=5.0)
+        await link.set_mode(FlightMode.POSITION)  # no ACK at all, HEARTBEAT shows it
+        assert link.state.mode is FlightMode.POSITION
+        peer.silent_accept.clear()
+        await link.arm()
+        # PX4 reverts to the last requested mode after a disarm (here OFFBOARD): arm() goes HOLD first
+        peer.mode = FlightMode.OFFBOARD
+        await link.disarm()
+        assert link.state.armed is False
+        await link.arm()
+        assert link.state.armed and link.state.mode is FlightMode.HOLD
     finally:
         peer.stop()
         await link.close()
