@@ -1,0 +1,226 @@
+"""Bridge mode: synthetic camera + target attached to an external autopilot over real loopback UDP.
+
+``test_bridge_with_scripted_autopilot`` drives the bridge with a minimal pymavlink telemetry sender
+(an autopilot that only reports its pose); an agent-side endpoint checks the received
+CAMERA_TRACKING_IMAGE_STATUS against the pinhole model and the target system on its GCS port.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import numpy as np
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+
+from sim_bridge.bridge import CameraBridge
+from sim_bridge.camera import project_box
+from sim_bridge.scenario import Scenario
+from swarm_ctl.config import validate
+from swarm_ctl.geometry.frames import (
+    look_at_yaw_pitch,
+    ned_to_global_position_int,
+    quat_wxyz_from_rot,
+    rot_ned_from_body,
+)
+from swarm_ctl.link.px4_modes import encode_custom_mode
+from swarm_ctl.link.transport import MavlinkEndpoint
+
+TARGET_NED = np.array([12.0, -7.0, 0.0])
+VEHICLES = {1: np.array([-90.0, 10.0, -50.0]), 2: np.array([40.0, 80.0, -45.0])}
+OFFSETS = {1: (0.08, -0.05), 2: (-0.1, 0.04)}  # camera yaw / pitch offsets from looking at the target
+
+
+def _scenario() -> Scenario:
+    sc = validate(
+        Scenario,
+        {
+            "vehicles": {"items": [{"system_id": 1}, {"system_id": 2}]},
+            "camera": {"rate_hz": 20.0},
+            "target": {
+                "motion": {"kind": "line", "start_ned_m": TARGET_NED.tolist(), "speed_m_s": 0.0},
+                "start": "on_first_offboard",
+            },
+        },
+    )
+    assert isinstance(sc, Scenario)
+    return sc
+
+
+def _camera_pose(sid: int) -> tuple[float, float]:
+    yaw, pitch = look_at_yaw_pitch(VEHICLES[sid], TARGET_NED)
+    return float(yaw) + OFFSETS[sid][0], float(pitch) + OFFSETS[sid][1]
+
+
+async def _scripted_autopilot(
+    sc: Scenario, addr, stop: asyncio.Event, earth_frame_gimbal: dict[int, bool]
+) -> None:
+    """Two autopilots (sysid 1, 2) streaming HEARTBEAT (OFFBOARD), GLOBAL_POSITION_INT, ATTITUDE, gimbal."""
+    ep = await MavlinkEndpoint.open(("127.0.0.1", 0), remote=addr)
+    h = sc.home
+    home = (round(h.lat_deg * 1e7), round(h.lon_deg * 1e7), round(h.alt_m * 1000))
+    offboard = encode_custom_mode(mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD)
+    vehicle_yaw = {1: 0.3, 2: -2.0}
+    try:
+        k = 0
+        while not stop.is_set() and k < 2000:
+            for sid, pos in VEHICLES.items():
+                if k % 10 == 0:
+                    ep.send(
+                        mavlink.MAVLink_heartbeat_message(
+                            mavlink.MAV_TYPE_QUADROTOR,
+                            mavlink.MAV_AUTOPILOT_PX4,
+                            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
+                            offboard,
+                            mavlink.MAV_STATE_ACTIVE,
+                            3,
+                        ),
+                        sid,
+                        1,
+                    )
+                lat, lon, alt = ned_to_global_position_int(pos, *home)
+                ep.send(
+                    mavlink.MAVLink_global_position_int_message(
+                        k * 20, lat, lon, alt, round(-pos[2] * 1000), 0, 0, 0, 0
+                    ),
+                    sid,
+                    1,
+                )
+                ep.send(
+                    mavlink.MAVLink_attitude_message(k * 20, 0.0, 0.0, vehicle_yaw[sid], 0.0, 0.0, 0.0),
+                    sid,
+                    1,
+                )
+                yaw, pitch = _camera_pose(sid)
+                flags = 0
+                if earth_frame_gimbal[sid]:
+                    flags = mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME
+                else:
+                    yaw -= vehicle_yaw[sid]  # relative to the vehicle heading
+                q = quat_wxyz_from_rot(rot_ned_from_body(yaw, pitch, 0.0))
+                ep.send(
+                    mavlink.MAVLink_gimbal_device_attitude_status_message(
+                        sid, 154, k * 20, flags, [float(x) for x in q], math.nan, math.nan, math.nan, 0
+                    ),
+                    sid,
+                    154,
+                )
+            k += 1
+            await asyncio.sleep(0.02)
+    finally:
+        ep.close()
+
+
+def test_bridge_with_scripted_autopilot():
+    async def main():
+        sc = _scenario()
+        agents = {sid: await MavlinkEndpoint.open(("127.0.0.1", 0)) for sid in VEHICLES}
+        gcs = await MavlinkEndpoint.open(("127.0.0.1", 0))
+        bridge = CameraBridge(
+            sc,
+            telemetry_urls=["udpin://127.0.0.1:0"],
+            agent_ports={sid: ep.local_address[1] for sid, ep in agents.items()},
+            target_url=f"udpout://127.0.0.1:{gcs.local_address[1]}",
+        )
+        await bridge.start()
+        stop = asyncio.Event()
+        tasks = [
+            asyncio.create_task(bridge.run(duration_s=30.0, stop=stop)),
+            asyncio.create_task(
+                _scripted_autopilot(sc, bridge.telemetry_addresses[0], stop, {1: True, 2: False})
+            ),
+        ]
+        try:
+            cam = sc.camera.intrinsics.model()
+            for sid, ep in agents.items():
+                msg = await ep.recv_match(
+                    lambda m: m.get_type() == "CAMERA_TRACKING_IMAGE_STATUS", timeout_s=10.0
+                )
+                assert msg.get_srcSystem() == sid and msg.get_srcComponent() == 100
+                assert msg.tracking_status == mavlink.CAMERA_TRACKING_STATUS_FLAGS_ACTIVE
+                assert msg.tracking_mode == mavlink.CAMERA_TRACKING_MODE_RECTANGLE
+                yaw, pitch = _camera_pose(sid)
+                proj = project_box(
+                    cam,
+                    VEHICLES[sid][None],
+                    [yaw],
+                    [pitch],
+                    TARGET_NED,
+                    0.0,
+                    (sc.camera.box.length_m, sc.camera.box.width_m, sc.camera.box.height_m),
+                )
+                assert proj.valid[0]
+                top = cam.from_unit([msg.rec_top_x, msg.rec_top_y])
+                bottom = cam.from_unit([msg.rec_bottom_x, msg.rec_bottom_y])
+                # GLOBAL_POSITION_INT quantisation (1e-7 deg ~ 1 cm, 1 mm) moves the box by < 0.1 px
+                np.testing.assert_allclose(cam.box_centre(top, bottom), proj.centre_px[0], atol=0.1)
+                np.testing.assert_allclose(top, proj.top_left_px[0], atol=0.1)
+            # the target system is on the GCS port, where the scenario says it is
+            pos = await gcs.recv_match(
+                lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() == 200, timeout_s=5.0
+            )
+            np.testing.assert_allclose([pos.x, pos.y, pos.z], TARGET_NED, atol=1e-4)
+            assert bridge.target.started  # started by the first OFFBOARD heartbeat
+        finally:
+            stop.set()
+            await asyncio.gather(*tasks)
+            for ep in [*agents.values(), gcs]:
+                ep.close()
+
+    asyncio.run(main())
+
+
+def test_bridge_sends_nothing_when_target_out_of_view():
+    async def main():
+        sc = _scenario()
+        agent = await MavlinkEndpoint.open(("127.0.0.1", 0))
+        bridge = CameraBridge(
+            sc,
+            telemetry_urls=["udpin://127.0.0.1:0"],
+            agent_ports={1: agent.local_address[1]},
+            target_url=None,
+        )
+        await bridge.start()
+        tm = await MavlinkEndpoint.open(("127.0.0.1", 0), remote=bridge.telemetry_addresses[0])
+        try:
+            # vehicle 1 looks straight away from the target (fixed-mount camera, no gimbal status)
+            h = sc.home
+            home = (round(h.lat_deg * 1e7), round(h.lon_deg * 1e7), round(h.alt_m * 1000))
+            lat, lon, alt = ned_to_global_position_int(VEHICLES[1], *home)
+            heard = 0
+            for k in range(20):
+                tm.send(
+                    mavlink.MAVLink_global_position_int_message(k, lat, lon, alt, 50000, 0, 0, 0, 0), 1, 1
+                )
+                tm.send(mavlink.MAVLink_attitude_message(k, 0.0, 0.0, math.pi, 0.0, 0.0, 0.0), 1, 1)
+                await asyncio.sleep(0.01)
+                heard += bridge.step(bridge.now())
+            assert 1 in bridge.vehicles and bridge.vehicles[1].pos_ned_m is not None
+            assert heard == 0
+            # and the camera answers CAMERA_INFORMATION requests addressed to component 100
+            tm.send(
+                mavlink.MAVLink_command_long_message(
+                    1,
+                    100,
+                    mavlink.MAV_CMD_REQUEST_MESSAGE,
+                    0,
+                    mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                ),
+                255,
+                190,
+            )
+            info = await tm.recv_match(lambda m: m.get_type() == "CAMERA_INFORMATION", timeout_s=5.0)
+            assert info.resolution_h == 640 and info.get_srcComponent() == 100
+        finally:
+            bridge.close()
+            tm.close()
+            agent.close()
+
+    asyncio.run(main())
