@@ -32,7 +32,7 @@ import time
 import traceback
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -265,13 +265,25 @@ def _row_from_summary(spec: RunSpec, summary: Mapping[str, Any]) -> dict[str, An
     }
 
 
-def run_one(runner: Runner, spec: RunSpec) -> dict[str, Any]:
+def run_dir_name(spec: RunSpec) -> str:
+    """``<motion>_<start>_n<N>_s<seed>`` — the per-run directory name under ``save_dir``."""
+    return f"{spec.motion}_{spec.start}_n{spec.n_vehicles:02d}_s{spec.seed}"
+
+
+def run_one(runner: Runner, spec: RunSpec, save_dir: str | Path | None = None) -> dict[str, Any]:
     """Run ``spec`` with ``runner`` and reduce it to one flat row; a failing run gives a row with
-    ``error`` set (the sweep goes on) rather than killing the pool."""
+    ``error`` set (the sweep goes on) rather than killing the pool. With ``save_dir`` the full run
+    (``metrics.csv``, ``summary.json``, plots) is also written to ``save_dir/<run_dir_name>/``."""
     t0 = time.perf_counter()
     try:
         record = runner(spec)
-        row = _row_from_summary(spec, summarize(record, compute_metrics(record)))
+        if save_dir is not None:
+            from swarm_ctl.report.runs import write_run
+
+            _, summary = write_run(record, run_dir=Path(save_dir) / run_dir_name(spec))
+        else:
+            summary = summarize(record, compute_metrics(record))
+        row = _row_from_summary(spec, summary)
     except Exception as exc:  # noqa: BLE001 - reported in the row, logged with traceback
         log.warning("run %s failed: %s", spec, exc)
         row = {"motion": spec.motion, "start": spec.start, "n_vehicles": spec.n_vehicles, "seed": spec.seed,
@@ -283,10 +295,12 @@ def run_one(runner: Runner, spec: RunSpec) -> dict[str, Any]:
 
 def run_sweep(runner: Runner, specs: Sequence[RunSpec], backend: str = "process",
               max_workers: int | None = None, address: str | None = None,
-              progress: Callable[[int, int, dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+              progress: Callable[[int, int, dict[str, Any]], None] | None = None,
+              save_dir: str | Path | None = None) -> list[dict[str, Any]]:
     """Run every spec through ``runner`` on ``backend``; rows come back in ``specs`` order.
 
-    ``progress(done, total, row)`` is called as rows complete (process/serial backends).
+    ``progress(done, total, row)`` is called as rows complete (process/serial backends);
+    ``save_dir``: also write every run's full results directory there (see :func:`run_one`).
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
@@ -295,11 +309,11 @@ def run_sweep(runner: Runner, specs: Sequence[RunSpec], backend: str = "process"
     if backend in ("ray", "dask"):
         if not address:
             raise ValueError(f"backend {backend!r} needs an address (e.g. ray://head:10001, tcp://sched:8786)")
-        return (_run_ray if backend == "ray" else _run_dask)(runner, specs, address)
+        return (_run_ray if backend == "ray" else _run_dask)(runner, specs, address, save_dir)
     rows: list[dict[str, Any] | None] = [None] * total
     if backend == "serial" or total <= 1:
         for i, s in enumerate(specs):
-            rows[i] = run_one(runner, s)
+            rows[i] = run_one(runner, s, save_dir)
             if progress:
                 progress(i + 1, total, rows[i])
         return rows  # type: ignore[return-value]
@@ -307,7 +321,7 @@ def run_sweep(runner: Runner, specs: Sequence[RunSpec], backend: str = "process"
     from concurrent.futures import as_completed
 
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futs = {pool.submit(run_one, runner, s): i for i, s in enumerate(specs)}
+        futs = {pool.submit(run_one, runner, s, save_dir): i for i, s in enumerate(specs)}
         for done, fut in enumerate(as_completed(futs), 1):
             rows[futs[fut]] = fut.result()
             if progress:
@@ -315,7 +329,8 @@ def run_sweep(runner: Runner, specs: Sequence[RunSpec], backend: str = "process"
     return rows  # type: ignore[return-value]
 
 
-def _run_ray(runner: Runner, specs: list[RunSpec], address: str) -> list[dict[str, Any]]:
+def _run_ray(runner: Runner, specs: list[RunSpec], address: str,
+             save_dir: str | Path | None) -> list[dict[str, Any]]:
     try:
         import ray
     except ImportError as exc:  # pragma: no cover - optional extra
@@ -324,17 +339,18 @@ def _run_ray(runner: Runner, specs: list[RunSpec], address: str) -> list[dict[st
         ray.init(address=address)
     remote = ray.remote(run_one)
     ref_runner = ray.put(runner)
-    return ray.get([remote.remote(ref_runner, s) for s in specs])
+    return ray.get([remote.remote(ref_runner, s, save_dir) for s in specs])
 
 
-def _run_dask(runner: Runner, specs: list[RunSpec], address: str) -> list[dict[str, Any]]:
+def _run_dask(runner: Runner, specs: list[RunSpec], address: str,
+              save_dir: str | Path | None) -> list[dict[str, Any]]:
     try:
         from dask.distributed import Client
     except ImportError as exc:  # pragma: no cover - optional extra
         raise ImportError("the dask backend needs `pip install 'swarm-ctl[cluster]'` "
                           "(dask[distributed])") from exc
     with Client(address) as client:
-        futs = client.map(run_one, [runner] * len(specs), specs, pure=False)
+        futs = client.map(run_one, [runner] * len(specs), specs, [save_dir] * len(specs), pure=False)
         return client.gather(futs)
 
 
@@ -441,7 +457,8 @@ class SweepPaths:
 
 
 def write_sweep(rows: Sequence[Mapping[str, Any]], out_dir: str | Path, fov_deg: float = 80.0,
-                plots: bool = True, specs: Sequence[RunSpec] | None = None) -> SweepPaths:
+                plots: bool = True, specs: Sequence[RunSpec] | None = None,
+                runner: Runner | None = None) -> SweepPaths:
     """Write the per-run rows, the aggregated table (CSV + markdown) and Figs. 7–8 per motion/start."""
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
@@ -450,10 +467,14 @@ def write_sweep(rows: Sequence[Mapping[str, Any]], out_dir: str | Path, fov_deg:
     table_csv = _write_csv(agg, d / "table.csv")
     table_md = d / "table.md"
     table_md.write_text(markdown_table(agg))
-    if specs is not None:
-        import json
+    import json
 
+    if specs is not None:
         (d / "specs.json").write_text(json.dumps([asdict(s) for s in specs], indent=1) + "\n")
+    if runner is not None:
+        desc = asdict(runner) if is_dataclass(runner) else {"repr": repr(runner)}
+        cls = f"{type(runner).__module__}.{type(runner).__name__}"
+        (d / "runner.json").write_text(json.dumps({"class": cls, **desc}, indent=1, default=str) + "\n")
     figs: dict[str, Path] = {}
     if plots:
         from swarm_ctl.report.plots import plot_sweep_coverage, plot_sweep_errors
@@ -489,6 +510,31 @@ def parse_int_list(text: str) -> list[int]:
     return out
 
 
+def _value(text: str) -> Any:
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    if low in ("none", "null"):
+        return None
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return text
+
+
+def parse_options(items: Iterable[str]) -> dict[str, Any]:
+    """``["mode=paper", "dropout_prob=0.2"]`` -> ``{"mode": "paper", "dropout_prob": 0.2}``."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, val = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"runner option must be KEY=VALUE, got {item!r}")
+        out[key.strip()] = _value(val.strip())
+    return out
+
+
 def load_runner(name: str, options: Mapping[str, Any] | None = None) -> Runner:
     """``"sim"`` -> :class:`SimRunner`; ``"package.module:Class"`` -> that class, instantiated with
     ``**options`` (how an emulated runner plugs in)."""
@@ -513,6 +559,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--steps", type=int, default=200, help="steps per run (default 200, as the paper)")
     parser.add_argument("--dt", type=float, default=0.1, help="step Δt in s (default 0.1)")
     parser.add_argument("--runner", default="sim", help="'sim' (pure simulation) or package.module:Class")
+    parser.add_argument("--opt", action="append", default=[], metavar="KEY=VALUE",
+                        help="runner option, repeatable (sim: mode=paper|nullspace, limits=paper|px4, "
+                             "estimator=truth|ukf, pixel_noise_px=2, dropout_prob=0.2, velocity_lag_s=0.3)")
+    parser.add_argument("--save-runs", action="store_true",
+                        help="also write every run's metrics.csv, summary.json and plots under OUT/runs/")
     parser.add_argument("--backend", default="process", choices=BACKENDS)
     parser.add_argument("--workers", type=int, default=None,
                         help="process-pool size (default: os.cpu_count())")
@@ -529,13 +580,14 @@ def run_from_args(args, now: Callable[[], Any] | None = None) -> tuple[SweepPath
 
     specs = grid(parse_int_list(args.vehicles), range(args.seeds),
                  [m.strip() for m in args.motions.split(",") if m.strip()], args.start, args.steps, args.dt)
-    runner = load_runner(args.runner)
+    runner = load_runner(args.runner, parse_options(args.opt))
     t0 = time.perf_counter()
-    rows = run_sweep(runner, specs, backend=args.backend, max_workers=args.workers, address=args.address,
-                     progress=lambda d, t, r: log.info("%d/%d N=%s seed=%s %s", d, t, r["n_vehicles"],
-                                                       r["seed"], r.get("error") or "ok"))
-    log.info("%d runs in %.1f s", len(rows), time.perf_counter() - t0)
     stamp = utc_stamp((now or (lambda: datetime.now(UTC)))())
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{stamp}"
-    paths = write_sweep(rows, out, plots=not args.no_plots, specs=specs)
+    rows = run_sweep(runner, specs, backend=args.backend, max_workers=args.workers, address=args.address,
+                     progress=lambda d, t, r: log.info("%d/%d N=%s seed=%s %s", d, t, r["n_vehicles"],
+                                                       r["seed"], r.get("error") or "ok"),
+                     save_dir=(out / "runs").resolve() if args.save_runs else None)
+    log.info("%d runs in %.1f s", len(rows), time.perf_counter() - t0)
+    paths = write_sweep(rows, out, plots=not args.no_plots, specs=specs, runner=runner)
     return paths, aggregate(rows)

@@ -34,6 +34,7 @@ from swarm_ctl.report.sweep import (
     grid,
     markdown_table,
     parse_int_list,
+    parse_options,
     run_one,
     run_sweep,
     write_sweep,
@@ -271,6 +272,22 @@ def test_parse_int_list_and_grid():
     assert len(specs) == 8 and {s.motion for s in specs} == {"paper", "line"}
 
 
+def test_parse_options():
+    assert parse_options(["mode=paper", "dropout_prob=0.2", "steps=3", "ukf=true"]) == {
+        "mode": "paper", "dropout_prob": 0.2, "steps": 3, "ukf": True}
+    with pytest.raises(ValueError, match="KEY=VALUE"):
+        parse_options(["oops"])
+
+
+def test_run_one_can_save_the_full_run(tmp_path):
+    spec = RunSpec(3, 0, "paper", "paper", steps=20)
+    row = run_one(SimRunner(mode="paper"), spec, save_dir=tmp_path)
+    d = tmp_path / "paper_paper_n03_s0"
+    assert row["error"] is None
+    assert (d / "metrics.csv").exists() and (d / "top_view.png").exists()
+    assert _strict_json(d / "summary.json")["info"]["mode"] == "paper"
+
+
 def test_failing_run_becomes_an_error_row():
     row = run_one(SimRunner(), RunSpec(2, 0, motion="no-such-motion", steps=5))
     assert row["error"].startswith("ValueError") and "no-such-motion" in row["error"]
@@ -293,7 +310,8 @@ def test_tiny_sweep_through_the_process_pool(tmp_path):
     agg = aggregate(rows)
     assert [a["n_vehicles"] for a in agg] == [1, 2, 3] and all(a["runs"] == 1 for a in agg)
     assert "| paper | random | 3 |" in markdown_table(agg)
-    out = write_sweep(rows, tmp_path / "sweep", specs=specs)
+    out = write_sweep(rows, tmp_path / "sweep", specs=specs, runner=SimRunner())
+    assert _strict_json(out.out_dir / "runner.json")["class"] == "swarm_ctl.report.sweep.SimRunner"
     for p in (out.runs_csv, out.table_csv, out.table_md):
         assert p.stat().st_size > 0
     assert len(out.figures) == 2
