@@ -481,11 +481,13 @@ def project_target(camera: PinholeCamera, uav_pos_ned_m, cam_yaw_rad, cam_pitch_
 def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = None,
                    dt_s: float | None = None, camera: PinholeCamera | None = None,
                    desired_distance_m: float = 100.0, fov_deg: float | None = 80.0,
+                   phases: Iterable[str] | None = None,
                    info: Mapping[str, Any] | None = None) -> RunRecord:
     """Agent step logs (one JSON-lines file per vehicle, in vehicle order) + emulator truth -> record.
 
-    The iterations are the control ticks of the first vehicle's log (``t_s``). Every time is in one
-    time base (the emulator's simulation clock).
+    The iterations are the control ticks of the first vehicle's log (``t_s``) — only those whose
+    ``phase`` is in ``phases`` if given (e.g. ``{"tracking"}``, :class:`swarm_ctl.agent.agent.Phase`
+    values). Every time is in one time base (the emulator's simulation clock).
 
     **With** ``truth_path`` (the emulator's ground truth; JSON lines, one per tick)::
 
@@ -500,7 +502,8 @@ def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = 
 
     **Without** truth the record comes from the agent logs alone: ``pos_ned_m``,
     ``meas_vel_ned_m_s`` (or ``vel_ned_m_s``), ``yaw_rad`` and ``uv_px`` (null when unseen) are
-    required, and the target is the first vehicle's *estimate* (``info["target"] = "estimate"``).
+    required, and the target is the first vehicle's *estimate* (``info["target"] = "estimate"``;
+    ticks before its first estimate are dropped).
 
     ``dt_s`` defaults to the median tick interval. Raises :class:`RunRecordError` naming the file.
     """
@@ -519,7 +522,16 @@ def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = 
         if not np.all(np.isfinite(tt)) or np.any(np.diff(tt) < 0):
             raise RunRecordError(f"{f}: t_s must be present, finite and non-decreasing")
         times.append(tt)
-    t = times[0]
+    keep0 = np.ones(len(logs[0]), dtype=bool)
+    if phases is not None:
+        wanted = set(phases)
+        keep0 &= np.array([r.get("phase") in wanted for r in logs[0]])
+    if truth_path is None:
+        keep0 &= np.array([r.get("target_pos_ned_m") is not None for r in logs[0]])
+    if not np.any(keep0):
+        raise RunRecordError(f"{files[0]}: no step in the wanted phases"
+                             + ("" if truth_path is not None else " with a target estimate"))
+    t = times[0][keep0]
     extra: dict[str, Any] = {}
     if truth_path is not None:
         truth = _read_jsonl(Path(truth_path))

@@ -253,7 +253,12 @@ def test_from_step_logs_without_truth(tmp_path):
                  "target_pos_ned_m": rec.target_pos_ned_m[k].tolist(),
                  "target_vel_ned_m_s": rec.target_vel_ned_m_s[k].tolist()} for k in range(rec.steps)]
         logs.append(_write_jsonl(tmp_path / f"v{i}.jsonl", rows))
+    # a leading take-off tick without a target estimate is dropped
+    first = json.loads(logs[0].read_text().splitlines()[0])
+    logs[0].write_text(json.dumps({**first, "t_s": -0.1, "phase": "takeoff", "target_pos_ned_m": None}) + "\n"
+                       + logs[0].read_text())
     out = from_step_logs(logs)
+    assert out.steps == rec.steps
     np.testing.assert_allclose(out.uv_px, rec.uv_px, equal_nan=True)
     np.testing.assert_allclose(out.uav_yaw_rad, rec.uav_yaw_rad)
     assert out.info["target"] == "estimate"
@@ -261,8 +266,11 @@ def test_from_step_logs_without_truth(tmp_path):
     (tmp_path / "broken.jsonl").write_text('{"t_s": 0.0}\n{not json\n')
     with pytest.raises(RunRecordError, match="broken.jsonl:2"):
         from_step_logs([tmp_path / "broken.jsonl"])
+    thin = [{"t_s": 0.0, "target_pos_ned_m": [0, 0, 0]}, {"t_s": 0.1, "target_pos_ned_m": [0, 0, 0]}]
     with pytest.raises(RunRecordError, match="lack pos_ned_m"):
-        from_step_logs([_write_jsonl(tmp_path / "thin.jsonl", [{"t_s": 0.0}, {"t_s": 0.1}])])
+        from_step_logs([_write_jsonl(tmp_path / "thin.jsonl", thin)])
+    with pytest.raises(RunRecordError, match="no step in the wanted phases"):
+        from_step_logs(logs, phases={"tracking"})
 
 
 # --- sweep ---------------------------------------------------------------------------------------
