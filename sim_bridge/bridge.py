@@ -26,9 +26,15 @@ Outputs, at ``camera.rate_hz`` for every vehicle whose pose is fresh (< ``STALE_
   PX4 forwards it (PX4 SITL's onboard payload link 14280+i <-> 14030+i has forwarding on);
 * a camera HEARTBEAT (MAV_TYPE_CAMERA) at 1 Hz on the same path; COMMAND_LONG for component 100
   that reaches the bridge (REQUEST_MESSAGE CAMERA_INFORMATION, CAMERA_TRACK_*) is answered;
+* with ``camera.render: true``, rendered frames (:mod:`sim_bridge.render`) at ``render_rate_hz`` to
+  ``127.0.0.1:camera.render_port`` (rendered in a worker thread; a frame is skipped while the
+  previous one is still rendering);
 * the target as its own system (``target.system_id``, MAV_TYPE_GROUND_ROVER): HEARTBEAT 1 Hz,
   LOCAL_POSITION_NED and GLOBAL_POSITION_INT at ``TARGET_RATE_HZ`` to ``--target-out`` (default
   ``udpout://127.0.0.1:14550``, the GCS port).
+
+``camera.enabled`` of the scenario is ignored (the bridge is the camera), so the same scenario file
+with ``enabled: false`` can drive both ``sim-bridge run`` and ``sim-bridge camera``.
 
 Clock: the bridge's time is the event loop's clock since start, times ``--speed`` (use the same
 factor as the autopilots' simulation).  PX4 SITL: telemetry from the onboard payload link, e.g.
@@ -51,14 +57,10 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.camera import (
-    MAV_COMP_ID_CAMERA,
-    SyntheticCamera,
-    camera_information_message,
-    tracking_message,
-)
+from sim_bridge.camera import MAV_COMP_ID_CAMERA, camera_information_message, tracking_message
 from sim_bridge.scenario import Scenario, resolve_scenario
-from sim_bridge.target import Target, TargetState, target_from_config
+from sim_bridge.target import Target, TargetState
+from sim_bridge.world import World
 from swarm_ctl.geometry.frames import (
     euler_zyx_from_rot,
     global_position_int_to_ned,
@@ -192,9 +194,12 @@ class CameraBridge:
         self.pose = pose
         self.speed = float(speed)
         self._clock = clock
-        self.camera = SyntheticCamera.from_config(scenario.camera, scenario.rng("camera"))
-        self.cam_model = scenario.camera.intrinsics.model()
-        self.target: Target = target_from_config(scenario.target, scenario.rng("target"))
+        self.world = World(scenario)
+        self.world.enabled = True  # the bridge *is* the camera: camera.enabled is ignored here
+        self.camera = self.world.camera
+        self.cam_model = self.world.cam_model
+        self.target: Target = self.world.target
+        self._render_busy = False
         self.vehicles: dict[int, ExternalVehicle] = {}
         self._endpoints: list[MavlinkEndpoint] = []
         self._camera_ep: MavlinkEndpoint | None = None
@@ -284,12 +289,15 @@ class CameraBridge:
                 if now >= next_cam:
                     self.step(now)
                     next_cam += cam_dt
+                if self.world.render_due(now):
+                    self._render(now)
                 wake = min(next_cam, next_tgt)
                 delay = max(0.0, (wake - self.now()) / self.speed)
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(stop.wait(), timeout=delay)
         finally:
             self.close()
+            self.world.close()
 
     # ---- telemetry in --------------------------------------------------------------------------
     def _vehicle(self, msg, addr: Address, ep: MavlinkEndpoint) -> ExternalVehicle | None:
@@ -404,31 +412,55 @@ class CameraBridge:
             )
 
     def publish_target(self, now_s: float, heartbeat: bool) -> TargetState:
-        state = self.target.update(now_s)
+        state = self.world.update_target(now_s)
         self.last_target = state
         if self._target_ep is not None:
             for m in target_messages(state, self.scenario, self._boot_ms(now_s), heartbeat):
                 self._target_ep.send(m, self.scenario.target.system_id, _AUTOPILOT)
         return state
 
-    def step(self, now_s: float) -> int:
-        """One camera frame for every vehicle with a fresh pose; returns the number of detections sent."""
-        state = self.last_target or self.target.update(now_s)
-        fresh = [
+    def _fresh(self, now_s: float) -> list[ExternalVehicle]:
+        return [
             v for v in self.vehicles.values() if v.pos_ned_m is not None and now_s - v.pos_time_s < STALE_S
         ]
+
+    def _render(self, now_s: float) -> None:
+        """Frames for every fresh vehicle, rendered off the event loop (skipped while one is running)."""
+        fresh = self._fresh(now_s)
+        if self._render_busy or not fresh or self.last_target is None:
+            return
+        att = [v.camera_attitude(now_s, self._default_pitch) for v in fresh]
+        args = (
+            [v.system_id for v in fresh],
+            np.array([v.pos_ned_m for v in fresh]),
+            np.array([a[0] for a in att]),
+            np.array([a[1] for a in att]),
+            int(now_s * 1e6),
+        )
+        self._render_busy = True
+
+        def work() -> None:
+            try:
+                self.world.render_and_send(*args)
+            finally:
+                self._render_busy = False
+
+        asyncio.get_running_loop().run_in_executor(None, work)
+
+    def step(self, now_s: float) -> int:
+        """One camera frame for every vehicle with a fresh pose; returns the number of detections sent."""
+        if self.last_target is None:
+            self.last_target = self.world.update_target(now_s)
+        fresh = self._fresh(now_s)
         if not fresh:
             return 0
         att = [v.camera_attitude(now_s, self._default_pitch) for v in fresh]
-        dets = self.camera.observe(
+        dets = self.world.detections(
             now_s,
             [v.system_id for v in fresh],
             np.array([v.pos_ned_m for v in fresh]),
             np.array([a[0] for a in att]),
             np.array([a[1] for a in att]),
-            state.pos_ned_m,
-            state.heading_rad,
-            state.t_motion_s,
         )
         n = 0
         for v, det in zip(fresh, dets, strict=True):

@@ -213,3 +213,32 @@ def test_frame_reassembler_faults_and_loss():
     for ch in encode_chunks(3, 10, 43, noisy, jpeg_quality=95):
         frame = r.feed(ch) or frame
     assert frame is not None and frame.frame_id == 10 and frame.image.shape == (480, 640, 3)
+
+
+# --- the runner-facing facade (sim_bridge.world) ----------------------------------------------
+def test_world_facade_and_rate_schedule():
+    from sim_bridge.scenario import Scenario
+    from sim_bridge.world import RateSchedule, World
+
+    r = RateSchedule(20.0)
+    assert sum(r.due(k * 0.02) for k in range(500)) == 200  # 20 Hz out of 50 Hz ticks over 10 s
+    w = World(Scenario())
+    assert not w.target.started and not w.render_due(0.0)
+    w.on_first_offboard(2.0)
+    s = w.update_target(4.0)
+    assert s.t_motion_s == 2.0
+    pos = np.array([[-60.0, 0.0, -50.0], [0.0, 60.0, -50.0]])
+    yaw, pitch = look_at_yaw_pitch(pos, s.pos_ned_m)
+    msgs = w.tracking_messages(4.0, [1, 2], pos, yaw, pitch)
+    assert [sid for sid, _ in msgs] == [1, 2]
+    assert all(m.get_msgId() == 275 for _, m in msgs)
+    assert w.camera_information(0).resolution_v == 480
+    off = World(validate_scenario({"camera": {"enabled": False}}))
+    assert not off.camera_due(0.0)
+
+
+def validate_scenario(data):
+    from sim_bridge.scenario import Scenario
+    from swarm_ctl.config import validate
+
+    return validate(Scenario, data)
