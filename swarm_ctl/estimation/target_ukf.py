@@ -13,10 +13,12 @@ density ``q = σ_a²`` per axis (``σ_a = EstimatorConfig.accel_noise_m_s2``)::
 Why constant velocity: a ground vehicle's acceleration is unknown and bounded; the CV model with
 white-acceleration noise is the standard minimal model that still estimates the velocity the
 controller feeds forward (the paper's ``V_q``), and its continuous-time Q stays consistent for the
-variable Δt of a dropout.  The paper's test target *accelerates* (``v_q = [|t sin t|, |t cos t|, 0]``,
-so ‖a‖ grows like t): with ``σ_a`` = 3 m/s² the estimate lags a little; raise ``accel_noise_m_s2``
-for such targets (a constant-acceleration model would add 3 states and 40% cost for little gain
-once detections arrive at ≥ 10 Hz).
+variable Δt of a dropout.  Caveat: the paper's test target *accelerates* hard
+(``v_q = [|t sin t|, |t cos t|, 0]``: speed = t, ‖a‖ up to ≈ t m/s²), which no CV tuning follows
+well — with 2 px noise at 10 Hz and 100 m range the velocity error over t = 6…20 s is ≈ 4 m/s RMS
+for any ``σ_a`` in 3…30 m/s² (small σ_a lags, large σ_a passes noise), while position stays < 1 m
+RMS (docs/EST.md); expect the velocity feed-forward to be noisy/lagging there.  When the target
+moves as the model assumes, the filter is consistent (NEES test in tests/unit/test_ukf.py).
 
 Measurement — the detection's pixel centre in each camera ``k`` with known pose
 (``c_k`` = camera position NED, ``R_NC,k`` from :func:`swarm_ctl.geometry.frames.rot_ned_from_camera`)::
@@ -35,9 +37,10 @@ covariance (which equals the single-camera innovation covariance because R is bl
     d²_k = (z_k − ẑ_k)ᵀ S_k⁻¹ (z_k − ẑ_k)  >  gate_chi2   ->  rejected ("gated")
 
 Bad *data* never raises: non-finite values, stale or future time stamps, detections outside the
-image, predictions behind the camera and gated outliers are rejected and listed with a reason in
-the :class:`UpdateResult`.  Caller bugs (wrong shapes, time running backwards) raise
-:class:`~swarm_ctl.errors.EstimatorError`.
+image, predictions behind the camera (``behind_camera``; ``depth_uncertain`` when only part of the
+sigma-point spread is behind it, i.e. the uncertainty is of the order of the range) and gated
+outliers are rejected and listed with a reason in the :class:`UpdateResult`.  Caller bugs (wrong
+shapes, time running backwards) raise :class:`~swarm_ctl.errors.EstimatorError`.
 
 Decentralised fusion of neighbours' estimates: :func:`covariance_intersection`.
 """
@@ -51,6 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter, unscented_transform
+from scipy.linalg.lapack import dposv, dpotrf
 from scipy.optimize import minimize_scalar
 
 from swarm_ctl.config import EstimatorConfig
@@ -68,6 +72,7 @@ REASON_STALE = "stale"
 REASON_FUTURE = "future"
 REASON_OUTSIDE_IMAGE = "outside_image"
 REASON_BEHIND_CAMERA = "behind_camera"
+REASON_DEPTH_UNCERTAIN = "depth_uncertain"
 REASON_GATED = "gated"
 REASON_NOT_INITIALISED = "not_initialised"
 
@@ -80,8 +85,19 @@ _ALPHA, _BETA, _KAPPA = 0.5, 2.0, 0.0
 
 
 def _upper_cholesky(a: np.ndarray) -> np.ndarray:
-    """Upper factor ``U`` with ``Uᵀ U = a`` (filterpy adds the *rows* of U); numpy's beats scipy's."""
-    return np.linalg.cholesky(a).T
+    """Upper factor ``U`` with ``Uᵀ U = a`` (filterpy adds the *rows* of U), LAPACK ``dpotrf`` directly
+    (5× cheaper than numpy's wrapper for 6×6).  A matrix that lost definiteness to round-off is
+    repaired by clipping its eigenvalues at ``1e-12·tr(a)`` instead of failing."""
+    U, info = dpotrf(a, lower=0, clean=1)
+    if info == 0:
+        return U
+    w, V = np.linalg.eigh(0.5 * (a + a.T))
+    floor = 1e-12 * max(float(np.trace(a)), 1e-300)
+    log.warning("covariance not positive definite (min eigenvalue %.3g); clipped", float(w.min()))
+    U, info = dpotrf((V * np.maximum(w, floor)) @ V.T, lower=0, clean=1)
+    if info != 0:
+        raise EstimatorError("covariance is not positive definite and could not be repaired")
+    return U
 
 
 class _VectorisedSigmaPoints(MerweScaledSigmaPoints):
@@ -96,7 +112,7 @@ class _VectorisedSigmaPoints(MerweScaledSigmaPoints):
         self._scale = alpha**2 * (n + kappa)  # n + λ
 
     def sigma_points(self, x, P):
-        U = np.linalg.cholesky(self._scale * P).T
+        U = _upper_cholesky(self._scale * P)
         return np.concatenate([x[None, :], x + U, x - U])
 
 
@@ -120,7 +136,7 @@ class CameraObservation:
     def __post_init__(self) -> None:
         for name, shape in (("uv_px", (2,)), ("cam_pos_ned_m", (3,)), ("R_NC", (3, 3))):
             try:
-                arr = np.asarray(getattr(self, name), dtype=float)
+                arr = np.array(getattr(self, name), dtype=float)  # a private copy: frozen means frozen
             except (TypeError, ValueError) as exc:
                 raise EstimatorError(f"CameraObservation.{name} is not numeric: {exc}") from None
             if arr.shape != shape:
@@ -501,8 +517,9 @@ class TargetUKF:
         ``stale``; ``obs.t_s > t_s`` -> ``future``; pixel outside the image -> ``outside_image``),
         grouped by time stamp and applied in time order (a group older than the current estimate is
         applied at the estimate's time), each group as one stacked measurement plus the ground
-        prior; inside a group, cameras whose prediction is behind them (``behind_camera``) or whose
-        d² exceeds ``gate_chi2`` (``gated``) are dropped.  An empty sequence is a pure prediction.
+        prior; inside a group, cameras whose prediction is behind them (``behind_camera``,
+        ``depth_uncertain``) or whose d² exceeds ``gate_chi2`` (``gated``) are dropped.  An empty
+        sequence is a prediction plus (if enabled) the ground prior.
         """
         if isinstance(observations, CameraObservation):
             raise EstimatorError("update() takes a sequence of CameraObservation, not a single one")
@@ -599,8 +616,12 @@ class TargetUKF:
         cams = [k for k in range(n_cam) if ok[k]]
         for k in range(n_cam):
             if not ok[k]:
-                rejected.append(Rejection(indices[k], REASON_BEHIND_CAMERA,
-                                          "predicted target (or its uncertainty) is behind the camera"))
+                if valid[k, 0]:  # sigma point 0 is the mean
+                    rejected.append(Rejection(indices[k], REASON_DEPTH_UNCERTAIN,
+                                              "part of the predicted uncertainty lies behind the camera"))
+                else:
+                    rejected.append(Rejection(indices[k], REASON_BEHIND_CAMERA,
+                                              "predicted target is behind the camera"))
         if not cams and not self.cfg.ground_prior:
             return [], rejected, d2
 
@@ -614,9 +635,10 @@ class TargetUKF:
             r_diag.append(np.array([self.cfg.ground_sigma_m**2]))
         Z = np.concatenate(cols, axis=1)
         z = np.concatenate(z_parts)
-        # ẑ = Σ W_m Z_j,  S = Σ W_c (Z_j − ẑ)(Z_j − ẑ)ᵀ + R,  R = diag(σ²)
+        # ẑ = Σ W_m Z_j,  S = Σ W_c (Z_j − ẑ)(Z_j − ẑ)ᵀ + R,  R = diag(σ²)   (filterpy's unscented_transform)
         zp, S = unscented_transform(Z, self._wm, self._wc)
-        S[np.diag_indices_from(S)] += np.concatenate(r_diag)
+        m = S.shape[0]
+        S.flat[:: m + 1] += np.concatenate(r_diag)
         # P_xz = Σ W_c (X_j − x)(Z_j − ẑ)ᵀ
         Pxz = ((sigmas - x).T * self._wc) @ (Z - zp)
         y = z - zp
@@ -643,8 +665,12 @@ class TargetUKF:
             S = S[np.ix_(keep_rows, keep_rows)]
             Pxz = Pxz[:, keep_rows]
             y = y[keep_rows]
-        # K = P_xz S⁻¹;  x⁺ = x + K y;  P⁺ = P − K S Kᵀ
-        K = np.linalg.solve(S, Pxz.T).T
+        # K = P_xz S⁻¹ (S Kᵀ = P_xzᵀ solved by Cholesky, LAPACK dposv);  x⁺ = x + K y;  P⁺ = P − K S Kᵀ
+        _, Kt, info = dposv(S, Pxz.T)
+        if info != 0:  # S not positive definite (cannot happen with R > 0 unless round-off): skip
+            log.warning("innovation covariance not positive definite; update skipped")
+            return [], rejected + [Rejection(i, REASON_GATED, "singular S") for i in accepted], d2
+        K = Kt.T
         x_new = x + K @ y
         P_new = P - K @ S @ K.T
         ukf.x = x_new

@@ -472,3 +472,26 @@ def test_fuse_neighbour_estimate_at_different_time():
     newer = TargetEstimate(2.5, ukf.x, ukf.P)
     ukf.fuse(newer)
     assert ukf.t_s == 2.5
+
+
+def test_wide_uncertainty_reaching_behind_the_camera_is_rejected_not_nan():
+    ukf = TargetUKF(EstimatorConfig(), CAM)
+    cam_pos = np.array([-5.0, 0.0, -3.0])  # 6 m from the predicted target
+    ukf.initialise([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], t_s=0.0, pos_sigma_m=30.0)
+    yaw, pitch = look_at_yaw_pitch(cam_pos, np.zeros(3))
+    obs = CameraObservation(np.array([320.5, 240.5]), cam_pos, rot_ned_from_camera(yaw, pitch), 0.0)
+    res = ukf.update([obs], 0.0)
+    assert res.reasons == {0: "depth_uncertain"}
+    assert np.all(np.isfinite(ukf.x)) and np.all(np.isfinite(ukf.P))
+
+
+def test_slightly_indefinite_covariance_is_repaired_by_predict(caplog):
+    ukf = TargetUKF(EstimatorConfig(), CAM)
+    ukf.initialise([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], t_s=0.0)
+    P = ukf.P
+    P[0, 3] = P[3, 0] = math.sqrt(P[0, 0] * P[3, 3]) * (1 + 1e-9)  # correlation just above 1
+    ukf._ukf.P = P  # simulate round-off damage inside the filter
+    with caplog.at_level("WARNING", logger="swarm_ctl.estimation.target_ukf"):
+        ukf.predict(0.1)
+    assert "clipped" in caplog.text
+    assert np.all(np.isfinite(ukf.P)) and np.linalg.eigvalsh(ukf.P).min() > 0
