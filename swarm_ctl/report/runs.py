@@ -253,7 +253,8 @@ def summarize(record: RunRecord, metrics: RunMetrics | None = None) -> dict[str,
 
     Per-vehicle ``e_x, e_y, e_a`` are the values at the final step (NaN -> null when the target is not
     seen there), ``speed_ratio`` = ‖v_c‖/‖v_q‖ at the final step; coverage is at the final step;
-    ``min_separation_m`` is the minimum over the whole run (null for one vehicle).
+    ``min_separation_m`` is the minimum over the whole run (null for one vehicle); ``e_a_median``
+    (``_second_half``) is the median over every seen (step, vehicle) of the run (of its second half).
     """
     m = compute_metrics(record) if metrics is None else metrics
     last = record.steps - 1
@@ -270,6 +271,9 @@ def summarize(record: RunRecord, metrics: RunMetrics | None = None) -> dict[str,
             "seen_fraction": float(np.mean(np.isfinite(record.uv_px[:, i]).all(axis=-1))),
         })
     sep = m.min_separation_m[np.isfinite(m.min_separation_m)]
+    ea_all = m.e_a[np.isfinite(m.e_a)]
+    ea_late = m.e_a[record.steps // 2:]
+    ea_late = ea_late[np.isfinite(ea_late)]
     summary = {
         "n_vehicles": record.n_vehicles,
         "dt_s": record.dt_s,
@@ -281,6 +285,9 @@ def summarize(record: RunRecord, metrics: RunMetrics | None = None) -> dict[str,
         "speed_matched_iteration": m.speed_matched_iteration,
         "speed_match_tolerance": SPEED_MATCH_TOLERANCE,
         "target_speed_m_s": float(np.linalg.norm(record.target_vel_ned_m_s[last])),
+        "e_a_median": float(np.median(ea_all)) if ea_all.size else None,
+        "e_a_median_second_half": float(np.median(ea_late)) if ea_late.size else None,
+        "seen_fraction": float(np.mean(np.isfinite(record.uv_px).all(axis=-1))),
         "vehicles": vehicles,
         "fov_deg": record.fov_deg,
         "coverage_total_deg": float(m.coverage_total_deg[last]),
@@ -626,3 +633,26 @@ def from_sim_result(result: Any, info: Mapping[str, Any] | None = None) -> RunRe
         info={"source": "sim", "mode": cfg.control.mode, **(info or {})},
         target_est_pos_ned_m=getattr(result, "est_pos_ned_m", None),
     )
+
+
+def demo_summary_table(summary: Mapping[str, Any]):
+    """The same summary as a :class:`rich.table.Table` (per-vehicle rows, run facts in the caption)."""
+    from rich.table import Table
+
+    conv = summary.get("converged_iteration")
+    matched = summary.get("speed_matched_iteration")
+    dt = summary.get("dt_s", 0.0)
+    title = (f"{summary['n_vehicles']} UAVs · {summary['steps']} steps × {dt:g} s · converged "
+             + ("never" if conv is None else f"@ {conv} ({conv * dt:.1f} s)")
+             + " · speeds matched " + ("never" if matched is None else f"@ {matched}"))
+    table = Table(title=title, caption=(
+        f"coverage effective {_num(summary.get('coverage_effective_deg'), '.1f')}° / ideal "
+        f"{_num(summary.get('coverage_ideal_deg'), '.0f')}° "
+        f"(total {_num(summary.get('coverage_total_deg'), '.0f')}°)"
+        f" · min separation {_num(summary.get('min_separation_m'), '.1f')} m"))
+    for col in ("UAV", "e_x", "e_y", "e_z", "e_a", "speed m/s", "v / v_q"):
+        table.add_column(col, justify="right")
+    for v in summary.get("vehicles", []):
+        table.add_row(str(v["vehicle"]), _num(v["e_x"], ".2e"), _num(v["e_y"], ".2e"), _num(v["e_z"], ".2e"),
+                      _num(v["e_a"], ".2e"), _num(v["speed_m_s"], ".2f"), _num(v["speed_ratio"], ".3f"))
+    return table

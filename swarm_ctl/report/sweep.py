@@ -253,6 +253,8 @@ def _row_from_summary(spec: RunSpec, summary: Mapping[str, Any]) -> dict[str, An
         "e_y": stat("e_y", np.mean),
         "e_z": stat("e_z", np.mean),
         "e_a_max": stat("e_a", np.max),
+        "e_a_median_second_half": summary["e_a_median_second_half"],
+        "seen_fraction": summary["seen_fraction"],
         "speed_ratio_mean": stat("speed_ratio", np.mean),
         "seen_all_final": all(v["e_a"] is not None for v in veh),
         "coverage_total_deg": summary["coverage_total_deg"],
@@ -355,9 +357,9 @@ def _run_dask(runner: Runner, specs: list[RunSpec], address: str,
 
 
 # --- aggregation and output -----------------------------------------------------------------------
-_AGG_KEYS = ("e_x", "e_y", "e_z", "e_a_max", "speed_ratio_mean", "coverage_total_deg",
-             "coverage_effective_deg", "angular_evenness", "min_separation_m", "converged_iteration",
-             "speed_matched_iteration", "coverage_reached_iteration")
+_AGG_KEYS = ("e_x", "e_y", "e_z", "e_a_max", "e_a_median_second_half", "seen_fraction", "speed_ratio_mean",
+             "coverage_total_deg", "coverage_effective_deg", "angular_evenness", "min_separation_m",
+             "converged_iteration", "speed_matched_iteration", "coverage_reached_iteration")
 
 
 def aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:

@@ -18,6 +18,7 @@ from swarm_ctl.report.runs import (
     RunRecord,
     RunRecordError,
     compute_metrics,
+    demo_summary_table,
     demo_summary_text,
     first_iteration_holding,
     from_sim_result,
@@ -162,8 +163,14 @@ def test_write_run_directory_contents(tmp_path):
     assert set(paths.plots) == {"top_view", "camera_views", "error_area", "speeds"}
     for p in paths.plots.values():
         assert p.parent == paths.run_dir and p.read_bytes()[:8] == PNG_MAGIC and p.stat().st_size > 5000
+    assert data["e_a_median_second_half"] == 0.0
     text = demo_summary_text(summary, paths)
     assert "iteration 20" in text and str(paths.run_dir) in text
+    from rich.console import Console
+
+    console = Console(width=100, record=True)
+    console.print(demo_summary_table(summary))
+    assert "converged @ 20" in console.export_text()
 
 
 def test_sweep_figures_are_png(tmp_path):
