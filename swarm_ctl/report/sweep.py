@@ -409,8 +409,8 @@ def markdown_table(agg_rows: Sequence[Mapping[str, Any]]) -> str:
     """The aggregated table as GitHub markdown (means ± std over seeds; "a / b" = mean / max over
     the seeds where it happened; "—" = never)."""
     head = ("motion", "start", "N", "runs", "converged", "conv. iter", "speed-match iter", "e_x", "e_y",
-            "e_z", "v/v_q", "total °", "effective °", "eff/ideal (min)", "≥99% ideal from iter",
-            "360° frac", "evenness", "min sep m (worst)")
+            "e_z", "median e_a (2nd half)", "v/v_q", "total °", "effective °", "eff/ideal (min)",
+            "≥99% ideal from iter", "360° frac", "evenness", "min sep m (worst)")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
 
     def pm(r: Mapping[str, Any], k: str, fmt: str) -> str:
@@ -427,7 +427,8 @@ def markdown_table(agg_rows: Sequence[Mapping[str, Any]]) -> str:
             f"{r['runs']}" + (f" ({r['failed']} failed)" if r["failed"] else ""),
             _cell(r.get("converged_fraction"), ".0%"), it(r, "converged_iteration"),
             it(r, "speed_matched_iteration"), pm(r, "e_x", ".1e"), pm(r, "e_y", ".1e"), pm(r, "e_z", ".1e"),
-            pm(r, "speed_ratio_mean", ".3f"), _cell(r.get("coverage_total_deg_mean"), ".0f"),
+            _cell(r.get("e_a_median_second_half_mean"), ".1e"), pm(r, "speed_ratio_mean", ".3f"),
+            _cell(r.get("coverage_total_deg_mean"), ".0f"),
             pm(r, "coverage_effective_deg", ".1f"), _cell(r.get("coverage_ratio_min"), ".3f"),
             it(r, "coverage_reached_iteration"), _cell(r.get("full_360_fraction"), ".0%"),
             pm(r, "angular_evenness", ".2f"), _cell(r.get("min_separation_m_min"), ".1f"),
