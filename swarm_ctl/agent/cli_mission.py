@@ -1,0 +1,263 @@
+"""``swarm-ctl mission start | status | stop`` (thin: parse, load config, talk to the library).
+
+``start --config PATH`` or ``start --vehicles N`` (PX4-SITL layout ``udpin://0.0.0.0:<base>+i``,
+system id i+1); ``--detach`` runs the mission in the background (log in the runtime directory) and
+returns once its control socket answers. ``status [--json]`` and ``stop`` talk to the control socket
+of the mission named ``--name`` (default ``default``) in the runtime directory. Ctrl-C / SIGTERM on a
+foreground mission = ``mission stop``.
+
+Exit codes: 0 ok; 1 mission failed / stop timed out / no mission; 2 bad config or usage; 3 another
+mission already runs on the name or the endpoints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import logging
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from swarm_ctl.agent.control_socket import (
+    MissionError,
+    MissionLock,
+    MissionPaths,
+    MissionRunning,
+    NoMission,
+    read_pid,
+    request,
+    runtime_dir,
+)
+from swarm_ctl.config import MissionConfig, load_yaml, sitl_vehicles, validate
+from swarm_ctl.errors import ConfigError
+
+EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_RUNNING = 0, 1, 2, 3
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--name", default="default", help="mission name (default: %(default)s)")
+    p.add_argument("--runtime-dir", default=None,
+                   help="control socket / PID dir (default $SWARM_CTL_RUNTIME_DIR, "
+                        "$XDG_RUNTIME_DIR/swarm-ctl, /tmp/swarm-ctl-$UID)")
+
+
+def add_mission_subcommands(subparsers) -> argparse.ArgumentParser:
+    """Add ``mission {start,status,stop}`` to an argparse ``subparsers`` object; returns the parser."""
+    mission = subparsers.add_parser("mission", help="run / inspect / stop a mission (agents flying PX4)")
+    msub = mission.add_subparsers(dest="mission_command", required=True)
+
+    start = msub.add_parser("start", help="start a mission")
+    src = start.add_mutually_exclusive_group(required=True)
+    src.add_argument("--config", type=Path, help="mission YAML (see docs/AGENT.md)")
+    src.add_argument("--vehicles", type=int, metavar="N",
+                     help="N local PX4-SITL vehicles (udpin 14540+i, sysid i+1)")
+    start.add_argument("--base-port", type=int, default=14540,
+                       help="first port of --vehicles (default 14540)")
+    start.add_argument("--detach", action="store_true", help="run in the background")
+    start.add_argument("--log-dir", default=None, help="per-step logs directory (overrides log_dir)")
+    start.add_argument("--bus-port", type=int, default=None, help="swarm bus UDP port (overrides bus.port)")
+    start.add_argument("--bus-group", default=None, help="swarm bus multicast group (overrides bus.group)")
+    _common(start)
+
+    status = msub.add_parser("status", help="per-vehicle status of the running mission")
+    status.add_argument("--json", action="store_true", help="machine-readable output")
+    _common(status)
+
+    stop = msub.add_parser("stop", help="leave OFFBOARD, land (or the end action) and wait")
+    stop.add_argument("--timeout", type=float, default=None,
+                      help="seconds to wait for landed + disarmed (default 600)")
+    _common(stop)
+    return mission
+
+
+def load_mission_config(args: argparse.Namespace) -> MissionConfig:
+    """The validated config from ``--config`` / ``--vehicles`` plus command-line overrides."""
+    if args.config is not None:
+        cfg = load_yaml(args.config, MissionConfig)
+        data = cfg.model_dump()
+    else:
+        if args.vehicles is None or args.vehicles < 1:
+            raise ConfigError("--vehicles", "must be >= 1")
+        data = {"vehicles": [v.model_dump() for v in sitl_vehicles(args.vehicles, args.base_port)]}
+    if args.log_dir:
+        data["log_dir"] = args.log_dir
+    if args.runtime_dir:
+        data["runtime_dir"] = args.runtime_dir
+    if args.bus_port is not None or args.bus_group is not None:
+        bus = dict(data.get("bus") or {})
+        if args.bus_port is not None:
+            bus["port"] = args.bus_port
+        if args.bus_group is not None:
+            bus["group"] = args.bus_group
+        data["bus"] = bus
+    return validate(MissionConfig, data, source=str(args.config) if args.config else "--vehicles")
+
+
+def _err(msg: str) -> None:
+    print(f"swarm-ctl mission: {msg}", file=sys.stderr)
+
+
+def _child_argv(args: argparse.Namespace) -> list[str]:
+    argv = [sys.executable, "-m", "swarm_ctl.agent.cli_mission", "start"]
+    if args.config is not None:
+        argv += ["--config", str(Path(args.config).resolve())]
+    else:
+        argv += ["--vehicles", str(args.vehicles), "--base-port", str(args.base_port)]
+    for flag, val in (("--log-dir", args.log_dir), ("--bus-port", args.bus_port),
+                      ("--bus-group", args.bus_group), ("--name", args.name),
+                      ("--runtime-dir", args.runtime_dir)):
+        if val is not None:
+            argv += [flag, str(Path(val).resolve()) if flag in ("--log-dir", "--runtime-dir") else str(val)]
+    if getattr(args, "verbose", False):
+        argv.append("--verbose")
+    return argv
+
+
+def _start(args: argparse.Namespace) -> int:
+    try:
+        cfg = load_mission_config(args)
+        paths = MissionPaths(runtime_dir(cfg.runtime_dir), args.name)
+    except (ConfigError, MissionError) as exc:
+        _err(str(exc))
+        return EXIT_USAGE
+    if args.detach:
+        return _start_detached(args, cfg, paths)
+    from swarm_ctl.agent.mission import Mission
+
+    mission = Mission(cfg, name=args.name, runtime=str(paths.dir))
+    try:
+        rc = asyncio.run(mission.run())
+    except MissionRunning as exc:
+        _err(str(exc))
+        return EXIT_RUNNING
+    if rc != EXIT_OK:
+        _err(f"mission failed: {mission.result_reason}")
+    return rc
+
+
+def _start_detached(args: argparse.Namespace, cfg: MissionConfig, paths: MissionPaths) -> int:
+    # fail fast (and clearly) if the name or an endpoint is taken
+    try:
+        MissionLock(paths, [v.url for v in cfg.vehicles]).acquire().release()
+    except MissionRunning as exc:
+        _err(str(exc))
+        return EXIT_RUNNING
+    with paths.log.open("ab") as logf:
+        child = subprocess.Popen(_child_argv(args), stdin=subprocess.DEVNULL, stdout=logf,
+                                 stderr=subprocess.STDOUT, start_new_session=True, cwd=os.getcwd())
+    deadline = time.monotonic() + 20.0
+    while time.monotonic() < deadline:
+        rc = child.poll()
+        if rc is not None:
+            tail = paths.log.read_text(errors="replace").splitlines()[-10:]
+            _err(f"mission exited at start (code {rc}); log {paths.log}:\n  " + "\n  ".join(tail))
+            return rc or EXIT_FAIL
+        try:
+            reply = asyncio.run(request(paths.sock, {"cmd": "status"}, 2.0))
+            if reply.get("pid") == child.pid:
+                print(f"mission {args.name!r} started in the background (pid {child.pid}, "
+                      f"{len(cfg.vehicles)} vehicle(s)); log: {paths.log}")
+                return EXIT_OK
+        except MissionError:
+            pass
+        time.sleep(0.1)
+    _err(f"mission did not open its control socket within 20 s (pid {child.pid}); see {paths.log}")
+    return EXIT_FAIL
+
+
+def _fmt_vehicle(v: dict) -> str:
+    pos = v.get("pos_ned_m")
+    pos_s = "-" if pos is None else "(" + ", ".join(f"{x:.1f}" for x in pos) + ")"
+    ea = v.get("e_a")
+    nb = ",".join(str(n) for n in v.get("neighbours") or []) or "-"
+    line = (f"{v['name']:<12} sys {v['system_id']:<3} link {v['link']:<5} phase {v['phase']:<9} "
+            f"{v['control_mode']:<17} mode {v['flight_mode']:<10} armed {str(v['armed']):<5} pos {pos_s:<24} "
+            f"e_a {'-' if ea is None else f'{ea:.4f}':<7} neighbours {nb}")
+    if v.get("error"):
+        line += f"\n{'':<12} error: {v['error']}"
+    return line
+
+
+def _status(args: argparse.Namespace) -> int:
+    paths = MissionPaths(runtime_dir(args.runtime_dir), args.name)
+    try:
+        reply = asyncio.run(request(paths.sock, {"cmd": "status"}, 5.0))
+    except MissionError as exc:
+        if args.json:
+            print(json.dumps({"ok": False, "reason": str(exc)}))
+        else:
+            _err(str(exc))
+        return EXIT_FAIL
+    if args.json:
+        print(json.dumps(reply))
+    else:
+        stopping = " (stopping)" if reply.get("stopping") else ""
+        print(f"mission {reply['mission']!r} pid {reply['pid']}{stopping}")
+        for v in reply["vehicles"]:
+            print("  " + _fmt_vehicle(v))
+    return EXIT_OK
+
+
+def _stop(args: argparse.Namespace) -> int:
+    paths = MissionPaths(runtime_dir(args.runtime_dir), args.name)
+    timeout = args.timeout if args.timeout is not None else 600.0
+    pid = read_pid(paths)
+    try:
+        reply = asyncio.run(request(paths.sock, {"cmd": "stop"}, timeout))
+    except NoMission as exc:
+        _err(str(exc))
+        return EXIT_FAIL
+    except MissionError as exc:
+        _err(f"stop failed: {exc}")
+        return EXIT_FAIL
+    for v in reply.get("vehicles", []):
+        print(f"  {v['name']}: {v.get('end_result') or v['phase']}"
+              + (f" ({v['error']})" if v.get("error") else ""))
+    if reply.get("ok"):
+        print(f"mission {args.name!r} stopped: {reply.get('reason', '')}")
+        # wait (briefly) for the process to exit so a new mission can start right away
+        deadline = time.monotonic() + 10.0
+        while pid and time.monotonic() < deadline and read_pid(paths):
+            time.sleep(0.05)
+        return EXIT_OK
+    _err(f"stop did not complete: {reply.get('reason', 'unknown')}")
+    return EXIT_FAIL
+
+
+def run(args: argparse.Namespace) -> int:
+    """Dispatch ``mission start|status|stop``; returns the exit code."""
+    cmd = args.mission_command
+    if cmd == "start":
+        return _start(args)
+    if cmd == "status":
+        return _status(args)
+    if cmd == "stop":
+        return _stop(args)
+    _err(f"unknown mission command {cmd!r}")
+    return EXIT_USAGE
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Standalone entry (``python -m swarm_ctl.agent.cli_mission start ...``), used by ``--detach``."""
+    parser = argparse.ArgumentParser(prog="swarm-ctl")
+    parser.add_argument("-v", "--verbose", action="store_true")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_mission_subcommands(sub)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] != "mission":
+        argv = ["mission"] + argv
+    verbose = "--verbose" in argv
+    argv = [a for a in argv if a != "--verbose"]
+    args = parser.parse_args(argv)
+    args.verbose = verbose
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    return run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
