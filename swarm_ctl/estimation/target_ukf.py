@@ -54,6 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter, unscented_transform
+from scipy.linalg import eigh
 from scipy.linalg.lapack import dposv, dpotrf
 from scipy.optimize import minimize_scalar
 
@@ -141,6 +142,7 @@ class CameraObservation:
                 raise EstimatorError(f"CameraObservation.{name} is not numeric: {exc}") from None
             if arr.shape != shape:
                 raise EstimatorError(f"CameraObservation.{name} must have shape {shape}, got {arr.shape}")
+            arr.flags.writeable = False
             object.__setattr__(self, name, arr)
         try:
             object.__setattr__(self, "t_s", float(self.t_s))
@@ -256,12 +258,10 @@ def _check_cov(name: str, value, n: int) -> np.ndarray:
         raise EstimatorError(f"{name} must have shape ({n}, {n}), got {arr.shape}")
     if not np.isfinite(arr).all():
         raise EstimatorError(f"{name} must be finite")
-    if not np.allclose(arr, arr.T, rtol=1e-6, atol=1e-9):
+    if np.abs(arr - arr.T).max() > 1e-9 + 1e-6 * np.abs(arr).max():
         raise EstimatorError(f"{name} must be symmetric")
-    try:
-        np.linalg.cholesky(arr)
-    except np.linalg.LinAlgError:
-        raise EstimatorError(f"{name} must be positive definite") from None
+    if dpotrf(arr, lower=0, clean=0)[1] != 0:
+        raise EstimatorError(f"{name} must be positive definite")
     return arr
 
 
@@ -292,10 +292,14 @@ def covariance_intersection(mean_a, cov_a, mean_b, cov_b) -> tuple[np.ndarray, n
     Pb = _check_cov("cov_b", cov_b, n)
     Ia = np.linalg.inv(Pa)
     Ib = np.linalg.inv(Pb)
+    # Simultaneous diagonalisation (generalised eigenproblem P_a⁻¹ v = λ P_b⁻¹ v, Vᵀ P_b⁻¹ V = I) makes
+    # tr P(ω) = Σ_i ‖v_i‖² / (ω λ_i + 1 − ω) a cheap scalar function for the 1-D search.
+    lam, V = eigh(Ia, Ib)
+    col2 = (V * V).sum(axis=0)
 
     def trace_of(w: float) -> float:
-        # tr P(ω) with P(ω) = (ω P_a⁻¹ + (1 − ω) P_b⁻¹)⁻¹
-        return float(np.trace(np.linalg.inv(w * Ia + (1.0 - w) * Ib)))
+        # tr P(ω),  P(ω) = (ω P_a⁻¹ + (1 − ω) P_b⁻¹)⁻¹
+        return float((col2 / (w * lam + (1.0 - w))).sum())
 
     res = minimize_scalar(trace_of, bounds=(0.0, 1.0), method="bounded", options={"xatol": 1e-6})
     w = float(res.x)
