@@ -6,12 +6,16 @@ import argparse
 import logging
 import sys
 
+from swarm_ctl.agent.cli_mission import add_mission_subcommands
+from swarm_ctl.agent.cli_mission import run as run_mission
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarm-ctl", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("demo", help="run the demo (pure closed-loop simulation of the paper case for now)")
+    add_mission_subcommands(sub)
     return parser
 
 
@@ -22,6 +26,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "demo":
         print("demo: not implemented yet", file=sys.stderr)
         return 2
+    if args.command == "mission":
+        return run_mission(args)
     return 0
 
 
