@@ -224,3 +224,29 @@ def test_bridge_sends_nothing_when_target_out_of_view():
             agent.close()
 
     asyncio.run(main())
+
+
+def test_camera_subcommand_parses_and_runs_in_process():
+    import argparse
+
+    from sim_bridge.bridge import add_camera_subcommand
+
+    parser = argparse.ArgumentParser(prog="sim-bridge")
+    add_camera_subcommand(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(
+        [
+            "camera",
+            "--scenario",
+            "figure_eight",
+            "--telemetry",
+            "udpin://127.0.0.1:0",
+            "--target-out",
+            "",
+            "--duration",
+            "0.3",
+            "--seed",
+            "5",
+        ]
+    )
+    assert args.command == "camera" and args.duration == 0.3
+    assert args.func(args) == 0  # runs 0.3 s of bridge time with nobody talking, then stops
