@@ -364,8 +364,11 @@ def resolve_scenario(name_or_path: str | Path | None = None) -> Scenario:
     if name_or_path is None:
         return Scenario()
     p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.exists() or "/" in str(name_or_path):
+    if p.exists():
         return load_scenario(p)
+    if p.suffix in (".yaml", ".yml") or "/" in str(name_or_path):
+        bundled = CONFIGS_DIR / p.name
+        return load_scenario(bundled if p.parent == Path(".") and bundled.exists() else p)
     candidate = CONFIGS_DIR / f"{name_or_path}.yaml"
     if not candidate.exists():
         raise ConfigError("scenario", f"no scenario {name_or_path!r}; known: {', '.join(scenario_names())} "
