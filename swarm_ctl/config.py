@@ -55,6 +55,10 @@ class ControlConfig(_Section):
     altitude_m: float = Field(50.0, gt=0, description="altitude held by the secondary task (m above home)")
     altitude_gain: float = Field(0.5, ge=0, description="1/s, secondary altitude-hold task")
     gimbal_yaw: bool = Field(False, description="the gimbal also actuates yaw (else yaw comes from the vehicle)")
+    acquire_gain: float = Field(2.0, gt=0, description="1/s, look-at P gain while the target is not in view")
+    lambda_zero: float | None = Field(
+        None, gt=0, description="adaptive gain λ(0) (ViSP vpAdaptiveGain; λ(∞) = lambda_gain); None = constant λ")
+    lambda_slope: float = Field(10.0, gt=0, description="adaptive gain slope λ'(0) (1/s per unit error)")
 
 
 class SwarmConfig(_Section):
@@ -239,7 +243,7 @@ class DetectionConfig(_Section):
     camera_component_id: int = Field(100, ge=1, le=255, description="MAV_COMP_ID_CAMERA")
     frame_url: str | None = Field(None, description="frame stream of the renderer")
     detector: str = Field("colour", description="'colour' or 'module:Class' implementing ImageDetector")
-    hsv_low: tuple[int, int, int] = (0, 120, 70)
+    hsv_low: tuple[int, int, int] = Field((170, 120, 100), description="OpenCV HSV; low hue > high wraps")
     hsv_high: tuple[int, int, int] = (10, 255, 255)
     min_area_px: int = Field(4, ge=1)
 

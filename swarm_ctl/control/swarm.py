@@ -1,0 +1,116 @@
+"""Predator–prey swarm term (formation spacing) with the *stable* sign.
+
+For UAV ``i`` with neighbours ``j`` (``‖r_ij‖ < γ``, ``r_ij = r_i − r_j``, positions in NED m)::
+
+    u_i = Σ_j k · ( r_ij / ‖r_ij‖²  −  r_ij / d_U² )          (m/s)
+
+The first term repels (∝ 1/‖r_ij‖), the second attracts (∝ ‖r_ij‖): a pair is pushed apart below
+``d_U``, pulled together above it and rests at ``d_U``.
+
+.. note:: The paper (eq. ``u_s``) prints ``(r_j − r_i)`` in both terms.  With that sign the
+   pair *attracts* at short range and *repels* at long range, so ``d_U`` is an unstable
+   equilibrium (UAVs collide or fly apart).  We use ``r_i − r_j``, the stable form.
+
+With ``horizontal_only`` the down components of ``r_ij`` are dropped before anything is computed
+(distances and directions are horizontal).  Coincident pairs (``‖r_ij‖ < 1e-9`` m) contribute
+nothing (there is no direction to push along) — never NaN.
+
+:func:`separation_velocity` is a separate hard repulsion inside ``min_separation_m``; the
+controller adds it *outside* the null-space projection (safety overrides centring).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm_ctl.config import SwarmConfig
+from swarm_ctl.errors import GeometryError
+
+_EPS_M = 1e-9
+
+
+def _positions(name: str, value, ndim: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim != ndim or arr.shape[-1] != 3:
+        want = "(3,)" if ndim == 1 else "(k, 3)"
+        raise GeometryError(f"{name} must have shape {want}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise GeometryError(f"{name} must be finite")
+    return arr
+
+
+def _pair_terms(d: np.ndarray, cfg: SwarmConfig) -> np.ndarray:
+    """``k (d/‖d‖² − d/d_U²)`` for difference vectors ``d`` (..., 3), masked to ``‖d‖ < γ``."""
+    if cfg.horizontal_only:
+        d = d.copy()
+        d[..., 2] = 0.0
+    n2 = np.einsum("...i,...i->...", d, d)
+    use = (n2 > _EPS_M**2) & (n2 < cfg.range_m**2)
+    inv = np.where(use, 1.0 / np.where(use, n2, 1.0), 0.0)
+    # u = k (r_ij/|r_ij|^2 − r_ij/d_U^2)
+    coeff = cfg.k_gain * (inv - np.where(use, 1.0 / cfg.spacing_m**2, 0.0))
+    return d * coeff[..., None]
+
+
+def swarm_velocity(pos_ned_m, neighbours_ned_m, cfg: SwarmConfig) -> np.ndarray:
+    """Swarm term ``u_i`` (3,) in m/s for one UAV at ``pos_ned_m`` (3,) against ``neighbours_ned_m`` (k, 3).
+
+    ``k = 0`` neighbours gives zeros.
+    """
+    p = _positions("pos_ned_m", pos_ned_m, 1)
+    nb = np.asarray(neighbours_ned_m, dtype=float)
+    if nb.size == 0:
+        return np.zeros(3)
+    nb = _positions("neighbours_ned_m", nb, 2)
+    return _pair_terms(p[None, :] - nb, cfg).sum(axis=0)
+
+
+def swarm_velocities(pos_ned_m, cfg: SwarmConfig) -> np.ndarray:
+    """Swarm term for all N UAVs at once: positions (N, 3) -> velocities (N, 3) in m/s (self excluded)."""
+    p = _positions("pos_ned_m", pos_ned_m, 2)
+    d = p[:, None, :] - p[None, :, :]  # d[i, j] = r_i − r_j ; the diagonal is zero and contributes 0
+    return _pair_terms(d, cfg).sum(axis=1)
+
+
+def separation_velocity(pos_ned_m, neighbours_ned_m, cfg: SwarmConfig, speed_m_s: float) -> np.ndarray:
+    """Hard repulsion (3,): ``Σ_j speed · (1 − ‖r_ij‖/d_min) · r_ij/‖r_ij‖`` over ``‖r_ij‖ < d_min``.
+
+    Uses full 3-D distances (a safety bubble, independent of ``horizontal_only``).
+    """
+    p = _positions("pos_ned_m", pos_ned_m, 1)
+    nb = np.asarray(neighbours_ned_m, dtype=float)
+    if nb.size == 0 or cfg.min_separation_m <= 0:
+        return np.zeros(3)
+    nb = _positions("neighbours_ned_m", nb, 2)
+    d = p[None, :] - nb
+    n = np.linalg.norm(d, axis=1)
+    use = (n > _EPS_M) & (n < cfg.min_separation_m)
+    if not np.any(use):
+        return np.zeros(3)
+    w = speed_m_s * (1.0 - n[use] / cfg.min_separation_m) / n[use]
+    return (d[use] * w[:, None]).sum(axis=0)
+
+
+def swarm_and_separation(pos_ned_m: np.ndarray, neighbours_ned_m: np.ndarray, cfg: SwarmConfig,
+                         speed_m_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(swarm_velocity, separation_velocity)`` in one pass, without input checks (the controller's
+    hot path: ``pos_ned_m`` (3,) and ``neighbours_ned_m`` (k, 3) finite)."""
+    if neighbours_ned_m.shape[0] == 0:
+        return np.zeros(3), np.zeros(3)
+    d = pos_ned_m[None, :] - neighbours_ned_m
+    n3 = np.sqrt((d * d).sum(axis=1))
+    if cfg.horizontal_only:
+        dh = d.copy()
+        dh[:, 2] = 0.0
+    else:
+        dh = d
+    n2 = (dh * dh).sum(axis=1)
+    use = (n2 > _EPS_M**2) & (n2 < cfg.range_m**2)
+    # u = Σ k (r_ij/|r_ij|^2 − r_ij/d_U^2)
+    coeff = np.where(use, cfg.k_gain * (1.0 / np.where(use, n2, 1.0) - 1.0 / cfg.spacing_m**2), 0.0)
+    u = coeff @ dh
+    close = (n3 > _EPS_M) & (n3 < cfg.min_separation_m)
+    if not close.any():
+        return u, np.zeros(3)
+    w = np.where(close, speed_m_s * (1.0 - n3 / cfg.min_separation_m) / np.where(close, n3, 1.0), 0.0)
+    return u, w @ d
