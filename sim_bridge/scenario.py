@@ -350,9 +350,13 @@ def load_scenario(path: str | Path) -> Scenario:
     return sc
 
 
+#: agent mission files share ``configs/``; they are named ``mission_*.yaml`` and are not scenarios
+MISSION_PREFIX = "mission_"
+
+
 def scenario_names() -> list[str]:
-    """Names of the bundled scenarios (``configs/*.yaml``)."""
-    return sorted(p.stem for p in CONFIGS_DIR.glob("*.yaml"))
+    """Names of the bundled scenarios: ``configs/*.yaml`` except the agent's ``mission_*.yaml``."""
+    return sorted(p.stem for p in CONFIGS_DIR.glob("*.yaml") if not p.stem.startswith(MISSION_PREFIX))
 
 
 def resolve_scenario(name_or_path: str | Path | None = None) -> Scenario:
