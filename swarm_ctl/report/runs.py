@@ -656,3 +656,36 @@ def demo_summary_table(summary: Mapping[str, Any]):
         table.add_row(str(v["vehicle"]), _num(v["e_x"], ".2e"), _num(v["e_y"], ".2e"), _num(v["e_z"], ".2e"),
                       _num(v["e_a"], ".2e"), _num(v["speed_m_s"], ".2f"), _num(v["speed_ratio"], ".3f"))
     return table
+
+
+def live_table(latest: Mapping[str, Mapping[str, Any]], fov_deg: float = 80.0):
+    """A :class:`rich.table.Table` of the swarm's latest agent step-log lines (``{vehicle: row}``, rows
+    as in :mod:`swarm_ctl.agent.steplog`) for a live display (``rich.live.Live``): per UAV the phase,
+    e_a, speed, range to its target estimate and whether it detects the target; the caption gives
+    the effective coverage of the UAVs that detect it (bearings about the first estimate)."""
+    from rich.table import Table
+
+    from swarm_ctl import metrics as M
+
+    table = Table(title="swarm")
+    for col in ("UAV", "phase", "e_a", "speed m/s", "range m", "sees"):
+        table.add_column(col, justify="right")
+    pos, seen, tgt = [], [], None
+    for name, r in latest.items():
+        p = r.get("pos_ned_m")
+        v = r.get("meas_vel_ned_m_s") or r.get("vel_ned_m_s")
+        q = r.get("target_pos_ned_m")
+        rng = None if p is None or q is None else float(np.linalg.norm(np.subtract(q, p)))
+        if q is not None and tgt is None:
+            tgt = np.asarray(q, float)
+        if p is not None:
+            pos.append(np.asarray(p, float))
+            seen.append(bool(r.get("detected", r.get("uv_px") is not None)))
+        table.add_row(str(name), str(r.get("phase", r.get("mode", "?"))), _num(r.get("e_a"), ".1e"),
+                      _num(None if v is None else float(np.linalg.norm(v)), ".1f"), _num(rng, ".0f"),
+                      "yes" if r.get("detected", r.get("uv_px") is not None) else "no")
+    if tgt is not None and pos:
+        b = M.bearings_from_target(np.array(pos), tgt)
+        eff = math.degrees(float(M.effective_view_angle_rad(b, math.radians(fov_deg), valid=np.array(seen))))
+        table.caption = f"effective coverage {eff:.0f}° of {min(360.0, fov_deg * len(pos)):.0f}°"
+    return table

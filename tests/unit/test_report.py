@@ -23,6 +23,7 @@ from swarm_ctl.report.runs import (
     first_iteration_holding,
     from_sim_result,
     from_step_logs,
+    live_table,
     new_run_dir,
     project_target,
     summarize,
@@ -171,6 +172,20 @@ def test_write_run_directory_contents(tmp_path):
     console = Console(width=100, record=True)
     console.print(demo_summary_table(summary))
     assert "converged @ 20" in console.export_text()
+
+
+def test_live_table_from_agent_rows():
+    from rich.console import Console
+
+    rows = {"uav1": {"phase": "tracking", "e_a": 1e-4, "pos_ned_m": [100, 0, -50],
+                     "meas_vel_ned_m_s": [3, 4, 0], "target_pos_ned_m": [0, 0, 0], "detected": True},
+            "uav2": {"phase": "tracking", "e_a": None, "pos_ned_m": [-100, 0, -50],
+                     "meas_vel_ned_m_s": [0, 0, 0], "target_pos_ned_m": [0, 0, 0], "detected": False}}
+    console = Console(width=100, record=True)
+    console.print(live_table(rows))
+    text = console.export_text()
+    assert "uav1" in text and "5.0" in text and "112" in text
+    assert "effective coverage 80° of 160°" in text  # only the UAV that sees the target counts
 
 
 def test_sweep_figures_are_png(tmp_path):
