@@ -8,5 +8,5 @@ failsafe:
 detection:
   source: image
   detector: colour          # or "my_package.my_module:MyDetector" (ImageDetector protocol)
-  hsv_low: [0, 120, 70]
+  hsv_low: [170, 120, 100]
   hsv_high: [10, 255, 255]

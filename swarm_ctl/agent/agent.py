@@ -44,7 +44,13 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.agent.clock import LoopStats, VehicleClock
-from swarm_ctl.agent.detector import Detection, detection_from_tracking_status
+from swarm_ctl.agent.detector import (
+    Detection,
+    FrameHub,
+    detection_from_boxes,
+    detection_from_tracking_status,
+    load_detector,
+)
 from swarm_ctl.agent.peers import Home, OwnState, SwarmBus
 from swarm_ctl.agent.safety import (
     Decision,
@@ -67,6 +73,8 @@ log = logging.getLogger(__name__)
 #: Yaw rate of the search pattern (slow sweep) and the gimbal pitch while searching.
 SEARCH_YAW_RATE_RAD_S = math.radians(15.0)
 SEARCH_GIMBAL_PITCH_RAD = math.radians(-35.0)
+#: Where the renderer sends frames by default (sim_bridge.render; PX4 SITL's video port).
+DEFAULT_FRAME_URL = "udp://127.0.0.1:5600"
 #: A detection is used as the IBVS feature while younger than this many control periods.
 DETECTION_FRESH_PERIODS = 1.5
 
@@ -109,7 +117,7 @@ class VehicleAgent:
 
     def __init__(self, cfg: MissionConfig, vehicle: VehicleEndpointConfig, *,
                  link_config: LinkConfig | None = None, record_latency: bool = False,
-                 step_log: bool = True) -> None:
+                 step_log: bool = True, frame_hub: FrameHub | None = None) -> None:
         self.cfg = cfg
         self.vehicle = vehicle
         self.name = vehicle.label
@@ -146,6 +154,8 @@ class VehicleAgent:
         self._step_log_enabled = step_log
         self._last_publish_t = -math.inf
         self._remove_cbs: list = []
+        self.frame_hub = frame_hub
+        self._own_hub: FrameHub | None = None
 
     # ---- public API --------------------------------------------------------------------------
     def request_stop(self, reason: str = "mission stop") -> None:
@@ -203,6 +213,8 @@ class VehicleAgent:
             for remove in self._remove_cbs:
                 remove()
             self.bus.close()
+            if self._own_hub is not None:
+                self._own_hub.close()
             if self._steplog is not None:
                 self._steplog.close()
             with contextlib.suppress(Exception):
@@ -237,6 +249,8 @@ class VehicleAgent:
             self._remove_cbs.append(self.link.add_message_callback(
                 "CAMERA_TRACKING_IMAGE_STATUS", self._on_tracking_status,
                 component=self.cfg.detection.camera_component_id))
+        if self.cfg.detection.source == "image":
+            await self._setup_frames()
         if self._step_log_enabled:
             self._steplog = StepLogger(Path(self.cfg.log_dir) / f"{self.name}.jsonl")
         async with asyncio.TaskGroup() as tg:
@@ -393,6 +407,25 @@ class VehicleAgent:
         self._last_detection_any_t = det.t_s
         self._pending_obs.append(CameraObservation(det.uv_px, pos, rot_ned_from_camera(yaw, pitch), det.t_s))
         self._trigger.set()
+
+    async def _setup_frames(self) -> None:
+        detector = load_detector(self.cfg.detection)
+        hub = self.frame_hub
+        if hub is None:
+            try:
+                hub = self._own_hub = await FrameHub(self.cfg.detection.frame_url or DEFAULT_FRAME_URL).open()
+            except OSError as exc:
+                raise AgentError(f"{self.name}: cannot receive frames on {self.cfg.detection.frame_url}: "
+                                 f"{exc}") from None
+        cam = self.core.camera.model()
+
+        def on_frame(image, time_s: float) -> None:
+            t_s = min(time_s, self.clock.now())
+            det = detection_from_boxes(detector.detect(image), image.shape, cam, t_s)
+            if det is not None:
+                self.on_detection(det)
+
+        hub.subscribe(self.vehicle.system_id, on_frame)
 
     def _on_tracking_status(self, msg) -> None:
         det = detection_from_tracking_status(msg, self.core.camera.model(), self.clock.now())

@@ -95,6 +95,7 @@ class VehicleClock:
         self._rate = 1.0
         self._offset = -mono()  # t_v = offset + rate * mono
         self._recent: deque[tuple[float, float]] = deque(maxlen=window)
+        self._last_now = -math.inf
 
     @property
     def speed(self) -> float:
@@ -120,7 +121,12 @@ class VehicleClock:
         self._offset = max(v - self._rate * mm for mm, v in self._recent)
 
     def now(self) -> float:
-        return self._offset + self._rate * self._mono()
+        """Vehicle time, never decreasing (offset updates can move the estimate back a little)."""
+        t = self._offset + self._rate * self._mono()
+        if t < self._last_now and self._last_now - t < 5.0:  # a reboot (big jump) is let through
+            return self._last_now
+        self._last_now = t
+        return t
 
     async def sleep_until(self, t_s: float) -> None:
         await asyncio.sleep(max(0.0, (t_s - self.now()) / self._rate))

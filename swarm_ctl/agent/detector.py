@@ -109,10 +109,13 @@ class ColourDetector:
     """OpenCV reference detector: pixels with HSV inside ``[low, high]`` → external contours → boxes.
 
     OpenCV's hue is 0..179. Red wraps around 0, so a ``low`` hue greater than ``high`` selects
-    ``[low, 179] ∪ [0, high]``. Boxes smaller than ``min_area_px`` are ignored; score = fill ratio.
+    ``[low, 179] ∪ [0, high]`` (the default: hue ≥ 170 or ≤ 10, S ≥ 120, V ≥ 100 — the renderer's
+    pure-red target). Boxes smaller than ``min_area_px`` are ignored; score = fill ratio.
+    Pixel convention: pixel *centres* are at integer coordinates (OpenCV), so ``cv2.boundingRect``
+    ``(x, y, w, h)`` spans ``[x − ½, x + w − ½] × [y − ½, y + h − ½]`` in continuous pinhole pixels.
     """
 
-    def __init__(self, hsv_low=(0, 120, 70), hsv_high=(10, 255, 255), min_area_px: int = 4) -> None:
+    def __init__(self, hsv_low=(170, 120, 100), hsv_high=(10, 255, 255), min_area_px: int = 4) -> None:
         import cv2  # imported here so the pure parts of the agent do not need OpenCV
 
         self._cv2 = cv2
@@ -143,7 +146,7 @@ class ColourDetector:
             if w * h < self.min_area_px:
                 continue
             fill = float(cv2.contourArea(c)) / max(w * h, 1)
-            boxes.append(BBox(float(x), float(y), float(x + w), float(y + h), min(1.0, max(fill, 0.01))))
+            boxes.append(BBox(x - 0.5, y - 0.5, x + w - 0.5, y + h - 0.5, min(1.0, max(fill, 0.01))))
         boxes.sort(key=lambda b: b.area_px2, reverse=True)
         return boxes
 
@@ -163,3 +166,63 @@ def load_detector(cfg: DetectionConfig) -> ImageDetector:
     if not isinstance(det, ImageDetector):
         raise ConfigError("detection.detector", f"{cfg.detector!r} has no detect(frame_bgr) method")
     return det
+
+
+# --------------------------------------------------------------------------------------------
+# frame path: the renderer's UDP frame stream (sim_bridge.render wire format) → detector
+# --------------------------------------------------------------------------------------------
+class FrameHub:
+    """One UDP socket for rendered frames (``udp://HOST:PORT``), dispatching by system id.
+
+    Frames follow :mod:`sim_bridge.render`'s documented wire format (chunked JPEG with a
+    ``SBF1`` header carrying the sender system id and the vehicle boot time); reassembly uses that
+    module's :class:`FrameReassembler`. Several agents in one process share one hub per URL.
+    ``subscribe(sysid, callback)`` calls ``callback(image_bgr, time_s)`` for each complete frame.
+    """
+
+    def __init__(self, url: str) -> None:
+        scheme, _, rest = url.partition("://")
+        host, _, port = rest.rpartition(":")
+        if scheme not in ("udp", "udpin") or not port.isdigit():
+            raise ConfigError("detection.frame_url", f"expected udp://HOST:PORT, got {url!r}")
+        self.address = (host or "127.0.0.1", int(port))
+        self._subs: dict[int, list] = {}
+        self._transport = None
+        self.frames = 0
+        self.faults = 0
+
+    async def open(self) -> FrameHub:
+        import asyncio
+        import socket
+
+        from sim_bridge.render import FrameReassembler
+
+        self._reasm = FrameReassembler()
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 * 1024 * 1024)
+        sock.bind(self.address)
+        sock.setblocking(False)
+        hub = self
+
+        class _P(asyncio.DatagramProtocol):
+            def datagram_received(self, data, addr):  # noqa: ARG002
+                hub._feed(data)
+
+        self._transport, _ = await asyncio.get_running_loop().create_datagram_endpoint(_P, sock=sock)
+        return self
+
+    def _feed(self, data: bytes) -> None:
+        frame = self._reasm.feed(data)
+        if frame is None:
+            return
+        self.frames += 1
+        for cb in self._subs.get(frame.sysid, []):
+            cb(frame.image, frame.time_us / 1e6)
+
+    def subscribe(self, system_id: int, callback) -> None:
+        self._subs.setdefault(system_id, []).append(callback)
+
+    def close(self) -> None:
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None

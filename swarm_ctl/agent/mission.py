@@ -23,8 +23,9 @@ import os
 import signal
 from typing import Any
 
-from swarm_ctl.agent.agent import AgentError, Phase, VehicleAgent
+from swarm_ctl.agent.agent import DEFAULT_FRAME_URL, AgentError, Phase, VehicleAgent
 from swarm_ctl.agent.control_socket import ControlServer, MissionLock, MissionPaths, runtime_dir
+from swarm_ctl.agent.detector import FrameHub
 from swarm_ctl.config import MissionConfig
 
 log = logging.getLogger(__name__)
@@ -98,10 +99,16 @@ class Mission:
         """Lock, serve the control socket, fly every vehicle; exit code 0 when all ended well."""
         self.lock.acquire()  # MissionRunning if another mission holds the name or an endpoint
         server = ControlServer(self.paths.sock, self._handle)
+        hub = None
         loop = asyncio.get_running_loop()
         installed = []
         try:
             await server.start()
+            if self.cfg.detection.source == "image" and len(self.agents) > 1:
+                # one frame socket per process, shared by the agents (frames carry the system id)
+                hub = await FrameHub(self.cfg.detection.frame_url or DEFAULT_FRAME_URL).open()
+                for a in self.agents:
+                    a.frame_hub = hub
             if self.handle_signals:
                 for sig in (signal.SIGINT, signal.SIGTERM):
                     with contextlib.suppress(NotImplementedError, RuntimeError):
@@ -127,6 +134,8 @@ class Mission:
         finally:
             for sig in installed:
                 loop.remove_signal_handler(sig)
+            if hub is not None:
+                hub.close()
             await server.close()
             self.lock.release()
 

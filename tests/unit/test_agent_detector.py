@@ -45,9 +45,9 @@ def test_colour_detector_finds_red_box():
     det = ColourDetector()
     assert isinstance(det, ImageDetector)
     boxes = det.detect(frame)
-    assert len(boxes) == 1 and boxes[0].centre_px == pytest.approx([220.0, 110.0])
+    assert len(boxes) == 1 and boxes[0].centre_px == pytest.approx([219.5, 109.5])
     d = detection_from_boxes(boxes, frame.shape, CAM, 1.0)  # frame is half the camera size
-    assert d.uv_px == pytest.approx([440.0, 220.0]) and d.source == "image"
+    assert d.uv_px == pytest.approx([439.0, 219.0]) and d.source == "image"
     assert det.detect(np.zeros((10, 10, 3), np.uint8)) == []
 
 
