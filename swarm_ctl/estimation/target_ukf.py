@@ -317,7 +317,7 @@ def covariance_intersection(mean_a, cov_a, mean_b, cov_b) -> tuple[np.ndarray, n
 class _VectorisedUKF(UnscentedKalmanFilter):
     """filterpy's UKF with the process sigma points propagated in one matrix product (linear CV model)."""
 
-    def compute_process_sigmas(self, dt, fx=None, **fx_args):  # noqa: ARG002 - filterpy signature
+    def compute_process_sigmas(self, dt, fx=None, **fx_args):  # filterpy signature; fx is fixed (CV)
         sigmas = self.points_fn.sigma_points(self.x, self.P)
         # X_f = X Fᵀ (each row is a sigma point)
         self.sigmas_f = sigmas @ cv_transition(dt).T
