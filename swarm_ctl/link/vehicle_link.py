@@ -317,13 +317,23 @@ class VehicleLink:
     ``url``: ``udpin://HOST:PORT`` (bind, answer whoever talks) or ``udpout://HOST:PORT``.
     ``target_system``: the autopilot's MAVLink system id. ``config``: :class:`LinkConfig`.
     ``name``: label in log lines (default ``vehicle<sysid>``).
+
+    The wire is :class:`~swarm_ctl.link.transport.MavlinkEndpoint`; a subclass may replace it by
+    overriding :meth:`_open_wire` (see :mod:`swarm_ctl.link.mavsdk_link`).
     """
+
+    #: backend name (``--link``)
+    backend = "pymavlink"
+    #: send our own HEARTBEAT (a backend whose library already does sets this False)
+    _send_heartbeats = True
+    #: answer TIMESYNC requests (likewise)
+    _answer_timesync = True
 
     def __init__(self, url: str, target_system: int, *, config: LinkConfig | None = None,
                  name: str | None = None) -> None:
         if not 1 <= int(target_system) <= 255:
             raise ValueError(f"target_system must be in 1..255, got {target_system!r}")
-        self.url = parse_url(url)
+        self.url = self._parse_url(url)
         self.target_system = int(target_system)
         self.config = config or LinkConfig()
         self.name = name or f"vehicle{self.target_system}"
@@ -332,7 +342,7 @@ class VehicleLink:
         self.own_component_id = cfg.own_component_id
         self.autopilot_component_id = cfg.autopilot_component_id
         self.camera_component_id = cfg.camera_component_id
-        self._endpoint: MavlinkEndpoint | None = None
+        self._endpoint = None  # MavlinkEndpoint (or a backend's wire with send/close/local_address)
         self._tasks: list[asyncio.Task] = []
         self._loop: asyncio.AbstractEventLoop | None = None
         self._t0 = 0.0
@@ -365,12 +375,20 @@ class VehicleLink:
             return self
         self._loop = asyncio.get_running_loop()
         self._t0 = self._loop.time()
-        self._endpoint = await MavlinkEndpoint.from_url(self.url, on_message=self._on_message,
-                                                        name=self.name)
+        self._endpoint = await self._open_wire()
         self._tasks.append(asyncio.create_task(self._heartbeat_loop(), name=f"{self.name}-heartbeat"))
-        log.info("%s: link on %s (local %s:%d), own id %d/%d", self.name, self.url,
+        log.info("%s: %s link on %s (local %s:%d), own id %d/%d", self.name, self.backend, self.url,
                  *self._endpoint.local_address, self.own_system_id, self.own_component_id)
         return self
+
+    @staticmethod
+    def _parse_url(url: str):
+        return parse_url(url)
+
+    async def _open_wire(self):
+        """Open the transport; it must offer ``send(msg, sysid, compid)``, ``close()`` and
+        ``local_address`` and deliver every received message to ``self._on_message(msg, addr)``."""
+        return await MavlinkEndpoint.from_url(self.url, on_message=self._on_message, name=self.name)
 
     async def close(self) -> None:
         """Stop the tasks, end subscriptions, close the socket (idempotent)."""
@@ -394,7 +412,7 @@ class VehicleLink:
         await self.close()
 
     @property
-    def endpoint(self) -> MavlinkEndpoint:
+    def endpoint(self):
         """The underlying transport endpoint (for statistics; do not send through it directly)."""
         if self._endpoint is None:
             raise LinkError(f"{self.name}: link not started (await link.start())")
@@ -869,7 +887,8 @@ class VehicleLink:
                                                mavlink.MAV_STATE_ACTIVE, 3)
         next_t = loop.time()
         while True:
-            self._send(hb)
+            if self._send_heartbeats:
+                self._send(hb)
             alive = self.link_alive
             if self._alive_logged is not None and alive != self._alive_logged:
                 if alive:
@@ -976,7 +995,7 @@ class VehicleLink:
                     return
                 self._set(now, battery_remaining_pct=float(msg.battery_remaining))
             elif mtype == "TIMESYNC":
-                if msg.tc1 == 0:  # a request: answer with our time in ns, ts1 echoed
+                if msg.tc1 == 0 and self._answer_timesync:  # a request: answer with our ns, ts1 echoed
                     self._send(mavlink.MAVLink_timesync_message(int(self.now_s() * 1e9), msg.ts1))
                 return
             else:

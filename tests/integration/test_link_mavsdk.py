@@ -1,0 +1,87 @@
+"""The MAVSDK backend (``--link mavsdk``) against the scripted PX4 peer over real loopback UDP.
+
+Same API, same behaviours as the pymavlink backend; MAVSDK needs a concrete port, so the test
+reserves one (bind port 0, read it, release it) just before MAVSDK binds it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import socket
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from swarm_ctl.errors import CommandError, LinkError
+from swarm_ctl.link.codec import VELOCITY_YAW_RATE_TYPE_MASK
+from swarm_ctl.link.mavsdk_link import (
+    MavsdkVehicleLink,
+    from_mavsdk_message,
+    open_vehicle_link,
+    to_mavsdk_fields,
+)
+from swarm_ctl.link.px4_modes import FlightMode
+from swarm_ctl.link.vehicle_link import VehicleLink
+from tests.integration.test_link_scripted import FAST, SYSID, ScriptedPX4, _stream, _until, run_async
+
+pytest.importorskip("mavsdk.asyncio")
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_json_round_trip_keeps_nan_and_ids():
+    msg = mavlink.MAVLink_gimbal_manager_set_pitchyaw_message(7, 1, 16, 0, -0.5, math.nan, math.nan, 0.25)
+    back = from_mavsdk_message("GIMBAL_MANAGER_SET_PITCHYAW", to_mavsdk_fields(msg), 9, 191)
+    assert back.get_srcSystem() == 9 and back.get_srcComponent() == 191
+    assert back.pitch == -0.5 and math.isnan(back.yaw) and back.yaw_rate == 0.25
+    assert from_mavsdk_message("NO_SUCH_MESSAGE", "{}", 1, 1) is None
+    assert isinstance(open_vehicle_link("udpin://127.0.0.1:14999", 1), VehicleLink)
+    with pytest.raises(ValueError):
+        open_vehicle_link("udpin://127.0.0.1:14999", 1, backend="grpc")
+
+
+@run_async(20.0)
+async def test_mavsdk_backend_flies_the_scripted_peer():
+    port = _free_udp_port()
+    link = await MavsdkVehicleLink(f"udpin://127.0.0.1:{port}", SYSID, config=FAST).start()
+    peer = await ScriptedPX4(mode=FlightMode.LAND).start(("127.0.0.1", port))
+    stream = None
+    try:
+        st = await link.wait_ready(timeout_s=8.0)
+        assert st.home is not None and st.mode is FlightMode.LAND
+        await link.wait_for(lambda s: bool(peer.received_heartbeats), 3.0, "MAVSDK heartbeat at the peer")
+        hb = peer.received_heartbeats[0]
+        assert (hb.get_srcSystem(), hb.get_srcComponent()) == (SYSID, 191)
+        assert hb.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER
+        await link.arm()  # LAND on the ground -> HOLD first
+        assert link.state.armed and link.state.mode is FlightMode.HOLD
+        with pytest.raises(CommandError):
+            await link.set_message_interval("HEARTBEAT", 1.0)
+        stream = asyncio.create_task(_stream(link, vel=(0.5, 0.0, 0.0)))
+        await _until(link.setpoint_stream_ok, 3.0)
+        await link.start_offboard()
+        assert link.state.mode is FlightMode.OFFBOARD
+        sp = peer.setpoints[-1]
+        assert sp.type_mask == VELOCITY_YAW_RATE_TYPE_MASK and sp.vx == pytest.approx(0.5)
+        link.send_gimbal_pitch_yaw(-0.6, math.nan)
+        await link.wait_for(lambda s: bool(peer.gimbal), 2.0, "gimbal command at the peer")
+        assert peer.gimbal[0].pitch == pytest.approx(-0.6) and math.isnan(peer.gimbal[0].yaw)
+        with pytest.raises(ValueError):
+            link.send_velocity_ned(np.array([math.nan, 0.0, 0.0]), 0.0)
+    finally:
+        if stream is not None:
+            stream.cancel()
+        peer.stop()
+        await link.close()
+
+
+@run_async()
+async def test_mavsdk_backend_refuses_port_zero():
+    with pytest.raises(LinkError):
+        await MavsdkVehicleLink("udpin://127.0.0.1:0", SYSID).start()
