@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from swarm_ctl import metrics
 from swarm_ctl.config import ControlConfig, CoreConfig, LimitsConfig
 from swarm_ctl.control.ibvs import compute_command
 from swarm_ctl.errors import ConfigError
@@ -130,14 +131,16 @@ class SimResult:
             return np.linalg.norm(self.vel_ned_m_s, axis=2) / np.where(vq > 0, vq, np.nan)[:, None]
 
 
-def _camera_metrics(uv_px: np.ndarray, rng_m: np.ndarray, cfg: CoreConfig) -> tuple[np.ndarray, ...]:
-    """``e_x = |u − c_u|/c_u``, ``e_y = |v − c_v|/c_v``, ``e_z = |‖p_q/c‖ − d_q|/d_q``, ``e_a = e_x e_y``."""
-    c = cfg.camera
-    e_x = np.abs(uv_px[..., 0] - c.cu_px) / c.cu_px
-    e_y = np.abs(uv_px[..., 1] - c.cv_px) / c.cv_px
-    d_q = cfg.control.desired_distance_m
-    e_z = np.abs(rng_m - d_q) / d_q
-    return e_x, e_y, e_z, e_x * e_y
+def _camera_metrics(uv_px: np.ndarray, rel_pos_m: np.ndarray, seen: np.ndarray,
+                    cfg: CoreConfig) -> tuple[np.ndarray, ...]:
+    """:func:`swarm_ctl.metrics.view_errors` where the target is in view, NaN elsewhere (e_z everywhere)."""
+    e_x, e_y, e_a = (np.full(seen.shape, np.nan) for _ in range(3))
+    cam = cfg.camera.model()
+    if seen.any():
+        ve = metrics.view_errors(uv_px[seen], rel_pos_m[seen], cam, cfg.control.desired_distance_m)
+        e_x[seen], e_y[seen], e_a[seen] = ve.e_x, ve.e_y, ve.e_a
+    e_z = metrics.range_error(rel_pos_m, cfg.control.desired_distance_m)
+    return e_x, e_y, e_z, e_a
 
 
 def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
@@ -177,7 +180,7 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
     out = {name: np.full((K, N, 3), np.nan) for name in ("pos", "vel", "e", "est_p", "est_v")}
     yaw_h, pitch_h = np.zeros((K, N)), np.zeros((K, N))
     uv_h, seen_h = np.full((K, N, 2), np.nan), np.zeros((K, N), dtype=bool)
-    rng_h = np.zeros((K, N))
+    rel_h = np.zeros((K, N, 3))
     tp_h, tv_h = np.zeros((K, 3)), np.zeros((K, 3))
     reason_h = np.empty((K, N), dtype=object)
 
@@ -191,7 +194,7 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
         out["pos"][k], yaw_h[k], pitch_h[k] = pos, yaw, pitch
         uv_h[k] = np.where(seen[:, None], uv, np.nan)
         seen_h[k] = seen
-        rng_h[k] = np.linalg.norm(tgt[None, :] - pos, axis=1)
+        rel_h[k] = tgt[None, :] - pos
         tp_h[k], tv_h[k] = tgt, vq
 
         det = uv.copy()
@@ -235,7 +238,7 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
         pitch = pitch + pitch_rate * dt
         tgt = tgt + vq * dt
 
-    e_x, e_y, e_z, e_a = _camera_metrics(uv_h, rng_h, cfg)
+    e_x, e_y, e_z, e_a = _camera_metrics(uv_h, rel_h, seen_h, cfg)
     return SimResult(np.arange(K) * dt, out["pos"], out["vel"], yaw_h, pitch_h, uv_h, seen_h, out["e"],
                      e_x, e_y, e_z, e_a, tp_h, tv_h, out["est_p"], out["est_v"], reason_h.astype(str), cfg)
 
@@ -250,46 +253,49 @@ def _first_from(ok: np.ndarray) -> int | None:
 
 @dataclass(frozen=True, slots=True)
 class Summary:
-    """Scalar results of a run (per-UAV tuples in UAV order)."""
+    """Scalar results of a run (per-UAV tuples in UAV order; angles in degrees for display)."""
 
     converged_iteration: int | None      # first k after which max_i e_a < 1e-3 for the rest of the run
-    speed_matched_iteration: int | None  # first k after which every |‖v_i‖/‖v_q‖ − 1| < 5 %
+    speed_matched_iteration: int | None  # first k after which every |‖v_i‖ − ‖v_q‖|/‖v_q‖ < 5 %
     final_e_x: tuple[float, ...]
     final_e_y: tuple[float, ...]
     final_e_z: tuple[float, ...]
     final_e_a: tuple[float, ...]
     final_speed_ratio: tuple[float, ...]
-    max_speed_error_from_60: float       # max_i,k≥60 |‖v_i‖/‖v_q‖ − 1|
+    max_speed_error_from_60: float       # max_i,k≥60 |‖v_i‖ − ‖v_q‖|/‖v_q‖
     min_separation_m: float              # over the whole run
     final_separation_m: float
+    final_total_view_deg: float          # 80° per camera that sees the target
+    final_effective_view_deg: float      # union of the cameras' sectors around the target
 
 
 def summary(result: SimResult) -> Summary:
-    """Convergence iteration, final errors, speed match and separation of a :class:`SimResult`."""
-    with np.errstate(invalid="ignore"):
-        ea_ok = np.all(result.e_a < EA_THRESHOLD, axis=1)  # NaN (not in view) counts as not converged
-        err = np.abs(result.speed_ratio - 1.0)
-        sp_ok = np.all(err < SPEED_TOLERANCE, axis=1)
-    p = result.pos_ned_m
-    N = result.n_uav
-    if N > 1:
-        iu = np.triu_indices(N, 1)
-        sep = np.linalg.norm(p[:, :, None, :] - p[:, None, :, :], axis=3)[:, iu[0], iu[1]]
-        min_sep, final_sep = float(np.min(sep)), float(np.min(sep[-1]))
-    else:
-        min_sep = final_sep = math.inf
-    tail = err[60:]
+    """Convergence iteration, final errors, speed match, separation and view angles of a run.
+
+    Metrics come from :mod:`swarm_ctl.metrics`; a camera that does not see the target counts as
+    not converged (its e_a is treated as 1).
+    """
+    e_a = np.where(result.seen, np.nan_to_num(result.e_a, nan=1.0), 1.0)
+    conv = metrics.converged_iteration(e_a, EA_THRESHOLD)
+    sp_err = metrics.speed_matching_error(result.vel_ned_m_s, result.target_vel_ned_m_s)
+    sp_ok = np.all(sp_err < SPEED_TOLERANCE, axis=1)
+    sp = metrics.spacing(result.pos_ned_m)
+    bearings = metrics.bearings_from_target(result.pos_ned_m[-1], result.target_pos_ned_m[-1])
+    seen = result.seen[-1]
+    tail = sp_err[60:]
     return Summary(
-        converged_iteration=_first_from(ea_ok),
+        converged_iteration=conv,
         speed_matched_iteration=_first_from(sp_ok),
         final_e_x=tuple(float(x) for x in result.e_x[-1]),
         final_e_y=tuple(float(x) for x in result.e_y[-1]),
         final_e_z=tuple(float(x) for x in result.e_z[-1]),
         final_e_a=tuple(float(x) for x in result.e_a[-1]),
         final_speed_ratio=tuple(float(x) for x in result.speed_ratio[-1]),
-        max_speed_error_from_60=float(np.nanmax(tail)) if np.any(np.isfinite(tail)) else math.nan,
-        min_separation_m=min_sep,
-        final_separation_m=final_sep,
+        max_speed_error_from_60=float(tail.max()) if tail.size else math.nan,
+        min_separation_m=float(np.min(sp.min_m)),
+        final_separation_m=float(sp.min_m[-1]),
+        final_total_view_deg=math.degrees(float(metrics.total_view_angle_rad(seen))),
+        final_effective_view_deg=math.degrees(float(metrics.effective_view_angle_rad(bearings, valid=seen))),
     )
 
 
@@ -320,5 +326,7 @@ def format_summary(s: Summary, title: str = "paper case") -> str:
         f"  final e_a: {f(s.final_e_a, '.2e')}",
         f"  final speed ratio: {f(s.final_speed_ratio, '.4f')}",
         f"  separation: min {s.min_separation_m:.1f} m, final {s.final_separation_m:.1f} m",
+        f"  view angle: total {s.final_total_view_deg:.0f} deg, "
+        f"effective {s.final_effective_view_deg:.0f} deg",
     ]
     return "\n".join(lines)
