@@ -344,10 +344,14 @@ class TargetUKF:
 
     If :meth:`update` is called before initialisation it initialises from the finite observations
     (ray/ground-plane intersection for one, least-squares triangulation for several) and marks the
-    result ``initialised_now``.
+    result ``initialised_now``; it does the same when every detection has been gated for
+    ``reinit_after_gated`` updates in a row (the estimate lost the target).
     """
 
-    def __init__(self, cfg: EstimatorConfig, camera: PinholeCamera) -> None:
+    def __init__(self, cfg: EstimatorConfig, camera: PinholeCamera, reinit_after_gated: int = 10) -> None:
+        """``reinit_after_gated``: after this many consecutive updates in which every screened
+        detection was gated, the estimate is taken to have lost the target and is re-initialised
+        from the detections (0 disables)."""
         if not isinstance(cfg, EstimatorConfig):
             raise EstimatorError(f"cfg must be an EstimatorConfig, got {type(cfg).__name__}")
         if not isinstance(camera, PinholeCamera):
@@ -362,6 +366,10 @@ class TargetUKF:
         self._t_s = 0.0
         self._initialised = False
         self._sigmas_fresh = False
+        if int(reinit_after_gated) < 0:
+            raise EstimatorError(f"reinit_after_gated must be >= 0, got {reinit_after_gated!r}")
+        self._reinit_after_gated = int(reinit_after_gated)
+        self._gated_streak = 0
 
     # --- state access -------------------------------------------------------------------------
     @property
@@ -427,6 +435,7 @@ class TargetUKF:
 
     def set_state(self, mean, cov, t_s: float) -> None:
         """Overwrite the estimate (e.g. with a fused one); marks the filter initialised."""
+        self._gated_streak = 0
         self._ukf.x = _check_vec("mean", mean, DIM_X).copy()
         self._ukf.P = _check_cov("cov", cov, DIM_X).copy()
         self._t_s = float(t_s)
@@ -579,7 +588,32 @@ class TargetUKF:
             self._update_group([], [])
             used_ground = True
         rejected.sort(key=lambda r: r.index)
+        gated = [r.index for r in rejected if r.reason == REASON_GATED]
+        if accepted:
+            self._gated_streak = 0
+        elif gated:
+            self._gated_streak += 1
+            if self._reinit_after_gated and self._gated_streak >= self._reinit_after_gated:
+                result = self._reinitialise(obs_list, gated, rejected, d2, t_s)
+                if result is not None:
+                    return result
         return UpdateResult(t_s, tuple(sorted(accepted)), tuple(rejected), d2, False, used_ground)
+
+    def _reinitialise(self, obs_list, gated, rejected, d2, t_s) -> UpdateResult | None:
+        """The detections have disagreed with the estimate for ``reinit_after_gated`` updates in a
+        row: restart from them (None if they cannot give a position)."""
+        usable = [obs_list[i] for i in gated]
+        if not (self.cfg.ground_prior or len(usable) >= 2):
+            return None
+        streak = self._gated_streak
+        try:
+            self.initialise_from_observation(usable)  # resets the streak
+        except DegenerateGeometry:
+            return None
+        self.predict(t_s)
+        log.warning("target estimate re-initialised after %d consecutive gated updates", streak)
+        rest = tuple(r for r in rejected if r.reason != REASON_GATED)
+        return UpdateResult(t_s, tuple(sorted(gated)), rest, d2, True, False)
 
     def _auto_initialise(self, obs_list, good, rejected, t_s) -> UpdateResult:
         usable = [obs_list[i] for i in good]

@@ -506,3 +506,44 @@ def test_estimator_and_metrics_import_no_io_modules():
             "print(','.join(m for m in ('asyncio', 'pymavlink', 'mavsdk', 'grpc') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_lost_track_is_reinitialised_after_consecutive_gated_updates(caplog):
+    """The target 'teleports' 60 m (e.g. the detector locked on after a long occlusion): the gate
+    rejects it, and after ``reinit_after_gated`` updates the filter restarts from the detections."""
+    rng = np.random.default_rng(61)
+    ukf = TargetUKF(EstimatorConfig(), CAM, reinit_after_gated=5)
+    run(ukf, cv_target, camera_offsets(1), rng, steps=50)
+    jump = np.array([60.0, -40.0, 0.0])
+
+    def jumped(t):
+        p, v = cv_target(t)
+        return p + jump, v
+
+    results = []
+    off = camera_offsets(1)[0]
+    for k in range(50, 60):
+        t = k * DT
+        p, _ = jumped(t)
+        cam_pos = p - jump + off  # the camera still flies where the old estimate was ...
+        results.append(ukf.update([observe(p, cam_pos, t, rng)], t))  # ... but sees the target
+    reasons = [r.reasons.get(0) for r in results]
+    assert reasons[:4] == ["gated"] * 4
+    assert results[4].initialised_now and results[4].accepted == (0,)
+    assert "re-initialised" in caplog.text
+    assert all(r.accepted == (0,) for r in results[5:])
+    p_now, _ = jumped(59 * DT)
+    assert np.linalg.norm(ukf.pos_ned_m - p_now) < 3.0
+
+
+def test_reinitialisation_can_be_disabled():
+    rng = np.random.default_rng(62)
+    ukf = TargetUKF(EstimatorConfig(), CAM, reinit_after_gated=0)
+    run(ukf, cv_target, camera_offsets(1), rng, steps=30)
+    for k in range(30, 50):
+        t = k * DT
+        p, _ = cv_target(t)
+        res = ukf.update([observe(p + np.array([60.0, 0.0, 0.0]), p + camera_offsets(1)[0], t, rng)], t)
+        assert res.reasons == {0: "gated"} and not res.initialised_now
+    with pytest.raises(EstimatorError, match="reinit_after_gated"):
+        TargetUKF(EstimatorConfig(), CAM, reinit_after_gated=-1)
