@@ -167,6 +167,9 @@ def plot_error_area(record: RunRecord, e_a, path: str | Path, threshold: float =
                    label=f"converged @ {converged_iteration}")
     ax.set_xlabel(f"iteration (Δt = {record.dt_s:g} s)")
     ax.set_ylabel("error area e_a = e_x·e_y")
+    if np.any(e[np.isfinite(e)] < LOG_FLOOR):
+        ax.text(0.99, 0.01, f"values below {LOG_FLOOR:g} drawn at {LOG_FLOOR:g}", transform=ax.transAxes,
+                ha="right", va="bottom", fontsize=7, color="gray")
     ax.set_title("Error area vs iteration")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
