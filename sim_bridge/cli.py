@@ -1,15 +1,122 @@
-"""``sim-bridge`` command line."""
+"""``sim-bridge`` command line: ``sim-bridge run [--scenario NAME|PATH] [--vehicles N] [--speed F] ...``."""
 
 from __future__ import annotations
 
 import argparse
+import asyncio
+import logging
+import math
 import sys
+
+from swarm_ctl.errors import SwarmCtlError
+
+
+def _positive(text: str) -> float:
+    v = float(text)
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sim-bridge", description="PX4-compatible MAVLink vehicle emulator")
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run N emulated PX4 vehicles, the target and the synthetic camera")
+    run.add_argument("--scenario", default=None, help="name in configs/ or a YAML path (default: paper)")
+    run.add_argument("--vehicles", type=int, default=None, help="override the number of vehicles")
+    run.add_argument(
+        "--speed", type=_positive, default=1.0, help="simulated seconds per wall second ('inf': free-run)"
+    )
+    run.add_argument(
+        "--duration", type=_positive, default=None, help="stop after this many simulated seconds"
+    )
+    run.add_argument("--base-port", type=int, default=14540, help="offboard link remote port of vehicle 0")
+    run.add_argument("--gcs-port", type=int, default=14550, help="GCS port (0: no GCS link)")
+    run.add_argument(
+        "--local-port-base", type=int, default=14580, help="offboard local port of vehicle 0 (0: ephemeral)"
+    )
+    run.add_argument(
+        "--gcs-local-port-base", type=int, default=18570, help="GCS local port of vehicle 0 (0: ephemeral)"
+    )
+    run.add_argument("--host", default="127.0.0.1", help="where clients listen")
+    run.add_argument(
+        "--bind-host", default="127.0.0.1", help="local address to bind (0.0.0.0 for other machines)"
+    )
+    run.add_argument("--seed", type=int, default=None, help="override the scenario seed")
+    run.add_argument(
+        "--camera-on-gcs", action="store_true", help="also send camera detections on the GCS link"
+    )
+    run.add_argument("--no-status", action="store_true", help="no live status line")
+    run.add_argument("-v", "--verbose", action="count", default=0)
+    return parser
+
+
+def _scenario(args):
+    from sim_bridge.scenario import resolve_scenario, with_vehicle_count
+    from swarm_ctl.config import validate
+
+    sc = resolve_scenario(args.scenario)
+    if args.vehicles is not None:
+        sc = with_vehicle_count(sc, args.vehicles)
+    if args.seed is not None:
+        data = sc.model_dump()
+        data["seed"] = args.seed
+        sc = validate(type(sc), data, source="--seed")
+    return sc
+
+
+def _run(args) -> int:
+    from sim_bridge.runner import PortPlan, RunnerConfig, run_emulator
+
+    sc = _scenario(args)
+    cfg = RunnerConfig(
+        scenario=sc,
+        speed=args.speed,
+        duration_s=args.duration,
+        ports=PortPlan(
+            host=args.host,
+            bind_host=args.bind_host,
+            base_port=args.base_port,
+            gcs_port=args.gcs_port,
+            local_port_base=args.local_port_base,
+            gcs_local_port_base=args.gcs_local_port_base,
+        ),
+        camera_on_gcs=args.camera_on_gcs,
+    )
+    tty = sys.stderr.isatty() and not args.no_status
+
+    def status(line: str) -> None:
+        sys.stderr.write("\r" + line[:200] + "\x1b[K")
+        sys.stderr.flush()
+
+    stats = asyncio.run(run_emulator(cfg, status=status if tty else None))
+    if tty:
+        sys.stderr.write("\n")
+    rate = stats.sim_time_s / stats.wall_time_s if stats.wall_time_s > 0 else math.nan
+    print(
+        f"sim-bridge: {stats.sim_time_s:.1f} s simulated in {stats.wall_time_s:.1f} s ({rate:.2f}x), "
+        f"{stats.messages_out} messages sent, {100 * stats.fraction_on_time:.1f}% on time, "
+        f"faults {dict(stats.faults)}"
+    )
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="sim-bridge")
-    parser.add_subparsers(dest="command", required=True).add_parser("run")
-    parser.parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.WARNING - 10 * min(args.verbose, 2),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        if args.command == "run":
+            return _run(args)
+    except SwarmCtlError as exc:
+        print(f"sim-bridge: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    parser.error(f"unknown command {args.command}")
     return 2
 
 

@@ -97,10 +97,19 @@ class Fleet:
     ``max_yaw_rate_rad_s`` (MPC_YAWRAUTO_MAX), ``gimbal_rate_rad_s``, ``gimbal_pitch_min/max_rad``.
     """
 
-    def __init__(self, pos_ned_m, yaw_rad, *, gimbal_pitch_rad=0.0, rng: np.random.Generator | None = None,
-                 response: ResponseModel | None = None, wind_ned_m_s=(0.0, 0.0, 0.0),
-                 wind_gust_sigma_m_s: float = 0.0, gps_noise_m: float = 0.0,
-                 ground_down_m: float = 0.0) -> None:
+    def __init__(
+        self,
+        pos_ned_m,
+        yaw_rad,
+        *,
+        gimbal_pitch_rad=0.0,
+        rng: np.random.Generator | None = None,
+        response: ResponseModel | None = None,
+        wind_ned_m_s=(0.0, 0.0, 0.0),
+        wind_gust_sigma_m_s: float = 0.0,
+        gps_noise_m: float = 0.0,
+        ground_down_m: float = 0.0,
+    ) -> None:
         p = np.array(pos_ned_m, dtype=float).reshape(-1, 3)
         n = p.shape[0]
         if not np.all(np.isfinite(p)):
@@ -213,9 +222,12 @@ class Fleet:
         drift = np.zeros_like(v_new)
         if self.wind_gust_sigma_m_s > 0:
             # OU gust: dg = −g/τ dt + σ sqrt(2 dt/τ) N(0, 1)
-            self.gust_ned_m_s += (-self.gust_ned_m_s * dt / r.gust_tau_s
-                                  + self.wind_gust_sigma_m_s * math.sqrt(2 * dt / r.gust_tau_s)
-                                  * self.rng.standard_normal((self.n, 3)))
+            self.gust_ned_m_s += (
+                -self.gust_ned_m_s * dt / r.gust_tau_s
+                + self.wind_gust_sigma_m_s
+                * math.sqrt(2 * dt / r.gust_tau_s)
+                * self.rng.standard_normal((self.n, 3))
+            )
         if self.wind_gust_sigma_m_s > 0 or np.any(self.wind_ned_m_s):
             drift = r.wind_coupling * (self.wind_ned_m_s + self.gust_ned_m_s)
             drift[self.on_ground] = 0.0
@@ -236,8 +248,11 @@ class Fleet:
 
         # yaw: ψ̇ = clip(K wrap(ψ_sp − ψ), ±max) or clip(ψ̇_sp, ±max)
         yaw_err = (self.sp_yaw_rad - self.yaw_rad + np.pi) % (2 * np.pi) - np.pi
-        rate = np.where(np.isfinite(self.sp_yaw_rad), r.kp_yaw_1_s * np.nan_to_num(yaw_err),
-                        np.nan_to_num(self.sp_yaw_rate_rad_s))
+        rate = np.where(
+            np.isfinite(self.sp_yaw_rad),
+            r.kp_yaw_1_s * np.nan_to_num(yaw_err),
+            np.nan_to_num(self.sp_yaw_rate_rad_s),
+        )
         rate = np.clip(rate, -self.max_yaw_rate_rad_s, self.max_yaw_rate_rad_s)
         rate[off | resting] = 0.0
         self.yaw_rate_rad_s = rate
@@ -254,9 +269,9 @@ class Fleet:
         self._step_gimbal(dt)
         if self.gps_noise_m > 0:
             # OU GPS error: de = −e/τ dt + σ sqrt(2 dt/τ) N(0, 1)
-            self.gps_err_ned_m += (-self.gps_err_ned_m * dt / r.gps_tau_s
-                                   + self.gps_noise_m * math.sqrt(2 * dt / r.gps_tau_s)
-                                   * self.rng.standard_normal((self.n, 3)))
+            self.gps_err_ned_m += -self.gps_err_ned_m * dt / r.gps_tau_s + self.gps_noise_m * math.sqrt(
+                2 * dt / r.gps_tau_s
+            ) * self.rng.standard_normal((self.n, 3))
 
     def _step_gimbal(self, dt: float) -> None:
         lim = self.gimbal_rate_rad_s * dt
@@ -264,13 +279,19 @@ class Fleet:
         tgt = self.gimbal_sp_pitch_rad
         d_angle = np.clip(np.nan_to_num(tgt - self.gimbal_pitch_rad), -lim, lim)
         d_rate = np.clip(np.nan_to_num(self.gimbal_sp_pitch_rate_rad_s) * dt, -lim, lim)
-        self.gimbal_pitch_rad = np.clip(self.gimbal_pitch_rad + np.where(np.isfinite(tgt), d_angle, d_rate),
-                                        self.gimbal_pitch_min_rad, self.gimbal_pitch_max_rad)
+        self.gimbal_pitch_rad = np.clip(
+            self.gimbal_pitch_rad + np.where(np.isfinite(tgt), d_angle, d_rate),
+            self.gimbal_pitch_min_rad,
+            self.gimbal_pitch_max_rad,
+        )
         # yaw: earth-frame target = sp (locked) or vehicle yaw + sp (follow)
         ytgt = np.where(self.gimbal_yaw_lock, self.gimbal_sp_yaw_rad, self.yaw_rad + self.gimbal_sp_yaw_rad)
         yerr = (ytgt - self.gimbal_yaw_rad + np.pi) % (2 * np.pi) - np.pi
-        d_yaw = np.where(np.isfinite(ytgt), np.clip(np.nan_to_num(yerr), -lim, lim),
-                         np.clip(np.nan_to_num(self.gimbal_sp_yaw_rate_rad_s) * dt, -lim, lim))
+        d_yaw = np.where(
+            np.isfinite(ytgt),
+            np.clip(np.nan_to_num(yerr), -lim, lim),
+            np.clip(np.nan_to_num(self.gimbal_sp_yaw_rate_rad_s) * dt, -lim, lim),
+        )
         self.gimbal_yaw_rad = (self.gimbal_yaw_rad + d_yaw + np.pi) % (2 * np.pi) - np.pi
 
     # ------------------------------------------------------------------------------------------

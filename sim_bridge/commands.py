@@ -1,0 +1,273 @@
+"""COMMAND_LONG / COMMAND_INT -> COMMAND_ACK, setpoints and gimbal input, as PX4 answers them.
+
+Sources: PX4 ``src/modules/mavlink/mavlink_receiver.cpp`` (command routing, REQUEST_MESSAGE:
+message first, then ACK; SET_POSITION_TARGET_LOCAL_NED type_mask/frame handling),
+``Commander.cpp`` (arm, mode, takeoff/land/RTL results), ``gimbal`` module (gimbal manager v2),
+mavlink ``common.xml`` (MAV_CMD_* parameters).  MAV_RESULT choices:
+
+* ACCEPTED / TEMPORARILY_REJECTED / DENIED from the mode machine (:mod:`sim_bridge.px4`);
+* SET_MESSAGE_INTERVAL on HEARTBEAT (or a message this link cannot stream) -> FAILED (as PX4);
+* REQUEST_MESSAGE of a message we cannot produce -> DENIED (PX4 ``handle_request_message_command``);
+* anything unknown -> UNSUPPORTED.
+
+Bad input never raises: NaN/inf in used setpoint fields, unsupported frames or type masks, and
+command floods are refused and logged once per kind (:class:`swarm_ctl.link.transport.RateLimitedLog`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from sim_bridge import px4
+from sim_bridge.px4 import ACCEPTED, DENIED, FAILED, UNSUPPORTED, OffboardSetpoint
+from sim_bridge.telemetry import BUILDABLE
+
+if TYPE_CHECKING:  # pragma: no cover
+    from sim_bridge.vehicle import Link, SimVehicle
+
+M = mavlink2
+COMP_AUTOPILOT = M.MAV_COMP_ID_AUTOPILOT1
+COMP_CAMERA = M.MAV_COMP_ID_CAMERA
+COMP_GIMBAL = M.MAV_COMP_ID_GIMBAL
+
+#: commands accepted per vehicle per simulated second before a flood is refused
+COMMAND_BUDGET_PER_S = 200
+
+# type_mask bits (POSITION_TARGET_TYPEMASK)
+_POS = 0x7
+_VEL = 0x38
+_ACC = 0x1C0
+_FORCE = 0x200
+_YAW = 0x400
+_YAW_RATE = 0x800
+_FRAMES = {
+    M.MAV_FRAME_LOCAL_NED,
+    M.MAV_FRAME_LOCAL_OFFSET_NED,
+    M.MAV_FRAME_BODY_NED,
+    M.MAV_FRAME_BODY_OFFSET_NED,
+}
+_MAX_ABS_POS_M = 1e6
+_MAX_ABS_VEL_M_S = 1e3
+
+_CAMERA_COMMANDS = {
+    M.MAV_CMD_CAMERA_TRACK_POINT,
+    M.MAV_CMD_CAMERA_TRACK_RECTANGLE,
+    M.MAV_CMD_CAMERA_STOP_TRACKING,
+    M.MAV_CMD_REQUEST_CAMERA_INFORMATION,
+}
+
+
+def command_params(msg) -> tuple[int, list[float]]:
+    """(command, [p1..p7]) of a COMMAND_LONG or COMMAND_INT (x, y as int, z as float)."""
+    if msg.get_type() == "COMMAND_INT":
+        return msg.command, [
+            msg.param1,
+            msg.param2,
+            msg.param3,
+            msg.param4,
+            float(msg.x),
+            float(msg.y),
+            msg.z,
+        ]
+    return msg.command, [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+
+
+def ack(msg, command: int, result: int) -> mavlink2.MAVLink_command_ack_message:
+    return M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+
+
+def handle_command(v: SimVehicle, msg, link: Link, t: float) -> None:
+    """Answer one COMMAND_LONG / COMMAND_INT addressed to vehicle ``v`` (any component of it)."""
+    comp = msg.target_component
+    command, p = command_params(msg)
+    if not v.command_budget(t):
+        v.faults.fault("command flood", f"more than {COMMAND_BUDGET_PER_S}/s; dropping (last {command})")
+        return
+    if comp == COMP_CAMERA or (comp == 0 and command in _CAMERA_COMMANDS):
+        if v.camera_enabled:
+            _camera_command(v, msg, link, command, p, t)
+        if comp == COMP_CAMERA:
+            return
+    if comp not in (0, COMP_AUTOPILOT, COMP_GIMBAL):
+        return  # another component of this system (none exists here): PX4 stays silent too
+    if comp == 0 and command in _CAMERA_COMMANDS:
+        return
+    _autopilot_command(v, msg, link, command, p, t)
+
+
+def _autopilot_command(v: SimVehicle, msg, link: Link, command: int, p: list[float], t: float) -> None:
+    ap = v.autopilot
+    send = v.send
+    if not all(math.isfinite(x) or math.isnan(x) for x in p):
+        send(link, ack(msg, command, DENIED))
+        v.faults.fault("non-finite command parameter", f"command {command}: {p}")
+        return
+    if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
+        arm = p[0] > 0.5
+        force = int(round(p[1])) == px4.FORCE_MAGIC if math.isfinite(p[1]) else False
+        send(link, ack(msg, command, ap.arm(t, arm, force)))
+    elif command == M.MAV_CMD_DO_SET_MODE:
+        if not all(math.isfinite(x) for x in p[:3]):
+            send(link, ack(msg, command, DENIED))
+            return
+        first, final = ap.set_mode(t, p[0], p[1], p[2])
+        # PX4 quirk: MAVLink layer ACCEPTED at once, the commander's result a few ms later
+        send(link, ack(msg, command, first))
+        v.defer(ap.timing.mode_ack_delay_s, lambda: send(link, ack(msg, command, final)))
+    elif command == M.MAV_CMD_NAV_TAKEOFF:
+        send(link, ack(msg, command, ap.takeoff(t, p[6], v.home_alt_m)))
+    elif command == M.MAV_CMD_NAV_LAND:
+        send(link, ack(msg, command, ap.request_mode(t, px4.LAND)))
+    elif command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+        send(link, ack(msg, command, ap.request_mode(t, px4.RTL)))
+    elif command == M.MAV_CMD_DO_FLIGHTTERMINATION:
+        send(link, ack(msg, command, ap.terminate(t) if p[0] > 0.5 else ACCEPTED))
+    elif command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+        ok = math.isfinite(p[0]) and link.scheduler.set_interval(int(p[0]), p[1], t)
+        send(link, ack(msg, command, ACCEPTED if ok else FAILED))
+    elif command == M.MAV_CMD_GET_MESSAGE_INTERVAL:
+        if not math.isfinite(p[0]):
+            send(link, ack(msg, command, DENIED))
+            return
+        send(link, M.MAVLink_message_interval_message(int(p[0]), link.scheduler.interval_us(int(p[0]))))
+        send(link, ack(msg, command, ACCEPTED))
+    elif command == M.MAV_CMD_REQUEST_MESSAGE:
+        _request_message(v, msg, link, command, p, t)
+    elif command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+        send(link, v.autopilot_version())
+        send(link, ack(msg, command, ACCEPTED))
+    elif command == M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW:
+        # params in degrees and deg/s (NaN = ignore); p5 flags, p7 gimbal device id
+        flags = int(p[4]) if math.isfinite(p[4]) else 0
+        v.set_gimbal(_rad(p[0]), _rad(p[1]), _rad(p[2]), _rad(p[3]), flags)
+        send(link, ack(msg, command, ACCEPTED))
+    elif command == M.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE:
+        send(link, ack(msg, command, ACCEPTED))
+    else:
+        v.faults.fault("unsupported command", str(command))
+        send(link, ack(msg, command, UNSUPPORTED))
+
+
+def _request_message(v: SimVehicle, msg, link: Link, command: int, p: list[float], t: float) -> None:
+    send = v.send
+    if not math.isfinite(p[0]):
+        send(link, ack(msg, command, DENIED))
+        return
+    msgid = int(p[0])
+    out = None
+    if msgid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+        out = v.autopilot_version()
+    elif msgid == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL and math.isfinite(p[1]):
+        out = M.MAVLink_message_interval_message(int(p[1]), link.scheduler.interval_us(int(p[1])))
+    elif msgid in BUILDABLE:
+        out = v.build(msgid, t)
+    if out is None:
+        send(link, ack(msg, command, DENIED))
+        return
+    send(link, out)  # PX4: the message first, then the ACK
+    send(link, ack(msg, command, ACCEPTED))
+
+
+def _camera_command(v: SimVehicle, msg, link: Link, command: int, p: list[float], t: float) -> None:
+    send = lambda m: v.send(link, m, COMP_CAMERA)  # noqa: E731
+    if command in (M.MAV_CMD_CAMERA_TRACK_POINT, M.MAV_CMD_CAMERA_TRACK_RECTANGLE):
+        v.camera_tracking = True
+        send(ack(msg, command, ACCEPTED))
+    elif command == M.MAV_CMD_CAMERA_STOP_TRACKING:
+        v.camera_tracking = False
+        send(ack(msg, command, ACCEPTED))
+    elif command == M.MAV_CMD_REQUEST_CAMERA_INFORMATION or (
+        command == M.MAV_CMD_REQUEST_MESSAGE and int(p[0]) == M.MAVLINK_MSG_ID_CAMERA_INFORMATION
+    ):
+        info = v.camera_information(t)
+        if info is None:
+            send(ack(msg, command, DENIED))
+            return
+        send(info)
+        send(ack(msg, command, ACCEPTED))
+    elif command == M.MAV_CMD_REQUEST_MESSAGE and int(p[0]) == M.MAVLINK_MSG_ID_HEARTBEAT:
+        send(v.camera_heartbeat())
+        send(ack(msg, command, ACCEPTED))
+    elif command == M.MAV_CMD_REQUEST_MESSAGE:
+        send(ack(msg, command, DENIED))
+    else:
+        send(ack(msg, command, UNSUPPORTED))
+
+
+def _rad(deg: float) -> float:
+    return math.radians(deg) if math.isfinite(deg) else math.nan
+
+
+# ----------------------------------------------------------------------------------------------
+def parse_setpoint(v: SimVehicle, msg) -> OffboardSetpoint | None:
+    """SET_POSITION_TARGET_LOCAL_NED -> setpoint in LOCAL_NED, or None (refused, logged once per kind).
+
+    Accepted (PX4 ``handle_message_set_position_target_local_ned``): frames LOCAL_NED (1),
+    LOCAL_OFFSET_NED (7), BODY_NED (8), BODY_OFFSET_NED (9); position and/or velocity, each all three
+    axes or none, acceleration/force ignored, any yaw / yaw-rate choice — i.e. velocity + yaw rate
+    (0x05C7), velocity + yaw (0x09C7), position (+ yaw), position + velocity (+ yaw).
+    BODY_NED rotates velocities by the current heading; positions in 7/8/9 are offsets from the
+    current position (rotated by the heading in the body frames).
+    """
+    mask, frame = msg.type_mask, msg.coordinate_frame
+    if frame not in _FRAMES:
+        v.faults.fault("unsupported setpoint frame", f"frame {frame}")
+        return None
+    pos_bits, vel_bits = mask & _POS, mask & _VEL
+    if pos_bits not in (0, _POS) or vel_bits not in (0, _VEL) or (mask & _ACC) != _ACC or mask & _FORCE:
+        v.faults.fault("unsupported setpoint type_mask", f"0x{mask:04X}")
+        return None
+    use_pos, use_vel = pos_bits == 0, vel_bits == 0
+    if not (use_pos or use_vel):
+        v.faults.fault("unsupported setpoint type_mask", f"0x{mask:04X} (neither position nor velocity)")
+        return None
+    use_yaw, use_rate = not mask & _YAW, not mask & _YAW_RATE
+    used = (
+        ([msg.x, msg.y, msg.z] if use_pos else [])
+        + ([msg.vx, msg.vy, msg.vz] if use_vel else [])
+        + ([msg.yaw] if use_yaw else [])
+        + ([msg.yaw_rate] if use_rate else [])
+    )
+    if not all(math.isfinite(x) for x in used):
+        v.faults.fault("non-finite setpoint", f"type_mask 0x{mask:04X}: {used}")
+        return None
+    if (
+        use_pos
+        and max(abs(msg.x), abs(msg.y), abs(msg.z)) > _MAX_ABS_POS_M
+        or use_vel
+        and max(abs(msg.vx), abs(msg.vy), abs(msg.vz)) > _MAX_ABS_VEL_M_S
+    ):
+        v.faults.fault("out-of-range setpoint", f"type_mask 0x{mask:04X}: {used}")
+        return None
+    f, i = v.fleet, v.i
+    yaw = float(f.yaw_rad[i])
+    c, s = math.cos(yaw), math.sin(yaw)
+    body = frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED)
+    sp = OffboardSetpoint()
+    if use_pos:
+        x, y = (c * msg.x - s * msg.y, s * msg.x + c * msg.y) if body else (msg.x, msg.y)
+        p = np.array([x, y, msg.z], float)
+        if frame != M.MAV_FRAME_LOCAL_NED:
+            p = p + f.pos_ned_m[i]
+        sp.pos_ned_m = p
+    if use_vel:
+        vx, vy = (c * msg.vx - s * msg.vy, s * msg.vx + c * msg.vy) if body else (msg.vx, msg.vy)
+        sp.vel_ned_m_s = np.array([vx, vy, msg.vz], float)
+    if use_yaw:
+        sp.yaw_rad = float(msg.yaw)
+    elif use_rate:
+        sp.yaw_rate_rad_s = float(msg.yaw_rate)
+    return sp
+
+
+def handle_gimbal_set_pitchyaw(v: SimVehicle, msg) -> None:
+    """GIMBAL_MANAGER_SET_PITCHYAW (rad, rad/s, NaN = ignore; flag YAW_LOCK = earth-frame yaw)."""
+    vals = (msg.pitch, msg.yaw, msg.pitch_rate, msg.yaw_rate)
+    if any(math.isinf(x) for x in vals):
+        v.faults.fault("non-finite gimbal setpoint", str(vals))
+        return
+    v.set_gimbal(msg.pitch, msg.yaw, msg.pitch_rate, msg.yaw_rate, msg.flags)

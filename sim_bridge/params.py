@@ -1,0 +1,191 @@
+"""PX4 parameters the emulator honours, and the MAVLink parameter protocol for them.
+
+Names, defaults and ranges follow PX4's parameter reference (docs.px4.io "Parameter Reference";
+``src/modules/commander/commander_params.c``, ``src/modules/mc_pos_control/multicopter_*_params.c``,
+``src/modules/navigator/{mission,rtl,geofence}_params.c``).
+
+Protocol (mavlink ``common.xml`` / "Parameter Protocol"):
+
+* PARAM_REQUEST_LIST -> every parameter as PARAM_VALUE (``param_index`` 0..count−1);
+* PARAM_REQUEST_READ by name (``param_index = −1``) or by index -> one PARAM_VALUE;
+* PARAM_SET -> the new value echoed as PARAM_VALUE; a value out of range or of the wrong type is
+  not applied and the *current* value is echoed (the protocol's way of saying "refused").
+
+INT32 values travel byte-wise in the float field (PX4 and MAVSDK use
+MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, advertised in AUTOPILOT_VERSION).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32
+INT32 = mavlink2.MAV_PARAM_TYPE_INT32
+
+
+@dataclass(frozen=True, slots=True)
+class ParamSpec:
+    """One parameter: name (≤ 16 chars), MAV_PARAM_TYPE, default, inclusive range, what it does here."""
+
+    name: str
+    type: int
+    default: float
+    min: float
+    max: float
+    doc: str
+
+
+#: the parameters the emulator honours (PX4 defaults and ranges)
+PARAM_SPECS: tuple[ParamSpec, ...] = (
+    ParamSpec("COM_OF_LOSS_T", REAL32, 1.0, 0.0, 60.0, "offboard signal timeout (s) before the failsafe"),
+    ParamSpec(
+        "COM_OBL_RC_ACT",
+        INT32,
+        0,
+        0,
+        7,
+        "offboard-loss action: 0 Position, 1 Altitude, 2 Manual, 3 Return, 4 Land, 5 Hold, "
+        "6 Terminate, 7 Disarm",
+    ),
+    ParamSpec("COM_DISARM_PRFLT", REAL32, 10.0, -1.0, 20.0, "auto-disarm if armed but not taken off (s)"),
+    ParamSpec("COM_DISARM_LAND", REAL32, 2.0, -1.0, 20.0, "auto-disarm after landing (s)"),
+    ParamSpec("MPC_XY_VEL_MAX", REAL32, 12.0, 0.0, 20.0, "maximum horizontal speed (m/s)"),
+    ParamSpec("MPC_XY_CRUISE", REAL32, 5.0, 3.0, 20.0, "horizontal speed of auto modes (RTL) (m/s)"),
+    ParamSpec("MPC_Z_VEL_MAX_UP", REAL32, 3.0, 0.5, 8.0, "maximum climb rate (m/s)"),
+    ParamSpec("MPC_Z_VEL_MAX_DN", REAL32, 1.5, 0.5, 4.0, "maximum descent rate (m/s)"),
+    ParamSpec("MPC_ACC_HOR", REAL32, 3.0, 2.0, 15.0, "horizontal acceleration limit (m/s²)"),
+    ParamSpec("MPC_TKO_SPEED", REAL32, 1.5, 1.0, 5.0, "takeoff climb rate (m/s)"),
+    ParamSpec("MPC_LAND_SPEED", REAL32, 0.7, 0.6, 4.0, "landing descent rate (m/s)"),
+    ParamSpec("MPC_YAWRAUTO_MAX", REAL32, 45.0, 5.0, 360.0, "maximum yaw rate (deg/s)"),
+    ParamSpec("MIS_TAKEOFF_ALT", REAL32, 2.5, 0.0, 80.0, "takeoff altitude above home (m)"),
+    ParamSpec("RTL_RETURN_ALT", REAL32, 60.0, 0.0, 150.0, "RTL return altitude above home (m)"),
+    ParamSpec(
+        "GF_ACTION",
+        INT32,
+        2,
+        0,
+        5,
+        "geofence action: 0 none, 1 warning, 2 Hold, 3 Return, 4 Terminate, 5 Land",
+    ),
+    ParamSpec(
+        "GF_MAX_HOR_DIST", REAL32, 0.0, 0.0, 10000.0, "geofence horizontal radius from home (m, 0 = off)"
+    ),
+    ParamSpec("GF_MAX_VER_DIST", REAL32, 0.0, 0.0, 10000.0, "geofence height above home (m, 0 = off)"),
+    ParamSpec("MNT_RATE_PITCH", REAL32, 90.0, 1.0, 360.0, "gimbal pitch rate limit (deg/s)"),
+    ParamSpec("BAT1_CAPACITY", REAL32, 5000.0, -1.0, 100000.0, "battery capacity (mAh)"),
+    ParamSpec("SYS_HITL", INT32, 0, -1, 2, "read-only here: not HITL"),
+    ParamSpec("MAV_SYS_ID", INT32, 1, 1, 250, "read-only here: the vehicle's system id"),
+)
+
+_READ_ONLY = frozenset({"SYS_HITL", "MAV_SYS_ID"})
+
+
+def encode_bytewise(value: float, ptype: int) -> float:
+    """The float that carries ``value`` on the wire: INT32 reinterpreted byte-wise, REAL32 as is."""
+    if ptype == INT32:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    return float(value)
+
+
+def decode_bytewise(wire: float, ptype: int) -> float:
+    """Inverse of :func:`encode_bytewise` (a REAL32 stays a float; an INT32 becomes an int)."""
+    if ptype == INT32:
+        return struct.unpack("<i", struct.pack("<f", wire))[0]
+    return float(wire)
+
+
+class ParamStore:
+    """One vehicle's parameter values; ``on_change(name, value)`` is called after a successful set."""
+
+    def __init__(
+        self,
+        overrides: dict[str, float] | None = None,
+        on_change: Callable[[str, float], None] | None = None,
+        specs: tuple[ParamSpec, ...] = PARAM_SPECS,
+    ) -> None:
+        self._specs = {s.name: s for s in specs}
+        self._order = [s.name for s in specs]
+        self._values = {s.name: float(s.default) for s in specs}
+        for name, value in (overrides or {}).items():
+            if name not in self._specs:
+                raise KeyError(f"unknown parameter {name!r}")
+            self._values[name] = float(value)
+        self.on_change = on_change
+
+    def __len__(self) -> int:
+        return len(self._order)
+
+    def __getitem__(self, name: str) -> float:
+        return self._values[name]
+
+    def spec(self, name: str) -> ParamSpec | None:
+        return self._specs.get(name)
+
+    def names(self) -> list[str]:
+        return list(self._order)
+
+    def set(self, name: str, value: float) -> bool:
+        """Set if known, writable, finite, in range (INT32: integral); return whether it was applied."""
+        spec = self._specs.get(name)
+        if spec is None or name in _READ_ONLY:
+            return False
+        v = float(value)
+        if not math.isfinite(v) or not spec.min <= v <= spec.max:
+            return False
+        if spec.type == INT32 and v != int(v):
+            return False
+        self._values[name] = v
+        if self.on_change is not None:
+            self.on_change(name, v)
+        return True
+
+    def force(self, name: str, value: float) -> None:
+        """Set a read-only value from inside the emulator (e.g. MAV_SYS_ID)."""
+        self._values[name] = float(value)
+
+    # ---- protocol ---------------------------------------------------------------------------
+    def value_message(self, name: str) -> mavlink2.MAVLink_param_value_message:
+        spec = self._specs[name]
+        return mavlink2.MAVLink_param_value_message(
+            name.encode(),
+            encode_bytewise(self._values[name], spec.type),
+            spec.type,
+            len(self._order),
+            self._order.index(name),
+        )
+
+    def handle(self, msg) -> list[mavlink2.MAVLink_param_value_message]:
+        """Answer PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET (already addressed to us).
+
+        Returns the PARAM_VALUE messages to send (empty for an unknown name or index: PX4 stays silent).
+        """
+        t = msg.get_type()
+        if t == "PARAM_REQUEST_LIST":
+            return [self.value_message(n) for n in self._order]
+        if t == "PARAM_REQUEST_READ":
+            if msg.param_index >= 0:
+                if msg.param_index >= len(self._order):
+                    return []
+                return [self.value_message(self._order[msg.param_index])]
+            name = _name(msg.param_id)
+            return [self.value_message(name)] if name in self._specs else []
+        if t == "PARAM_SET":
+            name = _name(msg.param_id)
+            spec = self._specs.get(name)
+            if spec is None:
+                return []
+            ptype = msg.param_type if msg.param_type in (REAL32, INT32) else spec.type
+            self.set(name, decode_bytewise(msg.param_value, ptype) if ptype == INT32 else msg.param_value)
+            return [self.value_message(name)]
+        return []
+
+
+def _name(raw) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", errors="replace")
+    return str(raw).rstrip("\x00")

@@ -1,0 +1,590 @@
+"""PX4 commander/navigator behaviour of one vehicle: modes, arming, offboard contract, failsafes.
+
+Sources followed (PX4-Autopilot): ``src/modules/commander/px4_custom_mode.h`` (mode encoding),
+``src/modules/commander/Commander.cpp`` (arming, DO_SET_MODE, auto-disarm), ``commander_params.c``
+(COM_OF_LOSS_T, COM_OBL_RC_ACT, COM_DISARM_PRFLT, COM_DISARM_LAND), ``src/modules/navigator``
+(takeoff, land, RTL), docs.px4.io "Offboard Mode" and "Safety"; and the behaviour measured on PX4
+SITL (SIH) recorded in ``/work/shared/PX4_NOTES.md``.  Quirks reproduced on purpose:
+
+* a mode command is ACKed twice (ACCEPTED at once by the MAVLink layer, the commander's result a
+  few ms later) — :meth:`Px4Autopilot.set_mode` returns both;
+* OFFBOARD is *available* only after ≥ 1 s of setpoints at > 2 Hz; a setpoint stays *current* for
+  COM_OF_LOSS_T, so a 1–2 Hz stream keeps OFFBOARD once in it;
+* any mode (incl. OFFBOARD without setpoints) is accepted while disarmed; arming in OFFBOARD
+  without a stream, or in LAND/RTL, is TEMPORARILY_REJECTED;
+* after any disarm the vehicle reverts to the last *requested* mode (often OFFBOARD), so the next
+  arm needs HOLD first;
+* auto-disarm COM_DISARM_PRFLT s after arming without takeoff, COM_DISARM_LAND s after landing;
+* NAV_TAKEOFF while disarmed is ACCEPTED and nothing flies; NaN altitude -> MIS_TAKEOFF_ALT;
+* taking off in OFFBOARD: 1 s spool-up, then a 3 s ramp during which horizontal setpoints are not
+  flown;
+* offboard loss: "Failsafe activated" after COM_OF_LOSS_T, mode change 0.1 s later into
+  COM_OBL_RC_ACT; Position/Altitude/Manual with no RC descend at 0.65 m/s and land; when the stream
+  resumes, the vehicle returns to OFFBOARD by itself (non-terminal actions).
+
+Mode numbers come from pymavlink (``mavutil.PX4_CUSTOM_MAIN_MODE_*`` / ``PX4_CUSTOM_SUB_MODE_*``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink2
+
+from sim_bridge.dynamics import Fleet
+from sim_bridge.params import ParamStore
+
+MAIN_MANUAL = mavutil.PX4_CUSTOM_MAIN_MODE_MANUAL
+MAIN_ALTCTL = mavutil.PX4_CUSTOM_MAIN_MODE_ALTCTL
+MAIN_POSCTL = mavutil.PX4_CUSTOM_MAIN_MODE_POSCTL
+MAIN_AUTO = mavutil.PX4_CUSTOM_MAIN_MODE_AUTO
+MAIN_ACRO = mavutil.PX4_CUSTOM_MAIN_MODE_ACRO
+MAIN_OFFBOARD = mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD
+MAIN_STABILIZED = mavutil.PX4_CUSTOM_MAIN_MODE_STABILIZED
+SUB_READY = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_READY
+SUB_TAKEOFF = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF
+SUB_LOITER = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LOITER
+SUB_MISSION = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_MISSION
+SUB_RTL = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_RTL
+SUB_LAND = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LAND
+
+Mode = tuple[int, int]  # (main, sub)
+HOLD: Mode = (MAIN_AUTO, SUB_LOITER)
+TAKEOFF: Mode = (MAIN_AUTO, SUB_TAKEOFF)
+LAND: Mode = (MAIN_AUTO, SUB_LAND)
+RTL: Mode = (MAIN_AUTO, SUB_RTL)
+MISSION: Mode = (MAIN_AUTO, SUB_MISSION)
+OFFBOARD: Mode = (MAIN_OFFBOARD, 0)
+POSCTL: Mode = (MAIN_POSCTL, 0)
+ALTCTL: Mode = (MAIN_ALTCTL, 0)
+MANUAL: Mode = (MAIN_MANUAL, 0)
+_MANUAL_MODES = {MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_ACRO, MAIN_STABILIZED}
+_AUTO_SUBS = {SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND}
+
+MODE_NAMES = {
+    HOLD: "HOLD",
+    TAKEOFF: "TAKEOFF",
+    LAND: "LAND",
+    RTL: "RTL",
+    MISSION: "MISSION",
+    OFFBOARD: "OFFBOARD",
+    POSCTL: "POSCTL",
+    ALTCTL: "ALTCTL",
+    MANUAL: "MANUAL",
+    (MAIN_ACRO, 0): "ACRO",
+    (MAIN_STABILIZED, 0): "STABILIZED",
+    (MAIN_AUTO, SUB_READY): "READY",
+}
+
+#: base_mode flags PX4 puts in HEARTBEAT for a mode (pymavlink ``mavutil.px4_map``)
+_PX4_MAP_KEY = {
+    HOLD: "LOITER",
+    TAKEOFF: "TAKEOFF",
+    LAND: "LAND",
+    RTL: "RTL",
+    MISSION: "MISSION",
+    OFFBOARD: "OFFBOARD",
+    POSCTL: "POSCTL",
+    ALTCTL: "ALTCTL",
+    MANUAL: "MANUAL",
+}
+
+ACCEPTED = mavlink2.MAV_RESULT_ACCEPTED
+TEMPORARILY_REJECTED = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
+DENIED = mavlink2.MAV_RESULT_DENIED
+UNSUPPORTED = mavlink2.MAV_RESULT_UNSUPPORTED
+FAILED = mavlink2.MAV_RESULT_FAILED
+
+#: MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming/disarming (Commander.cpp)
+FORCE_MAGIC = 21196
+
+# COM_OBL_RC_ACT values (commander_params.c)
+OBL_POSITION, OBL_ALTITUDE, OBL_MANUAL, OBL_RETURN, OBL_LAND, OBL_HOLD, OBL_TERMINATE, OBL_DISARM = range(8)
+
+
+def custom_mode(mode: Mode) -> int:
+    """HEARTBEAT.custom_mode = main << 16 | sub << 24 (px4_custom_mode.h)."""
+    return (mode[0] << 16) | (mode[1] << 24)
+
+
+def base_mode_flags(mode: Mode, armed: bool) -> int:
+    """HEARTBEAT.base_mode: pymavlink's PX4 flags for the mode, plus SAFETY_ARMED when armed."""
+    key = _PX4_MAP_KEY.get(mode)
+    flags = mavutil.px4_map[key][0] if key else mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    return flags | (mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+
+
+@dataclass(frozen=True, slots=True)
+class Px4Timing:
+    """Timings of the PX4 behaviour (simulated seconds), defaults as measured on PX4 SITL."""
+
+    first_local_position_s: float = 0.5
+    first_heartbeat_s: float = 1.3
+    arming_ready_s: float = 4.0
+    offboard_qualify_s: float = 1.0  # setpoints must have streamed this long ...
+    offboard_min_rate_hz: float = 2.0  # ... with gaps shorter than 1/rate
+    failsafe_switch_delay_s: float = 0.1  # "Failsafe activated" -> mode change
+    mode_ack_delay_s: float = 0.005  # second (commander) ACK of a mode command
+    spool_up_s: float = 1.0
+    offboard_takeoff_ramp_s: float = 3.0
+    land_detect_s: float = 0.5
+    descend_no_rc_m_s: float = 0.65
+    takeoff_done_m: float = 0.1
+
+
+@dataclass(slots=True)
+class OffboardSetpoint:
+    """The last accepted SET_POSITION_TARGET_LOCAL_NED, converted to LOCAL_NED (NaN = not used)."""
+
+    pos_ned_m: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    vel_ned_m_s: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    yaw_rad: float = math.nan
+    yaw_rate_rad_s: float = math.nan
+
+    def wants_climb(self, pos_ned_m: np.ndarray) -> bool:
+        vz = self.vel_ned_m_s[2]
+        pz = self.pos_ned_m[2]
+        return (math.isfinite(vz) and vz < -0.1) or (math.isfinite(pz) and pz < pos_ned_m[2] - 0.3)
+
+
+StatusTextFn = Callable[[int, str], None]
+
+
+class Px4Autopilot:
+    """Mode machine of vehicle ``i`` of ``fleet``; writes the fleet's setpoint arrays for that index.
+
+    Time ``t`` (simulated seconds since the emulator started) is passed into every method; nothing
+    reads a clock.  ``statustext(severity, text)`` is called for PX4's user-visible messages.
+    """
+
+    def __init__(
+        self,
+        i: int,
+        fleet: Fleet,
+        params: ParamStore,
+        *,
+        home_ned_m: np.ndarray,
+        airborne: bool,
+        timing: Px4Timing | None = None,
+        statustext: StatusTextFn | None = None,
+        boot_t: float = 0.0,
+    ) -> None:
+        self.i = i
+        self.fleet = fleet
+        self.params = params
+        self.timing = timing or Px4Timing()
+        self.statustext = statustext or (lambda sev, text: None)
+        self.home_ned_m = np.asarray(home_ned_m, float).copy()
+        self.boot_t = boot_t
+        self.armed = airborne
+        self.took_off = airborne
+        self.nav: Mode = HOLD
+        self.user: Mode = HOLD
+        self.failsafe: int | None = None
+        self._failsafe_t: float | None = None
+        self._failsafe_pending = False
+        self.armed_t = boot_t
+        self.landed_state = (
+            mavlink2.MAV_LANDED_STATE_IN_AIR if airborne else mavlink2.MAV_LANDED_STATE_ON_GROUND
+        )
+        self._contact_t: float | None = None
+        self._landed_t: float | None = boot_t if not airborne else None
+        self.setpoint = OffboardSetpoint()
+        self._sp_last_t: float | None = None
+        self._sp_stream_start_t: float | None = None
+        self._ob_phase: str | None = None
+        self._ob_phase_t = 0.0
+        self._rtl_phase = ""
+        self._takeoff_alt_m = 0.0
+        self._geofence_breached = False
+        self.terminated = False
+        self._hold_here()
+
+    # ------------------------------------------------------------------------------------------
+    # state queries
+    @property
+    def mode_name(self) -> str:
+        return MODE_NAMES.get(self.nav, f"{self.nav[0]}/{self.nav[1]}")
+
+    def ready_to_arm(self, t: float) -> bool:
+        return t - self.boot_t >= self.timing.arming_ready_s
+
+    def offboard_current(self, t: float) -> bool:
+        """A setpoint arrived within COM_OF_LOSS_T (keeps OFFBOARD)."""
+        loss_t = max(self.params["COM_OF_LOSS_T"], 0.02)
+        return self._sp_last_t is not None and t - self._sp_last_t <= loss_t
+
+    def offboard_available(self, t: float) -> bool:
+        """Setpoints current *and* streaming for ≥ offboard_qualify_s at > 2 Hz (allows entering OFFBOARD)."""
+        return (
+            self.offboard_current(t)
+            and self._sp_stream_start_t is not None
+            and t - self._sp_stream_start_t >= self.timing.offboard_qualify_s
+        )
+
+    # ------------------------------------------------------------------------------------------
+    # inputs
+    def on_setpoint(self, t: float, sp: OffboardSetpoint) -> None:
+        """Record a valid offboard setpoint (counts for availability in any mode; flown only in OFFBOARD)."""
+        gap = 1.0 / self.timing.offboard_min_rate_hz
+        if self._sp_last_t is None or t - self._sp_last_t > gap:
+            self._sp_stream_start_t = t
+        self._sp_last_t = t
+        self.setpoint = sp
+        if self.nav == OFFBOARD:
+            self._apply()
+
+    def arm(self, t: float, arm: bool, force: bool) -> int:
+        """MAV_CMD_COMPONENT_ARM_DISARM -> MAV_RESULT (Commander::arm / disarm)."""
+        if arm:
+            if self.armed:
+                return ACCEPTED
+            if not force:
+                if not self.ready_to_arm(t):
+                    self.statustext(mavlink2.MAV_SEVERITY_CRITICAL, "Arming denied: system not ready")
+                    return TEMPORARILY_REJECTED
+                if self.nav == OFFBOARD and not self.offboard_available(t):
+                    self.statustext(
+                        mavlink2.MAV_SEVERITY_CRITICAL, "Arming denied: Resolve system health failures first"
+                    )
+                    return TEMPORARILY_REJECTED
+                if self.nav in (LAND, RTL, MISSION) or self.nav[0] in _MANUAL_MODES:
+                    self.statustext(
+                        mavlink2.MAV_SEVERITY_CRITICAL, f"Arming denied: not available in {self.mode_name}"
+                    )
+                    return TEMPORARILY_REJECTED
+            self.armed = True
+            self.terminated = False
+            self.took_off = not bool(self.fleet.on_ground[self.i])
+            self.armed_t = t
+            self._landed_t = t if not self.took_off else None
+            self._contact_t = None
+            self.home_ned_m = self.fleet.pos_ned_m[self.i].copy()
+            self.home_ned_m[2] = self.fleet.ground_down_m
+            self.statustext(mavlink2.MAV_SEVERITY_INFO, "Armed by external command")
+            self._enter(self.nav, t)
+            return ACCEPTED
+        if not self.armed:
+            return ACCEPTED
+        if not force and self.landed_state != mavlink2.MAV_LANDED_STATE_ON_GROUND:
+            self.statustext(mavlink2.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
+            return TEMPORARILY_REJECTED
+        self._disarm(t, "Disarmed by external command")
+        return ACCEPTED
+
+    def set_mode(self, t: float, base_mode: float, main: float, sub: float) -> tuple[int, int]:
+        """MAV_CMD_DO_SET_MODE -> (immediate ACK, commander ACK) results."""
+        if not int(base_mode) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return ACCEPTED, DENIED
+        m, s = int(main), int(sub)
+        if m == MAIN_AUTO:
+            s = s if s in _AUTO_SUBS else (SUB_LOITER if s == 0 else -1)
+            if s < 0:
+                return ACCEPTED, DENIED
+        elif m in _MANUAL_MODES or m == MAIN_OFFBOARD:
+            s = 0
+        else:
+            return ACCEPTED, DENIED
+        mode: Mode = (m, s)
+        return ACCEPTED, self.request_mode(t, mode)
+
+    def request_mode(self, t: float, mode: Mode) -> int:
+        """A user mode request (DO_SET_MODE, NAV_LAND, NAV_RTL...) -> MAV_RESULT."""
+        if self.armed:
+            if mode == OFFBOARD and not self.offboard_available(t):
+                self.statustext(
+                    mavlink2.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available"
+                )
+                return TEMPORARILY_REJECTED
+            if mode[0] in _MANUAL_MODES:
+                self.statustext(mavlink2.MAV_SEVERITY_CRITICAL, "No manual control input")
+                return TEMPORARILY_REJECTED
+            if mode == MISSION:
+                self.statustext(mavlink2.MAV_SEVERITY_CRITICAL, "Mission rejected: no mission")
+                return TEMPORARILY_REJECTED
+        self.user = mode
+        self.failsafe = None
+        self._failsafe_pending = False
+        self._enter(mode, t)
+        return ACCEPTED
+
+    def takeoff(self, t: float, alt_amsl_m: float, home_alt_amsl_m: float) -> int:
+        """MAV_CMD_NAV_TAKEOFF (param7 AMSL altitude; NaN -> MIS_TAKEOFF_ALT above home)."""
+        rel = (
+            self.params["MIS_TAKEOFF_ALT"] if not math.isfinite(alt_amsl_m) else alt_amsl_m - home_alt_amsl_m
+        )
+        self._takeoff_alt_m = max(float(rel), 0.5)
+        if not self.armed:
+            return ACCEPTED  # PX4: accepted, nothing flies
+        self.user = TAKEOFF
+        self.failsafe = None
+        self._enter(TAKEOFF, t)
+        return ACCEPTED
+
+    def terminate(self, t: float) -> int:
+        """MAV_CMD_DO_FLIGHTTERMINATION: motors off, the vehicle falls."""
+        self.terminated = True
+        self.statustext(mavlink2.MAV_SEVERITY_EMERGENCY, "Flight termination active")
+        self._disarm(t, "Disarmed by flight termination")
+        return ACCEPTED
+
+    # ------------------------------------------------------------------------------------------
+    # periodic update (every physics step)
+    def tick(self, t: float) -> None:
+        f, i = self.fleet, self.i
+        on_ground = bool(f.on_ground[i])
+        if self.armed:
+            self._tick_landed(t, on_ground)
+            if not self.armed:
+                return
+            self._tick_offboard_loss(t)
+            self._tick_geofence(t)
+            self._tick_mode(t, on_ground)
+
+    def _tick_landed(self, t: float, on_ground: bool) -> None:
+        f, i = self.fleet, self.i
+        tm = self.timing
+        climbing = on_ground and (
+            f.sp_vel_ned_m_s[i, 2] < -0.05
+            or f.sp_pos_ned_m[i, 2] < f.pos_ned_m[i, 2] - 0.2
+            or self._ob_phase is not None
+        )
+        if not on_ground:
+            self._contact_t = None
+            self._landed_t = None
+            if not self.took_off:
+                self.took_off = True
+            if self.nav == TAKEOFF or self._ob_phase == "ramp":
+                self.landed_state = mavlink2.MAV_LANDED_STATE_TAKEOFF
+            elif self.nav == LAND or self._rtl_phase == "land" or self.nav[0] in _MANUAL_MODES:
+                self.landed_state = mavlink2.MAV_LANDED_STATE_LANDING
+            else:
+                self.landed_state = mavlink2.MAV_LANDED_STATE_IN_AIR
+            return
+        if climbing:
+            self._contact_t = None
+            return
+        if self._landed_t is None:
+            if self._contact_t is None:
+                self._contact_t = t
+            if t - self._contact_t >= tm.land_detect_s:
+                self._landed_t = t
+                self.landed_state = mavlink2.MAV_LANDED_STATE_ON_GROUND
+                if self.took_off:
+                    self.statustext(mavlink2.MAV_SEVERITY_INFO, "Landing detected")
+            return
+        self.landed_state = mavlink2.MAV_LANDED_STATE_ON_GROUND
+        if self.took_off:
+            delay = self.params["COM_DISARM_LAND"]
+            if delay >= 0 and t - self._landed_t >= delay:
+                self._disarm(t, "Disarmed by landing")
+        else:
+            delay = self.params["COM_DISARM_PRFLT"]
+            if delay > 0 and t - self.armed_t >= delay:
+                self._disarm(t, "Disarmed by auto preflight disarming")
+
+    def _tick_offboard_loss(self, t: float) -> None:
+        if self.user != OFFBOARD:
+            return
+        if self.failsafe is None:
+            if self.nav == OFFBOARD and not self.offboard_current(t):
+                if not self._failsafe_pending:
+                    self._failsafe_pending = True
+                    self._failsafe_t = t
+                    self.statustext(
+                        mavlink2.MAV_SEVERITY_CRITICAL, "Failsafe activated: offboard signal lost"
+                    )
+                elif t - (self._failsafe_t or t) >= self.timing.failsafe_switch_delay_s:
+                    self._failsafe_pending = False
+                    self._start_failsafe(t, int(self.params["COM_OBL_RC_ACT"]))
+            elif self._failsafe_pending and self.offboard_current(t):
+                self._failsafe_pending = False
+            return
+        if self.failsafe not in (OBL_TERMINATE, OBL_DISARM) and self.offboard_available(t):
+            self.statustext(mavlink2.MAV_SEVERITY_INFO, "Offboard signal regained")
+            self.failsafe = None
+            self._enter(OFFBOARD, t)
+
+    def _start_failsafe(self, t: float, action: int) -> None:
+        self.failsafe = action
+        if action == OBL_TERMINATE:
+            self.terminate(t)
+            return
+        if action == OBL_DISARM:
+            self._disarm(t, "Disarmed by failsafe")
+            return
+        mode = {
+            OBL_POSITION: POSCTL,
+            OBL_ALTITUDE: ALTCTL,
+            OBL_MANUAL: MANUAL,
+            OBL_RETURN: RTL,
+            OBL_LAND: LAND,
+            OBL_HOLD: HOLD,
+        }.get(action, POSCTL)
+        self._enter(mode, t)
+
+    def _tick_geofence(self, t: float) -> None:
+        p = self.fleet.pos_ned_m[self.i]
+        d_h = self.params["GF_MAX_HOR_DIST"]
+        d_v = self.params["GF_MAX_VER_DIST"]
+        out = (d_h > 0 and math.hypot(p[0] - self.home_ned_m[0], p[1] - self.home_ned_m[1]) > d_h) or (
+            d_v > 0 and self.home_ned_m[2] - p[2] > d_v
+        )
+        if out and not self._geofence_breached:
+            self._geofence_breached = True
+            self.statustext(mavlink2.MAV_SEVERITY_CRITICAL, "Geofence exceeded")
+            action = int(self.params["GF_ACTION"])
+            mode = {2: HOLD, 3: RTL, 5: LAND}.get(action)
+            if action == 4:
+                self.terminate(t)
+            elif mode is not None:
+                self.user = mode
+                self.failsafe = None
+                self._enter(mode, t)
+        elif not out:
+            self._geofence_breached = False
+
+    def _tick_mode(self, t: float, on_ground: bool) -> None:
+        f, i, tm = self.fleet, self.i, self.timing
+        if self.nav == TAKEOFF:
+            if self._ob_phase == "spool" and t - self._ob_phase_t >= tm.spool_up_s:
+                self._ob_phase = None
+                self._apply()
+            elif self._ob_phase is None:
+                err = abs(f.pos_ned_m[i, 2] - (self.home_ned_m[2] - self._takeoff_alt_m))
+                if err < tm.takeoff_done_m and abs(f.vel_ned_m_s[i, 2]) < 0.2:
+                    self.statustext(mavlink2.MAV_SEVERITY_INFO, "Takeoff detected")
+                    self.user = HOLD
+                    self._enter(HOLD, t)
+        elif self.nav == OFFBOARD:
+            if self._ob_phase is None and on_ground and self.setpoint.wants_climb(f.pos_ned_m[i]):
+                self._ob_phase, self._ob_phase_t = "spool", t
+                self._apply()
+            elif self._ob_phase == "spool" and t - self._ob_phase_t >= tm.spool_up_s:
+                self._ob_phase, self._ob_phase_t = "ramp", t
+                self._apply()
+            elif self._ob_phase == "ramp":
+                frac = (t - self._ob_phase_t) / tm.offboard_takeoff_ramp_s
+                if frac >= 1.0:
+                    self._ob_phase = None
+                    self._apply()
+                else:
+                    f.sp_speed_up_m_s[i] = max(0.2, frac) * f.max_speed_up_m_s[i]
+        elif self.nav == RTL:
+            p = f.pos_ned_m[i]
+            if self._rtl_phase == "climb" and abs(p[2] - f.sp_pos_ned_m[i, 2]) < 0.5:
+                self._rtl_phase = "return"
+                self._apply()
+            elif (
+                self._rtl_phase == "return"
+                and math.hypot(p[0] - self.home_ned_m[0], p[1] - self.home_ned_m[1]) < 1.0
+            ):
+                self._rtl_phase = "land"
+                self._apply()
+
+    # ------------------------------------------------------------------------------------------
+    # internals
+    def _disarm(self, t: float, why: str) -> None:
+        self.armed = False
+        self.failsafe = None
+        self._failsafe_pending = False
+        self._ob_phase = None
+        self.statustext(mavlink2.MAV_SEVERITY_INFO, why)
+        # PX4 reverts to the last requested mode after a disarm
+        self.nav = self.user
+        self.landed_state = (
+            mavlink2.MAV_LANDED_STATE_ON_GROUND
+            if self.fleet.on_ground[self.i]
+            else mavlink2.MAV_LANDED_STATE_IN_AIR
+        )
+        self._apply()
+
+    def _hold_here(self) -> None:
+        f, i = self.fleet, self.i
+        self._hold_pos = f.pos_ned_m[i].copy()
+        self._hold_yaw = float(f.yaw_rad[i])
+
+    def _enter(self, mode: Mode, t: float) -> None:
+        f, i = self.fleet, self.i
+        prev = self.nav
+        self.nav = mode
+        if mode != prev or mode in (HOLD, LAND):
+            self._hold_here()
+        self._ob_phase = None
+        if self.armed and mode == TAKEOFF:
+            if f.on_ground[i]:
+                self._ob_phase, self._ob_phase_t = "spool", t
+            elif -f.pos_ned_m[i, 2] + self.home_ned_m[2] >= self._takeoff_alt_m:
+                self.statustext(mavlink2.MAV_SEVERITY_INFO, "Already higher than takeoff altitude")
+                self.user = HOLD
+                self.nav = HOLD
+        if mode == RTL:
+            self._rtl_phase = "climb"
+        self._apply()
+
+    def _apply(self) -> None:
+        """Write this vehicle's setpoints into the fleet arrays for the current mode."""
+        f, i = self.fleet, self.i
+        nan3 = np.full(3, np.nan)
+        f.sp_speed_xy_m_s[i] = np.nan
+        f.sp_speed_up_m_s[i] = np.nan
+        f.hold_xy[i] = False
+        f.sp_vel_ned_m_s[i] = 0.0
+        f.sp_yaw_rate_rad_s[i] = 0.0
+        f.sp_yaw_rad[i] = self._hold_yaw
+        if not self.armed:
+            f.motors_on[i] = False
+            f.sp_pos_ned_m[i] = nan3
+            return
+        f.motors_on[i] = True
+        on_ground = bool(f.on_ground[i])
+        hp = self._hold_pos
+        if self.nav == HOLD:
+            f.sp_pos_ned_m[i] = hp
+            if on_ground:
+                f.sp_pos_ned_m[i, 2] = f.ground_down_m
+        elif self.nav == TAKEOFF:
+            alt_down = self.home_ned_m[2] - self._takeoff_alt_m
+            f.sp_pos_ned_m[i] = (hp[0], hp[1], f.ground_down_m if self._ob_phase == "spool" else alt_down)
+            f.sp_speed_up_m_s[i] = self.params["MPC_TKO_SPEED"]
+        elif self.nav == LAND or (self.nav == RTL and self._rtl_phase == "land"):
+            xy = hp[:2] if self.nav == LAND else self.home_ned_m[:2]
+            f.sp_pos_ned_m[i] = (xy[0], xy[1], np.nan)
+            f.sp_vel_ned_m_s[i, 2] = self.params["MPC_LAND_SPEED"]
+        elif self.nav == RTL:
+            alt_down = min(f.pos_ned_m[i, 2], self.home_ned_m[2] - self.params["RTL_RETURN_ALT"])
+            if self._rtl_phase == "climb":
+                f.sp_pos_ned_m[i] = (hp[0], hp[1], alt_down)
+            else:
+                f.sp_pos_ned_m[i] = (self.home_ned_m[0], self.home_ned_m[1], f.sp_pos_ned_m[i, 2])
+                f.sp_speed_xy_m_s[i] = self.params["MPC_XY_CRUISE"]
+        elif self.nav[0] in _MANUAL_MODES:
+            # Position/Altitude/Manual without RC: hold xy, descend at 0.65 m/s (measured)
+            f.sp_pos_ned_m[i] = (hp[0], hp[1], np.nan)
+            f.sp_vel_ned_m_s[i, 2] = self.timing.descend_no_rc_m_s
+        elif self.nav == OFFBOARD:
+            sp = self.setpoint
+            if self._ob_phase == "spool" or (
+                on_ground and not sp.wants_climb(f.pos_ned_m[i]) and self._ob_phase is None
+            ):
+                f.sp_pos_ned_m[i] = (hp[0], hp[1], np.nan)
+                f.sp_vel_ned_m_s[i, 2] = (
+                    0.0 if self._ob_phase == "spool" else np.nan_to_num(sp.vel_ned_m_s[2])
+                )
+                return
+            f.sp_pos_ned_m[i] = sp.pos_ned_m
+            f.sp_vel_ned_m_s[i] = np.nan_to_num(sp.vel_ned_m_s)
+            if self._ob_phase == "ramp":
+                f.hold_xy[i] = True
+                f.sp_pos_ned_m[i, :2] = np.nan
+            if math.isfinite(sp.yaw_rad):
+                f.sp_yaw_rad[i] = sp.yaw_rad
+            elif math.isfinite(sp.yaw_rate_rad_s):
+                f.sp_yaw_rad[i] = np.nan
+                f.sp_yaw_rate_rad_s[i] = sp.yaw_rate_rad_s
+        else:
+            f.sp_pos_ned_m[i] = hp

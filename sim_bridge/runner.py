@@ -1,0 +1,553 @@
+"""One asyncio process running N emulated PX4 vehicles, the ground target and the synthetic camera.
+
+Wire layout (PX4 SITL's, ``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``), vehicle i (0-based):
+
+* system id ``i + 1`` (or the scenario's), autopilot component 1, camera component 100;
+* offboard-API link: local UDP ``local_port_base + i`` (14580 + i) -> ``host:base_port + i``
+  (14540 + i); replies follow the latest sender (whoever talks to it there).  Unlike PX4, which
+  collapses instances ≥ 10 onto 14549, every instance keeps its own port;
+* GCS link: local ``gcs_local_port_base + i`` (18570 + i) -> ``host:gcs_port`` (14550), shared by
+  all vehicles (told apart by system id);
+* the target: its own system (id 200, MAV_TYPE_GROUND_ROVER) on the GCS link from an ephemeral
+  port: HEARTBEAT 1 Hz, LOCAL_POSITION_NED and GLOBAL_POSITION_INT at ``target_rate_hz``.
+
+``local_port_base = 0`` / ``gcs_local_port_base = 0`` bind ephemeral ports (tests: no collisions);
+``gcs_port = 0`` disables the GCS links.
+
+Time: simulated time ``t = speed · (wall − wall₀)``; physics steps at ``physics.rate_hz`` of
+simulated time, telemetry/camera/target at their simulated rates, ``time_boot_ms`` is simulated.
+``speed = inf`` free-runs (as fast as the CPU allows; for benchmarks).
+
+Typical use (tests)::
+
+    cfg = RunnerConfig(scenario=sc, speed=4.0, ports=PortPlan(base_port=p0, gcs_port=0,
+                       local_port_base=0, gcs_local_port_base=0))
+    async with SimRunner(cfg) as sim:      # binds, starts the loop as a task
+        ...                                # talk MAVLink to 127.0.0.1:p0 + i
+    # leaving the block stops it cleanly
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import signal
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from sim_bridge import px4, telemetry
+from sim_bridge.camera import SyntheticCamera, camera_information_message, tracking_message
+from sim_bridge.dynamics import Fleet
+from sim_bridge.px4 import Px4Timing
+from sim_bridge.scenario import Scenario
+from sim_bridge.target import target_from_config
+from sim_bridge.vehicle import COMP_CAMERA, Link, SimVehicle
+from swarm_ctl.errors import ConfigError
+from swarm_ctl.geometry.frames import ned_to_geodetic
+from swarm_ctl.link.transport import MavlinkEndpoint
+
+log = logging.getLogger(__name__)
+M = mavlink2
+
+#: shortest wall-clock loop period (asyncio timers resolve ~1 ms)
+MIN_WALL_TICK_S = 0.002
+
+
+@dataclass(frozen=True, slots=True)
+class PortPlan:
+    """UDP layout; defaults are PX4 SITL's. A base of 0 binds ephemeral local ports."""
+
+    host: str = "127.0.0.1"
+    bind_host: str = "127.0.0.1"
+    base_port: int = 14540
+    gcs_port: int = 14550
+    local_port_base: int = 14580
+    gcs_local_port_base: int = 18570
+
+    def check(self, n: int) -> None:
+        for name in ("base_port", "gcs_port", "local_port_base", "gcs_local_port_base"):
+            v = getattr(self, name)
+            span = n - 1 if name != "gcs_port" else 0
+            if not (v == 0 or 1 <= v and v + span <= 65535):
+                raise ConfigError(f"ports.{name}", f"{v} (+{span}) is outside 1..65535")
+        if self.base_port == 0:
+            raise ConfigError("ports.base_port", "must be a real port (clients listen there)")
+
+
+@dataclass(frozen=True)
+class RunnerConfig:
+    """Everything the runner needs; validated in :class:`SimRunner`."""
+
+    scenario: Scenario = field(default_factory=Scenario)
+    speed: float = 1.0
+    duration_s: float | None = None
+    ports: PortPlan = PortPlan()
+    timing: Px4Timing = Px4Timing()
+    tick_hz: float = 100.0
+    target_rate_hz: float = 10.0
+    camera_on_gcs: bool = False
+    param_overrides: dict[str, float] = field(default_factory=dict)
+    log_interval_s: float = 10.0
+
+
+@dataclass(slots=True)
+class RunnerStats:
+    sim_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    physics_steps: int = 0
+    ticks: int = 0
+    on_time: int = 0
+    late: int = 0
+    skipped: int = 0
+    messages_out: int = 0
+    messages_in: int = 0
+    faults: Counter = field(default_factory=Counter)
+
+    @property
+    def fraction_on_time(self) -> float:
+        total = self.on_time + self.late + self.skipped
+        return self.on_time / total if total else 1.0
+
+
+class SimRunner:
+    """N vehicles + target + camera in one event loop. Use ``async with`` or start()/run()/stop()."""
+
+    def __init__(
+        self,
+        config: RunnerConfig,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        status: Callable[[str], None] | None = None,
+    ) -> None:
+        if not (config.speed > 0):
+            raise ConfigError("speed", f"must be > 0 (inf = free-running), got {config.speed!r}")
+        if config.duration_s is not None and not (config.duration_s > 0):
+            raise ConfigError("duration_s", f"must be > 0, got {config.duration_s!r}")
+        if not (0 < config.tick_hz <= 1000):
+            raise ConfigError("tick_hz", "must be in (0, 1000]")
+        self.config = config
+        sc = config.scenario
+        starts = sc.vehicle_starts()
+        ids = [s.system_id for s in starts]
+        dup = sorted({x for x in ids if ids.count(x) > 1})
+        if dup:
+            raise ConfigError("vehicles", f"duplicate system ids {dup}: every vehicle needs its own")
+        if sc.target.system_id in ids:
+            raise ConfigError("target.system_id", f"{sc.target.system_id} collides with a vehicle system id")
+        config.ports.check(len(starts))
+        self._clock = clock
+        self._status = status
+        self.n = len(starts)
+        self.system_ids = ids
+        phys = sc.physics
+        self.fleet = Fleet(
+            np.array([s.pos_ned_m for s in starts]),
+            np.array([s.yaw_rad for s in starts]),
+            gimbal_pitch_rad=np.array([s.gimbal_pitch_rad for s in starts]),
+            rng=sc.rng("physics"),
+            wind_ned_m_s=phys.wind_ned_m_s,
+            wind_gust_sigma_m_s=phys.wind_gust_sigma_m_s,
+            gps_noise_m=phys.gps_noise_m,
+        )
+        self.battery = telemetry.BatteryBank(self.n)
+        self.geo = telemetry.GeoCache(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m)
+        cam_cfg = sc.camera
+        self.camera = SyntheticCamera.from_config(cam_cfg, sc.rng("camera")) if cam_cfg.enabled else None
+        cam_model = cam_cfg.intrinsics.model()
+        info = (
+            (lambda tb: camera_information_message(cam_model, cam_cfg.sensor_width_mm, tb))
+            if self.camera
+            else None
+        )
+        self.target = target_from_config(sc.target, sc.rng("target"))
+        self.vehicles = [
+            SimVehicle(
+                i,
+                s.system_id,
+                self.fleet,
+                battery=self.battery,
+                geo=self.geo,
+                airborne=s.start_state == "airborne_hold",
+                timing=config.timing,
+                param_overrides=config.param_overrides,
+                defer=self._defer,
+                camera_enabled=self.camera is not None,
+                camera_info=info,
+                log_interval_s=config.log_interval_s,
+            )
+            for i, s in enumerate(starts)
+        ]
+        self.stats = RunnerStats()
+        self._stop: asyncio.Event | None = None  # created in start() (needs a running loop)
+        self._task: asyncio.Task | None = None
+        self._target_ep: MavlinkEndpoint | None = None
+        self._endpoints: list[MavlinkEndpoint] = []
+        self._wall0 = 0.0
+        self._t_free = 0.0
+        self._t_phys = 0.0
+        self._tick = 0
+        self._next_camera = 0.0
+        self._next_target = 0.0
+        self._next_target_hb = 0.0
+        self._started = False
+
+    # ---- time -------------------------------------------------------------------------------
+    @property
+    def free_running(self) -> bool:
+        return math.isinf(self.config.speed)
+
+    def sim_now(self) -> float:
+        """Simulated seconds since start."""
+        if self.free_running:
+            return self._t_free
+        return (self._clock() - self._wall0) * self.config.speed
+
+    def _defer(self, delay_s: float, fn: Callable[[], None]) -> None:
+        loop = asyncio.get_running_loop()
+        if self.free_running:
+            loop.call_soon(fn)
+        else:
+            loop.call_later(delay_s / self.config.speed, fn)
+
+    # ---- lifecycle --------------------------------------------------------------------------
+    async def start(self) -> None:
+        """Bind every socket (raises LinkError naming the port) and start the loop task."""
+        if self._started:
+            return
+        self._stop = asyncio.Event()
+        p = self.config.ports
+        try:
+            for v in self.vehicles:
+                i = v.i
+                lp = p.local_port_base + i if p.local_port_base else 0
+                ep = await MavlinkEndpoint.open(
+                    (p.bind_host, lp),
+                    remote=(p.host, p.base_port + i),
+                    learn_remote="latest",
+                    name=f"sys{v.sysid}.offboard",
+                    on_message=self._handler(v, "offboard"),
+                    log_interval_s=self.config.log_interval_s,
+                )
+                self._endpoints.append(ep)
+                v.links.append(Link("offboard", ep, self._scheduler(telemetry.OFFBOARD_RATES_HZ)))
+                if p.gcs_port:
+                    gp = p.gcs_local_port_base + i if p.gcs_local_port_base else 0
+                    gep = await MavlinkEndpoint.open(
+                        (p.bind_host, gp),
+                        remote=(p.host, p.gcs_port),
+                        learn_remote="latest",
+                        name=f"sys{v.sysid}.gcs",
+                        on_message=self._handler(v, "gcs"),
+                        log_interval_s=self.config.log_interval_s,
+                    )
+                    self._endpoints.append(gep)
+                    v.links.append(
+                        Link(
+                            "gcs",
+                            gep,
+                            self._scheduler(telemetry.GCS_RATES_HZ),
+                            camera_detections=self.config.camera_on_gcs,
+                        )
+                    )
+            if p.gcs_port:
+                self._target_ep = await MavlinkEndpoint.open(
+                    (p.bind_host, 0), remote=(p.host, p.gcs_port), name="target", on_message=lambda m, a: None
+                )
+                self._endpoints.append(self._target_ep)
+        except BaseException:
+            self._close_all()
+            raise
+        self._wall0 = self._clock()
+        self._started = True
+        self._task = asyncio.get_running_loop().create_task(self._run(), name="sim-bridge")
+        log.info(
+            "sim-bridge: %d vehicles (sysid %s), offboard %s:%d.., gcs %s, speed %s",
+            self.n,
+            self.system_ids,
+            p.host,
+            p.base_port,
+            p.gcs_port or "off",
+            self.config.speed,
+        )
+
+    @property
+    def tick_s(self) -> float:
+        """Simulated seconds per loop iteration: 1/tick_hz, but at least MIN_WALL_TICK_S of wall time
+        (timer resolution), so at ``--speed`` > 5 streams faster than 1/tick are decimated."""
+        base = 1.0 / self.config.tick_hz
+        return base if self.free_running else max(base, self.config.speed * MIN_WALL_TICK_S)
+
+    def _scheduler(self, rates: dict[int, float]) -> telemetry.StreamScheduler:
+        tm = self.config.timing
+        return telemetry.StreamScheduler(
+            rates,
+            data_start_s=tm.first_local_position_s,
+            heartbeat_start_s=tm.first_heartbeat_s,
+            tick_s=self.tick_s,
+        )
+
+    def _handler(self, v: SimVehicle, link_name: str):
+        def on_message(msg, addr) -> None:
+            link = next(lk for lk in v.links if lk.name == link_name)
+            v.handle(msg, link, self.sim_now())
+
+        return on_message
+
+    def stop(self) -> None:
+        """Ask the loop to stop (safe from a signal handler); :meth:`wait` returns once it did."""
+        if self._stop is not None:
+            self._stop.set()
+
+    async def wait(self) -> RunnerStats:
+        """Wait until the loop ends (stop() or duration) and the sockets are closed."""
+        if self._task is not None:
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+        return self.stats
+
+    async def run(self) -> RunnerStats:
+        """start() + wait()."""
+        await self.start()
+        return await self.wait()
+
+    async def __aenter__(self) -> SimRunner:
+        await self.start()
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        self.stop()
+        await self.wait()
+
+    def install_signal_handlers(self) -> None:
+        """SIGINT / SIGTERM -> stop() (CLI use; no-op where the loop cannot install them)."""
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                loop.add_signal_handler(sig, self.stop)
+
+    def _close_all(self) -> None:
+        for ep in self._endpoints:
+            ep.close()
+
+    # ---- main loop ----------------------------------------------------------------------------
+    async def _run(self) -> None:
+        cfg = self.config
+        tick_s = self.tick_s
+        phys_dt = 1.0 / cfg.scenario.physics.rate_hz
+        wall_start = time.perf_counter()
+        last_status = wall_start
+        next_tick = 0.0
+        try:
+            while not self._stop.is_set():
+                t = self.sim_now()
+                steps = 0
+                while self._t_phys + phys_dt <= t + 1e-9:
+                    self._physics_step(phys_dt)
+                    steps += 1
+                    if steps > 500:  # far behind: drop simulated time rather than spiral
+                        self._wall0 += (t - self._t_phys) / cfg.speed if not self.free_running else 0.0
+                        t = self._t_phys
+                        break
+                self._tick += 1
+                self.stats.ticks += 1
+                self.geo.update(self._tick, self.fleet.reported_pos_ned_m())
+                for v in self.vehicles:
+                    v.emit_telemetry(t)
+                self._world(t)
+                if cfg.duration_s is not None and t >= cfg.duration_s:
+                    break
+                if self._status is not None and time.perf_counter() - last_status >= 1.0:
+                    last_status = time.perf_counter()
+                    self._status(self.status_line())
+                next_tick += tick_s
+                if next_tick < t:
+                    next_tick = t + tick_s
+                if self.free_running:
+                    self._t_free = next_tick
+                    await asyncio.sleep(0)
+                else:
+                    await asyncio.sleep(max(0.0, (next_tick - self.sim_now()) / cfg.speed))
+        finally:
+            self.stats.wall_time_s = time.perf_counter() - wall_start
+            self.stats.sim_time_s = self.sim_now()
+            self._collect_stats()
+            self._close_all()
+
+    def _physics_step(self, dt: float) -> None:
+        f = self.fleet
+        f.step(dt)
+        self._t_phys += dt
+        self.stats.physics_steps += 1
+        speed = np.hypot(f.vel_ned_m_s[:, 0], f.vel_ned_m_s[:, 1])
+        self.battery.step(dt, f.motors_on, speed)
+        t = self._t_phys
+        started = self.target.started
+        for v in self.vehicles:
+            v.autopilot.tick(t)
+            if not started and v.autopilot.nav == px4.OFFBOARD:
+                self.target.start(t)
+                started = True
+
+    def _world(self, t: float) -> None:
+        sc = self.config.scenario
+        need_target = self._target_ep is not None and t >= self._next_target
+        need_camera = self.camera is not None and t >= self._next_camera
+        if not (need_target or need_camera):
+            return
+        st = self.target.update(t)
+        if need_camera:
+            self._next_camera = max(self._next_camera + 1.0 / sc.camera.rate_hz, t)
+            f = self.fleet
+            dets = self.camera.observe(
+                t,
+                self.system_ids,
+                f.pos_ned_m,
+                f.gimbal_yaw_rad,
+                f.gimbal_pitch_rad,
+                st.pos_ned_m,
+                st.heading_rad,
+                st.t_motion_s,
+            )
+            for v, det in zip(self.vehicles, dets, strict=True):
+                if det is None or not v.camera_tracking:
+                    continue
+                msg = tracking_message(det)
+                for link in v.links:
+                    if link.camera_detections:
+                        link.endpoint.send(msg, v.sysid, COMP_CAMERA)
+        if need_target:
+            self._next_target = max(self._next_target + 1.0 / self.config.target_rate_hz, t)
+            self._send_target(st, t)
+
+    def _send_target(self, st, t: float) -> None:
+        ep = self._target_ep
+        sid = self.target.system_id
+        comp = M.MAV_COMP_ID_AUTOPILOT1
+        if t >= self._next_target_hb:
+            self._next_target_hb = max(self._next_target_hb + 1.0, t)
+            ep.send(
+                M.MAVLink_heartbeat_message(
+                    M.MAV_TYPE_GROUND_ROVER, M.MAV_AUTOPILOT_GENERIC, 0, 0, M.MAV_STATE_ACTIVE, 3
+                ),
+                sid,
+                comp,
+            )
+        p, vel = st.pos_ned_m, st.vel_ned_m_s
+        tb = int(t * 1000) & 0xFFFFFFFF
+        ep.send(
+            M.MAVLink_local_position_ned_message(
+                tb, float(p[0]), float(p[1]), float(p[2]), float(vel[0]), float(vel[1]), float(vel[2])
+            ),
+            sid,
+            comp,
+        )
+        lat, lon, alt = ned_to_geodetic(p, *self.geo.home)
+        hdg = int(round(math.degrees(st.heading_rad) * 100)) % 36000
+        ep.send(
+            M.MAVLink_global_position_int_message(
+                tb,
+                int(round(float(lat) * 1e7)),
+                int(round(float(lon) * 1e7)),
+                int(round(float(alt) * 1e3)),
+                int(round(-p[2] * 1000)),
+                int(vel[0] * 100),
+                int(vel[1] * 100),
+                int(vel[2] * 100),
+                hdg,
+            ),
+            sid,
+            comp,
+        )
+
+    # ---- reporting ----------------------------------------------------------------------------
+    def _collect_stats(self) -> None:
+        s = self.stats
+        s.on_time = s.late = s.skipped = s.messages_out = s.messages_in = 0
+        s.faults = Counter()
+        for v in self.vehicles:
+            for link in v.links:
+                st = link.scheduler.stats
+                s.on_time += st.on_time
+                s.late += st.late
+                s.skipped += st.skipped
+            s.faults.update(v.faults.counts)
+        for ep in self._endpoints:
+            s.messages_out += ep.stats.messages_out
+            s.messages_in += ep.stats.messages_in
+            s.faults.update(ep.faults)
+
+    def status_line(self) -> str:
+        """One line: simulated time, modes, armed count, telemetry on time, traffic."""
+        self._collect_stats()
+        modes = Counter(v.autopilot.mode_name for v in self.vehicles)
+        armed = sum(v.autopilot.armed for v in self.vehicles)
+        s = self.stats
+        mode_s = " ".join(f"{k}:{n}" for k, n in sorted(modes.items()))
+        return (
+            f"t={self.sim_now():7.1f}s  vehicles={self.n} armed={armed}  {mode_s}  "
+            f"on-time={100 * s.fraction_on_time:5.1f}%  tx={s.messages_out} rx={s.messages_in} "
+            f"faults={sum(s.faults.values())}"
+        )
+
+    def endpoint_addresses(self) -> list[dict[str, tuple[str, int]]]:
+        """Per vehicle: the bound local address of each link (after start())."""
+        return [{lk.name: lk.endpoint.local_address for lk in v.links} for v in self.vehicles]
+
+
+def free_udp_ports(n: int, host: str = "127.0.0.1") -> list[int]:
+    """``n`` distinct UDP ports that were free a moment ago (bind port 0, read, release) — for tests
+    that must tell a client where to listen. A tiny race remains; never use 14540/14550 in tests."""
+    import socket
+
+    socks, ports = [], []
+    try:
+        for _ in range(n):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind((host, 0))
+            socks.append(s)
+            ports.append(s.getsockname()[1])
+    finally:
+        for s in socks:
+            s.close()
+    return ports
+
+
+def consecutive_free_udp_ports(n: int, host: str = "127.0.0.1", tries: int = 50) -> int:
+    """A base port b such that b..b+n−1 were all free (for ``base_port`` of n vehicles)."""
+    import random
+    import socket
+
+    rnd = random.Random()
+    for _ in range(tries):
+        base = rnd.randrange(20000, 60000 - n)
+        socks = []
+        try:
+            for k in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind((host, base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError(f"no {n} consecutive free UDP ports found")
+
+
+async def run_emulator(
+    config: RunnerConfig, *, status: Callable[[str], None] | None = None, signals: bool = True
+) -> RunnerStats:
+    """Run until SIGINT/SIGTERM or ``duration_s``; the CLI's entry point."""
+    runner = SimRunner(config, status=status)
+    await runner.start()
+    if signals:
+        runner.install_signal_handlers()
+    return await runner.wait()

@@ -1,0 +1,501 @@
+"""Telemetry: per-link stream scheduler in simulated time, message builders, battery, TIMESYNC.
+
+Default rates follow PX4 SITL as measured (``/work/shared/PX4_NOTES.md``) and PX4's stream tables
+(``src/modules/mavlink/mavlink_main.cpp``, ``configure_streams_to_default``):
+
+* offboard-API link ("onboard" mode): ATTITUDE 100 Hz, LOCAL_POSITION_NED 30 Hz, SYS_STATUS 5 Hz,
+  EXTENDED_SYS_STATE 5 Hz, HEARTBEAT 1 Hz (+ the streams MAVSDK needs, below);
+* GCS link ("normal" mode): LOCAL_POSITION_NED, ATTITUDE, GLOBAL_POSITION_INT 50 Hz.
+
+Every stream except HEARTBEAT can be changed with MAV_CMD_SET_MESSAGE_INTERVAL (on real PX4
+HEARTBEAT gives MAV_RESULT_FAILED, reproduced here).  Rates are in *simulated* time: with
+``--speed 4`` a 30 Hz stream arrives at 120 Hz of wall time, and ``time_boot_ms`` is simulated time.
+
+Start-up as measured on PX4 SITL: LOCAL_POSITION_NED (and the other data streams) from 0.5 s,
+HEARTBEAT from 1.3 s after boot.
+
+The scheduler counts every emission as on time (sent within ``max(interval/2, tick)`` of its due
+time), late, or skipped (a whole slot missed); :mod:`tools.bench_sim` reports the fraction.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from swarm_ctl.geometry.frames import ned_to_geodetic
+
+M = mavlink2
+HEARTBEAT = M.MAVLINK_MSG_ID_HEARTBEAT
+SYS_STATUS = M.MAVLINK_MSG_ID_SYS_STATUS
+BATTERY_STATUS = M.MAVLINK_MSG_ID_BATTERY_STATUS
+ATTITUDE = M.MAVLINK_MSG_ID_ATTITUDE
+ATTITUDE_QUATERNION = M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
+LOCAL_POSITION_NED = M.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+GLOBAL_POSITION_INT = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+GPS_RAW_INT = M.MAVLINK_MSG_ID_GPS_RAW_INT
+HOME_POSITION = M.MAVLINK_MSG_ID_HOME_POSITION
+EXTENDED_SYS_STATE = M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE
+ALTITUDE = M.MAVLINK_MSG_ID_ALTITUDE
+GIMBAL_DEVICE_ATTITUDE_STATUS = M.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS
+POSITION_TARGET_LOCAL_NED = M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED
+
+OFFBOARD_RATES_HZ: dict[int, float] = {
+    HEARTBEAT: 1.0,
+    ATTITUDE: 100.0,
+    LOCAL_POSITION_NED: 30.0,
+    SYS_STATUS: 5.0,
+    EXTENDED_SYS_STATE: 5.0,
+    GLOBAL_POSITION_INT: 30.0,
+    ATTITUDE_QUATERNION: 10.0,
+    GPS_RAW_INT: 5.0,
+    BATTERY_STATUS: 1.0,
+    HOME_POSITION: 0.5,
+    ALTITUDE: 10.0,
+    GIMBAL_DEVICE_ATTITUDE_STATUS: 10.0,
+    POSITION_TARGET_LOCAL_NED: 0.0,
+}
+GCS_RATES_HZ: dict[int, float] = {
+    HEARTBEAT: 1.0,
+    ATTITUDE: 50.0,
+    LOCAL_POSITION_NED: 50.0,
+    GLOBAL_POSITION_INT: 50.0,
+    SYS_STATUS: 1.0,
+    EXTENDED_SYS_STATE: 1.0,
+    GPS_RAW_INT: 1.0,
+    BATTERY_STATUS: 0.5,
+    HOME_POSITION: 0.5,
+    ALTITUDE: 1.0,
+    ATTITUDE_QUATERNION: 0.0,
+    GIMBAL_DEVICE_ATTITUDE_STATUS: 5.0,
+    POSITION_TARGET_LOCAL_NED: 0.0,
+}
+#: streams SET_MESSAGE_INTERVAL may not change (PX4 answers MAV_RESULT_FAILED)
+FIXED_STREAMS = frozenset({HEARTBEAT})
+
+
+class _Stream:
+    __slots__ = ("default_s", "interval_s", "next_due")
+
+    def __init__(self, interval_s: float, next_due: float) -> None:
+        self.default_s = interval_s
+        self.interval_s = interval_s
+        self.next_due = next_due
+
+
+@dataclass(slots=True)
+class StreamStats:
+    on_time: int = 0
+    late: int = 0
+    skipped: int = 0
+
+    @property
+    def fraction_on_time(self) -> float:
+        total = self.on_time + self.late + self.skipped
+        return self.on_time / total if total else 1.0
+
+
+class StreamScheduler:
+    """Which messages of one link are due at simulated time ``t`` (interval 0 = off)."""
+
+    def __init__(
+        self,
+        rates_hz: dict[int, float],
+        *,
+        boot_t: float = 0.0,
+        data_start_s: float = 0.5,
+        heartbeat_start_s: float = 1.3,
+        tick_s: float = 0.01,
+    ) -> None:
+        self.tick_s = tick_s
+        self.stats = StreamStats()
+        self._streams: dict[int, _Stream] = {}
+        for msgid, hz in rates_hz.items():
+            start = boot_t + (heartbeat_start_s if msgid == HEARTBEAT else data_start_s)
+            self._streams[msgid] = _Stream(1.0 / hz if hz > 0 else 0.0, start)
+        self._next_any = min((s.next_due for s in self._streams.values()), default=math.inf)
+
+    def streamable(self, msgid: int) -> bool:
+        return msgid in self._streams
+
+    def interval_us(self, msgid: int) -> int:
+        """MESSAGE_INTERVAL semantics: −1 off / not streamed, else µs."""
+        s = self._streams.get(msgid)
+        return -1 if s is None or s.interval_s <= 0 else int(round(s.interval_s * 1e6))
+
+    def set_interval(self, msgid: int, interval_us: float, now: float) -> bool:
+        """SET_MESSAGE_INTERVAL: −1 off, 0 default, > 0 µs. False if this link cannot stream it."""
+        s = self._streams.get(msgid)
+        if s is None or msgid in FIXED_STREAMS or not math.isfinite(interval_us):
+            return False
+        if interval_us < 0:
+            s.interval_s = 0.0
+        elif interval_us == 0:
+            s.interval_s = s.default_s
+        else:
+            s.interval_s = max(interval_us * 1e-6, 1e-3)
+        s.next_due = max(now, s.next_due if s.interval_s > 0 else now)
+        if s.interval_s > 0:
+            s.next_due = min(s.next_due, now + s.interval_s)
+        self._next_any = min(self._next_any, s.next_due)
+        return True
+
+    def due(self, t: float) -> list[int]:
+        """Message ids due at ``t``; advances each stream's next due time (drift-free)."""
+        if t < self._next_any:
+            return []
+        out: list[int] = []
+        nxt = math.inf
+        stats = self.stats
+        for msgid, s in self._streams.items():
+            iv = s.interval_s
+            if iv <= 0:
+                continue
+            if s.next_due <= t:
+                lateness = t - s.next_due
+                if lateness <= max(0.5 * iv, self.tick_s):
+                    stats.on_time += 1
+                else:
+                    stats.late += 1
+                out.append(msgid)
+                s.next_due += iv
+                if s.next_due <= t:
+                    missed = int((t - s.next_due) // iv) + 1
+                    stats.skipped += missed
+                    s.next_due += missed * iv
+            if s.next_due < nxt:
+                nxt = s.next_due
+        self._next_any = nxt
+        return out
+
+
+# ----------------------------------------------------------------------------------------------
+class GeoCache:
+    """lat/lon/alt of every vehicle (reported position), computed once per simulation tick."""
+
+    def __init__(self, home_lat_deg: float, home_lon_deg: float, home_alt_m: float) -> None:
+        self.home = (home_lat_deg, home_lon_deg, home_alt_m)
+        self._tick = -1
+        self.lat_e7: list[int] = []
+        self.lon_e7: list[int] = []
+        self.alt_mm: list[int] = []
+
+    def update(self, tick: int, pos_ned_m: np.ndarray) -> None:
+        if tick == self._tick:
+            return
+        self._tick = tick
+        lat, lon, alt = ned_to_geodetic(pos_ned_m, *self.home)
+        self.lat_e7 = np.round(np.atleast_1d(lat) * 1e7).astype(np.int64).tolist()
+        self.lon_e7 = np.round(np.atleast_1d(lon) * 1e7).astype(np.int64).tolist()
+        self.alt_mm = np.round(np.atleast_1d(alt) * 1e3).astype(np.int64).tolist()
+
+
+class BatteryBank:
+    """Battery of N vehicles: ``consumed += I dt`` with I = hover current when the motors run.
+
+    Voltage of a 4S pack ``V = 4 (3.5 + 0.7 r)`` with remaining fraction ``r = 1 − consumed/capacity``.
+    """
+
+    HOVER_A = 12.0
+    IDLE_A = 0.5
+    CELLS = 4
+
+    def __init__(self, n: int, capacity_mah: float = 5000.0) -> None:
+        self.capacity_mah = np.full(n, float(capacity_mah))
+        self.consumed_mah = np.zeros(n)
+        self.current_a = np.zeros(n)
+
+    def step(self, dt_s: float, motors_on: np.ndarray, speed_m_s: np.ndarray) -> None:
+        # I = I_hover (1 + 0.02 v) when flying, I_idle otherwise;  consumed += I dt / 3.6 (mAh)
+        self.current_a = np.where(motors_on, self.HOVER_A * (1.0 + 0.02 * speed_m_s), self.IDLE_A)
+        self.consumed_mah += self.current_a * dt_s / 3.6
+
+    def remaining(self, i: int) -> float:
+        cap = self.capacity_mah[i]
+        return float(np.clip(1.0 - self.consumed_mah[i] / cap, 0.0, 1.0)) if cap > 0 else 1.0
+
+    def voltage_mv(self, i: int) -> int:
+        return int(self.CELLS * (3.5 + 0.7 * self.remaining(i)) * 1000)
+
+
+_SENSORS = (
+    M.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | M.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | M.MAV_SYS_STATUS_SENSOR_GPS
+    | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | M.MAV_SYS_STATUS_AHRS
+    | M.MAV_SYS_STATUS_SENSOR_BATTERY
+    | M.MAV_SYS_STATUS_PREARM_CHECK
+)
+_NOT_READY = M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_PREARM_CHECK
+
+
+def quat_wxyz_zyx(yaw: float, pitch: float, roll: float) -> tuple[float, float, float, float]:
+    """``q = q_z(ψ) ⊗ q_y(θ) ⊗ q_x(φ)`` [w, x, y, z], the quaternion of ``R_NB = Rz Ry Rx``
+    (same as ``frames.quat_wxyz_from_rot(frames.rot_ned_from_body(ψ, θ, φ))`` up to sign, without scipy)."""
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+def _u16_cells(voltage_mv: int) -> list[int]:
+    cell = voltage_mv // BatteryBank.CELLS
+    return [cell] * BatteryBank.CELLS + [65535] * 6
+
+
+def build(msgid: int, v, t: float):
+    """The message ``msgid`` describing vehicle ``v`` (a :class:`sim_bridge.vehicle.SimVehicle`) at ``t``.
+
+    Returns None for ids this module does not build.
+    """
+    fn = _BUILDERS.get(msgid)
+    return fn(v, t) if fn is not None else None
+
+
+def _tb_ms(v, t: float) -> int:
+    return int((t - v.boot_t) * 1000) & 0xFFFFFFFF
+
+
+def _heartbeat(v, t):
+    ap = v.autopilot
+    state = M.MAV_STATE_ACTIVE if ap.armed else M.MAV_STATE_STANDBY
+    if ap.failsafe is not None:
+        state = M.MAV_STATE_CRITICAL
+    return M.MAVLink_heartbeat_message(
+        M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, v.base_mode(), v.custom_mode(), state, 3
+    )
+
+
+def _sys_status(v, t):
+    ap = v.autopilot
+    health = _SENSORS
+    if not ap.ready_to_arm(t):
+        health &= ~_NOT_READY
+    elif not ap.armed and ap.nav == v.px4.OFFBOARD and not ap.offboard_available(t):
+        health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
+    bat = v.battery
+    i = v.i
+    return M.MAVLink_sys_status_message(
+        _SENSORS,
+        _SENSORS,
+        health,
+        250,
+        bat.voltage_mv(i),
+        int(bat.current_a[i] * 100),
+        int(bat.remaining(i) * 100),
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+    )
+
+
+def _battery_status(v, t):
+    bat, i = v.battery, v.i
+    mv = bat.voltage_mv(i)
+    return M.MAVLink_battery_status_message(
+        0,
+        M.MAV_BATTERY_FUNCTION_ALL,
+        M.MAV_BATTERY_TYPE_LIPO,
+        2500,
+        _u16_cells(mv),
+        int(bat.current_a[i] * 100),
+        int(bat.consumed_mah[i]),
+        -1,
+        int(bat.remaining(i) * 100),
+    )
+
+
+def _attitude(v, t):
+    f, i = v.fleet, v.i
+    return M.MAVLink_attitude_message(
+        _tb_ms(v, t),
+        float(f.roll_rad[i]),
+        float(f.pitch_rad[i]),
+        float(f.yaw_rad[i]),
+        0.0,
+        0.0,
+        float(f.yaw_rate_rad_s[i]),
+    )
+
+
+def _attitude_quaternion(v, t):
+    f, i = v.fleet, v.i
+    q = quat_wxyz_zyx(float(f.yaw_rad[i]), float(f.pitch_rad[i]), float(f.roll_rad[i]))
+    return M.MAVLink_attitude_quaternion_message(
+        _tb_ms(v, t), q[0], q[1], q[2], q[3], 0.0, 0.0, float(f.yaw_rate_rad_s[i])
+    )
+
+
+def _local_position_ned(v, t):
+    p = v.reported_pos()
+    vel = v.fleet.vel_ned_m_s[v.i]
+    return M.MAVLink_local_position_ned_message(
+        _tb_ms(v, t), float(p[0]), float(p[1]), float(p[2]), float(vel[0]), float(vel[1]), float(vel[2])
+    )
+
+
+def _global_position_int(v, t):
+    g = v.geo
+    i = v.i
+    vel = v.fleet.vel_ned_m_s[i]
+    rel_mm = int(round((v.home_down_m - v.reported_pos()[2]) * 1000))
+    hdg = int(round(math.degrees(v.fleet.yaw_rad[i]) * 100)) % 36000
+    return M.MAVLink_global_position_int_message(
+        _tb_ms(v, t),
+        g.lat_e7[i],
+        g.lon_e7[i],
+        g.alt_mm[i],
+        rel_mm,
+        int(vel[0] * 100),
+        int(vel[1] * 100),
+        int(vel[2] * 100),
+        hdg,
+    )
+
+
+def _gps_raw_int(v, t):
+    g, i = v.geo, v.i
+    vel = v.fleet.vel_ned_m_s[i]
+    ready = v.autopilot.ready_to_arm(t)
+    speed = math.hypot(vel[0], vel[1])
+    cog = int(round(math.degrees(math.atan2(vel[1], vel[0])) * 100)) % 36000 if speed > 0.2 else 65535
+    return M.MAVLink_gps_raw_int_message(
+        int((t - v.boot_t) * 1e6),
+        3 if ready else 0,
+        g.lat_e7[i],
+        g.lon_e7[i],
+        g.alt_mm[i],
+        70,
+        100,
+        int(speed * 100),
+        cog,
+        12 if ready else 4,
+    )
+
+
+def _home_position(v, t):
+    h = v.home_geo
+    hp = v.autopilot.home_ned_m
+    return M.MAVLink_home_position_message(
+        h[0],
+        h[1],
+        h[2],
+        float(hp[0]),
+        float(hp[1]),
+        float(hp[2]),
+        [1.0, 0.0, 0.0, 0.0],
+        0.0,
+        0.0,
+        0.0,
+        int((t - v.boot_t) * 1e6),
+    )
+
+
+def _extended_sys_state(v, t):
+    return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, v.autopilot.landed_state)
+
+
+def _altitude(v, t):
+    p = v.reported_pos()
+    amsl = v.home_alt_m - p[2]
+    rel = v.home_down_m - p[2]
+    ground = -v.fleet.ground_down_m
+    return M.MAVLink_altitude_message(
+        int((t - v.boot_t) * 1e6),
+        float(amsl),
+        float(amsl),
+        float(-p[2]),
+        float(rel),
+        float(rel),
+        float(-p[2] - ground),
+    )
+
+
+def _gimbal_device_attitude_status(v, t):
+    f, i = v.fleet, v.i
+    q = quat_wxyz_zyx(float(f.gimbal_yaw_rad[i]), float(f.gimbal_pitch_rad[i]), 0.0)
+    flags = M.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME | (
+        M.GIMBAL_DEVICE_FLAGS_YAW_LOCK if f.gimbal_yaw_lock[i] else 0
+    )
+    delta_yaw = float((f.gimbal_yaw_rad[i] - f.yaw_rad[i] + math.pi) % (2 * math.pi) - math.pi)
+    return M.MAVLink_gimbal_device_attitude_status_message(
+        0,
+        0,
+        _tb_ms(v, t),
+        flags,
+        list(q),
+        math.nan,
+        math.nan,
+        math.nan,
+        0,
+        delta_yaw,
+        math.nan,
+        v.gimbal_device_id,
+    )
+
+
+def _position_target_local_ned(v, t):
+    f, i = v.fleet, v.i
+    p, vel = f.sp_pos_ned_m[i], f.sp_vel_ned_m_s[i]
+    return M.MAVLink_position_target_local_ned_message(
+        _tb_ms(v, t),
+        M.MAV_FRAME_LOCAL_NED,
+        0,
+        float(p[0]),
+        float(p[1]),
+        float(p[2]),
+        float(vel[0]),
+        float(vel[1]),
+        float(vel[2]),
+        0.0,
+        0.0,
+        0.0,
+        float(f.sp_yaw_rad[i]),
+        float(f.sp_yaw_rate_rad_s[i]),
+    )
+
+
+_BUILDERS = {
+    HEARTBEAT: _heartbeat,
+    SYS_STATUS: _sys_status,
+    BATTERY_STATUS: _battery_status,
+    ATTITUDE: _attitude,
+    ATTITUDE_QUATERNION: _attitude_quaternion,
+    LOCAL_POSITION_NED: _local_position_ned,
+    GLOBAL_POSITION_INT: _global_position_int,
+    GPS_RAW_INT: _gps_raw_int,
+    HOME_POSITION: _home_position,
+    EXTENDED_SYS_STATE: _extended_sys_state,
+    ALTITUDE: _altitude,
+    GIMBAL_DEVICE_ATTITUDE_STATUS: _gimbal_device_attitude_status,
+    POSITION_TARGET_LOCAL_NED: _position_target_local_ned,
+}
+
+#: messages REQUEST_MESSAGE can produce from the autopilot component (besides AUTOPILOT_VERSION)
+BUILDABLE = frozenset(_BUILDERS)
+
+
+def timesync_reply(msg, now_ns: int):
+    """TIMESYNC request (tc1 == 0) -> reply with tc1 = our time (ns), ts1 echoed; else None."""
+    if msg.tc1 != 0:
+        return None
+    return M.MAVLink_timesync_message(now_ns, msg.ts1)

@@ -1,0 +1,264 @@
+"""One emulated vehicle's MAVLink-facing state: links, message dispatch, gimbal, camera component.
+
+A :class:`SimVehicle` is index ``i`` of the shared :class:`~sim_bridge.dynamics.Fleet`; it owns its
+PX4 mode machine (:class:`~sim_bridge.px4.Px4Autopilot`), its parameters, and one
+:class:`Link` per UDP endpoint (offboard-API and GCS), each with its own stream scheduler.
+Replies go out on the link the request came in on; STATUSTEXT and telemetry on every link.
+
+Components: autopilot ``compid 1`` (also the gimbal manager and, as PX4 with a non-MAVLink gimbal,
+the gimbal device reporting GIMBAL_DEVICE_ATTITUDE_STATUS with ``gimbal_device_id = 1``), camera
+``compid 100`` (HEARTBEAT MAV_TYPE_CAMERA, CAMERA_INFORMATION, CAMERA_TRACKING_IMAGE_STATUS).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from sim_bridge import commands, px4, telemetry
+from sim_bridge.dynamics import Fleet
+from sim_bridge.params import ParamStore
+from sim_bridge.px4 import Px4Autopilot, Px4Timing
+from swarm_ctl.link.transport import MavlinkEndpoint, RateLimitedLog
+
+M = mavlink2
+COMP_AUTOPILOT = M.MAV_COMP_ID_AUTOPILOT1
+COMP_CAMERA = M.MAV_COMP_ID_CAMERA
+
+#: PX4 v1.15.0 release: major << 24 | minor << 16 | patch << 8 | FIRMWARE_VERSION_TYPE_OFFICIAL
+FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | M.FIRMWARE_VERSION_TYPE_OFFICIAL
+CAPABILITIES = (
+    M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+)
+
+
+@dataclass(slots=True)
+class Link:
+    """One UDP endpoint of a vehicle and its telemetry schedule (``name``: 'offboard' or 'gcs')."""
+
+    name: str
+    endpoint: MavlinkEndpoint
+    scheduler: telemetry.StreamScheduler
+    camera_detections: bool = True
+
+
+class SimVehicle:
+    """MAVLink face of vehicle ``i`` (system id ``sysid``)."""
+
+    px4 = px4
+
+    def __init__(
+        self,
+        i: int,
+        sysid: int,
+        fleet: Fleet,
+        *,
+        battery: telemetry.BatteryBank,
+        geo: telemetry.GeoCache,
+        airborne: bool,
+        boot_t: float = 0.0,
+        timing: Px4Timing | None = None,
+        param_overrides: dict[str, float] | None = None,
+        defer: Callable[[float, Callable[[], None]], None] | None = None,
+        camera_enabled: bool = True,
+        camera_info: Callable[[int], object] | None = None,
+        log_interval_s: float = 10.0,
+    ) -> None:
+        self.i = i
+        self.sysid = sysid
+        self.fleet = fleet
+        self.battery = battery
+        self.geo = geo
+        self.boot_t = boot_t
+        self.links: list[Link] = []
+        self.faults = RateLimitedLog(
+            __import__("logging").getLogger(f"{__name__}.sys{sysid}"), log_interval_s
+        )
+        self.params = ParamStore(param_overrides, on_change=self._param_changed)
+        self.params.force("MAV_SYS_ID", sysid)
+        home_lat, home_lon, home_alt = geo.home
+        self.home_alt_m = float(home_alt)  # AMSL of the scenario home (NED origin)
+        self.home_down_m = fleet.ground_down_m
+        self.autopilot = Px4Autopilot(
+            i,
+            fleet,
+            self.params,
+            home_ned_m=self._ground_below(),
+            airborne=airborne,
+            timing=timing,
+            statustext=self.statustext,
+            boot_t=boot_t,
+        )
+        self._home_geo_for(self.autopilot.home_ned_m)
+        self.defer = defer or (lambda delay, fn: fn())
+        self.camera_enabled = camera_enabled
+        self.camera_tracking = True
+        self._camera_info = camera_info
+        self.gimbal_device_id = 1
+        self._cmd_window_t = -math.inf
+        self._cmd_count = 0
+        for name in self.params.names():
+            self._param_changed(name, self.params[name])
+
+    # ---- helpers used by telemetry / commands --------------------------------------------------
+    def _ground_below(self) -> np.ndarray:
+        p = self.fleet.pos_ned_m[self.i].copy()
+        p[2] = self.fleet.ground_down_m
+        return p
+
+    def _home_geo_for(self, home_ned: np.ndarray) -> None:
+        from swarm_ctl.geometry.frames import ned_to_geodetic
+
+        lat, lon, alt = ned_to_geodetic(home_ned, *self.geo.home)
+        self.home_geo = (
+            int(round(float(lat) * 1e7)),
+            int(round(float(lon) * 1e7)),
+            int(round(float(alt) * 1e3)),
+        )
+        self._home_geo_src = home_ned.copy()
+
+    def reported_pos(self) -> np.ndarray:
+        f = self.fleet
+        return f.pos_ned_m[self.i] + f.gps_err_ned_m[self.i] if f.gps_noise_m > 0 else f.pos_ned_m[self.i]
+
+    def base_mode(self) -> int:
+        return px4.base_mode_flags(self.autopilot.nav, self.autopilot.armed)
+
+    def custom_mode(self) -> int:
+        return px4.custom_mode(self.autopilot.nav)
+
+    def build(self, msgid: int, t: float):
+        if msgid == telemetry.HOME_POSITION and not np.array_equal(
+            self._home_geo_src, self.autopilot.home_ned_m
+        ):
+            self._home_geo_for(self.autopilot.home_ned_m)
+        return telemetry.build(msgid, self, t)
+
+    def autopilot_version(self):
+        uid = 0x5157_0000_0000 + self.sysid
+        return M.MAVLink_autopilot_version_message(
+            CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid
+        )
+
+    def camera_heartbeat(self):
+        return M.MAVLink_heartbeat_message(
+            M.MAV_TYPE_CAMERA, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3
+        )
+
+    def camera_information(self, t: float):
+        if self._camera_info is None:
+            return None
+        return self._camera_info(int((t - self.boot_t) * 1000))
+
+    def command_budget(self, t: float) -> bool:
+        if t - self._cmd_window_t >= 1.0:
+            self._cmd_window_t = t
+            self._cmd_count = 0
+        self._cmd_count += 1
+        return self._cmd_count <= commands.COMMAND_BUDGET_PER_S
+
+    def set_gimbal(
+        self, pitch_rad: float, yaw_rad: float, pitch_rate: float, yaw_rate: float, flags: int
+    ) -> None:
+        """Gimbal manager input (NaN = ignore that value; YAW_LOCK flag = earth-frame yaw)."""
+        f, i = self.fleet, self.i
+        lock = bool(flags & M.GIMBAL_MANAGER_FLAGS_YAW_LOCK)
+        if math.isfinite(pitch_rad):
+            f.gimbal_sp_pitch_rad[i] = pitch_rad
+        elif math.isfinite(pitch_rate):
+            f.gimbal_sp_pitch_rad[i] = np.nan
+            f.gimbal_sp_pitch_rate_rad_s[i] = pitch_rate
+        if math.isfinite(yaw_rad):
+            f.gimbal_yaw_lock[i] = lock
+            f.gimbal_sp_yaw_rad[i] = yaw_rad
+        elif math.isfinite(yaw_rate):
+            f.gimbal_yaw_lock[i] = True
+            f.gimbal_sp_yaw_rad[i] = np.nan
+            f.gimbal_sp_yaw_rate_rad_s[i] = yaw_rate
+
+    def _param_changed(self, name: str, value: float) -> None:
+        f, i = self.fleet, self.i
+        if name == "MPC_XY_VEL_MAX":
+            f.max_speed_xy_m_s[i] = value
+        elif name == "MPC_Z_VEL_MAX_UP":
+            f.max_speed_up_m_s[i] = value
+        elif name == "MPC_Z_VEL_MAX_DN":
+            f.max_speed_down_m_s[i] = value
+        elif name == "MPC_ACC_HOR":
+            f.max_acc_xy_m_s2[i] = value
+        elif name == "MPC_YAWRAUTO_MAX":
+            f.max_yaw_rate_rad_s[i] = math.radians(value)
+        elif name == "MNT_RATE_PITCH":
+            f.gimbal_rate_rad_s[i] = math.radians(value)
+        elif name == "BAT1_CAPACITY":
+            self.battery.capacity_mah[i] = value
+
+    # ---- output --------------------------------------------------------------------------------
+    def send(self, link: Link, msg, compid: int = COMP_AUTOPILOT) -> None:
+        link.endpoint.send(msg, self.sysid, compid)
+
+    def broadcast(self, msg, compid: int = COMP_AUTOPILOT) -> None:
+        for link in self.links:
+            link.endpoint.send(msg, self.sysid, compid)
+
+    def statustext(self, severity: int, text: str) -> None:
+        self.broadcast(M.MAVLink_statustext_message(severity, text.encode()[:50]))
+
+    def emit_telemetry(self, t: float) -> None:
+        """Send every stream that is due at ``t`` on each link (messages built once per tick)."""
+        cache: dict[int, object] = {}
+        for link in self.links:
+            due = link.scheduler.due(t)
+            if not due:
+                continue
+            ep = link.endpoint
+            for msgid in due:
+                msg = cache.get(msgid)
+                if msg is None:
+                    msg = (
+                        telemetry.build(msgid, self, t)
+                        if msgid != telemetry.HOME_POSITION
+                        else self.build(msgid, t)
+                    )
+                    cache[msgid] = msg
+                ep.send(msg, self.sysid, COMP_AUTOPILOT)
+                if msgid == telemetry.HEARTBEAT and self.camera_enabled:
+                    ep.send(self.camera_heartbeat(), self.sysid, COMP_CAMERA)
+
+    # ---- input ---------------------------------------------------------------------------------
+    def handle(self, msg, link: Link, t: float) -> None:
+        """Dispatch one parsed message received on ``link``."""
+        mtype = msg.get_type()
+        target = getattr(msg, "target_system", None)
+        if target is not None and target not in (0, self.sysid):
+            return  # for another system (normal on a shared GCS port)
+        if mtype == "SET_POSITION_TARGET_LOCAL_NED":
+            if target != self.sysid:
+                return
+            sp = commands.parse_setpoint(self, msg)
+            if sp is not None:
+                self.autopilot.on_setpoint(t, sp)
+        elif mtype in ("COMMAND_LONG", "COMMAND_INT"):
+            commands.handle_command(self, msg, link, t)
+        elif mtype in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            if getattr(msg, "target_component", 0) not in (0, COMP_AUTOPILOT):
+                return
+            for out in self.params.handle(msg):
+                self.send(link, out)
+        elif mtype == "TIMESYNC":
+            reply = telemetry.timesync_reply(msg, int((t - self.boot_t) * 1e9))
+            if reply is not None:
+                self.send(link, reply)
+        elif mtype == "GIMBAL_MANAGER_SET_PITCHYAW":
+            commands.handle_gimbal_set_pitchyaw(self, msg)
+        elif mtype == "SET_POSITION_TARGET_GLOBAL_INT" or mtype == "SET_ATTITUDE_TARGET":
+            self.faults.fault("unsupported setpoint message", mtype)
+        # HEARTBEAT from GCS / companions and anything else: ignored
