@@ -66,7 +66,7 @@ from swarm_ctl.control.ibvs import acquisition_rates, altitude_hold_velocity, co
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout, SwarmCtlError
 from swarm_ctl.estimation.target_ukf import CameraObservation, TargetEstimate, TargetUKF
 from swarm_ctl.geometry.frames import rot_ned_from_camera
-from swarm_ctl.link.vehicle_link import LinkConfig, VehicleLink
+from swarm_ctl.link.vehicle_link import LinkConfig, SetpointStreamError, VehicleLink
 
 log = logging.getLogger(__name__)
 
@@ -206,7 +206,9 @@ class VehicleAgent:
                 raise _first_error(group) from None
         except (LinkError, AgentError, OSError) as exc:
             self.phase = Phase.FAILED
-            err = exc if isinstance(exc, AgentError) else AgentError(f"{self.name}: {exc}")
+            text = str(exc)
+            err = exc if isinstance(exc, AgentError) else AgentError(
+                text if text.startswith(self.name) else f"{self.name}: {text}")
             self.error = str(err)
             raise err from None
         finally:
@@ -313,7 +315,10 @@ class VehicleAgent:
         # stream setpoints before asking for OFFBOARD (PX4 refuses otherwise)
         self.phase = Phase.PRESTREAM
         control = tg.create_task(self._control_loop(), name=f"{self.name}-control")
-        await self._until_stopped(asyncio.sleep(d.offboard_prestream_s / max(self.clock.speed, 1e-3)))
+        # vehicle time for PX4, but at least the link's own (wall-clock) stream check
+        prestream_wall_s = max(d.offboard_prestream_s / max(self.clock.speed, 1e-3),
+                               1.2 * self.link.config.offboard_min_stream_s)
+        await self._until_stopped(asyncio.sleep(prestream_wall_s))
         if not self._stop.is_set():
             self.phase = Phase.OFFBOARD
             await self._enter_offboard()
@@ -333,7 +338,7 @@ class VehicleAgent:
                 await self._until_stopped(self.link.start_offboard(
                     timeout_s=max(0.5, deadline - time.monotonic())))
                 return
-            except (CommandError, LinkTimeout) as exc:
+            except (CommandError, LinkTimeout, SetpointStreamError) as exc:
                 if time.monotonic() + delay >= deadline:
                     raise AgentError(f"{self.name}: OFFBOARD refused within {d.offboard_s:.0f} s: "
                                      f"{exc}") from None
