@@ -41,7 +41,7 @@ Unsaturated (β = 1) every level is met exactly, so ``ė = −λ e`` — the pap
 exactly as with the one-level law ``q̇ = q̇_ff − λ (L_e J)⁺_W e + (I − (L_e J)⁺_W L_e J) q̇₂``.
 The split matters under saturation: the depth correction (often hundreds of m/s when far away,
 because ``x3 = 1/Z``) is scaled down (β₂ ≤ 1, also limited to a braking speed
-``sqrt(a_max |‖p_q/c‖ − d_q|)``) without touching the centring, which keeps the target in view.
+``sqrt(a_max |‖p_q/c‖ − d_q|) + a_max Δt``) without touching the centring, which keeps the target in view.
 
 Weighting: ``A⁺_W = D (A D)⁺`` with ``D = diag(v_xy,max, v_xy,max, v_z,max, ψ̇_max, θ̇_max (, ψ̇_g,max))``
 — the least-norm solution in *fractions of each actuator's limit*, which makes m/s and rad/s
@@ -290,23 +290,26 @@ def weighted_pinv(A, scale) -> tuple[np.ndarray, float]:
     return D[:, None] * ((Vt.T / S[None, :]) @ U.T), float(S[-1] / S[0])
 
 
-def _row_pinv(A: np.ndarray, rel_tol: float, strict: bool) -> np.ndarray:
+def _row_pinv(A: np.ndarray, rel_tol: float, ref_sq: float | None) -> np.ndarray:
     """Pseudo-inverse of a 1- or 2-row matrix through its Gram matrix ``G = A Aᵀ``: ``A⁺ = Aᵀ G⁺``.
 
-    Eigenvalues of G (σ²) below ``rel_tol² · λ_max`` are truncated (rank-1: ``G⁺ = G / λ₁²``);
-    ``strict`` raises ``DegenerateGeometry('rank_loss')`` instead.
+    Eigenvalues of G (σ²) at or below ``rel_tol² · ref_sq`` are truncated (rank 1: ``G⁺ = G / λ₁²``).
+    ``ref_sq=None`` is the strict mode of the first level: the reference is G's own largest
+    eigenvalue and any truncation raises ``DegenerateGeometry('rank_loss')``.
     """
     m = A.shape[0]
+    strict = ref_sq is None
     if m > 2:
         U, S, Vt = np.linalg.svd(A, full_matrices=False)
-        keep = S > rel_tol * (S[0] if S.size else 0.0)
+        ref = S[0] if strict and S.size else math.sqrt(ref_sq or 0.0)
+        keep = S > rel_tol * ref
         if strict and not keep.all():
             raise DegenerateGeometry("rank_loss", f"singular values {S}")
         return (Vt[keep].T / S[keep][None, :]) @ U[:, keep].T
     G = A @ A.T
     if m == 1:
         g = float(G[0, 0])
-        if g <= 0.0:
+        if g <= (0.0 if strict else rel_tol * rel_tol * ref_sq):
             if strict:
                 raise DegenerateGeometry("rank_loss", "zero task row")
             return np.zeros((A.shape[1], 1))
@@ -314,14 +317,13 @@ def _row_pinv(A: np.ndarray, rel_tol: float, strict: bool) -> np.ndarray:
     a, b, c = float(G[0, 0]), float(G[0, 1]), float(G[1, 1])
     mean, half = 0.5 * (a + c), math.hypot(0.5 * (a - c), b)
     l1, l2 = mean + half, mean - half
-    tol = rel_tol * rel_tol * l1
-    if l1 <= 0.0:
+    tol = rel_tol * rel_tol * (l1 if strict else ref_sq)
+    if l1 <= tol or l1 <= 0.0:
         if strict:
             raise DegenerateGeometry("rank_loss", "zero task matrix")
         return np.zeros((A.shape[1], 2))
     if l2 > tol:
-        det = a * c - b * b
-        Ginv = np.array([[c, -b], [-b, a]]) / det
+        Ginv = np.array([[c, -b], [-b, a]]) / (a * c - b * b)
     elif strict:
         raise DegenerateGeometry("rank_loss", f"Gram eigenvalues {l1:.3g}, {l2:.3g}")
     else:
@@ -350,8 +352,12 @@ def task_priority(tasks, scale) -> tuple[list[np.ndarray], np.ndarray]:
     out: list[np.ndarray] = []
     for level, (A, b) in enumerate(tasks):
         At = np.asarray(A, dtype=float) * D[None, :]
-        AN = At if level == 0 else At @ N
-        Apinv = _row_pinv(AN, RANK_TOL, strict=level == 0)
+        if level == 0:
+            AN = At
+            Apinv = _row_pinv(AN, RANK_TOL, None)
+        else:
+            AN = At @ N
+            Apinv = _row_pinv(AN, RANK_TOL, float((At * At).sum()))
         y = Apinv @ (np.asarray(b, dtype=float) - At @ y_acc)
         out.append(D * y)
         y_acc = y_acc + y
@@ -570,10 +576,12 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     q = np.zeros(n)
     q[:3] = v_ff + sep
     q += q1
-    # braking shaping: the depth correction's horizontal speed ≤ sqrt(2 · a_max/2 · |‖p_q/c‖ − d_q|),
-    # so the vehicle can stop at d_q under the acceleration limit (half of it left to the feed-forward)
+    # braking shaping: the depth correction's horizontal speed ≤ sqrt(2 · a_max/2 · |‖p_q/c‖ − d_q|)
+    # (+ one step of acceleration), so the vehicle can stop at d_q under the acceleration limit
+    # (half of it is left to the feed-forward)
     v2 = math.hypot(float(q2[0]), float(q2[1]))
-    v_brake = math.sqrt(lim.max_accel_xy_m_s2 * abs(rng - d_q))
+    a_max = lim.max_accel_xy_m_s2
+    v_brake = math.sqrt(a_max * abs(rng - d_q)) + a_max * ctl.dt_s
     beta2 = min(1.0 if v2 <= v_brake else v_brake / v2, _max_fraction(q, q2, lim))
     q += beta2 * q2
     if beta2 >= 1.0:

@@ -60,7 +60,7 @@ def saturate_velocity(vel_ned_m_s, max_speed_xy_m_s: float, max_speed_up_m_s: fl
     down = _scalar("max_speed_down_m_s", max_speed_down_m_s, nonneg=True)
     # v_xy <- v_xy * min(1, vmax/|v_xy|)
     n = np.hypot(v[..., 0], v[..., 1])
-    scale = np.where(n > vmax, vmax / np.where(n > 0, n, 1.0), 1.0)
+    scale = np.where(n > vmax, vmax / np.maximum(n, max(vmax, 1e-300)), 1.0)
     v[..., 0] *= scale
     v[..., 1] *= scale
     v[..., 2] = np.clip(v[..., 2], -up, down)
@@ -111,7 +111,7 @@ def limit_acceleration(vel_ned_m_s, prev_vel_ned_m_s, max_accel_xy_m_s2: float, 
     dv = v - v0
     n = np.hypot(dv[..., 0], dv[..., 1])
     step = a * dt
-    scale = np.where(n > step, step / np.where(n > 0, n, 1.0), 1.0)
+    scale = np.where(n > step, step / np.maximum(n, max(step, 1e-300)), 1.0)
     out = v.copy()
     out[..., 0] = v0[..., 0] + dv[..., 0] * scale
     out[..., 1] = v0[..., 1] + dv[..., 1] * scale

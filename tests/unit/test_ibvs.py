@@ -1,0 +1,359 @@
+"""IBVS: L_s and J against finite differences of the true projection, the control law, degenerate cases."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from swarm_ctl.config import ControlConfig, CoreConfig, LimitsConfig
+from swarm_ctl.control import ibvs
+from swarm_ctl.control.ibvs import (
+    REASONS,
+    acquisition_rates,
+    actuator_scale,
+    adaptive_gain,
+    compute_command,
+    desired_feature,
+    feature_from_pixel,
+    feature_from_point,
+    interaction_matrix,
+    robot_jacobian,
+    task_priority,
+    weighted_pinv,
+)
+from swarm_ctl.errors import DegenerateGeometry, GeometryError
+from swarm_ctl.geometry.frames import ned_to_camera, rot_ned_from_camera
+
+finite = st.floats(-1e3, 1e3, allow_nan=False)
+small = st.floats(-2.0, 2.0, allow_nan=False)
+vec3 = st.tuples(small, small, small).map(np.array)
+angle = st.floats(-math.pi, math.pi, allow_nan=False)
+pitch_st = st.floats(-1.5, 0.5, allow_nan=False)
+
+#: generous limits: nothing saturates in the "unsaturated" checks
+WIDE = LimitsConfig(max_speed_xy_m_s=1e4, max_speed_up_m_s=1e4, max_speed_down_m_s=1e4, max_accel_xy_m_s2=1e6,
+                    max_yaw_rate_deg_s=1e5, max_gimbal_rate_deg_s=1e5, gimbal_pitch_min_deg=-180,
+                    gimbal_pitch_max_deg=180)
+
+
+def _s_of(p_cam: np.ndarray) -> np.ndarray:
+    return np.array([p_cam[0] / p_cam[2], p_cam[1] / p_cam[2], 1.0 / p_cam[2]])
+
+
+# --- L_s -------------------------------------------------------------------------------------------
+@settings(max_examples=60, deadline=None)
+@given(x=st.floats(-0.8, 0.8), y=st.floats(-0.6, 0.6), depth=st.floats(2.0, 300.0), v=vec3, w=vec3, vq=vec3)
+def test_interaction_matrix_matches_finite_differences(x, y, depth, v, w, vq):
+    """ṡ = L_s (V_c − V_q): move the camera by the twist (v, ω) (body frame) and the point by v_q."""
+    p0 = np.array([x * depth, y * depth, depth])
+    h = 1e-6 * max(1.0, depth / 10.0)
+
+    def s_at(tau: float) -> np.ndarray:
+        R = Rotation.from_rotvec(w * tau).as_matrix()  # camera attitude after tau (initial camera frame)
+        c = v * tau  # camera position (constant body twist to first order)
+        return _s_of(R.T @ (p0 + vq * tau - c))
+
+    fd = (s_at(h) - s_at(-h)) / (2 * h)
+    L = interaction_matrix(_s_of(p0))
+    pred = L @ (np.concatenate([v, w]) - np.concatenate([vq, np.zeros(3)]))
+    assert np.allclose(pred, fd, rtol=1e-4, atol=1e-7 * (1 + np.abs(fd).max()))
+
+
+def test_interaction_matrix_is_the_papers():
+    x1, x2, x3 = 0.3, -0.2, 0.01
+    L = interaction_matrix([x1, x2, x3])
+    expect = np.array([[-x3, 0, x1 * x3, x1 * x2, -(x1**2 + 1), x2],
+                       [0, -x3, x2 * x3, x2**2 + 1, -x1 * x2, -x1],
+                       [0, 0, x3**2, x2 * x3, -x1 * x3, 0]])
+    assert np.array_equal(L, expect)
+    batch = interaction_matrix(np.array([[x1, x2, x3], [0.0, 0.0, 0.5]]))
+    assert batch.shape == (2, 3, 6) and np.allclose(batch[0], expect)
+
+
+@pytest.mark.parametrize("bad", [[0.1, 0.2], [[0.1, 0.2, 0.3, 0.4]], [np.nan, 0, 0.1], [0, 0, np.inf]])
+def test_interaction_matrix_rejects_bad_shapes_and_nan(bad):
+    with pytest.raises(GeometryError):
+        interaction_matrix(bad)
+
+
+@pytest.mark.parametrize("x3", [0.0, -0.01])
+def test_interaction_matrix_rejects_negative_depth(x3):
+    with pytest.raises(DegenerateGeometry) as err:
+        interaction_matrix([0.0, 0.0, x3])
+    assert err.value.reason == "behind_camera" and isinstance(err.value, ValueError)
+
+
+def test_features_and_their_errors():
+    cam = CoreConfig().camera.model()
+    assert np.allclose(feature_from_point([10.0, -5.0, 50.0]), [0.2, -0.1, 0.02])
+    assert np.allclose(desired_feature(100.0), [0, 0, 0.01])
+    s = feature_from_pixel([cam.cu_px, cam.cv_px], 80.0, cam)
+    assert np.allclose(s, [0, 0, 1 / 80])
+    # off-axis: the depth is the range divided by the ray length
+    p_cam = np.array([30.0, 20.0, 60.0])
+    s = feature_from_pixel(cam.project(p_cam), float(np.linalg.norm(p_cam)), cam)
+    assert np.allclose(s, feature_from_point(p_cam))
+    for call in (lambda: desired_feature(-1.0), lambda: feature_from_pixel([1, 2], -3.0, cam),
+                 lambda: feature_from_pixel([1, np.nan], 3.0, cam), lambda: feature_from_point([1.0, 2.0])):
+        with pytest.raises(GeometryError):
+            call()
+    with pytest.raises(DegenerateGeometry):
+        feature_from_point([1.0, 1.0, -5.0])
+
+
+# --- J ---------------------------------------------------------------------------------------------
+@settings(max_examples=50, deadline=None)
+@given(yaw=angle, pitch=pitch_st, gyaw=st.floats(-1.0, 1.0), gimbal_yaw=st.booleans(),
+       q=st.lists(small, min_size=6, max_size=6), off=st.tuples(small, small), depth=st.floats(5.0, 200.0),
+       vq=vec3)
+def test_robot_jacobian_matches_finite_differences(yaw, pitch, gyaw, gimbal_yaw, q, off, depth, vq):
+    """ṡ = L_s (J q̇ − V_q) for q̇ = [v_N, v_E, v_D, ψ̇, θ̇ (, ψ̇_g)] integrated on the true projection."""
+    gyaw = gyaw if gimbal_yaw else 0.0
+    q = np.array(q[: 6 if gimbal_yaw else 5])
+    pc = np.array([10.0, -20.0, -50.0])
+    R = rot_ned_from_camera(yaw + gyaw, pitch)
+    pt = pc + R @ np.array([off[0] * depth / 4, off[1] * depth / 4, depth])
+
+    def s_at(tau: float) -> np.ndarray:
+        cam_yaw = yaw + q[3] * tau + (q[5] * tau + gyaw if gimbal_yaw else 0.0)
+        R_t = rot_ned_from_camera(cam_yaw, pitch + q[4] * tau)
+        return _s_of(ned_to_camera(pt + vq * tau, pc + q[:3] * tau, R_t))
+
+    h = 1e-6
+    fd = (s_at(h) - s_at(-h)) / (2 * h)
+    s = s_at(0.0)
+    J = robot_jacobian(yaw, pitch, gyaw, gimbal_yaw=gimbal_yaw)
+    assert J.shape == (6, q.size)
+    Vq = np.concatenate([R.T @ vq, np.zeros(3)])
+    assert np.allclose(interaction_matrix(s) @ (J @ q - Vq), fd, rtol=1e-4, atol=1e-8)
+
+
+@settings(max_examples=50, deadline=None)
+@given(yaw=angle, pitch=pitch_st)
+def test_closed_form_rotation_equals_frames(yaw, pitch):
+    assert np.allclose(ibvs._rot_ned_from_camera(yaw, pitch), rot_ned_from_camera(yaw, pitch), atol=1e-12)
+
+
+def test_robot_jacobian_rejects_nan():
+    with pytest.raises(GeometryError):
+        robot_jacobian(float("nan"), 0.0)
+    with pytest.raises(GeometryError):
+        robot_jacobian(0.0, "down")
+
+
+# --- pseudo-inverses and the task stack ------------------------------------------------------------
+def test_weighted_pinv_is_a_right_inverse_and_minimises_the_weighted_norm():
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(3, 5))
+    D = np.array([12.0, 12.0, 1.5, 1.0, 1.5])
+    Ainv, cond = weighted_pinv(A, D)
+    assert np.allclose(A @ Ainv, np.eye(3)) and 0 < cond <= 1
+    b = rng.normal(size=3)
+    q = Ainv @ b
+    # any other solution q + null has a larger ‖D⁻¹ q‖
+    null = (np.eye(5) - Ainv @ A) @ rng.normal(size=5)
+    assert np.linalg.norm((q + null) / D) >= np.linalg.norm(q / D) - 1e-12
+    with pytest.raises(DegenerateGeometry):
+        weighted_pinv(np.array([[1.0, 0, 0], [2.0, 0, 0]]), np.ones(3))
+    with pytest.raises(GeometryError):
+        weighted_pinv(A, np.ones(4))
+
+
+def test_task_priority_meets_every_level_and_projects_into_the_null_space():
+    rng = np.random.default_rng(4)
+    A1, A2 = rng.normal(size=(2, 5)), rng.normal(size=(2, 5))
+    b1, b2 = rng.normal(size=2), rng.normal(size=2)
+    D = np.array([10.0, 10.0, 2.0, 1.0, 1.5])
+    (q1, q2), P = task_priority([(A1, b1), (A2, b2)], D)
+    assert np.allclose(A1 @ (q1 + q2), b1) and np.allclose(A2 @ (q1 + q2), b2)
+    assert np.allclose(A1 @ P, 0, atol=1e-10) and np.allclose(A2 @ P, 0, atol=1e-10)
+    # a conflicting lower level is met in the least-squares sense without disturbing level 1
+    (q1, q2), _ = task_priority([(A1, b1), (A1[:1], b1[:1] + 5.0)], D)
+    assert np.allclose(A1 @ (q1 + q2), b1)
+
+
+def test_adaptive_gain():
+    assert adaptive_gain(0.0, 1.0, 3.0, 10.0) == pytest.approx(3.0)
+    assert adaptive_gain(1e3, 1.0, 3.0, 10.0) == pytest.approx(1.0)
+    h = 1e-7
+    slope = (adaptive_gain(0.0, 1.0, 3.0, 10.0) - adaptive_gain(h, 1.0, 3.0, 10.0)) / h
+    assert slope == pytest.approx(10.0, rel=1e-4)
+    assert adaptive_gain(0.5, 1.0, None, 10.0) == 1.0
+    with pytest.raises(GeometryError):
+        adaptive_gain(-1.0, 1.0, 3.0, 10.0)
+
+
+# --- the control law -------------------------------------------------------------------------------
+def _pose_seeing(target: np.ndarray, cam_pos: np.ndarray, off_yaw: float = 0.1, off_pitch: float = -0.05):
+    d = target - cam_pos
+    yaw = math.atan2(d[1], d[0]) + off_yaw
+    pitch = math.atan2(-d[2], math.hypot(d[0], d[1])) + off_pitch
+    return yaw, pitch
+
+
+@pytest.mark.parametrize("gimbal_yaw", [False, True])
+@pytest.mark.parametrize("altitude_gain", [0.0, 0.5])
+def test_unsaturated_law_gives_exponential_error_dynamics(gimbal_yaw, altitude_gain):
+    """ė = L J (q̇ − q̇_ff) = −λ e exactly when nothing saturates (the paper's ė = −λ e)."""
+    cfg = CoreConfig(limits=WIDE, control=ControlConfig(lambda_gain=0.8, gimbal_yaw=gimbal_yaw,
+                                                        altitude_gain=altitude_gain))
+    cam = cfg.camera.model()
+    target, v_t = np.array([5.0, -3.0, 0.0]), np.array([2.0, 1.0, 0.0])
+    p = np.array([-90.0, 20.0, -45.0])
+    yaw, pitch = _pose_seeing(target, p)
+    R = rot_ned_from_camera(yaw, pitch)
+    p_cam = ned_to_camera(target, p, R)
+    uv = cam.project(p_cam)
+    nb = np.array([[-60.0, 90.0, -50.0], [-120.0, -80.0, -55.0]])
+    c = compute_command(p, yaw, pitch, uv, target, v_t, nb, cfg)
+    assert c.reason == "track" and c.source == "detection"
+    s = feature_from_point(p_cam)
+    e = s - desired_feature(cfg.control.desired_distance_m)
+    assert np.allclose(c.e, e)
+    n = 6 if gimbal_yaw else 5
+    q = c.qdot[:n].copy()
+    q[:3] -= v_t
+    edot = interaction_matrix(s) @ robot_jacobian(yaw, pitch, gimbal_yaw=gimbal_yaw) @ q
+    assert np.allclose(edot, -0.8 * e, rtol=1e-6, atol=1e-12)
+
+
+def test_feed_forward_cancels_target_motion_at_the_goal():
+    """At s = s* the command is exactly the target's velocity plus the (projected) secondary terms."""
+    cfg = CoreConfig(limits=WIDE, control=ControlConfig(altitude_gain=0.0))
+    target, v_t = np.zeros(3), np.array([3.0, -4.0, 0.0])
+    p = np.array([-80.0, 0.0, -60.0])  # 100 m away
+    yaw, pitch = _pose_seeing(target, p, 0.0, 0.0)
+    cam = cfg.camera.model()
+    uv = cam.project(ned_to_camera(target, p, rot_ned_from_camera(yaw, pitch)))
+    c = compute_command(p, yaw, pitch, uv, target, v_t, np.zeros((0, 3)), cfg)
+    assert np.allclose(c.e, 0, atol=1e-12)
+    assert np.allclose(c.vel_ned_m_s, v_t) and abs(c.yaw_rate_rad_s) < 1e-9
+
+
+def test_swarm_term_is_projected_out_of_the_image_motion():
+    cfg = CoreConfig(limits=WIDE)
+    target = np.zeros(3)
+    p = np.array([-80.0, 0.0, -60.0])
+    yaw, pitch = _pose_seeing(target, p, 0.05, 0.02)
+    cam = cfg.camera.model()
+    uv = cam.project(ned_to_camera(target, p, rot_ned_from_camera(yaw, pitch)))
+    alone = compute_command(p, yaw, pitch, uv, target, np.zeros(3), np.zeros((0, 3)), cfg)
+    crowded = compute_command(p, yaw, pitch, uv, target, np.zeros(3), np.array([[-70.0, 30.0, -60.0]]), cfg)
+    assert not np.allclose(alone.qdot, crowded.qdot)  # the neighbour changes the command ...
+    s = feature_from_pixel(uv, 100.0, cam)
+    A = interaction_matrix(s) @ robot_jacobian(yaw, pitch)
+    assert np.allclose(A @ (crowded.qdot[:5] - alone.qdot[:5]), 0, atol=1e-9)  # ... but not ė
+
+
+def test_paper_mode_runs_and_tracks():
+    cfg = CoreConfig(control=ControlConfig(mode="paper"))
+    target = np.zeros(3)
+    p = np.array([-80.0, 0.0, -60.0])
+    yaw, pitch = _pose_seeing(target, p, 0.1, 0.0)
+    cam = cfg.camera.model()
+    uv = cam.project(ned_to_camera(target, p, rot_ned_from_camera(yaw, pitch)))
+    c = compute_command(p, yaw, pitch, uv, target, np.array([1.0, 0, 0]), np.zeros((0, 3)), cfg)
+    assert c.reason == "track" and np.all(np.isfinite(c.qdot))
+    assert c.yaw_rate_rad_s < 0  # target is left of the optical axis (yaw offset +0.1): turn back
+
+
+def test_estimate_projection_is_used_without_a_detection():
+    cfg = CoreConfig()
+    target = np.zeros(3)
+    p = np.array([-80.0, 0.0, -60.0])
+    yaw, pitch = _pose_seeing(target, p)
+    c = compute_command(p, yaw, pitch, None, target, np.zeros(3), None, cfg)
+    assert c.reason == "track_estimate" and c.source == "estimate"
+    nan_det = compute_command(p, yaw, pitch, [np.nan, 3.0], target, np.zeros(3), None, cfg)
+    assert nan_det.reason == "track_estimate"
+
+
+# --- acquisition and degenerate cases --------------------------------------------------------------
+def test_acquisition_points_at_the_target_and_saturates():
+    lim = LimitsConfig()
+    yr, pr = acquisition_rates([0.0, 0.0, -50.0], 0.0, 0.0, [0.0, 100.0, 0.0], 2.0, lim)
+    assert yr == pytest.approx(lim.max_yaw_rate_rad_s)  # target due east: turn right, saturated
+    assert pr == pytest.approx(-min(2.0 * math.atan2(50, 100), lim.max_gimbal_rate_rad_s))
+    yr, _ = acquisition_rates([0.0, 0.0, -50.0], 0.1, 0.0, [100.0, 0.0, 0.0], 2.0, lim)
+    assert yr == pytest.approx(-0.2)
+    with pytest.raises(GeometryError):
+        acquisition_rates([0.0, 0.0], 0.0, 0.0, [1.0, 0.0, 0.0], 2.0, lim)
+
+
+def test_degenerate_cases_have_reasons_and_are_finite():
+    cfg = CoreConfig()
+    p = np.array([0.0, 0.0, -50.0])
+    behind = compute_command(p, 0.0, 0.0, None, np.array([-100.0, 0, 0]), np.zeros(3), None, cfg)
+    assert behind.reason == "behind_camera" and abs(behind.yaw_rate_rad_s) > 0
+    aside = compute_command(p, 0.0, 0.0, None, np.array([10.0, 100.0, 0]), np.zeros(3), None, cfg)
+    assert aside.reason == "acquire" and aside.yaw_rate_rad_s > 0
+    close = compute_command(p, 0.0, -1.5, [320.5, 240.5], p + [0, 0, 0.5], np.zeros(3), None, cfg)
+    assert close.reason == "too_close"
+    none = compute_command(p, 0.0, 0.0, None, None, None, None, cfg)
+    assert none.reason == "no_estimate" and np.allclose(none.qdot, 0)
+    nan_est = compute_command(p, 0.0, 0.0, None, [np.nan, 0, 0], None, None, cfg)
+    assert nan_est.reason == "no_estimate"
+    for c in (behind, aside, close, none, nan_est):
+        assert np.all(np.isfinite(c.qdot)) and np.all(np.isfinite(c.e))
+
+
+def test_rank_loss_falls_back_to_pointing(monkeypatch):
+    cfg = CoreConfig()
+
+    def singular(*_args, **_kwargs):
+        raise DegenerateGeometry("rank_loss")
+
+    monkeypatch.setattr(ibvs, "task_priority", singular)
+    p = np.array([-80.0, 0.0, -60.0])
+    yaw, pitch = _pose_seeing(np.zeros(3), p)
+    c = compute_command(p, yaw, pitch, None, np.zeros(3), np.zeros(3), None, cfg)
+    assert c.reason == "rank_loss" and np.all(np.isfinite(c.qdot))
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"pos_ned_m": [0.0, 0.0]}, {"pos_ned_m": [np.nan, 0.0, 0.0]}, {"yaw_rad": float("inf")},
+    {"feature_uv_px": [1.0, 2.0, 3.0]}, {"target_pos_ned_m": [0.0, 0.0]}, {"neighbours_ned_m": [[1.0, 2.0]]},
+    {"prev_vel_ned_m_s": [0.0, np.nan, 0.0]}, {"gimbal_pitch_rad": "low"},
+])
+def test_compute_command_rejects_caller_bugs(kwargs):
+    args = {"pos_ned_m": [0.0, 0.0, -50.0], "yaw_rad": 0.0, "gimbal_pitch_rad": -0.5, "feature_uv_px": None,
+            "target_pos_ned_m": [80.0, 0.0, 0.0], "target_vel_ned_m_s": [0.0, 0.0, 0.0],
+            "neighbours_ned_m": None, "cfg": CoreConfig()}
+    args.update(kwargs)
+    with pytest.raises(ValueError):
+        compute_command(**args)
+
+
+maybe_nan = st.one_of(finite, st.just(float("nan")), st.just(float("inf")), st.floats(-1e-3, 1e-3))
+
+
+@settings(max_examples=200, deadline=None)
+@given(pos=st.tuples(finite, finite, finite), yaw=angle, pitch=st.floats(-3.0, 3.0),
+       uv=st.one_of(st.none(), st.tuples(maybe_nan, maybe_nan)),
+       tgt=st.one_of(st.none(), st.tuples(maybe_nan, maybe_nan, maybe_nan)),
+       vel=st.one_of(st.none(), st.tuples(maybe_nan, maybe_nan, maybe_nan)),
+       nb=st.lists(st.tuples(maybe_nan, maybe_nan, maybe_nan), max_size=4),
+       mode=st.sampled_from(["nullspace", "paper"]), gimbal_yaw=st.booleans(),
+       prev=st.one_of(st.none(), st.tuples(finite, finite, finite)))
+def test_degenerate_inputs_never_produce_nan(pos, yaw, pitch, uv, tgt, vel, nb, mode, gimbal_yaw, prev):
+    cfg = CoreConfig(control=ControlConfig(mode=mode, gimbal_yaw=gimbal_yaw))
+    c = compute_command(np.array(pos), yaw, pitch, uv, tgt, vel, np.array(nb).reshape(-1, 3), cfg,
+                        prev_vel_ned_m_s=prev)
+    assert c.reason in REASONS
+    assert np.all(np.isfinite(c.qdot)) and np.all(np.isfinite(c.e)) and c.e.shape == (3,)
+    lim = cfg.limits
+    assert math.hypot(*c.vel_ned_m_s[:2]) <= lim.max_speed_xy_m_s + 1e-9
+    assert -lim.max_speed_up_m_s - 1e-9 <= c.vel_ned_m_s[2] <= lim.max_speed_down_m_s + 1e-9
+    assert abs(c.yaw_rate_rad_s) <= lim.max_yaw_rate_rad_s + 1e-12
+
+
+def test_actuator_scale_uses_the_limits():
+    lim = LimitsConfig()
+    D = actuator_scale(lim, gimbal_yaw=True)
+    assert D.shape == (6,) and D[0] == lim.max_speed_xy_m_s and D[2] == lim.max_speed_down_m_s
+    assert D[3] == pytest.approx(lim.max_yaw_rate_rad_s)
