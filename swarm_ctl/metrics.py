@@ -96,14 +96,18 @@ def view_errors(uv_px, rel_pos_m, camera: PinholeCamera, desired_distance_m: flo
 def converged_iteration(e_a_series, threshold: float = 1e-3) -> int | None:
     """First iteration ``t*`` such that ``max_i e_a[t, i] < threshold`` for every ``t ≥ t*``.
 
-    ``e_a_series`` is (T, N) (or (T,) for one vehicle). Returns None if the last iteration is not
+    ``e_a_series`` is (T, N) (or (T,) for one vehicle); a non-finite entry (e.g. NaN where a camera
+    does not see the target) counts as not converged. Returns None if the last iteration is not
     below the threshold (never converged), 0 if it always was.
     """
-    e = _arr("e_a_series", e_a_series, min_ndim=1)
+    e = np.asarray(e_a_series, dtype=float)
+    if e.ndim < 1:
+        raise GeometryError(f"e_a_series must be (T,) or (T, N), got shape {e.shape}")
     if e.shape[0] == 0:
         return None
-    worst = e.reshape(e.shape[0], -1).max(axis=1) if e.ndim > 1 else e
-    bad = np.flatnonzero(~(worst < threshold))
+    worst = e.reshape(e.shape[0], -1).max(axis=1) if e.ndim > 1 else e  # NaN propagates: not converged
+    with np.errstate(invalid="ignore"):
+        bad = np.flatnonzero(~(worst < threshold))
     if bad.size == 0:
         return 0
     last_bad = int(bad[-1])

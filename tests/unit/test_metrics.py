@@ -191,3 +191,9 @@ def test_converged_iteration():
     assert converged_iteration(np.array([1.0, 1e-5, 1e-5]), threshold=1e-3) == 1
     assert converged_iteration(np.zeros((0, 3))) is None
     assert converged_iteration(np.full(5, 1e-3)) is None  # strict "<"
+    # NaN (target not seen) counts as not converged
+    e = np.full((10, 2), 1e-5)
+    e[3, 1] = np.nan
+    assert converged_iteration(e) == 4
+    e[-1, 0] = np.nan
+    assert converged_iteration(e) is None
