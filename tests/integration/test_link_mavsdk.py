@@ -85,3 +85,38 @@ async def test_mavsdk_backend_flies_the_scripted_peer():
 async def test_mavsdk_backend_refuses_port_zero():
     with pytest.raises(LinkError):
         await MavsdkVehicleLink("udpin://127.0.0.1:0", SYSID).start()
+
+
+@run_async(30.0)
+async def test_mavsdk_backend_flies_the_emulator():
+    runner_mod = pytest.importorskip("sim_bridge.runner", reason="SIM's emulator runner not available")
+    from sim_bridge.scenario import Scenario, VehiclesConfig, VehicleSpec
+
+    port = _free_udp_port()
+    scenario = Scenario(vehicles=VehiclesConfig(items=(VehicleSpec(system_id=1, start_state="ground"),)))
+    cfg = runner_mod.RunnerConfig(scenario=scenario, speed=8.0, ports=runner_mod.PortPlan(
+        base_port=port, gcs_port=0, local_port_base=0, gcs_local_port_base=0))
+    cmd_vel = [np.zeros(3)]
+
+    async def stream() -> None:
+        while True:
+            link.send_velocity_ned(cmd_vel[0], 0.0)
+            await asyncio.sleep(0.025)
+
+    async with MavsdkVehicleLink(f"udpin://127.0.0.1:{port}", 1) as link:
+        async with runner_mod.SimRunner(cfg):
+            await link.wait_ready(timeout_s=10.0)
+            await link.arm()
+            await link.takeoff(5.0)
+            await link.wait_for(lambda s: (s.altitude_above_home_m or 0.0) > 4.5, 20.0, "5 m above home")
+            task = asyncio.create_task(stream())
+            try:
+                await _until(link.setpoint_stream_ok, 3.0)
+                await link.start_offboard()
+                north0 = float(link.state.pos_ned_m[0])
+                cmd_vel[0] = np.array([2.0, 0.0, 0.0])
+                await link.wait_for(lambda s: s.pos_ned_m[0] - north0 > 2.0, 10.0, "2 m north")
+                await link.land()
+            finally:
+                task.cancel()
+            await link.wait_for(lambda s: s.on_ground and s.armed is False, 30.0, "landed and disarmed")
