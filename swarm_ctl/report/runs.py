@@ -496,7 +496,8 @@ def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = 
     ``phase`` is in ``phases`` if given (e.g. ``{"tracking"}``, :class:`swarm_ctl.agent.agent.Phase`
     values). Every time is in one time base (the emulator's simulation clock).
 
-    **With** ``truth_path`` (the emulator's ground truth; JSON lines, one per tick)::
+    **With** ``truth_path`` (the emulator's ground truth, one JSON line per tick, as written by
+    :class:`swarm_ctl.report.truth.TruthLogger`)::
 
         {"t_s": 12.3, "target_pos_ned_m": [3], "target_vel_ned_m_s": [3],
          "vehicles": [{"pos_ned_m": [3], "vel_ned_m_s": [3], "yaw_rad": ψ,

@@ -41,6 +41,7 @@ from swarm_ctl.report.sweep import (
     run_sweep,
     write_sweep,
 )
+from swarm_ctl.report.truth import TruthLogger
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 CAM = PinholeCamera()
@@ -236,20 +237,19 @@ def test_from_step_logs_with_truth_matches_the_source(tmp_path):
         logs.append(lg.path)
     # truth at twice the control rate, starting earlier and ending later than the logs
     tt = 5.0 + np.arange(-2, 2 * rec.steps + 2) * rec.dt_s / 2
-    truth = []
-    for t in tt:
-        k = np.clip((t - 5.0) / rec.dt_s, 0, rec.steps - 1)
-        lo = int(np.floor(k))
-        hi = min(lo + 1, rec.steps - 1)
-        f = k - lo
-        lerp = lambda a, lo=lo, hi=hi, f=f: (1 - f) * a[lo] + f * a[hi]  # noqa: E731
-        truth.append({"t_s": t, "target_pos_ned_m": lerp(rec.target_pos_ned_m).tolist(),
-                      "target_vel_ned_m_s": lerp(rec.target_vel_ned_m_s).tolist(),
-                      "vehicles": [{"pos_ned_m": lerp(rec.uav_pos_ned_m)[i].tolist(),
-                                    "vel_ned_m_s": lerp(rec.uav_vel_ned_m_s)[i].tolist(),
-                                    "yaw_rad": float(rec.uav_yaw_rad[0, i]),
-                                    "gimbal_pitch_rad": float(pitch[0, i])} for i in range(2)]})
-    out = from_step_logs(logs, truth_path=_write_jsonl(tmp_path / "truth.jsonl", truth))
+    with TruthLogger(tmp_path / "truth.jsonl") as truth:
+        for t in tt:
+            k = np.clip((t - 5.0) / rec.dt_s, 0, rec.steps - 1)
+            lo = int(np.floor(k))
+            hi = min(lo + 1, rec.steps - 1)
+            f = k - lo
+
+            def lerp(a, lo=lo, hi=hi, f=f):
+                return (1 - f) * a[lo] + f * a[hi]
+
+            truth.write(t, lerp(rec.target_pos_ned_m), lerp(rec.target_vel_ned_m_s), lerp(rec.uav_pos_ned_m),
+                        lerp(rec.uav_vel_ned_m_s), rec.uav_yaw_rad[0], rec.uav_yaw_rad[0], pitch[0])
+    out = from_step_logs(logs, truth_path=truth.path)
     assert (out.steps, out.n_vehicles) == (rec.steps, 2)
     assert out.dt_s == pytest.approx(rec.dt_s)
     np.testing.assert_allclose(out.t_s, rec.t_s, atol=1e-9)
