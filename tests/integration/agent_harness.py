@@ -1,0 +1,172 @@
+"""Shared helpers of the agent integration tests: emulator subprocess, MAVLink tap proxy, configs.
+
+The emulator (``sim-bridge run``) runs in its own process on free loopback ports with ``--speed``;
+the agent runs in the test's event loop. :class:`Tap` sits between them on the wire (one UDP socket:
+emulator -> agent and agent -> emulator), decodes the agent's messages with pymavlink, and can cut
+the link or drop message ids (e.g. the camera's detections) on purpose.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+ROOT = Path(__file__).resolve().parents[2]
+SIM_SPEED = 6.0
+
+
+def free_udp_ports(n: int) -> list[int]:
+    """n distinct free UDP ports, consecutive when possible (vehicle i at base + i)."""
+    for _ in range(50):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        base = s.getsockname()[1]
+        s.close()
+        if base + n >= 65535:
+            continue
+        socks = []
+        try:
+            for i in range(n):
+                t = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(t)
+                t.bind(("127.0.0.1", base + i))
+            return [base + i for i in range(n)]
+        except OSError:
+            continue
+        finally:
+            for t in socks:
+                t.close()
+    raise RuntimeError("no free consecutive UDP ports")
+
+
+def write_scenario(path: Path, *, n: int, start_state: str = "ground", altitude_m: float = 15.0,
+                   spacing_m: float = 30.0, target_speed_m_s: float = 1.0,
+                   camera_rate_hz: float = 10.0) -> Path:
+    items = "\n".join(f"    - {{system_id: {i + 1}, north_m: {-10.0 * i}, "
+                      f"east_m: {spacing_m * (i - (n - 1) / 2)}, heading_deg: 0.0}}" for i in range(n))
+    path.write_text(f"""name: agent_test
+seed: 3
+vehicles:
+  start_state: {start_state}
+  altitude_m: {altitude_m}
+  gimbal_pitch_deg: -30.0
+  items:
+{items}
+camera:
+  rate_hz: {camera_rate_hz}
+  pixel_noise_px: 0.5
+target:
+  motion: {{kind: line, start_ned_m: [35.0, 0.0, 0.0], heading_deg: 0.0, speed_m_s: {target_speed_m_s}}}
+  start: on_first_offboard
+""")
+    return path
+
+
+def mission_yaml(path: Path, ports: list[int], *, log_dir: Path, bus_port: int, altitude_m: float = 15.0,
+                 end_action: str = "land", extra: str = "") -> Path:
+    vehicles = "\n".join(f"  - {{url: 'udpin://127.0.0.1:{p}', system_id: {i + 1}}}"
+                         for i, p in enumerate(ports))
+    path.write_text(f"""vehicles:
+{vehicles}
+altitude_m: {altitude_m}
+end_action: {end_action}
+control: {{desired_distance_m: 35.0}}
+swarm: {{spacing_m: 40.0, min_separation_m: 8.0, k_gain: 2.0}}
+geofence: {{min_altitude_m: 3.0, max_altitude_m: 60.0}}
+log_dir: {log_dir}
+bus: {{port: {bus_port}, group: 239.255.146.{bus_port % 250 + 1}}}
+deadlines: {{connect_s: 10.0, takeoff_s: 60.0, stop_s: 60.0}}
+{extra}
+""")
+    return path
+
+
+@contextlib.contextmanager
+def emulator(scenario: Path, base_port: int, n: int, speed: float = SIM_SPEED):
+    """``sim-bridge run`` in a subprocess sending vehicle i to 127.0.0.1:base_port+i; stopped at exit."""
+    cmd = [sys.executable, "-m", "sim_bridge.cli", "run", "--scenario", str(scenario), "--vehicles", str(n),
+           "--speed", str(speed), "--base-port", str(base_port), "--gcs-port", "0", "--local-port-base", "0",
+           "--gcs-local-port-base", "0", "--no-status"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        if proc.stdout is not None:
+            proc.stdout.close()
+
+
+@dataclass
+class Tap:
+    """UDP man-in-the-middle: the emulator talks to ``port``; it forwards to the agent at ``agent_port``."""
+
+    port: int
+    agent_port: int
+    cut: bool = False
+    drop_ids: set[int] = field(default_factory=set)
+    setpoints: list[tuple[float, int, int, tuple[float, float, float]]] = field(default_factory=list)
+    gimbal: int = 0
+    _emu: tuple[str, int] | None = None
+    _transport: asyncio.DatagramTransport | None = None
+
+    async def open(self) -> Tap:
+        tap = self
+        parse_agent = mavlink2.MAVLink(None)
+        parse_agent.robust_parsing = True
+        parse_emu = mavlink2.MAVLink(None)
+        parse_emu.robust_parsing = True
+
+        class P(asyncio.DatagramProtocol):
+            def datagram_received(self, data, addr):
+                if tap.cut:
+                    return
+                if addr[1] == tap.agent_port:
+                    now = time.monotonic()
+                    for m in parse_agent.parse_buffer(data) or []:
+                        if m.get_msgId() == mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+                            tap.setpoints.append((now, m.type_mask, m.coordinate_frame, (m.vx, m.vy, m.vz)))
+                        elif m.get_msgId() == mavlink2.MAVLINK_MSG_ID_GIMBAL_MANAGER_SET_PITCHYAW:
+                            tap.gimbal += 1
+                    if tap._emu is not None:
+                        tap._transport.sendto(data, tap._emu)
+                else:
+                    tap._emu = addr
+                    if tap.drop_ids:
+                        msgs = parse_emu.parse_buffer(data) or []
+                        if any(m.get_msgId() in tap.drop_ids for m in msgs):
+                            return  # the emulator sends one message per datagram
+                    tap._transport.sendto(data, ("127.0.0.1", tap.agent_port))
+
+        self._transport, _ = await asyncio.get_running_loop().create_datagram_endpoint(
+            P, local_addr=("127.0.0.1", self.port))
+        return self
+
+    def close(self) -> None:
+        if self._transport is not None:
+            self._transport.close()
+
+
+async def wait_until(pred, timeout_s: float, what: str, poll_s: float = 0.05):
+    """Wait for ``pred()`` with a deadline (an event-style poll of in-process state)."""
+    deadline = time.monotonic() + timeout_s
+    while not pred():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+        await asyncio.sleep(poll_s)

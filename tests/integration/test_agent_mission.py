@@ -1,0 +1,225 @@
+"""Agent against the emulator over real loopback UDP: lifecycle, wire contract, failsafes.
+
+The emulator runs in a subprocess at ``SIM_SPEED`` × real time; the mission runs in the test's
+event loop (``Mission``, as ``swarm-ctl mission start`` does). Waits are on in-process state with
+deadlines; rates are measured against the agent's *vehicle* clock, never the wall clock.
+"""
+
+import asyncio
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from swarm_ctl.agent.agent import Phase
+from swarm_ctl.agent.mission import Mission
+from swarm_ctl.agent.safety import Mode
+from swarm_ctl.config import MissionConfig, load_yaml
+from swarm_ctl.link.codec import VELOCITY_YAW_RATE_TYPE_MASK
+from tests.integration.agent_harness import (
+    ROOT,
+    Tap,
+    emulator,
+    free_udp_ports,
+    mission_yaml,
+    wait_until,
+    write_scenario,
+)
+
+pytestmark = pytest.mark.timeout(90)
+
+
+def _mission(tmp_path, ports, **kw) -> Mission:
+    bus_port = free_udp_ports(1)[0]
+    path = mission_yaml(tmp_path / "mission.yaml", ports, log_dir=tmp_path / "logs", bus_port=bus_port, **kw)
+    cfg = load_yaml(path, MissionConfig)
+    return Mission(cfg, name="t", runtime=str(tmp_path / "rt"), handle_signals=False)
+
+
+def _tracking(a) -> bool:
+    return a.phase is Phase.TRACKING and a.decision.mode is Mode.TRACK and a.stats.detections > 5
+
+
+def test_one_vehicle_start_offboard_track_stop_landed_with_wire_checks(tmp_path):
+    agent_port, tap_port = free_udp_ports(2)
+    scen = write_scenario(tmp_path / "scen.yaml", n=1)
+
+    async def main():
+        tap = await Tap(tap_port, agent_port).open()
+        mission = _mission(tmp_path, [agent_port])
+        agent = mission.agents[0]
+        task = asyncio.create_task(mission.run())
+        try:
+            await wait_until(lambda: _tracking(agent), 40, "vehicle1 tracking in OFFBOARD")
+            assert agent.link.state.mode_name == "OFFBOARD" and agent.link.state.armed
+            await wait_until(lambda: agent._ukf.initialised and agent._last_e["e_a"] is not None, 10,
+                             "estimate")
+            # setpoint rate on the wire, per second of *vehicle* time (10 Hz nominal = 1/Δt)
+            t0, n0 = agent.clock.now(), len(tap.setpoints)
+            await wait_until(lambda: agent.clock.now() - t0 >= 3.0, 10, "3 s of vehicle time")
+            rate = (len(tap.setpoints) - n0) / (agent.clock.now() - t0)
+            assert 7.0 <= rate <= 14.0, rate
+            masks = {(m, f) for _, m, f, _ in tap.setpoints}
+            assert masks == {(VELOCITY_YAW_RATE_TYPE_MASK, 1)}  # 0x05C7, MAV_FRAME_LOCAL_NED
+            assert all(np.all(np.isfinite(v)) for *_, v in tap.setpoints)
+            assert tap.gimbal > 0
+            mission.request_stop("test")
+            rc = await asyncio.wait_for(task, 40)
+        finally:
+            if not task.done():
+                task.cancel()
+            tap.close()
+        assert rc == 0
+        assert agent.phase is Phase.LANDED and agent.link.state.armed is False
+        st = agent.status()
+        assert st["end_result"] == "landed" and st["setpoints"] > 20
+
+    with emulator(scen, tap_port, 1):
+        asyncio.run(main())
+    # the per-step log exists and carries the metrics
+    from swarm_ctl.agent.steplog import read_steps
+    rows = read_steps(tmp_path / "logs" / "vehicle1.jsonl")
+    tracked = [r for r in rows if r["mode"] == "track" and r["e_a"] is not None]
+    assert tracked and {"e_x", "e_y", "e_z", "cmd_vel_ned_m_s", "meas_vel_ned_m_s", "target_cov_trace",
+                        "neighbours"} <= set(tracked[-1])
+
+
+def test_three_vehicles_one_process_track_share_and_land(tmp_path):
+    ports = free_udp_ports(3)
+    scen = write_scenario(tmp_path / "scen.yaml", n=3)
+
+    async def main():
+        mission = _mission(tmp_path, ports)
+        task = asyncio.create_task(mission.run())
+        try:
+            await wait_until(lambda: all(_tracking(a) for a in mission.agents), 60, "3 vehicles tracking")
+            await wait_until(lambda: all(len(a._neighbour_ids) == 2 for a in mission.agents), 10,
+                             "every vehicle sees both neighbours on the bus")
+            await wait_until(lambda: all(a.stats.fused > 0 for a in mission.agents), 10,
+                             "CI fusion of shares")
+            mission.request_stop("test")
+            rc = await asyncio.wait_for(task, 50)
+        finally:
+            if not task.done():
+                task.cancel()
+        assert rc == 0, mission.result_reason
+        assert [a.phase for a in mission.agents] == [Phase.LANDED] * 3
+
+    with emulator(scen, ports[0], 3):
+        asyncio.run(main())
+
+
+def test_link_cut_is_reported_and_tracking_resumes(tmp_path):
+    agent_port, tap_port = free_udp_ports(2)
+    scen = write_scenario(tmp_path / "scen.yaml", n=1, start_state="airborne_hold")
+
+    async def main():
+        tap = await Tap(tap_port, agent_port).open()
+        mission = _mission(tmp_path, [agent_port], end_action="hold")
+        agent = mission.agents[0]
+        task = asyncio.create_task(mission.run())
+        try:
+            await wait_until(lambda: _tracking(agent), 30, "tracking")
+            tap.cut = True
+            await wait_until(lambda: agent.decision.mode is Mode.LINK_LOST, 10, "link lost reported")
+            assert agent.status()["link"] == "lost"
+            assert any("vehicle link lost" in e for e in agent.failsafe.history)
+            tap.cut = False
+            await wait_until(lambda: agent.decision.mode is Mode.TRACK and agent.status()["link"] == "ok", 20,
+                             "tracking again after the link came back")
+            assert any("link back" in e for e in agent.failsafe.history)
+            mission.request_stop("test")
+            rc = await asyncio.wait_for(task, 30)
+        finally:
+            if not task.done():
+                task.cancel()
+            tap.close()
+        assert rc == 0 and agent.phase is Phase.HOLDING
+
+    with emulator(scen, tap_port, 1):
+        asyncio.run(main())
+
+
+def test_detections_stop_target_lost_orbits_last_estimate(tmp_path):
+    agent_port, tap_port = free_udp_ports(2)
+    scen = write_scenario(tmp_path / "scen.yaml", n=1, start_state="airborne_hold")
+
+    async def main():
+        tap = await Tap(tap_port, agent_port).open()
+        mission = _mission(tmp_path, [agent_port], end_action="hold",
+                           extra="failsafe: {target_lost_s: 2.0, target_lost_action: orbit}")
+        agent = mission.agents[0]
+        task = asyncio.create_task(mission.run())
+        try:
+            await wait_until(lambda: _tracking(agent) and agent._ukf.initialised, 30, "tracking")
+            tap.drop_ids = {275}  # CAMERA_TRACKING_IMAGE_STATUS
+            await wait_until(lambda: agent.decision.mode is Mode.TARGET_LOST_ORBIT, 15,
+                             "target lost -> orbit")
+            assert sum("target lost" in e for e in agent.failsafe.history) == 1
+            n = len(tap.setpoints)
+            await wait_until(lambda: len(tap.setpoints) > n + 10, 10, "orbit setpoints")
+            v = np.array([s[3] for s in tap.setpoints[-5:]])
+            assert np.all(np.hypot(v[:, 0], v[:, 1]) > 0.5)  # moving around the last estimate
+            tap.drop_ids = set()
+            await wait_until(lambda: agent.decision.mode is Mode.TRACK, 15, "re-acquired")
+            mission.request_stop("test")
+            assert await asyncio.wait_for(task, 30) == 0
+        finally:
+            if not task.done():
+                task.cancel()
+            tap.close()
+
+    with emulator(scen, tap_port, 1):
+        asyncio.run(main())
+
+
+def test_one_agent_killed_the_others_keep_tracking(tmp_path):
+    """Vehicles 1-2 in this process, vehicle 3 in its own process (CLI); SIGKILL the latter."""
+    ports = free_udp_ports(3)
+    scen = write_scenario(tmp_path / "scen.yaml", n=3, start_state="airborne_hold")
+    bus_port = free_udp_ports(1)[0]
+    logs = tmp_path / "logs"
+    m12 = mission_yaml(tmp_path / "m12.yaml", ports[:2], log_dir=logs, bus_port=bus_port, end_action="hold",
+                       extra="failsafe: {neighbour_lost_s: 2.0}")
+    cfg12 = load_yaml(m12, MissionConfig)
+    m3 = mission_yaml(tmp_path / "m3.yaml", ports, log_dir=logs, bus_port=bus_port, end_action="hold")
+    # vehicle 3 alone: keep only its entry
+    lines = m3.read_text().splitlines()
+    m3.write_text("\n".join(lines[:1] + [lines[3]] + lines[4:]) + "\n")
+
+    async def main(proc3):
+        mission = Mission(cfg12, name="m12", runtime=str(tmp_path / "rt"), handle_signals=False)
+        task = asyncio.create_task(mission.run())
+        try:
+            await wait_until(lambda: all(_tracking(a) for a in mission.agents), 40, "vehicles 1-2 tracking")
+            await wait_until(lambda: all(3 in a._neighbour_ids for a in mission.agents), 30,
+                             "vehicle 3 (other process) heard on the bus")
+            proc3.send_signal(signal.SIGKILL)
+            await wait_until(lambda: all(3 not in a._neighbour_ids for a in mission.agents), 20,
+                             "vehicle 3 dropped after the timeout")
+            assert all(any("neighbour 3 lost" in e for e in a.failsafe.history) for a in mission.agents)
+            d0 = [a.stats.detections for a in mission.agents]
+            await wait_until(lambda: all(a.stats.detections > d + 5
+                                         for a, d in zip(mission.agents, d0, strict=True)),
+                             10, "still detecting")
+            assert all(a.decision.mode is Mode.TRACK for a in mission.agents)
+            mission.request_stop("test")
+            assert await asyncio.wait_for(task, 30) == 0
+        finally:
+            if not task.done():
+                task.cancel()
+
+    with emulator(scen, ports[0], 3):
+        proc3 = subprocess.Popen([sys.executable, "-m", "swarm_ctl.agent.cli_mission", "start",
+                                  "--config", str(m3), "--name", "m3", "--runtime-dir", str(tmp_path / "rt")],
+                                 cwd=ROOT,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=dict(os.environ))
+        try:
+            asyncio.run(main(proc3))
+        finally:
+            if proc3.poll() is None:
+                proc3.kill()
+            proc3.wait()
