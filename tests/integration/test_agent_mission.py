@@ -19,7 +19,7 @@ from swarm_ctl.agent.mission import Mission
 from swarm_ctl.agent.safety import Mode
 from swarm_ctl.config import MissionConfig, load_yaml
 from swarm_ctl.link.codec import VELOCITY_YAW_RATE_TYPE_MASK
-from tests.integration.agent_harness import (
+from tests.integration.test_agent_harness import (
     ROOT,
     Tap,
     emulator,

@@ -1,4 +1,4 @@
-"""Shared helpers of the agent integration tests: emulator subprocess, MAVLink tap proxy, configs.
+"""Shared helpers (no tests) of the agent integration tests: emulator subprocess, MAVLink tap, configs.
 
 The emulator (``sim-bridge run``) runs in its own process on free loopback ports with ``--speed``;
 the agent runs in the test's event loop. :class:`Tap` sits between them on the wire (one UDP socket:
