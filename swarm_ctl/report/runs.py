@@ -488,7 +488,7 @@ def project_target(camera: PinholeCamera, uav_pos_ned_m, cam_yaw_rad, cam_pitch_
 def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = None,
                    dt_s: float | None = None, camera: PinholeCamera | None = None,
                    desired_distance_m: float = 100.0, fov_deg: float | None = 80.0,
-                   phases: Iterable[str] | None = None,
+                   phases: Iterable[str] | None = None, origin_offsets_ned_m=None,
                    info: Mapping[str, Any] | None = None) -> RunRecord:
     """Agent step logs (one JSON-lines file per vehicle, in vehicle order) + emulator truth -> record.
 
@@ -513,6 +513,10 @@ def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = 
     required, and the target is the first vehicle's *estimate* (``info["target"] = "estimate"``;
     ticks before its first estimate are dropped).
 
+    Each agent logs NED about its *own* home (docs/AGENT.md); ``origin_offsets_ned_m`` (N, 3) is each
+    vehicle's home in the common world frame and is added to its logged ``pos_ned_m`` and target
+    estimate (needed without truth whenever the homes differ; the truth is already in the world frame).
+
     ``dt_s`` defaults to the median tick interval. Raises :class:`RunRecordError` naming the file.
     """
     files = [Path(p) for p in paths]
@@ -524,6 +528,12 @@ def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = 
             raise RunRecordError(f"empty step log: {f}")
     N = len(files)
     cam = camera or PinholeCamera()
+    if origin_offsets_ned_m is None:
+        offsets = np.zeros((N, 3))
+    else:
+        offsets = np.asarray(origin_offsets_ned_m, dtype=float)
+        if offsets.shape != (N, 3) or not np.all(np.isfinite(offsets)):
+            raise RunRecordError(f"origin_offsets_ned_m must be a finite ({N}, 3) array, got {offsets.shape}")
     times = []
     for f, rows in zip(files, logs, strict=True):
         tt = np.array([_scalar(r, ("t_s", "t")) for r in rows])
@@ -591,12 +601,12 @@ def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = 
             idx = _nearest_rows(rows, times[i], t)
             for k, j in enumerate(idx):
                 r, w = rows[j], f"{f}:{j + 1}"
-                pos[k, i] = _vec(r, ("pos_ned_m",), 3, w)
+                pos[k, i] = _vec(r, ("pos_ned_m",), 3, w) + offsets[i]
                 vel[k, i] = _vec(r, ("meas_vel_ned_m_s", "vel_ned_m_s"), 3, w)
                 yaw[k, i] = _scalar(r, ("yaw_rad",))
                 uv[k, i] = _vec(r, ("uv_px",), 2, w)
         idx0 = _nearest_rows(logs[0], times[0], t)
-        tp = np.array([_vec(logs[0][j], ("target_pos_ned_m",), 3, str(files[0])) for j in idx0])
+        tp = np.array([_vec(logs[0][j], ("target_pos_ned_m",), 3, str(files[0])) for j in idx0]) + offsets[0]
         tv = np.array([_vec(logs[0][j], ("target_vel_ned_m_s",), 3, str(files[0])) for j in idx0])
         extra["target"] = "estimate"
         for name, a in (("pos_ned_m", pos), ("meas_vel_ned_m_s", vel), ("yaw_rad", yaw),
@@ -609,7 +619,7 @@ def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = 
     for i, (f, rows) in enumerate(zip(files, logs, strict=True)):
         for k, j in enumerate(_nearest_rows(rows, times[i], t)):
             cmd[k, i] = _vec(rows[j], ("cmd_vel_ned_m_s",), 3, f"{f}:{j + 1}")
-            est[k, i] = _vec(rows[j], ("target_pos_ned_m",), 3, f"{f}:{j + 1}")
+            est[k, i] = _vec(rows[j], ("target_pos_ned_m",), 3, f"{f}:{j + 1}") + offsets[i]
     if dt_s is None:
         dt_s = float(np.median(np.diff(t))) if T > 1 else 0.1
     return RunRecord(t_s=t - t[0], uav_pos_ned_m=pos, uav_vel_ned_m_s=vel, uav_yaw_rad=yaw,

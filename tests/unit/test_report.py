@@ -285,6 +285,12 @@ def test_from_step_logs_without_truth(tmp_path):
     np.testing.assert_allclose(out.uav_yaw_rad, rec.uav_yaw_rad)
     assert out.info["target"] == "estimate"
     assert summarize(out)["n_vehicles"] == 2
+    # per-vehicle homes: logged NED + home offset = world NED
+    shifted = from_step_logs(logs, origin_offsets_ned_m=[[10.0, 0.0, 0.0], [0.0, -5.0, 0.0]])
+    d_uav = shifted.uav_pos_ned_m[:, 1] - out.uav_pos_ned_m[:, 1]
+    np.testing.assert_allclose(d_uav, np.broadcast_to([0.0, -5.0, 0.0], d_uav.shape))
+    d_tgt = shifted.target_pos_ned_m - out.target_pos_ned_m
+    np.testing.assert_allclose(d_tgt, np.broadcast_to([10.0, 0.0, 0.0], d_tgt.shape))
     (tmp_path / "broken.jsonl").write_text('{"t_s": 0.0}\n{not json\n')
     with pytest.raises(RunRecordError, match="broken.jsonl:2"):
         from_step_logs([tmp_path / "broken.jsonl"])
