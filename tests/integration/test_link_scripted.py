@@ -164,6 +164,9 @@ class ScriptedPX4:
             self.ack(msg, mavlink.MAV_RESULT_ACCEPTED)
             if self.armed:
                 self.mode, self.landed = FlightMode.TAKEOFF, False
+        elif c == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self.ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+            self.mode = FlightMode.RTL
         elif c == mavlink.MAV_CMD_NAV_LAND:
             self.ack(msg, mavlink.MAV_RESULT_ACCEPTED)
             self.mode = FlightMode.LAND
@@ -403,3 +406,47 @@ async def test_lost_mode_ack_forgiven_when_heartbeat_shows_mode_and_disarm_rever
     finally:
         peer.stop()
         await link.close()
+
+
+@run_async()
+async def test_callbacks_rtl_and_interval_encoding():
+    link, peer = await _pair()
+    seen = []
+    remove = link.add_message_callback("ATTITUDE", seen.append)
+    try:
+        await link.wait_ready(timeout_s=5.0)
+        await link.wait_for(lambda s: len(seen) >= 3, 2.0, "ATTITUDE callbacks")
+        assert all(m.get_type() == "ATTITUDE" and m.get_srcSystem() == SYSID for m in seen)
+        remove()
+        n = len(seen)
+        await link.set_message_interval("ATTITUDE", 0.0)     # stop  -> -1
+        await link.set_message_interval("ATTITUDE", None)    # default -> 0
+        await link.request_message("HOME_POSITION")
+        intervals = [c.param2 for c in peer.commands if c.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
+        assert intervals == [-1.0, 0.0]
+        with pytest.raises(ValueError):
+            await link.set_message_interval("ATTITUDE", -5.0)
+        peer.armed, peer.landed = True, False
+        await link.return_to_launch()
+        assert link.state.mode is FlightMode.RTL
+        assert len(seen) == n  # removed callback no longer called
+    finally:
+        peer.stop()
+        await link.close()
+
+
+def test_link_config_validation_and_url_errors():
+    with pytest.raises(ValueError):
+        LinkConfig(ack_backoff=0.5)
+    with pytest.raises(ValueError):
+        LinkConfig(command_deadline_s=math.nan)
+    with pytest.raises(ValueError):
+        LinkConfig(own_component_id=300)
+    with pytest.raises(ValueError):
+        VehicleLink("udpin://127.0.0.1:0", 0)
+    with pytest.raises(LinkError):
+        VehicleLink("tcp://1.2.3.4:5", 1)
+    idle = VehicleLink("udpin://127.0.0.1:0", 1)
+    assert idle.state.heartbeat_s is None and idle.state.mode is None  # empty mirror before start()
+    with pytest.raises(LinkError):
+        idle.send_velocity_ned([0.0, 0.0, 0.0], 0.0)  # not started
