@@ -18,6 +18,7 @@ from sim_bridge.bridge import CameraBridge
 from sim_bridge.camera import project_box
 from sim_bridge.scenario import Scenario
 from swarm_ctl.config import validate
+from swarm_ctl.errors import LinkTimeout
 from swarm_ctl.geometry.frames import (
     look_at_yaw_pitch,
     ned_to_global_position_int,
@@ -250,3 +251,93 @@ def test_camera_subcommand_parses_and_runs_in_process():
     )
     assert args.command == "camera" and args.duration == 0.3
     assert args.func(args) == 0  # runs 0.3 s of bridge time with nobody talking, then stops
+
+
+# --- against the real emulator: sim-bridge runner with its camera disabled --------------------
+def _nocam_scenario() -> Scenario:
+    d = math.degrees
+    sc = validate(
+        Scenario,
+        {
+            "vehicles": {
+                "items": [
+                    # 1 and 2 look at the target (slightly off-centre); 3 looks away from it
+                    {"system_id": 1, "north_m": -100.0, "east_m": 0.0, "heading_deg": 4.0},
+                    {"system_id": 2, "north_m": 0.0, "east_m": 80.0, "heading_deg": -95.0},
+                    {"system_id": 3, "north_m": 0.0, "east_m": -90.0, "heading_deg": -90.0},
+                ],
+                "altitude_m": 50.0,
+                "gimbal_pitch_deg": -d(math.atan2(50.0, 95.0)),
+            },
+            "camera": {"enabled": False},
+            "target": {"motion": {"kind": "line", "start_ned_m": [3.0, -2.0, 0.0], "speed_m_s": 0.0}},
+        },
+    )
+    assert isinstance(sc, Scenario)
+    return sc
+
+
+def test_bridge_against_sim_runner_with_camera_disabled():
+    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+
+    async def main():
+        sc = _nocam_scenario()
+        base = consecutive_free_udp_ports(3)
+        agents = {sid: await MavlinkEndpoint.open(("127.0.0.1", base + sid - 1)) for sid in (1, 2, 3)}
+        bridge = CameraBridge(
+            sc, telemetry_urls=["udpin://127.0.0.1:0"], agent_base_port=base, target_url=None
+        )
+        await bridge.start()
+        ports = PortPlan(
+            base_port=base,
+            gcs_port=bridge.telemetry_addresses[0][1],
+            local_port_base=0,
+            gcs_local_port_base=0,
+        )
+        stop = asyncio.Event()
+        bridge_task = asyncio.create_task(bridge.run(duration_s=60.0, stop=stop))
+        try:
+            async with SimRunner(RunnerConfig(scenario=sc, ports=ports, duration_s=60.0)) as sim:
+                assert sim.camera is None  # the emulator's own camera is off
+                cam = sc.camera.intrinsics.model()
+                box = (sc.camera.box.length_m, sc.camera.box.width_m, sc.camera.box.height_m)
+                for sid in (1, 2):
+                    for _ in range(3):  # a few frames each, every one consistent with the pinhole model
+                        msg = await agents[sid].recv_match(
+                            lambda m: m.get_type() == "CAMERA_TRACKING_IMAGE_STATUS", timeout_s=10.0
+                        )
+                        assert msg.get_srcSystem() == sid and msg.get_srcComponent() == 100
+                        i = sim.system_ids.index(sid)
+                        f = sim.fleet
+                        proj = project_box(
+                            cam,
+                            f.pos_ned_m[i : i + 1],
+                            f.gimbal_yaw_rad[i : i + 1],
+                            f.gimbal_pitch_rad[i : i + 1],
+                            np.array([3.0, -2.0, 0.0]),
+                            0.0,
+                            box,
+                        )
+                        assert proj.valid[0]
+                        top = cam.from_unit([msg.rec_top_x, msg.rec_top_y])
+                        bottom = cam.from_unit([msg.rec_bottom_x, msg.rec_bottom_y])
+                        # the bridge saw the pose through GLOBAL_POSITION_INT and the gimbal quaternion
+                        np.testing.assert_allclose(cam.box_centre(top, bottom), proj.centre_px[0], atol=0.5)
+                # vehicle 3 looks away: its agent hears its telemetry but never a tracking message
+                seen = []
+                while True:
+                    try:
+                        m, _ = await agents[3].recv(timeout_s=0.0 if seen else 5.0)
+                    except LinkTimeout:  # the queue is drained
+                        break
+                    seen.append(m.get_type())
+                assert "HEARTBEAT" in seen or "ATTITUDE" in seen
+                assert "CAMERA_TRACKING_IMAGE_STATUS" not in seen
+                assert bridge.vehicles[3].pos_from_global and bridge.vehicles[3].sent == 0
+        finally:
+            stop.set()
+            await bridge_task
+            for ep in agents.values():
+                ep.close()
+
+    asyncio.run(main())
