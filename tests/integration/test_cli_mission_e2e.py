@@ -1,0 +1,83 @@
+"""`swarm-ctl mission start --detach / status / stop` end to end against the emulator, and SIGTERM."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from tests.integration.test_agent_harness import ROOT, emulator, free_udp_ports, mission_yaml, write_scenario
+
+pytestmark = pytest.mark.timeout(90)
+
+
+def _cli(*args, rt, timeout=60):
+    return subprocess.run([sys.executable, "-m", "swarm_ctl.cli", "mission", *args, "--runtime-dir", str(rt)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=timeout, env=dict(os.environ))
+
+
+def _wait_status(rt, pred, timeout_s, what):
+    deadline = time.monotonic() + timeout_s
+    last = None
+    while time.monotonic() < deadline:
+        r = _cli("status", "--json", rt=rt, timeout=10)
+        if r.returncode == 0:
+            last = json.loads(r.stdout)
+            if pred(last):
+                return last
+        time.sleep(0.2)
+    raise AssertionError(f"timed out waiting for {what}; last status {last}")
+
+
+def _tracking(st) -> bool:
+    return all(v["phase"] == "tracking" and v["control_mode"] == "track" for v in st["vehicles"])
+
+
+def test_detach_status_stop_end_to_end(tmp_path):
+    ports = free_udp_ports(2)
+    rt = tmp_path / "rt"
+    scen = write_scenario(tmp_path / "scen.yaml", n=2)
+    cfg = mission_yaml(tmp_path / "m.yaml", ports, log_dir=tmp_path / "logs", bus_port=free_udp_ports(1)[0])
+    with emulator(scen, ports[0], 2):
+        r = _cli("start", "--config", str(cfg), "--detach", rt=rt)
+        assert r.returncode == 0, r.stderr
+        assert "started in the background" in r.stdout
+        st = _wait_status(rt, _tracking, 60, "both vehicles tracking")
+        v = st["vehicles"][0]
+        assert v["link"] == "ok" and v["flight_mode"] == "OFFBOARD" and v["armed"] is True
+        assert {"pos_ned_m", "e_a", "neighbours"} <= set(v)
+        human = _cli("status", rt=rt)
+        assert human.returncode == 0 and "vehicle1" in human.stdout and "OFFBOARD" in human.stdout
+        # a second mission on the same endpoints is refused
+        again = _cli("start", "--config", str(cfg), "--name", "second", rt=rt)
+        assert again.returncode == 3 and "already running on endpoint" in again.stderr
+        stop = _cli("stop", rt=rt, timeout=80)
+        assert stop.returncode == 0, stop.stderr + stop.stdout
+        assert "vehicle1: landed" in stop.stdout and "vehicle2: landed" in stop.stdout
+        after = _cli("status", rt=rt)
+        assert after.returncode == 1 and "no mission is running" in after.stderr
+
+
+def test_sigterm_on_foreground_mission_is_mission_stop(tmp_path):
+    ports = free_udp_ports(1)
+    rt = tmp_path / "rt"
+    scen = write_scenario(tmp_path / "scen.yaml", n=1, start_state="airborne_hold")
+    cfg = mission_yaml(tmp_path / "m.yaml", ports, log_dir=tmp_path / "logs", bus_port=free_udp_ports(1)[0],
+                       end_action="land")
+    with emulator(scen, ports[0], 1):
+        proc = subprocess.Popen([sys.executable, "-m", "swarm_ctl.cli", "mission", "start",
+                                 "--config", str(cfg), "--runtime-dir", str(rt)], cwd=ROOT,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            _wait_status(rt, _tracking, 40, "tracking")
+            proc.send_signal(signal.SIGTERM)
+            out, _ = proc.communicate(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        assert proc.returncode == 0, out
+        assert "signal SIGTERM" in out and "landed and disarmed" in out
