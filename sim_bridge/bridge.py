@@ -127,7 +127,7 @@ def target_messages(
         out.append(
             mavlink.MAVLink_heartbeat_message(
                 mavlink.MAV_TYPE_GROUND_ROVER,
-                mavlink.MAV_AUTOPILOT_INVALID,
+                mavlink.MAV_AUTOPILOT_GENERIC,
                 0,
                 0,
                 mavlink.MAV_STATE_ACTIVE,

@@ -1,8 +1,11 @@
-"""Bridge mode: synthetic camera + target attached to an external autopilot over real loopback UDP.
+"""Bridge mode: synthetic camera + target attached to external autopilots over real loopback UDP.
 
-``test_bridge_with_scripted_autopilot`` drives the bridge with a minimal pymavlink telemetry sender
-(an autopilot that only reports its pose); an agent-side endpoint checks the received
-CAMERA_TRACKING_IMAGE_STATUS against the pinhole model and the target system on its GCS port.
+* a minimal scripted pymavlink autopilot (pose, attitude, gimbal in both yaw frames, OFFBOARD);
+* SIM's :class:`sim_bridge.runner.SimRunner` in-process with ``camera.enabled: false`` — its GCS link
+  feeds the bridge, the agent side listens on the vehicles' offboard ports;
+* a second ``sim-bridge run`` *process* with the camera disabled (the issue's CI case).
+
+Agent-side endpoints check CAMERA_TRACKING_IMAGE_STATUS against the pinhole model.
 """
 
 from __future__ import annotations
@@ -339,5 +342,78 @@ def test_bridge_against_sim_runner_with_camera_disabled():
             await bridge_task
             for ep in agents.values():
                 ep.close()
+
+    asyncio.run(main())
+
+
+def test_bridge_against_a_second_sim_bridge_process(tmp_path):
+    """`sim-bridge run` in its own process with camera.enabled false; the bridge serves its camera."""
+    import os
+    import subprocess
+    import sys
+
+    import yaml
+
+    from sim_bridge.runner import consecutive_free_udp_ports
+
+    sc = _nocam_scenario()
+    path = tmp_path / "nocam.yaml"
+    path.write_text(yaml.safe_dump(sc.model_dump(mode="json")))
+
+    async def main():
+        base = consecutive_free_udp_ports(3)
+        agent = await MavlinkEndpoint.open(("127.0.0.1", base))
+        bridge = CameraBridge(
+            sc, telemetry_urls=["udpin://127.0.0.1:0"], agent_base_port=base, target_url=None
+        )
+        await bridge.start()
+        gcs = bridge.telemetry_addresses[0][1]
+        cmd = [
+            sys.executable,
+            "-m",
+            "sim_bridge.cli",
+            "run",
+            "--scenario",
+            str(path),
+            "--base-port",
+            str(base),
+            "--gcs-port",
+            str(gcs),
+            "--local-port-base",
+            "0",
+            "--gcs-local-port-base",
+            "0",
+            "--duration",
+            "30",
+            "--no-status",
+        ]
+        proc = subprocess.Popen(
+            cmd,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+        stop = asyncio.Event()
+        task = asyncio.create_task(bridge.run(duration_s=40.0, stop=stop))
+        try:
+            msg = await agent.recv_match(
+                lambda m: m.get_type() == "CAMERA_TRACKING_IMAGE_STATUS", timeout_s=20.0
+            )
+            assert msg.get_srcSystem() == 1 and msg.get_srcComponent() == 100
+            assert (
+                0.0 < msg.rec_top_x < msg.rec_bottom_x < 1.0 and 0.0 < msg.rec_top_y < msg.rec_bottom_y < 1.0
+            )
+            assert bridge.vehicles[1].pos_from_global
+        finally:
+            proc.terminate()
+            try:
+                _, err = proc.communicate(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                _, err = proc.communicate()
+            stop.set()
+            await task
+            agent.close()
+        assert proc.returncode in (0, -15), err.decode()[-2000:]
 
     asyncio.run(main())
