@@ -165,6 +165,8 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
     pitch = np.full(N, sc.gimbal_pitch_rad)
     tgt = np.array(sc.target_pos_ned_m, dtype=float)
     alpha = 1.0 if velocity_lag_s == 0 else 1.0 - math.exp(-dt / velocity_lag_s)
+    lagged = velocity_lag_s > 0  # then the controller is told the measured velocity
+    cmd_prev = np.zeros((N, 3))
     gamma2 = cfg.swarm.range_m**2
 
     ukfs = []
@@ -225,12 +227,14 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
             nb_mask = (d2[i] < gamma2)
             nb_mask[i] = False
             c = compute_command(pos[i], yaw[i], pitch[i], det[i] if have[i] else None, est_p[i], est_v[i],
-                                pos[nb_mask], cfg, prev_vel_ned_m_s=vel[i])
+                                pos[nb_mask], cfg, prev_vel_ned_m_s=cmd_prev[i],
+                                vel_meas_ned_m_s=vel[i] if lagged else None)
             cmd_v[i], yaw_rate[i], pitch_rate[i] = c.vel_ned_m_s, c.yaw_rate_rad_s, c.gimbal_pitch_rate_rad_s
             out["e"][k, i] = c.e
             reason_h[k, i] = c.reason
 
         # v <- v + α (v_cmd − v);  p <- p + v Δt;  ψ <- ψ + ψ̇ Δt;  θ <- θ + θ̇ Δt
+        cmd_prev = cmd_v
         vel = vel + alpha * (cmd_v - vel)
         out["vel"][k] = vel
         pos = pos + vel * dt

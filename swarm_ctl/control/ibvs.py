@@ -421,6 +421,26 @@ def _max_fraction(a: np.ndarray, b: np.ndarray, lim: LimitsConfig) -> float:
     return min(max(beta, 0.0), 1.0)
 
 
+def _lag_compensation(A12: np.ndarray, dv_ned: np.ndarray, lim: LimitsConfig, n: int) -> np.ndarray | None:
+    """Rates ``ω = −(A_ω)⁺_W A_v Δv`` that cancel the centring-image motion of a velocity error Δv.
+
+    ``A12`` (2, n) is ``L_{1:2} J``; ``A_v`` its NED-velocity columns, ``A_ω`` its rate columns.  None
+    when ``A_ω`` is ill-conditioned (σ_min/σ_max < 0.05), e.g. a yaw-only camera looking straight down.
+    """
+    Av, Aw = A12[:, :3], A12[:, 3:]
+    rates = [lim.max_yaw_rate_rad_s, lim.max_gimbal_rate_rad_s]
+    D = np.array(rates + [lim.max_gimbal_rate_rad_s] if n == 6 else rates)
+    AwD = Aw * D[None, :]
+    G = AwD @ AwD.T
+    a, b, c = float(G[0, 0]), float(G[0, 1]), float(G[1, 1])
+    half = math.hypot(0.5 * (a - c), b)
+    l1, l2 = 0.5 * (a + c) + half, 0.5 * (a + c) - half
+    if not (l1 > 0.0 and l2 > 0.05**2 * l1):
+        return None
+    Ginv = np.array([[c, -b], [-b, a]]) / (a * c - b * b)
+    return -(D[:, None] * (AwD.T @ Ginv)) @ (Av @ dv_ned)
+
+
 def acquisition_rates(cam_pos_ned_m, cam_yaw_rad: float, gimbal_pitch_rad: float, target_ned_m,
                       gain_1_s: float, limits: LimitsConfig) -> tuple[float, float]:
     """Look-at P-controller ``(ψ̇, θ̇) = sat(k · (wrap(ψ* − ψ), θ* − θ))``.
@@ -455,7 +475,8 @@ def altitude_hold_velocity(pos_down_m: float, altitude_m: float, gain_1_s: float
 # --- the one high-level entry ---------------------------------------------------------------------
 def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_uv_px,
                     target_pos_ned_m, target_vel_ned_m_s, neighbours_ned_m, cfg: CoreConfig, *,
-                    gimbal_yaw_rad: float = 0.0, prev_vel_ned_m_s=None) -> Command:
+                    gimbal_yaw_rad: float = 0.0, prev_vel_ned_m_s=None,
+                    vel_meas_ned_m_s=None) -> Command:
     """One control step for one vehicle (pure; used by the pure sim, the agent and the benchmark).
 
     Inputs: own ``pos_ned_m`` (3,), vehicle ``yaw_rad``, gimbal ``gimbal_pitch_rad`` (earth frame,
@@ -464,7 +485,11 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     ``target_pos_ned_m`` (3,) and ``target_vel_ned_m_s`` (3,) (``None`` if there is none);
     ``neighbours_ned_m`` (k, 3) positions of the neighbours within range (k may be 0; non-finite
     rows are dropped); ``prev_vel_ned_m_s`` (3,) the previous velocity command, to limit the
-    acceleration over ``cfg.control.dt_s``.
+    acceleration over ``cfg.control.dt_s``; ``vel_meas_ned_m_s`` (3,) the vehicle's measured
+    velocity, if its velocity loop lags (PX4): the camera rates then also compensate the image motion
+    of the difference between the measured and the commanded velocity,
+    ``ω_c = −(L_{1:2} J_ω)⁺_W L_{1:2} J_v (v_meas − v_cmd)`` (rotation-only, skipped when that
+    2-row Jacobian is ill-conditioned, e.g. looking straight down).
 
     Feature used: the detection if finite (depth from the estimate's range along the detected ray);
     otherwise the projection of the estimate if it falls inside the image; otherwise look-at
@@ -490,13 +515,20 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     elif not np.isfinite(nb).all():
         nb = nb[np.isfinite(nb).all(axis=1)]
     prev = None if prev_vel_ned_m_s is None else _arr("prev_vel_ned_m_s", prev_vel_ned_m_s, (3,))
+    v_meas = None if vel_meas_ned_m_s is None else _arr("vel_meas_ned_m_s", vel_meas_ned_m_s, (3,))
 
     n = 6 if ctl.gimbal_yaw else 5
     u_s, sep = swarm_and_separation(p, nb, cfg.swarm, lim.max_speed_xy_m_s)
 
-    def finish(q: np.ndarray, reason: str, e: np.ndarray, source: str) -> Command:
+    def finish(q: np.ndarray, reason: str, e: np.ndarray, source: str,
+               A12: np.ndarray | None = None) -> Command:
         v, yr, pr, gr = saturate_unchecked(q[:3], float(q[3]), float(q[4]), float(q[5]) if n == 6 else 0.0,
                                            lim, pitch, ctl.dt_s, prev)
+        if v_meas is not None and A12 is not None:
+            w = _lag_compensation(A12, v_meas - v, lim, n)
+            if w is not None:
+                _, yr, pr, gr = saturate_unchecked(v, yr + w[0], pr + w[1], gr + (w[2] if n == 6 else 0.0),
+                                                   lim, pitch, ctl.dt_s, None)
         return Command(v, yr, pr, gr, reason, e, source)
 
     if tq is None:
@@ -551,7 +583,7 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
         V[:3] += R_CN @ (v_ff + u_s)
         q = np.linalg.lstsq(J, V, rcond=None)[0]
         q[:3] += sep
-        return finish(q, reason, e, source)
+        return finish(q, reason, e, source, (L @ J)[:2])
 
     # priority 1: centring (x1, x2); 2: depth x3 (+ altitude hold); 3: swarm term (null space)
     A = L @ J
@@ -586,4 +618,4 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     q += beta2 * q2
     if beta2 >= 1.0:
         q += _max_fraction(q, q3, lim) * q3
-    return finish(q, reason, e, source)
+    return finish(q, reason, e, source, A[:2])

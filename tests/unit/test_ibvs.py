@@ -357,3 +357,24 @@ def test_actuator_scale_uses_the_limits():
     D = actuator_scale(lim, gimbal_yaw=True)
     assert D.shape == (6,) and D[0] == lim.max_speed_xy_m_s and D[2] == lim.max_speed_down_m_s
     assert D[3] == pytest.approx(lim.max_yaw_rate_rad_s)
+
+
+def test_measured_velocity_lag_is_compensated_by_the_camera_rates():
+    """With v_meas ≠ v_cmd the rates change so that the centring image motion is what was commanded."""
+    cfg = CoreConfig(limits=WIDE)
+    target, v_t = np.zeros(3), np.array([2.0, 1.0, 0.0])
+    p = np.array([-150.0, 20.0, -50.0])
+    yaw, pitch = _pose_seeing(target, p, 0.05, -0.03)
+    cam = cfg.camera.model()
+    uv = cam.project(ned_to_camera(target, p, rot_ned_from_camera(yaw, pitch)))
+    plain = compute_command(p, yaw, pitch, uv, target, v_t, None, cfg)
+    same = compute_command(p, yaw, pitch, uv, target, v_t, None, cfg, vel_meas_ned_m_s=plain.vel_ned_m_s)
+    assert np.allclose(same.qdot, plain.qdot)
+    v_meas = np.array([0.5, -0.5, 0.2])  # the vehicle lags behind its command
+    lagged = compute_command(p, yaw, pitch, uv, target, v_t, None, cfg, vel_meas_ned_m_s=v_meas)
+    assert np.allclose(lagged.vel_ned_m_s, plain.vel_ned_m_s)
+    s = feature_from_pixel(uv, float(np.linalg.norm(target - p)), cam)
+    A12 = (interaction_matrix(s) @ robot_jacobian(yaw, pitch))[:2]
+    want = A12 @ np.concatenate([plain.vel_ned_m_s - v_t, plain.qdot[3:5]])
+    got = A12 @ np.concatenate([v_meas - v_t, lagged.qdot[3:5]])
+    assert np.allclose(got, want, rtol=1e-9, atol=1e-12)

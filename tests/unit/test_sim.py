@@ -136,3 +136,9 @@ def test_bad_scenarios_raise():
         Scenario(uav_yaw_rad=(0.0,))
     with pytest.raises(ConfigError):
         Scenario(steps=0)
+
+
+def test_a_lagging_velocity_loop_still_centres_the_targets():
+    """First-order velocity lag τ = 0.3 s (a PX4-like velocity loop); the rates compensate it."""
+    _, s = run_paper_case(velocity_lag_s=0.3)
+    assert s.converged_iteration is not None and s.converged_iteration <= 40
