@@ -507,6 +507,7 @@ def add_camera_subcommand(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=1.0, help="bridge clock factor (match the autopilots')")
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds of bridge time")
     p.add_argument("--seed", type=int, default=None)
+    p.add_argument("-v", "--verbose", action="count", default=0)
     p.set_defaults(func=run_bridge)
     return p
 
