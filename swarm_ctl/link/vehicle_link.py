@@ -493,7 +493,8 @@ class VehicleLink:
                 last_request = now
                 self._send_command(mavlink.MAV_CMD_REQUEST_MESSAGE,
                                    (float(mavlink.MAVLINK_MSG_ID_HOME_POSITION),), 0)
-            wait = min(deadline, last_request + self.config.home_request_period_s) - now
+            next_request = last_request + self.config.home_request_period_s
+            wait = (min(deadline, next_request) if math.isfinite(next_request) else deadline) - now
             try:
                 n_gaps = len(gaps)
                 await self.wait_for(lambda s, n=n_gaps: len(missing(s)) < n, max(wait, 0.01), "ready")
@@ -700,8 +701,8 @@ class VehicleLink:
                                 (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, alt_amsl_m),
                                 timeout_s=timeout_s)
         await self.wait_for(
-            lambda s: (s.heartbeat_s or -math.inf) >= t_sent and (
-                s.mode is FlightMode.TAKEOFF or (s.landed_state not in (None, _ON_GROUND)) and bool(s.armed)),
+            lambda s: (s.heartbeat_s or -math.inf) >= t_sent and bool(s.armed) and (
+                s.mode is FlightMode.TAKEOFF or s.landed_state not in (None, _ON_GROUND)),
             self.config.mode_confirm_s, "HEARTBEAT showing TAKEOFF / landed state leaving the ground")
         log.info("%s: taking off to %s", self.name, "MIS_TAKEOFF_ALT" if alt_m is None else f"{alt_m:.1f} m")
 
