@@ -171,6 +171,8 @@ class SyntheticCamera:
                 t_motion_s: float = math.nan) -> list[Detection | None]:
         """Per-vehicle detections (None = nothing sent this frame: out of view, behind, missed, occluded)."""
         ids = np.atleast_1d(np.asarray(system_ids, int))
+        if ids.size == 0:
+            return []
         proj = project_box(self.cam, cam_pos_ned_m, gimbal_yaw_rad, gimbal_pitch_rad, target_pos_ned_m,
                            target_heading_rad, self.box_lwh_m)
         n = ids.shape[0]
