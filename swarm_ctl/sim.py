@@ -145,8 +145,13 @@ def _camera_metrics(uv_px: np.ndarray, rel_pos_m: np.ndarray, seen: np.ndarray,
 
 def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
              estimator: str = "truth", pixel_noise_px: float = 0.0, dropout_prob: float = 0.0,
-             velocity_lag_s: float = 0.0, rng: np.random.Generator | None = None) -> SimResult:
-    """Run the closed loop; see the module docstring. ``rng`` is required for noise or dropout."""
+             velocity_lag_s: float = 0.0, share_detections: bool = False,
+             rng: np.random.Generator | None = None) -> SimResult:
+    """Run the closed loop; see the module docstring. ``rng`` is required for noise or dropout.
+
+    ``share_detections`` (with ``estimator='ukf'``): each UAV's filter also fuses the other UAVs'
+    detections of the step (as if exchanged over the swarm bus), else only its own.
+    """
     cfg = cfg if cfg is not None else paper_core_config()
     sc = scenario if scenario is not None else Scenario()
     if estimator not in ("truth", "ukf"):
@@ -210,8 +215,12 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
         if estimator == "ukf":
             est_p = np.zeros((N, 3))
             est_v = np.zeros((N, 3))
+            all_obs = [CameraObservation(det[j], pos[j], R_NC[j], t) if have[j] else None for j in range(N)]
             for i, f in enumerate(ukfs):
-                obs = [CameraObservation(det[i], pos[i], R_NC[i], t)] if have[i] else []
+                if share_detections:  # every UAV fuses the whole swarm's detections (swarm bus)
+                    obs = [o for o in all_obs if o is not None]
+                else:
+                    obs = [all_obs[i]] if all_obs[i] is not None else []
                 f.update(obs, t)
                 est_p[i], est_v[i] = f.pos_ned_m, f.vel_ned_m_s
         else:

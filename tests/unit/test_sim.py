@@ -65,8 +65,9 @@ def test_paper_case_with_the_papers_constant_gain_converges_by_60():
     assert s.converged_iteration is not None and s.converged_iteration <= 60
 
 
-def test_paper_case_with_the_ukf_and_noisy_detections_converges():
-    _, s = run_paper_case(estimator="ukf", pixel_noise_px=1.0, dropout_prob=0.1,
+@pytest.mark.parametrize("share", [False, True])
+def test_paper_case_with_the_ukf_and_noisy_detections_converges(share):
+    _, s = run_paper_case(estimator="ukf", pixel_noise_px=1.0, dropout_prob=0.1, share_detections=share,
                           rng=np.random.default_rng(11))
     assert s.converged_iteration is not None and s.converged_iteration <= 60
     assert max(s.final_e_z) < 0.1
