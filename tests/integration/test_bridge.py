@@ -417,3 +417,48 @@ def test_bridge_against_a_second_sim_bridge_process(tmp_path):
         assert proc.returncode in (0, -15), err.decode()[-2000:]
 
     asyncio.run(main())
+
+
+def test_bridge_renders_frames_for_external_autopilots():
+    from sim_bridge.render import FrameReceiver, detect_red_target
+
+    rx = FrameReceiver(0)
+
+    async def main():
+        data = _scenario().model_dump(mode="json")
+        data["camera"].update(render=True, render_rate_hz=10.0, render_port=rx.port)
+        sc = validate(Scenario, data)
+        agent = await MavlinkEndpoint.open(("127.0.0.1", 0))
+        bridge = CameraBridge(
+            sc,
+            telemetry_urls=["udpin://127.0.0.1:0"],
+            agent_ports={1: agent.local_address[1]},
+            target_url=None,
+        )
+        await bridge.start()
+        stop = asyncio.Event()
+        tasks = [
+            asyncio.create_task(bridge.run(duration_s=30.0, stop=stop)),
+            asyncio.create_task(
+                _scripted_autopilot(sc, bridge.telemetry_addresses[0], stop, {1: True, 2: True})
+            ),
+        ]
+        try:
+            loop = asyncio.get_running_loop()
+            frame = await loop.run_in_executor(None, rx.recv, 10.0)
+            yaw, pitch = _camera_pose(frame.sysid)
+            proj = project_box(
+                sc.camera.intrinsics.model(), VEHICLES[frame.sysid][None], [yaw], [pitch], TARGET_NED, 0.0
+            )
+            bb = detect_red_target(frame.image)
+            assert bb is not None
+            np.testing.assert_allclose((bb[0] + bb[1]) / 2, proj.centre_px[0], atol=1.5)
+        finally:
+            stop.set()
+            await asyncio.gather(*tasks)
+            agent.close()
+
+    try:
+        asyncio.run(main())
+    finally:
+        rx.close()
