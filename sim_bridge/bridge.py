@@ -61,6 +61,7 @@ from sim_bridge.camera import MAV_COMP_ID_CAMERA, camera_information_message, tr
 from sim_bridge.scenario import Scenario, resolve_scenario
 from sim_bridge.target import Target, TargetState
 from sim_bridge.world import World
+from swarm_ctl.config import validate
 from swarm_ctl.geometry.frames import (
     euler_zyx_from_rot,
     global_position_int_to_ned,
@@ -515,7 +516,7 @@ def add_camera_subcommand(subparsers) -> argparse.ArgumentParser:
 def _bridge_from_args(args) -> CameraBridge:
     sc = resolve_scenario(args.scenario)
     if args.seed is not None:
-        sc = sc.model_copy(update={"seed": args.seed})
+        sc = validate(Scenario, {**sc.model_dump(), "seed": args.seed}, source="--seed")
     urls = list(args.telemetry)
     n = args.vehicles if args.vehicles is not None else sc.vehicles.n
     if args.telemetry_base_port is not None:
