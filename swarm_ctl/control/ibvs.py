@@ -422,7 +422,8 @@ def _max_fraction(a: np.ndarray, b: np.ndarray, lim: LimitsConfig) -> float:
 
 
 def _lag_compensation(A12: np.ndarray, dv_ned: np.ndarray, lim: LimitsConfig, n: int) -> np.ndarray | None:
-    """Rates ``ω = −(A_ω)⁺_W A_v Δv`` that cancel the centring-image motion of a velocity error Δv.
+    """Rates ``ω = −(A_ω)⁺_W A_v Δv`` that cancel the centring-image motion of a velocity change Δv
+    (saturation or a lagging velocity loop).
 
     ``A12`` (2, n) is ``L_{1:2} J``; ``A_v`` its NED-velocity columns, ``A_ω`` its rate columns.  None
     when ``A_ω`` is ill-conditioned (σ_min/σ_max < 0.05), e.g. a yaw-only camera looking straight down.
@@ -486,10 +487,11 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     ``neighbours_ned_m`` (k, 3) positions of the neighbours within range (k may be 0; non-finite
     rows are dropped); ``prev_vel_ned_m_s`` (3,) the previous velocity command, to limit the
     acceleration over ``cfg.control.dt_s``; ``vel_meas_ned_m_s`` (3,) the vehicle's measured
-    velocity, if its velocity loop lags (PX4): the camera rates then also compensate the image motion
-    of the difference between the measured and the commanded velocity,
-    ``ω_c = −(L_{1:2} J_ω)⁺_W L_{1:2} J_v (v_meas − v_cmd)`` (rotation-only, skipped when that
-    2-row Jacobian is ill-conditioned, e.g. looking straight down).
+    velocity, if its velocity loop lags (PX4).  The camera rates compensate the centring image motion
+    of the difference between the translation they were solved for (``q̇[:3]`` before saturation)
+    and the one the vehicle will fly (the saturated command, or ``vel_meas_ned_m_s``):
+    ``ω_c = −(L_{1:2} J_ω)⁺_W L_{1:2} J_v Δv`` (rotation-only, skipped when that 2-row Jacobian is
+    ill-conditioned, e.g. a yaw-only camera looking straight down).
 
     Feature used: the detection if finite (depth from the estimate's range along the detected ray);
     otherwise the projection of the estimate if it falls inside the image; otherwise look-at
@@ -524,8 +526,10 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
                A12: np.ndarray | None = None) -> Command:
         v, yr, pr, gr = saturate_unchecked(q[:3], float(q[3]), float(q[4]), float(q[5]) if n == 6 else 0.0,
                                            lim, pitch, ctl.dt_s, prev)
-        if v_meas is not None and A12 is not None:
-            w = _lag_compensation(A12, v_meas - v, lim, n)
+        if A12 is not None:
+            # the rates were solved for the translation q[:3]; the vehicle flies v (saturated) or v_meas
+            dv = (v_meas if v_meas is not None else v) - q[:3]
+            w = _lag_compensation(A12, dv, lim, n) if float(dv @ dv) > 1e-18 else None
             if w is not None:
                 _, yr, pr, gr = saturate_unchecked(v, yr + w[0], pr + w[1], gr + (w[2] if n == 6 else 0.0),
                                                    lim, pitch, ctl.dt_s, None)
