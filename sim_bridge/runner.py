@@ -58,6 +58,7 @@ M = mavlink2
 
 #: shortest wall-clock loop period (asyncio timers resolve ~1 ms)
 MIN_WALL_TICK_S = 0.002
+_GOLDEN = 0.6180339887498949  # low-discrepancy phase spread of the vehicles' streams and camera frames
 
 
 @dataclass(frozen=True, slots=True)
@@ -193,7 +194,10 @@ class SimRunner:
         self._t_free = 0.0
         self._t_phys = 0.0
         self._tick = 0
-        self._next_camera = 0.0
+        n_groups = max(1, min(self.n, int(round(config.tick_hz / sc.camera.rate_hz))))
+        self._camera_groups = [np.arange(g, self.n, n_groups) for g in range(n_groups)]
+        self._next_camera = [g / (n_groups * sc.camera.rate_hz) for g in range(n_groups)]
+        self._system_ids_arr = np.asarray(ids, int)
         self._next_target = 0.0
         self._next_target_hb = 0.0
         self._started = False
@@ -236,7 +240,7 @@ class SimRunner:
                     log_interval_s=self.config.log_interval_s,
                 )
                 self._endpoints.append(ep)
-                v.links.append(Link("offboard", ep, self._scheduler(telemetry.OFFBOARD_RATES_HZ)))
+                v.links.append(Link("offboard", ep, self._scheduler(telemetry.OFFBOARD_RATES_HZ, i)))
                 if p.gcs_port:
                     gp = p.gcs_local_port_base + i if p.gcs_local_port_base else 0
                     gep = await MavlinkEndpoint.open(
@@ -252,7 +256,7 @@ class SimRunner:
                         Link(
                             "gcs",
                             gep,
-                            self._scheduler(telemetry.GCS_RATES_HZ),
+                            self._scheduler(telemetry.GCS_RATES_HZ, i),
                             camera_detections=self.config.camera_on_gcs,
                         )
                     )
@@ -284,13 +288,14 @@ class SimRunner:
         base = 1.0 / self.config.tick_hz
         return base if self.free_running else max(base, self.config.speed * MIN_WALL_TICK_S)
 
-    def _scheduler(self, rates: dict[int, float]) -> telemetry.StreamScheduler:
+    def _scheduler(self, rates: dict[int, float], i: int) -> telemetry.StreamScheduler:
         tm = self.config.timing
         return telemetry.StreamScheduler(
             rates,
             data_start_s=tm.first_local_position_s,
             heartbeat_start_s=tm.first_heartbeat_s,
             tick_s=self.tick_s,
+            phase_frac=(i * _GOLDEN) % 1.0,
         )
 
     def _handler(self, v: SimVehicle, link_name: str):
@@ -398,24 +403,27 @@ class SimRunner:
     def _world(self, t: float) -> None:
         sc = self.config.scenario
         need_target = self._target_ep is not None and t >= self._next_target
-        need_camera = self.camera is not None and t >= self._next_camera
-        if not (need_target or need_camera):
+        cam_due = [g for g, nt in enumerate(self._next_camera) if t >= nt] if self.camera is not None else []
+        if not (need_target or cam_due):
             return
         st = self.target.update(t)
-        if need_camera:
-            self._next_camera = max(self._next_camera + 1.0 / sc.camera.rate_hz, t)
+        period = 1.0 / sc.camera.rate_hz
+        for g in cam_due:
+            # camera frames of vehicle group g (groups are staggered over one frame period)
+            self._next_camera[g] = max(self._next_camera[g] + period, t)
+            idx = self._camera_groups[g]
             f = self.fleet
             dets = self.camera.observe(
                 t,
-                self.system_ids,
-                f.pos_ned_m,
-                f.gimbal_yaw_rad,
-                f.gimbal_pitch_rad,
+                self._system_ids_arr[idx],
+                f.pos_ned_m[idx],
+                f.gimbal_yaw_rad[idx],
+                f.gimbal_pitch_rad[idx],
                 st.pos_ned_m,
                 st.heading_rad,
                 st.t_motion_s,
             )
-            for v, det in zip(self.vehicles, dets, strict=True):
+            for v, det in zip([self.vehicles[k] for k in idx], dets, strict=True):
                 if det is None or not v.camera_tracking:
                     continue
                 msg = tracking_message(det)
@@ -526,7 +534,8 @@ def consecutive_free_udp_ports(n: int, host: str = "127.0.0.1", tries: int = 50)
 
     rnd = random.Random()
     for _ in range(tries):
-        base = rnd.randrange(20000, 60000 - n)
+        base = rnd.randrange(20000, 32000 - n)  # below Linux's ephemeral range (32768+): no clash
+        # with the emulator's own ephemeral local ports
         socks = []
         try:
             for k in range(n):

@@ -109,13 +109,16 @@ class StreamScheduler:
         data_start_s: float = 0.5,
         heartbeat_start_s: float = 1.3,
         tick_s: float = 0.01,
+        phase_frac: float = 0.0,
     ) -> None:
         self.tick_s = tick_s
         self.stats = StreamStats()
         self._streams: dict[int, _Stream] = {}
         for msgid, hz in rates_hz.items():
-            start = boot_t + (heartbeat_start_s if msgid == HEARTBEAT else data_start_s)
-            self._streams[msgid] = _Stream(1.0 / hz if hz > 0 else 0.0, start)
+            iv = 1.0 / hz if hz > 0 else 0.0
+            # phase_frac spreads N vehicles' streams over the interval (instances never boot in lockstep)
+            start = boot_t + (heartbeat_start_s if msgid == HEARTBEAT else data_start_s) + phase_frac * iv
+            self._streams[msgid] = _Stream(iv, start)
         self._next_any = min((s.next_due for s in self._streams.values()), default=math.inf)
 
     def streamable(self, msgid: int) -> bool:

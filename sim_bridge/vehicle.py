@@ -229,9 +229,10 @@ class SimVehicle:
                         else self.build(msgid, t)
                     )
                     cache[msgid] = msg
-                ep.send(msg, self.sysid, COMP_AUTOPILOT)
+                ep.queue(msg, self.sysid, COMP_AUTOPILOT)
                 if msgid == telemetry.HEARTBEAT and self.camera_enabled:
-                    ep.send(self.camera_heartbeat(), self.sysid, COMP_CAMERA)
+                    ep.queue(self.camera_heartbeat(), self.sysid, COMP_CAMERA)
+            ep.flush()
 
     # ---- input ---------------------------------------------------------------------------------
     def handle(self, msg, link: Link, t: float) -> None:

@@ -31,6 +31,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import socket
+import struct
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -103,6 +105,47 @@ def parse_url(url: str) -> UdpUrl:
 
 
 # --------------------------------------------------------------------------------------------
+# fast MAVLink 2 framing
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+_FRAMERS: dict[type, Callable] = {}
+
+
+def _framer(cls: type) -> Callable:
+    """A replacement for pymavlink's ``MAVLink_message._pack`` for message class ``cls``.
+
+    pymavlink serialises the payload (``cls.pack`` -> ``self._pack(mav, crc_extra, payload)``); this
+    frames it exactly as ``_pack`` does for unsigned MAVLink 2 (trailing-zero truncation, header,
+    CRC-16/MCRF4XX over header[1:] + payload + crc_extra with pymavlink's ``x25crc``) without the
+    per-call header/CRC objects — about 3× cheaper, which matters at 30 000 messages/s.
+    """
+    f = _FRAMERS.get(cls)
+    if f is None:
+        msgid = cls.id
+        lo, hi = msgid & 0xFFFF, msgid >> 16
+
+        def f(mav, crc_extra, payload, force_mavlink1=False):
+            p = payload.rstrip(b"\x00") or b"\x00"
+            body = _V2_HEADER.pack(253, len(p), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, lo, hi) + p
+            return body + _CRC.pack(mavlink2.x25crc(body[1:] + bytes((crc_extra,))).crc)
+
+        _FRAMERS[cls] = f
+    return f
+
+
+def pack_v2(msg: mavlink2.MAVLink_message, mav: mavlink2.MAVLink) -> bytes:
+    """``msg.pack(mav)`` (MAVLink 2), byte-identical, with a faster framing step when unsigned."""
+    if mav.signing.sign_outgoing or not hasattr(type(msg), "id"):
+        return msg.pack(mav)
+    d = msg.__dict__
+    d["_pack"] = _framer(type(msg))
+    try:
+        return msg.pack(mav)
+    finally:
+        del d["_pack"]
+
+
+# --------------------------------------------------------------------------------------------
 # rate-limited fault log
 # --------------------------------------------------------------------------------------------
 class RateLimitedLog:
@@ -112,8 +155,13 @@ class RateLimitedLog:
     (``"<kind>: 37 more in the last 10.0 s (last: ...)"``) at most once per interval.
     """
 
-    def __init__(self, logger: logging.Logger, interval_s: float = 10.0,
-                 clock: Callable[[], float] = time.monotonic, level: int = logging.WARNING) -> None:
+    def __init__(
+        self,
+        logger: logging.Logger,
+        interval_s: float = 10.0,
+        clock: Callable[[], float] = time.monotonic,
+        level: int = logging.WARNING,
+    ) -> None:
         self._logger = logger
         self._interval_s = interval_s
         self._clock = clock
@@ -133,8 +181,9 @@ class RateLimitedLog:
         elif now - last >= self._interval_s:
             n = self._pending.pop(kind, 0) + 1
             self._last_logged[kind] = now
-            self._logger.log(self._level, "%s: %d more in the last %.1f s (last: %s)",
-                             kind, n, now - last, detail)
+            self._logger.log(
+                self._level, "%s: %d more in the last %.1f s (last: %s)", kind, n, now - last, detail
+            )
         else:
             self._pending[kind] += 1
 
@@ -149,6 +198,7 @@ class EndpointStats:
     datagrams_in: int = 0
     messages_in: int = 0
     messages_out: int = 0
+    datagrams_out: int = 0
     bytes_out: int = 0
     dropped_no_remote: int = 0
     dropped_queue_full: int = 0
@@ -178,31 +228,54 @@ class MavlinkEndpoint:
     :meth:`messages` (when full, the oldest message is dropped and counted).
     """
 
-    def __init__(self, *, remote: Address | None, learn_remote: LearnMode,
-                 on_message: MessageCallback | None, queue_size: int, name: str,
-                 log_interval_s: float, clock: Callable[[], float]) -> None:
+    def __init__(
+        self,
+        *,
+        remote: Address | None,
+        learn_remote: LearnMode,
+        on_message: MessageCallback | None,
+        queue_size: int,
+        name: str,
+        log_interval_s: float,
+        clock: Callable[[], float],
+    ) -> None:
         self.name = name
         self._remote = remote
         self._learn = learn_remote
         self._on_message = on_message
         self._queue: asyncio.Queue[tuple[mavlink2.MAVLink_message, Address]] | None = (
-            None if on_message is not None else asyncio.Queue(maxsize=queue_size))
+            None if on_message is not None else asyncio.Queue(maxsize=queue_size)
+        )
         self._parser = mavlink2.MAVLink(None, 0, 0)
         self._parser.robust_parsing = True
         self._senders: dict[tuple[int, int], mavlink2.MAVLink] = {}
         self._transport: asyncio.DatagramTransport | None = None
+        self._sock = None
+        self._pending = bytearray()
+        self._pending_count = 0
+        #: flush a queued batch before it grows beyond this (fits a 1500-byte Ethernet MTU)
+        self.max_datagram_bytes = 1400
         self._closed = asyncio.Event()
         self._local: Address = ("", 0)
         self.stats = EndpointStats()
-        self._faultlog = RateLimitedLog(logging.getLogger(f"{__name__}.{name}" if name else __name__),
-                                        log_interval_s, clock)
+        self._faultlog = RateLimitedLog(
+            logging.getLogger(f"{__name__}.{name}" if name else __name__), log_interval_s, clock
+        )
 
     # ---- construction ------------------------------------------------------------------------
     @classmethod
-    async def open(cls, local: Address = ("127.0.0.1", 0), *, remote: Address | None = None,
-                   learn_remote: LearnMode | None = None, on_message: MessageCallback | None = None,
-                   queue_size: int = 10_000, name: str = "", log_interval_s: float = 10.0,
-                   clock: Callable[[], float] = time.monotonic) -> MavlinkEndpoint:
+    async def open(
+        cls,
+        local: Address = ("127.0.0.1", 0),
+        *,
+        remote: Address | None = None,
+        learn_remote: LearnMode | None = None,
+        on_message: MessageCallback | None = None,
+        queue_size: int = 10_000,
+        name: str = "",
+        log_interval_s: float = 10.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> MavlinkEndpoint:
         """Bind ``local`` and return a ready endpoint.
 
         ``learn_remote`` defaults to ``"first"`` without a ``remote`` (udpin) and ``"never"`` with
@@ -211,14 +284,27 @@ class MavlinkEndpoint:
         """
         if learn_remote is None:
             learn_remote = "first" if remote is None else "never"
-        ep = cls(remote=remote, learn_remote=learn_remote, on_message=on_message, queue_size=queue_size,
-                 name=name, log_interval_s=log_interval_s, clock=clock)
+        ep = cls(
+            remote=remote,
+            learn_remote=learn_remote,
+            on_message=on_message,
+            queue_size=queue_size,
+            name=name,
+            log_interval_s=log_interval_s,
+            clock=clock,
+        )
         loop = asyncio.get_running_loop()
+        # our own socket object, so sends can call sendto() directly (asyncio's wrapper hides it)
+        sock = socket.socket(socket.AF_INET6 if ":" in local[0] else socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(ep), local_addr=local)
+            sock.setblocking(False)
+            sock.bind(local)
+            transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(ep), sock=sock)
         except OSError as exc:
+            sock.close()
             raise LinkError(f"cannot bind UDP {local[0]}:{local[1]} ({name or 'endpoint'}): {exc}") from exc
         ep._transport = transport  # type: ignore[assignment]
+        ep._sock = sock
         sockname = transport.get_extra_info("sockname")
         ep._local = (sockname[0], sockname[1])
         return ep
@@ -268,12 +354,13 @@ class MavlinkEndpoint:
     def pack(self, msg: mavlink2.MAVLink_message, sysid: int, compid: int) -> bytes:
         """Encode ``msg`` as sender (sysid, compid) and advance that sender's sequence number."""
         mav = self.codec(sysid, compid)
-        buf = msg.pack(mav)
+        buf = pack_v2(msg, mav)
         mav.seq = (mav.seq + 1) % 256
         return buf
 
-    def send(self, msg: mavlink2.MAVLink_message, sysid: int, compid: int,
-             addr: Address | None = None) -> None:
+    def send(
+        self, msg: mavlink2.MAVLink_message, sysid: int, compid: int, addr: Address | None = None
+    ) -> None:
         """Send one message to ``addr`` or the current remote.
 
         Without a remote (udpin before the first datagram) the message is dropped and counted in
@@ -286,6 +373,36 @@ class MavlinkEndpoint:
         buf = self.pack(msg, sysid, compid)
         self._sendto(buf, dest)
 
+    def queue(self, msg: mavlink2.MAVLink_message, sysid: int, compid: int) -> None:
+        """Pack ``msg`` into the pending datagram for the current remote; :meth:`flush` sends it.
+
+        Several frames per UDP datagram is what PX4 does on its UDP links (one ``sendto`` per
+        batch, flushed before the datagram would exceed :attr:`max_datagram_bytes`); every MAVLink
+        parser (pymavlink, MAVSDK) reads them one after another.
+        """
+        if self._remote is None or self._transport is None or self._transport.is_closing():
+            self.stats.dropped_no_remote += 1
+            return
+        buf = self.pack(msg, sysid, compid)
+        pending = self._pending
+        if pending and len(pending) + len(buf) > self.max_datagram_bytes:
+            self.flush()
+            pending = self._pending
+        pending += buf
+        self._pending_count += 1
+
+    def flush(self) -> None:
+        """Send the datagram built by :meth:`queue` (no-op when empty)."""
+        if not self._pending:
+            return
+        data, n = bytes(self._pending), self._pending_count
+        self._pending.clear()
+        self._pending_count = 0
+        if self._remote is None:
+            self.stats.dropped_no_remote += n
+            return
+        self._sendto(data, self._remote, n)
+
     def send_bytes(self, data: bytes, addr: Address | None = None) -> None:
         """Send raw bytes (already-packed frames, or deliberate garbage in tests)."""
         dest = addr or self._remote
@@ -294,14 +411,20 @@ class MavlinkEndpoint:
             return
         self._sendto(data, dest)
 
-    def _sendto(self, buf: bytes, dest: Address) -> None:
+    def _sendto(self, buf: bytes, dest: Address, n_messages: int = 1) -> None:
         try:
+            if self._sock is not None and not self._transport.get_write_buffer_size():  # type: ignore[union-attr]
+                self._sock.sendto(buf, dest)  # fast path: the socket is writable, skip asyncio's queue
+            else:
+                self._transport.sendto(buf, dest)  # type: ignore[union-attr]
+        except BlockingIOError:
             self._transport.sendto(buf, dest)  # type: ignore[union-attr]
         except OSError as exc:
             self.stats.send_errors += 1
             self._faultlog.fault("send error", f"{dest}: {exc!r}")
             return
-        self.stats.messages_out += 1
+        self.stats.messages_out += n_messages
+        self.stats.datagrams_out += 1
         self.stats.bytes_out += len(buf)
 
     # ---- receiving ---------------------------------------------------------------------------
@@ -329,8 +452,15 @@ class MavlinkEndpoint:
             msgid = msg.get_msgId()
             if msgid == mavlink2.MAVLINK_MSG_ID_BAD_DATA:
                 reason = getattr(msg, "reason", "")
-                kind = ("garbage" if "prefix" in reason else "bad crc" if "CRC" in reason
-                        else "bad signature" if "signature" in reason else "bad frame")
+                kind = (
+                    "garbage"
+                    if "prefix" in reason
+                    else "bad crc"
+                    if "CRC" in reason
+                    else "bad signature"
+                    if "signature" in reason
+                    else "bad frame"
+                )
                 self._faultlog.fault(kind, f"from {addr}: {reason}")
                 continue
             if msgid == mavlink2.MAVLINK_MSG_ID_UNKNOWN:
@@ -370,8 +500,9 @@ class MavlinkEndpoint:
         except TimeoutError:
             raise LinkTimeout(f"a MAVLink message on {self.name or self._local}", timeout_s) from None
 
-    async def recv_match(self, predicate: Callable[[mavlink2.MAVLink_message], bool],
-                         timeout_s: float) -> mavlink2.MAVLink_message:
+    async def recv_match(
+        self, predicate: Callable[[mavlink2.MAVLink_message], bool], timeout_s: float
+    ) -> mavlink2.MAVLink_message:
         """Wait for the first queued message satisfying ``predicate`` (others are discarded)."""
         try:
             async with asyncio.timeout(timeout_s):

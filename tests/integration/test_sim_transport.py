@@ -25,7 +25,8 @@ def run_async(fn):
 
 def _hb() -> mavlink2.MAVLink_heartbeat_message:
     return mavlink2.MAVLink_heartbeat_message(
-        mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+        mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3
+    )
 
 
 def test_parse_url():
@@ -136,8 +137,47 @@ async def test_bind_conflict_raises_link_error():
         a.close()
 
 
+def test_fast_framing_is_byte_identical_to_pymavlink():
+    import math
+
+    from swarm_ctl.link.transport import pack_v2
+
+    msgs = [
+        mavlink2.MAVLink_attitude_message(5, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0),
+        mavlink2.MAVLink_attitude_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),  # all-zero payload
+        mavlink2.MAVLink_statustext_message(4, b"hello"),
+        mavlink2.MAVLink_camera_tracking_image_status_message(1, 2, 3, math.nan, 0.5, 0, 0, 0, 0, 0),
+        _hb(),
+    ]
+    a, b = mavlink2.MAVLink(None, 3, 100), mavlink2.MAVLink(None, 3, 100)
+    for msg in msgs:
+        for seq in (0, 77, 255):
+            a.seq = b.seq = seq
+            assert pack_v2(msg, a) == msg.pack(b)
+
+
+async def _batch_body():
+    rx = await MavlinkEndpoint.open(("127.0.0.1", 0))
+    tx = await MavlinkEndpoint.open(("127.0.0.1", 0), remote=rx.local_address)
+    try:
+        for _ in range(100):
+            tx.queue(_hb(), 1, 1)
+        tx.flush()
+        got = [await rx.recv(timeout_s=2.0) for _ in range(100)]
+        assert [m.get_seq() for m, _ in got] == [k % 256 for k in range(100)]
+        assert tx.stats.messages_out == 100 and 1 < tx.stats.datagrams_out < 100
+    finally:
+        rx.close()
+        tx.close()
+
+
+def test_batched_frames_in_one_datagram():
+    asyncio.run(asyncio.wait_for(_batch_body(), 10.0))
+
+
 def test_rate_limited_log(caplog):
     import logging
+
     now = [0.0]
     rl = RateLimitedLog(logging.getLogger("t"), interval_s=10.0, clock=lambda: now[0])
     with caplog.at_level(logging.WARNING, logger="t"):
