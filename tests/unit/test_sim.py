@@ -143,3 +143,10 @@ def test_a_lagging_velocity_loop_still_centres_the_targets():
     """First-order velocity lag τ = 0.3 s (a PX4-like velocity loop); the rates compensate it."""
     _, s = run_paper_case(velocity_lag_s=0.3)
     assert s.converged_iteration is not None and s.converged_iteration <= 40
+
+
+def test_px4_default_limits_still_centre_a_target_that_outruns_the_uavs():
+    """12 m/s < ‖v_q‖ = t late in the run: ranges grow but the saturation-aware rates keep e_a small."""
+    r, s = run_paper_case(cfg=CoreConfig())
+    assert s.converged_iteration is not None and s.converged_iteration <= 60
+    assert np.all(np.linalg.norm(r.vel_ned_m_s[:, :, :2], axis=2) <= 12.0 + 1e-9)
