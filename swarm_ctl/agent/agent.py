@@ -36,6 +36,7 @@ import enum
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -154,6 +155,7 @@ class VehicleAgent:
         self._step_log_enabled = step_log
         self._last_publish_t = -math.inf
         self._remove_cbs: list = []
+        self._late: deque[float] = deque(maxlen=2000)  # wall s a scheduled tick ran after its deadline
         self.frame_hub = frame_hub
         self._own_hub: FrameHub | None = None
 
@@ -194,7 +196,18 @@ class VehicleAgent:
             "neighbours": list(self._neighbour_ids), "target": est,
             "failsafe_events": self.failsafe.history[-5:], "error": self.error, "end_result": self.end_result,
             "setpoints": self.stats.setpoints, "detections": self.stats.detections,
+            "loop": self.loop_summary(),
         }
+
+    def loop_summary(self) -> dict[str, Any]:
+        """Control-loop timing: ticks, skipped deadlines, lateness of scheduled ticks (wall ms)."""
+        late = np.array(self._late) * 1e3 if self._late else np.zeros(1)
+        return {"ticks": self.loop_stats.ticks, "missed": self.loop_stats.missed,
+                "detection_triggered": self.stats.detection_triggered_ticks,
+                "late_ms_p50": round(float(np.percentile(late, 50)), 3),
+                "late_ms_p99": round(float(np.percentile(late, 99)), 3),
+                "late_ms_max": round(float(late.max()), 3),
+                "compute_ms_mean": round(1e3 * self.stats.compute_s_total / max(self.loop_stats.ticks, 1), 3)}
 
     # ---- lifecycle ---------------------------------------------------------------------------
     async def run(self) -> None:
@@ -465,6 +478,7 @@ class VehicleAgent:
             else:
                 late = now - next_t
                 self.loop_stats.max_late_s = max(self.loop_stats.max_late_s, late)
+                self._late.append(late / max(clock.speed, 1e-6))
                 if late > period:
                     missed = int(late // period)
                     self.loop_stats.missed += missed

@@ -1,0 +1,228 @@
+"""Agent benchmarks (loopback, real processes): latency, CPU, 20 agents in one process, memory.
+
+Runs the emulator (``sim-bridge run``, real time, 50 Hz telemetry) and the product
+(``swarm-ctl mission start`` as its own process), and measures from outside:
+
+1. detection → setpoint latency on the wire: a UDP tap between emulator and agent timestamps each
+   CAMERA_TRACKING_IMAGE_STATUS it forwards and the first SET_POSITION_TARGET_LOCAL_NED that follows
+   (median / p99);
+2. CPU per agent at 10 Hz control with 50 Hz telemetry: utime + stime of the mission process from
+   ``/proc/<pid>/stat`` over a tracking window, divided by the window and the number of agents;
+3. 20 agents in one process: the same, plus every agent's control-loop timing from ``mission status``
+   (scheduled ticks' lateness p50/p99/max, skipped deadlines);
+4. resident memory (``VmRSS``) of the mission process with 1 and with 20 agents.
+
+Usage: ``python tools/bench_agent.py [--window S] [--agents N]`` (from the repository root).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tests.integration.test_agent_harness import (  # noqa: E402  (shared emulator/tap helpers)
+    Tap,
+    emulator,
+    free_udp_ports,
+    mission_yaml,
+    write_scenario,
+)
+
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def _cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def _rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def _cli(*args: str, rt: Path, timeout: float = 30.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "swarm_ctl.cli", "mission", *args, "--runtime-dir", str(rt)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+def _status(rt: Path) -> dict | None:
+    r = _cli("status", "--json", rt=rt, timeout=10)
+    return json.loads(r.stdout) if r.returncode == 0 else None
+
+
+def _wait_tracking(rt: Path, timeout_s: float) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        st = _status(rt)
+        if st and all(v["phase"] == "tracking" and v["control_mode"] == "track" for v in st["vehicles"]):
+            return st
+        time.sleep(0.3)
+    raise RuntimeError(f"agents not tracking within {timeout_s:.0f} s: {_status(rt)}")
+
+
+def _pct(values: list[float], q: float) -> float:
+    s = sorted(values)
+    return s[min(len(s) - 1, int(round(q / 100 * (len(s) - 1))))] if s else float("nan")
+
+
+def _latencies(tap_log: list[tuple[float, str]]) -> list[float]:
+    """For each forwarded detection, the delay to the first setpoint sent after it (s)."""
+    out = []
+    pending: float | None = None
+    for t, kind in tap_log:
+        if kind == "det":
+            pending = t
+        elif kind == "sp" and pending is not None:
+            out.append(t - pending)
+            pending = None
+    return out
+
+
+@dataclass
+class LatencyTap(Tap):
+    """A Tap that also timestamps the detections it forwards (emulator → agent)."""
+
+    log: list[tuple[float, str]] = field(default_factory=list)
+
+    async def open(self) -> LatencyTap:
+        import socket
+
+        from pymavlink.dialects.v20 import common as mavlink2
+
+        tap = self
+        parse = mavlink2.MAVLink(None)
+        parse.robust_parsing = True
+        loop = asyncio.get_running_loop()
+
+        class P(asyncio.DatagramProtocol):
+            def datagram_received(self, data, addr):
+                now = time.perf_counter()
+                if addr[1] == tap.agent_port:
+                    if data[7:10] == b"\x54\x00\x00":  # MAVLink 2 msgid 84 (little-endian 24 bit)
+                        tap.log.append((now, "sp"))
+                    if tap._emu is not None:
+                        tap._transport.sendto(data, tap._emu)
+                else:
+                    tap._emu = addr
+                    tap._transport.sendto(data, ("127.0.0.1", tap.agent_port))
+                    if data[7:10] == b"\x13\x01\x00":  # msgid 275 CAMERA_TRACKING_IMAGE_STATUS
+                        tap.log.append((time.perf_counter(), "det"))
+
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", self.port))
+        self._transport, _ = await loop.create_datagram_endpoint(P, sock=sock)
+        return self
+
+
+def bench_one(window_s: float, tmp: Path) -> dict:
+    agent_port, tap_port, bus_port = free_udp_ports(3)
+    rt = tmp / "rt1"
+    scen = write_scenario(tmp / "scen1.yaml", n=1, start_state="airborne_hold", target_speed_m_s=1.0,
+                          camera_rate_hz=10.0)
+    cfg = mission_yaml(tmp / "m1.yaml", [agent_port], log_dir=tmp / "logs1", bus_port=bus_port, end_action="hold")
+    result: dict = {}
+
+    async def run_tap(proc) -> None:
+        tap = await LatencyTap(tap_port, agent_port).open()
+        try:
+            await asyncio.to_thread(_wait_tracking, rt, 60)
+            tap.log.clear()
+            c0, t0 = _cpu_s(proc.pid), time.monotonic()
+            await asyncio.sleep(window_s)
+            c1, t1 = _cpu_s(proc.pid), time.monotonic()
+            lat = _latencies(tap.log)
+            result.update(latency_ms_median=1e3 * statistics.median(lat), latency_ms_p99=1e3 * _pct(lat, 99),
+                          latency_samples=len(lat), cpu_pct_one_agent=100 * (c1 - c0) / (t1 - t0),
+                          rss_mb_one_agent=_rss_mb(proc.pid))
+            st = await asyncio.to_thread(_status, rt)
+            result["loop_one_agent"] = st["vehicles"][0]["loop"] if st else None
+        finally:
+            tap.close()
+
+    with emulator(scen, tap_port, 1, speed=1.0):
+        proc = subprocess.Popen([sys.executable, "-m", "swarm_ctl.cli", "mission", "start", "--config", str(cfg),
+                                 "--runtime-dir", str(rt)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
+        try:
+            asyncio.run(run_tap(proc))
+            _cli("stop", rt=rt, timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.terminate()
+            proc.wait(timeout=30)
+    return result
+
+
+def bench_many(n: int, window_s: float, tmp: Path) -> dict:
+    ports = free_udp_ports(n)
+    bus_port = free_udp_ports(1)[0]
+    rt = tmp / "rtn"
+    scen = write_scenario(tmp / "scenn.yaml", n=n, start_state="airborne_hold", spacing_m=12.0,
+                          target_speed_m_s=1.0, camera_rate_hz=10.0)
+    cfg = mission_yaml(tmp / "mn.yaml", ports, log_dir=tmp / "logsn", bus_port=bus_port, end_action="hold")
+    with emulator(scen, ports[0], n, speed=1.0):
+        proc = subprocess.Popen([sys.executable, "-m", "swarm_ctl.cli", "mission", "start", "--config", str(cfg),
+                                 "--runtime-dir", str(rt)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
+        try:
+            _wait_tracking(rt, 120)
+            c0, t0 = _cpu_s(proc.pid), time.monotonic()
+            time.sleep(window_s)
+            c1, t1 = _cpu_s(proc.pid), time.monotonic()
+            st = _status(rt)
+            loops = [v["loop"] for v in st["vehicles"]] if st else []
+            out = {"agents": n, "cpu_pct_per_agent": 100 * (c1 - c0) / (t1 - t0) / n,
+                   "cpu_pct_process": 100 * (c1 - c0) / (t1 - t0), "rss_mb_process": _rss_mb(proc.pid),
+                   "late_ms_p50_median": statistics.median(x["late_ms_p50"] for x in loops),
+                   "late_ms_p99_max": max(x["late_ms_p99"] for x in loops),
+                   "late_ms_max": max(x["late_ms_max"] for x in loops),
+                   "missed_deadlines_total": sum(x["missed"] for x in loops),
+                   "ticks_total": sum(x["ticks"] for x in loops),
+                   "compute_ms_mean": statistics.median(x["compute_ms_mean"] for x in loops)}
+            _cli("stop", rt=rt, timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.terminate()
+            proc.wait(timeout=30)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--window", type=float, default=10.0, help="measurement window per part (s)")
+    ap.add_argument("--agents", type=int, default=20, help="agents in the one-process part")
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="bench_agent_") as d:
+        tmp = Path(d)
+        one = bench_one(args.window, tmp)
+        print(f"agent: detection->setpoint latency median {one['latency_ms_median']:.2f} ms, "
+              f"p99 {one['latency_ms_p99']:.2f} ms (n={one['latency_samples']})")
+        print(f"agent: CPU one agent (10 Hz control, 50 Hz telemetry) {one['cpu_pct_one_agent']:.2f} % of one core")
+        print(f"agent: RSS one-agent process {one['rss_mb_one_agent']:.1f} MB")
+        many = bench_many(args.agents, args.window, tmp)
+        print(f"agent: {many['agents']} agents in one process: CPU {many['cpu_pct_per_agent']:.2f} % per agent "
+              f"({many['cpu_pct_process']:.1f} % total), RSS {many['rss_mb_process']:.1f} MB")
+        print(f"agent: {many['agents']} agents tick lateness median p50 {many['late_ms_p50_median']:.2f} ms, "
+              f"worst p99 {many['late_ms_p99_max']:.2f} ms, max {many['late_ms_max']:.2f} ms; "
+              f"missed deadlines {many['missed_deadlines_total']} of {many['ticks_total']} ticks; "
+              f"compute {many['compute_ms_mean']:.2f} ms/tick")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
