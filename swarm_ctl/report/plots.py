@@ -218,21 +218,32 @@ def _col(rows: Sequence[Mapping], key: str) -> np.ndarray:
     return np.array([np.nan if r.get(key) is None else float(r[key]) for r in rows], dtype=float)
 
 
-def plot_sweep_errors(rows: Sequence[Mapping], path: str | Path, title: str = "") -> Path:
+def plot_sweep_errors(rows: Sequence[Mapping], path: str | Path, title: str = "",
+                      log_y: bool | None = None) -> Path:
     """Final normalised errors e_x, e_y, e_z vs number of UAVs (paper Fig. 7).
 
     ``rows``: one per N with ``n_vehicles`` and ``<e>_mean`` / ``<e>_std`` for e in e_x, e_y, e_z
-    (means over vehicles and seeds of the final-step error).
+    (means over vehicles and seeds of the final-step error). ``log_y`` None: a log axis when the
+    means span more than two decades (then the error bars are omitted), else linear as in the paper.
     """
     rows = sorted(rows, key=lambda r: r["n_vehicles"])
     n = _col(rows, "n_vehicles")
+    means = np.concatenate([_col(rows, f"{k}_mean") for k in ("e_x", "e_y", "e_z")])
+    finite = means[np.isfinite(means)]
+    if log_y is None:
+        log_y = bool(finite.size and finite.min() > 0 and finite.max() / finite.min() > 100.0)
     fig = _new_figure(6.4, 4.2)
     ax = fig.add_subplot()
     for key, marker in (("e_x", "o"), ("e_y", "s"), ("e_z", "^")):
-        ax.errorbar(n, _col(rows, f"{key}_mean"), yerr=np.nan_to_num(_col(rows, f"{key}_std")), marker=marker,
-                    capsize=3, lw=1.4, label=key)
+        m = _col(rows, f"{key}_mean")
+        if log_y:
+            ax.semilogy(n, np.where(m > 0, m, np.nan), marker=marker, lw=1.4, label=key)
+        else:
+            ax.errorbar(n, m, yerr=np.nan_to_num(_col(rows, f"{key}_std")), marker=marker, capsize=3, lw=1.4,
+                        label=key)
     ax.set_xlabel("number of UAVs N")
-    ax.set_ylabel("normalised error (final step)")
+    ax.set_ylabel("normalised error (final step, mean over UAVs and seeds)" if log_y
+                  else "normalised error (final step, mean ± std)")
     ax.set_xticks(n)
     ax.set_title(title or "Normalised errors vs number of UAVs")
     ax.grid(True, alpha=0.3)

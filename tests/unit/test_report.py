@@ -195,6 +195,7 @@ def test_sweep_figures_are_png(tmp_path):
              "coverage_effective_deg_mean": min(360.0, 75.0 * n), "coverage_effective_deg_std": 2.0}
             for n in range(1, 8)]
     for p in (plots.plot_sweep_errors(rows, tmp_path / "e.png"),
+              plots.plot_sweep_errors(rows, tmp_path / "e_lin.png", log_y=False),
               plots.plot_sweep_coverage(rows, tmp_path / "c.png")):
         assert p.read_bytes()[:8] == PNG_MAGIC and p.stat().st_size > 5000
 
