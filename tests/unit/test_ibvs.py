@@ -378,3 +378,15 @@ def test_measured_velocity_lag_is_compensated_by_the_camera_rates():
     want = A12 @ np.concatenate([plain.vel_ned_m_s - v_t, plain.qdot[3:5]])
     got = A12 @ np.concatenate([v_meas - v_t, lagged.qdot[3:5]])
     assert np.allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
+def test_the_control_core_imports_no_io_layers():
+    """The pure core (control + sim) never pulls in asyncio or MAVLink."""
+    import subprocess
+    import sys
+
+    code = ("import sys, swarm_ctl.control.ibvs, swarm_ctl.control.swarm, swarm_ctl.control.saturation, "
+            "swarm_ctl.sim\n"
+            "print(','.join(m for m in ('asyncio', 'pymavlink', 'mavsdk') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
+    assert out.stdout.strip() == ""
