@@ -1,0 +1,491 @@
+"""The emulator's PX4 contract, driven by a plain pymavlink client over real loopback UDP.
+
+Covers the whole flight with raw MAVLink (discover, arm, takeoff, offboard velocity, land, disarm),
+the offboard rules (refused without a stream, loss failsafe after COM_OF_LOSS_T, automatic return),
+the parameter protocol, SET_MESSAGE_INTERVAL measured on the wire, command results, bad setpoints.
+Simulated time is read from the vehicle's own ``time_boot_ms`` (the rule for clients at ``--speed``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import functools
+import math
+
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as M
+
+from sim_bridge import params as P
+from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+from sim_bridge.scenario import Scenario, resolve_scenario, with_vehicle_count
+from swarm_ctl.config import validate
+from swarm_ctl.errors import ConfigError
+from swarm_ctl.link.transport import MavlinkEndpoint
+
+SPEED = 5.0
+OFFBOARD_MODE = mavutil.px4_map["OFFBOARD"]
+HOLD_MODE = mavutil.px4_map["LOITER"]
+VEL_YAWRATE = 0x05C7
+
+
+def run_async(timeout_s: float = 30.0):
+    def deco(fn):
+        @functools.wraps(fn)
+        def wrapper(*args, **kwargs):
+            return asyncio.run(asyncio.wait_for(fn(*args, **kwargs), timeout_s))
+
+        return wrapper
+
+    return deco
+
+
+def main_mode(hb) -> int:
+    return (hb.custom_mode >> 16) & 0xFF
+
+
+def sub_mode(hb) -> int:
+    return (hb.custom_mode >> 24) & 0xFF
+
+
+def is_mode(hb, px4_map_entry) -> bool:
+    return main_mode(hb) == px4_map_entry[1] and sub_mode(hb) == px4_map_entry[2]
+
+
+class Client:
+    """A minimal GCS/offboard client: pymavlink codec over :class:`MavlinkEndpoint`, waits with deadlines."""
+
+    def __init__(self) -> None:
+        self.ep: MavlinkEndpoint | None = None
+        self.latest: dict[str, object] = {}
+        self.received: list = []
+        self._waiters: list[tuple] = []
+        self.record = False
+        self._stream: asyncio.Task | None = None
+
+    async def open(self, port: int) -> Client:
+        self.ep = await MavlinkEndpoint.open(("127.0.0.1", port), on_message=self._on)
+        return self
+
+    def _on(self, msg, addr) -> None:
+        comp = msg.get_srcComponent()
+        self.latest[msg.get_type() if comp == 1 else f"{msg.get_type()}@{comp}"] = msg
+        if self.record:
+            self.received.append(msg)
+        for w in list(self._waiters):
+            pred, fut = w
+            if not fut.done() and pred(msg):
+                fut.set_result(msg)
+
+    async def wait(self, pred, timeout_s: float = 5.0):
+        fut = asyncio.get_running_loop().create_future()
+        w = (pred, fut)
+        self._waiters.append(w)
+        try:
+            async with asyncio.timeout(timeout_s):
+                return await fut
+        finally:
+            self._waiters.remove(w)
+
+    async def wait_type(self, mtype: str, pred=lambda m: True, timeout_s: float = 5.0, comp: int = 1):
+        """Next ``mtype`` from component ``comp`` (1 = autopilot) satisfying ``pred``."""
+        return await self.wait(
+            lambda m: m.get_type() == mtype and m.get_srcComponent() == comp and pred(m), timeout_s
+        )
+
+    def send(self, msg) -> None:
+        self.ep.send(msg, 255, 190)
+
+    def cmd(self, command: int, *params: float, comp: int = 1) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.send(M.MAVLink_command_long_message(1, comp, command, 0, *p))
+
+    async def command(self, command: int, *params: float, comp: int = 1, n_acks: int = 1) -> list[int]:
+        """Send, and return the results of the first ``n_acks`` COMMAND_ACKs for it."""
+        results: list[int] = []
+        done = asyncio.get_running_loop().create_future()
+
+        def pred(m):
+            if m.get_type() == "COMMAND_ACK" and m.command == command:
+                results.append(m.result)
+                return len(results) >= n_acks
+            return False
+
+        fut_task = asyncio.ensure_future(self.wait(pred, 5.0))
+        await asyncio.sleep(0)
+        self.cmd(command, *params, comp=comp)
+        await fut_task
+        done.cancel()
+        return results
+
+    async def set_mode(self, entry) -> list[int]:
+        return await self.command(M.MAV_CMD_DO_SET_MODE, entry[0], entry[1], entry[2], n_acks=2)
+
+    def setpoint(
+        self, vx=0.0, vy=0.0, vz=0.0, yaw_rate=0.0, mask=VEL_YAWRATE, frame=M.MAV_FRAME_LOCAL_NED, **kw
+    ):
+        f = dict(x=0.0, y=0.0, z=0.0, yaw=0.0)
+        f.update(kw)
+        self.send(
+            M.MAVLink_set_position_target_local_ned_message(
+                0, 1, 1, frame, mask, f["x"], f["y"], f["z"], vx, vy, vz, 0.0, 0.0, 0.0, f["yaw"], yaw_rate
+            )
+        )
+
+    def start_stream(self, rate_hz: float = 20.0, **sp) -> None:
+        """Stream setpoints at ``rate_hz`` of simulated time (like MAVSDK's 20 Hz resend)."""
+        self.stop_stream()
+
+        async def loop():
+            while True:
+                self.setpoint(**sp)
+                await asyncio.sleep(1.0 / (rate_hz * SPEED))
+
+        self._stream = asyncio.ensure_future(loop())
+
+    def stop_stream(self) -> None:
+        if self._stream is not None:
+            self._stream.cancel()
+            self._stream = None
+
+    async def param_set(self, name: str, value: float, ptype: int):
+        self.send(M.MAVLink_param_set_message(1, 1, name.encode(), P.encode_bytewise(value, ptype), ptype))
+        return await self.wait_type("PARAM_VALUE", lambda m: m.param_id == name)
+
+    def close(self) -> None:
+        self.stop_stream()
+        if self.ep is not None:
+            self.ep.close()
+
+
+@contextlib.asynccontextmanager
+async def emulator(scenario: Scenario, n_clients: int = 1, **cfg):
+    """Clients bound first (udpin), then the emulator on their ports; both torn down afterwards."""
+    base = consecutive_free_udp_ports(scenario.vehicles.n)
+    clients = [await Client().open(base + k) for k in range(n_clients)]
+    rc = RunnerConfig(
+        scenario=scenario,
+        speed=SPEED,
+        ports=PortPlan(base_port=base, gcs_port=0, local_port_base=0, gcs_local_port_base=0),
+        **cfg,
+    )
+    try:
+        async with SimRunner(rc) as sim:
+            await clients[0].wait_type("HEARTBEAT", timeout_s=5.0)
+            yield sim, clients
+    finally:
+        for c in clients:
+            c.close()
+
+
+def ground(n: int = 1) -> Scenario:
+    return with_vehicle_count(resolve_scenario("ground_start"), n)
+
+
+def airborne(n: int = 1) -> Scenario:
+    return with_vehicle_count(resolve_scenario("paper"), n)
+
+
+async def sim_elapsed(c: Client, seconds: float) -> None:
+    """Wait until ``seconds`` of the vehicle's own time (time_boot_ms) have passed."""
+    t0 = (await c.wait_type("LOCAL_POSITION_NED")).time_boot_ms
+    await c.wait_type("LOCAL_POSITION_NED", lambda m: m.time_boot_ms >= t0 + seconds * 1000, timeout_s=10.0)
+
+
+async def ready_to_arm(c: Client) -> None:
+    await c.wait_type(
+        "SYS_STATUS",
+        lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK,
+        timeout_s=5.0,
+    )
+
+
+async def enter_offboard(c: Client) -> list[int]:
+    """Stream, request OFFBOARD until the HEARTBEAT confirms it (the robust recipe); returns last ACKs."""
+    for _ in range(10):
+        acks = await c.set_mode(OFFBOARD_MODE)
+        with contextlib.suppress(TimeoutError):
+            await c.wait_type("HEARTBEAT", lambda m: is_mode(m, OFFBOARD_MODE), timeout_s=0.3)
+            return acks
+    raise AssertionError("OFFBOARD never confirmed")
+
+
+# ----------------------------------------------------------------------------------------------
+@pytest.mark.timeout(60)
+@run_async(50.0)
+async def test_pymavlink_full_flight():
+    async with emulator(ground(1)) as (sim, (c,)):
+        hb = c.latest["HEARTBEAT"]
+        assert hb.type == M.MAV_TYPE_QUADROTOR and hb.autopilot == M.MAV_AUTOPILOT_PX4
+        assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+        # REQUEST_MESSAGE: the message first, then the ACK
+        c.record = True
+        assert await c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == [
+            M.MAV_RESULT_ACCEPTED
+        ]
+        kinds = [m.get_type() for m in c.received if m.get_type() in ("AUTOPILOT_VERSION", "COMMAND_ACK")]
+        assert kinds[:2] == ["AUTOPILOT_VERSION", "COMMAND_ACK"]
+        assert c.latest["AUTOPILOT_VERSION"].capabilities & M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        c.record = False
+        lpn = await c.wait_type("LOCAL_POSITION_NED")
+        assert abs(lpn.z) < 0.1
+
+        await ready_to_arm(c)
+        assert await c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [M.MAV_RESULT_ACCEPTED]
+        await c.wait_type("HEARTBEAT", lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+        assert await c.command(M.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)) == [M.MAV_RESULT_ACCEPTED]
+        await c.wait_type("HEARTBEAT", lambda m: is_mode(m, mavutil.px4_map["TAKEOFF"]))
+        await c.wait_type("HEARTBEAT", lambda m: is_mode(m, HOLD_MODE), timeout_s=10.0)
+        alt = -c.latest["LOCAL_POSITION_NED"].z
+        assert 2.2 < alt < 2.8, alt  # MIS_TAKEOFF_ALT 2.5 m
+
+        c.start_stream(vx=2.0)
+        acks = await enter_offboard(c)
+        assert acks == [M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_ACCEPTED]  # PX4's double ACK
+        x0 = c.latest["LOCAL_POSITION_NED"].x
+        moving = await c.wait_type("LOCAL_POSITION_NED", lambda m: m.x - x0 > 3.0, timeout_s=5.0)
+        assert moving.vx > 0.5 and abs(moving.y) < 0.5
+
+        assert (await c.set_mode(HOLD_MODE))[-1] == M.MAV_RESULT_ACCEPTED
+        c.stop_stream()
+        assert await c.command(M.MAV_CMD_NAV_LAND) == [M.MAV_RESULT_ACCEPTED]
+        await c.wait_type(
+            "EXTENDED_SYS_STATE", lambda m: m.landed_state == M.MAV_LANDED_STATE_ON_GROUND, timeout_s=10.0
+        )
+        await c.wait_type("STATUSTEXT", lambda m: "Disarmed by landing" in str(m.text), timeout_s=5.0)
+        hb = await c.wait_type("HEARTBEAT")
+        assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED and is_mode(hb, mavutil.px4_map["LAND"])
+        # PX4 quirk: arming in LAND after landing is refused; HOLD first
+        assert await c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [M.MAV_RESULT_TEMPORARILY_REJECTED]
+        assert (await c.set_mode(HOLD_MODE))[-1] == M.MAV_RESULT_ACCEPTED
+        assert await c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [M.MAV_RESULT_ACCEPTED]
+        assert await c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == [M.MAV_RESULT_ACCEPTED]
+
+
+@pytest.mark.timeout(30)
+@run_async(25.0)
+async def test_offboard_refused_without_setpoint_stream():
+    async with emulator(airborne(1)) as (sim, (c,)):
+        await c.wait_type("HEARTBEAT", lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+        assert await c.set_mode(OFFBOARD_MODE) == [M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_TEMPORARILY_REJECTED]
+        # a stream slower than 2 Hz never qualifies either
+        c.start_stream(rate_hz=1.0)
+        await sim_elapsed(c, 2.5)
+        assert (await c.set_mode(OFFBOARD_MODE))[-1] == M.MAV_RESULT_TEMPORARILY_REJECTED
+        assert is_mode(c.latest["HEARTBEAT"], HOLD_MODE)
+        # bad setpoints do not count as a stream: NaN, acceleration mask, unsupported frame
+        c.stop_stream()
+        c.start_stream(vx=math.nan)
+        await sim_elapsed(c, 1.5)
+        c.start_stream(mask=0x0C38)  # acceleration setpoint
+        c.setpoint(frame=M.MAV_FRAME_GLOBAL_INT)
+        await sim_elapsed(c, 1.5)
+        assert (await c.set_mode(OFFBOARD_MODE))[-1] == M.MAV_RESULT_TEMPORARILY_REJECTED
+        faults = sim.vehicles[0].faults.counts
+        assert faults["non-finite setpoint"] > 0 and faults["unsupported setpoint type_mask"] > 0
+        assert faults["unsupported setpoint frame"] == 1
+        # a proper 20 Hz stream: accepted after ~1 s
+        c.start_stream()
+        await enter_offboard(c)
+
+
+@pytest.mark.timeout(30)
+@run_async(25.0)
+async def test_disarmed_offboard_accepted_then_arming_refused():
+    async with emulator(ground(1)) as (sim, (c,)):
+        await ready_to_arm(c)
+        assert await c.set_mode(OFFBOARD_MODE) == [M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_ACCEPTED]
+        await c.wait_type("HEARTBEAT", lambda m: is_mode(m, OFFBOARD_MODE))
+        assert await c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [M.MAV_RESULT_TEMPORARILY_REJECTED]
+        # forced arming bypasses the checks (param2 = 21196)
+        assert await c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196) == [M.MAV_RESULT_ACCEPTED]
+
+
+@pytest.mark.timeout(40)
+@run_async(35.0)
+async def test_offboard_loss_failsafe_after_com_of_loss_t_and_return():
+    async with emulator(airborne(1)) as (sim, (c,)):
+        v = await c.param_set("COM_OF_LOSS_T", 1.5, P.REAL32)
+        assert v.param_value == pytest.approx(1.5)
+        v = await c.param_set("COM_OBL_RC_ACT", 5, P.INT32)  # Hold
+        assert P.decode_bytewise(v.param_value, v.param_type) == 5
+        c.start_stream()
+        await enter_offboard(c)
+        c.stop_stream()
+        t_stop = sim.sim_now()
+        c.record = True
+        hb = await c.wait_type("HEARTBEAT", lambda m: not is_mode(m, OFFBOARD_MODE), timeout_s=5.0)
+        t_switch = sim.sim_now()
+        assert is_mode(hb, HOLD_MODE)
+        assert 1.5 <= t_switch - t_stop <= 1.5 + 1.2  # COM_OF_LOSS_T + 0.1 s + ≤ 1 HEARTBEAT period
+        texts = [m.text for m in c.received if m.get_type() == "STATUSTEXT"]
+        assert any("Failsafe activated" in str(t) for t in texts)
+        # the stream resumes: PX4 goes back to OFFBOARD by itself
+        c.start_stream()
+        await c.wait_type("HEARTBEAT", lambda m: is_mode(m, OFFBOARD_MODE), timeout_s=5.0)
+
+
+@pytest.mark.timeout(30)
+@run_async(25.0)
+async def test_default_failsafe_is_position_mode_descending():
+    async with emulator(airborne(1)) as (sim, (c,)):
+        c.start_stream()
+        await enter_offboard(c)
+        c.stop_stream()
+        await c.wait_type(
+            "HEARTBEAT", lambda m: main_mode(m) == mavutil.PX4_CUSTOM_MAIN_MODE_POSCTL, timeout_s=5.0
+        )
+        lpn = await c.wait_type("LOCAL_POSITION_NED", lambda m: m.vz > 0.5, timeout_s=5.0)
+        assert lpn.vz < 0.8  # no RC: descends at ~0.65 m/s
+
+
+@pytest.mark.timeout(30)
+@run_async(25.0)
+async def test_parameters_round_trip():
+    async with emulator(airborne(1)) as (sim, (c,)):
+        c.record = True
+        c.send(M.MAVLink_param_request_list_message(1, 1))
+        n = len(P.PARAM_SPECS)
+        await c.wait(
+            lambda m: (
+                m.get_type() == "PARAM_VALUE"
+                and len({x.param_index for x in c.received if x.get_type() == "PARAM_VALUE"}) == n
+            )
+        )
+        values = {m.param_id: m for m in c.received if m.get_type() == "PARAM_VALUE"}
+        assert all(m.param_count == n for m in values.values())
+        assert values["MPC_XY_VEL_MAX"].param_value == pytest.approx(12.0)
+        assert P.decode_bytewise(values["MAV_SYS_ID"].param_value, P.INT32) == 1
+        # set / read back by name and by index
+        assert (await c.param_set("MPC_XY_VEL_MAX", 4.0, P.REAL32)).param_value == pytest.approx(4.0)
+        c.send(M.MAVLink_param_request_read_message(1, 1, b"MPC_XY_VEL_MAX", -1))
+        assert (await c.wait_type("PARAM_VALUE", lambda m: m.param_id == "MPC_XY_VEL_MAX")).param_value == 4.0
+        idx = values["MIS_TAKEOFF_ALT"].param_index
+        c.send(M.MAVLink_param_request_read_message(1, 1, b"", idx))
+        assert (
+            await c.wait_type("PARAM_VALUE", lambda m: m.param_index == idx)
+        ).param_id == "MIS_TAKEOFF_ALT"
+        # out of range: refused, the current value is echoed
+        assert (await c.param_set("MPC_XY_VEL_MAX", 500.0, P.REAL32)).param_value == pytest.approx(4.0)
+        assert sim.fleet.max_speed_xy_m_s[0] == 4.0  # the parameter is honoured by the dynamics
+
+
+@pytest.mark.timeout(30)
+@run_async(25.0)
+async def test_set_message_interval_changes_rate_on_the_wire():
+    async def rate(c: Client, mtype: str, window_ms: int = 2000) -> float:
+        first = await c.wait_type(mtype)
+        stamps = [first.time_boot_ms]
+        await c.wait_type(
+            mtype,
+            lambda m: stamps.append(m.time_boot_ms) or m.time_boot_ms >= stamps[0] + window_ms,
+            timeout_s=5.0,
+        )
+        return (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1000.0)
+
+    async with emulator(airborne(1)) as (sim, (c,)):
+        assert rate_near(await rate(c, "LOCAL_POSITION_NED"), 30.0)
+        assert await c.command(
+            M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 100_000
+        ) == [M.MAV_RESULT_ACCEPTED]
+        assert rate_near(await rate(c, "LOCAL_POSITION_NED"), 10.0)
+        assert await c.command(
+            M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 50_000
+        ) == [M.MAV_RESULT_ACCEPTED]
+        assert rate_near(await rate(c, "ATTITUDE_QUATERNION"), 20.0)
+        # HEARTBEAT cannot be changed on PX4
+        assert await c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT, 100_000) == [
+            M.MAV_RESULT_FAILED
+        ]
+        await c.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
+        assert c.latest["MESSAGE_INTERVAL"].interval_us == 100_000
+        # -1 disables, 0 restores the default
+        await c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 0)
+        assert rate_near(await rate(c, "LOCAL_POSITION_NED"), 30.0)
+
+
+def rate_near(measured: float, expected: float) -> bool:
+    return abs(measured - expected) <= 0.2 * expected
+
+
+@pytest.mark.timeout(30)
+@run_async(25.0)
+async def test_commands_answers_timesync_gimbal_camera():
+    async with emulator(airborne(1)) as (sim, (c,)):
+        assert await c.command(31337) == [M.MAV_RESULT_UNSUPPORTED]
+        c.send(M.MAVLink_timesync_message(0, 123456789))
+        ts = await c.wait_type("TIMESYNC", lambda m: m.ts1 == 123456789)
+        assert ts.tc1 > 0
+        assert await c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) == [
+            M.MAV_RESULT_ACCEPTED
+        ]
+        assert "HOME_POSITION" in c.latest
+        assert await c.command(M.MAV_CMD_REQUEST_MESSAGE, 9999) == [M.MAV_RESULT_DENIED]
+        # camera component 100
+        acks = await c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_CAMERA_INFORMATION, comp=100)
+        assert acks == [M.MAV_RESULT_ACCEPTED] and c.latest["CAMERA_INFORMATION@100"].resolution_h == 640
+        assert await c.command(M.MAV_CMD_CAMERA_STOP_TRACKING, comp=100) == [M.MAV_RESULT_ACCEPTED]
+        assert sim.vehicles[0].camera_tracking is False
+        assert await c.command(M.MAV_CMD_CAMERA_TRACK_RECTANGLE, 0.4, 0.4, 0.6, 0.6, comp=100) == [
+            M.MAV_RESULT_ACCEPTED
+        ]
+        # gimbal: command (degrees) and message (radians), earth-frame quaternion reported
+        assert await c.command(M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, -60.0, math.nan, math.nan, math.nan) == [
+            M.MAV_RESULT_ACCEPTED
+        ]
+        st = await c.wait_type(
+            "GIMBAL_DEVICE_ATTITUDE_STATUS", lambda m: _quat_pitch(m.q) < math.radians(-59), timeout_s=5.0
+        )
+        assert st.flags & M.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME
+        c.send(
+            M.MAVLink_gimbal_manager_set_pitchyaw_message(
+                1, 1, M.GIMBAL_MANAGER_FLAGS_YAW_LOCK, 0, math.radians(-80), 0.5, math.nan, math.nan
+            )
+        )
+        st = await c.wait_type(
+            "GIMBAL_DEVICE_ATTITUDE_STATUS",
+            lambda m: _quat_pitch(m.q) < math.radians(-79) and abs(_quat_yaw(m.q) - 0.5) < 0.02,
+            timeout_s=5.0,
+        )
+
+
+def _quat_pitch(q) -> float:
+    w, x, y, z = q
+    return math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+
+
+def _quat_yaw(q) -> float:
+    w, x, y, z = q
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+@pytest.mark.timeout(30)
+@run_async(25.0)
+async def test_auto_disarm_when_armed_without_takeoff():
+    async with emulator(ground(1)) as (sim, (c,)):
+        await ready_to_arm(c)
+        assert await c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [M.MAV_RESULT_ACCEPTED]
+        t_arm = sim.sim_now()
+        await c.wait_type(
+            "HEARTBEAT", lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, timeout_s=5.0
+        )
+        assert 10.0 <= sim.sim_now() - t_arm <= 12.0  # COM_DISARM_PRFLT = 10 s
+        # NAV_TAKEOFF while disarmed: ACCEPTED, nothing flies
+        assert await c.command(M.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)) == [M.MAV_RESULT_ACCEPTED]
+        assert sim.fleet.on_ground[0]
+
+
+def test_duplicate_system_ids_refused():
+    data = resolve_scenario("paper").model_dump()
+    data["vehicles"]["items"][1]["system_id"] = 1
+    with pytest.raises(ConfigError, match="duplicate system id"):
+        validate(Scenario, data)
+
+
+def test_bad_runner_config_named():
+    with pytest.raises(ConfigError, match="speed"):
+        SimRunner(RunnerConfig(scenario=airborne(1), speed=0.0))
+    with pytest.raises(ConfigError, match="ports.base_port"):
+        SimRunner(RunnerConfig(scenario=airborne(1), ports=PortPlan(base_port=0)))
+    assert airborne(2).vehicles.n == 2 and ground(3).vehicles.n == 3
