@@ -522,6 +522,8 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     n = 6 if ctl.gimbal_yaw else 5
     u_s, sep = swarm_and_separation(p, nb, cfg.swarm, lim.max_speed_xy_m_s)
 
+    p_lo, p_hi = math.radians(lim.gimbal_pitch_min_deg), math.radians(lim.gimbal_pitch_max_deg)
+
     def finish(q: np.ndarray, reason: str, e: np.ndarray, source: str,
                A12: np.ndarray | None = None) -> Command:
         v, yr, pr, gr = saturate_unchecked(q[:3], float(q[3]), float(q[4]), float(q[5]) if n == 6 else 0.0,
@@ -531,8 +533,12 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
             dv = (v_meas if v_meas is not None else v) - q[:3]
             w = _lag_compensation(A12, dv, lim, n) if float(dv @ dv) > 1e-18 else None
             if w is not None:
-                _, yr, pr, gr = saturate_unchecked(v, yr + w[0], pr + w[1], gr + (w[2] if n == 6 else 0.0),
-                                                   lim, pitch, ctl.dt_s, None)
+                ymax, gmax = lim.max_yaw_rate_rad_s, lim.max_gimbal_rate_rad_s
+                yr = min(max(yr + float(w[0]), -ymax), ymax)
+                pr = min(max(pr + float(w[1]), -gmax), gmax, max((p_hi - pitch) / ctl.dt_s, 0.0))
+                pr = max(pr, min((p_lo - pitch) / ctl.dt_s, 0.0))
+                if n == 6:
+                    gr = min(max(gr + float(w[2]), -gmax), gmax)
         return Command(v, yr, pr, gr, reason, e, source)
 
     if tq is None:
