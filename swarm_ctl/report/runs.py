@@ -455,8 +455,9 @@ def _scalar(row: Mapping[str, Any], keys: Sequence[str]) -> float:
 
 
 def _nearest_rows(rows: Sequence[Mapping[str, Any]], times: np.ndarray, t_grid: np.ndarray) -> list[int]:
-    """Index of the row whose time is nearest to each grid time (``times`` sorted)."""
-    j = np.clip(np.searchsorted(times, t_grid), 1, max(len(times) - 1, 1))
+    """Index of the row whose time is nearest to each grid time (``times`` sorted; of equal times
+    the last line wins)."""
+    j = np.clip(np.searchsorted(times, t_grid, side="right"), 1, max(len(times) - 1, 1))
     prev = np.maximum(j - 1, 0)
     j = np.minimum(j, len(times) - 1)
     return np.where(np.abs(times[prev] - t_grid) <= np.abs(times[j] - t_grid), prev, j).tolist()
@@ -489,6 +490,7 @@ def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = 
                    dt_s: float | None = None, camera: PinholeCamera | None = None,
                    desired_distance_m: float = 100.0, fov_deg: float | None = 80.0,
                    phases: Iterable[str] | None = None, origin_offsets_ned_m=None,
+                   resample_dt_s: float | None = None,
                    info: Mapping[str, Any] | None = None) -> RunRecord:
     """Agent step logs (one JSON-lines file per vehicle, in vehicle order) + emulator truth -> record.
 
@@ -512,6 +514,10 @@ def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = 
     ``meas_vel_ned_m_s`` (or ``vel_ned_m_s``), ``yaw_rad`` and ``uv_px`` (null when unseen) are
     required, and the target is the first vehicle's *estimate* (``info["target"] = "estimate"``;
     ticks before its first estimate are dropped).
+
+    With ``resample_dt_s`` the iterations are a uniform grid ``t_0 + k Δt`` over the first vehicle's
+    wanted ticks, each filled from every vehicle's nearest tick (agents tick on detections, so
+    their logs are irregular); without it, repeated tick times keep their last line.
 
     Each agent logs NED about its *own* home (docs/AGENT.md); ``origin_offsets_ned_m`` (N, 3) is each
     vehicle's home in the common world frame and is added to its logged ``pos_ned_m`` and target
@@ -549,8 +555,27 @@ def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = 
     if not np.any(keep0):
         raise RunRecordError(f"{files[0]}: no step in the wanted phases"
                              + ("" if truth_path is not None else " with a target estimate"))
-    t = times[0][keep0]
+    logs[0] = [r for r, k in zip(logs[0], keep0, strict=True) if k]
+    times[0] = times[0][keep0]
+    if phases is not None:  # the other vehicles' ticks in the wanted phases, if they have any
+        for i in range(1, N):
+            keep = np.array([r.get("phase") in wanted for r in logs[i]])
+            if np.any(keep):
+                logs[i] = [r for r, k in zip(logs[i], keep, strict=True) if k]
+                times[i] = times[i][keep]
+    t = times[0]
     extra: dict[str, Any] = {}
+    if resample_dt_s is not None:
+        if not (math.isfinite(resample_dt_s) and resample_dt_s > 0):
+            raise RunRecordError(f"resample_dt_s must be positive, got {resample_dt_s!r}")
+        # iteration k at t_0 + k Δt; each vehicle's nearest logged tick supplies its values
+        t = t[0] + np.arange(int(math.floor((t[-1] - t[0]) / resample_dt_s + 1e-9)) + 1) * resample_dt_s
+        dt_s = resample_dt_s if dt_s is None else dt_s
+        extra["resampled_dt_s"] = resample_dt_s
+    else:
+        # ticks logged twice at the same vehicle time (bursts): keep the last of each
+        last = np.append(np.diff(t) > 0, True)
+        t = t[last]
     if truth_path is not None:
         truth = _read_jsonl(Path(truth_path))
         if not truth:

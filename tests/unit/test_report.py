@@ -30,6 +30,7 @@ from swarm_ctl.report.runs import (
     write_run,
 )
 from swarm_ctl.report.sweep import (
+    Runner,
     RunSpec,
     SimRunner,
     aggregate,
@@ -286,6 +287,14 @@ def test_from_step_logs_without_truth(tmp_path):
     np.testing.assert_allclose(out.uav_yaw_rad, rec.uav_yaw_rad)
     assert out.info["target"] == "estimate"
     assert summarize(out)["n_vehicles"] == 2
+    # irregular agent ticks: a repeated tick time keeps its last line; resampling gives a uniform grid
+    burst = [json.loads(x) for x in logs[1].read_text().splitlines()]
+    dup = _write_jsonl(tmp_path / "dup.jsonl", burst[:5] + [dict(burst[4], yaw_rad=1.0)] + burst[5:])
+    assert from_step_logs([logs[0], dup]).steps == rec.steps
+    assert from_step_logs([dup]).uav_yaw_rad[4, 0] == 1.0
+    res = from_step_logs(logs, resample_dt_s=0.05)
+    assert res.dt_s == 0.05 and res.steps == 2 * (rec.steps - 1) + 1
+    np.testing.assert_allclose(np.diff(res.t_s), 0.05)
     # per-vehicle homes: logged NED + home offset = world NED
     shifted = from_step_logs(logs, origin_offsets_ned_m=[[10.0, 0.0, 0.0], [0.0, -5.0, 0.0]])
     d_uav = shifted.uav_pos_ned_m[:, 1] - out.uav_pos_ned_m[:, 1]
@@ -303,6 +312,17 @@ def test_from_step_logs_without_truth(tmp_path):
 
 
 # --- sweep ---------------------------------------------------------------------------------------
+def test_emulated_runner_helpers():
+    from swarm_ctl.report.emulated import EmulatedRunner, _head, free_udp_block
+
+    base = free_udp_block(4)
+    assert 20000 <= base <= 60000 - 4
+    rec = synthetic_record(T=10, N=2)
+    head = _head(rec, 4)
+    assert head.steps == 4 and head.n_vehicles == 2 and head.info == rec.info
+    assert isinstance(EmulatedRunner(), Runner)
+
+
 def test_parse_int_list_and_grid():
     assert parse_int_list("1-3,6") == [1, 2, 3, 6]
     specs = grid([1, 2], [0, 1], ["paper", "line"], steps=10)

@@ -1,0 +1,208 @@
+"""Reference *emulated* sweep runner: ``sim-bridge run`` + ``swarm-ctl mission start`` over MAVLink.
+
+:class:`EmulatedRunner` runs one :class:`~swarm_ctl.report.sweep.RunSpec` end to end through the
+public command lines, each in its own process, on free loopback ports:
+
+1. ``sim-bridge run --scenario <motion> --vehicles N --seed <seed> --speed <speed>`` — N emulated
+   PX4 vehicles, the target and the synthetic camera (airborne, in HOLD);
+2. ``swarm-ctl mission start --config <generated mission.yaml>`` — the N agents (end action
+   ``hold``, step logs into a temporary directory, a private swarm-bus port);
+3. wait until the first vehicle has logged ``spec.steps`` control ticks in the ``tracking`` phase
+   (deadline ``timeout_s`` of wall time), then SIGINT the mission (= ``mission stop``) and the
+   emulator, and convert the step logs with :func:`~swarm_ctl.report.runs.from_step_logs`.
+
+The emulator does not write ground truth yet, so the record's target is the first agent's **UKF
+estimate** (``info["target"] == "estimate"``). The image errors come from the agents' own
+detections and are real; range errors and coverage are measured about the estimate. When the
+emulator can write a :class:`~swarm_ctl.report.truth.TruthLogger` file, set ``truth_flag`` to the
+command-line option that turns it on (e.g. ``"--truth-log"``); the record then uses the truth.
+
+Scenario names are ``sim-bridge`` scenarios (``configs/*.yaml``: ``paper``, ``figure_eight``,
+``random_start``); ``spec.start`` is ignored (the scenario places the vehicles); ``spec.dt_s`` is
+the agents' control period (written into the mission file). Run one at a time on a small machine
+(``--workers 1``): each run is two processes that run in real time × ``speed``.
+
+    .venv/bin/python tools/sweep.py --runner swarm_ctl.report.emulated:EmulatedRunner --workers 1 \\
+        -n 3 --seeds 1 --motions figure_eight --steps 300
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import random
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from swarm_ctl.report.runs import RunRecord, RunRecordError, from_step_logs
+
+log = logging.getLogger(__name__)
+
+
+class EmulatedRunError(RuntimeError):
+    """An emulated run did not produce enough tracking steps (names the run and shows the logs' tail)."""
+
+
+def free_udp_block(n: int, host: str = "127.0.0.1", tries: int = 200,
+                   rng: random.Random | None = None) -> int:
+    """A base port b with UDP ports b … b+n−1 all free right now on ``host`` (20000–60000)."""
+    r = rng or random.Random()
+    for _ in range(tries):
+        base = r.randrange(20000, 60000 - n)
+        socks = []
+        try:
+            for i in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind((host, base + i))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise OSError(f"no block of {n} free UDP ports found on {host}")
+
+
+def _tail(path: Path, n: int = 8) -> str:
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-n:])
+    except OSError:
+        return "(no output)"
+
+
+def _count_tracking(path: Path) -> int:
+    try:
+        with path.open() as fh:
+            return sum(1 for line in fh if '"phase":"tracking"' in line)
+    except OSError:
+        return 0
+
+
+def _stop(proc: subprocess.Popen, grace_s: float) -> None:
+    """SIGINT, then SIGTERM, then SIGKILL this one process (never a group or a name)."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        if proc.poll() is not None:
+            return
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=grace_s)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+
+
+@dataclass(frozen=True)
+class EmulatedRunner:
+    """Run a spec through the emulator and the agents (see the module docstring).
+
+    ``speed``: emulator simulated seconds per wall second; ``timeout_s``: wall-clock deadline for
+    the whole run; ``stop_grace_s``: per-signal wait when stopping; ``keep_dir``: keep each run's
+    logs under this directory (else a temporary directory, removed afterwards); ``truth_flag``: the
+    emulator option that writes a ground-truth log (None: not available yet).
+    """
+
+    speed: float = 1.0
+    timeout_s: float = 180.0
+    stop_grace_s: float = 10.0
+    keep_dir: str | None = None
+    truth_flag: str | None = None
+    name: str = "emulated"
+
+    def _bin(self, tool: str) -> str:
+        cand = Path(sys.executable).with_name(tool)
+        return str(cand) if cand.exists() else (shutil.which(tool) or tool)
+
+    def __call__(self, spec) -> RunRecord:
+        n = int(spec.n_vehicles)
+        tag = f"{spec.motion}_n{n:02d}_s{spec.seed}"
+        if self.keep_dir is not None:
+            work = Path(self.keep_dir) / tag
+            if work.exists():
+                shutil.rmtree(work)
+            work.mkdir(parents=True)
+        else:
+            work = Path(tempfile.mkdtemp(prefix=f"swarm-emu-{tag}-"))
+        try:
+            return self._run(spec, n, tag, work)
+        finally:
+            if self.keep_dir is None:
+                shutil.rmtree(work, ignore_errors=True)
+
+    def _run(self, spec, n: int, tag: str, work: Path) -> RunRecord:
+        base = free_udp_block(n)
+        bus_port = free_udp_block(1)
+        logs = work / "logs"
+        mission = {
+            "vehicles": [{"url": f"udpin://127.0.0.1:{base + i}", "system_id": i + 1,
+                          "name": f"vehicle{i + 1}"} for i in range(n)],
+            "end_action": "hold",
+            "control": {"dt_s": float(spec.dt_s)},
+            "bus": {"port": bus_port, "interface": "127.0.0.1"},
+            "log_dir": str(logs),
+            "runtime_dir": str(work / "rt"),
+        }
+        mission_path = work / "mission.yaml"
+        mission_path.write_text(json.dumps(mission, indent=1) + "\n")  # JSON is valid YAML
+        truth_path = work / "truth.jsonl"
+        sim_cmd = [self._bin("sim-bridge"), "run", "--scenario", spec.motion, "--vehicles", str(n),
+                   "--seed", str(spec.seed), "--speed", str(self.speed), "--base-port", str(base),
+                   "--gcs-port", "0", "--local-port-base", "0", "--gcs-local-port-base", "0", "--no-status",
+                   "--duration", str(self.timeout_s * self.speed + 60.0)]
+        if self.truth_flag:
+            sim_cmd += [self.truth_flag, str(truth_path)]
+        mission_cmd = [self._bin("swarm-ctl"), "mission", "start", "--config", str(mission_path),
+                       "--name", f"sweep-{tag}-{os.getpid()}", "--runtime-dir", str(work / "rt")]
+        sim_out, mission_out = work / "sim.log", work / "mission.log"
+        log.info("%s: emulator on 127.0.0.1:%d.., bus port %d, logs in %s", tag, base, bus_port, logs)
+        with sim_out.open("w") as so, mission_out.open("w") as mo:
+            sim = subprocess.Popen(sim_cmd, stdout=so, stderr=subprocess.STDOUT)
+            agents = None
+            try:
+                agents = subprocess.Popen(mission_cmd, stdout=mo, stderr=subprocess.STDOUT)
+                first = logs / "vehicle1.jsonl"
+                deadline = time.monotonic() + self.timeout_s
+                while _count_tracking(first) < spec.steps:
+                    if sim.poll() is not None or agents.poll() is not None or time.monotonic() > deadline:
+                        what = ("emulator exited" if sim.poll() is not None else
+                                "mission exited" if agents.poll() is not None else
+                                f"no {spec.steps} tracking steps within {self.timeout_s:.0f} s")
+                        raise EmulatedRunError(
+                            f"{tag}: {what} ({_count_tracking(first)} tracking steps)\n"
+                            f"--- sim-bridge:\n{_tail(sim_out)}\n--- mission:\n{_tail(mission_out)}")
+                    time.sleep(0.25)
+            finally:
+                if agents is not None:
+                    _stop(agents, self.stop_grace_s)
+                _stop(sim, self.stop_grace_s)
+        paths = [logs / f"vehicle{i + 1}.jsonl" for i in range(n)]
+        try:
+            record = from_step_logs(paths, truth_path=truth_path if truth_path.exists() else None,
+                                    phases={"tracking"}, resample_dt_s=float(spec.dt_s),
+                                    info={"runner": self.name, "seed": spec.seed, "motion": spec.motion,
+                                          "scenario": spec.motion, "speed": self.speed})
+        except RunRecordError as exc:
+            raise EmulatedRunError(f"{tag}: step logs unusable: {exc}") from None
+        if record.steps > spec.steps:
+            record = _head(record, spec.steps)
+        return record
+
+
+def _head(record: RunRecord, k: int) -> RunRecord:
+    """The first ``k`` steps of a record."""
+    opt = {name: (None if getattr(record, name) is None else getattr(record, name)[:k])
+           for name in ("cmd_vel_ned_m_s", "target_est_pos_ned_m")}
+    return RunRecord(t_s=record.t_s[:k], uav_pos_ned_m=record.uav_pos_ned_m[:k],
+                     uav_vel_ned_m_s=record.uav_vel_ned_m_s[:k], uav_yaw_rad=record.uav_yaw_rad[:k],
+                     target_pos_ned_m=record.target_pos_ned_m[:k],
+                     target_vel_ned_m_s=record.target_vel_ned_m_s[:k], uv_px=record.uv_px[:k],
+                     dt_s=record.dt_s, camera=record.camera, desired_distance_m=record.desired_distance_m,
+                     fov_deg=record.fov_deg, info=record.info, **opt)
