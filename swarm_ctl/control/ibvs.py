@@ -35,7 +35,9 @@ Control law (``mode='nullspace'``, default) — feed-forward plus a weighted tas
     level 2  depth (+ altitude hold), in the null space of level 1:
              L_3 J q̇ = −λ₂ e_3,   v_D = k_h (−h* − p_D)
     level 3  swarm term, projected: q̇_3 = P [u_s, 0, 0 (, 0)],  P = null-space projector of 1 and 2
-    q̇_sep   hard separation (not projected: safety overrides centring)
+    q̇_sep   hard separation (not projected: safety overrides centring); finally the velocity
+             relative to the target's may not close on a neighbour within
+             2 d_min + ‖v_prev − v_q‖²/(2 a_max) (swarm.remove_approach)
 
 Unsaturated (β = 1) every level is met exactly, so ``ė = −λ e`` — the paper's exponential decay —
 exactly as with the one-level law ``q̇ = q̇_ff − λ (L_e J)⁺_W e + (I − (L_e J)⁺_W L_e J) q̇₂``.
@@ -73,7 +75,7 @@ import numpy as np
 
 from swarm_ctl.config import CoreConfig, LimitsConfig
 from swarm_ctl.control.saturation import saturate_unchecked
-from swarm_ctl.control.swarm import swarm_and_separation
+from swarm_ctl.control.swarm import remove_approach, swarm_and_separation
 from swarm_ctl.errors import DegenerateGeometry, GeometryError
 from swarm_ctl.geometry.camera import MIN_DEPTH_M, PinholeCamera
 
@@ -442,6 +444,16 @@ def _lag_compensation(A12: np.ndarray, dv_ned: np.ndarray, lim: LimitsConfig, n:
     return -(D[:, None] * (AwD.T @ Ginv)) @ (Av @ dv_ned)
 
 
+def _buffer_m(prev_vel: np.ndarray | None, v_ff: np.ndarray, cfg: CoreConfig) -> float:
+    """No-approach radius ``2 d_min + s²/(2 a_max)``, ``s = ‖v_prev − v_ff‖`` (own speed relative to
+    the common target motion): the vehicle can still brake to a stop before ``d_min``."""
+    d = 2.0 * cfg.swarm.min_separation_m
+    if prev_vel is None:
+        return d
+    r = prev_vel - v_ff
+    return d + float(r @ r) / (2.0 * cfg.limits.max_accel_xy_m_s2)
+
+
 def acquisition_rates(cam_pos_ned_m, cam_yaw_rad: float, gimbal_pitch_rad: float, target_ned_m,
                       gain_1_s: float, limits: LimitsConfig) -> tuple[float, float]:
     """Look-at P-controller ``(ψ̇, θ̇) = sat(k · (wrap(ψ* − ψ), θ* − θ))``.
@@ -525,12 +537,12 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     p_lo, p_hi = math.radians(lim.gimbal_pitch_min_deg), math.radians(lim.gimbal_pitch_max_deg)
 
     def finish(q: np.ndarray, reason: str, e: np.ndarray, source: str,
-               A12: np.ndarray | None = None) -> Command:
+               A12: np.ndarray | None = None, v_assumed: np.ndarray | None = None) -> Command:
         v, yr, pr, gr = saturate_unchecked(q[:3], float(q[3]), float(q[4]), float(q[5]) if n == 6 else 0.0,
                                            lim, pitch, ctl.dt_s, prev)
         if A12 is not None:
-            # the rates were solved for the translation q[:3]; the vehicle flies v (saturated) or v_meas
-            dv = (v_meas if v_meas is not None else v) - q[:3]
+            # the rates were solved for the translation v_assumed; the vehicle flies v (saturated) or v_meas
+            dv = (v_meas if v_meas is not None else v) - (q[:3] if v_assumed is None else v_assumed)
             w = _lag_compensation(A12, dv, lim, n) if float(dv @ dv) > 1e-18 else None
             if w is not None:
                 ymax, gmax = lim.max_yaw_rate_rad_s, lim.max_gimbal_rate_rad_s
@@ -560,6 +572,8 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
         q = np.zeros(n)
         q[:3] = v_ff + u_s + sep
         q[2] += v_alt
+        if nb.shape[0]:
+            q[:3] = v_ff + remove_approach(q[:3] - v_ff, p, nb, _buffer_m(prev, v_ff, cfg))
         q[3], q[4] = yr, pr
         return finish(q, reason, np.zeros(3), "none")
 
@@ -628,4 +642,7 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     q += beta2 * q2
     if beta2 >= 1.0:
         q += _max_fraction(q, q3, lim) * q3
-    return finish(q, reason, e, source, A[:2])
+    v_assumed = q[:3].copy()
+    if nb.shape[0]:
+        q[:3] = v_ff + remove_approach(q[:3] - v_ff, p, nb, _buffer_m(prev, v_ff, cfg))
+    return finish(q, reason, e, source, A[:2], v_assumed)

@@ -114,3 +114,31 @@ def swarm_and_separation(pos_ned_m: np.ndarray, neighbours_ned_m: np.ndarray, cf
         return u, np.zeros(3)
     w = np.where(close, speed_m_s * (1.0 - n3 / cfg.min_separation_m) / np.where(close, n3, 1.0), 0.0)
     return u, w @ d
+
+
+def remove_approach(vel_rel_m_s, pos_ned_m, neighbours_ned_m, radius_m: float) -> np.ndarray:
+    """Remove the components of a (swarm-relative) velocity that close on neighbours within ``radius_m``.
+
+    For each neighbour j with ``‖r_ij‖ < radius`` (nearest first), ``n = r_ij/‖r_ij‖`` (3-D)::
+
+        v ← v − min(0, v·n) n
+
+    so the UAV never flies *towards* a close neighbour (it may still slide past or move away).
+    ``vel_rel_m_s`` is the velocity relative to the swarm's common motion (the target feed-forward).
+    No input checks (the controller's hot path); neighbours (k, 3) finite.
+    """
+    v = np.array(vel_rel_m_s, dtype=float)
+    if neighbours_ned_m.shape[0] == 0 or radius_m <= 0:
+        return v
+    d = pos_ned_m[None, :] - neighbours_ned_m
+    n = np.sqrt((d * d).sum(axis=1))
+    for j in np.argsort(n):
+        if n[j] >= radius_m:
+            break
+        if n[j] <= _EPS_M:
+            continue
+        u = d[j] / n[j]
+        c = float(v @ u)
+        if c < 0.0:
+            v -= c * u
+    return v

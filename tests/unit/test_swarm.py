@@ -104,3 +104,28 @@ def test_bad_positions_raise():
         swarm_velocities(np.zeros((3, 2)), CFG)
     with pytest.raises(ValueError):
         swarm_velocity([0.0, np.inf, 0.0], np.zeros((1, 3)), CFG)
+
+
+def test_remove_approach_never_closes_on_a_near_neighbour():
+    from swarm_ctl.control.swarm import remove_approach
+
+    nb = np.array([[10.0, 0.0, 0.0], [0.0, 100.0, 0.0]])
+    v = remove_approach(np.array([5.0, 3.0, 0.0]), np.zeros(3), nb, 30.0)
+    assert np.allclose(v, [0.0, 3.0, 0.0])  # the component towards the close one is gone, the far one ignored
+    away = np.array([-5.0, 3.0, 1.0])
+    assert np.allclose(remove_approach(away, np.zeros(3), nb, 30.0), away)
+    assert np.allclose(remove_approach(away, np.zeros(3), np.zeros((0, 3)), 30.0), away)
+
+
+def test_many_uavs_keep_the_minimum_separation_in_the_closed_loop():
+    import math
+
+    from swarm_ctl import metrics
+    from swarm_ctl.sim import Scenario, paper_core_config, simulate
+
+    rng = np.random.default_rng(4)
+    n = 8
+    ang, r = rng.uniform(-math.pi, math.pi, n), rng.uniform(80, 300, n)
+    pos = tuple((float(r[i] * math.cos(ang[i])), float(r[i] * math.sin(ang[i])), -50.0) for i in range(n))
+    res = simulate(paper_core_config(), Scenario(uav_pos_ned_m=pos, uav_yaw_rad=(0.0,) * n, steps=150))
+    assert metrics.spacing(res.pos_ned_m).min_m.min() >= CFG.min_separation_m
