@@ -4,6 +4,8 @@
     .venv/bin/python tools/sweep.py                       # N = 1..10, 3 seeds, paper motion, pure sim
     .venv/bin/python tools/sweep.py -n 3,6 --seeds 5 --motions paper,figure8 --out runs/my-sweep
     .venv/bin/python tools/sweep.py --backend ray --address ray://head:10001   # needs swarm-ctl[cluster]
+    .venv/bin/python tools/sweep.py --runner emulated --workers 1 -n 3 --seeds 1 --motions figure_eight \
+        --steps 300 --save-runs                            # emulator + agents over MAVLink, real time
 
 Writes runs.csv (one row per run), table.csv / table.md (mean ± std over seeds per N) and
 errors_vs_n_*.png / coverage_vs_n_*.png into --out (default runs/sweep-<UTC stamp>).

@@ -35,6 +35,7 @@ from swarm_ctl.report.sweep import (
     SimRunner,
     aggregate,
     grid,
+    load_runner,
     markdown_table,
     parse_int_list,
     parse_options,
@@ -321,6 +322,10 @@ def test_emulated_runner_helpers():
     head = _head(rec, 4)
     assert head.steps == 4 and head.n_vehicles == 2 and head.info == rec.info
     assert isinstance(EmulatedRunner(), Runner)
+    assert load_runner("emulated", {"speed": 2.0}) == EmulatedRunner(speed=2.0)
+    assert load_runner("swarm_ctl.report.sweep:SimRunner", {"mode": "paper"}) == SimRunner(mode="paper")
+    with pytest.raises(ValueError, match="runner must be"):
+        load_runner("nonsense")
 
 
 def test_parse_int_list_and_grid():
