@@ -117,7 +117,8 @@ def _autopilot_command(v: SimVehicle, msg, link: Link, command: int, p: list[flo
         first, final = ap.set_mode(t, p[0], p[1], p[2])
         # PX4 quirk: MAVLink layer ACCEPTED at once, the commander's result a few ms later
         send(link, ack(msg, command, first))
-        v.defer(ap.timing.mode_ack_delay_s, lambda: send(link, ack(msg, command, final)))
+        to = link.reply_to
+        v.defer(ap.timing.mode_ack_delay_s, lambda: send(link, ack(msg, command, final), addr=to))
     elif command == M.MAV_CMD_NAV_TAKEOFF:
         send(link, ack(msg, command, ap.takeoff(t, p[6], v.home_alt_m)))
     elif command == M.MAV_CMD_NAV_LAND:

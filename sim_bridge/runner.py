@@ -4,7 +4,9 @@ Wire layout (PX4 SITL's, ``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``), v
 
 * system id ``i + 1`` (or the scenario's), autopilot component 1, camera component 100;
 * offboard-API link: local UDP ``local_port_base + i`` (14580 + i) -> ``host:base_port + i``
-  (14540 + i); replies follow the latest sender (whoever talks to it there).  Unlike PX4, which
+  (14540 + i); replies (ACKs, parameters, requested messages) go to whoever asked, and telemetry
+  also goes to the latest peer heard within ``PEER_TIMEOUT_S`` (answer whoever talks to it) —
+  never *instead of* the configured remote, so a stray sender cannot hijack the link.  Unlike PX4, which
   collapses instances ≥ 10 onto 14549, every instance keeps its own port;
 * GCS link: local ``gcs_local_port_base + i`` (18570 + i) -> ``host:gcs_port`` (14550), shared by
   all vehicles (told apart by system id);
@@ -234,7 +236,7 @@ class SimRunner:
                 ep = await MavlinkEndpoint.open(
                     (p.bind_host, lp),
                     remote=(p.host, p.base_port + i),
-                    learn_remote="latest",
+                    learn_remote="never",
                     name=f"sys{v.sysid}.offboard",
                     on_message=self._handler(v, "offboard"),
                     log_interval_s=self.config.log_interval_s,
@@ -246,7 +248,7 @@ class SimRunner:
                     gep = await MavlinkEndpoint.open(
                         (p.bind_host, gp),
                         remote=(p.host, p.gcs_port),
-                        learn_remote="latest",
+                        learn_remote="never",
                         name=f"sys{v.sysid}.gcs",
                         on_message=self._handler(v, "gcs"),
                         log_interval_s=self.config.log_interval_s,
@@ -301,7 +303,13 @@ class SimRunner:
     def _handler(self, v: SimVehicle, link_name: str):
         def on_message(msg, addr) -> None:
             link = next(lk for lk in v.links if lk.name == link_name)
-            v.handle(msg, link, self.sim_now())
+            t = self.sim_now()
+            link.heard(addr, t)
+            link.reply_to = addr
+            try:
+                v.handle(msg, link, t)
+            finally:
+                link.reply_to = None
 
         return on_message
 
@@ -429,7 +437,8 @@ class SimRunner:
                 msg = tracking_message(det)
                 for link in v.links:
                     if link.camera_detections:
-                        link.endpoint.send(msg, v.sysid, COMP_CAMERA)
+                        link.endpoint.queue(msg, v.sysid, COMP_CAMERA)
+                        link.endpoint.flush(link.peers(t))
         if need_target:
             self._next_target = max(self._next_target + 1.0 / self.config.target_rate_hz, t)
             self._send_target(st, t)

@@ -40,14 +40,35 @@ CAPABILITIES = (
 )
 
 
+#: a peer that talked to a link within this many simulated seconds also receives its telemetry
+PEER_TIMEOUT_S = 5.0
+
+
 @dataclass(slots=True)
 class Link:
-    """One UDP endpoint of a vehicle and its telemetry schedule (``name``: 'offboard' or 'gcs')."""
+    """One UDP endpoint of a vehicle and its telemetry schedule (``name``: 'offboard' or 'gcs').
+
+    ``reply_to`` is the address of the message being handled (replies go there); ``peer`` is the
+    latest address heard, which also receives telemetry for :data:`PEER_TIMEOUT_S`.
+    """
 
     name: str
     endpoint: MavlinkEndpoint
     scheduler: telemetry.StreamScheduler
     camera_detections: bool = True
+    reply_to: tuple[str, int] | None = None
+    peer: tuple[str, int] | None = None
+    peer_t: float = -math.inf
+
+    def heard(self, addr: tuple[str, int], t: float) -> None:
+        self.peer = addr
+        self.peer_t = t
+
+    def peers(self, t: float) -> tuple[tuple[str, int], ...]:
+        """Extra telemetry destinations at ``t`` (the recent peer, if any)."""
+        if self.peer is not None and t - self.peer_t <= PEER_TIMEOUT_S:
+            return (self.peer,)
+        return ()
 
 
 class SimVehicle:
@@ -202,12 +223,16 @@ class SimVehicle:
             self.battery.capacity_mah[i] = value
 
     # ---- output --------------------------------------------------------------------------------
-    def send(self, link: Link, msg, compid: int = COMP_AUTOPILOT) -> None:
-        link.endpoint.send(msg, self.sysid, compid)
+    def send(
+        self, link: Link, msg, compid: int = COMP_AUTOPILOT, addr: tuple[str, int] | None = None
+    ) -> None:
+        """Send on ``link`` to ``addr``, else to the sender of the message being handled, else the remote."""
+        link.endpoint.send(msg, self.sysid, compid, addr or link.reply_to)
 
     def broadcast(self, msg, compid: int = COMP_AUTOPILOT) -> None:
         for link in self.links:
-            link.endpoint.send(msg, self.sysid, compid)
+            link.endpoint.queue(msg, self.sysid, compid)
+            link.endpoint.flush(link.peers(link.peer_t))  # rare (STATUSTEXT): the last peer, if any
 
     def statustext(self, severity: int, text: str) -> None:
         self.broadcast(M.MAVLink_statustext_message(severity, text.encode()[:50]))
@@ -232,7 +257,7 @@ class SimVehicle:
                 ep.queue(msg, self.sysid, COMP_AUTOPILOT)
                 if msgid == telemetry.HEARTBEAT and self.camera_enabled:
                     ep.queue(self.camera_heartbeat(), self.sysid, COMP_CAMERA)
-            ep.flush()
+            ep.flush(link.peers(t))
 
     # ---- input ---------------------------------------------------------------------------------
     def handle(self, msg, link: Link, t: float) -> None:

@@ -391,8 +391,8 @@ class MavlinkEndpoint:
         pending += buf
         self._pending_count += 1
 
-    def flush(self) -> None:
-        """Send the datagram built by :meth:`queue` (no-op when empty)."""
+    def flush(self, also_to: tuple[Address, ...] = ()) -> None:
+        """Send the datagram built by :meth:`queue` (no-op when empty), also to ``also_to`` peers."""
         if not self._pending:
             return
         data, n = bytes(self._pending), self._pending_count
@@ -400,8 +400,11 @@ class MavlinkEndpoint:
         self._pending_count = 0
         if self._remote is None:
             self.stats.dropped_no_remote += n
-            return
-        self._sendto(data, self._remote, n)
+        else:
+            self._sendto(data, self._remote, n)
+        for addr in also_to:
+            if addr != self._remote:
+                self._sendto(data, addr, n)
 
     def send_bytes(self, data: bytes, addr: Address | None = None) -> None:
         """Send raw bytes (already-packed frames, or deliberate garbage in tests)."""
