@@ -132,6 +132,8 @@ def remove_approach(vel_rel_m_s, pos_ned_m, neighbours_ned_m, radius_m: float) -
         return v
     d = pos_ned_m[None, :] - neighbours_ned_m
     n = np.sqrt((d * d).sum(axis=1))
+    if n.min() >= radius_m:
+        return v
     for j in np.argsort(n):
         if n[j] >= radius_m:
             break
