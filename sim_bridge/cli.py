@@ -48,6 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--no-status", action="store_true", help="no live status line")
     run.add_argument("-v", "--verbose", action="count", default=0)
+    from sim_bridge.bridge import add_camera_subcommand  # WORLD's bridge mode: ``sim-bridge camera ...``
+
+    add_camera_subcommand(sub)
     return parser
 
 
@@ -111,6 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "run":
             return _run(args)
+        if hasattr(args, "func"):
+            return int(args.func(args) or 0)
     except SwarmCtlError as exc:
         print(f"sim-bridge: error: {exc}", file=sys.stderr)
         return 2

@@ -45,12 +45,12 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sim_bridge import px4, telemetry
-from sim_bridge.camera import SyntheticCamera, camera_information_message, tracking_message
+from sim_bridge.camera import tracking_message
 from sim_bridge.dynamics import Fleet
 from sim_bridge.px4 import Px4Timing
 from sim_bridge.scenario import Scenario
-from sim_bridge.target import target_from_config
 from sim_bridge.vehicle import COMP_CAMERA, Link, SimVehicle
+from sim_bridge.world import World
 from swarm_ctl.errors import ConfigError
 from swarm_ctl.geometry.frames import ned_to_geodetic
 from swarm_ctl.link.transport import MavlinkEndpoint
@@ -161,15 +161,11 @@ class SimRunner:
         )
         self.battery = telemetry.BatteryBank(self.n)
         self.geo = telemetry.GeoCache(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m)
-        cam_cfg = sc.camera
-        self.camera = SyntheticCamera.from_config(cam_cfg, sc.rng("camera")) if cam_cfg.enabled else None
-        cam_model = cam_cfg.intrinsics.model()
-        info = (
-            (lambda tb: camera_information_message(cam_model, cam_cfg.sensor_width_mm, tb))
-            if self.camera
-            else None
-        )
-        self.target = target_from_config(sc.target, sc.rng("target"))
+        # WORLD's facade: target, synthetic camera, optional renderer (generators from the scenario seed)
+        self.world = World(sc)
+        self.camera = self.world.camera if sc.camera.enabled else None
+        info = self.world.camera_information if self.camera is not None else None
+        self.target = self.world.target
         self.vehicles = [
             SimVehicle(
                 i,
@@ -348,6 +344,7 @@ class SimRunner:
     def _close_all(self) -> None:
         for ep in self._endpoints:
             ep.close()
+        self.world.close()
 
     # ---- main loop ----------------------------------------------------------------------------
     async def _run(self) -> None:
@@ -412,9 +409,15 @@ class SimRunner:
         sc = self.config.scenario
         need_target = self._target_ep is not None and t >= self._next_target
         cam_due = [g for g, nt in enumerate(self._next_camera) if t >= nt] if self.camera is not None else []
-        if not (need_target or cam_due):
+        need_render = self.camera is not None and self.world.render_due(t)
+        if not (need_target or cam_due or need_render):
             return
-        st = self.target.update(t)
+        st = self.world.update_target(t)
+        if need_render:
+            f = self.fleet
+            self.world.render_and_send(
+                self._system_ids_arr, f.pos_ned_m, f.gimbal_yaw_rad, f.gimbal_pitch_rad, int(t * 1e6)
+            )
         period = 1.0 / sc.camera.rate_hz
         for g in cam_due:
             # camera frames of vehicle group g (groups are staggered over one frame period)

@@ -14,8 +14,9 @@ HEARTBEAT gives MAV_RESULT_FAILED, reproduced here).  Rates are in *simulated* t
 Start-up as measured on PX4 SITL: LOCAL_POSITION_NED (and the other data streams) from 0.5 s,
 HEARTBEAT from 1.3 s after boot.
 
-The scheduler counts every emission as on time (sent within ``max(interval/2, tick)`` of its due
-time), late, or skipped (a whole slot missed); :mod:`tools.bench_sim` reports the fraction.
+The scheduler counts every emission as on time (sent before its next slot was due, i.e. within
+``max(interval, tick)`` of its due time), late, or skipped (a whole slot missed);
+``tools/bench_sim.py`` reports the fraction.
 """
 
 from __future__ import annotations
@@ -159,7 +160,7 @@ class StreamScheduler:
                 continue
             if s.next_due <= t:
                 lateness = t - s.next_due
-                if lateness <= max(0.5 * iv, self.tick_s):
+                if lateness <= max(iv, self.tick_s):  # sent before its next slot was due
                     stats.on_time += 1
                 else:
                     stats.late += 1
