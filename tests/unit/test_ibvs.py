@@ -390,3 +390,15 @@ def test_the_control_core_imports_no_io_layers():
             "print(','.join(m for m in ('asyncio', 'pymavlink', 'mavsdk') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
     assert out.stdout.strip() == ""
+
+
+def test_one_level_primary_task():
+    """The brief's one-level law: q̇ = −λ (L J)⁺_W e, projector P with L J P = 0."""
+    s = np.array([0.1, -0.05, 0.011])
+    e = s - desired_feature(100.0)
+    L, J = interaction_matrix(s), robot_jacobian(0.3, -0.4)
+    q, P = ibvs.primary_task(e, L, J, 0.7, actuator_scale(LimitsConfig()))
+    assert np.allclose(L @ J @ q, -0.7 * e)
+    assert np.allclose(L @ J @ P, 0, atol=1e-12)
+    with pytest.raises(GeometryError):
+        ibvs.primary_task(e, L, J, -1.0, actuator_scale(LimitsConfig()))
