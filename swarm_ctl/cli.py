@@ -8,13 +8,16 @@ import sys
 
 from swarm_ctl.agent.cli_mission import add_mission_subcommands
 from swarm_ctl.agent.cli_mission import run as run_mission
+from swarm_ctl.demo import add_demo_arguments, run_demo
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarm-ctl", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True)
-    sub.add_parser("demo", help="run the demo (pure closed-loop simulation of the paper case for now)")
+    demo = sub.add_parser("demo", help="fly the emulated swarm end to end (emulator + agents over MAVLink) "
+                                       "and write runs/<stamp>/ (see docs/DEMO.md)")
+    add_demo_arguments(demo)
     add_mission_subcommands(sub)
     return parser
 
@@ -24,8 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     if args.command == "demo":
-        print("demo: not implemented yet", file=sys.stderr)
-        return 2
+        return run_demo(args)
     if args.command == "mission":
         return run_mission(args)
     return 0
