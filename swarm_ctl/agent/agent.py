@@ -52,7 +52,7 @@ from swarm_ctl.agent.detector import (
     detection_from_tracking_status,
     load_detector,
 )
-from swarm_ctl.agent.peers import Home, OwnState, SwarmBus
+from swarm_ctl.agent.peers import BusHub, Home, OwnState, SwarmBus
 from swarm_ctl.agent.safety import (
     Decision,
     FailsafeMachine,
@@ -74,6 +74,11 @@ log = logging.getLogger(__name__)
 #: Yaw rate of the search pattern (slow sweep) and the gimbal pitch while searching.
 SEARCH_YAW_RATE_RAD_S = math.radians(15.0)
 SEARCH_GIMBAL_PITCH_RAD = math.radians(-35.0)
+#: Neighbour-estimate fusion budget: each neighbour at most every FUSE_PERIOD_S (vehicle s), and at
+#: most FUSE_MAX_PER_TICK fusions per control tick (20 agents × 19 neighbours would otherwise cost
+#: 19 covariance intersections per tick and agent).
+FUSE_PERIOD_S = 0.5
+FUSE_MAX_PER_TICK = 3
 #: Where the renderer sends frames by default (sim_bridge.render; PX4 SITL's video port).
 DEFAULT_FRAME_URL = "udp://127.0.0.1:5600"
 #: A detection is used as the IBVS feature while younger than this many control periods.
@@ -118,16 +123,18 @@ class VehicleAgent:
 
     def __init__(self, cfg: MissionConfig, vehicle: VehicleEndpointConfig, *,
                  link_config: LinkConfig | None = None, record_latency: bool = False,
-                 step_log: bool = True, frame_hub: FrameHub | None = None) -> None:
+                 step_log: bool = True, frame_hub: FrameHub | None = None,
+                 bus_hub: BusHub | None = None) -> None:
         self.cfg = cfg
         self.vehicle = vehicle
         self.name = vehicle.label
         self.core = cfg.core()
+        self.camera = self.core.camera.model()
         self.dt_s = cfg.control.dt_s
         self.clock = VehicleClock()
         self.link = VehicleLink(vehicle.url, vehicle.system_id, name=self.name,
                                 config=link_config or LinkConfig(link_timeout_s=cfg.failsafe.link_lost_s))
-        self.bus = SwarmBus(cfg.bus, vehicle.system_id, cfg.bus_stale_after_s, self.clock)
+        self.bus = SwarmBus(cfg.bus, vehicle.system_id, cfg.bus_stale_after_s, self.clock, hub=bus_hub)
         self.failsafe = FailsafeMachine(cfg.failsafe, cfg.end_action, self.name)
         self.phase = Phase.INIT
         self.error: str | None = None
@@ -244,7 +251,6 @@ class VehicleAgent:
         except (LinkError, OSError) as exc:
             raise AgentError(f"{self.name}: cannot open {self.vehicle.url}: {exc}") from None
         self._remove_cbs.append(self.link.add_message_callback("LOCAL_POSITION_NED", self._on_time))
-        self._remove_cbs.append(self.link.add_message_callback("ATTITUDE", self._on_time))
         try:
             st = await self._until_stopped(self.link.wait_ready(d.connect_s + d.position_s))
         except LinkTimeout as exc:
@@ -290,11 +296,12 @@ class VehicleAgent:
     async def _request_streams(self) -> None:
         """Best effort: telemetry rates the control loop wants (PX4 may refuse some)."""
         rate = self.cfg.telemetry_rate_hz
-        for msg in ("LOCAL_POSITION_NED", "ATTITUDE", "GLOBAL_POSITION_INT"):
+        # the control loop uses local position + attitude; GLOBAL_POSITION_INT only for display
+        for msg, hz in (("LOCAL_POSITION_NED", rate), ("ATTITUDE", rate), ("GLOBAL_POSITION_INT", 5.0)):
             try:
-                await self.link.set_message_interval(msg, rate)
+                await self.link.set_message_interval(msg, hz)
             except (CommandError, LinkTimeout) as exc:
-                log.debug("%s: %s at %g Hz not set: %s", self.name, msg, rate, exc)
+                log.debug("%s: %s at %g Hz not set: %s", self.name, msg, hz, exc)
 
     async def _flight(self, tg: asyncio.TaskGroup) -> None:
         d = self.cfg.deadlines
@@ -446,7 +453,7 @@ class VehicleAgent:
         hub.subscribe(self.vehicle.system_id, on_frame)
 
     def _on_tracking_status(self, msg) -> None:
-        det = detection_from_tracking_status(msg, self.core.camera.model(), self.clock.now())
+        det = detection_from_tracking_status(msg, self.camera, self.clock.now())
         if det is not None:
             self.on_detection(det)
 
@@ -456,6 +463,7 @@ class VehicleAgent:
         clock = self.clock
         next_t = clock.now()
         last_tick = -math.inf
+        last_had_detection = False
         while not self._stop.is_set():
             now = clock.now()
             wait_wall = max(0.0, (next_t - now) / max(clock.speed, 1e-6))
@@ -466,7 +474,11 @@ class VehicleAgent:
                         while True:
                             await self._trigger.wait()
                             self._trigger.clear()
-                            if self._stop.is_set() or clock.now() - last_tick >= 0.8 * period:
+                            gap = clock.now() - last_tick
+                            # a detection ticks at once if ≥ 0.8Δt passed, or if the last tick had
+                            # no new detection (it came just after a scheduled tick): ≤ 2 ticks per Δt
+                            if self._stop.is_set() or gap >= 0.8 * period or (
+                                    not last_had_detection and gap >= 0.1 * period):
                                 break
             if self._stop.is_set():
                 break
@@ -474,7 +486,9 @@ class VehicleAgent:
             triggered = now < next_t - 1e-6
             if triggered:
                 self.stats.detection_triggered_ticks += 1
-                next_t = now  # re-anchor on the detection
+                # re-anchor on the detection; the next deadline gets 10 % grace so that the next
+                # detection (expected ≈ Δt later) wins the race against it and keeps the phase lock
+                next_t = now + 0.1 * period
             else:
                 late = now - next_t
                 self.loop_stats.max_late_s = max(self.loop_stats.max_late_s, late)
@@ -485,6 +499,7 @@ class VehicleAgent:
                     next_t += missed * period
             self.loop_stats.ticks += 1
             last_tick = now
+            last_had_detection = bool(self._pending_obs)
             t0 = time.perf_counter()
             try:
                 self._tick(now)
@@ -510,10 +525,13 @@ class VehicleAgent:
             if ukf.initialised:
                 t_upd = max(t_upd, ukf.t_s)
             ukf.update(obs, t_upd)
-        # neighbours' estimates: covariance intersection (consistent under unknown correlation)
-        for sid, share in self.bus.table.target_shares(t, self.cfg.failsafe.target_lost_s):
-            if share.t_s <= self._fused_t.get(sid, -math.inf):
-                continue
+        # neighbours' estimates: covariance intersection (consistent under unknown correlation).
+        # Each neighbour at most every FUSE_PERIOD_S, at most FUSE_MAX_PER_TICK per tick, those
+        # whose camera sees the target first, then the most certain (smallest trace).
+        shares = [(sid, sh) for sid, sh in self.bus.table.target_shares(t, self.cfg.failsafe.target_lost_s)
+                  if sh.t_s - self._fused_t.get(sid, -math.inf) >= FUSE_PERIOD_S]
+        shares.sort(key=lambda x: (not x[1].sees_target, float(np.trace(x[1].cov))))
+        for sid, share in shares[:FUSE_MAX_PER_TICK]:
             self._fused_t[sid] = share.t_s
             if share.sees_target:
                 self._last_detection_any_t = max(self._last_detection_any_t or -math.inf, share.t_s)
@@ -603,8 +621,8 @@ class VehicleAgent:
         ukf = self._ukf
         if uv is None and ukf is not None and ukf.initialised:
             p_cam = rot_ned_from_camera(yaw, pitch).T @ (ukf.pos_ned_m - pos)
-            uv_est, ok = self.core.camera.model().project_many(p_cam)
-            uv = uv_est if bool(ok) and bool(self.core.camera.model().in_fov(uv_est)) else None
+            uv_est, ok = self.camera.project_many(p_cam)
+            uv = uv_est if bool(ok) and bool(self.camera.in_fov(uv_est)) else None
         out: dict[str, float | None] = {"e_x": None, "e_y": None, "e_z": None, "e_a": None}
         if uv is not None:
             ex = abs(float(uv[0]) - cam.cu_px) / cam.cu_px

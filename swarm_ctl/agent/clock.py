@@ -93,9 +93,11 @@ class VehicleClock:
         self._min_span_s = min_span_s
         self._first: tuple[float, float] | None = None  # (mono, t_vehicle)
         self._rate = 1.0
-        self._offset = -mono()  # t_v = offset + rate * mono
+        self._offset = -mono()  # t_v = offset + rate * (mono − m0); m0 = 0 until the first sample
+        self._rate_at = 0.0
         self._recent: deque[tuple[float, float]] = deque(maxlen=window)
         self._last_now = -math.inf
+        self._n_obs = 0
 
     @property
     def speed(self) -> float:
@@ -106,23 +108,38 @@ class VehicleClock:
         return self._first is not None
 
     def observe(self, time_boot_ms: int, mono_s: float | None = None) -> None:
-        """Feed one vehicle timestamp received at local time ``mono_s`` (default: now)."""
+        """Feed one vehicle timestamp received at local time ``mono_s`` (default: now).
+
+        Times are kept relative to the first sample's local time ``m0`` so that a small rate
+        update moves ``now()`` by ``Δr · (m − m0)`` inside the window only, never by ``Δr · mono``.
+        """
         m = self._mono() if mono_s is None else mono_s
         tv = time_boot_ms / 1000.0
         if self._first is None or tv < self._first[1]:  # first sample, or the vehicle rebooted
             self._first = (m, tv)
             self._rate = 1.0
+            self._rate_at = 0.0
             self._recent.clear()
         m0, tv0 = self._first
-        if m - m0 >= self._min_span_s and tv > tv0:
-            self._rate = (tv - tv0) / (m - m0)
-        self._recent.append((m, tv))
-        # offset = max over recent samples of (t_v − r·mono): the least-delayed sample
-        self._offset = max(v - self._rate * mm for mm, v in self._recent)
+        rel = m - m0
+        rescan = False
+        if rel >= self._min_span_s and tv > tv0 and rel - self._rate_at >= 1.0:
+            self._rate = (tv - tv0) / rel  # slope first -> latest, updated at most once per second
+            self._rate_at = rel
+            rescan = True
+        self._recent.append((rel, tv))
+        # offset = max over recent samples of (t_v − r·(m − m0)): the least-delayed sample
+        self._n_obs += 1
+        cand = tv - self._rate * rel
+        if rescan or self._n_obs % 25 == 0:
+            self._offset = max(v - self._rate * mm for mm, v in self._recent)
+        elif cand > self._offset:
+            self._offset = cand
 
     def now(self) -> float:
         """Vehicle time, never decreasing (offset updates can move the estimate back a little)."""
-        t = self._offset + self._rate * self._mono()
+        m0 = self._first[0] if self._first is not None else 0.0
+        t = self._offset + self._rate * (self._mono() - m0)
         if t < self._last_now and self._last_now - t < 5.0:  # a reboot (big jump) is let through
             return self._last_now
         self._last_now = t

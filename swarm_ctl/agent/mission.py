@@ -26,6 +26,7 @@ from typing import Any
 from swarm_ctl.agent.agent import DEFAULT_FRAME_URL, AgentError, Phase, VehicleAgent
 from swarm_ctl.agent.control_socket import ControlServer, MissionLock, MissionPaths, runtime_dir
 from swarm_ctl.agent.detector import FrameHub
+from swarm_ctl.agent.peers import BusHub
 from swarm_ctl.config import MissionConfig
 
 log = logging.getLogger(__name__)
@@ -41,7 +42,10 @@ class Mission:
         self.cfg = cfg
         self.name = name
         self.paths = MissionPaths(runtime_dir(runtime or cfg.runtime_dir), name)
-        self.agents = [VehicleAgent(cfg, v, **(agent_kwargs or {})) for v in cfg.vehicles]
+        # one bus socket for all the agents of this process (each datagram parsed once)
+        self.bus_hub = BusHub(cfg.bus)
+        self.agents = [VehicleAgent(cfg, v, bus_hub=self.bus_hub, **(agent_kwargs or {}))
+                       for v in cfg.vehicles]
         self.handle_signals = handle_signals
         self._stop_requested = asyncio.Event()
         self._done = asyncio.Event()
@@ -136,6 +140,7 @@ class Mission:
                 loop.remove_signal_handler(sig)
             if hub is not None:
                 hub.close()
+            self.bus_hub.close()
             await server.close()
             self.lock.release()
 

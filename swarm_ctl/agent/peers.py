@@ -32,6 +32,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import socket
 import struct
 from collections import deque
@@ -41,7 +42,6 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.config import SwarmBusConfig
-from swarm_ctl.geometry.frames import geodetic_to_ned, ned_to_geodetic
 
 log = logging.getLogger(__name__)
 
@@ -172,6 +172,49 @@ class PeerTable:
 # --------------------------------------------------------------------------------------------
 # encoding (pure)
 # --------------------------------------------------------------------------------------------
+_WGS84_A_M = 6378137.0
+_WGS84_E2 = 6.69437999014e-3
+
+
+@dataclass(frozen=True, slots=True)
+class LocalGeodetic:
+    """Local-tangent-plane conversion about a home point (fast, for the bus's 10 Hz × N traffic).
+
+    ``φ = φ₀ + n/(M + h₀)``, ``λ = λ₀ + e/((N + h₀) cos φ₀)``, ``alt = h₀ − d`` with the WGS-84 radii
+    of curvature ``M = a(1−e²)/(1−e² sin²φ₀)^{3/2}``, ``N = a/(1−e² sin²φ₀)^{1/2}``. The error is
+    second order in the distance from home (≈ d²/R: 0.04 m at 500 m, 0.35 m at 1.5 km — well under
+    the separation distances); exact :mod:`pymap3d` conversions would cost ~0.5 ms per message.
+    """
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    m_per_rad_lat: float
+    m_per_rad_lon: float
+
+    @classmethod
+    def about(cls, home: Home) -> LocalGeodetic:
+        phi = math.radians(home.lat_deg)
+        w = 1.0 - _WGS84_E2 * math.sin(phi) ** 2
+        M = _WGS84_A_M * (1.0 - _WGS84_E2) / w ** 1.5
+        N = _WGS84_A_M / math.sqrt(w)
+        return cls(home.lat_deg, home.lon_deg, home.alt_m, M + home.alt_m,
+                   (N + home.alt_m) * max(math.cos(phi), 1e-9))
+
+    def to_geodetic(self, pos_ned_m) -> tuple[float, float, float]:
+        n, e, d = (float(x) for x in pos_ned_m)
+        return (self.lat_deg + math.degrees(n / self.m_per_rad_lat),
+                self.lon_deg + math.degrees(e / self.m_per_rad_lon), self.alt_m - d)
+
+    def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
+        return np.array([math.radians(lat_deg - self.lat_deg) * self.m_per_rad_lat,
+                         math.radians(lon_deg - self.lon_deg) * self.m_per_rad_lon, self.alt_m - alt_m])
+
+
+def _local(home: Home) -> LocalGeodetic:
+    return home if isinstance(home, LocalGeodetic) else LocalGeodetic.about(home)
+
+
 def conservative_diagonal(cov) -> np.ndarray:
     """Variances ``c · diag(P)`` with ``c = λ_max(D^{-1/2} P D^{-1/2})`` so that ``diag(c·d) ⪰ P``.
 
@@ -187,9 +230,11 @@ def conservative_diagonal(cov) -> np.ndarray:
     return np.minimum(c * d, 1e8)
 
 
-def encode_own_state(own: OwnState, home: Home, time_boot_ms: int) -> list[mavlink2.MAVLink_message]:
+def encode_own_state(own: OwnState, home: Home | LocalGeodetic,
+                     time_boot_ms: int) -> list[mavlink2.MAVLink_message]:
     """OwnState -> GLOBAL_POSITION_INT (+ FOLLOW_TARGET when there is an estimate)."""
-    lat, lon, alt = ned_to_geodetic(own.pos_ned_m, home.lat_deg, home.lon_deg, home.alt_m)
+    geo = _local(home)
+    lat, lon, alt = geo.to_geodetic(own.pos_ned_m)
     v = np.nan_to_num(np.asarray(own.vel_ned_m_s, float))
     hdg = int(round(np.degrees(own.yaw_rad) % 360.0 * 100)) % 36000
     t_ms = int(time_boot_ms) & 0xFFFFFFFF
@@ -198,7 +243,7 @@ def encode_own_state(own: OwnState, home: Home, time_boot_ms: int) -> list[mavli
         int(round(-float(own.pos_ned_m[2]) * 1000)),
         *(int(np.clip(round(c * 100), -32768, 32767)) for c in v), hdg)]
     if own.target_pos_ned_m is not None:
-        tlat, tlon, talt = ned_to_geodetic(own.target_pos_ned_m, home.lat_deg, home.lon_deg, home.alt_m)
+        tlat, tlon, talt = geo.to_geodetic(own.target_pos_ned_m)
         tv = (np.zeros(3) if own.target_vel_ned_m_s is None
               else np.nan_to_num(np.asarray(own.target_vel_ned_m_s, float)))
         var = np.full(6, 1e4) if own.target_cov is None else conservative_diagonal(own.target_cov)
@@ -216,19 +261,19 @@ def encode_status(own: OwnState) -> mavlink2.MAVLink_message:
         int(own.system_status), 3)
 
 
-def decode_into(table: PeerTable, msg: mavlink2.MAVLink_message, home: Home, now_s: float) -> bool:
+def decode_into(table: PeerTable, msg: mavlink2.MAVLink_message, home: Home | LocalGeodetic,
+                now_s: float) -> bool:
     """Apply one bus message to ``table`` (positions converted into our NED about ``home``)."""
     sid = msg.get_srcSystem()
     mid = msg.get_msgId()
     if mid == mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-        pos = geodetic_to_ned(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0, home.lat_deg, home.lon_deg,
-                              home.alt_m)
+        pos = _local(home).to_ned(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0)
         table.update_position(sid, now_s, pos, np.array([msg.vx, msg.vy, msg.vz], float) / 100.0)
         return True
     if mid == mavlink2.MAVLINK_MSG_ID_FOLLOW_TARGET:
         if not msg.est_capabilities & FOLLOW_TARGET_POS:
             return False
-        pos = geodetic_to_ned(msg.lat / 1e7, msg.lon / 1e7, msg.alt, home.lat_deg, home.lon_deg, home.alt_m)
+        pos = _local(home).to_ned(msg.lat / 1e7, msg.lon / 1e7, msg.alt)
         vel = np.array(msg.vel, float) if msg.est_capabilities & FOLLOW_TARGET_VEL else np.zeros(3)
         var = np.concatenate([np.array(msg.position_cov, float), np.array(msg.acc, float)])
         cov = np.diag(np.clip(np.nan_to_num(var, nan=1e4, posinf=1e8), 1e-6, 1e8))
@@ -266,14 +311,70 @@ def _open_socket(cfg: SwarmBusConfig) -> socket.socket:
 
 
 class _BusProtocol(asyncio.DatagramProtocol):
-    def __init__(self, bus: SwarmBus) -> None:
-        self._bus = bus
+    def __init__(self, hub: BusHub) -> None:
+        self._hub = hub
 
     def datagram_received(self, data: bytes, addr) -> None:  # type: ignore[override]
-        self._bus._on_datagram(data)
+        self._hub._on_datagram(data)
 
     def error_received(self, exc: Exception) -> None:
         log.debug("swarm bus socket error: %s", exc)
+
+
+class BusHub:
+    """One bus socket per process: every datagram is parsed once and handed to each local agent's
+    :class:`SwarmBus` (the agents of one process also hear each other through the multicast loop).
+    """
+
+    def __init__(self, cfg: SwarmBusConfig) -> None:
+        self.cfg = cfg
+        self.dest = (cfg.group if cfg.mode == "multicast" else cfg.broadcast_address, cfg.port)
+        self.buses: list[SwarmBus] = []
+        self.bad = 0
+        self._parser = mavlink2.MAVLink(None)
+        self._parser.robust_parsing = True
+        self._transport: asyncio.DatagramTransport | None = None
+
+    async def open(self) -> BusHub:
+        if self._transport is None:
+            loop = asyncio.get_running_loop()
+            sock = _open_socket(self.cfg)
+            self._transport, _ = await loop.create_datagram_endpoint(lambda: _BusProtocol(self), sock=sock)
+            log.debug("swarm bus %s %s:%d open", self.cfg.mode, *self.dest)
+        return self
+
+    def attach(self, bus: SwarmBus) -> None:
+        if bus not in self.buses:
+            self.buses.append(bus)
+
+    def detach(self, bus: SwarmBus) -> None:
+        if bus in self.buses:
+            self.buses.remove(bus)
+
+    def sendto(self, buf: bytes) -> None:
+        if self._transport is None:
+            raise OSError("swarm bus closed")
+        self._transport.sendto(buf, self.dest)
+
+    def _on_datagram(self, data: bytes) -> None:
+        try:
+            msgs = self._parser.parse_buffer(data) or []
+        except Exception:  # pymavlink raises assorted errors on garbage: count, never crash
+            self.bad += 1
+            self._parser = mavlink2.MAVLink(None)
+            self._parser.robust_parsing = True
+            return
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.bad += 1
+                continue
+            for bus in self.buses:
+                bus._on_message(m)
+
+    def close(self) -> None:
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
 
 
 @dataclass(slots=True)
@@ -289,42 +390,55 @@ class BusStats:
 class SwarmBus:
     """One agent's endpoint on the swarm bus. ``home`` must be set before messages are used."""
 
-    def __init__(self, cfg: SwarmBusConfig, system_id: int, stale_after_s: float, clock) -> None:
+    def __init__(self, cfg: SwarmBusConfig, system_id: int, stale_after_s: float, clock,
+                 hub: BusHub | None = None) -> None:
         self.cfg = cfg
         self.system_id = system_id
         self.clock = clock
         self.table = PeerTable(system_id, stale_after_s)
-        self.home: Home | None = None
+        self._home: Home | None = None
+        self._geo: LocalGeodetic | None = None
         self.stats = BusStats()
         self.duplicate_sysid = 0
         self._codec = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=cfg.component_id)
-        self._parser = mavlink2.MAVLink(None)
-        self._parser.robust_parsing = True
         self._sent_seq: deque[int] = deque(maxlen=64)
-        self._transport: asyncio.DatagramTransport | None = None
-        self._dest = (cfg.group if cfg.mode == "multicast" else cfg.broadcast_address, cfg.port)
+        self._hub = hub
+        self._own_hub = hub is None
+        self._open = False
         self._last_status_s = -1e9
 
+    @property
+    def home(self) -> Home | None:
+        return self._home
+
+    @home.setter
+    def home(self, home: Home | None) -> None:
+        self._home = home
+        self._geo = None if home is None else LocalGeodetic.about(home)
+
     async def open(self) -> SwarmBus:
-        loop = asyncio.get_running_loop()
-        sock = _open_socket(self.cfg)
-        self._transport, _ = await loop.create_datagram_endpoint(lambda: _BusProtocol(self), sock=sock)
-        log.debug("swarm bus %s %s:%d open for system %d", self.cfg.mode, *self._dest, self.system_id)
+        if self._hub is None:
+            self._hub = BusHub(self.cfg)
+        await self._hub.open()
+        self._hub.attach(self)
+        self._open = True
         return self
 
     def close(self) -> None:
-        if self._transport is not None:
-            self._transport.close()
-            self._transport = None
+        if self._hub is not None and self._open:
+            self._hub.detach(self)
+            if self._own_hub:
+                self._hub.close()
+        self._open = False
 
     def _send(self, msg: mavlink2.MAVLink_message) -> None:
-        if self._transport is None:
+        if not self._open or self._hub is None:
             return
         buf = msg.pack(self._codec)
         self._sent_seq.append(buf[4])  # MAVLink 2: seq is byte 4
         self._codec.seq = (self._codec.seq + 1) % 256
         try:
-            self._transport.sendto(buf, self._dest)
+            self._hub.sendto(buf)
             self.stats.sent += 1
         except OSError as exc:
             self.stats.send_errors += 1
@@ -332,40 +446,28 @@ class SwarmBus:
 
     def publish(self, own: OwnState, time_boot_ms: int, status_period_s: float = 1.0) -> None:
         """Send our state (and the status HEARTBEAT once per ``status_period_s``)."""
-        if self.home is None:
+        if self._geo is None:
             return
-        for m in encode_own_state(own, self.home, time_boot_ms):
+        for m in encode_own_state(own, self._geo, time_boot_ms):
             self._send(m)
         now = self.clock.now()
         if now - self._last_status_s >= status_period_s:
             self._last_status_s = now
             self._send(encode_status(own))
 
-    def _on_datagram(self, data: bytes) -> None:
-        try:
-            msgs = self._parser.parse_buffer(data) or []
-        except Exception:  # pymavlink raises assorted errors on garbage: count, never crash
-            self.stats.bad += 1
-            self._parser = mavlink2.MAVLink(None)
-            self._parser.robust_parsing = True
+    def _on_message(self, m: mavlink2.MAVLink_message) -> None:
+        if m.get_srcSystem() == self.system_id:
+            if m.get_srcComponent() == self.cfg.component_id and m.get_seq() in self._sent_seq:
+                self.stats.own_echo += 1
+            else:
+                if self.duplicate_sysid == 0:
+                    log.error("swarm bus: another agent uses system id %d — duplicate system ids "
+                              "on one network; fix the mission config", self.system_id)
+                self.duplicate_sysid += 1
             return
-        now = self.clock.now()
-        for m in msgs:
-            if m.get_type() == "BAD_DATA":
-                self.stats.bad += 1
-                continue
-            if m.get_srcSystem() == self.system_id:
-                if m.get_srcComponent() == self.cfg.component_id and m.get_seq() in self._sent_seq:
-                    self.stats.own_echo += 1
-                else:
-                    if self.duplicate_sysid == 0:
-                        log.error("swarm bus: another agent uses system id %d — duplicate system ids "
-                                  "on one network; fix the mission config", self.system_id)
-                    self.duplicate_sysid += 1
-                continue
-            self.stats.received += 1
-            if self.home is not None:
-                decode_into(self.table, m, self.home, now)
+        self.stats.received += 1
+        if self._geo is not None:
+            decode_into(self.table, m, self._geo, self.clock.now())
 
     def prune(self) -> list[int]:
         gone = self.table.prune(self.clock.now())
