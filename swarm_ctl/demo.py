@@ -89,6 +89,7 @@ class DemoOptions:
     live: bool | None = None  # None: rich table iff stdout is a TTY
     seed: int | None = None
     align_origins: bool = True  # see align_bus_origins
+    point_target: bool = False  # the paper's point target instead of the scenario's box
 
     def __post_init__(self) -> None:
         if self.vehicles is not None and not 1 <= self.vehicles <= 50:
@@ -150,6 +151,9 @@ def add_demo_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--default-ports", action="store_true",
                    help="PX4 SITL's port layout (14540+i) instead of free ports")
     p.add_argument("--seed", type=int, default=None, help="override the scenario seed")
+    p.add_argument("--point-target", action="store_true",
+                   help="a point target (the paper's) instead of the scenario's box: the camera then "
+                        "reports the target point itself, which is what e_x, e_y, e_a are measured on")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-live", action="store_true", help="plain progress lines even on a TTY")
     p.add_argument("--no-origin-fix", action="store_true",
@@ -167,7 +171,8 @@ def options_from_args(args: argparse.Namespace) -> DemoOptions:
         limits=getattr(args, "limits", "paper"), end_action=getattr(args, "end_action", "hold"),
         default_ports=getattr(args, "default_ports", False), plots=not getattr(args, "no_plots", False),
         live=False if getattr(args, "no_live", False) else None, seed=getattr(args, "seed", None),
-        align_origins=not getattr(args, "no_origin_fix", False))
+        align_origins=not getattr(args, "no_origin_fix", False),
+        point_target=getattr(args, "point_target", False))
 
 
 def run_demo(args: argparse.Namespace) -> int:
@@ -223,10 +228,13 @@ def load_demo_scenario(opts: DemoOptions):
     sc = resolve_scenario(opts.scenario)
     if opts.vehicles is not None and opts.vehicles != sc.vehicles.n:
         sc = with_vehicle_count(sc, opts.vehicles)
-    if opts.seed is not None:
+    if opts.seed is not None or opts.point_target:
         data = sc.model_dump()
-        data["seed"] = opts.seed
-        sc = validate(type(sc), data, source="--seed")
+        if opts.seed is not None:
+            data["seed"] = opts.seed
+        if opts.point_target:
+            data["camera"]["box"] = {"length_m": 0.0, "width_m": 0.0, "height_m": 0.0}
+        sc = validate(type(sc), data, source="--seed/--point-target")
     return sc
 
 
@@ -517,6 +525,7 @@ async def run_emulated(opts: DemoOptions, progress: Progress | None = None,
     logs = [log_dir / f"{a.name}.jsonl" for a in mission.agents]
     loop_stats = {a.name: a.loop_summary() for a in mission.agents}
     info = {"mode": "emulated", "scenario": sc.name, "seed": sc.seed, "speed": opts.speed,
+            "point_target": opts.point_target, "origin_fix": opts.align_origins,
             "limits": opts.limits, "end_action": opts.end_action, "end_results": end_results,
             "base_port": ports.base_port, "tracking_start_sim_s": t_track0,
             "tracking_duration_s": opts.duration_s, "agent_loops": loop_stats}

@@ -1,0 +1,113 @@
+"""``swarm-ctl demo`` end to end: the emulator and N agents over real loopback MAVLink, in one process.
+
+Each emulated run binds free ports (never 14540/14550), runs at real time (``speed = 1``: the agents
+follow the vehicles' clock, but on this 2-core machine one event loop cannot keep 1/Δt at higher
+speeds under load — see docs/DEMO.md) and stops itself after ``duration_s`` of tracking. The
+metrics are computed on the emulator's ground truth (``truth.jsonl``) by the report package.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm_ctl.demo import DemoOptions, local_origin, run_emulated
+from swarm_ctl.errors import ConfigError
+from swarm_ctl.report.runs import compute_metrics, from_step_logs
+
+ROOT = Path(__file__).resolve().parents[2]
+SWARM_CTL = Path(sys.executable).with_name("swarm-ctl")
+
+
+def _run(tmp_path: Path, **kw) -> tuple[dict, Path]:
+    opts = DemoOptions(run_dir=tmp_path / "run", speed=1.0, plots=False, live=False, **kw)
+    result = asyncio.run(run_emulated(opts))
+    return result.summary, result.run_dir
+
+
+def _record(run_dir: Path, n: int):
+    logs = [run_dir / "logs" / f"uav{i}.jsonl" for i in range(1, n + 1)]
+    return from_step_logs(logs, truth_path=run_dir / "truth.jsonl", dt_s=0.1, phases={"tracking"})
+
+
+@pytest.mark.timeout(90)
+def test_paper_case_three_uavs_converge(tmp_path):
+    """Paper Sec. V start (3 UAVs at (300, 0), (0, 50), (0, −100) m, v_q = [|t sin t|, |t cos t|, 0]),
+    the paper's point target, 200 iterations after OFFBOARD: the error area converges and stays
+    below the paper's 1e-3 for every UAV."""
+    summary, run_dir = _run(tmp_path, point_target=True, duration_s=20.0)
+    assert summary["n_vehicles"] == 3 and summary["steps"] == 200 and summary["dt_s"] == 0.1
+    assert summary["info"]["target"] == "truth" and summary["info"]["end_results"] == {
+        "uav1": "holding", "uav2": "holding", "uav3": "holding"}
+    assert summary["converged_iteration"] is not None, summary
+    finals = [v["e_a"] for v in summary["vehicles"]]
+    assert all(e is not None and e < 1e-3 for e in finals), finals
+    for name in ("metrics.csv", "summary.json", "truth.jsonl"):
+        assert (run_dir / name).stat().st_size > 0
+    assert json.loads((run_dir / "summary.json").read_text())["converged_iteration"] == \
+        summary["converged_iteration"]
+
+
+@pytest.mark.timeout(90)
+def test_six_uavs_hold_full_coverage(tmp_path):
+    """6 UAVs from the ring layout (60° apart, 150 m) track the paper target for 16 s (‖v_q‖ ≤ 16 m/s,
+    inside the vehicles' 20 m/s): 6 × 80° cameras can cover 360°; we require ≥ 350° effective
+    (97 % of the ideal: at most one 10° gap, i.e. one pair ≤ 90° apart in bearing) at the final
+    step and as the median of the last 5 s, and no pair closer than the 15 m minimum separation."""
+    summary, run_dir = _run(tmp_path, vehicles=6, duration_s=16.0)
+    assert summary["n_vehicles"] == 6 and summary["coverage_ideal_deg"] == 360.0
+    assert summary["coverage_effective_deg"] >= 350.0, summary["coverage_effective_deg"]
+    m = compute_metrics(_record(run_dir, 6))
+    last_5s = m.coverage_effective_deg[-50:]
+    assert float(np.median(last_5s)) >= 350.0, last_5s
+    assert summary["min_separation_m"] >= 15.0, summary["min_separation_m"]
+
+
+def test_cli_pure_writes_the_run(tmp_path):
+    """``swarm-ctl demo --pure --out DIR``: the pure simulation through the same report writer."""
+    out = tmp_path / "pure"
+    exe = [str(SWARM_CTL)] if SWARM_CTL.exists() else [sys.executable, "-m", "swarm_ctl.cli"]
+    proc = subprocess.run([*exe, "demo", "--pure", "--out", str(out)], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    for name in ("metrics.csv", "summary.json", "top_view.png", "camera_views.png", "error_area.png",
+                 "speeds.png"):
+        assert (out / name).stat().st_size > 0, name
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["n_vehicles"] == 3 and summary["steps"] == 200
+    assert summary["info"]["mode"] == "pure"
+    assert f"results: {out}" in proc.stdout
+    header = (out / "metrics.csv").read_text().splitlines()[0]
+    assert header.startswith("iteration,t_s,vehicle,")
+
+
+def test_options_are_validated():
+    with pytest.raises(ConfigError, match="--speed"):
+        DemoOptions(speed=0.0)
+    with pytest.raises(ConfigError, match="--vehicles"):
+        DemoOptions(vehicles=0)
+    with pytest.raises(ConfigError, match="--duration"):
+        DemoOptions(duration_s=math.nan)
+
+
+def test_local_origin_undoes_the_home_offset():
+    """HOME_POSITION x, y, z = the home's local position: the local origin lies −(x, y, z) from it."""
+    from swarm_ctl.geometry.frames import geodetic_to_ned, ned_to_geodetic
+
+    lat0, lon0, alt0 = 47.397742, 8.545594, 488.0
+    offset = np.array([300.0, -40.0, 0.0])
+    lat, lon, alt = ned_to_geodetic(offset, lat0, lon0, alt0)
+
+    class HomeLike:
+        lat_deg, lon_deg, alt_amsl_m, pos_ned_m = float(lat), float(lon), float(alt), offset
+
+    o = local_origin(HomeLike)
+    back = geodetic_to_ned(lat0, lon0, alt0, *o)
+    assert np.allclose(back, 0.0, atol=0.05)
