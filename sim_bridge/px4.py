@@ -568,13 +568,10 @@ class Px4Autopilot:
             f.sp_vel_ned_m_s[i, 2] = self.timing.descend_no_rc_m_s
         elif self.nav == OFFBOARD:
             sp = self.setpoint
-            if self._ob_phase == "spool" or (
-                on_ground and not sp.wants_climb(f.pos_ned_m[i]) and self._ob_phase is None
-            ):
+            if self._ob_phase == "spool" or (on_ground and self._ob_phase is None):
+                # on the ground: stay there; a climb setpoint starts spool-up + ramp in tick()
                 f.sp_pos_ned_m[i] = (hp[0], hp[1], np.nan)
-                f.sp_vel_ned_m_s[i, 2] = (
-                    0.0 if self._ob_phase == "spool" else np.nan_to_num(sp.vel_ned_m_s[2])
-                )
+                f.sp_vel_ned_m_s[i, 2] = 0.0
                 return
             f.sp_pos_ned_m[i] = sp.pos_ned_m
             f.sp_vel_ned_m_s[i] = np.nan_to_num(sp.vel_ned_m_s)

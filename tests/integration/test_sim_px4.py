@@ -489,3 +489,88 @@ def test_bad_runner_config_named():
     with pytest.raises(ConfigError, match="ports.base_port"):
         SimRunner(RunnerConfig(scenario=airborne(1), ports=PortPlan(base_port=0)))
     assert airborne(2).vehicles.n == 2 and ground(3).vehicles.n == 3
+
+
+@pytest.mark.timeout(30)
+@run_async(25.0)
+async def test_takeoff_in_offboard_spools_then_ramps_before_flying_horizontally():
+    async with emulator(ground(1)) as (sim, (c,)):
+        await ready_to_arm(c)
+        c.start_stream(vx=2.0, vz=-1.0)
+        await sim_elapsed(c, 1.5)  # ≥ 1 s of 20 Hz setpoints: OFFBOARD available
+        await enter_offboard(c)
+        assert await c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [M.MAV_RESULT_ACCEPTED]
+        t_arm = (await c.wait_type("LOCAL_POSITION_NED")).time_boot_ms
+        # spool-up (1 s): still on the ground
+        early = await c.wait_type("LOCAL_POSITION_NED", lambda m: m.time_boot_ms >= t_arm + 800)
+        assert early.z > -0.05
+        # takeoff ramp (3 s): climbing, horizontal setpoint not flown yet
+        mid = await c.wait_type("LOCAL_POSITION_NED", lambda m: m.time_boot_ms >= t_arm + 3500, timeout_s=5.0)
+        assert mid.z < -0.3 and abs(mid.x - early.x) < 0.2
+        late = await c.wait_type("LOCAL_POSITION_NED", lambda m: m.x - early.x > 1.0, timeout_s=5.0)
+        assert late.time_boot_ms >= t_arm + 4000
+
+
+@pytest.mark.timeout(30)
+@run_async(25.0)
+async def test_body_ned_velocity_is_rotated_by_heading_and_rtl_returns_home():
+    async with emulator(airborne(1)) as (sim, (c,)):
+        yaw = float(sim.fleet.yaw_rad[0])
+        c.start_stream(vx=3.0, frame=M.MAV_FRAME_BODY_NED, mask=0x0DC7)  # velocity, yaw and rate ignored
+        await enter_offboard(c)
+        p0 = c.latest["LOCAL_POSITION_NED"]
+        p1 = await c.wait_type(
+            "LOCAL_POSITION_NED", lambda m: math.hypot(m.x - p0.x, m.y - p0.y) > 4.0, timeout_s=5.0
+        )
+        heading = math.atan2(p1.y - p0.y, p1.x - p0.x)
+        assert abs((heading - yaw + math.pi) % (2 * math.pi) - math.pi) < 0.1
+        c.stop_stream()
+        assert await c.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH) == [M.MAV_RESULT_ACCEPTED]
+        await c.wait_type("HEARTBEAT", lambda m: is_mode(m, mavutil.px4_map["RTL"]))
+        # climbs to RTL_RETURN_ALT (60 m) first, then heads home
+        await c.wait_type("LOCAL_POSITION_NED", lambda m: m.z < -59.0, timeout_s=10.0)
+
+
+def test_sigterm_stops_the_cli_cleanly():
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    base = consecutive_free_udp_ports(3)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sim_bridge.cli",
+            "run",
+            "--base-port",
+            str(base),
+            "--gcs-port",
+            "0",
+            "--local-port-base",
+            "0",
+            "--gcs-local-port-base",
+            "0",
+            "--no-status",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        # wait (bounded) for the vehicles to be up: the first HEARTBEAT reaches base_port
+        import socket
+
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", base))
+        s.settimeout(15.0)
+        s.recvfrom(2048)
+        s.close()
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 0, err
+    assert "simulated" in out
