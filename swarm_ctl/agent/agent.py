@@ -67,7 +67,8 @@ from swarm_ctl.control.ibvs import acquisition_rates, altitude_hold_velocity, co
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout, SwarmCtlError
 from swarm_ctl.estimation.target_ukf import CameraObservation, TargetEstimate, TargetUKF
 from swarm_ctl.geometry.frames import rot_ned_from_camera
-from swarm_ctl.link.vehicle_link import LinkConfig, SetpointStreamError, VehicleLink
+from swarm_ctl.link.mavsdk_link import open_vehicle_link
+from swarm_ctl.link.vehicle_link import LinkConfig, SetpointStreamError
 
 log = logging.getLogger(__name__)
 
@@ -132,8 +133,9 @@ class VehicleAgent:
         self.camera = self.core.camera.model()
         self.dt_s = cfg.control.dt_s
         self.clock = VehicleClock()
-        self.link = VehicleLink(vehicle.url, vehicle.system_id, name=self.name,
-                                config=link_config or LinkConfig(link_timeout_s=cfg.failsafe.link_lost_s))
+        link_cfg = link_config or LinkConfig(link_timeout_s=cfg.failsafe.link_lost_s)
+        self.link = open_vehicle_link(vehicle.url, vehicle.system_id, backend=cfg.link, name=self.name,
+                                      config=link_cfg)
         self.bus = SwarmBus(cfg.bus, vehicle.system_id, cfg.bus_stale_after_s, self.clock, hub=bus_hub)
         self.failsafe = FailsafeMachine(cfg.failsafe, cfg.end_action, self.name)
         self.phase = Phase.INIT
@@ -500,13 +502,13 @@ class VehicleAgent:
             self.loop_stats.ticks += 1
             last_tick = now
             last_had_detection = bool(self._pending_obs)
-            t0 = time.perf_counter()
+            t0 = time.thread_time()  # CPU time of the tick (not wall: preemption is not our cost)
             try:
                 self._tick(now)
             except SwarmCtlError as exc:  # a pure-function refusal: hover this tick, log once per kind
                 log.warning("%s: control tick failed (%s); hovering", self.name, exc)
                 self._send_hover()
-            self.stats.compute_s_total += time.perf_counter() - t0
+            self.stats.compute_s_total += time.thread_time() - t0
             next_t += period
         # the end action follows in _flight; stop streaming here
 

@@ -61,6 +61,8 @@ def add_mission_subcommands(subparsers) -> argparse.ArgumentParser:
     start.add_argument("--log-dir", default=None, help="per-step logs directory (overrides log_dir)")
     start.add_argument("--bus-port", type=int, default=None, help="swarm bus UDP port (overrides bus.port)")
     start.add_argument("--bus-group", default=None, help="swarm bus multicast group (overrides bus.group)")
+    start.add_argument("--link", choices=("pymavlink", "mavsdk"), default=None,
+                       help="vehicle link backend (overrides link; default pymavlink)")
     _common(start)
 
     status = msub.add_parser("status", help="per-vehicle status of the running mission")
@@ -87,6 +89,8 @@ def load_mission_config(args: argparse.Namespace) -> MissionConfig:
         data["log_dir"] = args.log_dir
     if args.runtime_dir:
         data["runtime_dir"] = args.runtime_dir
+    if getattr(args, "link", None):
+        data["link"] = args.link
     if args.bus_port is not None or args.bus_group is not None:
         bus = dict(data.get("bus") or {})
         if args.bus_port is not None:
@@ -108,7 +112,7 @@ def _child_argv(args: argparse.Namespace) -> list[str]:
     else:
         argv += ["--vehicles", str(args.vehicles), "--base-port", str(args.base_port)]
     for flag, val in (("--log-dir", args.log_dir), ("--bus-port", args.bus_port),
-                      ("--bus-group", args.bus_group), ("--name", args.name),
+                      ("--bus-group", args.bus_group), ("--name", args.name), ("--link", args.link),
                       ("--runtime-dir", args.runtime_dir)):
         if val is not None:
             argv += [flag, str(Path(val).resolve()) if flag in ("--log-dir", "--runtime-dir") else str(val)]
