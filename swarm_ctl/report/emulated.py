@@ -11,11 +11,15 @@ public command lines, each in its own process, on free loopback ports:
    (deadline ``timeout_s`` of wall time), then SIGINT the mission (= ``mission stop``) and the
    emulator, and convert the step logs with :func:`~swarm_ctl.report.runs.from_step_logs`.
 
-The emulator does not write ground truth yet, so the record's target is the first agent's **UKF
-estimate** (``info["target"] == "estimate"``). The image errors come from the agents' own
-detections and are real; range errors and coverage are measured about the estimate. When the
-emulator can write a :class:`~swarm_ctl.report.truth.TruthLogger` file, set ``truth_flag`` to the
-command-line option that turns it on (e.g. ``"--truth-log"``); the record then uses the truth.
+Ground truth: the emulator publishes the target as its own MAVLink system (id 200, a ground
+rover) on the GCS link. The runner listens there (:class:`TargetTruthListener`) and writes the
+target's ``LOCAL_POSITION_NED`` as target-only truth, so range errors and coverage are measured
+about the *true* target. Vehicle states and detections come from the agents' logs: GPS-noisy
+positions and the detector's pixels, with NaN where a frame was missed. A missed frame counts as
+"not converged", so with detection dropout ``converged_iteration`` stays null. When the emulator
+can write a full :class:`~swarm_ctl.report.truth.TruthLogger` file, set ``truth_flag`` to the
+option that turns it on (e.g. ``"--truth-log"``). The record then also takes the vehicles from
+the truth, with true pixel projections.
 
 Scenario names are ``sim-bridge`` scenarios (``configs/*.yaml``: ``paper``, ``figure_eight``,
 ``random_start``); ``spec.start`` is ignored (the scenario places the vehicles); ``spec.dt_s`` is
@@ -38,6 +42,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,6 +75,53 @@ def free_udp_block(n: int, host: str = "127.0.0.1", tries: int = 200,
             for s in socks:
                 s.close()
     raise OSError(f"no block of {n} free UDP ports found on {host}")
+
+
+class TargetTruthListener(threading.Thread):
+    """Listens on a loopback UDP port (the emulator's GCS link) and writes every
+    ``LOCAL_POSITION_NED`` of system ``target_system_id`` as a target-only truth line
+    ``{"t_s", "target_pos_ned_m", "target_vel_ned_m_s"}`` (``t_s`` = its ``time_boot_ms``, the
+    emulator's simulated clock, the agents' time base). ``stop()`` ends it and closes the file."""
+
+    def __init__(self, path: str | Path, target_system_id: int = 200, host: str = "127.0.0.1") -> None:
+        super().__init__(name="target-truth", daemon=True)
+        self.path = Path(path)
+        self.target_system_id = int(target_system_id)
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind((host, 0))
+        self._sock.settimeout(0.2)
+        self.port = int(self._sock.getsockname()[1])
+        self._stop_evt = threading.Event()
+        self.lines = 0
+
+    def run(self) -> None:
+        from pymavlink.dialects.v20 import common as mavlink2
+
+        mav = mavlink2.MAVLink(None)
+        mav.robust_parsing = True
+        try:
+            with self.path.open("w") as fh:
+                while not self._stop_evt.is_set():
+                    try:
+                        data, _ = self._sock.recvfrom(65535)
+                    except TimeoutError:
+                        continue
+                    except OSError:
+                        break
+                    for m in mav.parse_buffer(data) or []:
+                        if m.get_srcSystem() != self.target_system_id:
+                            continue
+                        if m.get_type() == "LOCAL_POSITION_NED":
+                            fh.write(json.dumps({"t_s": m.time_boot_ms / 1000.0,
+                                                 "target_pos_ned_m": [m.x, m.y, m.z],
+                                                 "target_vel_ned_m_s": [m.vx, m.vy, m.vz]}) + "\n")
+                            self.lines += 1
+        finally:
+            self._sock.close()
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        self._stop_evt.set()
+        self.join(timeout_s)
 
 
 def _tail(path: Path, n: int = 8) -> str:
@@ -107,7 +159,8 @@ class EmulatedRunner:
     ``speed``: emulator simulated seconds per wall second; ``timeout_s``: wall-clock deadline for
     the whole run; ``stop_grace_s``: per-signal wait when stopping; ``keep_dir``: keep each run's
     logs under this directory (else a temporary directory, removed afterwards); ``truth_flag``: the
-    emulator option that writes a ground-truth log (None: not available yet).
+    emulator option that writes a full ground-truth log (None: not available yet — the target's
+    truth is then heard on the GCS link); ``target_system_id``: the scenario's target system.
     """
 
     speed: float = 1.0
@@ -115,6 +168,7 @@ class EmulatedRunner:
     stop_grace_s: float = 10.0
     keep_dir: str | None = None
     truth_flag: str | None = None
+    target_system_id: int = 200
     name: str = "emulated"
 
     def _bin(self, tool: str) -> str:
@@ -153,10 +207,17 @@ class EmulatedRunner:
         mission_path = work / "mission.yaml"
         mission_path.write_text(json.dumps(mission, indent=1) + "\n")  # JSON is valid YAML
         truth_path = work / "truth.jsonl"
+        listener = None
+        if self.truth_flag:
+            gcs_port = 0
+        else:
+            truth_path = work / "target_truth.jsonl"
+            listener = TargetTruthListener(truth_path, self.target_system_id)
+            gcs_port = listener.port
         sim_cmd = [self._bin("sim-bridge"), "run", "--scenario", spec.motion, "--vehicles", str(n),
                    "--seed", str(spec.seed), "--speed", str(self.speed), "--base-port", str(base),
-                   "--gcs-port", "0", "--local-port-base", "0", "--gcs-local-port-base", "0", "--no-status",
-                   "--duration", str(self.timeout_s * self.speed + 60.0)]
+                   "--gcs-port", str(gcs_port), "--local-port-base", "0", "--gcs-local-port-base", "0",
+                   "--no-status", "--duration", str(self.timeout_s * self.speed + 60.0)]
         if self.truth_flag:
             sim_cmd += [self.truth_flag, str(truth_path)]
         mission_cmd = [self._bin("swarm-ctl"), "mission", "start", "--config", str(mission_path),
@@ -164,6 +225,8 @@ class EmulatedRunner:
         sim_out, mission_out = work / "sim.log", work / "mission.log"
         log.info("%s: emulator on 127.0.0.1:%d.., bus port %d, logs in %s", tag, base, bus_port, logs)
         with sim_out.open("w") as so, mission_out.open("w") as mo:
+            if listener is not None:
+                listener.start()
             sim = subprocess.Popen(sim_cmd, stdout=so, stderr=subprocess.STDOUT)
             agents = None
             try:
@@ -183,9 +246,12 @@ class EmulatedRunner:
                 if agents is not None:
                     _stop(agents, self.stop_grace_s)
                 _stop(sim, self.stop_grace_s)
+                if listener is not None:
+                    listener.stop()
         paths = [logs / f"vehicle{i + 1}.jsonl" for i in range(n)]
         try:
-            record = from_step_logs(paths, truth_path=truth_path if truth_path.exists() else None,
+            have_truth = truth_path.exists() and truth_path.stat().st_size > 0
+            record = from_step_logs(paths, truth_path=truth_path if have_truth else None,
                                     phases={"tracking"}, resample_dt_s=float(spec.dt_s),
                                     info={"runner": self.name, "seed": spec.seed, "motion": spec.motion,
                                           "scenario": spec.motion, "speed": self.speed})

@@ -470,6 +470,25 @@ def _interp(t_grid: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarray
     return out.reshape((t_grid.size,) + values.shape[1:])
 
 
+def _vehicles_from_logs(files: Sequence[Path], logs: Sequence[Sequence[Mapping[str, Any]]],
+                        times: Sequence[np.ndarray], t: np.ndarray,
+                        offsets: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Each vehicle's logged position (+ home offset), velocity, yaw and detection at its nearest tick."""
+    T, N = t.size, len(files)
+    pos, vel, yaw, uv = np.empty((T, N, 3)), np.empty((T, N, 3)), np.empty((T, N)), np.empty((T, N, 2))
+    for i, (f, rows) in enumerate(zip(files, logs, strict=True)):
+        for k, j in enumerate(_nearest_rows(rows, times[i], t)):
+            r, w = rows[j], f"{f}:{j + 1}"
+            pos[k, i] = _vec(r, ("pos_ned_m",), 3, w) + offsets[i]
+            vel[k, i] = _vec(r, ("meas_vel_ned_m_s", "vel_ned_m_s"), 3, w)
+            yaw[k, i] = _scalar(r, ("yaw_rad",))
+            uv[k, i] = _vec(r, ("uv_px",), 2, w)
+    for name, a in (("pos_ned_m", pos), ("meas_vel_ned_m_s", vel), ("yaw_rad", yaw)):
+        if not np.all(np.isfinite(a)):
+            raise RunRecordError(f"step logs lack {name} on some steps (and no vehicle truth was given)")
+    return pos, vel, yaw, uv
+
+
 def project_target(camera: PinholeCamera, uav_pos_ned_m, cam_yaw_rad, cam_pitch_rad,
                    target_pos_ned_m) -> np.ndarray:
     """True pixel position of the target in each camera, NaN where it is not in the image.
@@ -509,6 +528,10 @@ def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = 
     true projection of the target (NaN outside the image) — what a perfect detector reports, so the
     errors measure control, not detection. The agents' logs add ``cmd_vel_ned_m_s`` and their target
     estimate (``target_pos_ned_m`` in the agent log, :mod:`swarm_ctl.agent.steplog`) by nearest tick.
+
+    A truth file whose lines have no ``"vehicles"`` is *target-only* truth (e.g. the emulator's target
+    system heard on the GCS link, :mod:`swarm_ctl.report.emulated`): the target is the truth, and the
+    vehicles and detections come from the agents' logs as below.
 
     **Without** truth the record comes from the agent logs alone: ``pos_ned_m``,
     ``meas_vel_ned_m_s`` (or ``vel_ned_m_s``), ``yaw_rad`` and ``uv_px`` (null when unseen) are
@@ -608,6 +631,14 @@ def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = 
         J = range(len(truth))
         tp = _interp(t, tt, np.array([_vec(r, ("target_pos_ned_m",), 3, where) for r in truth]))
         tv = _interp(t, tt, np.array([_vec(r, ("target_vel_ned_m_s",), 3, where) for r in truth]))
+        extra["truth"] = str(truth_path)
+    if truth_path is not None and not all("vehicles" in r for r in truth):
+        # target-only truth (e.g. the emulator's target system heard on the GCS link): vehicles,
+        # detections from the agents' logs
+        pos, vel, yaw, uv = _vehicles_from_logs(files, logs, times, t, offsets)
+        extra["target"] = "truth"
+        extra["vehicles"] = "logs"
+    elif truth_path is not None:
         pos = _interp(t, tt, np.array([veh(j, "pos_ned_m", 3) for j in J]))
         vel = _interp(t, tt, np.array([veh(j, "vel_ned_m_s", 3) for j in J]))
         yaw_raw = np.array([veh(j, "yaw_rad", 1)[:, 0] for j in J])
@@ -618,24 +649,14 @@ def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = 
         yaw = (yaw + np.pi) % (2 * np.pi) - np.pi
         uv = project_target(cam, pos, gyaw, pitch, tp)
         extra["target"] = "truth"
-        extra["truth"] = str(truth_path)
+        extra["vehicles"] = "truth"
     else:
-        T = t.size
-        pos, vel, yaw, uv = np.empty((T, N, 3)), np.empty((T, N, 3)), np.empty((T, N)), np.empty((T, N, 2))
-        for i, (f, rows) in enumerate(zip(files, logs, strict=True)):
-            idx = _nearest_rows(rows, times[i], t)
-            for k, j in enumerate(idx):
-                r, w = rows[j], f"{f}:{j + 1}"
-                pos[k, i] = _vec(r, ("pos_ned_m",), 3, w) + offsets[i]
-                vel[k, i] = _vec(r, ("meas_vel_ned_m_s", "vel_ned_m_s"), 3, w)
-                yaw[k, i] = _scalar(r, ("yaw_rad",))
-                uv[k, i] = _vec(r, ("uv_px",), 2, w)
+        pos, vel, yaw, uv = _vehicles_from_logs(files, logs, times, t, offsets)
         idx0 = _nearest_rows(logs[0], times[0], t)
         tp = np.array([_vec(logs[0][j], ("target_pos_ned_m",), 3, str(files[0])) for j in idx0]) + offsets[0]
         tv = np.array([_vec(logs[0][j], ("target_vel_ned_m_s",), 3, str(files[0])) for j in idx0])
         extra["target"] = "estimate"
-        for name, a in (("pos_ned_m", pos), ("meas_vel_ned_m_s", vel), ("yaw_rad", yaw),
-                        ("target_pos_ned_m", tp), ("target_vel_ned_m_s", tv)):
+        for name, a in (("target_pos_ned_m", tp), ("target_vel_ned_m_s", tv)):
             if not np.all(np.isfinite(a)):
                 raise RunRecordError(f"step logs lack {name} on some steps (and no truth_path was given)")
     T = t.size

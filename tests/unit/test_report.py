@@ -288,6 +288,15 @@ def test_from_step_logs_without_truth(tmp_path):
     np.testing.assert_allclose(out.uav_yaw_rad, rec.uav_yaw_rad)
     assert out.info["target"] == "estimate"
     assert summarize(out)["n_vehicles"] == 2
+    # target-only truth: the target from the truth file, the vehicles from the logs
+    shifted_target = [{"t_s": float(t), "target_pos_ned_m": (p + [0.0, 3.0, 0.0]).tolist(),
+                       "target_vel_ned_m_s": v.tolist()}
+                      for t, p, v in zip(rec.t_s, rec.target_pos_ned_m, rec.target_vel_ned_m_s, strict=True)]
+    tonly = from_step_logs(logs, truth_path=_write_jsonl(tmp_path / "target_truth.jsonl", shifted_target))
+    assert tonly.info["target"] == "truth" and tonly.info["vehicles"] == "logs"
+    np.testing.assert_allclose(tonly.target_pos_ned_m - out.target_pos_ned_m,
+                               np.broadcast_to([0.0, 3.0, 0.0], out.target_pos_ned_m.shape))
+    np.testing.assert_allclose(tonly.uv_px, out.uv_px, equal_nan=True)
     # irregular agent ticks: a repeated tick time keeps its last line; resampling gives a uniform grid
     burst = [json.loads(x) for x in logs[1].read_text().splitlines()]
     dup = _write_jsonl(tmp_path / "dup.jsonl", burst[:5] + [dict(burst[4], yaw_rad=1.0)] + burst[5:])
