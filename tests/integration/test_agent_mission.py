@@ -223,3 +223,24 @@ def test_one_agent_killed_the_others_keep_tracking(tmp_path):
             if proc3.poll() is None:
                 proc3.kill()
             proc3.wait()
+
+
+def test_mavsdk_backend_tracks_too(tmp_path):
+    ports = free_udp_ports(1)
+    scen = write_scenario(tmp_path / "scen.yaml", n=1, start_state="airborne_hold")
+
+    async def main():
+        mission = _mission(tmp_path, ports, end_action="hold", extra="link: mavsdk")
+        agent = mission.agents[0]
+        task = asyncio.create_task(mission.run())
+        try:
+            await wait_until(lambda: _tracking(agent), 30, "tracking over MAVSDK")
+            mission.request_stop("test")
+            assert await asyncio.wait_for(task, 30) == 0
+        finally:
+            if not task.done():
+                task.cancel()
+        assert agent.phase is Phase.HOLDING and type(agent.link).__name__ == "MavsdkVehicleLink"
+
+    with emulator(scen, ports[0], 1):
+        asyncio.run(main())
