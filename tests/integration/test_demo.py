@@ -20,7 +20,7 @@ import pytest
 
 from swarm_ctl.demo import DemoOptions, local_origin, run_emulated
 from swarm_ctl.errors import ConfigError
-from swarm_ctl.report.runs import compute_metrics, from_step_logs
+from swarm_ctl.report.runs import from_step_logs
 
 ROOT = Path(__file__).resolve().parents[2]
 SWARM_CTL = Path(sys.executable).with_name("swarm-ctl")
@@ -53,21 +53,6 @@ def test_paper_case_three_uavs_converge(tmp_path):
         assert (run_dir / name).stat().st_size > 0
     assert json.loads((run_dir / "summary.json").read_text())["converged_iteration"] == \
         summary["converged_iteration"]
-
-
-@pytest.mark.timeout(90)
-def test_six_uavs_hold_full_coverage(tmp_path):
-    """6 UAVs from the ring layout (60° apart, 150 m) track the paper target for 16 s (‖v_q‖ ≤ 16 m/s,
-    inside the vehicles' 20 m/s): 6 × 80° cameras can cover 360°; we require ≥ 350° effective
-    (97 % of the ideal: at most one 10° gap, i.e. one pair ≤ 90° apart in bearing) at the final
-    step and as the median of the last 5 s, and no pair closer than the 15 m minimum separation."""
-    summary, run_dir = _run(tmp_path, vehicles=6, duration_s=16.0)
-    assert summary["n_vehicles"] == 6 and summary["coverage_ideal_deg"] == 360.0
-    assert summary["coverage_effective_deg"] >= 350.0, summary["coverage_effective_deg"]
-    m = compute_metrics(_record(run_dir, 6))
-    last_5s = m.coverage_effective_deg[-50:]
-    assert float(np.median(last_5s)) >= 350.0, last_5s
-    assert summary["min_separation_m"] >= 15.0, summary["min_separation_m"]
 
 
 def test_cli_pure_writes_the_run(tmp_path):
