@@ -226,12 +226,18 @@ class VehicleAgent:
                 await self._run()
             except BaseExceptionGroup as group:
                 raise _first_error(group) from None
-        except (LinkError, AgentError, OSError) as exc:
-            self.phase = Phase.FAILED
-            text = str(exc)
+        except Exception as exc:  # any failure: try to leave the vehicle safe, then report it
+            flying = self.phase in (Phase.PRESTREAM, Phase.OFFBOARD, Phase.TRACKING, Phase.TAKEOFF)
+            expected = isinstance(exc, (LinkError, AgentError, OSError))
+            text = str(exc) if expected else f"internal error: {exc!r}"
+            if not expected:
+                log.exception("%s: unexpected failure", self.name)
             err = exc if isinstance(exc, AgentError) else AgentError(
                 text if text.startswith(self.name) else f"{self.name}: {text}")
             self.error = str(err)
+            if flying:
+                await self._failure_end_action()
+            self.phase = Phase.FAILED
             raise err from None
         finally:
             for remove in self._remove_cbs:
@@ -244,6 +250,17 @@ class VehicleAgent:
             with contextlib.suppress(Exception):
                 await self.link.close()
             self._stopped.set()
+
+    async def _failure_end_action(self) -> None:
+        """After a failure in flight: best effort to leave OFFBOARD with the end action (bounded)."""
+        try:
+            if self.link.fault is None and self.link.link_alive and self.link.state.armed:
+                log.warning("%s: failure in flight: trying the end action (%s)", self.name,
+                            self.cfg.end_action)
+                async with asyncio.timeout(min(self.cfg.deadlines.stop_s, 30.0)):
+                    await self._end()
+        except (SwarmCtlError, TimeoutError, OSError) as exc:
+            log.error("%s: end action after the failure did not complete: %s", self.name, exc)
 
     async def _run(self) -> None:
         d = self.cfg.deadlines
