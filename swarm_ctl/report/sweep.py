@@ -561,8 +561,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--vehicles", "-n", default="1-10", help="N values, e.g. 1-10 or 3,6 (default 1-10)")
     parser.add_argument("--seeds", type=int, default=3, help="seeds 0..S-1 per N (default 3)")
     parser.add_argument("--motions", default="paper", help="comma-separated target motions (default paper)")
-    parser.add_argument("--start", default="random", choices=("random", "paper"),
-                        help="initial placement (paper: only N <= 3)")
+    parser.add_argument("--start", default="random", choices=("random", "paper", "scenario"),
+                        help="initial placement (sim: random | paper, only N <= 3; emulated: scenario)")
     parser.add_argument("--steps", type=int, default=200, help="steps per run (default 200, as the paper)")
     parser.add_argument("--dt", type=float, default=0.1, help="step Δt in s (default 0.1)")
     parser.add_argument("--runner", default="sim",
