@@ -8,14 +8,15 @@ plus, optionally, the emulator's ground truth) are converted into. Shapes (T ste
     uav_pos_ned_m     (T, N, 3)   UAV (camera) positions, world NED (m)
     uav_vel_ned_m_s   (T, N, 3)   UAV velocities, NED (m/s)
     uav_yaw_rad       (T, N)      headings ψ (NED yaw, from north towards east = paper θz)
-    target_pos_ned_m  (T, 3)      true target position, NED (m)
-    target_vel_ned_m_s(T, 3)      true target velocity, NED (m/s)
+    target_pos_ned_m  (T, 3)      target position, NED (m): the truth (``info["target"] == "truth"``)
+    target_vel_ned_m_s(T, 3)      target velocity, NED (m/s)    or an agent's estimate ("estimate")
     uv_px             (T, N, 2)   target pixel centre in each camera; NaN where unseen
 
 :func:`compute_metrics` evaluates the paper's metrics with :mod:`swarm_ctl.metrics` (never
 re-implemented here); :func:`write_run` writes ``metrics.csv`` (one row per step × vehicle),
 ``summary.json`` and the PNG figures of :mod:`swarm_ctl.report.plots`;
-:func:`demo_summary_text` formats a summary for the terminal.
+:func:`demo_summary_text` / :func:`demo_summary_table` format a summary for the terminal and
+:func:`live_table` the agents' latest step-log lines for a live display.
 """
 
 from __future__ import annotations
@@ -241,13 +242,6 @@ def _json_value(v: Any) -> Any:
     return v
 
 
-def _final(a: np.ndarray, i: int) -> float:
-    """Last finite value of column ``i`` of a (T, N) array (NaN if never finite)."""
-    col = a[:, i]
-    idx = np.flatnonzero(np.isfinite(col))
-    return float(col[idx[-1]]) if idx.size else float("nan")
-
-
 def summarize(record: RunRecord, metrics: RunMetrics | None = None) -> dict[str, Any]:
     """``summary.json`` content: run shape, convergence, per-vehicle finals, coverage, separation.
 
@@ -418,11 +412,6 @@ def demo_summary_text(summary: Mapping[str, Any], paths: RunPaths | None = None)
 
 
 # --- converters ------------------------------------------------------------------------------------
-def from_arrays(**kwargs: Any) -> RunRecord:
-    """Build a :class:`RunRecord` from keyword arrays (validated by the record itself)."""
-    return RunRecord(**kwargs)
-
-
 def _read_jsonl(path: Path) -> list[dict[str, Any]]:
     rows = []
     with path.open() as fh:
