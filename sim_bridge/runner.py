@@ -192,7 +192,8 @@ class SimRunner:
         self._t_free = 0.0
         self._t_phys = 0.0
         self._tick = 0
-        n_groups = max(1, min(self.n, int(round(config.tick_hz / sc.camera.rate_hz))))
+        # spread camera frames of many vehicles over ticks (one group per tick); few vehicles: one call
+        n_groups = max(1, min(self.n // 10, int(round(config.tick_hz / sc.camera.rate_hz))))
         self._camera_groups = [np.arange(g, self.n, n_groups) for g in range(n_groups)]
         self._next_camera = [g / (n_groups * sc.camera.rate_hz) for g in range(n_groups)]
         self._system_ids_arr = np.asarray(ids, int)
@@ -367,7 +368,8 @@ class SimRunner:
                         break
                 self._tick += 1
                 self.stats.ticks += 1
-                self.geo.update(self._tick, self.fleet.reported_pos_ned_m())
+                # positions only change in physics steps: convert to lat/lon once per step
+                self.geo.update(self.stats.physics_steps, self.fleet.reported_pos_ned_m())
                 for v in self.vehicles:
                     v.emit_telemetry(t)
                 self._world(t)

@@ -178,23 +178,56 @@ class StreamScheduler:
 
 # ----------------------------------------------------------------------------------------------
 class GeoCache:
-    """lat/lon/alt of every vehicle (reported position), computed once per simulation tick."""
+    """lat/lon/alt of every vehicle's reported position, once per physics step.
 
-    def __init__(self, home_lat_deg: float, home_lon_deg: float, home_alt_m: float) -> None:
+    Exact conversion (:func:`swarm_ctl.geometry.frames.ned_to_geodetic`, WGS-84 via pymap3d) at an
+    anchor every ``anchor_every`` updates, first-order in between::
+
+        [lat, lon] = [lat, lon](p_a) + J(p_a) · (p − p_a)[n, e],   alt = alt(p_a) − (d − d_a)
+
+    with the Jacobian ``J`` taken from the same exact conversion 1 m north/east of the anchor.
+    Between anchors a vehicle moves ≤ 12 m/s · 0.2 s, so the linearisation error is far below the
+    wire's resolution (1e-7 deg ≈ 1 cm, 1 mm); the exact conversion costs ~0.3 ms per call.
+    """
+
+    def __init__(
+        self, home_lat_deg: float, home_lon_deg: float, home_alt_m: float, anchor_every: int = 10
+    ) -> None:
         self.home = (home_lat_deg, home_lon_deg, home_alt_m)
+        self.anchor_every = anchor_every
         self._tick = -1
+        self._count = 0
+        self._anchor: np.ndarray | None = None
         self.lat_e7: list[int] = []
         self.lon_e7: list[int] = []
         self.alt_mm: list[int] = []
+
+    def _set_anchor(self, p: np.ndarray) -> None:
+        lat, lon, alt = (np.atleast_1d(x) for x in ned_to_geodetic(p, *self.home))
+        lat_n, lon_n, _ = (np.atleast_1d(x) for x in ned_to_geodetic(p + (1.0, 0.0, 0.0), *self.home))
+        lat_e, lon_e, _ = (np.atleast_1d(x) for x in ned_to_geodetic(p + (0.0, 1.0, 0.0), *self.home))
+        self._anchor = p.copy()
+        self._geo0 = (lat, lon, alt)
+        # J = ∂(lat, lon)/∂(n, e) per vehicle (deg/m)
+        self._jac = (lat_n - lat, lat_e - lat, lon_n - lon, lon_e - lon)
 
     def update(self, tick: int, pos_ned_m: np.ndarray) -> None:
         if tick == self._tick:
             return
         self._tick = tick
-        lat, lon, alt = ned_to_geodetic(pos_ned_m, *self.home)
-        self.lat_e7 = np.round(np.atleast_1d(lat) * 1e7).astype(np.int64).tolist()
-        self.lon_e7 = np.round(np.atleast_1d(lon) * 1e7).astype(np.int64).tolist()
-        self.alt_mm = np.round(np.atleast_1d(alt) * 1e3).astype(np.int64).tolist()
+        p = np.atleast_2d(np.asarray(pos_ned_m, float))
+        if self._anchor is None or self._anchor.shape != p.shape or self._count % self.anchor_every == 0:
+            self._set_anchor(p)
+        self._count += 1
+        d = p - self._anchor
+        lat0, lon0, alt0 = self._geo0
+        j_ln, j_le, j_on, j_oe = self._jac
+        lat = lat0 + j_ln * d[:, 0] + j_le * d[:, 1]
+        lon = lon0 + j_on * d[:, 0] + j_oe * d[:, 1]
+        alt = alt0 - d[:, 2]
+        self.lat_e7 = np.round(lat * 1e7).astype(np.int64).tolist()
+        self.lon_e7 = np.round(lon * 1e7).astype(np.int64).tolist()
+        self.alt_mm = np.round(alt * 1e3).astype(np.int64).tolist()
 
 
 class BatteryBank:

@@ -224,3 +224,21 @@ def test_cli_bad_input_is_named(capsys):
     assert "no_such_scenario" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         cli_main(["run", "--speed", "-1"])
+
+
+def test_geo_cache_matches_exact_conversion_to_wire_resolution():
+    from sim_bridge.telemetry import GeoCache
+    from swarm_ctl.geometry.frames import ned_to_geodetic
+
+    home = (47.397742, 8.545594, 488.0)
+    g = GeoCache(*home)
+    rng = np.random.default_rng(0)
+    p = rng.uniform(-3000, 3000, (20, 3))
+    p[:, 2] = -rng.uniform(0, 100, 20)
+    for k in range(25):
+        g.update(k, p)
+        lat, lon, alt = ned_to_geodetic(p, *home)
+        assert np.max(np.abs(np.round(lat * 1e7) - g.lat_e7)) <= 1  # 1e-7 deg
+        assert np.max(np.abs(np.round(lon * 1e7) - g.lon_e7)) <= 1
+        assert np.max(np.abs(np.round(alt * 1e3) - g.alt_mm)) <= 1  # 1 mm
+        p = p + rng.uniform(-0.25, 0.25, (20, 3))  # ≤ 12.5 m/s at 50 Hz
