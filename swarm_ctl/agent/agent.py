@@ -78,8 +78,10 @@ SEARCH_GIMBAL_PITCH_RAD = math.radians(-35.0)
 #: Neighbour-estimate fusion budget: each neighbour at most every FUSE_PERIOD_S (vehicle s), and at
 #: most FUSE_MAX_PER_TICK fusions per control tick (20 agents × 19 neighbours would otherwise cost
 #: 19 covariance intersections per tick and agent).
-FUSE_PERIOD_S = 0.5
-FUSE_MAX_PER_TICK = 3
+FUSE_PERIOD_S = 1.0
+FUSE_MAX_PER_TICK = 1
+#: A new gimbal pitch setpoint is sent when it moved by more than this (else every 0.5 s).
+GIMBAL_RESEND_RAD = math.radians(0.05)
 #: Where the renderer sends frames by default (sim_bridge.render; PX4 SITL's video port).
 DEFAULT_FRAME_URL = "udp://127.0.0.1:5600"
 #: A detection is used as the IBVS feature while younger than this many control periods.
@@ -157,6 +159,7 @@ class VehicleAgent:
         self._fused_t: dict[int, float] = {}
         self._prev_cmd = np.zeros(3)
         self._gimbal_pitch_cmd = SEARCH_GIMBAL_PITCH_RAD
+        self._gimbal_sent = (math.inf, -math.inf)  # (pitch sent, vehicle time)
         self._last_tick_t: float | None = None
         self._last_e: dict[str, float | None] = {"e_x": None, "e_y": None, "e_z": None, "e_a": None}
         self._neighbour_ids: list[int] = []
@@ -628,9 +631,13 @@ class VehicleAgent:
             self._last_detection_wall = None
         pmin, pmax = math.radians(lim.gimbal_pitch_min_deg), math.radians(lim.gimbal_pitch_max_deg)
         self._gimbal_pitch_cmd = float(np.clip(pitch + safe.gimbal_pitch_rate_rad_s * self.dt_s, pmin, pmax))
-        with contextlib.suppress(ValueError):
-            self.link.send_gimbal_pitch_yaw(self._gimbal_pitch_cmd, math.nan, safe.gimbal_pitch_rate_rad_s,
-                                            math.nan)
+        # the gimbal manager holds its last setpoint: send on change, and at least every 0.5 s
+        if (abs(self._gimbal_pitch_cmd - self._gimbal_sent[0]) > GIMBAL_RESEND_RAD
+                or t - self._gimbal_sent[1] >= 0.5):
+            with contextlib.suppress(ValueError):
+                self.link.send_gimbal_pitch_yaw(self._gimbal_pitch_cmd, math.nan,
+                                                safe.gimbal_pitch_rate_rad_s, math.nan)
+                self._gimbal_sent = (self._gimbal_pitch_cmd, t)
         self._log_step(t, st, pos, vel, yaw, pitch, uv, safe.vel_ned_m_s, safe.yaw_rate_rad_s, mode)
         self._publish(t, pos, vel, yaw, uv is not None)
 

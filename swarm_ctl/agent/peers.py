@@ -432,11 +432,18 @@ class SwarmBus:
         self._open = False
 
     def _send(self, msg: mavlink2.MAVLink_message) -> None:
+        self._send_many([msg])
+
+    def _send_many(self, msgs: list[mavlink2.MAVLink_message]) -> None:
         if not self._open or self._hub is None:
             return
-        buf = msg.pack(self._codec)
-        self._sent_seq.append(buf[4])  # MAVLink 2: seq is byte 4
-        self._codec.seq = (self._codec.seq + 1) % 256
+        frames = []
+        for msg in msgs:
+            frame = msg.pack(self._codec)
+            self._sent_seq.append(frame[4])  # MAVLink 2: seq is byte 4
+            self._codec.seq = (self._codec.seq + 1) % 256
+            frames.append(frame)
+        buf = b"".join(frames)
         try:
             self._hub.sendto(buf)
             self.stats.sent += 1
@@ -445,15 +452,16 @@ class SwarmBus:
             log.debug("swarm bus send failed: %s", exc)
 
     def publish(self, own: OwnState, time_boot_ms: int, status_period_s: float = 1.0) -> None:
-        """Send our state (and the status HEARTBEAT once per ``status_period_s``)."""
+        """Send our state (and the status HEARTBEAT once per ``status_period_s``) — all frames of one
+        publication in one datagram (one system call)."""
         if self._geo is None:
             return
-        for m in encode_own_state(own, self._geo, time_boot_ms):
-            self._send(m)
+        msgs = encode_own_state(own, self._geo, time_boot_ms)
         now = self.clock.now()
         if now - self._last_status_s >= status_period_s:
             self._last_status_s = now
-            self._send(encode_status(own))
+            msgs.append(encode_status(own))
+        self._send_many(msgs)
 
     def _on_message(self, m: mavlink2.MAVLink_message) -> None:
         if m.get_srcSystem() == self.system_id:
