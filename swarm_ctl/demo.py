@@ -430,11 +430,15 @@ async def run_emulated(opts: DemoOptions, progress: Progress | None = None,
         ports = PortPlan(base_port=consecutive_free_udp_ports(n), gcs_port=0, local_port_base=0,
                          gcs_local_port_base=0)
     bus_port = free_udp_ports(1)[0]
-    runtime = Path(tempfile.mkdtemp(prefix="swarm-demo-"))
     params = dict(PAPER_PX4_PARAMS) if opts.limits == "paper" else {}
     runner = SimRunner(RunnerConfig(scenario=sc, speed=opts.speed, ports=ports, param_overrides=params))
-    cfg = mission_config(opts, sc, ports.base_port, bus_port, log_dir, runtime)
-    mission = Mission(cfg, name=f"demo{ports.base_port}", runtime=str(runtime), handle_signals=False)
+    runtime = Path(tempfile.mkdtemp(prefix="swarm-demo-"))  # control socket (short path: AF_UNIX limit)
+    try:
+        cfg = mission_config(opts, sc, ports.base_port, bus_port, log_dir, runtime)
+        mission = Mission(cfg, name=f"demo{ports.base_port}", runtime=str(runtime), handle_signals=False)
+    except BaseException:
+        shutil.rmtree(runtime, ignore_errors=True)
+        raise
     stop_truth = asyncio.Event()
     truth = TruthSampler(runner, run_dir / "truth.jsonl")
     interrupted = asyncio.Event()
