@@ -272,3 +272,56 @@ def _head(record: RunRecord, k: int) -> RunRecord:
                      target_vel_ned_m_s=record.target_vel_ned_m_s[:k], uv_px=record.uv_px[:k],
                      dt_s=record.dt_s, camera=record.camera, desired_distance_m=record.desired_distance_m,
                      fov_deg=record.fov_deg, info=record.info, **opt)
+
+
+@dataclass(frozen=True)
+class DemoRunner:
+    """Runs a spec through the lead's in-process demo stack (:func:`swarm_ctl.demo.run_emulated`:
+    emulator + mission in one event loop, full ground truth from a
+    :class:`~swarm_ctl.report.truth.TruthLogger`), so the record's states and pixels are the truth.
+
+    ``spec.motion`` is the scenario, ``spec.n_vehicles`` the vehicle count (the scenario's generated
+    layout when it differs), ``spec.seed`` the scenario seed, and ``spec.steps × spec.dt_s`` the
+    tracking duration. ``speed``, ``limits`` (``paper`` | ``px4``) and ``point_target`` are passed
+    through. This is a sweep worker's entry point, so it runs its own event loop
+    (``asyncio.run``). ``keep_dir`` keeps each run's directory (logs, truth, and plots if
+    ``plots``); otherwise a temporary directory is used and removed.
+    """
+
+    speed: float = 1.0
+    limits: str = "paper"
+    point_target: bool = False
+    keep_dir: str | None = None
+    plots: bool = False
+    name: str = "emulated"
+
+    def __call__(self, spec) -> RunRecord:
+        import asyncio
+
+        from swarm_ctl.demo import DemoOptions, run_emulated
+
+        tag = f"{spec.motion}_n{int(spec.n_vehicles):02d}_s{spec.seed}"
+        if self.keep_dir is not None:
+            work = Path(self.keep_dir) / tag
+            if work.exists():
+                shutil.rmtree(work)
+            work.mkdir(parents=True)
+        else:
+            work = Path(tempfile.mkdtemp(prefix=f"swarm-demo-{tag}-"))
+        try:
+            opts = DemoOptions(vehicles=int(spec.n_vehicles), scenario=spec.motion, speed=self.speed,
+                               run_dir=work, duration_s=float(spec.steps) * float(spec.dt_s),
+                               limits=self.limits, plots=self.plots, live=False, seed=int(spec.seed),
+                               point_target=self.point_target)
+            asyncio.run(run_emulated(opts))
+            logs = sorted((work / "logs").glob("*.jsonl"),
+                          key=lambda p: int("".join(c for c in p.stem if c.isdigit()) or 0))
+            record = from_step_logs(logs, truth_path=work / "truth.jsonl", dt_s=float(spec.dt_s),
+                                    phases={"tracking"},
+                                    info={"runner": self.name, "seed": spec.seed, "scenario": spec.motion,
+                                          "speed": self.speed, "limits": self.limits,
+                                          "point_target": self.point_target})
+            return _head(record, int(spec.steps)) if record.steps > spec.steps else record
+        finally:
+            if self.keep_dir is None:
+                shutil.rmtree(work, ignore_errors=True)

@@ -539,11 +539,16 @@ def parse_options(items: Iterable[str]) -> dict[str, Any]:
 
 
 def load_runner(name: str, options: Mapping[str, Any] | None = None) -> Runner:
-    """``"sim"`` -> :class:`SimRunner`; ``"emulated"`` -> :class:`swarm_ctl.report.emulated.EmulatedRunner`;
-    ``"package.module:Class"`` -> that class; each instantiated with ``**options``."""
+    """``"sim"`` -> :class:`SimRunner`; ``"emulated"`` -> :class:`swarm_ctl.report.emulated.DemoRunner`;
+    ``"emulated-cli"`` -> :class:`swarm_ctl.report.emulated.EmulatedRunner`; ``"package.module:Class"``
+    -> that class; each instantiated with ``**options``."""
     if name == "sim":
         return SimRunner(**dict(options or {}))
-    if name == "emulated":
+    if name == "emulated":  # the demo's in-process stack, full ground truth
+        from swarm_ctl.report.emulated import DemoRunner
+
+        return DemoRunner(**dict(options or {}))
+    if name == "emulated-cli":  # sim-bridge + swarm-ctl mission as processes, target-only truth
         from swarm_ctl.report.emulated import EmulatedRunner
 
         return EmulatedRunner(**dict(options or {}))
@@ -566,12 +571,14 @@ def add_arguments(parser) -> None:
     parser.add_argument("--steps", type=int, default=200, help="steps per run (default 200, as the paper)")
     parser.add_argument("--dt", type=float, default=0.1, help="step Δt in s (default 0.1)")
     parser.add_argument("--runner", default="sim",
-                        help="'sim' (pure simulation), 'emulated' (sim-bridge + agents over MAVLink; "
-                             "motions = sim-bridge scenarios; use --workers 1) or package.module:Class")
+                        help="'sim' (pure simulation), 'emulated' (emulator + agents over MAVLink in one "
+                             "process, full truth; motions = sim-bridge scenarios; use --workers 1), "
+                             "'emulated-cli' (the same as two CLI processes) or package.module:Class")
     parser.add_argument("--opt", action="append", default=[], metavar="KEY=VALUE",
                         help="runner option, repeatable (sim: mode=paper|nullspace, limits=paper|px4, "
                              "estimator=truth|ukf, pixel_noise_px=2, dropout_prob=0.2, velocity_lag_s=0.3; "
-                             "emulated: speed=1, timeout_s=180, keep_dir=DIR)")
+                             "emulated: speed=1, limits=paper|px4, point_target=true, keep_dir=DIR, "
+                             "plots=true; emulated-cli: speed=1, timeout_s=180, keep_dir=DIR)")
     parser.add_argument("--save-runs", action="store_true",
                         help="also write every run's metrics.csv, summary.json and plots under OUT/runs/")
     parser.add_argument("--backend", default="process", choices=BACKENDS)

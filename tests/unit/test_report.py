@@ -323,7 +323,7 @@ def test_from_step_logs_without_truth(tmp_path):
 
 # --- sweep ---------------------------------------------------------------------------------------
 def test_emulated_runner_helpers():
-    from swarm_ctl.report.emulated import EmulatedRunner, _head, free_udp_block
+    from swarm_ctl.report.emulated import DemoRunner, EmulatedRunner, _head, free_udp_block
 
     base = free_udp_block(4)
     assert 20000 <= base <= 60000 - 4
@@ -331,7 +331,8 @@ def test_emulated_runner_helpers():
     head = _head(rec, 4)
     assert head.steps == 4 and head.n_vehicles == 2 and head.info == rec.info
     assert isinstance(EmulatedRunner(), Runner)
-    assert load_runner("emulated", {"speed": 2.0}) == EmulatedRunner(speed=2.0)
+    assert load_runner("emulated-cli", {"speed": 2.0}) == EmulatedRunner(speed=2.0)
+    assert load_runner("emulated", {"limits": "px4"}) == DemoRunner(limits="px4")
     assert load_runner("swarm_ctl.report.sweep:SimRunner", {"mode": "paper"}) == SimRunner(mode="paper")
     with pytest.raises(ValueError, match="runner must be"):
         load_runner("nonsense")
