@@ -21,6 +21,7 @@ The scheduler counts every emission as on time (sent before its next slot was du
 
 from __future__ import annotations
 
+import heapq
 import math
 from dataclasses import dataclass
 
@@ -120,7 +121,8 @@ class StreamScheduler:
             # phase_frac spreads N vehicles' streams over the interval (instances never boot in lockstep)
             start = boot_t + (heartbeat_start_s if msgid == HEARTBEAT else data_start_s) + phase_frac * iv
             self._streams[msgid] = _Stream(iv, start)
-        self._next_any = min((s.next_due for s in self._streams.values()), default=math.inf)
+        self._heap: list[tuple[float, int]] = []
+        self._rebuild()
 
     def streamable(self, msgid: int) -> bool:
         return msgid in self._streams
@@ -144,35 +146,40 @@ class StreamScheduler:
         s.next_due = max(now, s.next_due if s.interval_s > 0 else now)
         if s.interval_s > 0:
             s.next_due = min(s.next_due, now + s.interval_s)
-        self._next_any = min(self._next_any, s.next_due)
+        self._rebuild()
         return True
 
+    def _rebuild(self) -> None:
+        self._heap = [(s.next_due, msgid) for msgid, s in self._streams.items() if s.interval_s > 0]
+        heapq.heapify(self._heap)
+
     def due(self, t: float) -> list[int]:
-        """Message ids due at ``t``; advances each stream's next due time (drift-free)."""
-        if t < self._next_any:
+        """Message ids due at ``t``; advances each stream's next due time (drift-free, a heap)."""
+        h = self._heap
+        if not h or h[0][0] > t:
             return []
         out: list[int] = []
-        nxt = math.inf
         stats = self.stats
-        for msgid, s in self._streams.items():
+        streams = self._streams
+        tick = self.tick_s
+        while h and h[0][0] <= t:
+            nd, msgid = heapq.heappop(h)
+            s = streams[msgid]
             iv = s.interval_s
-            if iv <= 0:
-                continue
-            if s.next_due <= t:
-                lateness = t - s.next_due
-                if lateness <= max(iv, self.tick_s):  # sent before its next slot was due
-                    stats.on_time += 1
-                else:
-                    stats.late += 1
-                out.append(msgid)
-                s.next_due += iv
-                if s.next_due <= t:
-                    missed = int((t - s.next_due) // iv) + 1
-                    stats.skipped += missed
-                    s.next_due += missed * iv
-            if s.next_due < nxt:
-                nxt = s.next_due
-        self._next_any = nxt
+            if iv <= 0 or nd != s.next_due:
+                continue  # stale entry
+            if t - nd <= (iv if iv > tick else tick):  # sent before its next slot was due
+                stats.on_time += 1
+            else:
+                stats.late += 1
+            out.append(msgid)
+            nd += iv
+            if nd <= t:
+                missed = int((t - nd) // iv) + 1
+                stats.skipped += missed
+                nd += missed * iv
+            s.next_due = nd
+            heapq.heappush(h, (nd, msgid))
         return out
 
 

@@ -109,6 +109,8 @@ def parse_url(url: str) -> UdpUrl:
 _V2_HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 _FRAMERS: dict[type, Callable] = {}
+#: pymavlink's own CRC-16/MCRF4XX binding (fastcrc) when available; else its x25crc class
+_MCRF4XX = getattr(mavlink2, "mcrf4xx", None)
 
 
 def _framer(cls: type) -> Callable:
@@ -127,7 +129,9 @@ def _framer(cls: type) -> Callable:
         def f(mav, crc_extra, payload, force_mavlink1=False):
             p = payload.rstrip(b"\x00") or b"\x00"
             body = _V2_HEADER.pack(253, len(p), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, lo, hi) + p
-            return body + _CRC.pack(mavlink2.x25crc(body[1:] + bytes((crc_extra,))).crc)
+            crc_input = body[1:] + bytes((crc_extra,))
+            crc = _MCRF4XX(crc_input, 0xFFFF) if _MCRF4XX is not None else mavlink2.x25crc(crc_input).crc
+            return body + _CRC.pack(crc)
 
         _FRAMERS[cls] = f
     return f
