@@ -183,6 +183,10 @@ class SimRunner:
             )
             for i, s in enumerate(starts)
         ]
+        # physics.latency_s: telemetry and camera output leave that much (simulated) time after sampling
+        latency = sc.physics.latency_s
+        for v in self.vehicles:
+            v.output_delay_s = 0.0 if self.free_running else latency / config.speed
         self.stats = RunnerStats()
         self._stop: asyncio.Event | None = None  # created in start() (needs a running loop)
         self._task: asyncio.Task | None = None
@@ -443,7 +447,7 @@ class SimRunner:
                 for link in v.links:
                     if link.camera_detections:
                         link.endpoint.queue(msg, v.sysid, COMP_CAMERA)
-                        link.endpoint.flush(link.peers(t))
+                        link.endpoint.flush(link.peers(t), v.output_delay_s)
         if need_target:
             self._next_target = max(self._next_target + 1.0 / self.config.target_rate_hz, t)
             self._send_target(st, t)

@@ -124,6 +124,8 @@ class SimVehicle:
         self.camera_tracking = True
         self._camera_info = camera_info
         self.gimbal_device_id = 1
+        #: wall seconds between sampling and sending telemetry/camera output (physics.latency_s / speed)
+        self.output_delay_s = 0.0
         self._cmd_window_t = -math.inf
         self._cmd_count = 0
         for name in self.params.names():
@@ -257,7 +259,7 @@ class SimVehicle:
                 ep.queue(msg, self.sysid, COMP_AUTOPILOT)
                 if msgid == telemetry.HEARTBEAT and self.camera_enabled:
                     ep.queue(self.camera_heartbeat(), self.sysid, COMP_CAMERA)
-            ep.flush(link.peers(t))
+            ep.flush(link.peers(t), self.output_delay_s)
 
     # ---- input ---------------------------------------------------------------------------------
     def handle(self, msg, link: Link, t: float) -> None:

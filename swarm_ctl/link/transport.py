@@ -395,20 +395,31 @@ class MavlinkEndpoint:
         pending += buf
         self._pending_count += 1
 
-    def flush(self, also_to: tuple[Address, ...] = ()) -> None:
-        """Send the datagram built by :meth:`queue` (no-op when empty), also to ``also_to`` peers."""
+    def flush(self, also_to: tuple[Address, ...] = (), delay_s: float = 0.0) -> None:
+        """Send the datagram built by :meth:`queue` (no-op when empty), also to ``also_to`` peers.
+
+        ``delay_s`` > 0 sends it that many (wall) seconds later, e.g. to model link latency.
+        """
         if not self._pending:
             return
         data, n = bytes(self._pending), self._pending_count
         self._pending.clear()
         self._pending_count = 0
+        dests = ((self._remote,) if self._remote is not None else ()) + tuple(
+            a for a in also_to if a != self._remote
+        )
         if self._remote is None:
             self.stats.dropped_no_remote += n
+        if delay_s > 0:
+            asyncio.get_running_loop().call_later(delay_s, self._send_all, data, dests, n)
         else:
-            self._sendto(data, self._remote, n)
-        for addr in also_to:
-            if addr != self._remote:
-                self._sendto(data, addr, n)
+            self._send_all(data, dests, n)
+
+    def _send_all(self, data: bytes, dests: tuple[Address, ...], n: int) -> None:
+        if self._transport is None or self._transport.is_closing():
+            return
+        for addr in dests:
+            self._sendto(data, addr, n)
 
     def send_bytes(self, data: bytes, addr: Address | None = None) -> None:
         """Send raw bytes (already-packed frames, or deliberate garbage in tests)."""

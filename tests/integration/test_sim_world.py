@@ -242,3 +242,26 @@ def test_geo_cache_matches_exact_conversion_to_wire_resolution():
         assert np.max(np.abs(np.round(lon * 1e7) - g.lon_e7)) <= 1
         assert np.max(np.abs(np.round(alt * 1e3) - g.alt_mm)) <= 1  # 1 mm
         p = p + rng.uniform(-0.25, 0.25, (20, 3))  # ≤ 12.5 m/s at 50 Hz
+
+
+@pytest.mark.timeout(20)
+@run_async(15.0)
+async def test_physics_latency_delays_telemetry():
+    from swarm_ctl.config import validate
+
+    sc0 = with_vehicle_count(resolve_scenario("paper"), 1)
+    data = sc0.model_dump()
+    data["physics"]["latency_s"] = 0.3
+    sc = validate(type(sc0), data)
+    base = consecutive_free_udp_ports(1)
+    ep = await MavlinkEndpoint.open(("127.0.0.1", base))
+    ports = PortPlan(base_port=base, gcs_port=0, local_port_base=0, gcs_local_port_base=0)
+    try:
+        async with SimRunner(RunnerConfig(scenario=sc, speed=2.0, ports=ports)) as sim:
+            ages = []
+            for _ in range(20):
+                m = await recv_match(ep, lambda m: m.get_type() == "ATTITUDE")
+                ages.append(sim.sim_now() * 1000 - m.time_boot_ms)
+            assert 280 <= float(np.median(ages)) <= 1000, ages  # ≥ the configured 300 ms
+    finally:
+        ep.close()
