@@ -96,3 +96,36 @@ def test_local_origin_undoes_the_home_offset():
     o = local_origin(HomeLike)
     back = geodetic_to_ned(lat0, lon0, alt0, *o)
     assert np.allclose(back, 0.0, atol=0.05)
+
+
+def test_truth_sampler_writes_the_fleet_and_target(tmp_path):
+    """The ground-truth sampler reads the (not yet started) emulator's fleet and resting target."""
+    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner
+    from sim_bridge.scenario import resolve_scenario
+    from swarm_ctl.demo import TruthSampler
+
+    sc = resolve_scenario("paper")
+    ports = PortPlan(base_port=20000, gcs_port=0, local_port_base=0, gcs_local_port_base=0)  # never bound
+    runner = SimRunner(RunnerConfig(scenario=sc, ports=ports))
+    truth = TruthSampler(runner, tmp_path / "truth.jsonl")
+    truth.sample()
+    truth.sample()  # same physics time: no second row
+    truth.logger.close()
+    rows = [json.loads(line) for line in (tmp_path / "truth.jsonl").read_text().splitlines()]
+    assert len(rows) == 1 and rows[0]["t_s"] == 0.0
+    assert rows[0]["target_pos_ned_m"] == [0.0, 0.0, 0.0] and rows[0]["target_vel_ned_m_s"] == [0.0, 0.0, 0.0]
+    pos = [v["pos_ned_m"] for v in rows[0]["vehicles"]]
+    assert np.allclose(pos, [s.pos_ned_m for s in sc.vehicle_starts()])
+
+
+def test_progress_line_reports_each_uav_and_coverage():
+    from swarm_ctl.demo import progress_line
+
+    rows = {"uav1": {"phase": "tracking", "e_a": 2e-4, "detected": True, "pos_ned_m": [87.0, 0.0, -50.0],
+                     "meas_vel_ned_m_s": [3.0, 4.0, 0.0], "target_pos_ned_m": [0.0, 0.0, 0.0]},
+            "uav2": {"phase": "offboard", "e_a": None, "detected": False, "pos_ned_m": [0.0, 87.0, -50.0],
+                     "meas_vel_ned_m_s": None, "target_pos_ned_m": [0.0, 0.0, 0.0]}}
+    line = progress_line(rows, 12.34)
+    assert line.startswith("t=  12.3s")
+    assert "uav1 tracking e_a=2.0e-04 v=5.0 d=100" in line and "uav2 offboard e_a=- v=-" in line
+    assert line.endswith("coverage 80°")
