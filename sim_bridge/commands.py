@@ -25,6 +25,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from sim_bridge import px4
 from sim_bridge.px4 import ACCEPTED, DENIED, FAILED, UNSUPPORTED, OffboardSetpoint
 from sim_bridge.telemetry import BUILDABLE
+from swarm_ctl.geometry.frames import geodetic_to_ned
 
 if TYPE_CHECKING:  # pragma: no cover
     from sim_bridge.vehicle import Link, SimVehicle
@@ -125,6 +126,18 @@ def _autopilot_command(v: SimVehicle, msg, link: Link, command: int, p: list[flo
         send(link, ack(msg, command, ap.request_mode(t, px4.LAND)))
     elif command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
         send(link, ack(msg, command, ap.request_mode(t, px4.RTL)))
+    elif command == M.MAV_CMD_DO_REPOSITION:
+        # p5/p6 latitude/longitude (COMMAND_INT: degE7 integers; COMMAND_LONG: degrees), p7 AMSL, p4 yaw deg
+        scale = 1e-7 if msg.get_type() == "COMMAND_INT" else 1.0
+        lat, lon, alt = p[4] * scale, p[5] * scale, p[6]
+        if not (math.isfinite(lat) and math.isfinite(lon)) or (lat == 0.0 and lon == 0.0):
+            send(link, ack(msg, command, DENIED))
+            return
+        home = v.geo.home
+        ned = geodetic_to_ned(lat, lon, alt if math.isfinite(alt) else home[2], *home)
+        if not math.isfinite(alt):
+            ned[2] = math.nan
+        send(link, ack(msg, command, ap.reposition(t, ned, _rad(p[3]))))
     elif command == M.MAV_CMD_DO_FLIGHTTERMINATION:
         send(link, ack(msg, command, ap.terminate(t) if p[0] > 0.5 else ACCEPTED))
     elif command == M.MAV_CMD_SET_MESSAGE_INTERVAL:

@@ -325,6 +325,25 @@ class Px4Autopilot:
         self._enter(TAKEOFF, t)
         return ACCEPTED
 
+    def reposition(self, t: float, target_ned_m: np.ndarray, yaw_rad: float) -> int:
+        """MAV_CMD_DO_REPOSITION (MAVSDK ``goto_location``): fly to a point and hold there (HOLD)."""
+        if not self.armed or self.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND:
+            return TEMPORARILY_REJECTED
+        self.user = HOLD
+        self.failsafe = None
+        self._failsafe_pending = False
+        self.nav = HOLD
+        self._ob_phase = None
+        p = self.fleet.pos_ned_m[self.i]
+        self._hold_pos = np.array(
+            [target_ned_m[k] if math.isfinite(target_ned_m[k]) else p[k] for k in range(3)]
+        )
+        if math.isfinite(yaw_rad):
+            self._hold_yaw = yaw_rad
+        self._apply()
+        self.fleet.sp_speed_xy_m_s[self.i] = self.params["MPC_XY_CRUISE"]
+        return ACCEPTED
+
     def terminate(self, t: float) -> int:
         """MAV_CMD_DO_FLIGHTTERMINATION: motors off, the vehicle falls."""
         self.terminated = True

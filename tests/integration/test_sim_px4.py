@@ -574,3 +574,37 @@ def test_sigterm_stops_the_cli_cleanly():
             os.kill(proc.pid, signal.SIGKILL)
     assert proc.returncode == 0, err
     assert "simulated" in out
+
+
+@pytest.mark.timeout(30)
+@run_async(25.0)
+async def test_do_reposition_command_int_flies_there_in_hold():
+    from swarm_ctl.geometry.frames import ned_to_geodetic
+
+    async with emulator(airborne(1)) as (sim, (c,)):
+        p0 = sim.fleet.pos_ned_m[0].copy()
+        goal = p0 + (20.0, 10.0, -5.0)
+        lat, lon, alt = ned_to_geodetic(goal, *sim.geo.home)
+        c.send(
+            M.MAVLink_command_int_message(
+                1,
+                1,
+                M.MAV_FRAME_GLOBAL,
+                M.MAV_CMD_DO_REPOSITION,
+                0,
+                0,
+                -1,
+                0,
+                0,
+                math.nan,
+                int(round(float(lat) * 1e7)),
+                int(round(float(lon) * 1e7)),
+                float(alt),
+            )
+        )
+        ackm = await c.wait_type("COMMAND_ACK", lambda m: m.command == M.MAV_CMD_DO_REPOSITION)
+        assert ackm.result == M.MAV_RESULT_ACCEPTED
+        near = await c.wait_type(
+            "LOCAL_POSITION_NED", lambda m: math.dist((m.x, m.y, m.z), goal) < 1.0, timeout_s=15.0
+        )
+        assert near is not None and is_mode(c.latest["HEARTBEAT"], HOLD_MODE)
