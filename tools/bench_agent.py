@@ -175,7 +175,7 @@ def bench_many(n: int, window_s: float, tmp: Path) -> dict:
     scen = write_scenario(tmp / "scenn.yaml", n=n, start_state="airborne_hold", spacing_m=12.0,
                           target_speed_m_s=1.0, camera_rate_hz=10.0)
     cfg = mission_yaml(tmp / "mn.yaml", ports, log_dir=tmp / "logsn", bus_port=bus_port, end_action="hold")
-    with emulator(scen, ports[0], n, speed=1.0):
+    with emulator(scen, ports[0], n, speed=1.0) as emu:
         proc = subprocess.Popen([sys.executable, "-m", "swarm_ctl.cli", "mission", "start", "--config", str(cfg),
                                  "--runtime-dir", str(rt)], cwd=ROOT, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
@@ -199,6 +199,8 @@ def bench_many(n: int, window_s: float, tmp: Path) -> dict:
             if proc.poll() is None:
                 proc.terminate()
             proc.wait(timeout=30)
+    lines = [x for x in Path(emu.log_path).read_text(errors="replace").splitlines() if "simulated in" in x]
+    out["emulator"] = lines[-1].strip() if lines else "?"
     return out
 
 
@@ -221,6 +223,7 @@ def main(argv: list[str] | None = None) -> int:
               f"worst p99 {many['late_ms_p99_max']:.2f} ms, max {many['late_ms_max']:.2f} ms; "
               f"missed deadlines {many['missed_deadlines_total']} of {many['ticks_total']} ticks; "
               f"compute {many['compute_ms_mean']:.2f} ms/tick")
+        print(f"agent: (emulator during the 20-agent run: {many['emulator']})")
     return 0
 
 

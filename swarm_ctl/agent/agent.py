@@ -78,7 +78,9 @@ SEARCH_GIMBAL_PITCH_RAD = math.radians(-35.0)
 #: Neighbour-estimate fusion budget: each neighbour at most every FUSE_PERIOD_S (vehicle s), and at
 #: most FUSE_MAX_PER_TICK fusions per control tick (20 agents × 19 neighbours would otherwise cost
 #: 19 covariance intersections per tick and agent).
-FUSE_PERIOD_S = 1.0
+#: While the own camera sees the target, only neighbours that see it too are fused, and slower.
+FUSE_PERIOD_S = 0.5
+FUSE_PERIOD_OWN_FRESH_S = 2.0
 FUSE_MAX_PER_TICK = 1
 #: A new gimbal pitch setpoint is sent when it moved by more than this (else every 0.5 s).
 GIMBAL_RESEND_RAD = math.radians(0.05)
@@ -550,8 +552,11 @@ class VehicleAgent:
         # neighbours' estimates: covariance intersection (consistent under unknown correlation).
         # Each neighbour at most every FUSE_PERIOD_S, at most FUSE_MAX_PER_TICK per tick, those
         # whose camera sees the target first, then the most certain (smallest trace).
+        own_fresh = self._last_detection is not None and t - self._last_detection.t_s <= 1.0
+        period = FUSE_PERIOD_OWN_FRESH_S if own_fresh else FUSE_PERIOD_S
         shares = [(sid, sh) for sid, sh in self.bus.table.target_shares(t, self.cfg.failsafe.target_lost_s)
-                  if sh.t_s - self._fused_t.get(sid, -math.inf) >= FUSE_PERIOD_S]
+                  if sh.t_s - self._fused_t.get(sid, -math.inf) >= period
+                  and (sh.sees_target or not own_fresh)]
         shares.sort(key=lambda x: (not x[1].sees_target, float(np.trace(x[1].cov))))
         for sid, share in shares[:FUSE_MAX_PER_TICK]:
             self._fused_t[sid] = share.t_s

@@ -36,7 +36,7 @@ import math
 import socket
 import struct
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
@@ -74,9 +74,11 @@ class TargetShare:
     sees_target: bool
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class PeerState:
-    """Latest known state of one neighbour, in *our* NED frame; times in our clock's seconds."""
+    """Latest known state of one neighbour, in *our* NED frame; times in our clock's seconds.
+
+    Updated in place by :class:`PeerTable` (cheap at N² bus traffic); treat it as read-only."""
 
     system_id: int
     t_s: float
@@ -129,19 +131,19 @@ class PeerTable:
         if old is None:
             self._peers[system_id] = PeerState(system_id, t_s, pos, vel)
         else:
-            self._peers[system_id] = replace(old, t_s=t_s, pos_ned_m=pos, vel_ned_m_s=vel)
+            old.t_s, old.pos_ned_m, old.vel_ned_m_s = t_s, pos, vel
 
     def update_target(self, system_id: int, share: TargetShare) -> None:
         old = self._peers.get(system_id)
         if system_id == self.own_system_id or old is None:
             return  # a target share only counts once we know where the peer is
-        self._peers[system_id] = replace(old, target=share)
+        old.target = share
 
     def update_status(self, system_id: int, t_s: float, status: int, system_status: int) -> None:
         old = self._peers.get(system_id)
         if system_id == self.own_system_id or old is None:
             return
-        self._peers[system_id] = replace(old, status=status, status_t_s=t_s, system_status=system_status)
+        old.status, old.status_t_s, old.system_status = status, t_s, system_status
 
     def prune(self, now_s: float) -> list[int]:
         """Drop peers not heard for ``stale_after_s``; return their system ids (log each once)."""
@@ -268,17 +270,20 @@ def decode_into(table: PeerTable, msg: mavlink2.MAVLink_message, home: Home | Lo
     mid = msg.get_msgId()
     if mid == mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
         pos = _local(home).to_ned(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0)
-        table.update_position(sid, now_s, pos, np.array([msg.vx, msg.vy, msg.vz], float) / 100.0)
+        table.update_position(sid, now_s, pos, np.array([msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0]))
         return True
     if mid == mavlink2.MAVLINK_MSG_ID_FOLLOW_TARGET:
         if not msg.est_capabilities & FOLLOW_TARGET_POS:
             return False
-        pos = _local(home).to_ned(msg.lat / 1e7, msg.lon / 1e7, msg.alt)
-        vel = np.array(msg.vel, float) if msg.est_capabilities & FOLLOW_TARGET_VEL else np.zeros(3)
-        var = np.concatenate([np.array(msg.position_cov, float), np.array(msg.acc, float)])
-        cov = np.diag(np.clip(np.nan_to_num(var, nan=1e4, posinf=1e8), 1e-6, 1e8))
-        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
+        vel_l = list(msg.vel) if msg.est_capabilities & FOLLOW_TARGET_VEL else [0.0, 0.0, 0.0]
+        if not (math.isfinite(msg.alt) and all(math.isfinite(v) for v in vel_l)):
             return False
+        pos = _local(home).to_ned(msg.lat / 1e7, msg.lon / 1e7, msg.alt)
+        vel = np.array(vel_l, float)
+        # variances: NaN → large, clipped to [1e-6, 1e8] (never NaN into the filter)
+        var = [min(max(v, 1e-6), 1e8) if math.isfinite(v) else (1e8 if v > 0 else 1e4)
+               for v in (*msg.position_cov, *msg.acc)]
+        cov = np.diag(var)
         table.update_target(sid, TargetShare(now_s, pos, vel, cov, bool(msg.custom_state & 1)))
         return True
     if mid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT and msg.type == mavlink2.MAV_TYPE_ONBOARD_CONTROLLER:

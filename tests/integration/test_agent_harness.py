@@ -97,8 +97,12 @@ def emulator(scenario: Path, base_port: int, n: int, speed: float = SIM_SPEED):
     cmd = [sys.executable, "-m", "sim_bridge.cli", "run", "--scenario", str(scenario), "--vehicles", str(n),
            "--speed", str(speed), "--base-port", str(base_port), "--gcs-port", "0", "--local-port-base", "0",
            "--gcs-local-port-base", "0", "--no-status"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+    # output to a file, never an undrained pipe (a full pipe would block the emulator)
+    log_path = Path(scenario).with_suffix(".emulator.log")
+    logf = open(log_path, "wb")  # noqa: SIM115 - closed below
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=logf, stderr=subprocess.STDOUT,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    proc.log_path = log_path  # type: ignore[attr-defined]
     try:
         yield proc
     finally:
@@ -109,8 +113,7 @@ def emulator(scenario: Path, base_port: int, n: int, speed: float = SIM_SPEED):
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
-        if proc.stdout is not None:
-            proc.stdout.close()
+        logf.close()
 
 
 @dataclass
