@@ -532,7 +532,8 @@ async def run_emulated(opts: DemoOptions, progress: Progress | None = None,
             "point_target": opts.point_target, "origin_fix": opts.align_origins,
             "limits": opts.limits, "end_action": opts.end_action, "end_results": end_results,
             "base_port": ports.base_port, "tracking_start_sim_s": t_track0,
-            "tracking_duration_s": opts.duration_s, "agent_loops": loop_stats}
+            "tracking_duration_s": opts.duration_s, "interrupted": interrupted.is_set(),
+            "agent_loops": loop_stats}
     record = from_step_logs(logs, truth_path=run_dir / "truth.jsonl", dt_s=cfg.control.dt_s,
                             camera=cfg.camera.model(), desired_distance_m=cfg.control.desired_distance_m,
                             fov_deg=80.0, phases={Phase.TRACKING.value}, info=info)
