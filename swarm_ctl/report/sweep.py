@@ -51,7 +51,8 @@ class RunSpec:
 
     ``motion`` names the target motion (``"paper"``: v_q(t) = [|t sin t|, |t cos t|, 0]; others as the
     runner supports), ``start`` the initial placement (``"paper"``: the paper's three UAVs, only for
-    N ≤ 3; ``"random"``: drawn from ``np.random.default_rng(seed)``), ``steps`` × ``dt_s`` the
+    N ≤ 3; ``"random"``: drawn from ``np.random.default_rng(seed)``; ``"ring"``: the emulator's
+    generated layout; ``"scenario"``: whatever the emulated scenario says), ``steps`` × ``dt_s`` the
     duration. ``options`` are passed through to the runner (JSON-serialisable values).
     """
 
@@ -166,6 +167,21 @@ def random_start(n: int, rng: np.random.Generator, min_radius_m: float = 50.0, m
     return pos, rng.uniform(-math.pi, math.pi, size=n)
 
 
+#: The emulator's generated layout (sim_bridge scenario ``layout: ring``): radius and gimbal pitch.
+RING_RADIUS_M = 150.0
+RING_GIMBAL_PITCH_RAD = math.radians(-30.0)
+
+
+def ring_start(n: int, radius_m: float = RING_RADIUS_M,
+               altitude_m: float = 50.0) -> tuple[np.ndarray, np.ndarray]:
+    """The emulator's ``ring`` layout: UAV i at bearing β_i = 2πi/N on a circle of ``radius_m`` about the
+    origin, heading towards the centre (β_i + π) — so the pure simulation can start where
+    ``swarm-ctl demo --vehicles N`` starts."""
+    b = 2.0 * np.pi * np.arange(n) / n
+    pos = np.stack([radius_m * np.cos(b), radius_m * np.sin(b), np.full(n, -altitude_m)], axis=1)
+    return pos, (b + 2.0 * np.pi) % (2.0 * np.pi) - np.pi
+
+
 @dataclass(frozen=True)
 class SimRunner:
     """Runs a :class:`RunSpec` through CORE's pure simulation (:func:`swarm_ctl.sim.simulate`).
@@ -213,10 +229,14 @@ class SimRunner:
             yaw = np.array(PAPER_START_YAW_RAD[:spec.n_vehicles])
         elif spec.start == "random":
             pos, yaw = random_start(spec.n_vehicles, rng)
+        elif spec.start == "ring":
+            pos, yaw = ring_start(spec.n_vehicles)
         else:
-            raise ValueError(f"RunSpec.start must be 'paper' or 'random', got {spec.start!r}")
+            raise ValueError(f"RunSpec.start must be 'paper', 'random' or 'ring', got {spec.start!r}")
+        pitch = RING_GIMBAL_PITCH_RAD if spec.start == "ring" else 0.0
         scenario = Scenario(uav_pos_ned_m=tuple(map(tuple, pos.tolist())), uav_yaw_rad=tuple(yaw.tolist()),
-                            target_velocity=MOTIONS[spec.motion](), steps=int(spec.steps))
+                            gimbal_pitch_rad=pitch, target_velocity=MOTIONS[spec.motion](),
+                            steps=int(spec.steps))
         result = simulate(self.config(spec.dt_s), scenario, estimator=self.estimator,
                           pixel_noise_px=self.pixel_noise_px, dropout_prob=self.dropout_prob,
                           velocity_lag_s=self.velocity_lag_s, rng=rng)
@@ -566,8 +586,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--vehicles", "-n", default="1-10", help="N values, e.g. 1-10 or 3,6 (default 1-10)")
     parser.add_argument("--seeds", type=int, default=3, help="seeds 0..S-1 per N (default 3)")
     parser.add_argument("--motions", default="paper", help="comma-separated target motions (default paper)")
-    parser.add_argument("--start", default="random", choices=("random", "paper", "scenario"),
-                        help="initial placement (sim: random | paper, only N <= 3; emulated: scenario)")
+    parser.add_argument("--start", default="random", choices=("random", "paper", "ring", "scenario"),
+                        help="initial placement (sim: random | paper (N <= 3) | ring (the emulator's "
+                             "generated layout); emulated: scenario)")
     parser.add_argument("--steps", type=int, default=200, help="steps per run (default 200, as the paper)")
     parser.add_argument("--dt", type=float, default=0.1, help="step Δt in s (default 0.1)")
     parser.add_argument("--runner", default="sim",

@@ -360,6 +360,16 @@ def test_run_one_can_save_the_full_run(tmp_path):
     assert _strict_json(d / "summary.json")["info"]["mode"] == "paper"
 
 
+def test_ring_start_matches_the_emulator_layout():
+    from swarm_ctl.report.sweep import ring_start
+
+    pos, yaw = ring_start(4)
+    np.testing.assert_allclose(pos[:, :2], [[150, 0], [0, 150], [-150, 0], [0, -150]], atol=1e-9)
+    np.testing.assert_allclose(np.cos(yaw), -pos[:, 0] / 150.0, atol=1e-9)  # heading inwards
+    rec = SimRunner()(RunSpec(4, 0, "still", "ring", steps=3))
+    assert rec.steps == 3 and rec.n_vehicles == 4
+
+
 def test_failing_run_becomes_an_error_row():
     row = run_one(SimRunner(), RunSpec(2, 0, motion="no-such-motion", steps=5))
     assert row["error"].startswith("ValueError") and "no-such-motion" in row["error"]
