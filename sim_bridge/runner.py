@@ -161,6 +161,8 @@ class SimRunner:
         )
         self.battery = telemetry.BatteryBank(self.n)
         self.geo = telemetry.GeoCache(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m)
+        self.snap = telemetry.Snapshot()
+        self.snap.update(0, self.fleet)
         # WORLD's facade: target, synthetic camera, optional renderer (generators from the scenario seed)
         self.world = World(sc)
         self.camera = self.world.camera if sc.camera.enabled else None
@@ -173,6 +175,7 @@ class SimRunner:
                 self.fleet,
                 battery=self.battery,
                 geo=self.geo,
+                snapshot=self.snap,
                 airborne=s.start_state == "airborne_hold",
                 timing=config.timing,
                 param_overrides=config.param_overrides,
@@ -374,6 +377,7 @@ class SimRunner:
                 self.stats.ticks += 1
                 # positions only change in physics steps: convert to lat/lon once per step
                 self.geo.update(self.stats.physics_steps, self.fleet.reported_pos_ned_m())
+                self.snap.update(self.stats.physics_steps, self.fleet)
                 for v in self.vehicles:
                     v.emit_telemetry(t)
                 self._world(t)

@@ -184,6 +184,30 @@ class StreamScheduler:
 
 
 # ----------------------------------------------------------------------------------------------
+class Snapshot:
+    """Python-list copy of the fleet state, refreshed once per physics step.
+
+    The high-rate builders read these lists instead of indexing numpy arrays per message
+    (``pos``/``vel`` (N × 3, reported position), ``att`` (N × [roll, pitch, yaw, yaw_rate])).
+    """
+
+    def __init__(self) -> None:
+        self._step = -1
+        self.pos: list[list[float]] = []
+        self.vel: list[list[float]] = []
+        self.att: list[list[float]] = []
+
+    def update(self, step: int, fleet) -> None:
+        if step == self._step:
+            return
+        self._step = step
+        self.pos = fleet.reported_pos_ned_m().tolist()
+        self.vel = fleet.vel_ned_m_s.tolist()
+        self.att = np.column_stack(
+            [fleet.roll_rad, fleet.pitch_rad, fleet.yaw_rad, fleet.yaw_rate_rad_s]
+        ).tolist()
+
+
 class GeoCache:
     """lat/lon/alt of every vehicle's reported position, once per physics step.
 
@@ -369,16 +393,8 @@ def _battery_status(v, t):
 
 
 def _attitude(v, t):
-    f, i = v.fleet, v.i
-    return M.MAVLink_attitude_message(
-        _tb_ms(v, t),
-        float(f.roll_rad[i]),
-        float(f.pitch_rad[i]),
-        float(f.yaw_rad[i]),
-        0.0,
-        0.0,
-        float(f.yaw_rate_rad_s[i]),
-    )
+    roll, pitch, yaw, yaw_rate = v.snap.att[v.i]
+    return M.MAVLink_attitude_message(_tb_ms(v, t), roll, pitch, yaw, 0.0, 0.0, yaw_rate)
 
 
 def _attitude_quaternion(v, t):
@@ -390,19 +406,17 @@ def _attitude_quaternion(v, t):
 
 
 def _local_position_ned(v, t):
-    p = v.reported_pos()
-    vel = v.fleet.vel_ned_m_s[v.i]
-    return M.MAVLink_local_position_ned_message(
-        _tb_ms(v, t), float(p[0]), float(p[1]), float(p[2]), float(vel[0]), float(vel[1]), float(vel[2])
-    )
+    snap, i = v.snap, v.i
+    p, vel = snap.pos[i], snap.vel[i]
+    return M.MAVLink_local_position_ned_message(_tb_ms(v, t), p[0], p[1], p[2], vel[0], vel[1], vel[2])
 
 
 def _global_position_int(v, t):
-    g = v.geo
+    g, snap = v.geo, v.snap
     i = v.i
-    vel = v.fleet.vel_ned_m_s[i]
-    rel_mm = int(round((v.home_down_m - v.reported_pos()[2]) * 1000))
-    hdg = int(round(math.degrees(v.fleet.yaw_rad[i]) * 100)) % 36000
+    vel = snap.vel[i]
+    rel_mm = int(round((v.home_down_m - snap.pos[i][2]) * 1000))
+    hdg = int(round(math.degrees(snap.att[i][2]) * 100)) % 36000
     return M.MAVLink_global_position_int_message(
         _tb_ms(v, t),
         g.lat_e7[i],

@@ -84,6 +84,7 @@ class SimVehicle:
         *,
         battery: telemetry.BatteryBank,
         geo: telemetry.GeoCache,
+        snapshot: telemetry.Snapshot | None = None,
         airborne: bool,
         boot_t: float = 0.0,
         timing: Px4Timing | None = None,
@@ -98,6 +99,9 @@ class SimVehicle:
         self.fleet = fleet
         self.battery = battery
         self.geo = geo
+        self.snap = snapshot if snapshot is not None else telemetry.Snapshot()
+        if snapshot is None:
+            self.snap.update(0, fleet)
         self.boot_t = boot_t
         self.links: list[Link] = []
         self.faults = RateLimitedLog(
