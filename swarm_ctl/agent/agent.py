@@ -487,7 +487,7 @@ class VehicleAgent:
         clock = self.clock
         next_t = clock.now()
         last_tick = -math.inf
-        last_had_detection = False
+        last_triggered = False
         while not self._stop.is_set():
             now = clock.now()
             wait_wall = max(0.0, (next_t - now) / max(clock.speed, 1e-6))
@@ -499,10 +499,9 @@ class VehicleAgent:
                             await self._trigger.wait()
                             self._trigger.clear()
                             gap = clock.now() - last_tick
-                            # a detection ticks at once if ≥ 0.8Δt passed, or if the last tick had
-                            # no new detection (it came just after a scheduled tick): ≤ 2 ticks per Δt
-                            if self._stop.is_set() or gap >= 0.8 * period or (
-                                    not last_had_detection and gap >= 0.1 * period):
+                            # a detection ticks at once if ≥ 0.8Δt passed, or if the last tick was a
+                            # scheduled one (then the loop locks onto the camera's phase)
+                            if self._stop.is_set() or gap >= 0.8 * period or not last_triggered:
                                 break
             if self._stop.is_set():
                 break
@@ -523,7 +522,7 @@ class VehicleAgent:
                     next_t += missed * period
             self.loop_stats.ticks += 1
             last_tick = now
-            last_had_detection = bool(self._pending_obs)
+            last_triggered = triggered
             t0 = time.thread_time()  # CPU time of the tick (not wall: preemption is not our cost)
             try:
                 self._tick(now)
