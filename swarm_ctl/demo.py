@@ -113,6 +113,7 @@ class DemoResult:
     paths: Any  # swarm_ctl.report.runs.RunPaths
     wall_time_s: float
     facts: dict[str, Any] = field(default_factory=dict)
+    record: Any = None  # the swarm_ctl.report.runs.RunRecord written (trimmed to duration / Δt)
 
 
 # ---- command line --------------------------------------------------------------------------------
@@ -543,7 +544,7 @@ async def run_emulated(opts: DemoOptions, progress: Progress | None = None,
     facts = {"sim_time_s": stats.sim_time_s, "speed": opts.speed,
              "achieved_speed": stats.sim_time_s / stats.wall_time_s if stats.wall_time_s > 0 else math.nan,
              "telemetry_on_time": stats.fraction_on_time}
-    return DemoResult(run_dir, summary, paths, wall, facts)
+    return DemoResult(run_dir, summary, paths, wall, facts, record)
 
 
 def local_origin(home) -> tuple[float, float, float]:
@@ -632,7 +633,7 @@ def run_pure(opts: DemoOptions, now: Callable[[], float] = time.perf_counter) ->
     record = from_sim_result(result, info={"mode": "pure", "scenario": sc.name, "limits": opts.limits})
     run_dir = Path(opts.run_dir) if opts.run_dir is not None else new_run_dir(opts.out_dir)
     paths, summary = write_run(record, run_dir=run_dir, plots=opts.plots)
-    return DemoResult(run_dir, summary, paths, now() - wall0, {})
+    return DemoResult(run_dir, summary, paths, now() - wall0, {}, record)
 
 
 __all__ = ["DemoError", "DemoOptions", "DemoResult", "add_demo_arguments", "run_demo", "run_emulated",
