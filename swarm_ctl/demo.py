@@ -454,6 +454,8 @@ async def run_emulated(opts: DemoOptions, progress: Progress | None = None,
     mission_task: asyncio.Task | None = None
     truth_task: asyncio.Task | None = None
     t_track0: float | None = None
+    shown_final = False
+    show: Callable[..., None] | None = None
     try:
         await runner.start()
         truth_task = asyncio.create_task(truth.run(stop_truth), name="demo-truth")
@@ -462,9 +464,11 @@ async def run_emulated(opts: DemoOptions, progress: Progress | None = None,
         last_progress = -math.inf
 
         def show(final: bool = False) -> None:
-            nonlocal last_progress
-            if progress is not None and (final or now() - last_progress >= PROGRESS_PERIOD_S):
+            nonlocal last_progress, shown_final
+            if progress is not None and not shown_final and (
+                    final or now() - last_progress >= PROGRESS_PERIOD_S):
                 last_progress = now()
+                shown_final = final
                 progress(progress_rows(mission, truth), truth.physics_time_s(), final)
 
         startup_deadline = now() + max(20.0, STARTUP_TIMEOUT_S / opts.speed)
@@ -482,7 +486,7 @@ async def run_emulated(opts: DemoOptions, progress: Progress | None = None,
                                 + ", ".join(f"{a.name} {a.phase.value}" for a in agents))
             show()
             await asyncio.sleep(0.01)
-        t_track0 = min(_first_tracking_t(a) for a in agents)
+        t_track0 = min(a.clock.now() for a in agents)  # vehicle time when the last one started tracking
         t_end = t_track0 + opts.duration_s + 2.5 * cfg.control.dt_s
         log.info("demo: every UAV tracking at t=%.1f s; tracking until t=%.1f s", t_track0, t_end)
         while agents[0].clock.now() < t_end:  # tracking
@@ -506,6 +510,9 @@ async def run_emulated(opts: DemoOptions, progress: Progress | None = None,
             raise DemoError("the mission did not end well: " + _mission_reason(mission))
         end_results = {a.name: a.end_result for a in agents}
     finally:
+        if show is not None and not shown_final:  # close a live display on the way out
+            with contextlib.suppress(Exception):
+                show(final=True)
         for sig in installed:
             loop.remove_signal_handler(sig)
         if mission_task is not None and not mission_task.done():
@@ -580,11 +587,6 @@ def align_bus_origins(mission) -> int:
             log.debug("%s: swarm-bus origin moved to the local origin (%.7f, %.7f, %.1f)", a.name, lat, lon,
                       alt)
     return changed
-
-
-def _first_tracking_t(agent) -> float:
-    """Vehicle time of the agent's first tracking tick (its clock now if it logged none yet)."""
-    return agent.clock.now()
 
 
 def _mission_reason(mission) -> str:
