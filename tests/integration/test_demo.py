@@ -129,3 +129,12 @@ def test_progress_line_reports_each_uav_and_coverage():
     assert line.startswith("t=  12.3s")
     assert "uav1 tracking e_a=2.0e-04 v=5.0 d=100" in line and "uav2 offboard e_a=- v=-" in line
     assert line.endswith("coverage 80°")
+
+
+def test_cli_bad_scenario_is_a_usage_error(tmp_path):
+    exe = [str(SWARM_CTL)] if SWARM_CTL.exists() else [sys.executable, "-m", "swarm_ctl.cli"]
+    proc = subprocess.run([*exe, "demo", "--scenario", "nope", "--out", str(tmp_path / "r")], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert "no scenario 'nope'" in proc.stderr and "paper" in proc.stderr
+    assert not (tmp_path / "r").exists()
