@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -83,6 +84,11 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--counts", default="10,50,100", help="vehicle counts held in real time")
     args = ap.parse_args(argv if argv is not None else [])
     results: dict = {"real_time": {}, "free_run": {}, "rss": {}}
+    load0 = os.getloadavg()[0]
+    print(
+        f"machine: {os.cpu_count()} cores, load average {load0:.2f} at start (shared machine: other load "
+        "steals the event loop's core and shows up as late telemetry)"
+    )
 
     print("real time (--speed 1), default telemetry (offboard + GCS links), camera 20 Hz:")
     for n in [int(x) for x in args.counts.split(",")]:
@@ -113,6 +119,8 @@ def main(argv: list[str] | None = None) -> dict:
     results["rss_per_extra_vehicle_mb"] = per
     print(f"     1 vehicle : {results['rss'][1]:.1f} MB")
     print(f"   100 vehicles: {results['rss'][100]:.1f} MB  ({per * 1024:.0f} kB per extra vehicle)")
+    results["load_average"] = (load0, os.getloadavg()[0])
+    print(f"load average at the end: {results['load_average'][1]:.2f}")
     return results
 
 
