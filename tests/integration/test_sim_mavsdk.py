@@ -114,6 +114,8 @@ async def fly_one(port: int) -> dict:
 def _check(obs: dict) -> None:
     assert obs["autopilot"] == Autopilot.PX4
     assert obs["armed0"] is False
+    assert obs["mode0"] == FlightMode.HOLD
+    assert obs["offboard_attempts"] >= 1
     assert abs(obs["start_position"].relative_altitude_m) < 0.5
     assert 2.0 < obs["takeoff_alt_m"] < 3.0  # MIS_TAKEOFF_ALT = 2.5 m
     assert obs["north_speed_m_s"] > 0.5
