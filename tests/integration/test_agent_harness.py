@@ -49,7 +49,7 @@ def free_udp_ports(n: int) -> list[int]:
     raise RuntimeError("no free consecutive UDP ports")
 
 
-def write_scenario(path: Path, *, n: int, start_state: str = "ground", altitude_m: float = 15.0,
+def write_scenario(path: Path, *, n: int, start_state: str = "ground", altitude_m: float = 10.0,
                    spacing_m: float = 30.0, target_speed_m_s: float = 1.0,
                    camera_rate_hz: float = 10.0) -> Path:
     items = "\n".join(f"    - {{system_id: {i + 1}, north_m: {-10.0 * i}, "
@@ -72,7 +72,7 @@ target:
     return path
 
 
-def mission_yaml(path: Path, ports: list[int], *, log_dir: Path, bus_port: int, altitude_m: float = 15.0,
+def mission_yaml(path: Path, ports: list[int], *, log_dir: Path, bus_port: int, altitude_m: float = 10.0,
                  end_action: str = "land", extra: str = "") -> Path:
     vehicles = "\n".join(f"  - {{url: 'udpin://127.0.0.1:{p}', system_id: {i + 1}}}"
                          for i, p in enumerate(ports))

@@ -1,6 +1,6 @@
 """`swarm-ctl mission start --detach / status / stop` end to end against the emulator, and SIGTERM."""
 
-import json
+import asyncio
 import os
 import signal
 import subprocess
@@ -9,6 +9,7 @@ import time
 
 import pytest
 
+from swarm_ctl.agent.control_socket import MissionError, MissionPaths, request
 from tests.integration.test_agent_harness import ROOT, emulator, free_udp_ports, mission_yaml, write_scenario
 
 pytestmark = pytest.mark.timeout(90)
@@ -20,15 +21,18 @@ def _cli(*args, rt, timeout=60):
 
 
 def _wait_status(rt, pred, timeout_s, what):
+    """Poll the control socket in-process (the CLI's status is exercised separately below)."""
     deadline = time.monotonic() + timeout_s
     last = None
+    paths = MissionPaths(rt, "default")
     while time.monotonic() < deadline:
-        r = _cli("status", "--json", rt=rt, timeout=10)
-        if r.returncode == 0:
-            last = json.loads(r.stdout)
+        try:
+            last = asyncio.run(request(paths.sock, {"cmd": "status"}, 5.0))
             if pred(last):
                 return last
-        time.sleep(0.2)
+        except MissionError:
+            pass
+        time.sleep(0.1)
     raise AssertionError(f"timed out waiting for {what}; last status {last}")
 
 
@@ -39,8 +43,9 @@ def _tracking(st) -> bool:
 def test_detach_status_stop_end_to_end(tmp_path):
     ports = free_udp_ports(2)
     rt = tmp_path / "rt"
-    scen = write_scenario(tmp_path / "scen.yaml", n=2)
-    cfg = mission_yaml(tmp_path / "m.yaml", ports, log_dir=tmp_path / "logs", bus_port=free_udp_ports(1)[0])
+    scen = write_scenario(tmp_path / "scen.yaml", n=2, start_state="airborne_hold", altitude_m=6.0)
+    cfg = mission_yaml(tmp_path / "m.yaml", ports, log_dir=tmp_path / "logs", bus_port=free_udp_ports(1)[0],
+                       altitude_m=6.0)
     with emulator(scen, ports[0], 2):
         r = _cli("start", "--config", str(cfg), "--detach", rt=rt)
         assert r.returncode == 0, r.stderr
@@ -64,9 +69,9 @@ def test_detach_status_stop_end_to_end(tmp_path):
 def test_sigterm_on_foreground_mission_is_mission_stop(tmp_path):
     ports = free_udp_ports(1)
     rt = tmp_path / "rt"
-    scen = write_scenario(tmp_path / "scen.yaml", n=1, start_state="airborne_hold")
+    scen = write_scenario(tmp_path / "scen.yaml", n=1, start_state="airborne_hold", altitude_m=6.0)
     cfg = mission_yaml(tmp_path / "m.yaml", ports, log_dir=tmp_path / "logs", bus_port=free_udp_ports(1)[0],
-                       end_action="land")
+                       end_action="land", altitude_m=6.0)
     with emulator(scen, ports[0], 1):
         proc = subprocess.Popen([sys.executable, "-m", "swarm_ctl.cli", "mission", "start",
                                  "--config", str(cfg), "--runtime-dir", str(rt)], cwd=ROOT,
