@@ -134,7 +134,8 @@ def bench_one(window_s: float, tmp: Path) -> dict:
     rt = tmp / "rt1"
     scen = write_scenario(tmp / "scen1.yaml", n=1, start_state="airborne_hold", target_speed_m_s=1.0,
                           camera_rate_hz=10.0)
-    cfg = mission_yaml(tmp / "m1.yaml", [agent_port], log_dir=tmp / "logs1", bus_port=bus_port, end_action="hold")
+    cfg = mission_yaml(tmp / "m1.yaml", [agent_port], log_dir=tmp / "logs1", bus_port=bus_port,
+                       end_action="hold")
     result: dict = {}
 
     async def run_tap(proc) -> None:
@@ -155,7 +156,8 @@ def bench_one(window_s: float, tmp: Path) -> dict:
             tap.close()
 
     with emulator(scen, tap_port, 1, speed=1.0):
-        proc = subprocess.Popen([sys.executable, "-m", "swarm_ctl.cli", "mission", "start", "--config", str(cfg),
+        proc = subprocess.Popen([sys.executable, "-m", "swarm_ctl.cli", "mission", "start",
+                                 "--config", str(cfg),
                                  "--runtime-dir", str(rt)], cwd=ROOT, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
         try:
@@ -176,7 +178,8 @@ def bench_many(n: int, window_s: float, tmp: Path) -> dict:
                           target_speed_m_s=1.0, camera_rate_hz=10.0)
     cfg = mission_yaml(tmp / "mn.yaml", ports, log_dir=tmp / "logsn", bus_port=bus_port, end_action="hold")
     with emulator(scen, ports[0], n, speed=1.0) as emu:
-        proc = subprocess.Popen([sys.executable, "-m", "swarm_ctl.cli", "mission", "start", "--config", str(cfg),
+        proc = subprocess.Popen([sys.executable, "-m", "swarm_ctl.cli", "mission", "start",
+                                 "--config", str(cfg),
                                  "--runtime-dir", str(rt)], cwd=ROOT, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
         try:
@@ -214,10 +217,12 @@ def main(argv: list[str] | None = None) -> int:
         one = bench_one(args.window, tmp)
         print(f"agent: detection->setpoint latency median {one['latency_ms_median']:.2f} ms, "
               f"p99 {one['latency_ms_p99']:.2f} ms (n={one['latency_samples']})")
-        print(f"agent: CPU one agent (10 Hz control, 50 Hz telemetry) {one['cpu_pct_one_agent']:.2f} % of one core")
+        print(f"agent: CPU one agent (10 Hz control, 50 Hz telemetry) {one['cpu_pct_one_agent']:.2f} % "
+              "of one core")
         print(f"agent: RSS one-agent process {one['rss_mb_one_agent']:.1f} MB")
         many = bench_many(args.agents, args.window, tmp)
-        print(f"agent: {many['agents']} agents in one process: CPU {many['cpu_pct_per_agent']:.2f} % per agent "
+        print(f"agent: {many['agents']} agents in one process: CPU {many['cpu_pct_per_agent']:.2f} % "
+              "per agent "
               f"({many['cpu_pct_process']:.1f} % total), RSS {many['rss_mb_process']:.1f} MB")
         print(f"agent: {many['agents']} agents tick lateness median p50 {many['late_ms_p50_median']:.2f} ms, "
               f"worst p99 {many['late_ms_p99_max']:.2f} ms, max {many['late_ms_max']:.2f} ms; "
