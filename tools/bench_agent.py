@@ -211,7 +211,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--window", type=float, default=10.0, help="measurement window per part (s)")
     ap.add_argument("--agents", type=int, default=20, help="agents in the one-process part")
-    args = ap.parse_args(argv)
+    # tools/bench.py calls main() with its own argv in sys.argv: only parse it when run directly
+    args = ap.parse_args(argv if argv is not None else (sys.argv[1:] if __name__ == "__main__" else []))
     with tempfile.TemporaryDirectory(prefix="bench_agent_") as d:
         tmp = Path(d)
         one = bench_one(args.window, tmp)
