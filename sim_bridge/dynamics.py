@@ -19,7 +19,10 @@ Per vehicle i (arrays over i; NED world frame, metres, seconds, radians):
       with τ_f = 0.5 s, τ_s = 6 s, a = 0.61, and ‖Δv_xy‖ ≤ MPC_ACC_HOR · dt
 
   A 2 m/s step then gives v(5 s) = 1.66 m/s, v(10 s) = 1.85 m/s, v(15 s) = 1.94 m/s, and 6.8 m
-  in 5 s.  (The slow tail is PX4's velocity-integrator catching up with drag in SIH.)
+  in 5 s.  (The slow tail is PX4's velocity-integrator catching up with drag in SIH.)  The slow
+  lag applies only while gaining speed along the current motion (``v_des · v_s ≥ ‖v_s‖²``); when
+  braking or turning both parts use τ_f — drag helps there, and a symmetric slow lag would make
+  position setpoints creep past their goal.
 * **Vertical**: one first-order lag ``v̇_z = (v_des,z − v_z)/τ_z`` (τ_z = 0.4 s), |a_z| ≤ 3 m/s².
 * **Yaw**: ``ψ̇ = clip(K_ψ wrap(ψ_sp − ψ), ±ψ̇_max)`` when a yaw setpoint is given, else
   ``ψ̇ = clip(ψ̇_sp, ±ψ̇_max)``.
@@ -196,7 +199,12 @@ class Fleet:
         # two parallel first-order lags (xy), with |Δv_xy| ≤ a_max dt
         a = r.fast_fraction
         dvf = (v_des[:, :2] - self._v_fast) * (1.0 - math.exp(-dt / r.tau_fast_s))
-        dvs = (v_des[:, :2] - self._v_slow) * (1.0 - math.exp(-dt / r.tau_slow_s))
+        # the slow tail only while gaining speed along the current motion; braking and turning are
+        # quick (drag helps): slow lag iff v_des · v_s ≥ ‖v_s‖²
+        vs = self._v_slow
+        gaining = (v_des[:, 0] * vs[:, 0] + v_des[:, 1] * vs[:, 1]) >= (vs[:, 0] ** 2 + vs[:, 1] ** 2)
+        k_s = np.where(gaining, 1.0 - math.exp(-dt / r.tau_slow_s), 1.0 - math.exp(-dt / r.tau_fast_s))
+        dvs = (v_des[:, :2] - vs) * k_s[:, None]
         dv = a * dvf + (1.0 - a) * dvs
         dv_n = np.hypot(dv[:, 0], dv[:, 1])
         lim = self.max_acc_xy_m_s2 * dt

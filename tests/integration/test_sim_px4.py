@@ -608,3 +608,26 @@ async def test_do_reposition_command_int_flies_there_in_hold():
             "LOCAL_POSITION_NED", lambda m: math.dist((m.x, m.y, m.z), goal) < 1.0, timeout_s=15.0
         )
         assert near is not None and is_mode(c.latest["HEARTBEAT"], HOLD_MODE)
+
+
+@pytest.mark.timeout(30)
+@run_async(25.0)
+async def test_position_and_position_velocity_setpoints():
+    async with emulator(airborne(1)) as (sim, (c,)):
+        p0 = sim.fleet.pos_ned_m[0].copy()
+        goal = p0 + (10.0, -5.0, -3.0)
+        c.start_stream(
+            mask=0x09F8, x=float(goal[0]), y=float(goal[1]), z=float(goal[2]), yaw=1.0
+        )  # position + yaw
+        await enter_offboard(c)
+        await c.wait_type(
+            "LOCAL_POSITION_NED",
+            lambda m: math.dist((m.x, m.y, m.z), goal) < 0.3 and math.hypot(m.vx, m.vy, m.vz) < 0.1,
+            timeout_s=15.0,
+        )
+        await c.wait_type("ATTITUDE", lambda m: abs(m.yaw - 1.0) < 0.05, timeout_s=5.0)
+        # position + velocity feed-forward (0x09C0)
+        goal2 = goal + (0.0, 8.0, 0.0)
+        c.start_stream(mask=0x09C0, x=float(goal2[0]), y=float(goal2[1]), z=float(goal2[2]), vy=1.0, yaw=1.0)
+        m = await c.wait_type("LOCAL_POSITION_NED", lambda m: abs(m.y - goal2[1]) < 1.0, timeout_s=15.0)
+        assert abs(m.x - goal2[0]) < 0.5
