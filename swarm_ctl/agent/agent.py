@@ -318,7 +318,16 @@ class VehicleAgent:
         return None
 
     async def _request_streams(self) -> None:
-        """Best effort: telemetry rates the control loop wants (PX4 may refuse some)."""
+        """Best effort: take primary control of the gimbal manager (PX4 ignores
+        GIMBAL_MANAGER_SET_PITCHYAW from a component not in control) and ask for the telemetry rates
+        the control loop wants (PX4 may refuse some)."""
+        try:
+            # param1/2: primary control sysid/compid = us; 3/4: secondary unchanged (-1); 7: all gimbals
+            await self.link.command_long(mavlink2.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
+                                         (float(self.link.own_system_id), float(self.link.own_component_id),
+                                          -1.0, -1.0, math.nan, math.nan, 0.0), timeout_s=2.0)
+        except (CommandError, LinkTimeout) as exc:
+            log.debug("%s: gimbal manager configure not accepted: %s", self.name, exc)
         rate = self.cfg.telemetry_rate_hz
         # the control loop uses local position + attitude; GLOBAL_POSITION_INT only for display
         for msg, hz in (("LOCAL_POSITION_NED", rate), ("ATTITUDE", rate), ("GLOBAL_POSITION_INT", 5.0)):
