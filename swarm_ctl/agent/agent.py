@@ -169,6 +169,8 @@ class VehicleAgent:
         self._step_log_enabled = step_log
         self._last_publish_t = -math.inf
         self._remove_cbs: list = []
+        self._last_tick_error = ""
+        self._last_tick_error_t = -math.inf
         self._late: deque[float] = deque(maxlen=2000)  # wall s a scheduled tick ran after its deadline
         self.frame_hub = frame_hub
         self._own_hub: FrameHub | None = None
@@ -536,7 +538,12 @@ class VehicleAgent:
             try:
                 self._tick(now)
             except SwarmCtlError as exc:  # a pure-function refusal: hover this tick, log once per kind
-                log.warning("%s: control tick failed (%s); hovering", self.name, exc)
+                if self.link.fault is not None:  # e.g. duplicate system id: refuse to fly on
+                    raise AgentError(f"{self.name}: {self.link.fault}") from None
+                text = str(exc)
+                if text != self._last_tick_error or time.monotonic() - self._last_tick_error_t > 10.0:
+                    log.warning("%s: control tick failed (%s); hovering", self.name, text)
+                    self._last_tick_error, self._last_tick_error_t = text, time.monotonic()
                 self._send_hover()
             self.stats.compute_s_total += time.thread_time() - t0
             next_t += period
