@@ -283,8 +283,11 @@ class VehicleAgent:
             raise AgentError(f"{self.name}: no usable vehicle on {self.vehicle.url} (system id "
                              f"{self.vehicle.system_id}) within {d.connect_s + d.position_s:.0f} s: "
                              f"{exc}") from None
-        if st is None:
-            self.phase = Phase.LANDED if not self.link.state.armed else self.phase
+        if st is None:  # stopped while connecting
+            if self.link.state.armed is False:
+                self.phase, self.end_result = Phase.LANDED, "landed"
+            else:
+                self.error = f"{self.name}: stopped before the vehicle was ready (not connected)"
             return
         home = st.home
         self._home = Home(home.lat_deg, home.lon_deg, home.alt_amsl_m)
