@@ -52,6 +52,7 @@ class Mission:
         self._replies_pending = 0
         self.lock = MissionLock(self.paths, [v.url for v in cfg.vehicles])
         self.result_reason = ""
+        self._tasks: list[asyncio.Task] = []
 
     # ---- control -------------------------------------------------------------------------------
     def request_stop(self, reason: str = "mission stop") -> None:
@@ -60,6 +61,16 @@ class Mission:
             self._stop_requested.set()
         for a in self.agents:
             a.request_stop(reason)
+
+    def _on_signal(self, name: str) -> None:
+        """First SIGINT/SIGTERM = mission stop; a second one abandons the end actions."""
+        if not self._stop_requested.is_set():
+            self.request_stop(f"signal {name}")
+            return
+        log.error("mission %s: second %s: abandoning the end actions (vehicles fall back to PX4's "
+                  "offboard-loss failsafe)", self.name, name)
+        for t in self._tasks:
+            t.cancel()
 
     def status(self) -> dict[str, Any]:
         return {"ok": True, "mission": self.name, "pid": os.getpid(),
@@ -116,15 +127,15 @@ class Mission:
             if self.handle_signals:
                 for sig in (signal.SIGINT, signal.SIGTERM):
                     with contextlib.suppress(NotImplementedError, RuntimeError):
-                        loop.add_signal_handler(sig, self.request_stop, f"signal {signal.Signals(sig).name}")
+                        loop.add_signal_handler(sig, self._on_signal, signal.Signals(sig).name)
                         installed.append(sig)
             log.info("mission %s: %d vehicle(s), control socket %s", self.name, len(self.agents),
                      self.paths.sock)
             if ready is not None:
                 ready.set()
             async with asyncio.TaskGroup() as tg:
-                for a in self.agents:
-                    tg.create_task(self._run_agent(a), name=f"agent-{a.name}")
+                self._tasks = [tg.create_task(self._run_agent(a), name=f"agent-{a.name}")
+                               for a in self.agents]
             self._done.set()
             ok, reason = self.outcome()
             self.result_reason = reason
