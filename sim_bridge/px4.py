@@ -202,6 +202,9 @@ class Px4Autopilot:
         self._takeoff_alt_m = 0.0
         self._geofence_breached = False
         self.terminated = False
+        #: simulated times of the last mode change / disarm (for tests and logs)
+        self.mode_t = boot_t
+        self.disarmed_t: float | None = None
         self._hold_here()
 
     # ------------------------------------------------------------------------------------------
@@ -212,6 +215,11 @@ class Px4Autopilot:
 
     def ready_to_arm(self, t: float) -> bool:
         return t - self.boot_t >= self.timing.arming_ready_s
+
+    @property
+    def last_setpoint_t(self) -> float | None:
+        """Simulated time of the last valid offboard setpoint (None: never)."""
+        return self._sp_last_t
 
     def offboard_current(self, t: float) -> bool:
         """A setpoint arrived within COM_OF_LOSS_T (keeps OFFBOARD)."""
@@ -509,6 +517,8 @@ class Px4Autopilot:
     # internals
     def _disarm(self, t: float, why: str) -> None:
         self.armed = False
+        self.disarmed_t = t
+        self.mode_t = t
         self.failsafe = None
         self._failsafe_pending = False
         self._ob_phase = None
@@ -531,6 +541,8 @@ class Px4Autopilot:
         f, i = self.fleet, self.i
         prev = self.nav
         self.nav = mode
+        if mode != prev:
+            self.mode_t = t
         if mode != prev or mode in (HOLD, LAND):
             self._hold_here()
         self._ob_phase = None

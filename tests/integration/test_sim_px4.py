@@ -160,13 +160,13 @@ class Client:
 
 
 @contextlib.asynccontextmanager
-async def emulator(scenario: Scenario, n_clients: int = 1, **cfg):
+async def emulator(scenario: Scenario, n_clients: int = 1, speed: float = SPEED, **cfg):
     """Clients bound first (udpin), then the emulator on their ports; both torn down afterwards."""
     base = consecutive_free_udp_ports(scenario.vehicles.n)
     clients = [await Client().open(base + k) for k in range(n_clients)]
     rc = RunnerConfig(
         scenario=scenario,
-        speed=SPEED,
+        speed=speed,
         ports=PortPlan(base_port=base, gcs_port=0, local_port_base=0, gcs_local_port_base=0),
         **cfg,
     )
@@ -313,12 +313,12 @@ async def test_offboard_loss_failsafe_after_com_of_loss_t_and_return():
         c.start_stream()
         await enter_offboard(c)
         c.stop_stream()
-        t_stop = sim.sim_now()
         c.record = True
         hb = await c.wait_type("HEARTBEAT", lambda m: not is_mode(m, OFFBOARD_MODE), timeout_s=5.0)
-        t_switch = sim.sim_now()
         assert is_mode(hb, HOLD_MODE)
-        assert 1.5 <= t_switch - t_stop <= 1.5 + 1.2  # COM_OF_LOSS_T + 0.1 s + ≤ 1 HEARTBEAT period
+        # in the vehicle's own time: COM_OF_LOSS_T, then 0.1 s to the mode change (+ one physics step)
+        ap = sim.vehicles[0].autopilot
+        assert 1.5 + 0.1 <= ap.mode_t - ap.last_setpoint_t <= 1.5 + 0.1 + 0.05
         texts = [m.text for m in c.received if m.get_type() == "STATUSTEXT"]
         assert any("Failsafe activated" in str(t) for t in texts)
         # the stream resumes: PX4 goes back to OFFBOARD by itself
@@ -374,7 +374,7 @@ async def test_parameters_round_trip():
 @pytest.mark.timeout(30)
 @run_async(25.0)
 async def test_set_message_interval_changes_rate_on_the_wire():
-    async def rate(c: Client, mtype: str, window_ms: int = 2000) -> float:
+    async def rate(c: Client, mtype: str, window_ms: int = 1500) -> float:
         first = await c.wait_type(mtype)
         stamps = [first.time_boot_ms]
         await c.wait_type(
@@ -384,7 +384,8 @@ async def test_set_message_interval_changes_rate_on_the_wire():
         )
         return (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1000.0)
 
-    async with emulator(airborne(1)) as (sim, (c,)):
+    # slower clock than the other tests: a loaded machine must not drop slots of the measured streams
+    async with emulator(airborne(1), speed=2.0) as (sim, (c,)):
         assert rate_near(await rate(c, "LOCAL_POSITION_NED"), 30.0)
         assert await c.command(
             M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 100_000
@@ -466,11 +467,11 @@ async def test_auto_disarm_when_armed_without_takeoff():
     async with emulator(ground(1)) as (sim, (c,)):
         await ready_to_arm(c)
         assert await c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [M.MAV_RESULT_ACCEPTED]
-        t_arm = sim.sim_now()
         await c.wait_type(
             "HEARTBEAT", lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, timeout_s=5.0
         )
-        assert 10.0 <= sim.sim_now() - t_arm <= 12.0  # COM_DISARM_PRFLT = 10 s
+        ap = sim.vehicles[0].autopilot
+        assert 10.0 <= ap.disarmed_t - ap.armed_t <= 10.05  # COM_DISARM_PRFLT = 10 s (vehicle time)
         # NAV_TAKEOFF while disarmed: ACCEPTED, nothing flies
         assert await c.command(M.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)) == [M.MAV_RESULT_ACCEPTED]
         assert sim.fleet.on_ground[0]
