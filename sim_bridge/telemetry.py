@@ -44,6 +44,8 @@ EXTENDED_SYS_STATE = M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE
 ALTITUDE = M.MAVLINK_MSG_ID_ALTITUDE
 GIMBAL_DEVICE_ATTITUDE_STATUS = M.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS
 POSITION_TARGET_LOCAL_NED = M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED
+GIMBAL_MANAGER_INFORMATION = M.MAVLINK_MSG_ID_GIMBAL_MANAGER_INFORMATION
+GIMBAL_MANAGER_STATUS = M.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS
 
 OFFBOARD_RATES_HZ: dict[int, float] = {
     HEARTBEAT: 1.0,
@@ -58,6 +60,7 @@ OFFBOARD_RATES_HZ: dict[int, float] = {
     HOME_POSITION: 0.5,
     ALTITUDE: 10.0,
     GIMBAL_DEVICE_ATTITUDE_STATUS: 10.0,
+    GIMBAL_MANAGER_STATUS: 5.0,
     POSITION_TARGET_LOCAL_NED: 0.0,
 }
 GCS_RATES_HZ: dict[int, float] = {
@@ -73,6 +76,7 @@ GCS_RATES_HZ: dict[int, float] = {
     ALTITUDE: 1.0,
     ATTITUDE_QUATERNION: 0.0,
     GIMBAL_DEVICE_ATTITUDE_STATUS: 5.0,
+    GIMBAL_MANAGER_STATUS: 0.5,
     POSITION_TARGET_LOCAL_NED: 0.0,
 }
 #: streams SET_MESSAGE_INTERVAL may not change (PX4 answers MAV_RESULT_FAILED)
@@ -532,6 +536,37 @@ def _position_target_local_ned(v, t):
     )
 
 
+_GIMBAL_CAPS = (
+    M.GIMBAL_MANAGER_CAP_FLAGS_HAS_PITCH_AXIS
+    | M.GIMBAL_MANAGER_CAP_FLAGS_HAS_PITCH_LOCK
+    | M.GIMBAL_MANAGER_CAP_FLAGS_HAS_YAW_AXIS
+    | M.GIMBAL_MANAGER_CAP_FLAGS_HAS_YAW_FOLLOW
+    | M.GIMBAL_MANAGER_CAP_FLAGS_HAS_YAW_LOCK
+    | M.GIMBAL_MANAGER_CAP_FLAGS_SUPPORTS_INFINITE_YAW
+    | M.GIMBAL_MANAGER_CAP_FLAGS_SUPPORTS_YAW_IN_EARTH_FRAME
+)
+
+
+def _gimbal_manager_information(v, t):
+    f, i = v.fleet, v.i
+    return M.MAVLink_gimbal_manager_information_message(
+        _tb_ms(v, t),
+        _GIMBAL_CAPS,
+        v.gimbal_device_id,
+        0.0,
+        0.0,
+        float(f.gimbal_pitch_min_rad[i]),
+        float(f.gimbal_pitch_max_rad[i]),
+        -math.pi,
+        math.pi,
+    )
+
+
+def _gimbal_manager_status(v, t):
+    flags = M.GIMBAL_MANAGER_FLAGS_YAW_LOCK if v.fleet.gimbal_yaw_lock[v.i] else 0
+    return M.MAVLink_gimbal_manager_status_message(_tb_ms(v, t), flags, v.gimbal_device_id, 0, 0, 0, 0)
+
+
 _BUILDERS = {
     HEARTBEAT: _heartbeat,
     SYS_STATUS: _sys_status,
@@ -546,6 +581,8 @@ _BUILDERS = {
     ALTITUDE: _altitude,
     GIMBAL_DEVICE_ATTITUDE_STATUS: _gimbal_device_attitude_status,
     POSITION_TARGET_LOCAL_NED: _position_target_local_ned,
+    GIMBAL_MANAGER_INFORMATION: _gimbal_manager_information,
+    GIMBAL_MANAGER_STATUS: _gimbal_manager_status,
 }
 
 #: messages REQUEST_MESSAGE can produce from the autopilot component (besides AUTOPILOT_VERSION)

@@ -423,6 +423,11 @@ async def test_commands_answers_timesync_gimbal_camera():
         ]
         assert "HOME_POSITION" in c.latest
         assert await c.command(M.MAV_CMD_REQUEST_MESSAGE, 9999) == [M.MAV_RESULT_DENIED]
+        acks = await c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GIMBAL_MANAGER_INFORMATION)
+        assert acks == [M.MAV_RESULT_ACCEPTED]
+        info = c.latest["GIMBAL_MANAGER_INFORMATION"]
+        assert info.cap_flags & M.GIMBAL_MANAGER_CAP_FLAGS_HAS_PITCH_AXIS and info.gimbal_device_id == 1
+        await c.wait_type("GIMBAL_MANAGER_STATUS")
         # camera component 100
         acks = await c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_CAMERA_INFORMATION, comp=100)
         assert acks == [M.MAV_RESULT_ACCEPTED] and c.latest["CAMERA_INFORMATION@100"].resolution_h == 640
