@@ -526,6 +526,10 @@ class SimRunner:
             f"faults={sum(s.faults.values())}"
         )
 
+    def bound_addresses(self) -> list[tuple[str, int]]:
+        """Every local UDP address the emulator listens on (vehicle links and the target system)."""
+        return [ep.local_address for ep in self._endpoints]
+
     def endpoint_addresses(self) -> list[dict[str, tuple[str, int]]]:
         """Per vehicle: the bound local address of each link (after start())."""
         return [{lk.name: lk.endpoint.local_address for lk in v.links} for v in self.vehicles]

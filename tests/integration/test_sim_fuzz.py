@@ -138,7 +138,8 @@ async def test_fuzz_every_port_then_mavsdk_still_served(caplog):
     rng = np.random.default_rng(7)
     payloads = frames(rng, 3000)
     async with SimRunner(cfg) as sim:
-        targets = [addr for v in sim.endpoint_addresses() for addr in v.values()]
+        targets = sim.bound_addresses()  # every vehicle link and the target system's socket
+        assert len(targets) == 2 * n + 1
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setblocking(False)
         loop = asyncio.get_running_loop()
