@@ -51,24 +51,39 @@ class ControlConfig(_Section):
     desired_distance_m: float = Field(100.0, gt=0, description="d_q")
     dt_s: float = Field(0.1, gt=0, le=1.0, description="Δt")
     mode: Literal["nullspace", "paper"] = Field(
-        "nullspace", description="'paper': plain sum V_c = −λL⁺e + V_q + u_s; 'nullspace': secondary tasks projected")
+        "nullspace",
+        description="'paper': plain sum V_c = −λL⁺e + V_q + u_s; 'nullspace': secondary tasks projected")
     altitude_m: float = Field(50.0, gt=0, description="altitude held by the secondary task (m above home)")
     altitude_gain: float = Field(0.5, ge=0, description="1/s, secondary altitude-hold task")
-    gimbal_yaw: bool = Field(False, description="the gimbal also actuates yaw (else yaw comes from the vehicle)")
+    gimbal_yaw: bool = Field(
+        False, description="the gimbal also actuates yaw (else yaw comes from the vehicle)")
     acquire_gain: float = Field(2.0, gt=0, description="1/s, look-at P gain while the target is not in view")
     lambda_zero: float | None = Field(
-        None, gt=0, description="adaptive gain λ(0) (ViSP vpAdaptiveGain; λ(∞) = lambda_gain); None = constant λ")
+        None, gt=0,
+        description="adaptive gain λ(0) (ViSP vpAdaptiveGain; λ(∞) = lambda_gain); None = constant λ")
     lambda_slope: float = Field(10.0, gt=0, description="adaptive gain slope λ'(0) (1/s per unit error)")
 
 
 class SwarmConfig(_Section):
-    """Predator–prey term ``u_i = Σ_j k((r_i − r_j)/‖r_ij‖² − (r_i − r_j)/d_U²)`` over ‖r_ij‖ < γ."""
+    """Predator–prey term ``u_i = Σ_j k((r_i − r_j)/‖r_ij‖² − (r_i − r_j)/d_U²)`` over ‖r_ij‖ < γ,
+    plus the bearing-spread task (swarm_ctl.control.swarm.spread_velocity)::
+
+        u_spread,i = clip(ρ_i k_φ (g⁺_i − g⁻_i)/2, ±v_spread) t̂_i
+
+    (g± the bearing gaps to the next neighbour on either side, seen from the target; ρ_i the
+    horizontal range; t̂_i the tangent of increasing bearing).  ``spread_gain = 0`` is the paper's
+    formation (``swarm_ctl.sim.paper_core_config``).
+    """
 
     k_gain: float = Field(10.0, ge=0, description="k")
     spacing_m: float = Field(200.0, gt=0, description="d_U")
     range_m: float = Field(1000.0, gt=0, description="γ, neighbour range")
     min_separation_m: float = Field(15.0, ge=0, description="hard repulsion inside this distance")
     horizontal_only: bool = Field(True, description="apply the swarm term in the horizontal plane only")
+    spread_gain: float = Field(
+        1.0, ge=0, description="k_φ, 1/s: even-bearing spread about the target (0 = off, the paper)")
+    spread_max_speed_m_s: float = Field(
+        8.0, gt=0, description="v_spread, bound on the spread's tangential speed")
 
     @model_validator(mode="after")
     def _check(self) -> SwarmConfig:

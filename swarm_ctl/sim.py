@@ -9,7 +9,8 @@ The fast reference for tests and parameter sweeps.  Per step ``k`` (``t_k = k Δ
     controller: q̇_i = compute_command(...)               (swarm_ctl.control.ibvs)
     kinematics: v_i ← v_i + α (v_cmd − v_i),  α = 1 − exp(−Δt/τ)  (α = 1 without lag)
                 p_i ← p_i + v_i Δt;  ψ_i ← ψ_i + ψ̇ Δt;  θ_i ← θ_i + θ̇ Δt
-    target:     p_q ← p_q + v_q(t_k) Δt                  (the paper's discretised system)
+    target:     p_q ← p_q + v_q(t_k) Δt                  (the paper's discretised system), or, with
+                ``Scenario.target_motion``, (p_q, v_q) = motion.state(t_k) exactly
 
 Metrics are taken from the simulated camera at ``t_k`` (before the step's command acts).
 
@@ -27,21 +28,30 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
 from swarm_ctl import metrics
-from swarm_ctl.config import ControlConfig, CoreConfig, LimitsConfig
+from swarm_ctl.config import ControlConfig, CoreConfig, LimitsConfig, SwarmConfig
 from swarm_ctl.control.ibvs import compute_command
 from swarm_ctl.errors import ConfigError
 from swarm_ctl.geometry.frames import ned_to_camera, rot_ned_from_camera, wrap_pi
 
 log = logging.getLogger(__name__)
 
+
+class TargetMotionLike(Protocol):
+    """A target motion ``state(t_s) -> (pos_ned_m (3,), vel_ned_m_s (3,))`` (as sim_bridge.target's)."""
+
+    def state(self, t_s): ...
+
 #: The paper's convergence threshold on the error area e_a.
 EA_THRESHOLD = 1e-3
 #: Relative speed-match tolerance (UAV speed within 5 % of the target's).
 SPEED_TOLERANCE = 0.05
+#: The paper's formation: predator–prey term only (k = 10, d_U = 200 m), no bearing spread.
+PAPER_SWARM = SwarmConfig(spread_gain=0.0)
 
 
 def paper_target_velocity(t_s: float) -> np.ndarray:
@@ -55,13 +65,15 @@ def paper_core_config(**overrides) -> CoreConfig:
     Limits: horizontal 60 m/s, vertical 10 m/s up and down, 80 m/s² horizontal acceleration (the
     paper's point model has none; UAV 1 starts 204 m too far and must settle by iteration 60), yaw
     and gimbal rates 120 °/s.  Gain: ViSP's adaptive gain with λ(∞) = 1 (the paper's λ), λ(0) = 3,
-    λ'(0) = 10 — it only speeds up the small-error tail.  ``overrides`` replace whole sections
-    (e.g. ``control=ControlConfig()`` for the paper's constant λ).
+    λ'(0) = 10 — it only speeds up the small-error tail.  Formation: the paper's predator–prey term
+    only (k = 10, d_U = 200 m, ``spread_gain = 0``: no bearing spread, see docs/FORMATION.md).
+    ``overrides`` replace whole sections (e.g. ``control=ControlConfig()`` for the paper's constant
+    λ, ``swarm=SwarmConfig()`` for the mission defaults' bearing spread).
     """
     limits = LimitsConfig(max_speed_xy_m_s=60.0, max_speed_up_m_s=10.0, max_speed_down_m_s=10.0,
                           max_accel_xy_m_s2=80.0, max_yaw_rate_deg_s=120.0, max_gimbal_rate_deg_s=120.0)
     control = ControlConfig(lambda_gain=1.0, lambda_zero=3.0, lambda_slope=10.0)
-    return CoreConfig(**{"limits": limits, "control": control, **overrides})
+    return CoreConfig(**{"limits": limits, "control": control, "swarm": PAPER_SWARM, **overrides})
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,7 +81,11 @@ class Scenario:
     """Initial conditions of a run (NED, m, rad). Defaults are the paper's first case.
 
     ``gimbal_pitch_rad`` is the initial gimbal pitch of every UAV (earth frame, < 0 looks down).
-    ``target_velocity`` maps t (s) to the target's NED velocity (3,).
+    ``target_velocity`` maps t (s) to the target's NED velocity (3,).  ``target_motion`` (optional)
+    overrides both ``target_pos_ned_m`` and ``target_velocity``: any object with
+    ``state(t_s) -> (pos_ned_m (3,), vel_ned_m_s (3,))`` — the emulator's pure motions in
+    :mod:`sim_bridge.target` (``FigureEightMotion``, ``CircleMotion``, …) qualify; nothing is imported
+    from there (duck typing), so this module stays free of the emulator.
     """
 
     uav_pos_ned_m: tuple[tuple[float, float, float], ...] = ((300.0, 0.0, -50.0), (0.0, 50.0, -50.0),
@@ -79,6 +95,7 @@ class Scenario:
     target_pos_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     target_velocity: Callable[[float], np.ndarray] = paper_target_velocity
     steps: int = 200
+    target_motion: TargetMotionLike | None = None
 
     def __post_init__(self) -> None:
         pos = np.asarray(self.uav_pos_ned_m, dtype=float)
@@ -90,6 +107,15 @@ class Scenario:
             raise ConfigError("scenario.steps", "must be >= 1")
         if not math.isfinite(self.gimbal_pitch_rad):
             raise ConfigError("scenario.gimbal_pitch_rad", "must be finite")
+        if self.target_motion is not None and not callable(getattr(self.target_motion, "state", None)):
+            raise ConfigError("scenario.target_motion", "must have a state(t_s) -> (pos, vel) method")
+
+    def target_state(self, t_s: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(p_q, v_q)`` from ``target_motion`` at ``t_s``, or None (then the velocity is integrated)."""
+        if self.target_motion is None:
+            return None
+        pq, vq = self.target_motion.state(float(t_s))
+        return np.asarray(pq, dtype=float).reshape(3), np.asarray(vq, dtype=float).reshape(3)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -169,6 +195,9 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
     yaw = np.array(sc.uav_yaw_rad, dtype=float)
     pitch = np.full(N, sc.gimbal_pitch_rad)
     tgt = np.array(sc.target_pos_ned_m, dtype=float)
+    st0 = sc.target_state(0.0)
+    if st0 is not None:
+        tgt = st0[0].copy()
     alpha = 1.0 if velocity_lag_s == 0 else 1.0 - math.exp(-dt / velocity_lag_s)
     lagged = velocity_lag_s > 0  # then the controller is told the measured velocity
     cmd_prev = np.zeros((N, 3))
@@ -178,7 +207,7 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
     if estimator == "ukf":
         from swarm_ctl.estimation.target_ukf import CameraObservation, TargetUKF
 
-        v0 = np.asarray(sc.target_velocity(0.0), dtype=float)
+        v0 = np.asarray(sc.target_velocity(0.0), dtype=float) if st0 is None else st0[1]
         for _ in range(N):
             f = TargetUKF(cfg.estimator, cam)
             f.initialise(tgt, v0, 0.0)
@@ -193,7 +222,11 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
 
     for k in range(K):
         t = k * dt
-        vq = np.asarray(sc.target_velocity(t), dtype=float)
+        exact = sc.target_state(t)
+        if exact is None:
+            vq = np.asarray(sc.target_velocity(t), dtype=float)
+        else:
+            tgt, vq = exact
         R_NC = rot_ned_from_camera(yaw, pitch)  # (N, 3, 3)
         p_cam = ned_to_camera(tgt[None, :], pos, R_NC)  # (N, 3)
         uv, valid = cam.project_many(p_cam)

@@ -75,7 +75,7 @@ import numpy as np
 
 from swarm_ctl.config import CoreConfig, LimitsConfig
 from swarm_ctl.control.saturation import saturate_unchecked
-from swarm_ctl.control.swarm import remove_approach, swarm_and_separation
+from swarm_ctl.control.swarm import remove_approach, spread_unchecked, swarm_and_separation
 from swarm_ctl.errors import DegenerateGeometry, GeometryError
 from swarm_ctl.geometry.camera import MIN_DEPTH_M, PinholeCamera
 
@@ -393,12 +393,13 @@ def adaptive_gain(err: float, lambda_inf: float, lambda_zero: float | None, slop
     return float(dl * math.exp(-slope * x / dl) + lambda_inf)
 
 
-def _max_fraction(a: np.ndarray, b: np.ndarray, lim: LimitsConfig) -> float:
+def _max_fraction(a: np.ndarray, b: np.ndarray, lim: LimitsConfig, r_xy: float | None = None) -> float:
     """Largest β ∈ [0, 1] such that the command ``a + β b`` (n,) respects the speed and rate limits;
-    0 if ``a`` itself does not.  (Acceleration is limited afterwards by the rate limiter.)"""
+    0 if ``a`` itself does not.  (Acceleration is limited afterwards by the rate limiter.)
+    ``r_xy`` replaces the horizontal speed limit (a budget with room reserved for another term)."""
     beta = 1.0
     # horizontal speed disc ‖a_xy + β b_xy‖ ≤ r:  |b|² β² + 2 (a·b) β + |a|² − r² ≤ 0
-    r = lim.max_speed_xy_m_s
+    r = lim.max_speed_xy_m_s if r_xy is None else r_xy
     a0, a1, b0, b1 = float(a[0]), float(a[1]), float(b[0]), float(b[1])
     g = a0 * a0 + a1 * a1 - r * r
     if g > 1e-9 * r * r:
@@ -559,6 +560,7 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
         q[:3] = sep
         return finish(q, REASON_NO_ESTIMATE, np.zeros(3), "none")
     v_ff = tv if tv is not None else np.zeros(3)
+    u_sp = spread_unchecked(p, tq, nb, cfg.swarm)
     v_alt = altitude_hold_velocity(float(p[2]), ctl.altitude_m, ctl.altitude_gain)
 
     cam_yaw = yaw + gyaw
@@ -570,7 +572,7 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     def pointing(reason: str) -> Command:
         yr, pr = _acquire(p, tq, cam_yaw, pitch, ctl.acquire_gain, lim)
         q = np.zeros(n)
-        q[:3] = v_ff + u_s + sep
+        q[:3] = v_ff + u_s + sep + u_sp
         q[2] += v_alt
         if nb.shape[0]:
             q[:3] = v_ff + remove_approach(q[:3] - v_ff, p, nb, _buffer_m(prev, v_ff, cfg))
@@ -604,7 +606,7 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     if ctl.mode == "paper":
         # V_c = −λ L⁺ e + V_q + [R_CN u_s; 0];  q̇ = J⁺ V_c
         V = -ctl.lambda_gain * (np.linalg.pinv(L) @ e)
-        V[:3] += R_CN @ (v_ff + u_s)
+        V[:3] += R_CN @ (v_ff + u_s + u_sp)
         q = np.linalg.lstsq(J, V, rcond=None)[0]
         q[:3] += sep
         return finish(q, reason, e, source, (L @ J)[:2])
@@ -632,14 +634,27 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     q = np.zeros(n)
     q[:3] = v_ff + sep
     q += q1
+    # the bearing spread (tangential) in the null space of levels 1–2; the depth level leaves it room:
+    # ‖depth's share‖ ≤ sqrt(v_max² − ‖q̇_sp,xy‖²) (the two are nearly orthogonal: radial vs tangential)
+    r_depth = None
+    q_sp = None
+    if u_sp[0] != 0.0 or u_sp[1] != 0.0:
+        y_sp = np.zeros(n)
+        y_sp[:3] = u_sp
+        q_sp = P @ y_sp
+        vmax = lim.max_speed_xy_m_s
+        r_depth = math.sqrt(max(vmax * vmax - float(q_sp[0] ** 2 + q_sp[1] ** 2), 0.0))
+        r_depth = max(r_depth, math.hypot(float(q[0]), float(q[1])))
     # braking shaping: the depth correction's horizontal speed ≤ sqrt(2 · a_max/2 · |‖p_q/c‖ − d_q|)
     # (+ one step of acceleration), so the vehicle can stop at d_q under the acceleration limit
     # (half of it is left to the feed-forward)
     v2 = math.hypot(float(q2[0]), float(q2[1]))
     a_max = lim.max_accel_xy_m_s2
     v_brake = math.sqrt(a_max * abs(rng - d_q)) + a_max * ctl.dt_s
-    beta2 = min(1.0 if v2 <= v_brake else v_brake / v2, _max_fraction(q, q2, lim))
+    beta2 = min(1.0 if v2 <= v_brake else v_brake / v2, _max_fraction(q, q2, lim, r_depth))
     q += beta2 * q2
+    if q_sp is not None:
+        q += _max_fraction(q, q_sp, lim) * q_sp
     if beta2 >= 1.0:
         q += _max_fraction(q, q3, lim) * q3
     v_assumed = q[:3].copy()

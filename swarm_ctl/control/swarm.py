@@ -17,9 +17,26 @@ nothing (there is no direction to push along) — never NaN.
 
 :func:`separation_velocity` is a separate hard repulsion inside ``min_separation_m``; the
 controller adds it *outside* the null-space projection (safety overrides centring).
+
+Bearing spread (:func:`spread_velocity`, ``spread_gain`` k_φ > 0): the predator–prey term is weak on
+the d_q ring (radius ρ = √(d_q² − h²) ≈ 86.6 m: k(1/r − r/d_U²) ≈ 0.075 m/s at r = 100 m with the
+paper's k = 10, d_U = 200 m) and d_U cannot be reached on the ring for N ≥ 2, so it barely spreads
+the UAVs in bearing.  The spread task drives the bearings seen from the target to even spacing
+(each UAV to the middle of the gap between its two bearing neighbours, a cyclic consensus on the
+gaps; for the gaps g_i, ġ = −(k_φ/2) L g with L the cycle Laplacian, slowest rate
+k_φ (1 − cos 2π/N)), bounded in speed::
+
+    φ_i = atan2(E_i − E_q, N_i − N_q),      δ_j = (φ_j − φ_i) mod 2π
+    g⁺_i = min_j δ_j,   g⁻_i = min_j (2π − δ_j)                      (gaps to the next / previous)
+    u_spread,i = clip(ρ_i k_φ (g⁺_i − g⁻_i)/2, −v_spread, v_spread) · [−sin φ_i, cos φ_i, 0]
+
+Σ_i (g⁺_i − g⁻_i) = 0, so the formation as a whole does not rotate.  Even spacing (every gap 2π/N)
+is the rest point: the largest effective view of N 80° cameras, min(360°, 80° N).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -27,6 +44,8 @@ from swarm_ctl.config import SwarmConfig
 from swarm_ctl.errors import GeometryError
 
 _EPS_M = 1e-9
+#: Below this horizontal distance from the target (m) a bearing is undefined: no spread term.
+SPREAD_MIN_RANGE_M = 1.0
 
 
 def _positions(name: str, value, ndim: int) -> np.ndarray:
@@ -144,3 +163,46 @@ def remove_approach(vel_rel_m_s, pos_ned_m, neighbours_ned_m, radius_m: float) -
         if c < 0.0:
             v -= c * u
     return v
+
+
+def spread_velocity(pos_ned_m, target_ned_m, neighbours_ned_m, cfg: SwarmConfig) -> np.ndarray:
+    """Bearing-spread velocity (3,) in m/s, horizontal, tangential about the target (module doc)::
+
+        u = clip(ρ k_φ (g⁺ − g⁻)/2, ±v_spread) [−sin φ, cos φ, 0]
+
+    ``pos_ned_m`` (3,) own position, ``target_ned_m`` (3,) the target (estimate), ``neighbours_ned_m``
+    (k, 3).  Zeros without neighbours, with ``spread_gain = 0``, or closer than
+    :data:`SPREAD_MIN_RANGE_M` horizontally to the target (no bearing); neighbours that close to the
+    target are ignored.
+    """
+    p = _positions("pos_ned_m", pos_ned_m, 1)
+    q = _positions("target_ned_m", target_ned_m, 1)
+    nb = np.asarray(neighbours_ned_m, dtype=float)
+    if nb.size == 0:
+        return np.zeros(3)
+    nb = _positions("neighbours_ned_m", nb, 2)
+    return spread_unchecked(p, q, nb, cfg)
+
+
+def spread_unchecked(p: np.ndarray, q: np.ndarray, nb: np.ndarray, cfg: SwarmConfig) -> np.ndarray:
+    """:func:`spread_velocity` without input checks (the controller's hot path)."""
+    k = cfg.spread_gain
+    if k <= 0.0 or nb.shape[0] == 0:
+        return np.zeros(3)
+    dn, de = float(p[0] - q[0]), float(p[1] - q[1])
+    rho = math.hypot(dn, de)
+    if rho < SPREAD_MIN_RANGE_M:
+        return np.zeros(3)
+    jn, je = nb[:, 0] - q[0], nb[:, 1] - q[1]
+    ok = jn * jn + je * je >= SPREAD_MIN_RANGE_M**2
+    if not ok.any():
+        return np.zeros(3)
+    phi = math.atan2(de, dn)
+    # δ_j = (φ_j − φ_i) mod 2π;  g⁺ = min δ_j,  g⁻ = min (2π − δ_j)
+    delta = np.mod(np.arctan2(je[ok], jn[ok]) - phi, 2.0 * math.pi)
+    g_plus = float(delta.min())
+    g_minus = float((2.0 * math.pi - delta).min())
+    # v_t = clip(ρ k_φ (g⁺ − g⁻)/2, ±v_spread) along t̂ = [−sin φ, cos φ, 0]
+    vmax = cfg.spread_max_speed_m_s
+    v_t = min(max(rho * k * 0.5 * (g_plus - g_minus), -vmax), vmax)
+    return np.array([-v_t * de / rho, v_t * dn / rho, 0.0])
