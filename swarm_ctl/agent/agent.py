@@ -52,7 +52,7 @@ from swarm_ctl.agent.detector import (
     detection_from_tracking_status,
     load_detector,
 )
-from swarm_ctl.agent.peers import BusHub, Home, OwnState, SwarmBus
+from swarm_ctl.agent.peers import BusHub, Home, LocalGeodetic, OwnState, SwarmBus
 from swarm_ctl.agent.safety import (
     Decision,
     FailsafeMachine,
@@ -290,7 +290,12 @@ class VehicleAgent:
                 self.error = f"{self.name}: stopped before the vehicle was ready (not connected)"
             return
         home = st.home
-        self._home = Home(home.lat_deg, home.lon_deg, home.alt_amsl_m)
+        # the bus needs the geodetic point of the *local-frame origin*; HOME_POSITION gives the home's
+        # geodetic position and its position (x, y, z) in the local frame, which need not be 0
+        # (a vehicle that booted elsewhere, an emulator sharing one world frame)
+        lat0, lon0, alt0 = LocalGeodetic.about(Home(home.lat_deg, home.lon_deg, home.alt_amsl_m)).to_geodetic(
+            -np.asarray(home.pos_ned_m, float))
+        self._home = Home(lat0, lon0, alt0)
         self._home_d_m = float(home.pos_ned_m[2])
         self.bus.home = self._home
         self._setup_estimator()
@@ -605,6 +610,7 @@ class VehicleAgent:
         nbs = self.bus.table.neighbours(pos, self.cfg.swarm.range_m, now_s=t)
         self._neighbour_ids = [p.system_id for p in nbs]
         nb_pos = np.array([p.pos_ned_m for p in nbs]).reshape(-1, 3)
+        nb_vel = np.array([p.vel_ned_m_s for p in nbs]).reshape(-1, 3)
         wall = self.link.now_s()
         link_age = st.age_s("pos_ned_m", wall) * max(self.clock.speed, 1e-6)
         det_age = None if self._last_detection_any_t is None else max(0.0, t - self._last_detection_any_t)
@@ -644,7 +650,8 @@ class VehicleAgent:
                     radius = math.sqrt(max(ctl.desired_distance_m ** 2 - h ** 2, 25.0))
                     v[:2] = orbit_velocity(pos, tq, radius, self.cfg.failsafe.orbit_speed_m_s)[:2]
         safe = safe_velocity(v, yr, pr, pos, nb_pos, self._prev_cmd, swarm=self.core.swarm,
-                             fence=self.cfg.geofence, limits=lim, dt_s=self.dt_s, gimbal_pitch_rad=pitch)
+                             fence=self.cfg.geofence, limits=lim, dt_s=self.dt_s, gimbal_pitch_rad=pitch,
+                             own_vel_ned_m_s=vel, neighbours_vel_ned_m_s=nb_vel)
         self._prev_cmd = safe.vel_ned_m_s
         # setpoint + gimbal (pitch target one step ahead, and the rate)
         self.link.send_velocity_ned(safe.vel_ned_m_s, safe.yaw_rate_rad_s)

@@ -38,23 +38,50 @@ log = logging.getLogger(__name__)
 # --------------------------------------------------------------------------------------------
 # velocity shaping
 # --------------------------------------------------------------------------------------------
+#: Braking model of the separation guard: deceleration the vehicle achieves (m/s²) and the reaction
+#: latency (bus + control + PX4 response, s). Conservative for PX4's MPC_ACC_HOR defaults.
+SEPARATION_BRAKE_M_S2 = 1.5
+SEPARATION_LATENCY_S = 0.5
+
+
 def min_separation_velocity(vel_ned_m_s, pos_ned_m, neighbours_ned_m, swarm: SwarmConfig,
-                            repulsion_speed_m_s: float) -> np.ndarray:
-    """Add hard repulsion and remove approach components towards neighbours closer than ``d_min``."""
+                            repulsion_speed_m_s: float, *, own_vel_ned_m_s=None,
+                            neighbours_vel_ned_m_s=None) -> np.ndarray:
+    """Minimum-separation guard: keep every neighbour outside ``d_min`` *after braking*.
+
+    For neighbour j, ``r = p_i − p_j``, ``n̂ = r/‖r‖``, closing speed ``c = max(0, −(v_i − v_j)·n̂)``
+    (measured velocities; 0 when unknown) and braking distance ``b = c²/(2 a) + c τ``. The guard is
+    active when ``‖r‖ − b < d_min``; then
+
+    * ``v ← v − min(0, (v − v_j)·n̂) n̂`` — no commanded approach relative to the neighbour, and
+    * ``v ← v + s · min(1, (d_min + b − ‖r‖)/d_min) · n̂`` — a push apart growing with the
+      (predicted) penetration, ``s = repulsion_speed_m_s``;
+
+    plus the core's hard repulsion inside ``d_min``. Not acceleration-limited by the caller.
+    """
     v = np.asarray(vel_ned_m_s, float).copy()
     nb = np.asarray(neighbours_ned_m, float).reshape(-1, 3)
-    if nb.shape[0] == 0 or swarm.min_separation_m <= 0:
+    d_min = swarm.min_separation_m
+    if nb.shape[0] == 0 or d_min <= 0:
         return v
     p = np.asarray(pos_ned_m, float)
     d = p[None, :] - nb
     n = np.linalg.norm(d, axis=1)
-    close = (n < swarm.min_separation_m) & (n > 1e-6)
-    if not np.any(close):
+    v_own = np.zeros(3) if own_vel_ned_m_s is None else np.nan_to_num(np.asarray(own_vel_ned_m_s, float))
+    v_nb = (np.zeros_like(nb) if neighbours_vel_ned_m_s is None
+            else np.nan_to_num(np.asarray(neighbours_vel_ned_m_s, float).reshape(-1, 3)))
+    units = d / np.maximum(n, 1e-6)[:, None]
+    closing = np.maximum(0.0, -np.einsum("ij,ij->i", v_own[None, :] - v_nb, units))
+    brake = closing ** 2 / (2.0 * SEPARATION_BRAKE_M_S2) + closing * SEPARATION_LATENCY_S
+    guard = (n - brake < d_min) & (n > 1e-6)
+    if not np.any(guard):
         return v
-    v = v + separation_velocity(p, nb, swarm, repulsion_speed_m_s)
-    for unit in d[close] / n[close, None]:
-        # v ← v − min(0, v·n̂) n̂  (no approach along n̂)
-        v = v - min(0.0, float(v @ unit)) * unit
+    if np.any(n < d_min):
+        v = v + separation_velocity(p, nb, swarm, repulsion_speed_m_s)
+    for unit, vj, depth in zip(units[guard], v_nb[guard], (d_min + brake - n)[guard], strict=True):
+        # no approach relative to the neighbour: v ← v − min(0, (v − v_j)·n̂) n̂
+        v = v - min(0.0, float((v - vj) @ unit)) * unit
+        v = v + repulsion_speed_m_s * min(1.0, max(0.0, float(depth)) / d_min) * unit
     return v
 
 
@@ -108,11 +135,14 @@ class SafeCommand:
 def safe_velocity(vel_ned_m_s, yaw_rate_rad_s: float, gimbal_pitch_rate_rad_s: float, pos_ned_m,
                   neighbours_ned_m, prev_vel_ned_m_s, *, swarm: SwarmConfig, fence: GeofenceConfig,
                   limits: LimitsConfig, dt_s: float, gimbal_pitch_rad: float | None = None,
-                  enforce_fence_altitude: bool = True) -> SafeCommand:
+                  enforce_fence_altitude: bool = True, own_vel_ned_m_s=None,
+                  neighbours_vel_ned_m_s=None) -> SafeCommand:
     """Separation → geofence → saturation (speed, acceleration, rates). Never returns NaN."""
     v = np.nan_to_num(np.asarray(vel_ned_m_s, float))
     nb = np.asarray(neighbours_ned_m, float).reshape(-1, 3)
-    v_sep = min_separation_velocity(v, pos_ned_m, nb, swarm, limits.max_speed_xy_m_s)
+    v_sep = min_separation_velocity(v, pos_ned_m, nb, swarm, min(limits.max_speed_xy_m_s, 5.0),
+                                    own_vel_ned_m_s=own_vel_ned_m_s,
+                                    neighbours_vel_ned_m_s=neighbours_vel_ned_m_s)
     separation = not np.allclose(v_sep, v)
     if enforce_fence_altitude:
         v_f, status = geofence_velocity(v_sep, pos_ned_m, fence)

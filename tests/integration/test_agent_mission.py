@@ -100,6 +100,14 @@ def test_three_vehicles_one_process_track_share_and_land(tmp_path):
                              "every vehicle sees both neighbours on the bus")
             await wait_until(lambda: all(a.stats.fused > 0 for a in mission.agents), 10,
                              "CI fusion of shares")
+
+            def consistent() -> bool:  # the three estimates agree (frames and fusion are right)
+                est = [a._ukf.pos_ned_m[:2] for a in mission.agents]
+                return max(np.linalg.norm(e - est[0]) for e in est) < 5.0
+
+            await wait_until(consistent, 15, "the three target estimates agree within 5 m")
+            pos = [a.link.state.pos_ned_m for a in mission.agents]
+            assert min(np.linalg.norm(pos[i] - pos[j]) for i in range(3) for j in range(i)) > 8.0
             mission.request_stop("test")
             rc = await asyncio.wait_for(task, 50)
         finally:

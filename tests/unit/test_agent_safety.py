@@ -128,3 +128,17 @@ def test_stop_latches_end_action():
     d = fm.stop()
     assert d.mode is Mode.END and d.end_action == "hold"
     assert fm.step(_inp(1)).mode is Mode.END
+
+
+def test_separation_guard_brakes_early_when_closing_fast():
+    pos = np.array([0.0, 0.0, -50.0])
+    nb = np.array([[12.0, 0.0, -50.0]])  # 12 m ahead, outside d_min = 8 m
+    sw = SwarmConfig(min_separation_m=8.0, spacing_m=40.0)
+    # closing at 4 m/s: braking distance 4²/3 + 4·0.5 ≈ 7.3 m -> guard active at 12 m
+    v = min_separation_velocity([4.0, 0.0, 0.0], pos, nb, sw, 5.0, own_vel_ned_m_s=[4.0, 0.0, 0.0],
+                                neighbours_vel_ned_m_s=[[0.0, 0.0, 0.0]])
+    assert v[0] < 0.0
+    # slow: no action at 12 m
+    v = min_separation_velocity([0.5, 0.0, 0.0], pos, nb, sw, 5.0, own_vel_ned_m_s=[0.5, 0.0, 0.0],
+                                neighbours_vel_ned_m_s=[[0.0, 0.0, 0.0]])
+    assert v[0] == pytest.approx(0.5)
