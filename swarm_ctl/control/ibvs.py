@@ -29,11 +29,15 @@ the vehicle (the paper's point model).
 
 Control law (``mode='nullspace'``, default) — feed-forward plus a weighted task-priority stack::
 
-    q̇ = q̇_ff + q̇_1 + β₂ q̇_2 + β₃ q̇_3 + q̇_sep
+    q̇ = q̇_ff + q̇_1 + β₂ q̇_2 + β_sp q̇_sp + β₃ q̇_3 + q̇_sep
     q̇_ff = [v_q, 0, 0 (, 0)]     J q̇_ff = V_q exactly, so ė = L_e J (q̇ − q̇_ff)
     level 1  centring:  L_{1:2} J q̇_1 = −λ₁ e_{1:2}
     level 2  depth (+ altitude hold), in the null space of level 1:
              L_3 J q̇ = −λ₂ e_3,   v_D = k_h (−h* − p_D)
+    spread   bearing spread (swarm.spread_velocity, ``swarm.spread_gain`` > 0), projected:
+             q̇_sp = P [u_spread, 0, 0 (, 0)]; the depth level's horizontal budget leaves it room,
+             ‖(q̇_ff + q̇_1 + β₂ q̇_2)_xy‖ ≤ max(sqrt(v_max² − ‖q̇_sp,xy‖²), ‖(q̇_ff + q̇_1)_xy‖)
+             (tangential and radial motion are nearly orthogonal), then β_sp fills what is left
     level 3  swarm term, projected: q̇_3 = P [u_s, 0, 0 (, 0)],  P = null-space projector of 1 and 2
     q̇_sep   hard separation (not projected: safety overrides centring); finally the velocity
              relative to the target's may not close on a neighbour within
