@@ -265,3 +265,22 @@ async def test_physics_latency_delays_telemetry():
             assert 280 <= float(np.median(ages)) <= 1000, ages  # ≥ the configured 300 ms
     finally:
         ep.close()
+
+
+@pytest.mark.timeout(20)
+@run_async(15.0)
+async def test_every_instance_keeps_its_own_port_beyond_ten():
+    """Unlike PX4 SITL (instances ≥ 10 share 14549), vehicle i always sends to base_port + i."""
+    n = 12
+    sc = with_vehicle_count(resolve_scenario("paper"), n)
+    base = consecutive_free_udp_ports(n)
+    eps = [await MavlinkEndpoint.open(("127.0.0.1", base + k)) for k in (9, 10, 11)]
+    ports = PortPlan(base_port=base, gcs_port=0, local_port_base=0, gcs_local_port_base=0)
+    try:
+        async with SimRunner(RunnerConfig(scenario=sc, speed=4.0, ports=ports)):
+            for k, ep in zip((9, 10, 11), eps, strict=True):
+                hb = await recv_match(ep, lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1)
+                assert hb.get_srcSystem() == k + 1
+    finally:
+        for ep in eps:
+            ep.close()
