@@ -190,7 +190,9 @@ class SimRunner:
     ``"paper"``); ``limits``: ``"paper"`` (:func:`swarm_ctl.sim.paper_core_config`, wide enough for
     the paper's accelerating target) or ``"px4"`` (PX4 defaults from :class:`~swarm_ctl.config.CoreConfig`);
     ``estimator``, ``pixel_noise_px``, ``dropout_prob``, ``velocity_lag_s`` are passed to ``simulate``
-    (the noise / dropout generator is seeded from the spec's seed).
+    (the noise / dropout generator is seeded from the spec's seed). ``spread``: the bearing-spread
+    formation task (``SwarmConfig.spread_gain``): True = on at the mission default gain, False = off
+    (the paper's formation), None = as the limits' base config has it (``paper``: off, ``px4``: on).
     """
 
     mode: str | None = None
@@ -199,10 +201,11 @@ class SimRunner:
     pixel_noise_px: float = 0.0
     dropout_prob: float = 0.0
     velocity_lag_s: float = 0.0
+    spread: bool | None = None
     name: str = "sim"
 
     def config(self, dt_s: float):
-        from swarm_ctl.config import ControlConfig, CoreConfig
+        from swarm_ctl.config import ControlConfig, CoreConfig, SwarmConfig
         from swarm_ctl.sim import paper_core_config
 
         if self.limits not in ("paper", "px4"):
@@ -212,7 +215,12 @@ class SimRunner:
         ctl["dt_s"] = dt_s
         if self.mode is not None:
             ctl["mode"] = self.mode
-        return base.model_copy(update={"control": ControlConfig(**ctl)})
+        update: dict[str, Any] = {"control": ControlConfig(**ctl)}
+        if self.spread is not None:
+            sw = base.swarm.model_dump()
+            sw["spread_gain"] = SwarmConfig().spread_gain if self.spread else 0.0
+            update["swarm"] = SwarmConfig(**sw)
+        return base.model_copy(update=update)
 
     def __call__(self, spec: RunSpec) -> RunRecord:
         from swarm_ctl.report.runs import from_sim_result
@@ -242,7 +250,8 @@ class SimRunner:
                           velocity_lag_s=self.velocity_lag_s, rng=rng)
         return from_sim_result(result, info={"runner": self.name, "seed": spec.seed, "motion": spec.motion,
                                              "start": spec.start, "estimator": self.estimator,
-                                             "limits": self.limits})
+                                             "limits": self.limits,
+                                             "spread_gain": result.cfg.swarm.spread_gain})
 
 
 def grid(n_vehicles: Iterable[int], seeds: Iterable[int], motions: Iterable[str] = ("paper",),
@@ -597,7 +606,8 @@ def add_arguments(parser) -> None:
                              "'emulated-cli' (the same as two CLI processes) or package.module:Class")
     parser.add_argument("--opt", action="append", default=[], metavar="KEY=VALUE",
                         help="runner option, repeatable (sim: mode=paper|nullspace, limits=paper|px4, "
-                             "estimator=truth|ukf, pixel_noise_px=2, dropout_prob=0.2, velocity_lag_s=0.3; "
+                             "estimator=truth|ukf, spread=true|false, pixel_noise_px=2, dropout_prob=0.2, "
+                             "velocity_lag_s=0.3; "
                              "emulated: speed=1, limits=paper|px4, point_target=true, keep_dir=DIR, "
                              "plots=true; emulated-cli: speed=1, timeout_s=180, keep_dir=DIR)")
     parser.add_argument("--save-runs", action="store_true",

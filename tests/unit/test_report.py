@@ -370,6 +370,14 @@ def test_ring_start_matches_the_emulator_layout():
     assert rec.steps == 3 and rec.n_vehicles == 4
 
 
+def test_sim_runner_config_options():
+    assert SimRunner().config(0.1).swarm.spread_gain == 0.0  # paper limits: the paper's formation
+    assert SimRunner(spread=True).config(0.1).swarm.spread_gain > 0.0
+    assert SimRunner(limits="px4", spread=False).config(0.2).swarm.spread_gain == 0.0
+    assert SimRunner(mode="paper").config(0.2).control.mode == "paper"
+    assert SimRunner().config(0.2).control.dt_s == 0.2
+
+
 def test_failing_run_becomes_an_error_row():
     row = run_one(SimRunner(), RunSpec(2, 0, motion="no-such-motion", steps=5))
     assert row["error"].startswith("ValueError") and "no-such-motion" in row["error"]
