@@ -50,6 +50,7 @@ MessageCallback = Callable[[mavlink2.MAVLink_message, Address], None]
 LearnMode = Literal["never", "first", "latest"]
 
 _HEADER_LEN_V1 = 6
+_CLOSED = object()  # queue sentinel put by close()
 _FRESH_EXPECTED_LENGTH = _HEADER_LEN_V1 + 2  # pymavlink's initial ``expected_length``
 
 
@@ -511,12 +512,17 @@ class MavlinkEndpoint:
         if self._queue is None:
             raise LinkError("endpoint delivers to a callback; recv() is not available")
         if timeout_s is None:
-            return await self._queue.get()
-        try:
-            async with asyncio.timeout(timeout_s):
-                return await self._queue.get()
-        except TimeoutError:
-            raise LinkTimeout(f"a MAVLink message on {self.name or self._local}", timeout_s) from None
+            item = await self._queue.get()
+        else:
+            try:
+                async with asyncio.timeout(timeout_s):
+                    item = await self._queue.get()
+            except TimeoutError:
+                raise LinkTimeout(f"a MAVLink message on {self.name or self._local}", timeout_s) from None
+        if item is _CLOSED:
+            self._queue.put_nowait(_CLOSED)  # every other waiter sees it too
+            raise LinkError(f"endpoint {self.name or self._local} is closed")
+        return item
 
     async def recv_match(
         self, predicate: Callable[[mavlink2.MAVLink_message], bool], timeout_s: float
@@ -532,11 +538,21 @@ class MavlinkEndpoint:
             raise LinkTimeout(f"matching MAVLink message on {self.name or self._local}", timeout_s) from None
 
     async def messages(self):
-        """Async iterator over (message, address) until the endpoint is closed."""
-        while not self.closed:
-            yield await self.recv()
+        """Async iterator over (message, address); ends when the endpoint is closed."""
+        while True:
+            try:
+                yield await self.recv()
+            except LinkError:
+                if self.closed:
+                    return
+                raise
 
     def close(self) -> None:
-        """Close the socket (idempotent)."""
+        """Close the socket (idempotent); pending and future :meth:`recv` calls raise LinkError."""
         if self._transport is not None and not self._transport.is_closing():
             self._transport.close()
+            if self._queue is not None:
+                if self._queue.full():
+                    with contextlib.suppress(asyncio.QueueEmpty):
+                        self._queue.get_nowait()
+                self._queue.put_nowait(_CLOSED)

@@ -175,6 +175,31 @@ def test_batched_frames_in_one_datagram():
     asyncio.run(asyncio.wait_for(_batch_body(), 10.0))
 
 
+async def _close_body():
+    rx = await MavlinkEndpoint.open(("127.0.0.1", 0))
+    tx = await MavlinkEndpoint.open(("127.0.0.1", 0), remote=rx.local_address)
+    tx.send(_hb(), 1, 1)
+    got = []
+
+    async def consume():
+        async for msg, _ in rx.messages():
+            got.append(msg)
+
+    task = asyncio.ensure_future(consume())
+    async with asyncio.timeout(3.0):
+        while not got:
+            await asyncio.sleep(0.01)
+    rx.close()
+    await asyncio.wait_for(task, 2.0)  # the iterator ends instead of hanging
+    with pytest.raises(LinkError):
+        await rx.recv(timeout_s=1.0)
+    tx.close()
+
+
+def test_messages_iterator_ends_on_close():
+    asyncio.run(asyncio.wait_for(_close_body(), 10.0))
+
+
 def test_rate_limited_log(caplog):
     import logging
 
