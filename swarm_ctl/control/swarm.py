@@ -21,17 +21,24 @@ controller adds it *outside* the null-space projection (safety overrides centrin
 Bearing spread (:func:`spread_velocity`, ``spread_gain`` k_φ > 0): the predator–prey term is weak on
 the d_q ring (radius ρ = √(d_q² − h²) ≈ 86.6 m: k(1/r − r/d_U²) ≈ 0.075 m/s at r = 100 m with the
 paper's k = 10, d_U = 200 m) and d_U cannot be reached on the ring for N ≥ 2, so it barely spreads
-the UAVs in bearing.  The spread task drives the bearings seen from the target to even spacing
-(each UAV to the middle of the gap between its two bearing neighbours, a cyclic consensus on the
-gaps; for the gaps g_i, ġ = −(k_φ/2) L g with L the cycle Laplacian, slowest rate
-k_φ (1 − cos 2π/N)), bounded in speed::
+the UAVs in bearing.  The spread task drives the bearings seen from the target to *even slots*:
+every UAV sorts the bearings it knows (its own first), fits N evenly spaced slots to them by
+weighted least squares — weights ρ_j², i.e. the arc length each UAV would have to fly, so the
+far (angularly slow) UAVs keep their bearings and the near ones make room — and flies to its own
+slot, bounded in speed::
 
-    φ_i = atan2(E_i − E_q, N_i − N_q),      δ_j = (φ_j − φ_i) mod 2π
-    g⁺_i = min_j δ_j,   g⁻_i = min_j (2π − δ_j)                      (gaps to the next / previous)
-    u_spread,i = clip(ρ_i k_φ (g⁺_i − g⁻_i)/2, −v_spread, v_spread) · [−sin φ_i, cos φ_i, 0]
+    φ_i = atan2(E_i − E_q, N_i − N_q),   δ_(0) = 0 < δ_(1) ≤ … ≤ δ_(N−1)   sorted (φ_j − φ_i) mod 2π
+    c_i = Σ_k w_(k) (δ_(k) − 2πk/N) / Σ_k w_(k),   w_j = max(ρ_j, ρ_min)²    (slot offset, rad)
+    u_spread,i = clip(ρ_i k_φ c_i, −v_spread, v_spread) · [−sin φ_i, cos φ_i, 0]
 
-Σ_i (g⁺_i − g⁻_i) = 0, so the formation as a whole does not rotate.  Even spacing (every gap 2π/N)
-is the rest point: the largest effective view of N 80° cameras, min(360°, 80° N).
+In one common frame (bearings unwrapped in their circular order ψ_0 < … < ψ_{N−1} < ψ_0 + 2π)
+every UAV computes the same slots ``ψ*_j = m + 2πj/N``, ``m`` the weighted mean of ``ψ_j − 2πj/N``,
+and ``c_i = ψ*_i − ψ_i`` (the 2π wraps of δ and of 2πk/N cancel).  Unsaturated,
+``ψ̇_i = k_φ (ψ*_i − ψ_i)`` and Σ_i w_i c_i = 0 keeps the weighted mean, so with equal (or slowly
+varying) weights the slots stay fixed, every bearing error decays at rate k_φ independently of N,
+and the circular order is kept (ψ(t) is a convex combination of two ordered sets).  Even spacing
+(every gap 2π/N) is the only rest point: the largest effective view of N 80° cameras,
+min(360°, 80° N).
 """
 
 from __future__ import annotations
@@ -168,7 +175,7 @@ def remove_approach(vel_rel_m_s, pos_ned_m, neighbours_ned_m, radius_m: float) -
 def spread_velocity(pos_ned_m, target_ned_m, neighbours_ned_m, cfg: SwarmConfig) -> np.ndarray:
     """Bearing-spread velocity (3,) in m/s, horizontal, tangential about the target (module doc)::
 
-        u = clip(ρ k_φ (g⁺ − g⁻)/2, ±v_spread) [−sin φ, cos φ, 0]
+        u = clip(ρ k_φ c, ±v_spread) [−sin φ, cos φ, 0],   c = Σ_k w_(k) (δ_(k) − 2πk/N) / Σ_k w_(k)
 
     ``pos_ned_m`` (3,) own position, ``target_ned_m`` (3,) the target (estimate), ``neighbours_ned_m``
     (k, 3).  Zeros without neighbours, with ``spread_gain = 0``, or closer than
@@ -194,15 +201,21 @@ def spread_unchecked(p: np.ndarray, q: np.ndarray, nb: np.ndarray, cfg: SwarmCon
     if rho < SPREAD_MIN_RANGE_M:
         return np.zeros(3)
     jn, je = nb[:, 0] - q[0], nb[:, 1] - q[1]
-    ok = jn * jn + je * je >= SPREAD_MIN_RANGE_M**2
+    r2 = jn * jn + je * je
+    ok = r2 >= SPREAD_MIN_RANGE_M**2
     if not ok.any():
         return np.zeros(3)
     phi = math.atan2(de, dn)
-    # δ_j = (φ_j − φ_i) mod 2π;  g⁺ = min δ_j,  g⁻ = min (2π − δ_j)
+    # δ_(k) sorted (φ_j − φ_i) mod 2π, self first at 0;  w = max(ρ, ρ_min)²
     delta = np.mod(np.arctan2(je[ok], jn[ok]) - phi, 2.0 * math.pi)
-    g_plus = float(delta.min())
-    g_minus = float((2.0 * math.pi - delta).min())
-    # v_t = clip(ρ k_φ (g⁺ − g⁻)/2, ±v_spread) along t̂ = [−sin φ, cos φ, 0]
+    order = np.argsort(delta)
+    n = delta.size + 1
+    w_min = cfg.spread_min_weight_range_m**2
+    w = np.concatenate(([max(rho * rho, w_min)], np.maximum(r2[ok][order], w_min)))
+    d = np.concatenate(([0.0], delta[order]))
+    # c = Σ w_(k) (δ_(k) − 2πk/N) / Σ w_(k): own slot minus own bearing
+    c = float(w @ (d - 2.0 * math.pi * np.arange(n) / n)) / float(w.sum())
+    # v_t = clip(ρ k_φ c, ±v_spread) along t̂ = [−sin φ, cos φ, 0]
     vmax = cfg.spread_max_speed_m_s
-    v_t = min(max(rho * k * 0.5 * (g_plus - g_minus), -vmax), vmax)
+    v_t = min(max(rho * k * c, -vmax), vmax)
     return np.array([-v_t * de / rho, v_t * dn / rho, 0.0])

@@ -49,8 +49,9 @@ def test_spread_moves_into_the_larger_bearing_gap_tangentially():
     p = ring([0.0])[0]
     nb = ring([math.radians(30.0), math.radians(-120.0)])  # gap ahead 30°, behind 120°
     u = spread_velocity(p, np.zeros(3), nb, SwarmConfig(spread_gain=0.01))
-    # φ̇* = k (g⁺ − g⁻)/2 < 0: towards decreasing bearing, i.e. −t̂ = [0, −1, 0] at φ = 0
-    expect = RHO * 0.01 * 0.5 * (math.radians(30.0) - math.radians(120.0))
+    # sorted δ = 0, 30°, 240°; slots 0, 120°, 240° (equal weights): c = (0 − 90° + 0)/3 = −30°,
+    # towards decreasing bearing, i.e. along −t̂ = [0, −1, 0] at φ = 0
+    expect = RHO * 0.01 * math.radians(-30.0)
     assert u == pytest.approx([0.0, expect, 0.0], abs=1e-12)
     assert float(u @ p) == pytest.approx(0.0, abs=1e-9)  # tangential: does not change the range
 
@@ -68,7 +69,8 @@ def test_spread_is_bounded_and_zero_at_even_spacing():
 
 
 def test_spread_does_not_rotate_the_formation():
-    """Σ_i (g⁺_i − g⁻_i) = 0: the bearing rates φ̇_i = u_i·t̂_i/ρ_i sum to zero (unsaturated)."""
+    """Every UAV fits the same slots, so Σ_i w_i c_i = 0: the weighted bearing rates
+    w_i φ̇_i (φ̇_i = u_i·t̂_i/ρ_i, w_i = max(ρ_i, ρ_w)²) sum to zero (unsaturated)."""
     rng = np.random.default_rng(3)
     b = rng.uniform(-np.pi, np.pi, 7)
     r = rng.uniform(80.0, 300.0, 7)
@@ -78,8 +80,9 @@ def test_spread_does_not_rotate_the_formation():
     rates = []
     for i in range(7):
         u = spread_velocity(pos[i], np.zeros(3), np.delete(pos, i, axis=0), cfg)
-        rates.append((-u[0] * math.sin(b[i]) + u[1] * math.cos(b[i])) / r[i])
-    assert abs(sum(rates)) < 1e-12
+        w = max(r[i], cfg.spread_min_weight_range_m) ** 2
+        rates.append(w * (-u[0] * math.sin(b[i]) + u[1] * math.cos(b[i])) / r[i])
+    assert abs(sum(rates)) < 1e-9 * max(abs(x) for x in rates)
     assert max(abs(x) for x in rates) > 1e-5
 
 
@@ -114,8 +117,10 @@ def test_spread_in_the_controller_keeps_the_target_centred():
                           CFG.model_copy(update={"swarm": PAPER_SWARM}))
     assert c.reason == "track_estimate" and np.allclose(c.e, 0.0, atol=1e-9)
     v_t = c.vel_ned_m_s - off.vel_ned_m_s
-    # gaps 0.3 rad ahead, 0.5 behind: ρ k_φ (g⁺ − g⁻)/2 = −8.7 m/s, bounded to 8 m/s (minus the yaw's share)
-    assert v_t[1] < -0.9 * CFG.swarm.spread_max_speed_m_s
+    # slots 0, 120°, 240° for δ = 0, 0.3, 2π − 0.5: c = (0.3 − 2π/3 + 2π/3 − 0.5)/3, u = ρ k_φ c ≈ −5.8 m/s
+    u = spread_velocity(p, np.zeros(3), nb, CFG.swarm)
+    assert u[1] == pytest.approx(RHO * CFG.swarm.spread_gain * (0.3 - 0.5) / 3.0)
+    assert v_t[1] == pytest.approx(u[1], rel=0.05)  # the projection leaves most of it (a yaw share goes)
     assert abs(v_t[0]) < 0.02 * abs(v_t[1]) and abs(v_t[2]) < 1e-9  # tangential: west at bearing 0
     assert abs(c.yaw_rate_rad_s) > 1e-3  # turns to keep the target centred while it slides
 
