@@ -9,7 +9,6 @@ waits on conditions with deadlines, and stops its traffic in ``finally``.
 from __future__ import annotations
 
 import asyncio
-import functools
 import math
 from dataclasses import dataclass, field
 
@@ -28,17 +27,10 @@ from swarm_ctl.link.vehicle_link import (
     SetpointStreamError,
     VehicleLink,
 )
+from tests.support import run_async
 
 SYSID = 7
 
-
-def run_async(timeout_s: float = 15.0):
-    def deco(fn):
-        @functools.wraps(fn)
-        def wrapper(*args, **kwargs):
-            return asyncio.run(asyncio.wait_for(fn(*args, **kwargs), timeout_s))
-        return wrapper
-    return deco
 
 
 @dataclass

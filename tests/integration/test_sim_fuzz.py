@@ -6,7 +6,6 @@ faults, and it logged each kind of fault a bounded number of times (never once p
 from __future__ import annotations
 
 import asyncio
-import functools
 import logging
 import math
 import socket
@@ -22,6 +21,8 @@ pytest.importorskip("mavsdk.asyncio")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync, ActionError, ActionResult  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
+
+from tests.support import run_async
 
 FUZZ_WALL_S = 1.5
 SPEED = 4.0
@@ -109,16 +110,6 @@ def frames(rng: np.random.Generator, n: int) -> list[bytes]:
             out.append(good)
     return out
 
-
-def run_async(timeout_s: float):
-    def deco(fn):
-        @functools.wraps(fn)
-        def wrapper(*args, **kwargs):
-            return asyncio.run(asyncio.wait_for(fn(*args, **kwargs), timeout_s))
-
-        return wrapper
-
-    return deco
 
 
 @pytest.mark.timeout(60)

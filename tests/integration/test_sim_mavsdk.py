@@ -9,31 +9,18 @@ from PX4_NOTES: stream setpoints, request OFFBOARD, confirm from the flight mode
 from __future__ import annotations
 
 import asyncio
-import functools
 
 import pytest
+from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
+from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
 from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
 from sim_bridge.scenario import resolve_scenario, with_vehicle_count
-
-mavsdk_asyncio = pytest.importorskip("mavsdk.asyncio")
-from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk  # noqa: E402
-from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw  # noqa: E402
-from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
+from tests.support import run_async
 
 SPEED = 4.0
-
-
-def run_async(timeout_s: float):
-    def deco(fn):
-        @functools.wraps(fn)
-        def wrapper(*args, **kwargs):
-            return asyncio.run(asyncio.wait_for(fn(*args, **kwargs), timeout_s))
-
-        return wrapper
-
-    return deco
 
 
 def ground_scenario(n: int):

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import functools
 import math
 
 import pytest
@@ -23,22 +22,13 @@ from sim_bridge.scenario import Scenario, resolve_scenario, with_vehicle_count
 from swarm_ctl.config import validate
 from swarm_ctl.errors import ConfigError
 from swarm_ctl.link.transport import MavlinkEndpoint
+from tests.support import run_async
 
 SPEED = 5.0
 OFFBOARD_MODE = mavutil.px4_map["OFFBOARD"]
 HOLD_MODE = mavutil.px4_map["LOITER"]
 VEL_YAWRATE = 0x05C7
 
-
-def run_async(timeout_s: float = 30.0):
-    def deco(fn):
-        @functools.wraps(fn)
-        def wrapper(*args, **kwargs):
-            return asyncio.run(asyncio.wait_for(fn(*args, **kwargs), timeout_s))
-
-        return wrapper
-
-    return deco
 
 
 def main_mode(hb) -> int:

@@ -10,8 +10,6 @@
 
 from __future__ import annotations
 
-import asyncio
-import functools
 import math
 
 import numpy as np
@@ -24,17 +22,7 @@ from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_fre
 from sim_bridge.scenario import resolve_scenario, with_vehicle_count
 from swarm_ctl.geometry.frames import look_at_yaw_pitch
 from swarm_ctl.link.transport import MavlinkEndpoint
-
-
-def run_async(timeout_s: float):
-    def deco(fn):
-        @functools.wraps(fn)
-        def wrapper(*args, **kwargs):
-            return asyncio.run(asyncio.wait_for(fn(*args, **kwargs), timeout_s))
-
-        return wrapper
-
-    return deco
+from tests.support import run_async
 
 
 async def recv_match(ep: MavlinkEndpoint, pred, timeout_s: float = 5.0):
