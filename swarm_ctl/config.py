@@ -100,7 +100,8 @@ class LimitsConfig(_Section):
     max_speed_xy_m_s: float = Field(12.0, gt=0, description="MPC_XY_VEL_MAX")
     max_speed_up_m_s: float = Field(3.0, gt=0, description="MPC_Z_VEL_MAX_UP")
     max_speed_down_m_s: float = Field(1.5, gt=0, description="MPC_Z_VEL_MAX_DN")
-    max_accel_xy_m_s2: float = Field(5.0, gt=0, description="MPC_ACC_HOR_MAX (PX4 default 5 m/s²; MPC_ACC_HOR, the auto-mode value, is 3)")
+    max_accel_xy_m_s2: float = Field(
+        5.0, gt=0, description="MPC_ACC_HOR_MAX (PX4 default 5 m/s²; MPC_ACC_HOR, the auto-mode value, is 3)")
     max_yaw_rate_deg_s: float = Field(60.0, gt=0, description="MPC_YAWRAUTO_MAX")
     max_gimbal_rate_deg_s: float = Field(90.0, gt=0)
     gimbal_pitch_min_deg: float = Field(-90.0, ge=-180, le=0)

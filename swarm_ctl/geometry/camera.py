@@ -90,14 +90,18 @@ class PinholeCamera:
         if np.any(~np.isfinite(z)) or np.any(z <= 0):
             raise GeometryError(f"depth_m must be positive and finite, got {depth_m!r}")
         x12 = self.normalized(uv)
-        return np.concatenate([x12 * z[..., None], np.broadcast_to(z[..., None], x12.shape[:-1] + (1,))], axis=-1)
+        return np.concatenate(
+            [x12 * z[..., None], np.broadcast_to(z[..., None], x12.shape[:-1] + (1,))], axis=-1
+        )
 
     def normalized(self, uv_px) -> np.ndarray:
         """Pixels -> the paper's ``(x1, x2) = ((u − c_u)/f_x, (v − c_v)/f_y)``, shape (..., 2)."""
         uv = np.asarray(uv_px, dtype=float)
         if uv.shape[-1] != 2:
             raise GeometryError(f"uv_px must have shape (..., 2), got {uv.shape}")
-        return np.stack([(uv[..., 0] - self.cu_px) / self.fx_px, (uv[..., 1] - self.cv_px) / self.fy_px], axis=-1)
+        return np.stack(
+            [(uv[..., 0] - self.cu_px) / self.fx_px, (uv[..., 1] - self.cv_px) / self.fy_px], axis=-1
+        )
 
     def pixels(self, x12) -> np.ndarray:
         """Normalised ``(x1, x2)`` (..., 2) -> pixels ``(u, v)``."""
@@ -108,7 +112,12 @@ class PinholeCamera:
         """True where ``0 <= u <= W`` and ``0 <= v <= H`` (NaN -> False). Shape (...,)."""
         uv = np.asarray(uv_px, dtype=float)
         with np.errstate(invalid="ignore"):
-            return (uv[..., 0] >= 0) & (uv[..., 0] <= self.width_px) & (uv[..., 1] >= 0) & (uv[..., 1] <= self.height_px)
+            return (
+                (uv[..., 0] >= 0)
+                & (uv[..., 0] <= self.width_px)
+                & (uv[..., 1] >= 0)
+                & (uv[..., 1] <= self.height_px)
+            )
 
     def sees(self, p_cam_m) -> np.ndarray:
         """True where the camera-frame point is in front of the camera and projects inside the image."""

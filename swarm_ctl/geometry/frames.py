@@ -68,8 +68,9 @@ def ned_to_camera(p_ned_m, cam_pos_ned_m, R_NC) -> np.ndarray:
 
 def camera_to_ned(p_cam_m, cam_pos_ned_m, R_NC) -> np.ndarray:
     """``p_N = c_N + R_NC p_C`` (inverse of :func:`ned_to_camera`)."""
-    return np.asarray(cam_pos_ned_m, float) + np.einsum("...ij,...j->...i", np.asarray(R_NC, float),
-                                                        np.asarray(p_cam_m, float))
+    return np.asarray(cam_pos_ned_m, float) + np.einsum(
+        "...ij,...j->...i", np.asarray(R_NC, float), np.asarray(p_cam_m, float)
+    )
 
 
 def look_at_yaw_pitch(cam_pos_ned_m, target_ned_m) -> tuple[np.ndarray, np.ndarray]:
@@ -99,7 +100,7 @@ def quat_wxyz_from_rot(R) -> np.ndarray:
 
 
 def rot_from_quat_wxyz(q_wxyz) -> np.ndarray:
-    """Quaternion [w, x, y, z] (..., 4) -> rotation matrix (..., 3, 3). Rejects zero/non-finite quaternions."""
+    """Quaternion [w, x, y, z] (..., 4) -> rotation matrix (..., 3, 3); rejects zero/non-finite ones."""
     q = _finite("q_wxyz", q_wxyz)
     if q.shape[-1] != 4:
         raise GeometryError(f"q_wxyz must have 4 components, got shape {q.shape}")
@@ -127,22 +128,36 @@ def geodetic_to_ned(lat_deg, lon_deg, alt_m, home_lat_deg, home_lon_deg, home_al
     return np.stack(np.broadcast_arrays(n, e, d), axis=-1).astype(float)
 
 
-def ned_to_geodetic(pos_ned_m, home_lat_deg, home_lon_deg, home_alt_m) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def ned_to_geodetic(
+    pos_ned_m, home_lat_deg, home_lon_deg, home_alt_m
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Local NED (..., 3) about the home point -> (lat_deg, lon_deg, alt_m) (pymap3d ``ned2geodetic``)."""
     p = _finite("pos_ned_m", pos_ned_m)
-    lat, lon, alt = pymap3d.ned2geodetic(p[..., 0], p[..., 1], p[..., 2], home_lat_deg, home_lon_deg, home_alt_m)
+    lat, lon, alt = pymap3d.ned2geodetic(
+        p[..., 0], p[..., 1], p[..., 2], home_lat_deg, home_lon_deg, home_alt_m
+    )
     return np.asarray(lat, float), np.asarray(lon, float), np.asarray(alt, float)
 
 
-def global_position_int_to_ned(lat_e7: int, lon_e7: int, alt_mm: int,
-                               home_lat_e7: int, home_lon_e7: int, home_alt_mm: int) -> np.ndarray:
-    """GLOBAL_POSITION_INT fields (degE7, degE7, mm AMSL) -> NED (m) about a HOME_POSITION in the same units."""
-    return geodetic_to_ned(lat_e7 / _DEG_E7, lon_e7 / _DEG_E7, alt_mm / 1000.0,
-                           home_lat_e7 / _DEG_E7, home_lon_e7 / _DEG_E7, home_alt_mm / 1000.0)
+def global_position_int_to_ned(
+    lat_e7: int, lon_e7: int, alt_mm: int, home_lat_e7: int, home_lon_e7: int, home_alt_mm: int
+) -> np.ndarray:
+    """GLOBAL_POSITION_INT fields (degE7, degE7, mm AMSL) -> NED (m) about a HOME_POSITION (same units)."""
+    return geodetic_to_ned(
+        lat_e7 / _DEG_E7,
+        lon_e7 / _DEG_E7,
+        alt_mm / 1000.0,
+        home_lat_e7 / _DEG_E7,
+        home_lon_e7 / _DEG_E7,
+        home_alt_mm / 1000.0,
+    )
 
 
-def ned_to_global_position_int(pos_ned_m, home_lat_e7: int, home_lon_e7: int,
-                               home_alt_mm: int) -> tuple[int, int, int]:
+def ned_to_global_position_int(
+    pos_ned_m, home_lat_e7: int, home_lon_e7: int, home_alt_mm: int
+) -> tuple[int, int, int]:
     """NED (m) about home -> GLOBAL_POSITION_INT (lat_e7, lon_e7, alt_mm), rounded to the wire's integers."""
-    lat, lon, alt = ned_to_geodetic(pos_ned_m, home_lat_e7 / _DEG_E7, home_lon_e7 / _DEG_E7, home_alt_mm / 1000.0)
+    lat, lon, alt = ned_to_geodetic(
+        pos_ned_m, home_lat_e7 / _DEG_E7, home_lon_e7 / _DEG_E7, home_alt_mm / 1000.0
+    )
     return int(round(float(lat) * _DEG_E7)), int(round(float(lon) * _DEG_E7)), int(round(float(alt) * 1000.0))
