@@ -12,16 +12,13 @@ import socket
 
 import numpy as np
 import pytest
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync, ActionError, ActionResult
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from pymavlink.dialects.v20 import common as M
 
 from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
 from sim_bridge.scenario import resolve_scenario, with_vehicle_count
-
-pytest.importorskip("mavsdk.asyncio")
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
-from mavsdk.asyncio.plugins.action import ActionAsync, ActionError, ActionResult  # noqa: E402
-from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
-
 from tests.support import run_async
 
 FUZZ_WALL_S = 1.5
