@@ -58,6 +58,8 @@ class ControlConfig(_Section):
     gimbal_yaw: bool = Field(
         False, description="the gimbal also actuates yaw (else yaw comes from the vehicle)")
     acquire_gain: float = Field(2.0, gt=0, description="1/s, look-at P gain while the target is not in view")
+    acquire_approach: bool = Field(
+        True, description="fly towards the d_q ring while the target is not in view (paper config: off)")
     lambda_zero: float | None = Field(
         None, gt=0,
         description="adaptive gain λ(0) (ViSP vpAdaptiveGain; λ(∞) = lambda_gain); None = constant λ")

@@ -66,13 +66,14 @@ def paper_core_config(**overrides) -> CoreConfig:
     paper's point model has none; UAV 1 starts 204 m too far and must settle by iteration 60), yaw
     and gimbal rates 120 °/s.  Gain: ViSP's adaptive gain with λ(∞) = 1 (the paper's λ), λ(0) = 3,
     λ'(0) = 10 — it only speeds up the small-error tail.  Formation: the paper's predator–prey term
-    only (k = 10, d_U = 200 m, ``spread_gain = 0``: no bearing spread, see docs/FORMATION.md).
+    only (k = 10, d_U = 200 m, ``spread_gain = 0``: no bearing spread, see docs/FORMATION.md), and no
+    approach while a camera does not yet see the target (``acquire_approach = False``).
     ``overrides`` replace whole sections (e.g. ``control=ControlConfig()`` for the paper's constant
     λ, ``swarm=SwarmConfig()`` for the mission defaults' bearing spread).
     """
     limits = LimitsConfig(max_speed_xy_m_s=60.0, max_speed_up_m_s=10.0, max_speed_down_m_s=10.0,
                           max_accel_xy_m_s2=80.0, max_yaw_rate_deg_s=120.0, max_gimbal_rate_deg_s=120.0)
-    control = ControlConfig(lambda_gain=1.0, lambda_zero=3.0, lambda_slope=10.0)
+    control = ControlConfig(lambda_gain=1.0, lambda_zero=3.0, lambda_slope=10.0, acquire_approach=False)
     return CoreConfig(**{"limits": limits, "control": control, "swarm": PAPER_SWARM, **overrides})
 
 

@@ -51,6 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-n", default="3-10", help="UAV counts, e.g. 3-10 or 3,5,6")
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--duration", type=float, default=40.0, help="simulated seconds per run")
+    ap.add_argument("--max-radius", type=float, default=400.0, help="outer radius of the start annulus (m)")
     args = ap.parse_args(argv)
 
     swarm = SwarmConfig() if args.swarm == "default" else PAPER_SWARM
@@ -59,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     steps = int(round(args.duration / cfg.control.dt_s))
     k30 = min(int(round(30.0 / cfg.control.dt_s)), steps - 1)
     print(f"case={args.case} swarm={args.swarm} limits={args.limits} seeds={args.seeds} "
-          f"duration={args.duration:g}s")
+          f"duration={args.duration:g}s start annulus 50-{args.max_radius:g} m")
     print("| N | coverage time s (mean / worst) | effective ° at 30 s (worst) | evenness end (worst) "
           "| centred s (worst UAV, worst seed) | median e_a (worst seed) | closest pair m |")
     print("|---|---|---|---|---|---|---|")
@@ -76,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
                 kw["target_velocity"] = paper_target_velocity
             if args.case == "robust":
                 sim_kw = {"estimator": "ukf", "pixel_noise_px": 2.0, "dropout_prob": 0.2, "rng": rng}
-            sc = random_start_scenario(n, rng, cfg, steps=steps, **kw)
+            sc = random_start_scenario(n, rng, cfg, steps=steps, max_radius_m=args.max_radius, **kw)
             fm = formation_metrics(simulate(cfg, sc, **sim_kw))
             cov.append(math.inf if fm.coverage_time_s is None else fm.coverage_time_s)
             eff30.append(float(fm.effective_view_deg[k30]))

@@ -64,7 +64,8 @@ axis is not actuated, so ω is matched in the least-squares sense).  No altitude
 
 Degenerate cases give a defined, finite command with a ``reason`` (never NaN): no detection and the
 estimate outside the image or behind the camera -> look-at pointing (:func:`acquisition_rates`) plus
-feed-forward; depth below :data:`MIN_CONTROL_DEPTH_M` -> ``too_close``; ``σ_min/σ_max`` of the weighted
+feed-forward (and, with ``control.acquire_approach``, :func:`approach_velocity` towards the d_q
+ring); depth below :data:`MIN_CONTROL_DEPTH_M` -> ``too_close``; ``σ_min/σ_max`` of the weighted
 centring Jacobian below :data:`RANK_TOL` -> ``rank_loss``; no / non-finite estimate ->
 ``no_estimate`` (hover).
 """
@@ -485,6 +486,26 @@ def _acquire(c: np.ndarray, t: np.ndarray, psi: float, theta: float, k: float,
     return min(max(k * yaw_err, -ymax), ymax), min(max(k * (pitch_star - theta), -gmax), gmax)
 
 
+def approach_velocity(pos_ned_m: np.ndarray, target_ned_m: np.ndarray, desired_distance_m: float,
+                      limits: LimitsConfig) -> np.ndarray:
+    """Horizontal approach to the d_q ring while the target is not in view (``control.acquire_approach``)::
+
+        ρ* = sqrt(max(d_q² − Δd², 0)),   ε = ‖Δ_NE‖ − ρ*,   Δ = p_q − p
+        v = sign(ε) · min(sqrt(a_max |ε|), v_xy,max) · Δ_NE / ‖Δ_NE‖
+
+    (the depth task's braking shape: half the acceleration limit brakes to rest at ρ*).  Zeros
+    straight above the target (‖Δ_NE‖ < 1e-6 m).  No input checks (the controller's hot path).
+    """
+    dn, de = float(target_ned_m[0] - pos_ned_m[0]), float(target_ned_m[1] - pos_ned_m[1])
+    dd = float(target_ned_m[2] - pos_ned_m[2])
+    r = math.hypot(dn, de)
+    if r < 1e-6:
+        return np.zeros(3)
+    eps = r - math.sqrt(max(desired_distance_m**2 - dd * dd, 0.0))
+    v = math.copysign(min(math.sqrt(limits.max_accel_xy_m_s2 * abs(eps)), limits.max_speed_xy_m_s), eps)
+    return np.array([v * dn / r, v * de / r, 0.0])
+
+
 def altitude_hold_velocity(pos_down_m: float, altitude_m: float, gain_1_s: float) -> float:
     """``v_D = k_h · (−h* − p_D)`` (m/s, NED down) towards altitude ``h*`` above the origin."""
     return gain_1_s * (-altitude_m - pos_down_m)
@@ -578,6 +599,8 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
         q = np.zeros(n)
         q[:3] = v_ff + u_s + sep + u_sp
         q[2] += v_alt
+        if ctl.acquire_approach and reason != REASON_TOO_CLOSE:
+            q[:3] += approach_velocity(p, tq, ctl.desired_distance_m, lim)
         if nb.shape[0]:
             q[:3] = v_ff + remove_approach(q[:3] - v_ff, p, nb, _buffer_m(prev, v_ff, cfg))
         q[3], q[4] = yr, pr
