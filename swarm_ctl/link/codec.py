@@ -6,7 +6,7 @@
 * :func:`gimbal_pitch_yaw_message` builds GIMBAL_MANAGER_SET_PITCHYAW (287) (radians, rad/s; NaN =
   "ignore this field", allowed there by the MAVLink spec).
 * :func:`gimbal_earth_yaw_pitch` turns GIMBAL_DEVICE_ATTITUDE_STATUS (285) into earth-frame
-  (yaw, pitch) via :mod:`swarm_ctl.geometry.frames`.
+  (yaw, pitch) in closed form (the ZYX Euler angles of the frames module's rotations).
 * :func:`command_long` builds COMMAND_LONG (76) from up to seven finite-or-NaN params.
 
 Everything raises ``ValueError`` on non-finite values where a value is used — a NaN yaw has
@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from swarm_ctl.geometry import frames
+from swarm_ctl.errors import GeometryError
 
 #: SET_POSITION_TARGET_*: every "ignore" bit except vx, vy, vz and yaw_rate.
 VELOCITY_YAW_RATE_TYPE_MASK: int = (
@@ -111,18 +111,45 @@ def gimbal_earth_yaw_pitch(q_wxyz: Sequence[float], flags: int,
     YAW_LOCK without YAW_IN_VEHICLE_FRAME), else ``R_NG = Rz(ψ_vehicle) · R(q)``; then
     ``(yaw, pitch, roll) = euler_zyx(R_NG)``. The yaw is None when it is vehicle-relative and the
     vehicle yaw is unknown. Raises ``ValueError`` (GeometryError) on a zero/non-finite quaternion.
+
+    Closed form (q normalised first, as :func:`swarm_ctl.geometry.frames.rot_from_quat_wxyz` does)::
+
+        yaw_q = atan2(2(wz + xy), 1 − 2(y² + z²))      pitch = asin(clip(2(wy − xz), −1, 1))
+        yaw   = wrap(yaw_q)  (earth frame)   or   wrap(ψ_vehicle + yaw_q)  (Rz(ψ) only adds to yaw)
+
+    (equal to the scipy ``as_euler("ZYX")`` path to rounding away from pitch = ±90°, where yaw is
+    undefined anyway).
     """
-    R = frames.rot_from_quat_wxyz(np.asarray(q_wxyz, dtype=float))
+    if len(q_wxyz) != 4:
+        raise GeometryError(f"q_wxyz must have 4 components, got {len(q_wxyz)}")
+    w, x, y, z = (float(v) for v in q_wxyz)
+    n2 = w * w + x * x + y * y + z * z
+    if not math.isfinite(n2):
+        raise GeometryError(f"q_wxyz must be finite, got {list(q_wxyz)!r}")
+    if n2 < 1e-18:
+        raise GeometryError("q_wxyz has zero norm")
+    # R(q) entries for a unit quaternion, scaled by 1/|q|²
+    r10 = 2.0 * (x * y + w * z) / n2
+    r00 = 1.0 - 2.0 * (y * y + z * z) / n2
+    r20 = 2.0 * (x * z - w * y) / n2
+    pitch = -math.asin(min(1.0, max(-1.0, r20)))
+    yaw_q = math.atan2(r10, r00)
     earth = bool(flags & mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME) or (
         bool(flags & mavlink.GIMBAL_DEVICE_FLAGS_YAW_LOCK)
         and not flags & mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME)
     if not earth:
         if vehicle_yaw_rad is None:
-            yaw, pitch, _ = frames.euler_zyx_from_rot(R)
-            return None, float(pitch)
-        R = frames.rot_ned_from_body(vehicle_yaw_rad) @ R
-    yaw, pitch, _ = frames.euler_zyx_from_rot(R)
-    return float(frames.wrap_pi(yaw)), float(pitch)
+            return None, pitch
+        psi = float(vehicle_yaw_rad)
+        if not math.isfinite(psi):
+            raise GeometryError(f"yaw_rad must be finite, got {vehicle_yaw_rad!r}")
+        yaw_q += psi
+    return _wrap_pi(yaw_q), pitch
+
+
+def _wrap_pi(a: float) -> float:
+    """Wrap to [−π, π) (scalar :func:`swarm_ctl.geometry.frames.wrap_pi`)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def command_long(command: int, params: Sequence[float], *, target_system: int, target_component: int,

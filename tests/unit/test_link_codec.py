@@ -89,3 +89,56 @@ def test_command_long_padding_and_names():
     assert codec.result_name(mavlink.MAV_RESULT_TEMPORARILY_REJECTED) == "TEMPORARILY_REJECTED"
     assert codec.result_name(None) == "no ACK"
     assert codec.command_name(mavlink.MAV_CMD_DO_SET_MODE) == "DO_SET_MODE"
+
+
+def _gimbal_via_rotations(q, flags, vehicle_yaw):
+    """The rotation-matrix definition (scipy path) the closed form must reproduce."""
+    R = frames.rot_from_quat_wxyz(np.asarray(q, float))
+    earth = bool(flags & mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME) or (
+        bool(flags & mavlink.GIMBAL_DEVICE_FLAGS_YAW_LOCK)
+        and not flags & mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME)
+    if not earth:
+        if vehicle_yaw is None:
+            return None, float(frames.euler_zyx_from_rot(R)[1])
+        R = frames.rot_ned_from_body(vehicle_yaw) @ R
+    yaw, pitch, _ = frames.euler_zyx_from_rot(R)
+    return float(frames.wrap_pi(yaw)), float(pitch)
+
+
+def test_gimbal_closed_form_equals_rotation_composition():
+    rng = np.random.default_rng(7)
+    flag_sets = (mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME,
+                 mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME, mavlink.GIMBAL_DEVICE_FLAGS_YAW_LOCK, 0)
+    for _ in range(300):
+        q = list(rng.normal(size=4) * rng.uniform(0.05, 5.0))  # not normalised on purpose
+        for flags in flag_sets:
+            for vyaw in (None, float(rng.uniform(-4.0, 4.0))):
+                got = codec.gimbal_earth_yaw_pitch(q, flags, vyaw)
+                want = _gimbal_via_rotations(q, flags, vyaw)
+                assert (got[0] is None) == (want[0] is None)
+                assert got[1] == pytest.approx(want[1], abs=1e-12)
+                if want[0] is not None:
+                    assert float(frames.wrap_pi(got[0] - want[0])) == pytest.approx(0.0, abs=1e-12)
+                    assert -math.pi <= got[0] < math.pi
+    for bad in ([0.0] * 4, [math.nan, 0.0, 0.0, 1.0], [math.inf, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0]):
+        with pytest.raises(ValueError):
+            codec.gimbal_earth_yaw_pitch(bad, mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME, 0.0)
+    with pytest.raises(ValueError):
+        codec.gimbal_earth_yaw_pitch([1.0, 0.0, 0.0, 0.0], 0, math.nan)
+
+
+def test_rot_ned_from_camera_scalar_fast_path_equals_array_path():
+    """frames.rot_ned_from_camera's closed form for scalars = the scipy composition (lead's frames.py)."""
+    rng = np.random.default_rng(3)
+    yaws, pitches = rng.uniform(-4.0, 4.0, 200), rng.uniform(-1.6, 1.6, 200)
+    batch = frames.rot_ned_from_camera(yaws, pitches)  # (N,) arrays: the scipy path
+    for k in range(200):
+        R = frames.rot_ned_from_camera(float(yaws[k]), float(pitches[k]))
+        assert R.shape == (3, 3)
+        np.testing.assert_allclose(R, batch[k], atol=1e-14)
+        np.testing.assert_allclose(R, frames.rot_ned_from_body(yaws[k], pitches[k]) @ frames.R_GC, atol=1e-14)
+    np.testing.assert_allclose(frames.rot_ned_from_camera(1, 0), frames.rot_ned_from_camera(np.array(1.0),
+                                                                                           np.array(0.0)))
+    for bad in ((math.nan, 0.0), (0.0, math.inf)):
+        with pytest.raises(ValueError, match="must be finite"):
+            frames.rot_ned_from_camera(*bad)
