@@ -43,8 +43,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout
 from swarm_ctl.link import codec
+from swarm_ctl.link.fast_rx import FilteringEndpoint, message_ids
 from swarm_ctl.link.px4_modes import FlightMode, do_set_mode_params, mode_name
-from swarm_ctl.link.transport import Address, MavlinkEndpoint, parse_url
+from swarm_ctl.link.transport import Address, parse_url
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +61,14 @@ _DEG_E7 = 1e7
 
 #: Modes from which PX4 arms on the ground without further ado (LAND/RTL after landing and an
 #: OFFBOARD left over from the last flight are refused — switch to HOLD first).
+#: Messages the link itself reads (state mirror, ACKs, TIMESYNC); the receive path decodes only these
+#: and the types someone subscribed to (:class:`~swarm_ctl.link.fast_rx.FilteringEndpoint`).
+LINK_MESSAGES = ("HEARTBEAT", "COMMAND_ACK", "LOCAL_POSITION_NED", "ATTITUDE", "GLOBAL_POSITION_INT",
+                 "EXTENDED_SYS_STATE", "HOME_POSITION", "SYS_STATUS", "BATTERY_STATUS", "TIMESYNC",
+                 "GIMBAL_DEVICE_ATTITUDE_STATUS")
+#: Mirror fields kept as plain tuples internally and handed out as read-only arrays in snapshots.
+_ARRAY_FIELDS = ("pos_ned_m", "vel_ned_m_s")
+
 ARMABLE_MODES = frozenset({FlightMode.HOLD, FlightMode.POSITION, FlightMode.ALTCTL, FlightMode.MANUAL,
                            FlightMode.STABILIZED, FlightMode.ACRO, FlightMode.MISSION, FlightMode.TAKEOFF})
 
@@ -351,6 +360,7 @@ class VehicleLink:
         self._updated: dict[str, float] = {}
         self._snapshot: VehicleState | None = None
         self._changed = asyncio.Event()
+        self._waiters = 0  # wait_for() calls blocked on _changed (no waiter: no Event churn)
         self._scale_ref: tuple[float, float] | None = None  # (host_s, vehicle_s) for time_scale
         self._time_scale = 1.0
         # autopilot identity (duplicate detection)
@@ -367,6 +377,7 @@ class VehicleLink:
         # subscriptions
         self._subs: list[MessageSubscription] = []
         self._callbacks: list[_Callback] = []
+        self._link_ids = message_ids(LINK_MESSAGES)
 
     # ---- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> VehicleLink:
@@ -388,7 +399,21 @@ class VehicleLink:
     async def _open_wire(self):
         """Open the transport; it must offer ``send(msg, sysid, compid)``, ``close()`` and
         ``local_address`` and deliver every received message to ``self._on_message(msg, addr)``."""
-        return await MavlinkEndpoint.from_url(self.url, on_message=self._on_message, name=self.name)
+        ep = await FilteringEndpoint.from_url(self.url, on_message=self._on_message, name=self.name)
+        ep.accept = self._accepted_ids()
+        return ep
+
+    def _accepted_ids(self) -> frozenset[int] | None:
+        """Ids the receive path must decode: the link's own and every subscribed type (None = all)."""
+        types_ = [x.msg_type for x in (*self._subs, *self._callbacks)]
+        if any(t is None for t in types_):
+            return None
+        return self._link_ids | message_ids(types_)
+
+    def _update_accept(self) -> None:
+        ep = self._endpoint
+        if isinstance(ep, FilteringEndpoint):
+            ep.accept = self._accepted_ids()
 
     async def close(self) -> None:
         """Stop the tasks, end subscriptions, close the socket (idempotent)."""
@@ -427,9 +452,14 @@ class VehicleLink:
     def state(self) -> VehicleState:
         """The latest :class:`VehicleState` snapshot (cheap; rebuilt only after changes)."""
         if self._snapshot is None:
+            fields = dict(self._fields)
+            for k in _ARRAY_FIELDS:
+                v = fields.get(k)
+                if v is not None:
+                    fields[k] = _ro(v)
             self._snapshot = VehicleState(system_id=self.target_system, time_scale=self._time_scale,
                                           updated_s=types.MappingProxyType(dict(self._updated)),
-                                          **self._fields)
+                                          **fields)
         return self._snapshot
 
     @property
@@ -461,11 +491,14 @@ class VehicleLink:
                 raise LinkTimeout(f"{self.name}: {what} (mode {st.mode_name}, armed {st.armed}, "
                                   f"landed_state {st.landed_state})", timeout_s)
             ev = self._changed
+            self._waiters += 1
             try:
                 async with asyncio.timeout(remaining):
                     await ev.wait()
             except TimeoutError:
                 pass
+            finally:
+                self._waiters -= 1
 
     async def wait_ready(self, timeout_s: float) -> VehicleState:
         """Wait for a HEARTBEAT, a local position and the home position (HOME_POSITION is requested
@@ -513,6 +546,7 @@ class VehicleLink:
                                   self.target_system if system == -1 else system, component,
                                   maxsize or self.config.subscription_queue_size)
         self._subs.append(sub)
+        self._update_accept()
         return sub
 
     def add_message_callback(self, msg_type: str | None, callback: MessageCallback, *,
@@ -524,15 +558,18 @@ class VehicleLink:
         cb = _Callback(callback, msg_type.upper() if msg_type else None,
                        self.target_system if system == -1 else system, component)
         self._callbacks.append(cb)
+        self._update_accept()
 
         def remove() -> None:
             if cb in self._callbacks:
                 self._callbacks.remove(cb)
+                self._update_accept()
         return remove
 
     def _unsubscribe(self, sub: MessageSubscription) -> None:
         if sub in self._subs:
             self._subs.remove(sub)
+            self._update_accept()
 
     # ---- commands ----------------------------------------------------------------------------
     async def command_long(self, command: int, params: tuple[float, ...] | list[float] = (), *,
@@ -910,12 +947,16 @@ class VehicleLink:
         self._snapshot = None
 
     def _notify(self) -> None:
+        if not self._waiters:
+            return  # nobody in wait_for(): the next one reads the state first anyway
         ev = self._changed
         self._changed = asyncio.Event()
         ev.set()
 
     def _vehicle_time(self, now: float, time_boot_ms: int) -> None:
-        self._set(now, time_boot_ms=int(time_boot_ms), time_boot_host_s=now)
+        f, u = self._fields, self._updated
+        f["time_boot_ms"] = int(time_boot_ms)
+        f["time_boot_host_s"] = u["time_boot_host_s"] = u["time_boot_ms"] = now
         ref = self._scale_ref
         vs = time_boot_ms / 1000.0
         if ref is None or vs < ref[1]:
@@ -965,13 +1006,17 @@ class VehicleLink:
             elif mtype == "COMMAND_ACK":
                 self._on_ack(msg)
                 return
-            elif mtype == "LOCAL_POSITION_NED":
-                self._set(now, pos_ned_m=_ro((msg.x, msg.y, msg.z)),
-                          vel_ned_m_s=_ro((msg.vx, msg.vy, msg.vz)))
+            elif mtype == "LOCAL_POSITION_NED":  # the hot path (50 Hz): plain dict writes
+                f, u = self._fields, self._updated
+                f["pos_ned_m"] = (msg.x, msg.y, msg.z)
+                f["vel_ned_m_s"] = (msg.vx, msg.vy, msg.vz)
+                u["pos_ned_m"] = u["vel_ned_m_s"] = now
                 self._vehicle_time(now, msg.time_boot_ms)
             elif mtype == "ATTITUDE":
-                self._set(now, roll_rad=float(msg.roll), pitch_rad=float(msg.pitch), yaw_rad=float(msg.yaw),
-                          yaw_rate_rad_s=float(msg.yawspeed))
+                f, u = self._fields, self._updated
+                f["roll_rad"], f["pitch_rad"], f["yaw_rad"], f["yaw_rate_rad_s"] = (
+                    float(msg.roll), float(msg.pitch), float(msg.yaw), float(msg.yawspeed))
+                u["roll_rad"] = u["pitch_rad"] = u["yaw_rad"] = u["yaw_rate_rad_s"] = now
                 self._vehicle_time(now, msg.time_boot_ms)
             elif mtype == "GLOBAL_POSITION_INT":
                 self._set(now, lat_deg=msg.lat / _DEG_E7, lon_deg=msg.lon / _DEG_E7, alt_amsl_m=msg.alt / _MM,
