@@ -9,8 +9,15 @@ Runs the emulator (``sim-bridge run``, real time, 50 Hz telemetry) and the produ
 2. CPU per agent at 10 Hz control with 50 Hz telemetry: utime + stime of the mission process from
    ``/proc/<pid>/stat`` over a tracking window, divided by the window and the number of agents;
 3. 20 agents in one process: the same, plus every agent's control-loop timing from ``mission status``
-   (scheduled ticks' lateness p50/p99/max, skipped deadlines);
-4. resident memory (``VmRSS``) of the mission process with 1 and with 20 agents.
+   over the measurement window only (steady state, not the start-up): scheduled ticks' lateness
+   p50/p99/max, skipped deadlines (counter deltas), delay from a detection's receipt to the tick it
+   triggers (an older agent without the ``recent`` summary falls back to its since-start numbers);
+4. resident memory (``VmRSS``) of the mission process with 1 and with 20 agents;
+5. a bare ``VehicleLink`` (no agent) on the same telemetry, asking for the streams the agent asks
+   for: CPU of that process and the messages/s it received (the link's own share).
+
+Telemetry: the agent asks for LOCAL_POSITION_NED and ATTITUDE at ``telemetry_rate_hz`` (50 Hz) and
+stops the streams it does not read; the emulator's other streams stay at PX4's defaults.
 
 Usage: ``python tools/bench_agent.py [--window S] [--agents N]`` (from the repository root).
 """
@@ -170,6 +177,69 @@ def bench_one(window_s: float, tmp: Path) -> dict:
     return result
 
 
+BARE_LINK = """
+import asyncio, sys, time
+from swarm_ctl.link.vehicle_link import VehicleLink
+try:
+    from swarm_ctl.agent.agent import UNUSED_STREAMS
+except ImportError:  # an agent version that did not stop any stream
+    UNUSED_STREAMS = ()
+
+async def main(port, window):
+    async with VehicleLink(f"udpin://127.0.0.1:{port}", 1) as link:
+        await link.wait_ready(30)
+        for m, hz in [("LOCAL_POSITION_NED", 50.0), ("ATTITUDE", 50.0), ("GLOBAL_POSITION_INT", 5.0)] + [
+                (m, 0.0) for m in UNUSED_STREAMS]:
+            await link.set_message_interval(m, hz)
+        await asyncio.sleep(2.0)
+        ep = link.endpoint
+        n0, c0, t0 = ep.stats.messages_in + getattr(ep, "skipped", 0), time.process_time(), time.monotonic()
+        await asyncio.sleep(window)
+        n1, c1, t1 = ep.stats.messages_in + getattr(ep, "skipped", 0), time.process_time(), time.monotonic()
+        print((n1 - n0) / (t1 - t0), 100 * (c1 - c0) / (t1 - t0))
+
+asyncio.run(main(int(sys.argv[1]), float(sys.argv[2])))
+"""
+
+
+def bench_bare_link(window_s: float, tmp: Path) -> dict:
+    """CPU of a process holding only a VehicleLink on the emulator's stream (no agent)."""
+    port = free_udp_ports(1)[0]
+    scen = write_scenario(tmp / "scen0.yaml", n=1, start_state="airborne_hold", camera_rate_hz=10.0)
+    with emulator(scen, port, 1, speed=1.0):
+        r = subprocess.run([sys.executable, "-c", BARE_LINK, str(port), str(window_s)], cwd=ROOT,
+                           capture_output=True, text=True, timeout=window_s + 60)
+    if r.returncode != 0:
+        raise RuntimeError(f"bare link run failed: {r.stderr[-2000:]}")
+    rate, cpu = (float(x) for x in r.stdout.split())
+    return {"msgs_per_s": rate, "cpu_pct": cpu}
+
+
+def _loop_window(before: dict | None, after: dict | None) -> dict:
+    """Per-vehicle loop timing over the window: counter deltas + the agent's recent-window stats."""
+    lb = {v["name"]: v["loop"] for v in (before or {}).get("vehicles", [])}
+    out = {"ticks": 0, "missed": 0, "late_p50": [], "late_p99": [], "late_max": [], "trig_p50": [],
+           "trig_p99": [], "trig_max": [], "compute": [], "recent": True}
+    for v in (after or {}).get("vehicles", []):
+        la, l0 = v["loop"], lb.get(v["name"], {"ticks": 0, "missed": 0})
+        out["ticks"] += la["ticks"] - l0["ticks"]
+        out["missed"] += la["missed"] - l0["missed"]
+        out["compute"].append(la["compute_ms_mean"])
+        r = la.get("recent")
+        if r is None:  # older agent: since-start numbers only
+            out["recent"] = False
+            out["late_p50"].append(la["late_ms_p50"])
+            out["late_p99"].append(la["late_ms_p99"])
+            out["late_max"].append(la["late_ms_max"])
+            continue
+        for key, src in (("late_p50", "late_ms_p50"), ("late_p99", "late_ms_p99"),
+                         ("late_max", "late_ms_max"), ("trig_p50", "trigger_delay_ms_p50"),
+                         ("trig_p99", "trigger_delay_ms_p99"), ("trig_max", "trigger_delay_ms_max")):
+            if r.get(src) is not None:
+                out[key].append(r[src])
+    return out
+
+
 def bench_many(n: int, window_s: float, tmp: Path) -> dict:
     ports = free_udp_ports(n)
     bus_port = free_udp_ports(1)[0]
@@ -184,19 +254,29 @@ def bench_many(n: int, window_s: float, tmp: Path) -> dict:
                                 stderr=subprocess.DEVNULL)
         try:
             _wait_tracking(rt, 120)
+            time.sleep(2.0)  # let the start-up transient pass
+            st0 = _status(rt)
             c0, t0 = _cpu_s(proc.pid), time.monotonic()
             time.sleep(window_s)
             c1, t1 = _cpu_s(proc.pid), time.monotonic()
             st = _status(rt)
-            loops = [v["loop"] for v in st["vehicles"]] if st else []
+            w = _loop_window(st0, st)
+
+            def med(xs: list[float]) -> float:
+                return statistics.median(xs) if xs else float("nan")
+
             out = {"agents": n, "cpu_pct_per_agent": 100 * (c1 - c0) / (t1 - t0) / n,
                    "cpu_pct_process": 100 * (c1 - c0) / (t1 - t0), "rss_mb_process": _rss_mb(proc.pid),
-                   "late_ms_p50_median": statistics.median(x["late_ms_p50"] for x in loops),
-                   "late_ms_p99_max": max(x["late_ms_p99"] for x in loops),
-                   "late_ms_max": max(x["late_ms_max"] for x in loops),
-                   "missed_deadlines_total": sum(x["missed"] for x in loops),
-                   "ticks_total": sum(x["ticks"] for x in loops),
-                   "compute_ms_mean": statistics.median(x["compute_ms_mean"] for x in loops)}
+                   "late_ms_p50_median": med(w["late_p50"]),
+                   "late_ms_p99_max": max(w["late_p99"], default=float("nan")),
+                   "late_ms_max": max(w["late_max"], default=float("nan")),
+                   "trigger_ms_p50_median": med(w["trig_p50"]),
+                   "trigger_ms_p99_max": max(w["trig_p99"], default=float("nan")),
+                   "trigger_ms_max": max(w["trig_max"], default=float("nan")),
+                   "window_only": w["recent"],
+                   "missed_deadlines_total": w["missed"],
+                   "ticks_total": w["ticks"],
+                   "compute_ms_mean": med(w["compute"])}
             _cli("stop", rt=rt, timeout=60)
         finally:
             if proc.poll() is None:
@@ -215,6 +295,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv if argv is not None else (sys.argv[1:] if __name__ == "__main__" else []))
     with tempfile.TemporaryDirectory(prefix="bench_agent_") as d:
         tmp = Path(d)
+        bare = bench_bare_link(args.window, tmp)
+        print(f"link: bare VehicleLink CPU {bare['cpu_pct']:.2f} % of one core at "
+              f"{bare['msgs_per_s']:.0f} messages/s received")
         one = bench_one(args.window, tmp)
         print(f"agent: detection->setpoint latency median {one['latency_ms_median']:.2f} ms, "
               f"p99 {one['latency_ms_p99']:.2f} ms (n={one['latency_samples']})")
@@ -225,10 +308,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"agent: {many['agents']} agents in one process: CPU {many['cpu_pct_per_agent']:.2f} % "
               "per agent "
               f"({many['cpu_pct_process']:.1f} % total), RSS {many['rss_mb_process']:.1f} MB")
-        print(f"agent: {many['agents']} agents tick lateness median p50 {many['late_ms_p50_median']:.2f} ms, "
-              f"worst p99 {many['late_ms_p99_max']:.2f} ms, max {many['late_ms_max']:.2f} ms; "
-              f"missed deadlines {many['missed_deadlines_total']} of {many['ticks_total']} ticks; "
-              f"compute {many['compute_ms_mean']:.2f} ms/tick")
+        scope = "in the window" if many["window_only"] else "since start (old agent)"
+        print(f"agent: {many['agents']} agents scheduled-tick lateness {scope}: median p50 "
+              f"{many['late_ms_p50_median']:.2f} ms, worst p99 {many['late_ms_p99_max']:.2f} ms, "
+              f"max {many['late_ms_max']:.2f} ms; missed deadlines {many['missed_deadlines_total']} of "
+              f"{many['ticks_total']} ticks in the window; compute {many['compute_ms_mean']:.2f} ms/tick")
+        print(f"agent: {many['agents']} agents detection -> triggered tick: median p50 "
+              f"{many['trigger_ms_p50_median']:.2f} ms, worst p99 {many['trigger_ms_p99_max']:.2f} ms, "
+              f"max {many['trigger_ms_max']:.2f} ms")
         print(f"agent: (emulator during the 20-agent run: {many['emulator']})")
     return 0
 

@@ -88,6 +88,12 @@ GIMBAL_RESEND_RAD = math.radians(0.05)
 DEFAULT_FRAME_URL = "udp://127.0.0.1:5600"
 #: A detection is used as the IBVS feature while younger than this many control periods.
 DETECTION_FRESH_PERIODS = 1.5
+#: Window (wall s) of the ``recent`` control-loop timing in ``mission status``.
+RECENT_WINDOW_S = 10.0
+#: Streams PX4 sends on the offboard link that nothing in the agent reads; stopped at start-up with
+#: SET_MESSAGE_INTERVAL(-1) (PX4: interval < 0 = stop, mavlink_receiver.cpp set_message_interval),
+#: pymavlink backend only (MAVSDK's own plugins may want them).
+UNUSED_STREAMS = ("ATTITUDE_QUATERNION", "ALTITUDE", "GPS_RAW_INT", "GIMBAL_MANAGER_STATUS")
 
 
 class AgentError(SwarmCtlError):
@@ -129,7 +135,7 @@ class VehicleAgent:
     def __init__(self, cfg: MissionConfig, vehicle: VehicleEndpointConfig, *,
                  link_config: LinkConfig | None = None, record_latency: bool = False,
                  step_log: bool = True, frame_hub: FrameHub | None = None,
-                 bus_hub: BusHub | None = None) -> None:
+                 bus_hub: BusHub | None = None, tick_phase: float = 0.0) -> None:
         self.cfg = cfg
         self.vehicle = vehicle
         self.name = vehicle.label
@@ -156,6 +162,7 @@ class VehicleAgent:
         self._trigger = asyncio.Event()
         self._last_detection: Detection | None = None
         self._last_detection_wall: float | None = None
+        self._last_detection_mono: float | None = None
         self._last_detection_any_t: float | None = None  # own or shared (vehicle time)
         self._pending_obs: list[CameraObservation] = []
         self._fused_t: dict[int, float] = {}
@@ -172,6 +179,11 @@ class VehicleAgent:
         self._last_tick_error = ""
         self._last_tick_error_t = -math.inf
         self._late: deque[float] = deque(maxlen=2000)  # wall s a scheduled tick ran after its deadline
+        # (monotonic s, kind, value) per tick for the recent-window summary: kind "late" = a scheduled
+        # tick's lateness (wall s), "trig" = detection receipt -> triggered tick start (wall s),
+        # "missed" = deadlines skipped
+        self._recent: deque[tuple[float, str, float]] = deque(maxlen=4000)
+        self.tick_phase = min(max(float(tick_phase), 0.0), 1.0)
         self.frame_hub = frame_hub
         self._own_hub: FrameHub | None = None
 
@@ -215,15 +227,32 @@ class VehicleAgent:
             "loop": self.loop_summary(),
         }
 
-    def loop_summary(self) -> dict[str, Any]:
-        """Control-loop timing: ticks, skipped deadlines, lateness of scheduled ticks (wall ms)."""
+    def loop_summary(self, recent_s: float = RECENT_WINDOW_S) -> dict[str, Any]:
+        """Control-loop timing: ticks, skipped deadlines, lateness of scheduled ticks (wall ms) since
+        the start, and the same over the last ``recent_s`` wall seconds (``recent``: steady state,
+        without the start-up), with the delay from a detection's receipt to the tick it triggered."""
         late = np.array(self._late) * 1e3 if self._late else np.zeros(1)
+        since = time.monotonic() - recent_s
+        rec = [(k, v) for t, k, v in self._recent if t >= since]
+        r_late = [1e3 * v for k, v in rec if k == "late"]
+        r_trig = [1e3 * v for k, v in rec if k == "trig"]
+
+        def pct(xs: list[float], q: float) -> float | None:
+            return round(float(np.percentile(xs, q)), 3) if xs else None
+
         return {"ticks": self.loop_stats.ticks, "missed": self.loop_stats.missed,
                 "detection_triggered": self.stats.detection_triggered_ticks,
                 "late_ms_p50": round(float(np.percentile(late, 50)), 3),
                 "late_ms_p99": round(float(np.percentile(late, 99)), 3),
                 "late_ms_max": round(float(late.max()), 3),
-                "compute_ms_mean": round(1e3 * self.stats.compute_s_total / max(self.loop_stats.ticks, 1), 3)}
+                "compute_ms_mean": round(1e3 * self.stats.compute_s_total / max(self.loop_stats.ticks, 1), 3),
+                "recent": {"window_s": recent_s, "ticks": sum(1 for k, _ in rec if k != "missed"),
+                           "scheduled": len(r_late), "triggered": len(r_trig),
+                           "missed": int(sum(v for k, v in rec if k == "missed")),
+                           "late_ms_p50": pct(r_late, 50), "late_ms_p99": pct(r_late, 99),
+                           "late_ms_max": round(max(r_late), 3) if r_late else None,
+                           "trigger_delay_ms_p50": pct(r_trig, 50), "trigger_delay_ms_p99": pct(r_trig, 99),
+                           "trigger_delay_ms_max": round(max(r_trig), 3) if r_trig else None}}
 
     # ---- lifecycle ---------------------------------------------------------------------------
     async def run(self) -> None:
@@ -340,7 +369,10 @@ class VehicleAgent:
             log.debug("%s: gimbal manager configure not accepted: %s", self.name, exc)
         rate = self.cfg.telemetry_rate_hz
         # the control loop uses local position + attitude; GLOBAL_POSITION_INT only for display
-        for msg, hz in (("LOCAL_POSITION_NED", rate), ("ATTITUDE", rate), ("GLOBAL_POSITION_INT", 5.0)):
+        wanted = [("LOCAL_POSITION_NED", rate), ("ATTITUDE", rate), ("GLOBAL_POSITION_INT", 5.0)]
+        if self.link.backend == "pymavlink":
+            wanted += [(m, 0.0) for m in UNUSED_STREAMS]
+        for msg, hz in wanted:
             try:
                 await self.link.set_message_interval(msg, hz)
             except (CommandError, LinkTimeout) as exc:
@@ -472,6 +504,7 @@ class VehicleAgent:
         self.stats.detections += 1
         self._last_detection = det
         self._last_detection_wall = time.perf_counter()
+        self._last_detection_mono = time.monotonic()
         self._last_detection_any_t = det.t_s
         self._pending_obs.append(CameraObservation(det.uv_px, pos, rot_ned_from_camera(yaw, pitch), det.t_s))
         self._trigger.set()
@@ -504,7 +537,9 @@ class VehicleAgent:
     async def _control_loop(self) -> None:
         period = self.dt_s
         clock = self.clock
-        next_t = clock.now()
+        # agents of one process start their loops together: spread their scheduled deadlines over
+        # the period (tick_phase = i/N) so that they do not all fall due at the same instant
+        next_t = clock.now() + self.tick_phase * period
         last_tick = -math.inf
         last_triggered = False
         while not self._stop.is_set():
@@ -526,8 +561,11 @@ class VehicleAgent:
                 break
             now = clock.now()
             triggered = now < next_t - 1e-6
+            mono = time.monotonic()
             if triggered:
                 self.stats.detection_triggered_ticks += 1
+                if self._last_detection_mono is not None:
+                    self._recent.append((mono, "trig", mono - self._last_detection_mono))
                 # re-anchor on the detection; the next deadline gets 10 % grace so that the next
                 # detection (expected ≈ Δt later) wins the race against it and keeps the phase lock
                 next_t = now + 0.1 * period
@@ -535,9 +573,11 @@ class VehicleAgent:
                 late = now - next_t
                 self.loop_stats.max_late_s = max(self.loop_stats.max_late_s, late)
                 self._late.append(late / max(clock.speed, 1e-6))
+                self._recent.append((mono, "late", late / max(clock.speed, 1e-6)))
                 if late > period:
                     missed = int(late // period)
                     self.loop_stats.missed += missed
+                    self._recent.append((mono, "missed", float(missed)))
                     next_t += missed * period
             self.loop_stats.ticks += 1
             last_tick = now
@@ -653,21 +693,22 @@ class VehicleAgent:
                              fence=self.cfg.geofence, limits=lim, dt_s=self.dt_s, gimbal_pitch_rad=pitch,
                              own_vel_ned_m_s=vel, neighbours_vel_ned_m_s=nb_vel)
         self._prev_cmd = safe.vel_ned_m_s
-        # setpoint + gimbal (pitch target one step ahead, and the rate)
-        self.link.send_velocity_ned(safe.vel_ned_m_s, safe.yaw_rate_rad_s)
-        self.stats.setpoints += 1
+        # setpoint + gimbal (pitch target one step ahead, and the rate): one datagram
+        pmin, pmax = math.radians(lim.gimbal_pitch_min_deg), math.radians(lim.gimbal_pitch_max_deg)
+        self._gimbal_pitch_cmd = float(min(max(pitch + safe.gimbal_pitch_rate_rad_s * self.dt_s, pmin), pmax))
+        with self.link.batch():
+            self.link.send_velocity_ned(safe.vel_ned_m_s, safe.yaw_rate_rad_s)
+            self.stats.setpoints += 1
+            # the gimbal manager holds its last setpoint: send on change, and at least every 0.5 s
+            if (abs(self._gimbal_pitch_cmd - self._gimbal_sent[0]) > GIMBAL_RESEND_RAD
+                    or t - self._gimbal_sent[1] >= 0.5):
+                with contextlib.suppress(ValueError):
+                    self.link.send_gimbal_pitch_yaw(self._gimbal_pitch_cmd, math.nan,
+                                                    safe.gimbal_pitch_rate_rad_s, math.nan)
+                    self._gimbal_sent = (self._gimbal_pitch_cmd, t)
         if self.stats.latency_s is not None and self._last_detection_wall is not None:
             self.stats.latency_s.append(time.perf_counter() - self._last_detection_wall)
             self._last_detection_wall = None
-        pmin, pmax = math.radians(lim.gimbal_pitch_min_deg), math.radians(lim.gimbal_pitch_max_deg)
-        self._gimbal_pitch_cmd = float(np.clip(pitch + safe.gimbal_pitch_rate_rad_s * self.dt_s, pmin, pmax))
-        # the gimbal manager holds its last setpoint: send on change, and at least every 0.5 s
-        if (abs(self._gimbal_pitch_cmd - self._gimbal_sent[0]) > GIMBAL_RESEND_RAD
-                or t - self._gimbal_sent[1] >= 0.5):
-            with contextlib.suppress(ValueError):
-                self.link.send_gimbal_pitch_yaw(self._gimbal_pitch_cmd, math.nan,
-                                                safe.gimbal_pitch_rate_rad_s, math.nan)
-                self._gimbal_sent = (self._gimbal_pitch_cmd, t)
         self._log_step(t, st, pos, vel, yaw, pitch, uv, safe.vel_ned_m_s, safe.yaw_rate_rad_s, mode)
         self._publish(t, pos, vel, yaw, uv is not None)
 

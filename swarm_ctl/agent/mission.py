@@ -44,8 +44,10 @@ class Mission:
         self.paths = MissionPaths(runtime_dir(runtime or cfg.runtime_dir), name)
         # one bus socket for all the agents of this process (each datagram parsed once)
         self.bus_hub = BusHub(cfg.bus)
-        self.agents = [VehicleAgent(cfg, v, bus_hub=self.bus_hub, **(agent_kwargs or {}))
-                       for v in cfg.vehicles]
+        # tick_phase i/N: the agents' scheduled control ticks are spread over the period
+        n = len(cfg.vehicles)
+        self.agents = [VehicleAgent(cfg, v, bus_hub=self.bus_hub, tick_phase=i / n, **(agent_kwargs or {}))
+                       for i, v in enumerate(cfg.vehicles)]
         self.handle_signals = handle_signals
         self._stop_requested = asyncio.Event()
         self._done = asyncio.Event()

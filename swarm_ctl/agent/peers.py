@@ -232,22 +232,33 @@ def conservative_diagonal(cov) -> np.ndarray:
     return np.minimum(c * d, 1e8)
 
 
+def _finite_list(x) -> list[float]:
+    """``np.nan_to_num(x).tolist()`` for a short vector (NaN → 0, ±inf → ±float max), without numpy."""
+    out = []
+    for c in x:
+        c = float(c)
+        out.append(c if c - c == 0.0 else (0.0 if c != c else math.copysign(_FLOAT_MAX, c)))
+    return out
+
+
+_FLOAT_MAX = float(np.finfo(float).max)
+
+
 def encode_own_state(own: OwnState, home: Home | LocalGeodetic,
                      time_boot_ms: int) -> list[mavlink2.MAVLink_message]:
     """OwnState -> GLOBAL_POSITION_INT (+ FOLLOW_TARGET when there is an estimate)."""
     geo = _local(home)
     lat, lon, alt = geo.to_geodetic(own.pos_ned_m)
-    v = np.nan_to_num(np.asarray(own.vel_ned_m_s, float))
-    hdg = int(round(np.degrees(own.yaw_rad) % 360.0 * 100)) % 36000
+    v = _finite_list(own.vel_ned_m_s)
+    hdg = int(round(math.degrees(float(own.yaw_rad)) % 360.0 * 100)) % 36000
     t_ms = int(time_boot_ms) & 0xFFFFFFFF
     msgs: list[mavlink2.MAVLink_message] = [mavlink2.MAVLink_global_position_int_message(
         t_ms, int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)), int(round(float(alt) * 1000)),
         int(round(-float(own.pos_ned_m[2]) * 1000)),
-        *(int(np.clip(round(c * 100), -32768, 32767)) for c in v), hdg)]
+        *(int(round(min(max(c * 100.0, -32768.0), 32767.0))) for c in v), hdg)]
     if own.target_pos_ned_m is not None:
         tlat, tlon, talt = geo.to_geodetic(own.target_pos_ned_m)
-        tv = (np.zeros(3) if own.target_vel_ned_m_s is None
-              else np.nan_to_num(np.asarray(own.target_vel_ned_m_s, float)))
+        tv = [0.0, 0.0, 0.0] if own.target_vel_ned_m_s is None else _finite_list(own.target_vel_ned_m_s)
         var = np.full(6, 1e4) if own.target_cov is None else conservative_diagonal(own.target_cov)
         msgs.append(mavlink2.MAVLink_follow_target_message(
             t_ms, FOLLOW_TARGET_POS | FOLLOW_TARGET_VEL, int(round(float(tlat) * 1e7)),

@@ -132,24 +132,31 @@ class SafeCommand:
     separation_active: bool
 
 
+def _finite_copy(x) -> np.ndarray:
+    """``np.nan_to_num(np.asarray(x, float))`` (a float copy, NaN → 0, ±inf → ±max) — cheap when finite."""
+    a = np.array(x, dtype=float)
+    return a if np.isfinite(a).all() else np.nan_to_num(a)
+
+
 def safe_velocity(vel_ned_m_s, yaw_rate_rad_s: float, gimbal_pitch_rate_rad_s: float, pos_ned_m,
                   neighbours_ned_m, prev_vel_ned_m_s, *, swarm: SwarmConfig, fence: GeofenceConfig,
                   limits: LimitsConfig, dt_s: float, gimbal_pitch_rad: float | None = None,
                   enforce_fence_altitude: bool = True, own_vel_ned_m_s=None,
                   neighbours_vel_ned_m_s=None) -> SafeCommand:
     """Separation → geofence → saturation (speed, acceleration, rates). Never returns NaN."""
-    v = np.nan_to_num(np.asarray(vel_ned_m_s, float))
+    v = _finite_copy(vel_ned_m_s)
     nb = np.asarray(neighbours_ned_m, float).reshape(-1, 3)
     v_sep = min_separation_velocity(v, pos_ned_m, nb, swarm, min(limits.max_speed_xy_m_s, 5.0),
                                     own_vel_ned_m_s=own_vel_ned_m_s,
                                     neighbours_vel_ned_m_s=neighbours_vel_ned_m_s)
-    separation = not np.allclose(v_sep, v)
+    # np.allclose(v_sep, v) without its overhead (both finite): |a − b| ≤ 1e-8 + 1e-5·|b|
+    separation = not bool(np.all(np.abs(v_sep - v) <= 1e-8 + 1e-5 * np.abs(v)))
     if enforce_fence_altitude:
         v_f, status = geofence_velocity(v_sep, pos_ned_m, fence)
     else:  # during take-off / landing only the horizontal walls apply
         v_f, status = geofence_velocity(v_sep, pos_ned_m, fence.model_copy(
             update={"min_altitude_m": 0.0, "max_altitude_m": 1e9}))
-    prev = None if prev_vel_ned_m_s is None else np.nan_to_num(np.asarray(prev_vel_ned_m_s, float))
+    prev = None if prev_vel_ned_m_s is None else _finite_copy(prev_vel_ned_m_s)
     yaw = 0.0 if not math.isfinite(yaw_rate_rad_s) else yaw_rate_rad_s
     pitch = 0.0 if not math.isfinite(gimbal_pitch_rate_rad_s) else gimbal_pitch_rate_rad_s
     gp = gimbal_pitch_rad if gimbal_pitch_rad is not None and math.isfinite(gimbal_pitch_rad) else None

@@ -18,8 +18,16 @@ from typing import Any
 import numpy as np
 
 
+def _num(f: float) -> float | None:
+    return round(f, 6) if f - f == 0.0 else None  # f - f is NaN for NaN and ±inf
+
+
 def _clean(x: Any) -> Any:
+    if type(x) is float:  # the common cases first (one line per tick per vehicle)
+        return round(x, 6) if x - x == 0.0 else None
     if isinstance(x, np.ndarray):
+        if x.dtype.kind == "f" and x.ndim == 1:
+            return [_num(v) for v in x.tolist()]
         return [_clean(v) for v in x.tolist()]
     if isinstance(x, (list, tuple)):
         return [_clean(v) for v in x]

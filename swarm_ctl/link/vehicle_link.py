@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import contextlib
 import dataclasses
 import logging
 import math
@@ -374,6 +375,7 @@ class VehicleLink:
         # setpoint stream bookkeeping
         self._sp_times: collections.deque[float] = collections.deque(maxlen=256)
         self._sp_run_start: float | None = None
+        self._batching = False
         # subscriptions
         self._subs: list[MessageSubscription] = []
         self._callbacks: list[_Callback] = []
@@ -847,7 +849,26 @@ class VehicleLink:
         return int((self.now_s() - self._t0) * 1000.0)
 
     def _send(self, msg: MAVLinkMessage) -> None:
-        self.endpoint.send(msg, self.own_system_id, self.own_component_id)
+        if self._batching:
+            self._endpoint.queue(msg, self.own_system_id, self.own_component_id)
+        else:
+            self.endpoint.send(msg, self.own_system_id, self.own_component_id)
+
+    @contextlib.contextmanager
+    def batch(self):
+        """Messages sent inside go out together in one UDP datagram at the end (one system call,
+        one wake-up of the autopilot's MAVLink thread — PX4 parses every frame of a datagram, and
+        batches its own output the same way). A wire without ``queue``/``flush`` sends as usual."""
+        ep = self.endpoint
+        if self._batching or not hasattr(ep, "queue"):
+            yield
+            return
+        self._batching = True
+        try:
+            yield
+        finally:
+            self._batching = False
+            ep.flush()
 
     def _send_command(self, command: int, params, confirmation: int, component: int | None = None) -> None:
         self._send(codec.command_long(command, params, target_system=self.target_system,
