@@ -72,9 +72,9 @@ class SwarmConfig(_Section):
 
         u_spread,i = clip(ρ_i k_φ c_i, ±v_spread) t̂_i
 
-    (c_i the bearing from UAV i to its slot among N evenly spaced slots fitted to the bearings seen
-    from the target, weights max(ρ_j, ρ_w)²; ρ_i the horizontal range; t̂_i the tangent of
-    increasing bearing).  ``spread_gain = 0`` is the paper's formation (``swarm_ctl.sim.paper_core_config``).
+    (c_i the bearing from UAV i to its slot among N evenly spaced slots fitted by least squares to
+    the bearings seen from the target; ρ_i the horizontal range; t̂_i the tangent of increasing
+    bearing).  ``spread_gain = 0`` is the paper's formation (``swarm_ctl.sim.paper_core_config``).
     """
 
     k_gain: float = Field(10.0, ge=0, description="k")
@@ -86,8 +86,6 @@ class SwarmConfig(_Section):
         1.0, ge=0, description="k_φ, 1/s: even-bearing spread about the target (0 = off, the paper)")
     spread_max_speed_m_s: float = Field(
         10.0, gt=0, description="v_spread, bound on the spread's tangential speed")
-    spread_min_weight_range_m: float = Field(
-        50.0, gt=0, description="ρ_w: slot-fit weights max(ρ_j, ρ_w)² (arc length to fly)")
 
     @model_validator(mode="after")
     def _check(self) -> SwarmConfig:

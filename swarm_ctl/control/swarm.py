@@ -23,22 +23,20 @@ the d_q ring (radius ρ = √(d_q² − h²) ≈ 86.6 m: k(1/r − r/d_U²) ≈ 
 paper's k = 10, d_U = 200 m) and d_U cannot be reached on the ring for N ≥ 2, so it barely spreads
 the UAVs in bearing.  The spread task drives the bearings seen from the target to *even slots*:
 every UAV sorts the bearings it knows (its own first), fits N evenly spaced slots to them by
-weighted least squares — weights ρ_j², i.e. the arc length each UAV would have to fly, so the
-far (angularly slow) UAVs keep their bearings and the near ones make room — and flies to its own
-slot, bounded in speed::
+least squares and flies to its own slot, bounded in speed::
 
     φ_i = atan2(E_i − E_q, N_i − N_q),   δ_(0) = 0 < δ_(1) ≤ … ≤ δ_(N−1)   sorted (φ_j − φ_i) mod 2π
-    c_i = Σ_k w_(k) (δ_(k) − 2πk/N) / Σ_k w_(k),   w_j = max(ρ_j, ρ_min)²    (slot offset, rad)
+    c_i = (1/N) Σ_k (δ_(k) − 2πk/N)                                        (own slot − own bearing)
     u_spread,i = clip(ρ_i k_φ c_i, −v_spread, v_spread) · [−sin φ_i, cos φ_i, 0]
 
 In one common frame (bearings unwrapped in their circular order ψ_0 < … < ψ_{N−1} < ψ_0 + 2π)
-every UAV computes the same slots ``ψ*_j = m + 2πj/N``, ``m`` the weighted mean of ``ψ_j − 2πj/N``,
-and ``c_i = ψ*_i − ψ_i`` (the 2π wraps of δ and of 2πk/N cancel).  Unsaturated,
-``ψ̇_i = k_φ (ψ*_i − ψ_i)`` and Σ_i w_i c_i = 0 keeps the weighted mean, so with equal (or slowly
-varying) weights the slots stay fixed, every bearing error decays at rate k_φ independently of N,
-and the circular order is kept (ψ(t) is a convex combination of two ordered sets).  Even spacing
-(every gap 2π/N) is the only rest point: the largest effective view of N 80° cameras,
-min(360°, 80° N).
+every UAV computes the same slots ``ψ*_j = m + 2πj/N``, ``m`` the mean of ``ψ_j − 2πj/N``, and
+``c_i = ψ*_i − ψ_i`` (the 2π wraps of δ and of 2πk/N cancel).  Σ_i c_i = 0 keeps the mean, so
+the slots stay fixed; unsaturated, ``ψ̇_i = k_φ (ψ*_i − ψ_i)``: every bearing error decays at rate
+k_φ independently of N, and the circular order is kept (ψ(t) is a convex combination of two ordered
+sets).  Even spacing (every gap 2π/N) is the only rest point: the largest effective view of N 80°
+cameras, min(360°, 80° N).  (Weighting the fit by ρ_j², to leave the far, angularly slow UAVs in
+place, measured no better: docs/FORMATION.md.)
 """
 
 from __future__ import annotations
@@ -175,7 +173,7 @@ def remove_approach(vel_rel_m_s, pos_ned_m, neighbours_ned_m, radius_m: float) -
 def spread_velocity(pos_ned_m, target_ned_m, neighbours_ned_m, cfg: SwarmConfig) -> np.ndarray:
     """Bearing-spread velocity (3,) in m/s, horizontal, tangential about the target (module doc)::
 
-        u = clip(ρ k_φ c, ±v_spread) [−sin φ, cos φ, 0],   c = Σ_k w_(k) (δ_(k) − 2πk/N) / Σ_k w_(k)
+        u = clip(ρ k_φ c, ±v_spread) [−sin φ, cos φ, 0],   c = (1/N) Σ_k (δ_(k) − 2πk/N)
 
     ``pos_ned_m`` (3,) own position, ``target_ned_m`` (3,) the target (estimate), ``neighbours_ned_m``
     (k, 3).  Zeros without neighbours, with ``spread_gain = 0``, or closer than
@@ -201,20 +199,15 @@ def spread_unchecked(p: np.ndarray, q: np.ndarray, nb: np.ndarray, cfg: SwarmCon
     if rho < SPREAD_MIN_RANGE_M:
         return np.zeros(3)
     jn, je = nb[:, 0] - q[0], nb[:, 1] - q[1]
-    r2 = jn * jn + je * je
-    ok = r2 >= SPREAD_MIN_RANGE_M**2
+    ok = jn * jn + je * je >= SPREAD_MIN_RANGE_M**2
     if not ok.any():
         return np.zeros(3)
     phi = math.atan2(de, dn)
-    # δ_(k) sorted (φ_j − φ_i) mod 2π, self first at 0;  w = max(ρ, ρ_min)²
-    delta = np.mod(np.arctan2(je[ok], jn[ok]) - phi, 2.0 * math.pi)
-    order = np.argsort(delta)
+    # δ_(k) sorted (φ_j − φ_i) mod 2π, self first at δ_(0) = 0
+    delta = np.sort(np.mod(np.arctan2(je[ok], jn[ok]) - phi, 2.0 * math.pi))
     n = delta.size + 1
-    w_min = cfg.spread_min_weight_range_m**2
-    w = np.concatenate(([max(rho * rho, w_min)], np.maximum(r2[ok][order], w_min)))
-    d = np.concatenate(([0.0], delta[order]))
-    # c = Σ w_(k) (δ_(k) − 2πk/N) / Σ w_(k): own slot minus own bearing
-    c = float(w @ (d - 2.0 * math.pi * np.arange(n) / n)) / float(w.sum())
+    # c = (1/N) Σ_k (δ_(k) − 2πk/N): own slot minus own bearing (the k = 0 term is 0)
+    c = float((delta - 2.0 * math.pi * np.arange(1, n) / n).sum()) / n
     # v_t = clip(ρ k_φ c, ±v_spread) along t̂ = [−sin φ, cos φ, 0]
     vmax = cfg.spread_max_speed_m_s
     v_t = min(max(rho * k * c, -vmax), vmax)

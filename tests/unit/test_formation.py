@@ -51,7 +51,7 @@ def test_spread_moves_into_the_larger_bearing_gap_tangentially():
     p = ring([0.0])[0]
     nb = ring([math.radians(30.0), math.radians(-120.0)])  # gap ahead 30°, behind 120°
     u = spread_velocity(p, np.zeros(3), nb, SwarmConfig(spread_gain=0.01))
-    # sorted δ = 0, 30°, 240°; slots 0, 120°, 240° (equal weights): c = (0 − 90° + 0)/3 = −30°,
+    # sorted δ = 0, 30°, 240°; slots 0, 120°, 240°: c = (0 − 90° + 0)/3 = −30°,
     # towards decreasing bearing, i.e. along −t̂ = [0, −1, 0] at φ = 0
     expect = RHO * 0.01 * math.radians(-30.0)
     assert u == pytest.approx([0.0, expect, 0.0], abs=1e-12)
@@ -71,8 +71,8 @@ def test_spread_is_bounded_and_zero_at_even_spacing():
 
 
 def test_spread_does_not_rotate_the_formation():
-    """Every UAV fits the same slots, so Σ_i w_i c_i = 0: the weighted bearing rates
-    w_i φ̇_i (φ̇_i = u_i·t̂_i/ρ_i, w_i = max(ρ_i, ρ_w)²) sum to zero (unsaturated)."""
+    """Every UAV fits the same slots, so Σ_i c_i = 0: the bearing rates φ̇_i = u_i·t̂_i/ρ_i sum to
+    zero (unsaturated), whatever the ranges."""
     rng = np.random.default_rng(3)
     b = rng.uniform(-np.pi, np.pi, 7)
     r = rng.uniform(80.0, 300.0, 7)
@@ -82,8 +82,7 @@ def test_spread_does_not_rotate_the_formation():
     rates = []
     for i in range(7):
         u = spread_velocity(pos[i], np.zeros(3), np.delete(pos, i, axis=0), cfg)
-        w = max(r[i], cfg.spread_min_weight_range_m) ** 2
-        rates.append(w * (-u[0] * math.sin(b[i]) + u[1] * math.cos(b[i])) / r[i])
+        rates.append((-u[0] * math.sin(b[i]) + u[1] * math.cos(b[i])) / r[i])
     assert abs(sum(rates)) < 1e-9 * max(abs(x) for x in rates)
     assert max(abs(x) for x in rates) > 1e-5
 
