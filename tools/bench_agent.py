@@ -198,7 +198,11 @@ async def main(port, window):
         n1, c1, t1 = ep.stats.messages_in + getattr(ep, "skipped", 0), time.process_time(), time.monotonic()
         print((n1 - n0) / (t1 - t0), 100 * (c1 - c0) / (t1 - t0))
 
-asyncio.run(main(int(sys.argv[1]), float(sys.argv[2])))
+try:  # the mission's own event loop choice (uvloop when installed), for a like-for-like number
+    from swarm_ctl.agent.cli_mission import run_event_loop
+except ImportError:
+    run_event_loop = asyncio.run
+run_event_loop(main(int(sys.argv[1]), float(sys.argv[2])))
 """
 
 

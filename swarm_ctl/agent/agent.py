@@ -82,6 +82,11 @@ SEARCH_GIMBAL_PITCH_RAD = math.radians(-35.0)
 FUSE_PERIOD_S = 0.5
 FUSE_PERIOD_OWN_FRESH_S = 2.0
 FUSE_MAX_PER_TICK = 1
+#: While the own camera sees the target (10 Hz own updates), at most one fusion per this many vehicle
+#: seconds in total, whatever the swarm size (a covariance intersection costs ≈ 0.4 ms: with 19
+#: neighbours every 2 s it ran on ~90 % of the ticks). 3 vehicles (2 neighbours every 2 s) are not
+#: affected.
+FUSE_INTERVAL_OWN_FRESH_S = 1.0
 #: A new gimbal pitch setpoint is sent when it moved by more than this (else every 0.5 s).
 GIMBAL_RESEND_RAD = math.radians(0.05)
 #: Where the renderer sends frames by default (sim_bridge.render; PX4 SITL's video port).
@@ -166,6 +171,7 @@ class VehicleAgent:
         self._last_detection_any_t: float | None = None  # own or shared (vehicle time)
         self._pending_obs: list[CameraObservation] = []
         self._fused_t: dict[int, float] = {}
+        self._last_fuse_t = -math.inf
         self._prev_cmd = np.zeros(3)
         self._gimbal_pitch_cmd = SEARCH_GIMBAL_PITCH_RAD
         self._gimbal_sent = (math.inf, -math.inf)  # (pitch sent, vehicle time)
@@ -616,6 +622,8 @@ class VehicleAgent:
         # Each neighbour at most every FUSE_PERIOD_S, at most FUSE_MAX_PER_TICK per tick, those
         # whose camera sees the target first, then the most certain (smallest trace).
         own_fresh = self._last_detection is not None and t - self._last_detection.t_s <= 1.0
+        if own_fresh and t - self._last_fuse_t < FUSE_INTERVAL_OWN_FRESH_S:
+            return
         period = FUSE_PERIOD_OWN_FRESH_S if own_fresh else FUSE_PERIOD_S
         shares = [(sid, sh) for sid, sh in self.bus.table.target_shares(t, self.cfg.failsafe.target_lost_s)
                   if sh.t_s - self._fused_t.get(sid, -math.inf) >= period
@@ -623,6 +631,7 @@ class VehicleAgent:
         shares.sort(key=lambda x: (not x[1].sees_target, float(np.trace(x[1].cov))))
         for sid, share in shares[:FUSE_MAX_PER_TICK]:
             self._fused_t[sid] = share.t_s
+            self._last_fuse_t = t
             if share.sees_target:
                 self._last_detection_any_t = max(self._last_detection_any_t or -math.inf, share.t_s)
             est = TargetEstimate(min(share.t_s, t), share.mean, share.cov)

@@ -36,6 +36,23 @@ from swarm_ctl.config import MissionConfig, load_yaml, sitl_vehicles, validate
 from swarm_ctl.errors import ConfigError
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_RUNNING = 0, 1, 2, 3
+#: ``SWARM_CTL_EVENT_LOOP=asyncio`` forces the standard event loop even when uvloop is installed.
+EVENT_LOOP_ENV = "SWARM_CTL_EVENT_LOOP"
+
+
+def run_event_loop(coro):
+    """``asyncio.run(coro)``, on uvloop when it is installed (libuv's loop: each wake-up of the
+    mission process — ~75 telemetry datagrams/s per vehicle — costs about half the CPU of the
+    pure-Python loop). ``$SWARM_CTL_EVENT_LOOP=asyncio`` keeps the standard loop."""
+    if os.environ.get(EVENT_LOOP_ENV, "").lower() != "asyncio":
+        try:
+            import uvloop
+        except ImportError:
+            pass
+        else:
+            with asyncio.Runner(loop_factory=uvloop.new_event_loop) as runner:
+                return runner.run(coro)
+    return asyncio.run(coro)
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -134,7 +151,7 @@ def _start(args: argparse.Namespace) -> int:
 
     mission = Mission(cfg, name=args.name, runtime=str(paths.dir))
     try:
-        rc = asyncio.run(mission.run())
+        rc = run_event_loop(mission.run())
     except MissionRunning as exc:
         _err(str(exc))
         return EXIT_RUNNING

@@ -154,12 +154,12 @@ class PeerTable:
 
     def neighbours(self, own_pos_ned_m, range_m: float, now_s: float | None = None) -> list[PeerState]:
         """Fresh peers within ``range_m`` (γ) of ``own_pos_ned_m``, nearest first."""
-        own = np.asarray(own_pos_ned_m, float)
+        own = [float(x) for x in own_pos_ned_m]
         out = []
         for p in self._peers.values():
             if now_s is not None and now_s - p.t_s > self.stale_after_s:
                 continue
-            d = float(np.linalg.norm(p.pos_ned_m - own))
+            d = math.dist(own, p.pos_ned_m)
             if d <= range_m:
                 out.append((d, p))
         out.sort(key=lambda dp: dp[0])
