@@ -374,8 +374,9 @@ class VehicleAgent:
         except (CommandError, LinkTimeout) as exc:
             log.debug("%s: gimbal manager configure not accepted: %s", self.name, exc)
         rate = self.cfg.telemetry_rate_hz
-        # the control loop uses local position + attitude; GLOBAL_POSITION_INT only for display
-        wanted = [("LOCAL_POSITION_NED", rate), ("ATTITUDE", rate), ("GLOBAL_POSITION_INT", 5.0)]
+        # the control loop uses local position + attitude; nothing in the agent reads
+        # GLOBAL_POSITION_INT (the bus converts the local position): 1 Hz keeps the mirror's lat/lon alive
+        wanted = [("LOCAL_POSITION_NED", rate), ("ATTITUDE", rate), ("GLOBAL_POSITION_INT", 1.0)]
         if self.link.backend == "pymavlink":
             wanted += [(m, 0.0) for m in UNUSED_STREAMS]
         for msg, hz in wanted:
