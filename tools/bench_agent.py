@@ -182,13 +182,14 @@ import asyncio, sys, time
 from swarm_ctl.link.vehicle_link import VehicleLink
 try:
     from swarm_ctl.agent.agent import UNUSED_STREAMS
-except ImportError:  # an agent version that did not stop any stream
-    UNUSED_STREAMS = ()
+    GPI_HZ = 1.0
+except ImportError:  # an agent version that did not stop any stream (and asked for 5 Hz GPI)
+    UNUSED_STREAMS, GPI_HZ = (), 5.0
 
 async def main(port, window):
     async with VehicleLink(f"udpin://127.0.0.1:{port}", 1) as link:
         await link.wait_ready(30)
-        for m, hz in [("LOCAL_POSITION_NED", 50.0), ("ATTITUDE", 50.0), ("GLOBAL_POSITION_INT", 5.0)] + [
+        for m, hz in [("LOCAL_POSITION_NED", 50.0), ("ATTITUDE", 50.0), ("GLOBAL_POSITION_INT", GPI_HZ)] + [
                 (m, 0.0) for m in UNUSED_STREAMS]:
             await link.set_message_interval(m, hz)
         await asyncio.sleep(2.0)
