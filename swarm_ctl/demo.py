@@ -88,7 +88,6 @@ class DemoOptions:
     plots: bool = True
     live: bool | None = None  # None: rich table iff stdout is a TTY
     seed: int | None = None
-    align_origins: bool = True  # see align_bus_origins
     point_target: bool = False  # the paper's point target instead of the scenario's box
 
     def __post_init__(self) -> None:
@@ -157,9 +156,6 @@ def add_demo_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         "reports the target point itself, which is what e_x, e_y, e_a are measured on")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-live", action="store_true", help="plain progress lines even on a TTY")
-    p.add_argument("--no-origin-fix", action="store_true",
-                   help="do not align the agents' swarm-bus origin with the vehicles' local origin "
-                        "(shows the agent's home/origin issue, docs/DEMO.md)")
     return p
 
 
@@ -172,7 +168,6 @@ def options_from_args(args: argparse.Namespace) -> DemoOptions:
         limits=getattr(args, "limits", "paper"), end_action=getattr(args, "end_action", "hold"),
         default_ports=getattr(args, "default_ports", False), plots=not getattr(args, "no_plots", False),
         live=False if getattr(args, "no_live", False) else None, seed=getattr(args, "seed", None),
-        align_origins=not getattr(args, "no_origin_fix", False),
         point_target=getattr(args, "point_target", False))
 
 
@@ -477,8 +472,6 @@ async def run_emulated(opts: DemoOptions, progress: Progress | None = None,
                 raise DemoError("the mission ended during start-up: " + _mission_reason(mission))
             if interrupted.is_set():
                 raise KeyboardInterrupt
-            if opts.align_origins:
-                align_bus_origins(mission)
             if all(a.phase is Phase.TRACKING for a in agents):
                 break
             if now() > startup_deadline:
@@ -490,8 +483,6 @@ async def run_emulated(opts: DemoOptions, progress: Progress | None = None,
         t_end = t_track0 + opts.duration_s + 2.5 * cfg.control.dt_s
         log.info("demo: every UAV tracking at t=%.1f s; tracking until t=%.1f s", t_track0, t_end)
         while agents[0].clock.now() < t_end:  # tracking
-            if opts.align_origins:
-                align_bus_origins(mission)
             if mission_task.done():
                 raise DemoError("the mission ended while tracking: " + _mission_reason(mission))
             if interrupted.is_set():
@@ -537,7 +528,7 @@ async def run_emulated(opts: DemoOptions, progress: Progress | None = None,
     logs = [log_dir / f"{a.name}.jsonl" for a in mission.agents]
     loop_stats = {a.name: a.loop_summary() for a in mission.agents}
     info = {"mode": "emulated", "scenario": sc.name, "seed": sc.seed, "speed": opts.speed,
-            "point_target": opts.point_target, "origin_fix": opts.align_origins,
+            "point_target": opts.point_target,
             "limits": opts.limits, "end_action": opts.end_action, "end_results": end_results,
             "base_port": ports.base_port, "tracking_start_sim_s": t_track0,
             "tracking_duration_s": opts.duration_s, "interrupted": interrupted.is_set(),
@@ -552,41 +543,6 @@ async def run_emulated(opts: DemoOptions, progress: Progress | None = None,
              "achieved_speed": stats.sim_time_s / stats.wall_time_s if stats.wall_time_s > 0 else math.nan,
              "telemetry_on_time": stats.fraction_on_time}
     return DemoResult(run_dir, summary, paths, wall, facts, record)
-
-
-def local_origin(home) -> tuple[float, float, float]:
-    """Geodetic origin of a vehicle's local NED frame from its HOME_POSITION: the home point's
-    geodetic position moved by −(x, y, z) (MAVLink: x, y, z = the home's local position)."""
-    from swarm_ctl.geometry.frames import ned_to_geodetic
-
-    lat, lon, alt = ned_to_geodetic(-np.asarray(home.pos_ned_m, float), home.lat_deg, home.lon_deg,
-                                    home.alt_amsl_m)
-    return float(lat), float(lon), float(alt)
-
-
-def align_bus_origins(mission) -> int:
-    """Compatibility shim (see docs/DEMO.md, "Known issues"): the agent converts the swarm bus's
-    geodetic positions about its *home* point, but the emulator (as MAVLink allows) reports local
-    positions about a common origin with HOME_POSITION.x/y/z = the home's offset from it (vehicle i
-    starts away from the origin). Neighbours' positions and target estimates then arrive shifted by
-    the difference of the two homes. This sets each agent's bus origin to its vehicle's *local
-    origin*; a no-op when home and origin coincide (PX4 SITL) or once the agent does it itself.
-    Returns how many agents it changed."""
-    from swarm_ctl.agent.peers import Home
-
-    changed = 0
-    for a in mission.agents:
-        home = a.link.state.home
-        if home is None or a.bus.home is None:
-            continue
-        lat, lon, alt = local_origin(home)
-        cur = a.bus.home
-        if abs(cur.lat_deg - lat) > 1e-9 or abs(cur.lon_deg - lon) > 1e-9 or abs(cur.alt_m - alt) > 1e-3:
-            a.bus.home = Home(lat, lon, alt)
-            changed += 1
-            log.debug("%s: swarm-bus origin moved to the local origin (%.7f, %.7f, %.1f)", a.name, lat, lon,
-                      alt)
-    return changed
 
 
 def _mission_reason(mission) -> str:

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm_ctl.demo import DemoOptions, local_origin, run_emulated
+from swarm_ctl.demo import DemoOptions, run_emulated
 from swarm_ctl.errors import ConfigError
 from swarm_ctl.report.runs import from_step_logs
 
@@ -80,22 +80,6 @@ def test_options_are_validated():
         DemoOptions(vehicles=0)
     with pytest.raises(ConfigError, match="--duration"):
         DemoOptions(duration_s=math.nan)
-
-
-def test_local_origin_undoes_the_home_offset():
-    """HOME_POSITION x, y, z = the home's local position: the local origin lies −(x, y, z) from it."""
-    from swarm_ctl.geometry.frames import geodetic_to_ned, ned_to_geodetic
-
-    lat0, lon0, alt0 = 47.397742, 8.545594, 488.0
-    offset = np.array([300.0, -40.0, 0.0])
-    lat, lon, alt = ned_to_geodetic(offset, lat0, lon0, alt0)
-
-    class HomeLike:
-        lat_deg, lon_deg, alt_amsl_m, pos_ned_m = float(lat), float(lon), float(alt), offset
-
-    o = local_origin(HomeLike)
-    back = geodetic_to_ned(lat0, lon0, alt0, *o)
-    assert np.allclose(back, 0.0, atol=0.05)
 
 
 def test_truth_sampler_writes_the_fleet_and_target(tmp_path):
