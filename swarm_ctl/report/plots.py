@@ -269,7 +269,7 @@ def plot_sweep_coverage(rows: Sequence[Mapping], path: str | Path, fov_deg: floa
     eff_std = np.nan_to_num(_col(rows, "coverage_effective_deg_std") / 360.0) if has_std else None
     ax.plot(n, total, "o-", lw=1.4, label="total view angle (Σ cameras)")
     ax.errorbar(n, eff, yerr=eff_std, fmt="s-", capsize=3, lw=1.4, label="effective (non-overlapping)")
-    ax.plot(n, np.minimum(360.0, fov_deg * n) / 360.0, "k--", lw=1.2,
+    ax.plot(n, np.minimum(360.0, fov_deg * n) / 360.0, "k--", lw=1.4, zorder=5,
             label=f"ideal min(360°, {fov_deg:g}°·N)")
     ax.axhline(1.0, color="gray", lw=0.8, ls=":")
     ax.set_xlabel("number of UAVs N")
