@@ -47,6 +47,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from sim_bridge import px4, telemetry
 from sim_bridge.camera import tracking_message
 from sim_bridge.dynamics import Fleet
+from sim_bridge.framing import pack_v2
 from sim_bridge.px4 import Px4Timing
 from sim_bridge.scenario import Scenario
 from sim_bridge.vehicle import COMP_CAMERA, Link, SimVehicle
@@ -244,6 +245,7 @@ class SimRunner:
                     name=f"sys{v.sysid}.offboard",
                     on_message=self._handler(v, "offboard"),
                     log_interval_s=self.config.log_interval_s,
+                    packer=pack_v2,
                 )
                 self._endpoints.append(ep)
                 v.links.append(Link("offboard", ep, self._scheduler(telemetry.OFFBOARD_RATES_HZ, i)))
@@ -256,6 +258,7 @@ class SimRunner:
                         name=f"sys{v.sysid}.gcs",
                         on_message=self._handler(v, "gcs"),
                         log_interval_s=self.config.log_interval_s,
+                        packer=pack_v2,
                     )
                     self._endpoints.append(gep)
                     v.links.append(
@@ -268,7 +271,8 @@ class SimRunner:
                     )
             if p.gcs_port:
                 self._target_ep = await MavlinkEndpoint.open(
-                    (p.bind_host, 0), remote=(p.host, p.gcs_port), name="target", on_message=lambda m, a: None
+                    (p.bind_host, 0), remote=(p.host, p.gcs_port), name="target",
+                    on_message=lambda m, a: None, packer=pack_v2,
                 )
                 self._endpoints.append(self._target_ep)
         except BaseException:

@@ -42,7 +42,6 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.config import SwarmBusConfig
-from swarm_ctl.link.fast_rx import decode_datagram
 
 log = logging.getLogger(__name__)
 
@@ -374,15 +373,6 @@ class BusHub:
         self._transport.sendto(buf, self.dest)
 
     def _on_datagram(self, data: bytes) -> None:
-        try:  # a clean datagram of MAVLink 2 frames: the link's fast decoder (same messages)
-            got = decode_datagram(data, None)
-        except Exception:  # noqa: BLE001 - garbage: pymavlink's parser below counts it
-            got = None
-        if got is not None:
-            for m in got[0]:
-                for bus in self.buses:
-                    bus._on_message(m)
-            return
         try:
             msgs = self._parser.parse_buffer(data) or []
         except Exception:  # pymavlink raises assorted errors on garbage: count, never crash

@@ -32,7 +32,6 @@ import asyncio
 import contextlib
 import logging
 import socket
-import struct
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -105,49 +104,14 @@ def parse_url(url: str) -> UdpUrl:
     return UdpUrl(scheme, host, port)  # type: ignore[arg-type]
 
 
-# --------------------------------------------------------------------------------------------
-# fast MAVLink 2 framing
-_V2_HEADER = struct.Struct("<BBBBBBBHB")
-_CRC = struct.Struct("<H")
-_FRAMERS: dict[type, Callable] = {}
-#: pymavlink's own CRC-16/MCRF4XX binding (fastcrc) when available; else its x25crc class
-_MCRF4XX = getattr(mavlink2, "mcrf4xx", None)
+#: How an endpoint turns a message into bytes: pymavlink's own ``msg.pack(mav)`` unless the owner
+#: passes another packer (the emulator passes its byte-identical faster framer, sim_bridge.framing).
+Packer = Callable[[mavlink2.MAVLink_message, mavlink2.MAVLink], bytes]
 
 
-def _framer(cls: type) -> Callable:
-    """A replacement for pymavlink's ``MAVLink_message._pack`` for message class ``cls``.
-
-    pymavlink serialises the payload (``cls.pack`` -> ``self._pack(mav, crc_extra, payload)``); this
-    frames it exactly as ``_pack`` does for unsigned MAVLink 2 (trailing-zero truncation, header,
-    CRC-16/MCRF4XX over header[1:] + payload + crc_extra with pymavlink's ``x25crc``) without the
-    per-call header/CRC objects — about 3× cheaper, which matters at 30 000 messages/s.
-    """
-    f = _FRAMERS.get(cls)
-    if f is None:
-        msgid = cls.id
-        lo, hi = msgid & 0xFFFF, msgid >> 16
-
-        def f(mav, crc_extra, payload, force_mavlink1=False):
-            p = payload.rstrip(b"\x00") or b"\x00"
-            body = _V2_HEADER.pack(253, len(p), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, lo, hi) + p
-            crc_input = body[1:] + bytes((crc_extra,))
-            crc = _MCRF4XX(crc_input, 0xFFFF) if _MCRF4XX is not None else mavlink2.x25crc(crc_input).crc
-            return body + _CRC.pack(crc)
-
-        _FRAMERS[cls] = f
-    return f
-
-
-def pack_v2(msg: mavlink2.MAVLink_message, mav: mavlink2.MAVLink) -> bytes:
-    """``msg.pack(mav)`` (MAVLink 2), byte-identical, with a faster framing step when unsigned."""
-    if mav.signing.sign_outgoing or not hasattr(type(msg), "id"):
-        return msg.pack(mav)
-    d = msg.__dict__
-    d["_pack"] = _framer(type(msg))
-    try:
-        return msg.pack(mav)
-    finally:
-        del d["_pack"]
+def pymavlink_pack(msg: mavlink2.MAVLink_message, mav: mavlink2.MAVLink) -> bytes:
+    """``msg.pack(mav)``: pymavlink's MAVLink 2 encoding (payload, framing, CRC, signing)."""
+    return msg.pack(mav)
 
 
 # --------------------------------------------------------------------------------------------
@@ -243,8 +207,10 @@ class MavlinkEndpoint:
         name: str,
         log_interval_s: float,
         clock: Callable[[], float],
+        packer: Packer = pymavlink_pack,
     ) -> None:
         self.name = name
+        self._packer = packer
         self._remote = remote
         self._learn = learn_remote
         self._on_message = on_message
@@ -280,6 +246,7 @@ class MavlinkEndpoint:
         name: str = "",
         log_interval_s: float = 10.0,
         clock: Callable[[], float] = time.monotonic,
+        packer: Packer = pymavlink_pack,
     ) -> MavlinkEndpoint:
         """Bind ``local`` and return a ready endpoint.
 
@@ -297,6 +264,7 @@ class MavlinkEndpoint:
             name=name,
             log_interval_s=log_interval_s,
             clock=clock,
+            packer=packer,
         )
         loop = asyncio.get_running_loop()
         # our own socket object, so sends can call sendto() directly (asyncio's wrapper hides it)
@@ -359,7 +327,7 @@ class MavlinkEndpoint:
     def pack(self, msg: mavlink2.MAVLink_message, sysid: int, compid: int) -> bytes:
         """Encode ``msg`` as sender (sysid, compid) and advance that sender's sequence number."""
         mav = self.codec(sysid, compid)
-        buf = pack_v2(msg, mav)
+        buf = self._packer(msg, mav)
         mav.seq = (mav.seq + 1) % 256
         return buf
 

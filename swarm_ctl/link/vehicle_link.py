@@ -44,9 +44,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout
 from swarm_ctl.link import codec
-from swarm_ctl.link.fast_rx import FilteringEndpoint, message_ids
 from swarm_ctl.link.px4_modes import FlightMode, do_set_mode_params, mode_name
-from swarm_ctl.link.transport import Address, parse_url
+from swarm_ctl.link.transport import Address, MavlinkEndpoint, parse_url
 
 log = logging.getLogger(__name__)
 
@@ -62,11 +61,6 @@ _DEG_E7 = 1e7
 
 #: Modes from which PX4 arms on the ground without further ado (LAND/RTL after landing and an
 #: OFFBOARD left over from the last flight are refused — switch to HOLD first).
-#: Messages the link itself reads (state mirror, ACKs, TIMESYNC); the receive path decodes only these
-#: and the types someone subscribed to (:class:`~swarm_ctl.link.fast_rx.FilteringEndpoint`).
-LINK_MESSAGES = ("HEARTBEAT", "COMMAND_ACK", "LOCAL_POSITION_NED", "ATTITUDE", "GLOBAL_POSITION_INT",
-                 "EXTENDED_SYS_STATE", "HOME_POSITION", "SYS_STATUS", "BATTERY_STATUS", "TIMESYNC",
-                 "GIMBAL_DEVICE_ATTITUDE_STATUS")
 #: Mirror fields kept as plain tuples internally and handed out as read-only arrays in snapshots.
 _ARRAY_FIELDS = ("pos_ned_m", "vel_ned_m_s")
 
@@ -379,7 +373,6 @@ class VehicleLink:
         # subscriptions
         self._subs: list[MessageSubscription] = []
         self._callbacks: list[_Callback] = []
-        self._link_ids = message_ids(LINK_MESSAGES)
 
     # ---- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> VehicleLink:
@@ -401,21 +394,7 @@ class VehicleLink:
     async def _open_wire(self):
         """Open the transport; it must offer ``send(msg, sysid, compid)``, ``close()`` and
         ``local_address`` and deliver every received message to ``self._on_message(msg, addr)``."""
-        ep = await FilteringEndpoint.from_url(self.url, on_message=self._on_message, name=self.name)
-        ep.accept = self._accepted_ids()
-        return ep
-
-    def _accepted_ids(self) -> frozenset[int] | None:
-        """Ids the receive path must decode: the link's own and every subscribed type (None = all)."""
-        types_ = [x.msg_type for x in (*self._subs, *self._callbacks)]
-        if any(t is None for t in types_):
-            return None
-        return self._link_ids | message_ids(types_)
-
-    def _update_accept(self) -> None:
-        ep = self._endpoint
-        if isinstance(ep, FilteringEndpoint):
-            ep.accept = self._accepted_ids()
+        return await MavlinkEndpoint.from_url(self.url, on_message=self._on_message, name=self.name)
 
     async def close(self) -> None:
         """Stop the tasks, end subscriptions, close the socket (idempotent)."""
@@ -548,7 +527,6 @@ class VehicleLink:
                                   self.target_system if system == -1 else system, component,
                                   maxsize or self.config.subscription_queue_size)
         self._subs.append(sub)
-        self._update_accept()
         return sub
 
     def add_message_callback(self, msg_type: str | None, callback: MessageCallback, *,
@@ -560,18 +538,15 @@ class VehicleLink:
         cb = _Callback(callback, msg_type.upper() if msg_type else None,
                        self.target_system if system == -1 else system, component)
         self._callbacks.append(cb)
-        self._update_accept()
 
         def remove() -> None:
             if cb in self._callbacks:
                 self._callbacks.remove(cb)
-                self._update_accept()
         return remove
 
     def _unsubscribe(self, sub: MessageSubscription) -> None:
         if sub in self._subs:
             self._subs.remove(sub)
-            self._update_accept()
 
     # ---- commands ----------------------------------------------------------------------------
     async def command_long(self, command: int, params: tuple[float, ...] | list[float] = (), *,

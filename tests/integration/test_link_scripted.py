@@ -445,17 +445,14 @@ def test_link_config_validation_and_url_errors():
 
 
 @run_async()
-async def test_batch_is_one_datagram_and_receive_filter_follows_subscriptions():
-    from swarm_ctl.link.fast_rx import decode_datagram
-
+async def test_batch_is_one_datagram():
     link, peer = await _pair()
     seen: list[list[str]] = []
     orig = peer.ep._on_datagram
+    parser = mavlink.MAVLink(None)
 
     def record(data, addr):
-        got = decode_datagram(data, None)
-        if got is not None:
-            seen.append([m.get_type() for m in got[0]])
+        seen.append([m.get_type() for m in parser.parse_buffer(data) or []])
         orig(data, addr)
 
     peer.ep._on_datagram = record
@@ -470,20 +467,7 @@ async def test_batch_is_one_datagram_and_receive_filter_follows_subscriptions():
         assert ["SET_POSITION_TARGET_LOCAL_NED", "GIMBAL_MANAGER_SET_PITCHYAW",
                 "SET_POSITION_TARGET_LOCAL_NED"] in seen
         assert [m.vx for m in peer.setpoints[-2:]] == [1.0, 2.0]
-        # ALTITUDE is not read by the link: skipped undecoded until someone subscribes to it
-        ep = link.endpoint
-        alt = mavlink.MAVLink_altitude_message(1, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
-        s0 = ep.skipped
-        peer.send(alt)
-        await _until(lambda: ep.skipped > s0, 2.0)
-        with link.subscribe("ALTITUDE") as sub:
-            peer.send(alt)
-            msg = await sub.get(timeout_s=2.0)
-            assert msg.altitude_local == pytest.approx(3.0)
-        s1 = ep.skipped
-        peer.send(alt)
-        await _until(lambda: ep.skipped > s1, 2.0)
-        assert ep.faults.total() == 0
+        assert link.endpoint.faults.total() == 0
     finally:
         peer.stop()
         await link.close()
