@@ -11,12 +11,13 @@ import asyncio
 import numpy as np
 import pytest
 
-from sim_bridge.render import FrameSender, render_frame
+from sim_bridge.render import render_frame
 from swarm_ctl.agent.agent import Phase
 from swarm_ctl.agent.mission import Mission
 from swarm_ctl.agent.safety import Mode
 from swarm_ctl.config import MissionConfig, load_yaml
 from swarm_ctl.geometry.camera import PinholeCamera
+from swarm_ctl.link.frame_transport import FrameSender
 from tests.integration.test_agent_harness import (
     Tap,
     emulator,

@@ -420,7 +420,8 @@ def test_bridge_against_a_second_sim_bridge_process(tmp_path):
 
 
 def test_bridge_renders_frames_for_external_autopilots():
-    from sim_bridge.render import FrameReceiver, detect_red_target
+    from sim_bridge.render import detect_red_target
+    from swarm_ctl.link.frame_transport import FrameReceiver
 
     rx = FrameReceiver(0)
 
