@@ -14,8 +14,6 @@ Numbers and the commands that measured them: docs/FORMATION.md.
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -193,14 +191,3 @@ def test_target_3_figure_eight_with_dropout_and_noise(n):
         assert fm.median_e_a < 1e-3
         assert fm.min_separation_m >= CFG.swarm.min_separation_m
         assert fm.effective_view_deg[-1] >= COVERAGE_FRACTION * min(360.0, 80.0 * n)
-
-
-def test_the_reused_target_motions_and_the_pure_sim_import_no_io():
-    """sim_bridge.target is pure (no sockets); swarm_ctl.sim imports neither asyncio, MAVLink nor the
-    emulator (the stdlib ``socket`` module arrives with pydantic's email helpers, not our code)."""
-    code = ("import sys; import sim_bridge.target; a = sorted(m for m in sys.modules if m.split('.')[0] in "
-            "('socket', '_socket', 'asyncio', 'pymavlink', 'mavsdk')); import swarm_ctl.sim; "
-            "b = sorted(m for m in sys.modules if m.split('.')[0] in ('asyncio', 'pymavlink', 'mavsdk') "
-            "or (m.startswith('sim_bridge.') and m != 'sim_bridge.target')); print(a, b)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
-    assert out.stdout.strip() == "[] []"

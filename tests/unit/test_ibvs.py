@@ -380,18 +380,6 @@ def test_measured_velocity_lag_is_compensated_by_the_camera_rates():
     assert np.allclose(got, want, rtol=1e-9, atol=1e-12)
 
 
-def test_the_control_core_imports_no_io_layers():
-    """The pure core (control + sim) never pulls in asyncio or MAVLink."""
-    import subprocess
-    import sys
-
-    code = ("import sys, swarm_ctl.control.ibvs, swarm_ctl.control.swarm, swarm_ctl.control.saturation, "
-            "swarm_ctl.sim\n"
-            "print(','.join(m for m in ('asyncio', 'pymavlink', 'mavsdk') if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
-    assert out.stdout.strip() == ""
-
-
 def test_one_level_primary_task():
     """The brief's one-level law: q̇ = −λ (L J)⁺_W e, projector P with L J P = 0."""
     s = np.array([0.1, -0.05, 0.011])

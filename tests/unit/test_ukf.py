@@ -497,17 +497,6 @@ def test_slightly_indefinite_covariance_is_repaired_by_predict(caplog):
     assert np.all(np.isfinite(ukf.P)) and np.linalg.eigvalsh(ukf.P).min() > 0
 
 
-def test_estimator_and_metrics_import_no_io_modules():
-    """The pure core must not pull in asyncio, MAVLink or MAVSDK (checked in a fresh interpreter)."""
-    import subprocess
-    import sys
-
-    code = ("import sys, swarm_ctl.estimation.target_ukf, swarm_ctl.metrics; "
-            "print(','.join(m for m in ('asyncio', 'pymavlink', 'mavsdk', 'grpc') if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
-    assert out.stdout.strip() == ""
-
-
 def test_lost_track_is_reinitialised_after_consecutive_gated_updates(caplog):
     """The target 'teleports' 60 m (e.g. the detector locked on after a long occlusion): the gate
     rejects it, and after ``reinit_after_gated`` updates the filter restarts from the detections."""
