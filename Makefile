@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: all install test demo bench lint clean
+.PHONY: all install test demo bench lint sweep clean
 
 all: test
 
@@ -24,6 +24,9 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python tools/bench.py
+
+sweep: $(STAMP)
+	$(BIN)/swarm-ctl sweep --opt spread=true
 
 lint: $(STAMP)
 	$(BIN)/ruff check swarm_ctl sim_bridge tests tools

@@ -9,6 +9,7 @@ import sys
 from swarm_ctl.agent.cli_mission import add_mission_subcommands
 from swarm_ctl.agent.cli_mission import run as run_mission
 from swarm_ctl.demo import add_demo_arguments, run_demo
+from swarm_ctl.report.sweep import add_arguments as add_sweep_arguments
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -19,7 +20,20 @@ def build_parser() -> argparse.ArgumentParser:
                                        "and write runs/<stamp>/ (see docs/DEMO.md)")
     add_demo_arguments(demo)
     add_mission_subcommands(sub)
+    sweep = sub.add_parser("sweep", help="N UAVs × seeds × target motions: the paper's Figs. 7–8 and a table "
+                                         "(see docs/REPORT.md)")
+    add_sweep_arguments(sweep)
     return parser
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    from swarm_ctl.report.sweep import run_from_args
+
+    paths, _ = run_from_args(args)
+    print(paths.table_md.read_text())
+    print(f"sweep written to {paths.out_dir}: {paths.runs_csv.name}, {paths.table_csv.name}, "
+          f"{paths.table_md.name}" + "".join(f", {p.name}" for p in paths.figures.values()))
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,6 +44,8 @@ def main(argv: list[str] | None = None) -> int:
         return run_demo(args)
     if args.command == "mission":
         return run_mission(args)
+    if args.command == "sweep":
+        return run_sweep(args)
     return 0
 
 

@@ -17,7 +17,8 @@ import argparse
 import logging
 import sys
 
-from swarm_ctl.report.sweep import add_arguments, run_from_args
+from swarm_ctl.cli import run_sweep
+from swarm_ctl.report.sweep import add_arguments
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -28,11 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    paths, _ = run_from_args(args)
-    print(paths.table_md.read_text())
-    print(f"sweep written to {paths.out_dir}: {paths.runs_csv.name}, {paths.table_csv.name}, "
-          f"{paths.table_md.name}" + "".join(f", {p.name}" for p in paths.figures.values()))
-    return 0
+    return run_sweep(args)
 
 
 if __name__ == "__main__":
