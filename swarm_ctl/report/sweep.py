@@ -82,66 +82,66 @@ class Runner(Protocol):
     def __call__(self, spec: RunSpec) -> RunRecord: ...
 
 
-# --- target motions (velocity profiles v_q(t) for the pure simulation) ----------------------------
-@dataclass(frozen=True)
-class PaperVelocity:
+# --- target motions: the emulator's pure motions (sim_bridge.target), one implementation ----------
+# Each factory builds a ``sim_bridge.target`` motion (``state(t_s) -> (pos, vel)``). sim_bridge is
+# imported lazily: ``swarm_ctl.cli`` imports this module, and the product never imports the emulator.
+def _paper_motion():
     """The paper's ``v_q(t) = [|t sin t|, |t cos t|, 0]`` (m/s, NED)."""
+    from sim_bridge.target import PaperMotion
 
-    def __call__(self, t_s: float) -> np.ndarray:
-        return np.array([abs(t_s * math.sin(t_s)), abs(t_s * math.cos(t_s)), 0.0])
-
-
-@dataclass(frozen=True)
-class LineVelocity:
-    """Constant ``v_q = s [cos ψ, sin ψ, 0]``."""
-
-    speed_m_s: float = 5.0
-    heading_rad: float = 0.0
-
-    def __call__(self, t_s: float) -> np.ndarray:
-        return self.speed_m_s * np.array([math.cos(self.heading_rad), math.sin(self.heading_rad), 0.0])
+    return PaperMotion()
 
 
-@dataclass(frozen=True)
-class CircleVelocity:
-    """Circle of radius r at speed s: ``v_q = s [−sin ωt, cos ωt, 0]``, ω = s / r."""
+def _line_motion():
+    """Constant ``v_q = s [cos ψ, sin ψ, 0]``, s = 5 m/s, ψ = 0 (north)."""
+    from sim_bridge.target import LineMotion
 
-    speed_m_s: float = 5.0
-    radius_m: float = 60.0
-
-    def __call__(self, t_s: float) -> np.ndarray:
-        w = self.speed_m_s / self.radius_m
-        return self.speed_m_s * np.array([-math.sin(w * t_s), math.cos(w * t_s), 0.0])
+    return LineMotion(heading_rad=0.0, speed_m_s=5.0)
 
 
-@dataclass(frozen=True)
-class FigureEightVelocity:
-    """Gerono lemniscate ``p = [a sin ωt, (a/2) sin 2ωt]`` -> ``v_q = aω [cos ωt, cos 2ωt, 0]``,
-    ω chosen so the peak speed ``√2 a ω`` equals ``speed_m_s``."""
+def _circle_motion():
+    """Circle of radius r = 60 m at s = 5 m/s: ``v_q = s [−sin ωt, cos ωt, 0]``, ω = s / r."""
+    from sim_bridge.target import CircleMotion
 
-    speed_m_s: float = 8.0
-    size_m: float = 80.0
-
-    def __call__(self, t_s: float) -> np.ndarray:
-        w = self.speed_m_s / (math.sqrt(2.0) * self.size_m)
-        return self.size_m * w * np.array([math.cos(w * t_s), math.cos(2.0 * w * t_s), 0.0])
+    return CircleMotion(radius_m=60.0, speed_m_s=5.0, phase0_rad=0.0, clockwise=True)
 
 
-@dataclass(frozen=True)
-class StillVelocity:
-    """A target at rest."""
+def _figure_eight_motion():
+    """Gerono lemniscate, a = 80 m, peak speed √2 a ω = 8 m/s: ``v_q = aω [cos ωt, cos 2ωt, 0]``."""
+    from sim_bridge.target import FigureEightMotion
 
-    def __call__(self, t_s: float) -> np.ndarray:
-        return np.zeros(3)
+    return FigureEightMotion(half_length_m=80.0, speed_m_s=8.0, heading_rad=0.0)
 
 
-MOTIONS: Mapping[str, Callable[[], Callable[[float], np.ndarray]]] = {
-    "paper": PaperVelocity,
-    "line": LineVelocity,
-    "circle": CircleVelocity,
-    "figure8": FigureEightVelocity,
-    "still": StillVelocity,
+def _still_motion():
+    """A target at rest (a line at 0 m/s)."""
+    from sim_bridge.target import LineMotion
+
+    return LineMotion(speed_m_s=0.0)
+
+
+MOTIONS: Mapping[str, Callable[[], Any]] = {
+    "paper": _paper_motion,
+    "line": _line_motion,
+    "circle": _circle_motion,
+    "figure8": _figure_eight_motion,
+    "still": _still_motion,
 }
+
+
+@dataclass(frozen=True)
+class MotionVelocity:
+    """``v_q(t)`` of a motion with ``state(t_s) -> (pos, vel)``, for ``Scenario.target_velocity``.
+
+    The sweep keeps the paper's discretised target ``p_q ← p_q + v_q(t_k) Δt`` from the origin
+    (rather than ``Scenario.target_motion``'s exact positions), so only the velocity is taken.
+    """
+
+    motion: Any
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        return np.asarray(self.motion.state(float(t_s))[1], dtype=float).reshape(3)
+
 
 #: The paper's first case (NED): UAV positions and headings (TEAM_NOTES paper -> NED mapping).
 PAPER_START_POS_NED_M = ((300.0, 0.0, -50.0), (0.0, 50.0, -50.0), (0.0, -100.0, -50.0))
@@ -243,7 +243,7 @@ class SimRunner:
             raise ValueError(f"RunSpec.start must be 'paper', 'random' or 'ring', got {spec.start!r}")
         pitch = RING_GIMBAL_PITCH_RAD if spec.start == "ring" else 0.0
         scenario = Scenario(uav_pos_ned_m=tuple(map(tuple, pos.tolist())), uav_yaw_rad=tuple(yaw.tolist()),
-                            gimbal_pitch_rad=pitch, target_velocity=MOTIONS[spec.motion](),
+                            gimbal_pitch_rad=pitch, target_velocity=MotionVelocity(MOTIONS[spec.motion]()),
                             steps=int(spec.steps))
         result = simulate(self.config(spec.dt_s), scenario, estimator=self.estimator,
                           pixel_noise_px=self.pixel_noise_px, dropout_prob=self.dropout_prob,
