@@ -8,7 +8,7 @@ import sys
 
 from swarm_ctl.agent.cli_mission import add_mission_subcommands
 from swarm_ctl.agent.cli_mission import run as run_mission
-from swarm_ctl.demo import add_demo_arguments, run_demo
+from swarm_ctl.demo_cli import add_demo_arguments, run_demo
 from swarm_ctl.report.sweep import add_arguments as add_sweep_arguments
 
 
