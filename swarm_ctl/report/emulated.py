@@ -35,7 +35,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import random
 import shutil
 import signal
 import socket
@@ -47,6 +46,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from sim_bridge.runner import consecutive_free_udp_ports
 from swarm_ctl.report.runs import RunRecord, RunRecordError, from_step_logs
 
 log = logging.getLogger(__name__)
@@ -54,27 +54,6 @@ log = logging.getLogger(__name__)
 
 class EmulatedRunError(RuntimeError):
     """An emulated run did not produce enough tracking steps (names the run and shows the logs' tail)."""
-
-
-def free_udp_block(n: int, host: str = "127.0.0.1", tries: int = 200,
-                   rng: random.Random | None = None) -> int:
-    """A base port b with UDP ports b … b+n−1 all free right now on ``host`` (20000–60000)."""
-    r = rng or random.Random()
-    for _ in range(tries):
-        base = r.randrange(20000, 60000 - n)
-        socks = []
-        try:
-            for i in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind((host, base + i))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise OSError(f"no block of {n} free UDP ports found on {host}")
 
 
 class TargetTruthListener(threading.Thread):
@@ -192,8 +171,8 @@ class EmulatedRunner:
                 shutil.rmtree(work, ignore_errors=True)
 
     def _run(self, spec, n: int, tag: str, work: Path) -> RunRecord:
-        base = free_udp_block(n)
-        bus_port = free_udp_block(1)
+        base = consecutive_free_udp_ports(n)
+        bus_port = consecutive_free_udp_ports(1)
         logs = work / "logs"
         mission = {
             "vehicles": [{"url": f"udpin://127.0.0.1:{base + i}", "system_id": i + 1,

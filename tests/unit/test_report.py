@@ -323,9 +323,10 @@ def test_from_step_logs_without_truth(tmp_path):
 
 # --- sweep ---------------------------------------------------------------------------------------
 def test_emulated_runner_helpers():
-    from swarm_ctl.report.emulated import DemoRunner, EmulatedRunner, _head, free_udp_block
+    from sim_bridge.runner import consecutive_free_udp_ports
+    from swarm_ctl.report.emulated import DemoRunner, EmulatedRunner, _head
 
-    base = free_udp_block(4)
+    base = consecutive_free_udp_ports(4)  # the block EmulatedRunner takes its ports from
     assert 20000 <= base <= 60000 - 4
     rec = synthetic_record(T=10, N=2)
     head = _head(rec, 4)
