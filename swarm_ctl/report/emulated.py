@@ -262,9 +262,10 @@ class DemoRunner:
     ``spec.motion`` is the scenario, ``spec.n_vehicles`` the vehicle count (the scenario's generated
     layout when it differs), ``spec.seed`` the scenario seed, and ``spec.steps × spec.dt_s`` the
     tracking duration. ``speed``, ``limits`` (``paper`` | ``px4``) and ``point_target`` are passed
-    through. This is a sweep worker's entry point, so it runs its own event loop
-    (``asyncio.run``). ``keep_dir`` keeps each run's directory (logs, truth, and plots if
-    ``plots``); otherwise a temporary directory is used and removed.
+    through. Pixels are measured on the centre of the scenario's target box (the camera's
+    measurement; the ground point with ``point_target``). This is a sweep worker's entry point, so
+    it runs its own event loop (``asyncio.run``). ``keep_dir`` keeps each run's directory (logs,
+    truth, and plots if ``plots``); otherwise a temporary directory is used and removed.
     """
 
     speed: float = 1.0
@@ -277,7 +278,7 @@ class DemoRunner:
     def __call__(self, spec) -> RunRecord:
         import asyncio
 
-        from swarm_ctl.demo import DemoOptions, run_emulated
+        from swarm_ctl.demo import DemoOptions, load_demo_scenario, run_emulated
 
         tag = f"{spec.motion}_n{int(spec.n_vehicles):02d}_s{spec.seed}"
         if self.keep_dir is not None:
@@ -292,11 +293,13 @@ class DemoRunner:
                                run_dir=work, duration_s=float(spec.steps) * float(spec.dt_s),
                                limits=self.limits, plots=self.plots, live=False, seed=int(spec.seed),
                                point_target=self.point_target)
+            box = load_demo_scenario(opts).camera.box  # the camera's target box: measure on its centre
             asyncio.run(run_emulated(opts))
             logs = sorted((work / "logs").glob("*.jsonl"),
                           key=lambda p: int("".join(c for c in p.stem if c.isdigit()) or 0))
             record = from_step_logs(logs, truth_path=work / "truth.jsonl", dt_s=float(spec.dt_s),
                                     phases={"tracking"},
+                                    target_box_lwh_m=(box.length_m, box.width_m, box.height_m),
                                     info={"runner": self.name, "seed": spec.seed, "scenario": spec.motion,
                                           "speed": self.speed, "limits": self.limits,
                                           "point_target": self.point_target})

@@ -494,12 +494,53 @@ def project_target(camera: PinholeCamera, uav_pos_ned_m, cam_yaw_rad, cam_pitch_
     return np.where(ok[..., None], uv, np.nan)
 
 
+def heading_from_velocity(vel_ned_m_s, initial_rad: float = 0.0, min_speed_m_s: float = 1e-6) -> np.ndarray:
+    """Target heading (T,) as the emulator keeps it (:meth:`sim_bridge.target.Target.update`):
+    ``ψ_k = atan2(v_E, v_N)`` while ``‖v_NE‖ > min_speed_m_s``, else the previous heading
+    (``initial_rad`` before the first move)."""
+    v = np.asarray(vel_ned_m_s, dtype=float).reshape(-1, 3)
+    out = np.empty(v.shape[0])
+    last = float(initial_rad)
+    for k, (vn, ve) in enumerate(v[:, :2]):
+        if math.hypot(vn, ve) > min_speed_m_s:
+            last = math.atan2(ve, vn)
+        out[k] = last
+    return out
+
+
+def project_target_box(camera: PinholeCamera, uav_pos_ned_m, cam_yaw_rad, cam_pitch_rad, target_pos_ned_m,
+                       target_heading_rad, box_lwh_m) -> np.ndarray:
+    """True detector centre: the centre of the target box's clipped bounding rectangle, NaN where
+    the emulated camera would not see it.
+
+    The paper's (u, v) is the bounding-box centre; this is the emulator's noise-free measurement
+    (:func:`sim_bridge.camera.project_box`: a ``length × width × height`` box on the ground point,
+    length along the heading, the rectangle around its 8 projected corners, clipped to the image).
+    For a zero-size box it equals :func:`project_target`. Shapes: positions (T, N, 3) / (T, 3),
+    angles (T, N), heading (T,) -> (T, N, 2).
+    """
+    from sim_bridge.camera import project_box
+
+    pos = np.asarray(uav_pos_ned_m, float)
+    tp = np.asarray(target_pos_ned_m, float)
+    yaw = np.asarray(cam_yaw_rad, float)
+    pitch = np.asarray(cam_pitch_rad, float)
+    hdg = np.broadcast_to(np.asarray(target_heading_rad, float), (pos.shape[0],))
+    box = tuple(float(x) for x in box_lwh_m)
+    out = np.full(pos.shape[:2] + (2,), np.nan)
+    for k in range(pos.shape[0]):
+        proj = project_box(camera, pos[k], yaw[k], pitch[k], tp[k], float(hdg[k]), box)
+        out[k] = np.where(proj.valid[:, None], proj.centre_px, np.nan)
+    return out
+
+
 def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = None,
                    dt_s: float | None = None, camera: PinholeCamera | None = None,
                    desired_distance_m: float = 100.0, fov_deg: float | None = 80.0,
                    phases: Iterable[str] | None = None, origin_offsets_ned_m=None,
                    resample_dt_s: float | None = None,
-                   info: Mapping[str, Any] | None = None) -> RunRecord:
+                   info: Mapping[str, Any] | None = None,
+                   target_box_lwh_m: Sequence[float] | None = None) -> RunRecord:
     """Agent step logs (one JSON-lines file per vehicle, in vehicle order) + emulator truth -> record.
 
     The iterations are the control ticks of the first vehicle's log (``t_s``) — only those whose
@@ -515,8 +556,14 @@ def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = 
 
     UAV and target states are the truth interpolated linearly onto the ticks, and ``uv_px`` is the
     true projection of the target (NaN outside the image) — what a perfect detector reports, so the
-    errors measure control, not detection. The agents' logs add ``cmd_vel_ned_m_s`` and their target
-    estimate (``target_pos_ned_m`` in the agent log, :mod:`swarm_ctl.agent.steplog`) by nearest tick.
+    errors measure control, not detection. With a target box (``target_box_lwh_m`` (length, width,
+    height) m, or ``"target_box_lwh_m"`` in the truth lines, which wins) ``uv_px`` is the centre of
+    the box's noiseless bounding rectangle (:func:`project_target_box`, what the emulated camera
+    reports and the paper's (u, v)), the box along ``"target_heading_rad"`` of the truth lines or,
+    without it, along the target's velocity (:func:`heading_from_velocity`); without a box (or a
+    zero-size one) it is the ground point's projection (:func:`project_target`). The agents' logs add
+    ``cmd_vel_ned_m_s`` and their target estimate (``target_pos_ned_m`` in the agent log,
+    :mod:`swarm_ctl.agent.steplog`) by nearest tick.
 
     A truth file whose lines have no ``"vehicles"`` is *target-only* truth (e.g. the emulator's target
     system heard on the GCS link, :mod:`swarm_ctl.report.emulated`): the target is the truth, and the
@@ -636,7 +683,26 @@ def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = 
         yaw = _interp(t, tt, np.unwrap(yaw_raw, axis=0))
         gyaw = _interp(t, tt, np.unwrap(gyaw_raw, axis=0))
         yaw = (yaw + np.pi) % (2 * np.pi) - np.pi
-        uv = project_target(cam, pos, gyaw, pitch, tp)
+        box_rows = [r.get("target_box_lwh_m") for r in truth if r.get("target_box_lwh_m") is not None]
+        box = box_rows[0] if box_rows else target_box_lwh_m
+        if box is not None:
+            box = np.asarray(box, float).reshape(-1)
+            if box.shape != (3,) or not np.all(np.isfinite(box)) or np.any(box < 0):
+                raise RunRecordError(f"target_box_lwh_m must be 3 finite lengths >= 0 (m), "
+                                     f"got {box.tolist()}")
+        if box is not None and np.any(box > 0):
+            if all(r.get("target_heading_rad") is not None for r in truth):
+                hdg = _interp(t, tt, np.unwrap(np.array([float(r["target_heading_rad"]) for r in truth])))
+                extra["target_heading"] = "truth"
+            else:
+                hdg = heading_from_velocity(tv)
+                extra["target_heading"] = "velocity"
+            uv = project_target_box(cam, pos, gyaw, pitch, tp, hdg, box)
+            extra["uv"] = "box_centre"
+            extra["target_box_lwh_m"] = box.tolist()
+        else:
+            uv = project_target(cam, pos, gyaw, pitch, tp)
+            extra["uv"] = "ground_point"
         extra["target"] = "truth"
         extra["vehicles"] = "truth"
     else:

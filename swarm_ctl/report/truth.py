@@ -6,7 +6,11 @@ The emulator writes one JSON line per tick (e.g. per camera frame). The schema i
     {"t_s": 12.3,                                  simulated time (the agents' time base)
      "target_pos_ned_m": [n, e, d], "target_vel_ned_m_s": [n, e, d],
      "vehicles": [{"pos_ned_m": [3], "vel_ned_m_s": [3], "yaw_rad": ψ,
-                   "gimbal_yaw_rad": earth-frame gimbal yaw, "gimbal_pitch_rad": θ}, ...]}
+                   "gimbal_yaw_rad": earth-frame gimbal yaw, "gimbal_pitch_rad": θ}, ...],
+     "target_heading_rad": ψ_q, "target_box_lwh_m": [L, W, H]}   optional: the camera's target box
+
+With the box (and heading; else the heading follows the target's velocity) the report measures
+(u, v) on the box's noiseless bounding-rectangle centre, as the emulated camera does.
 
 Vehicles are listed in the same order as the step logs passed to ``from_step_logs``; positions are
 NED (m) about the common world origin. Non-finite values become ``null`` (strict JSON).
@@ -50,8 +54,10 @@ class TruthLogger:
         self._flush_every = max(int(flush_every), 1)
 
     def write(self, t_s: float, target_pos_ned_m, target_vel_ned_m_s, pos_ned_m, vel_ned_m_s, yaw_rad,
-              gimbal_yaw_rad, gimbal_pitch_rad) -> None:
-        """One tick: target (3,) + (3,), vehicles (N, 3) + (N, 3) and angles (N,) in radians."""
+              gimbal_yaw_rad, gimbal_pitch_rad, *, target_heading_rad: float | None = None,
+              target_box_lwh_m=None) -> None:
+        """One tick: target (3,) + (3,), vehicles (N, 3) + (N, 3) and angles (N,) in radians; optionally
+        the target box's heading (rad) and (length, width, height) (m), written only when given."""
         pos = np.asarray(pos_ned_m, float).reshape(-1, 3)
         vel = np.asarray(vel_ned_m_s, float).reshape(-1, 3)
         n = pos.shape[0]
@@ -68,6 +74,10 @@ class TruthLogger:
                           "gimbal_yaw_rad": _num(gyaw[i]), "gimbal_pitch_rad": _num(gpitch[i])}
                          for i in range(n)],
         }
+        if target_heading_rad is not None:
+            row["target_heading_rad"] = _num(target_heading_rad)
+        if target_box_lwh_m is not None:
+            row["target_box_lwh_m"] = _vec(target_box_lwh_m)
         self._f.write(json.dumps(row, separators=(",", ":")) + "\n")
         self._n += 1
         if self._n % self._flush_every == 0:

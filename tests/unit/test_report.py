@@ -267,6 +267,58 @@ def test_from_step_logs_with_truth_matches_the_source(tmp_path):
     assert compute_metrics(out).converged_iteration == 0
 
 
+def test_from_step_logs_measures_the_box_centre_like_the_emulated_camera(tmp_path):
+    from sim_bridge.camera import project_box
+    from swarm_ctl.agent.steplog import StepLogger
+    from swarm_ctl.report.runs import heading_from_velocity, project_target_box
+
+    rec = synthetic_record(T=8, N=2)
+    pitch = np.full((rec.steps, 2), -math.atan2(50.0, 87.0))
+    logs = []
+    for i in range(2):
+        lg = StepLogger(tmp_path / f"uav{i}.jsonl")
+        for k in range(rec.steps):
+            lg.write({"t_s": float(rec.t_s[k]), "pos_ned_m": rec.uav_pos_ned_m[k, i],
+                      "cmd_vel_ned_m_s": rec.uav_vel_ned_m_s[k, i],
+                      "target_pos_ned_m": rec.target_pos_ned_m[k]})
+        lg.close()
+        logs.append(lg.path)
+    car, heading = (4.5, 1.8, 1.5), 0.3
+    plain, boxed = tmp_path / "truth.jsonl", tmp_path / "truth_box.jsonl"
+    with TruthLogger(plain) as a, TruthLogger(boxed) as b:
+        for k in range(rec.steps):
+            args = (rec.t_s[k], rec.target_pos_ned_m[k], rec.target_vel_ned_m_s[k], rec.uav_pos_ned_m[k],
+                    rec.uav_vel_ned_m_s[k], rec.uav_yaw_rad[k], rec.uav_yaw_rad[k], pitch[k])
+            a.write(*args)
+            b.write(*args, target_heading_rad=heading, target_box_lwh_m=car)
+    point = from_step_logs(logs, truth_path=plain)
+    assert point.info["uv"] == "ground_point"
+    # the box given by the caller, its heading along the target's velocity (2, 1, 0) m/s
+    hdg = heading_from_velocity(rec.target_vel_ned_m_s)
+    np.testing.assert_allclose(hdg, math.atan2(1.0, 2.0))
+    out = from_step_logs(logs, truth_path=plain, target_box_lwh_m=car)  # (truth rounded to 1e-6)
+    assert out.info["uv"] == "box_centre" and out.info["target_heading"] == "velocity"
+    k = 5
+    proj = project_box(CAM, rec.uav_pos_ned_m[k], rec.uav_yaw_rad[k], pitch[k], rec.target_pos_ned_m[k],
+                       math.atan2(1.0, 2.0), car)
+    np.testing.assert_allclose(out.uv_px[k], proj.centre_px, atol=1e-3)
+    np.testing.assert_allclose(out.uv_px, project_target_box(CAM, rec.uav_pos_ned_m, rec.uav_yaw_rad, pitch,
+                                                             rec.target_pos_ned_m, hdg, car), atol=1e-3)
+    # the box centre stands 0.75 m above the ground point: it sits higher in the image (smaller v)
+    assert np.all(out.uv_px[..., 1] < point.uv_px[..., 1] - 1.0)
+    # box and heading from the truth lines
+    out = from_step_logs(logs, truth_path=boxed)
+    assert out.info["target_heading"] == "truth" and out.info["target_box_lwh_m"] == list(car)
+    proj = project_box(CAM, rec.uav_pos_ned_m[k], rec.uav_yaw_rad[k], pitch[k], rec.target_pos_ned_m[k],
+                       heading, car)
+    np.testing.assert_allclose(out.uv_px[k], proj.centre_px, atol=1e-3)
+    # a point-size box is the ground point
+    zero = from_step_logs(logs, truth_path=plain, target_box_lwh_m=(0.0, 0.0, 0.0))
+    np.testing.assert_allclose(zero.uv_px, point.uv_px)
+    with pytest.raises(RunRecordError, match="target_box_lwh_m"):
+        from_step_logs(logs, truth_path=plain, target_box_lwh_m=(4.5, -1.0, 1.5))
+
+
 def test_from_step_logs_without_truth(tmp_path):
     rec = synthetic_record(T=12, N=2)
     logs = []
