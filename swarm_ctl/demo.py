@@ -404,7 +404,10 @@ async def run_emulated(opts: DemoOptions, progress: Progress | None = None,
             "agent_loops": loop_stats}
     record = from_step_logs(logs, truth_path=run_dir / "truth.jsonl", dt_s=cfg.control.dt_s,
                             camera=cfg.camera.model(), desired_distance_m=cfg.control.desired_distance_m,
-                            fov_deg=80.0, phases={Phase.TRACKING.value}, info=info)
+                            fov_deg=80.0, phases={Phase.TRACKING.value}, info=info,
+                            # the paper's u, v: the centre of the target's bounding box, as the camera reports
+                            target_box_lwh_m=(sc.camera.box.length_m, sc.camera.box.width_m,
+                                              sc.camera.box.height_m))
     record = trim_record(record, int(round(opts.duration_s / cfg.control.dt_s)))
     paths, summary = write_run(record, run_dir=run_dir, plots=opts.plots)
     wall = now() - wall0
