@@ -42,14 +42,15 @@ def _clean(x: Any) -> Any:
 
 
 class StepLogger:
-    """Append-only JSON-lines writer; flushes every ``flush_every`` lines and on close."""
+    """JSON-lines writer (appends unless ``append=False``); flushes every ``flush_every`` lines and
+    on close. NaN/inf become ``null``."""
 
-    def __init__(self, path: str | Path, flush_every: int = 10) -> None:
+    def __init__(self, path: str | Path, flush_every: int = 10, *, append: bool = True) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = self.path.open("a", encoding="utf-8")
+        self._f = self.path.open("a" if append else "w", encoding="utf-8")
         self._n = 0
-        self._flush_every = flush_every
+        self._flush_every = max(int(flush_every), 1)
 
     def write(self, record: dict[str, Any]) -> None:
         self._f.write(json.dumps({k: _clean(v) for k, v in record.items()}, separators=(",", ":")) + "\n")

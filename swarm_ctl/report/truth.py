@@ -26,12 +26,13 @@ Use (the emulator side: two lines, nothing else to know)::
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from swarm_ctl.agent.steplog import StepLogger
 
 
 def _num(x: float) -> float | None:
@@ -47,11 +48,8 @@ class TruthLogger:
     """Append-only JSON-lines writer of the emulator's ground truth (flushes every ``flush_every``)."""
 
     def __init__(self, path: str | Path, flush_every: int = 50) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = self.path.open("w", encoding="utf-8")
-        self._n = 0
-        self._flush_every = max(int(flush_every), 1)
+        self._out = StepLogger(path, flush_every, append=False)
+        self.path = self._out.path
 
     def write(self, t_s: float, target_pos_ned_m, target_vel_ned_m_s, pos_ned_m, vel_ned_m_s, yaw_rad,
               gimbal_yaw_rad, gimbal_pitch_rad, *, target_heading_rad: float | None = None,
@@ -78,15 +76,10 @@ class TruthLogger:
             row["target_heading_rad"] = _num(target_heading_rad)
         if target_box_lwh_m is not None:
             row["target_box_lwh_m"] = _vec(target_box_lwh_m)
-        self._f.write(json.dumps(row, separators=(",", ":")) + "\n")
-        self._n += 1
-        if self._n % self._flush_every == 0:
-            self._f.flush()
+        self._out.write(row)
 
     def close(self) -> None:
-        if not self._f.closed:
-            self._f.flush()
-            self._f.close()
+        self._out.close()
 
     def __enter__(self) -> TruthLogger:
         return self
