@@ -52,6 +52,17 @@ from swarm_ctl.report.runs import RunRecord, RunRecordError, from_step_logs
 log = logging.getLogger(__name__)
 
 
+
+def _work_dir(keep_dir, tag: str, prefix: str) -> Path:
+    """A fresh directory for one run: ``keep_dir/tag`` (emptied) when kept, else a temporary one."""
+    if keep_dir is None:
+        return Path(tempfile.mkdtemp(prefix=f"{prefix}-{tag}-"))
+    work = Path(keep_dir) / tag
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    return work
+
 class EmulatedRunError(RuntimeError):
     """An emulated run did not produce enough tracking steps (names the run and shows the logs' tail)."""
 
@@ -157,13 +168,7 @@ class EmulatedRunner:
     def __call__(self, spec) -> RunRecord:
         n = int(spec.n_vehicles)
         tag = f"{spec.motion}_n{n:02d}_s{spec.seed}"
-        if self.keep_dir is not None:
-            work = Path(self.keep_dir) / tag
-            if work.exists():
-                shutil.rmtree(work)
-            work.mkdir(parents=True)
-        else:
-            work = Path(tempfile.mkdtemp(prefix=f"swarm-emu-{tag}-"))
+        work = _work_dir(self.keep_dir, tag, "swarm-emu")
         try:
             return self._run(spec, n, tag, work)
         finally:
@@ -281,13 +286,7 @@ class DemoRunner:
         from swarm_ctl.demo import DemoOptions, load_demo_scenario, run_emulated
 
         tag = f"{spec.motion}_n{int(spec.n_vehicles):02d}_s{spec.seed}"
-        if self.keep_dir is not None:
-            work = Path(self.keep_dir) / tag
-            if work.exists():
-                shutil.rmtree(work)
-            work.mkdir(parents=True)
-        else:
-            work = Path(tempfile.mkdtemp(prefix=f"swarm-demo-{tag}-"))
+        work = _work_dir(self.keep_dir, tag, "swarm-demo")
         try:
             opts = DemoOptions(vehicles=int(spec.n_vehicles), scenario=spec.motion, speed=self.speed,
                                run_dir=work, duration_s=float(spec.steps) * float(spec.dt_s),
