@@ -5,12 +5,12 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
 from swarm_ctl.agent.control_socket import MissionError, MissionPaths, request
 from tests.integration.test_agent_harness import ROOT, emulator, free_udp_ports, mission_yaml, write_scenario
+from tests.support import wait_until
 
 pytestmark = pytest.mark.timeout(90)
 
@@ -22,18 +22,20 @@ def _cli(*args, rt, timeout=60):
 
 def _wait_status(rt, pred, timeout_s, what):
     """Poll the control socket in-process (the CLI's status is exercised separately below)."""
-    deadline = time.monotonic() + timeout_s
-    last = None
     paths = MissionPaths(rt, "default")
-    while time.monotonic() < deadline:
+    last = [None]
+
+    def poll():
         try:
-            last = asyncio.run(request(paths.sock, {"cmd": "status"}, 5.0))
-            if pred(last):
-                return last
+            last[0] = asyncio.run(request(paths.sock, {"cmd": "status"}, 5.0))
         except MissionError:
-            pass
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}; last status {last}")
+            return None
+        return last[0] if pred(last[0]) else None
+
+    got = wait_until(poll, timeout_s)
+    if got is None:
+        raise AssertionError(f"timed out waiting for {what}; last status {last[0]}")
+    return got
 
 
 def _tracking(st) -> bool:

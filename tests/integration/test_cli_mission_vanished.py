@@ -7,7 +7,6 @@ be confirmed landed; the mission process must exit by itself and leave no PID fi
 
 import os
 import signal
-import time
 from pathlib import Path
 
 import pytest
@@ -15,6 +14,7 @@ import pytest
 from swarm_ctl.agent.control_socket import MissionPaths
 from tests.integration.test_agent_harness import emulator, free_udp_ports, mission_yaml, write_scenario
 from tests.integration.test_cli_mission_e2e import _cli, _tracking, _wait_status
+from tests.support import wait_until
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -31,12 +31,7 @@ def _exited(pid: int) -> bool:
 
 
 def _wait_exit(pid: int, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if _exited(pid):
-            return True
-        time.sleep(0.1)
-    return _exited(pid)
+    return bool(wait_until(lambda: _exited(pid), timeout_s))
 
 
 def _setup(tmp_path: Path):
@@ -50,39 +45,12 @@ def _setup(tmp_path: Path):
     return ports, rt, scen, cfg
 
 
-@pytest.mark.parametrize("how", ["stop", "sigterm"])
-def test_vanished_vehicle_stop_ends_with_reason(tmp_path, how):
-    ports, rt, scen, cfg = _setup(tmp_path)
-    paths = MissionPaths(rt, "default")
-    pid = None
-    try:
-        with emulator(scen, ports[0], 1) as emu:
-            r = _cli("start", "--config", str(cfg), "--detach", rt=rt, timeout=30)
-            assert r.returncode == 0, r.stderr
-            pid = int(paths.pid.read_text().split()[0])
-            _wait_status(rt, _tracking, 20, "tracking")
-            emu.kill()  # the vehicles are gone, no goodbye
-            emu.wait()
-        if how == "stop":
-            # a hang raises TimeoutExpired: the stop must answer before the mission's stop deadline
-            stop = _cli("stop", "--timeout", str(STOP_S + 5.0), rt=rt, timeout=STOP_S)
-            assert stop.returncode != 0, stop.stdout
-            reason = stop.stdout + stop.stderr
-            assert "vehicle1" in reason and "did not complete" in reason, reason
-        else:
-            os.kill(pid, signal.SIGTERM)
-        assert _wait_exit(pid, STOP_S), f"mission process {pid} still running after the stop"
-        log = paths.log.read_text(errors="replace")
-        assert "vehicle1" in log and "did not complete" in log, log[-2000:]
-        if how == "sigterm":
-            assert "signal SIGTERM" in log
-        assert not paths.pid.exists() and not paths.sock.exists()
-    finally:
-        if pid is not None and not _exited(pid):
-            os.kill(pid, signal.SIGKILL)
+@pytest.fixture
+def vanished(tmp_path):
+    """A detached mission tracking one vehicle whose emulator was then killed (no goodbye).
 
-
-def test_second_sigterm_abandons_at_once(tmp_path):
+    Yields ``(rt, paths, pid)``; the mission process is SIGKILLed afterwards if it is still alive.
+    """
     ports, rt, scen, cfg = _setup(tmp_path)
     paths = MissionPaths(rt, "default")
     pid = None
@@ -94,17 +62,39 @@ def test_second_sigterm_abandons_at_once(tmp_path):
             _wait_status(rt, _tracking, 20, "tracking")
             emu.kill()
             emu.wait()
-        os.kill(pid, signal.SIGTERM)
-        # the second signal once the first one is being handled (the stop request is logged)
-        deadline = time.monotonic() + 5.0
-        while "stop requested (signal SIGTERM)" not in paths.log.read_text(errors="replace"):
-            assert time.monotonic() < deadline, "first SIGTERM not handled"
-            time.sleep(0.05)
-        os.kill(pid, signal.SIGTERM)
-        # abandoning does not wait for the 5 s command-ACK deadline of the end action
-        assert _wait_exit(pid, 4.0), f"mission process {pid} did not abandon on the second SIGTERM"
-        assert "abandoning" in paths.log.read_text(errors="replace")
-        assert not paths.pid.exists() and not paths.sock.exists()
+        yield rt, paths, pid
     finally:
         if pid is not None and not _exited(pid):
             os.kill(pid, signal.SIGKILL)
+
+
+@pytest.mark.parametrize("how", ["stop", "sigterm"])
+def test_vanished_vehicle_stop_ends_with_reason(vanished, how):
+    rt, paths, pid = vanished
+    if how == "stop":
+        # a hang raises TimeoutExpired: the stop must answer before the mission's stop deadline
+        stop = _cli("stop", "--timeout", str(STOP_S + 5.0), rt=rt, timeout=STOP_S)
+        assert stop.returncode != 0, stop.stdout
+        reason = stop.stdout + stop.stderr
+        assert "vehicle1" in reason and "did not complete" in reason, reason
+    else:
+        os.kill(pid, signal.SIGTERM)
+    assert _wait_exit(pid, STOP_S), f"mission process {pid} still running after the stop"
+    log = paths.log.read_text(errors="replace")
+    assert "vehicle1" in log and "did not complete" in log, log[-2000:]
+    if how == "sigterm":
+        assert "signal SIGTERM" in log
+    assert not paths.pid.exists() and not paths.sock.exists()
+
+
+def test_second_sigterm_abandons_at_once(vanished):
+    _, paths, pid = vanished
+    os.kill(pid, signal.SIGTERM)
+    # the second signal once the first one is being handled (the stop request is logged)
+    assert wait_until(lambda: "stop requested (signal SIGTERM)" in paths.log.read_text(errors="replace"),
+                      5.0, period_s=0.05), "first SIGTERM not handled"
+    os.kill(pid, signal.SIGTERM)
+    # abandoning does not wait for the 5 s command-ACK deadline of the end action
+    assert _wait_exit(pid, 4.0), f"mission process {pid} did not abandon on the second SIGTERM"
+    assert "abandoning" in paths.log.read_text(errors="replace")
+    assert not paths.pid.exists() and not paths.sock.exists()
