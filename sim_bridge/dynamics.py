@@ -167,11 +167,6 @@ class Fleet:
             self.gps_err_ned_m = self.rng.standard_normal((n, 3)) * self.gps_noise_m
 
     # ------------------------------------------------------------------------------------------
-    def reset_velocity_state(self, i: int) -> None:
-        """Forget the velocity-lag history of vehicle i (e.g. when it is placed on the ground)."""
-        self._v_fast[i] = self.vel_ned_m_s[i, :2]
-        self._v_slow[i] = self.vel_ned_m_s[i, :2]
-
     def step(self, dt_s: float) -> None:
         """Advance every vehicle by ``dt_s`` seconds (see the module docstring for the equations)."""
         if not (dt_s > 0 and math.isfinite(dt_s)):

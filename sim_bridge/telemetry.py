@@ -128,9 +128,6 @@ class StreamScheduler:
         self._heap: list[tuple[float, int]] = []
         self._rebuild()
 
-    def streamable(self, msgid: int) -> bool:
-        return msgid in self._streams
-
     def interval_us(self, msgid: int) -> int:
         """MESSAGE_INTERVAL semantics: −1 off / not streamed, else µs."""
         s = self._streams.get(msgid)

@@ -205,9 +205,6 @@ class VehicleAgent:
     def finished(self) -> bool:
         return self._stopped.is_set()
 
-    async def wait_finished(self) -> None:
-        await self._stopped.wait()
-
     def status(self) -> dict[str, Any]:
         """A JSON-ready snapshot for ``mission status``."""
         st = self.link.state
