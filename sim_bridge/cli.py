@@ -51,6 +51,15 @@ def build_parser() -> argparse.ArgumentParser:
     from sim_bridge.bridge import add_camera_subcommand  # WORLD's bridge mode: ``sim-bridge camera ...``
 
     add_camera_subcommand(sub)
+    px4 = sub.add_parser("px4", help="run real PX4 SITL instances (SIH) in the foreground until Ctrl-C")
+    px4.add_argument("instances", type=int, nargs="*", help="instance numbers (default: the first free)")
+    px4.add_argument("-n", "--count", type=int, default=3, help="how many, when no numbers are given")
+    px4.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                     help="PX4 parameter set at boot (repeatable), e.g. MNT_MODE_IN=4")
+    px4.add_argument("--px4-dir", default=None,
+                     help="PX4 SITL build (default: $PX4_SITL_DIR, ../shared/px4-sitl)")
+    px4.add_argument("-v", "--verbose", action="count", default=0)
+    px4.set_defaults(func=_px4)
     return parser
 
 
@@ -102,6 +111,35 @@ def _run(args) -> int:
         f"faults {dict(stats.faults)}"
     )
     return 0
+
+
+def _px4(args) -> int:
+    import signal
+    import time
+
+    from sim_bridge.px4_sitl import Px4Sitl
+
+    params = {}
+    for item in args.param:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise SystemExit(f"sim-bridge px4: --param wants NAME=VALUE, got {item!r}")
+        params[name.strip().upper()] = value.strip()
+    with Px4Sitl(args.px4_dir) as sitl:
+        ports = sitl.start(None if args.instances else args.count,
+                           instances=args.instances or None, params=params)
+        for p in ports:
+            print(f"PX4 instance {p.instance}: sysid {p.system_id}, API udp 127.0.0.1:{p.api_local} -> "
+                  f"{p.api_remote}, GCS {p.gcs_local} -> {p.gcs_remote}, gimbal {p.gimbal_local} -> "
+                  f"{p.gimbal_remote}, log {sitl.log_path(p.instance)}", flush=True)
+        signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+        try:
+            while all(r.proc.poll() is None for r in sitl.running.values()):
+                time.sleep(0.5)
+            print("sim-bridge px4: an instance exited", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            return 0
 
 
 def main(argv: list[str] | None = None) -> int:
