@@ -8,7 +8,11 @@ Modules (one concern each):
 * :mod:`.safety`         pure safety functions and the failsafe state machine
 * :mod:`.steplog`        per-step JSON-lines log per vehicle
 * :mod:`.control_socket` runtime dir, PID file, endpoint locks and the Unix control socket
-* :mod:`.agent`          one vehicle's lifecycle and control loop (one asyncio TaskGroup)
+* :mod:`.perception`     detections → camera observations → the UKF; neighbours' estimates by CI
+* :mod:`.control_step`   pure control step: failsafe mode + state + estimate → safe command
+* :mod:`.stats`          counters and control-loop timing (``mission status``)
+* :mod:`.agent`          one vehicle's lifecycle, tick orchestration and bus publication
+                         (one asyncio TaskGroup)
 * :mod:`.mission`        many agents + control socket in one process
 * :mod:`.cli_mission`    ``swarm-ctl mission start|status|stop``
 """

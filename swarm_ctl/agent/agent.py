@@ -26,6 +26,10 @@ that tick, keeping the rate at ≈ 1/Δt and never drifting):
 4. the safety layer (separation, geofence, saturation) → SET_POSITION_TARGET_LOCAL_NED
    (velocity + yaw rate, type_mask 0x05C7) and GIMBAL_MANAGER_SET_PITCHYAW (pitch, pitch rate);
 5. one step-log line, one swarm-bus publication (at ``bus.rate_hz``).
+
+Step 1 is :class:`~swarm_ctl.agent.perception.Perception`, 3–4 (before the wire)
+:class:`~swarm_ctl.agent.control_step.ControlStep`, the timing :mod:`~swarm_ctl.agent.stats`; this
+module keeps the lifecycle, the tick's orchestration, the wire output and the bus publication.
 """
 
 from __future__ import annotations
@@ -36,65 +40,29 @@ import enum
 import logging
 import math
 import time
-from collections import deque
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from swarm_ctl.agent.clock import LoopStats, VehicleClock
-from swarm_ctl.agent.detector import (
-    Detection,
-    FrameHub,
-    detection_from_boxes,
-    detection_from_tracking_status,
-    load_detector,
-)
+from swarm_ctl.agent.clock import VehicleClock
+from swarm_ctl.agent.control_step import SEARCH_GIMBAL_PITCH_RAD, ControlStep, StepInputs
+from swarm_ctl.agent.detector import FrameHub
 from swarm_ctl.agent.peers import BusHub, Home, LocalGeodetic, OwnState, SwarmBus
-from swarm_ctl.agent.safety import (
-    Decision,
-    FailsafeMachine,
-    Mode,
-    SafetyInputs,
-    orbit_velocity,
-    safe_velocity,
-)
-from swarm_ctl.agent.steplog import StepLogger
+from swarm_ctl.agent.perception import Perception
+from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafetyInputs
+from swarm_ctl.agent.stats import RECENT_WINDOW_S, AgentStats, LoopTiming
+from swarm_ctl.agent.steplog import StepLogger, paper_errors
 from swarm_ctl.config import MissionConfig, VehicleEndpointConfig
-from swarm_ctl.control.ibvs import acquisition_rates, altitude_hold_velocity, compute_command
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout, SwarmCtlError
-from swarm_ctl.estimation.target_ukf import CameraObservation, TargetEstimate, TargetUKF
-from swarm_ctl.geometry.frames import rot_ned_from_camera
 from swarm_ctl.link.mavsdk_link import open_vehicle_link
 from swarm_ctl.link.vehicle_link import LinkConfig, SetpointStreamError
 
 log = logging.getLogger(__name__)
 
-#: Yaw rate of the search pattern (slow sweep) and the gimbal pitch while searching.
-SEARCH_YAW_RATE_RAD_S = math.radians(15.0)
-SEARCH_GIMBAL_PITCH_RAD = math.radians(-35.0)
-#: Neighbour-estimate fusion budget: each neighbour at most every FUSE_PERIOD_S (vehicle s), and at
-#: most FUSE_MAX_PER_TICK fusions per control tick (20 agents × 19 neighbours would otherwise cost
-#: 19 covariance intersections per tick and agent).
-#: While the own camera sees the target, only neighbours that see it too are fused, and slower.
-FUSE_PERIOD_S = 0.5
-FUSE_PERIOD_OWN_FRESH_S = 2.0
-FUSE_MAX_PER_TICK = 1
-#: While the own camera sees the target (10 Hz own updates), at most one fusion per this many vehicle
-#: seconds in total, whatever the swarm size (a covariance intersection costs ≈ 0.4 ms: with 19
-#: neighbours every 2 s it ran on ~90 % of the ticks). 3 vehicles (2 neighbours every 2 s) are not
-#: affected.
-FUSE_INTERVAL_OWN_FRESH_S = 1.0
 #: A new gimbal pitch setpoint is sent when it moved by more than this (else every 0.5 s).
 GIMBAL_RESEND_RAD = math.radians(0.05)
-#: Where the renderer sends frames by default (sim_bridge.render; PX4 SITL's video port).
-DEFAULT_FRAME_URL = "udp://127.0.0.1:5600"
-#: A detection is used as the IBVS feature while younger than this many control periods.
-DETECTION_FRESH_PERIODS = 1.5
-#: Window (wall s) of the ``recent`` control-loop timing in ``mission status``.
-RECENT_WINDOW_S = 10.0
 #: Streams PX4 sends on the offboard link that nothing in the agent reads; stopped at start-up with
 #: SET_MESSAGE_INTERVAL(-1) (PX4: interval < 0 = stop, mavlink_receiver.cpp set_message_interval),
 #: pymavlink backend only (MAVSDK's own plugins may want them).
@@ -124,16 +92,6 @@ class Phase(enum.Enum):
 PHASE_CODES = {p: i for i, p in enumerate(Phase)}
 
 
-@dataclass(slots=True)
-class AgentStats:
-    setpoints: int = 0
-    detections: int = 0
-    detection_triggered_ticks: int = 0
-    fused: int = 0
-    compute_s_total: float = 0.0
-    latency_s: list[float] | None = None  # detection receipt → setpoint sent (wall s), if recording
-
-
 class VehicleAgent:
     """The agent of one vehicle. ``await run()``; ``request_stop()`` from anywhere in the loop."""
 
@@ -157,26 +115,21 @@ class VehicleAgent:
         self.error: str | None = None
         self.end_result: str | None = None
         self.decision = Decision(Mode.SEARCH)
-        self.loop_stats = LoopStats()
+        self.timing = LoopTiming()
+        self.loop_stats = self.timing.loop
         self.stats = AgentStats(latency_s=[] if record_latency else None)
-        self._ukf: TargetUKF | None = None
+        self.perception = Perception(cfg, self.camera, self.clock, self.bus, self.stats,
+                                     self._camera_pose, self._trigger_tick)
+        self.control = ControlStep(cfg, self.core, self.dt_s)
         self._home: Home | None = None
         self._home_d_m = 0.0
         self._stop = asyncio.Event()
         self._stopped = asyncio.Event()
         self._trigger = asyncio.Event()
-        self._last_detection: Detection | None = None
-        self._last_detection_wall: float | None = None
-        self._last_detection_mono: float | None = None
-        self._last_detection_any_t: float | None = None  # own or shared (vehicle time)
-        self._pending_obs: list[CameraObservation] = []
-        self._fused_t: dict[int, float] = {}
-        self._last_fuse_t = -math.inf
-        self._prev_cmd = np.zeros(3)
         self._gimbal_pitch_cmd = SEARCH_GIMBAL_PITCH_RAD
         self._gimbal_sent = (math.inf, -math.inf)  # (pitch sent, vehicle time)
         self._last_tick_t: float | None = None
-        self._last_e: dict[str, float | None] = {"e_x": None, "e_y": None, "e_z": None, "e_a": None}
+        self.last_errors: dict[str, float | None] = {"e_x": None, "e_y": None, "e_z": None, "e_a": None}
         self._neighbour_ids: list[int] = []
         self._steplog: StepLogger | None = None
         self._step_log_enabled = step_log
@@ -184,14 +137,8 @@ class VehicleAgent:
         self._remove_cbs: list = []
         self._last_tick_error = ""
         self._last_tick_error_t = -math.inf
-        self._late: deque[float] = deque(maxlen=2000)  # wall s a scheduled tick ran after its deadline
-        # (monotonic s, kind, value) per tick for the recent-window summary: kind "late" = a scheduled
-        # tick's lateness (wall s), "trig" = detection receipt -> triggered tick start (wall s),
-        # "missed" = deadlines skipped
-        self._recent: deque[tuple[float, str, float]] = deque(maxlen=4000)
         self.tick_phase = min(max(float(tick_phase), 0.0), 1.0)
         self.frame_hub = frame_hub
-        self._own_hub: FrameHub | None = None
 
     # ---- public API --------------------------------------------------------------------------
     def request_stop(self, reason: str = "mission stop") -> None:
@@ -200,6 +147,9 @@ class VehicleAgent:
             self._stop_reason = reason
             self._stop.set()
             self._trigger.set()
+
+    def _trigger_tick(self) -> None:
+        self._trigger.set()
 
     @property
     def finished(self) -> bool:
@@ -214,16 +164,17 @@ class VehicleAgent:
             alive = False
         link = "ok" if alive else ("never" if st.heartbeat_s is None else "lost")
         est = None
-        if self._ukf is not None and self._ukf.initialised:
-            est = {"pos_ned_m": _r(self._ukf.pos_ned_m), "vel_ned_m_s": _r(self._ukf.vel_ned_m_s),
-                   "cov_trace": round(float(self._ukf.trace_P), 3)}
+        ukf = self.perception.ukf
+        if self.perception.have_estimate:
+            est = {"pos_ned_m": _r(ukf.pos_ned_m), "vel_ned_m_s": _r(ukf.vel_ned_m_s),
+                   "cov_trace": round(float(ukf.trace_P), 3)}
         return {
             "name": self.name, "system_id": self.vehicle.system_id, "url": self.vehicle.url,
             "phase": self.phase.value, "control_mode": self.decision.mode.value, "link": link,
             "flight_mode": st.mode_name, "armed": st.armed, "landed_state": st.landed_state,
             "pos_ned_m": None if st.pos_ned_m is None else _r(st.pos_ned_m),
             "altitude_m": None if st.altitude_above_home_m is None else round(st.altitude_above_home_m, 2),
-            "battery_pct": st.battery_remaining_pct, "e_a": self._last_e["e_a"],
+            "battery_pct": st.battery_remaining_pct, "e_a": self.last_errors["e_a"],
             "neighbours": list(self._neighbour_ids), "target": est,
             "failsafe_events": self.failsafe.history[-5:], "error": self.error, "end_result": self.end_result,
             "setpoints": self.stats.setpoints, "detections": self.stats.detections,
@@ -231,31 +182,8 @@ class VehicleAgent:
         }
 
     def loop_summary(self, recent_s: float = RECENT_WINDOW_S) -> dict[str, Any]:
-        """Control-loop timing: ticks, skipped deadlines, lateness of scheduled ticks (wall ms) since
-        the start, and the same over the last ``recent_s`` wall seconds (``recent``: steady state,
-        without the start-up), with the delay from a detection's receipt to the tick it triggered."""
-        late = np.array(self._late) * 1e3 if self._late else np.zeros(1)
-        since = time.monotonic() - recent_s
-        rec = [(k, v) for t, k, v in self._recent if t >= since]
-        r_late = [1e3 * v for k, v in rec if k == "late"]
-        r_trig = [1e3 * v for k, v in rec if k == "trig"]
-
-        def pct(xs: list[float], q: float) -> float | None:
-            return round(float(np.percentile(xs, q)), 3) if xs else None
-
-        return {"ticks": self.loop_stats.ticks, "missed": self.loop_stats.missed,
-                "detection_triggered": self.stats.detection_triggered_ticks,
-                "late_ms_p50": round(float(np.percentile(late, 50)), 3),
-                "late_ms_p99": round(float(np.percentile(late, 99)), 3),
-                "late_ms_max": round(float(late.max()), 3),
-                "compute_ms_mean": round(1e3 * self.stats.compute_s_total / max(self.loop_stats.ticks, 1), 3),
-                "recent": {"window_s": recent_s, "ticks": sum(1 for k, _ in rec if k != "missed"),
-                           "scheduled": len(r_late), "triggered": len(r_trig),
-                           "missed": int(sum(v for k, v in rec if k == "missed")),
-                           "late_ms_p50": pct(r_late, 50), "late_ms_p99": pct(r_late, 99),
-                           "late_ms_max": round(max(r_late), 3) if r_late else None,
-                           "trigger_delay_ms_p50": pct(r_trig, 50), "trigger_delay_ms_p99": pct(r_trig, 99),
-                           "trigger_delay_ms_max": round(max(r_trig), 3) if r_trig else None}}
+        """Control-loop timing (:meth:`LoopTiming.summary`)."""
+        return self.timing.summary(self.stats, recent_s)
 
     # ---- lifecycle ---------------------------------------------------------------------------
     async def run(self) -> None:
@@ -282,8 +210,7 @@ class VehicleAgent:
             for remove in self._remove_cbs:
                 remove()
             self.bus.close()
-            if self._own_hub is not None:
-                self._own_hub.close()
+            self.perception.close()
             if self._steplog is not None:
                 self._steplog.close()
             with contextlib.suppress(Exception):
@@ -334,10 +261,13 @@ class VehicleAgent:
         await self.bus.open()
         if self.cfg.detection.source == "tracking_status":
             self._remove_cbs.append(self.link.add_message_callback(
-                "CAMERA_TRACKING_IMAGE_STATUS", self._on_tracking_status,
+                "CAMERA_TRACKING_IMAGE_STATUS", self.perception.on_tracking_status,
                 component=self.cfg.detection.camera_component_id))
         if self.cfg.detection.source == "image":
-            await self._setup_frames()
+            try:
+                await self.perception.open_frames(self.vehicle.system_id, self.frame_hub)
+            except OSError as exc:
+                raise AgentError(f"{self.name}: {exc}") from None
         if self._step_log_enabled:
             self._steplog = StepLogger(Path(self.cfg.log_dir) / f"{self.name}.jsonl")
         async with asyncio.TaskGroup() as tg:
@@ -482,14 +412,19 @@ class VehicleAgent:
     # ---- inputs --------------------------------------------------------------------------------
     def _setup_estimator(self) -> None:
         est_cfg = self.core.estimator.model_copy(update={"ground_down_m": self._home_d_m})
-        self._ukf = TargetUKF(est_cfg, self.core.camera.model())
+        self.perception.start_estimator(est_cfg)
         # the altitude task holds the mission altitude above *home*
         alt_origin_m = self.cfg.mission_altitude_m - self._home_d_m
         ctl = self.core.control.model_copy(update={"altitude_m": alt_origin_m})
         self.core = self.core.model_copy(update={"control": ctl, "estimator": est_cfg})
+        self.control = ControlStep(self.cfg, self.core, self.dt_s)
 
     def _on_time(self, msg) -> None:
         self.clock.observe(msg.time_boot_ms)
+
+    def on_detection(self, det) -> None:
+        """Feed one detection (either path); triggers a control tick."""
+        self.perception.on_detection(det)
 
     def _camera_pose(self) -> tuple[np.ndarray, float, float] | None:
         st = self.link.state
@@ -498,44 +433,6 @@ class VehicleAgent:
         yaw = st.gimbal_yaw_rad if st.gimbal_yaw_rad is not None else st.yaw_rad
         pitch = st.gimbal_pitch_rad if st.gimbal_pitch_rad is not None else self._gimbal_pitch_cmd
         return np.asarray(st.pos_ned_m, float), float(yaw), float(pitch)
-
-    def on_detection(self, det: Detection) -> None:
-        """Feed one detection (either path); triggers a control tick."""
-        pose = self._camera_pose()
-        if pose is None:
-            return
-        pos, yaw, pitch = pose
-        self.stats.detections += 1
-        self._last_detection = det
-        self._last_detection_wall = time.perf_counter()
-        self._last_detection_mono = time.monotonic()
-        self._last_detection_any_t = det.t_s
-        self._pending_obs.append(CameraObservation(det.uv_px, pos, rot_ned_from_camera(yaw, pitch), det.t_s))
-        self._trigger.set()
-
-    async def _setup_frames(self) -> None:
-        detector = load_detector(self.cfg.detection)
-        hub = self.frame_hub
-        if hub is None:
-            try:
-                hub = self._own_hub = await FrameHub(self.cfg.detection.frame_url or DEFAULT_FRAME_URL).open()
-            except OSError as exc:
-                raise AgentError(f"{self.name}: cannot receive frames on {self.cfg.detection.frame_url}: "
-                                 f"{exc}") from None
-        cam = self.core.camera.model()
-
-        def on_frame(image, time_s: float) -> None:
-            t_s = min(time_s, self.clock.now())
-            det = detection_from_boxes(detector.detect(image), image.shape, cam, t_s)
-            if det is not None:
-                self.on_detection(det)
-
-        hub.subscribe(self.vehicle.system_id, on_frame)
-
-    def _on_tracking_status(self, msg) -> None:
-        det = detection_from_tracking_status(msg, self.camera, self.clock.now())
-        if det is not None:
-            self.on_detection(det)
 
     # ---- control loop --------------------------------------------------------------------------
     async def _control_loop(self) -> None:
@@ -568,20 +465,18 @@ class VehicleAgent:
             mono = time.monotonic()
             if triggered:
                 self.stats.detection_triggered_ticks += 1
-                if self._last_detection_mono is not None:
-                    self._recent.append((mono, "trig", mono - self._last_detection_mono))
+                if self.perception.last_detection_mono is not None:
+                    self.timing.triggered(mono, mono - self.perception.last_detection_mono)
                 # re-anchor on the detection; the next deadline gets 10 % grace so that the next
                 # detection (expected ≈ Δt later) wins the race against it and keeps the phase lock
                 next_t = now + 0.1 * period
             else:
                 late = now - next_t
                 self.loop_stats.max_late_s = max(self.loop_stats.max_late_s, late)
-                self._late.append(late / max(clock.speed, 1e-6))
-                self._recent.append((mono, "late", late / max(clock.speed, 1e-6)))
+                self.timing.scheduled(mono, late / max(clock.speed, 1e-6))
                 if late > period:
                     missed = int(late // period)
-                    self.loop_stats.missed += missed
-                    self._recent.append((mono, "missed", float(missed)))
+                    self.timing.missed(mono, missed)
                     next_t += missed * period
             self.loop_stats.ticks += 1
             last_tick = now
@@ -606,42 +501,8 @@ class VehicleAgent:
             self.link.send_velocity_ned(np.zeros(3), 0.0)
             self.stats.setpoints += 1
 
-    def _estimate_step(self, t: float) -> None:
-        ukf = self._ukf
-        if ukf is None:
-            return
-        obs, self._pending_obs = self._pending_obs, []
-        if obs or ukf.initialised:
-            t_upd = max([t] + [o.t_s for o in obs])
-            if ukf.initialised:
-                t_upd = max(t_upd, ukf.t_s)
-            ukf.update(obs, t_upd)
-        # neighbours' estimates: covariance intersection (consistent under unknown correlation).
-        # Each neighbour at most every FUSE_PERIOD_S, at most FUSE_MAX_PER_TICK per tick, those
-        # whose camera sees the target first, then the most certain (smallest trace).
-        own_fresh = self._last_detection is not None and t - self._last_detection.t_s <= 1.0
-        if own_fresh and t - self._last_fuse_t < FUSE_INTERVAL_OWN_FRESH_S:
-            return
-        period = FUSE_PERIOD_OWN_FRESH_S if own_fresh else FUSE_PERIOD_S
-        shares = [(sid, sh) for sid, sh in self.bus.table.target_shares(t, self.cfg.failsafe.target_lost_s)
-                  if sh.t_s - self._fused_t.get(sid, -math.inf) >= period
-                  and (sh.sees_target or not own_fresh)]
-        shares.sort(key=lambda x: (not x[1].sees_target, float(np.trace(x[1].cov))))
-        for sid, share in shares[:FUSE_MAX_PER_TICK]:
-            self._fused_t[sid] = share.t_s
-            self._last_fuse_t = t
-            if share.sees_target:
-                self._last_detection_any_t = max(self._last_detection_any_t or -math.inf, share.t_s)
-            est = TargetEstimate(min(share.t_s, t), share.mean, share.cov)
-            if not ukf.initialised:
-                ukf.set_state(share.mean, share.cov, max(t, share.t_s))
-            else:
-                if est.t_s < ukf.t_s - 5.0:
-                    continue
-                ukf.fuse(est)
-            self.stats.fused += 1
-
     def _tick(self, t: float) -> None:
+        """One control tick: perception → failsafe → control step → setpoints → log → bus."""
         st = self.link.state
         if st.pos_ned_m is None or st.yaw_rad is None:
             self._send_hover()
@@ -649,9 +510,10 @@ class VehicleAgent:
         pos = np.asarray(st.pos_ned_m, float)
         vel = np.zeros(3) if st.vel_ned_m_s is None else np.asarray(st.vel_ned_m_s, float)
         yaw = float(st.yaw_rad)
-        self._estimate_step(t)
-        ukf = self._ukf
-        have_est = ukf is not None and ukf.initialised
+        per = self.perception
+        per.step(t)
+        ukf = per.ukf
+        have_est = per.have_estimate
         # neighbours within γ
         lost = self.bus.prune()
         nbs = self.bus.table.neighbours(pos, self.cfg.swarm.range_m, now_s=t)
@@ -660,9 +522,8 @@ class VehicleAgent:
         nb_vel = np.array([p.vel_ned_m_s for p in nbs]).reshape(-1, 3)
         wall = self.link.now_s()
         link_age = st.age_s("pos_ned_m", wall) * max(self.clock.speed, 1e-6)
-        det_age = None if self._last_detection_any_t is None else max(0.0, t - self._last_detection_any_t)
-        decision = self.failsafe.step(SafetyInputs(t, link_age, det_age, have_est, st.battery_remaining_pct,
-                                                   tuple(lost), len(nbs)))
+        decision = self.failsafe.step(SafetyInputs(t, link_age, per.detection_age_s(t), have_est,
+                                                   st.battery_remaining_pct, tuple(lost), len(nbs)))
         for line in decision.events:
             log.log(logging.INFO if decision.mode is Mode.TRACK else logging.WARNING, "%s", line)
         self.decision = decision
@@ -670,37 +531,13 @@ class VehicleAgent:
             self.request_stop(decision.reason or "failsafe")
             return
         pitch = st.gimbal_pitch_rad if st.gimbal_pitch_rad is not None else self._gimbal_pitch_cmd
-        ctl, lim = self.core.control, self.core.limits
-        uv = None
-        det = self._last_detection
-        if det is not None and t - det.t_s <= DETECTION_FRESH_PERIODS * self.dt_s:
-            uv = det.uv_px
+        uv = per.fresh_uv(t, self.dt_s)
         tq = ukf.pos_ned_m if have_est else None
         tv = ukf.vel_ned_m_s if have_est else None
-        gimbal_yaw_rel = 0.0
         mode = decision.mode
-        if mode is Mode.TRACK or (mode is Mode.SEARCH and have_est):
-            cmd = compute_command(pos, yaw, pitch, uv, tq, tv, nb_pos, self.core,
-                                  gimbal_yaw_rad=gimbal_yaw_rel, prev_vel_ned_m_s=self._prev_cmd)
-            v, yr, pr = cmd.vel_ned_m_s, cmd.yaw_rate_rad_s, cmd.gimbal_pitch_rate_rad_s
-        else:
-            v = np.zeros(3)
-            v[2] = altitude_hold_velocity(pos[2], ctl.altitude_m, max(ctl.altitude_gain, 0.3))
-            if mode is Mode.SEARCH or tq is None:
-                yr = SEARCH_YAW_RATE_RAD_S
-                gmax = lim.max_gimbal_rate_rad_s
-                pr = float(np.clip(ctl.acquire_gain * (SEARCH_GIMBAL_PITCH_RAD - pitch), -gmax, gmax))
-            else:
-                yr, pr = acquisition_rates(pos, yaw, pitch, tq, ctl.acquire_gain, lim)
-                if mode is Mode.TARGET_LOST_ORBIT:
-                    h = max(-(pos[2] - tq[2]), 0.0)
-                    radius = math.sqrt(max(ctl.desired_distance_m ** 2 - h ** 2, 25.0))
-                    v[:2] = orbit_velocity(pos, tq, radius, self.cfg.failsafe.orbit_speed_m_s)[:2]
-        safe = safe_velocity(v, yr, pr, pos, nb_pos, self._prev_cmd, swarm=self.core.swarm,
-                             fence=self.cfg.geofence, limits=lim, dt_s=self.dt_s, gimbal_pitch_rad=pitch,
-                             own_vel_ned_m_s=vel, neighbours_vel_ned_m_s=nb_vel)
-        self._prev_cmd = safe.vel_ned_m_s
+        safe = self.control.compute(mode, StepInputs(t, pos, vel, yaw, pitch, uv, tq, tv, nb_pos, nb_vel))
         # setpoint + gimbal (pitch target one step ahead, and the rate): one datagram
+        lim = self.core.limits
         pmin, pmax = math.radians(lim.gimbal_pitch_min_deg), math.radians(lim.gimbal_pitch_max_deg)
         self._gimbal_pitch_cmd = float(min(max(pitch + safe.gimbal_pitch_rate_rad_s * self.dt_s, pmin), pmax))
         with self.link.batch():
@@ -713,37 +550,22 @@ class VehicleAgent:
                     self.link.send_gimbal_pitch_yaw(self._gimbal_pitch_cmd, math.nan,
                                                     safe.gimbal_pitch_rate_rad_s, math.nan)
                     self._gimbal_sent = (self._gimbal_pitch_cmd, t)
-        if self.stats.latency_s is not None and self._last_detection_wall is not None:
-            self.stats.latency_s.append(time.perf_counter() - self._last_detection_wall)
-            self._last_detection_wall = None
-        self._log_step(t, st, pos, vel, yaw, pitch, uv, safe.vel_ned_m_s, safe.yaw_rate_rad_s, mode)
+        if self.stats.latency_s is not None and per.last_detection_wall is not None:
+            self.stats.latency_s.append(time.perf_counter() - per.last_detection_wall)
+            per.last_detection_wall = None
+        self._log_step(t, pos, vel, yaw, pitch, uv, safe.vel_ned_m_s, safe.yaw_rate_rad_s, mode)
         self._publish(t, pos, vel, yaw, uv is not None)
 
-    def _errors(self, pos, yaw, pitch, uv) -> dict[str, float | None]:
-        """Paper metrics: e_x = |u − c_u|/c_u, e_y = |v − c_v|/c_v, e_z = ‖p_q/c‖/d_q, e_a = e_x·e_y."""
-        cam = self.core.camera
-        ukf = self._ukf
-        if uv is None and ukf is not None and ukf.initialised:
-            p_cam = rot_ned_from_camera(yaw, pitch).T @ (ukf.pos_ned_m - pos)
-            uv_est, ok = self.camera.project_many(p_cam)
-            uv = uv_est if bool(ok) and bool(self.camera.in_fov(uv_est)) else None
-        out: dict[str, float | None] = {"e_x": None, "e_y": None, "e_z": None, "e_a": None}
-        if uv is not None:
-            ex = abs(float(uv[0]) - cam.cu_px) / cam.cu_px
-            ey = abs(float(uv[1]) - cam.cv_px) / cam.cv_px
-            out.update(e_x=ex, e_y=ey, e_a=ex * ey)
-        if ukf is not None and ukf.initialised:
-            out["e_z"] = float(np.linalg.norm(ukf.pos_ned_m - pos)) / self.core.control.desired_distance_m
-        return out
-
-    def _log_step(self, t, st, pos, vel, yaw, pitch, uv, cmd_v, cmd_yr, mode) -> None:
-        self._last_e = self._errors(pos, yaw, pitch, uv)
+    def _log_step(self, t, pos, vel, yaw, pitch, uv, cmd_v, cmd_yr, mode) -> None:
+        ukf = self.perception.ukf
+        have = self.perception.have_estimate
+        self.last_errors = paper_errors(self.core.camera, self.camera, pos, yaw, pitch, uv,
+                                        ukf.pos_ned_m if have else None,
+                                        self.core.control.desired_distance_m)
         if self._steplog is None:
             return
-        ukf = self._ukf
-        have = ukf is not None and ukf.initialised
         self._steplog.write({
-            "t_s": t, "mode": mode.value, "phase": self.phase.value, **self._last_e,
+            "t_s": t, "mode": mode.value, "phase": self.phase.value, **self.last_errors,
             "uv_px": uv, "detected": uv is not None,
             "cmd_vel_ned_m_s": cmd_v, "yaw_rate_cmd_rad_s": cmd_yr, "meas_vel_ned_m_s": vel,
             "pos_ned_m": pos, "yaw_rad": yaw, "gimbal_pitch_rad": pitch,
@@ -757,8 +579,8 @@ class VehicleAgent:
         if t - self._last_publish_t < 1.0 / self.cfg.bus.rate_hz - 1e-6:
             return
         self._last_publish_t = t
-        ukf = self._ukf
-        have = ukf is not None and ukf.initialised
+        ukf = self.perception.ukf
+        have = self.perception.have_estimate
         status = (mavlink2.MAV_STATE_CRITICAL if self.decision.mode in (Mode.LINK_LOST, Mode.END)
                   else mavlink2.MAV_STATE_ACTIVE)
         own = OwnState(pos, vel, yaw, ukf.pos_ned_m if have else None, ukf.vel_ned_m_s if have else None,

@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from swarm_ctl.geometry.frames import rot_ned_from_camera
+
 
 def _num(f: float) -> float | None:
     return round(f, 6) if f - f == 0.0 else None  # f - f is NaN for NaN and ±inf
@@ -67,3 +69,24 @@ class StepLogger:
 def read_steps(path: str | Path) -> list[dict[str, Any]]:
     """Read a step log back (for metrics, plots and tests)."""
     return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+
+
+def paper_errors(camera_cfg, camera, pos_ned_m, yaw_rad: float, pitch_rad: float, uv_px,
+                 target_pos_ned_m, desired_distance_m: float) -> dict[str, float | None]:
+    """Paper metrics: e_x = |u − c_u|/c_u, e_y = |v − c_v|/c_v, e_z = ‖p_q/c‖/d_q, e_a = e_x·e_y.
+
+    ``uv_px`` None → the estimate's projection when it is in view; ``target_pos_ned_m`` None → no e_z.
+    """
+    uv = uv_px
+    if uv is None and target_pos_ned_m is not None:
+        p_cam = rot_ned_from_camera(yaw_rad, pitch_rad).T @ (target_pos_ned_m - pos_ned_m)
+        uv_est, ok = camera.project_many(p_cam)
+        uv = uv_est if bool(ok) and bool(camera.in_fov(uv_est)) else None
+    out: dict[str, float | None] = {"e_x": None, "e_y": None, "e_z": None, "e_a": None}
+    if uv is not None:
+        ex = abs(float(uv[0]) - camera_cfg.cu_px) / camera_cfg.cu_px
+        ey = abs(float(uv[1]) - camera_cfg.cv_px) / camera_cfg.cv_px
+        out.update(e_x=ex, e_y=ey, e_a=ex * ey)
+    if target_pos_ned_m is not None:
+        out["e_z"] = float(np.linalg.norm(target_pos_ned_m - pos_ned_m)) / desired_distance_m
+    return out

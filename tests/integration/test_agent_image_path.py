@@ -60,9 +60,10 @@ def test_image_detector_path_tracks(tmp_path):
         try:
             await wait_until(lambda: agent.phase is Phase.TRACKING and agent.stats.detections > 10
                              and agent.decision.mode is Mode.TRACK, 40, "tracking on image detections")
-            assert agent._last_detection.source == "image"
-            await wait_until(lambda: agent._ukf.initialised
-                             and np.linalg.norm(agent._ukf.pos_ned_m[:2] - TARGET_NED[:2]) < 3.0, 20,
+            assert agent.perception.last_detection.source == "image"
+            ukf = agent.perception.ukf
+            await wait_until(lambda: ukf.initialised
+                             and np.linalg.norm(ukf.pos_ned_m[:2] - TARGET_NED[:2]) < 3.0, 20,
                              "estimate within 3 m of the rendered target")
             mission.request_stop("test")
             assert await asyncio.wait_for(task, 30) == 0

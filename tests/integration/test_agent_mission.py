@@ -55,8 +55,8 @@ def test_one_vehicle_start_offboard_track_stop_landed_with_wire_checks(tmp_path)
         try:
             await wait_until(lambda: _tracking(agent), 40, "vehicle1 tracking in OFFBOARD")
             assert agent.link.state.mode_name == "OFFBOARD" and agent.link.state.armed
-            await wait_until(lambda: agent._ukf.initialised and agent._last_e["e_a"] is not None, 10,
-                             "estimate")
+            await wait_until(lambda: agent.perception.have_estimate and agent.last_errors["e_a"] is not None,
+                             10, "estimate")
             # setpoint rate on the wire, per second of *vehicle* time (10 Hz nominal = 1/Δt)
             t0, n0 = agent.clock.now(), len(tap.setpoints)
             await wait_until(lambda: agent.clock.now() - t0 >= 3.0, 10, "3 s of vehicle time")
@@ -102,7 +102,7 @@ def test_three_vehicles_one_process_track_share_and_land(tmp_path):
                              "CI fusion of shares")
 
             def consistent() -> bool:  # the three estimates agree (frames and fusion are right)
-                est = [a._ukf.pos_ned_m[:2] for a in mission.agents]
+                est = [a.perception.ukf.pos_ned_m[:2] for a in mission.agents]
                 return max(np.linalg.norm(e - est[0]) for e in est) < 5.0
 
             await wait_until(consistent, 15, "the three target estimates agree within 5 m")
@@ -162,7 +162,7 @@ def test_detections_stop_target_lost_orbits_last_estimate(tmp_path):
         agent = mission.agents[0]
         task = asyncio.create_task(mission.run())
         try:
-            await wait_until(lambda: _tracking(agent) and agent._ukf.initialised, 30, "tracking")
+            await wait_until(lambda: _tracking(agent) and agent.perception.ukf.initialised, 30, "tracking")
             tap.drop_ids = {275}  # CAMERA_TRACKING_IMAGE_STATUS
             await wait_until(lambda: agent.decision.mode is Mode.TARGET_LOST_ORBIT, 15,
                              "target lost -> orbit")

@@ -1,0 +1,76 @@
+"""The control step of one vehicle: mode + measured state + estimate + neighbours → a safe command.
+
+Pure (no I/O): :meth:`ControlStep.compute` picks the law for the failsafe mode — the core's
+``compute_command`` (IBVS + swarm + saturation) while tracking, a slow yaw sweep while searching,
+hold or orbit of the last estimate (camera pointed at it) when the target is lost — then the safety
+layer (separation, geofence, saturation). The caller sends the result.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm_ctl.agent.safety import Mode, SafeCommand, orbit_velocity, safe_velocity
+from swarm_ctl.config import CoreConfig, MissionConfig
+from swarm_ctl.control.ibvs import acquisition_rates, altitude_hold_velocity, compute_command
+
+#: Yaw rate of the search pattern (slow sweep) and the gimbal pitch while searching.
+SEARCH_YAW_RATE_RAD_S = math.radians(15.0)
+SEARCH_GIMBAL_PITCH_RAD = math.radians(-35.0)
+
+
+@dataclass(frozen=True, slots=True)
+class StepInputs:
+    """Measured own state and what perception and the bus know, at vehicle time ``t_s``."""
+
+    t_s: float
+    pos_ned_m: np.ndarray
+    vel_ned_m_s: np.ndarray
+    yaw_rad: float
+    pitch_rad: float                      # camera (gimbal) earth pitch used for this step
+    uv_px: np.ndarray | None              # fresh own detection
+    target_pos_ned_m: np.ndarray | None   # estimate (None = none)
+    target_vel_ned_m_s: np.ndarray | None
+    neighbours_pos_ned_m: np.ndarray      # (k, 3)
+    neighbours_vel_ned_m_s: np.ndarray    # (k, 3)
+
+
+class ControlStep:
+    """Keeps the previous command (acceleration limits); ``compute`` is otherwise a pure function."""
+
+    def __init__(self, cfg: MissionConfig, core: CoreConfig, dt_s: float) -> None:
+        self.cfg = cfg
+        self.core = core
+        self.dt_s = dt_s
+        self.prev_cmd = np.zeros(3)
+
+    def compute(self, mode: Mode, x: StepInputs) -> SafeCommand:
+        ctl, lim = self.core.control, self.core.limits
+        pos, pitch, tq = x.pos_ned_m, x.pitch_rad, x.target_pos_ned_m
+        have_est = tq is not None
+        if mode is Mode.TRACK or (mode is Mode.SEARCH and have_est):
+            cmd = compute_command(pos, x.yaw_rad, pitch, x.uv_px, tq, x.target_vel_ned_m_s,
+                                  x.neighbours_pos_ned_m, self.core, gimbal_yaw_rad=0.0,
+                                  prev_vel_ned_m_s=self.prev_cmd)
+            v, yr, pr = cmd.vel_ned_m_s, cmd.yaw_rate_rad_s, cmd.gimbal_pitch_rate_rad_s
+        else:
+            v = np.zeros(3)
+            v[2] = altitude_hold_velocity(pos[2], ctl.altitude_m, max(ctl.altitude_gain, 0.3))
+            if mode is Mode.SEARCH or tq is None:
+                yr = SEARCH_YAW_RATE_RAD_S
+                gmax = lim.max_gimbal_rate_rad_s
+                pr = float(np.clip(ctl.acquire_gain * (SEARCH_GIMBAL_PITCH_RAD - pitch), -gmax, gmax))
+            else:
+                yr, pr = acquisition_rates(pos, x.yaw_rad, pitch, tq, ctl.acquire_gain, lim)
+                if mode is Mode.TARGET_LOST_ORBIT:
+                    h = max(-(pos[2] - tq[2]), 0.0)
+                    radius = math.sqrt(max(ctl.desired_distance_m ** 2 - h ** 2, 25.0))
+                    v[:2] = orbit_velocity(pos, tq, radius, self.cfg.failsafe.orbit_speed_m_s)[:2]
+        safe = safe_velocity(v, yr, pr, pos, x.neighbours_pos_ned_m, self.prev_cmd, swarm=self.core.swarm,
+                             fence=self.cfg.geofence, limits=lim, dt_s=self.dt_s, gimbal_pitch_rad=pitch,
+                             own_vel_ned_m_s=x.vel_ned_m_s, neighbours_vel_ned_m_s=x.neighbours_vel_ned_m_s)
+        self.prev_cmd = safe.vel_ned_m_s
+        return safe

@@ -1,0 +1,175 @@
+"""Perception of one vehicle: detections (either path) → camera observations → the target estimate.
+
+Inputs: CAMERA_TRACKING_IMAGE_STATUS (the camera component's tracker) or rendered frames through an
+image-detector plug-in; each detection becomes a :class:`CameraObservation` with the camera pose
+*measured* at that moment (``camera_pose``; no pose → the detection is dropped, never a guess).
+:meth:`Perception.step` updates the UKF with them and fuses neighbours' shared estimates by
+covariance intersection (``TargetUKF.fuse``: consistent for unknown cross-correlation, so repeated
+exchange of partly shared information never makes the filter over-confident).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from swarm_ctl.agent.detector import (
+    Detection,
+    FrameHub,
+    detection_from_boxes,
+    detection_from_tracking_status,
+    load_detector,
+)
+from swarm_ctl.agent.peers import SwarmBus
+from swarm_ctl.agent.stats import AgentStats
+from swarm_ctl.config import EstimatorConfig, MissionConfig
+from swarm_ctl.estimation.target_ukf import CameraObservation, TargetEstimate, TargetUKF
+from swarm_ctl.geometry.camera import PinholeCamera
+from swarm_ctl.geometry.frames import rot_ned_from_camera
+
+log = logging.getLogger(__name__)
+
+#: Neighbour-estimate fusion budget: each neighbour at most every FUSE_PERIOD_S (vehicle s), and at
+#: most FUSE_MAX_PER_TICK fusions per control tick (20 agents × 19 neighbours would otherwise cost
+#: 19 covariance intersections per tick and agent).
+#: While the own camera sees the target, only neighbours that see it too are fused, and slower.
+FUSE_PERIOD_S = 0.5
+FUSE_PERIOD_OWN_FRESH_S = 2.0
+FUSE_MAX_PER_TICK = 1
+#: While the own camera sees the target (10 Hz own updates), at most one fusion per this many vehicle
+#: seconds in total, whatever the swarm size (a covariance intersection costs ≈ 0.4 ms: with 19
+#: neighbours every 2 s it ran on ~90 % of the ticks). 3 vehicles (2 neighbours every 2 s) are not
+#: affected.
+FUSE_INTERVAL_OWN_FRESH_S = 1.0
+#: Where the renderer sends frames by default (sim_bridge.render; PX4 SITL's video port).
+DEFAULT_FRAME_URL = "udp://127.0.0.1:5600"
+#: A detection is used as the IBVS feature while younger than this many control periods.
+DETECTION_FRESH_PERIODS = 1.5
+
+#: ``camera_pose()`` → (camera position NED m, earth yaw rad, earth pitch rad), or None when unknown.
+CameraPose = Callable[[], "tuple[np.ndarray, float, float] | None"]
+
+
+class Perception:
+    """Detections → observations → the UKF (own) + covariance intersection (neighbours)."""
+
+    def __init__(self, cfg: MissionConfig, camera: PinholeCamera, clock, bus: SwarmBus,
+                 stats: AgentStats, camera_pose: CameraPose, on_new: Callable[[], None]) -> None:
+        self.cfg = cfg
+        self.camera = camera
+        self.clock = clock
+        self.bus = bus
+        self.stats = stats
+        self.camera_pose = camera_pose
+        self._on_new = on_new
+        self.ukf: TargetUKF | None = None
+        self.last_detection: Detection | None = None
+        self.last_detection_wall: float | None = None  # perf_counter at receipt (latency bench)
+        self.last_detection_mono: float | None = None
+        self.last_detection_any_t: float | None = None  # own or shared (vehicle time)
+        self._pending: list[CameraObservation] = []
+        self._fused_t: dict[int, float] = {}
+        self._last_fuse_t = -math.inf
+        self._own_hub: FrameHub | None = None
+
+    # ---- set-up --------------------------------------------------------------------------------
+    def start_estimator(self, est_cfg: EstimatorConfig) -> None:
+        self.ukf = TargetUKF(est_cfg, self.camera)
+
+    @property
+    def have_estimate(self) -> bool:
+        return self.ukf is not None and self.ukf.initialised
+
+    async def open_frames(self, system_id: int, hub: FrameHub | None) -> None:
+        """Subscribe to rendered frames of ``system_id`` (own hub on ``detection.frame_url`` if none)."""
+        detector = load_detector(self.cfg.detection)
+        if hub is None:
+            url = self.cfg.detection.frame_url or DEFAULT_FRAME_URL
+            try:
+                hub = self._own_hub = await FrameHub(url).open()
+            except OSError as exc:
+                raise OSError(f"cannot receive frames on {self.cfg.detection.frame_url}: {exc}") from None
+        cam = self.camera
+
+        def on_frame(image, time_s: float) -> None:
+            t_s = min(time_s, self.clock.now())
+            det = detection_from_boxes(detector.detect(image), image.shape, cam, t_s)
+            if det is not None:
+                self.on_detection(det)
+
+        hub.subscribe(system_id, on_frame)
+
+    def close(self) -> None:
+        if self._own_hub is not None:
+            self._own_hub.close()
+
+    # ---- inputs --------------------------------------------------------------------------------
+    def on_tracking_status(self, msg) -> None:
+        det = detection_from_tracking_status(msg, self.camera, self.clock.now())
+        if det is not None:
+            self.on_detection(det)
+
+    def on_detection(self, det: Detection) -> None:
+        """Feed one detection (either path) with the camera's pose now; triggers a control tick."""
+        pose = self.camera_pose()
+        if pose is None:
+            return
+        pos, yaw, pitch = pose
+        self.stats.detections += 1
+        self.last_detection = det
+        self.last_detection_wall = time.perf_counter()
+        self.last_detection_mono = time.monotonic()
+        self.last_detection_any_t = det.t_s
+        self._pending.append(CameraObservation(det.uv_px, pos, rot_ned_from_camera(yaw, pitch), det.t_s))
+        self._on_new()
+
+    def fresh_uv(self, t_s: float, dt_s: float) -> np.ndarray | None:
+        """The own detection's pixel if younger than DETECTION_FRESH_PERIODS control periods."""
+        det = self.last_detection
+        if det is not None and t_s - det.t_s <= DETECTION_FRESH_PERIODS * dt_s:
+            return det.uv_px
+        return None
+
+    def detection_age_s(self, t_s: float) -> float | None:
+        """Age of the last own or shared detection (None = never)."""
+        return None if self.last_detection_any_t is None else max(0.0, t_s - self.last_detection_any_t)
+
+    # ---- estimator step ------------------------------------------------------------------------
+    def step(self, t: float) -> None:
+        """Update the UKF with the pending observations, then fuse (within budget) neighbours' shares."""
+        ukf = self.ukf
+        if ukf is None:
+            return
+        obs, self._pending = self._pending, []
+        if obs or ukf.initialised:
+            t_upd = max([t] + [o.t_s for o in obs])
+            if ukf.initialised:
+                t_upd = max(t_upd, ukf.t_s)
+            ukf.update(obs, t_upd)
+        # Each neighbour at most every FUSE_PERIOD_S, at most FUSE_MAX_PER_TICK per tick, those
+        # whose camera sees the target first, then the most certain (smallest trace).
+        own_fresh = self.last_detection is not None and t - self.last_detection.t_s <= 1.0
+        if own_fresh and t - self._last_fuse_t < FUSE_INTERVAL_OWN_FRESH_S:
+            return
+        period = FUSE_PERIOD_OWN_FRESH_S if own_fresh else FUSE_PERIOD_S
+        shares = [(sid, sh) for sid, sh in self.bus.table.target_shares(t, self.cfg.failsafe.target_lost_s)
+                  if sh.t_s - self._fused_t.get(sid, -math.inf) >= period
+                  and (sh.sees_target or not own_fresh)]
+        shares.sort(key=lambda x: (not x[1].sees_target, float(np.trace(x[1].cov))))
+        for sid, share in shares[:FUSE_MAX_PER_TICK]:
+            self._fused_t[sid] = share.t_s
+            self._last_fuse_t = t
+            if share.sees_target:
+                self.last_detection_any_t = max(self.last_detection_any_t or -math.inf, share.t_s)
+            est = TargetEstimate(min(share.t_s, t), share.mean, share.cov)
+            if not ukf.initialised:
+                ukf.set_state(share.mean, share.cov, max(t, share.t_s))
+            else:
+                if est.t_s < ukf.t_s - 5.0:
+                    continue
+                ukf.fuse(est)
+            self.stats.fused += 1
