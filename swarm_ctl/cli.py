@@ -9,6 +9,7 @@ import sys
 from swarm_ctl.agent.cli_mission import add_mission_subcommands
 from swarm_ctl.agent.cli_mission import run as run_mission
 from swarm_ctl.demo_cli import add_demo_arguments, run_demo
+from swarm_ctl.report.judge_cli import add_judge_subcommands, run_judge
 from swarm_ctl.report.sweep import add_arguments as add_sweep_arguments
 
 
@@ -23,6 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep = sub.add_parser("sweep", help="N UAVs × seeds × target motions: the paper's Figs. 7–8 and a table "
                                          "(see docs/REPORT.md)")
     add_sweep_arguments(sweep)
+    add_judge_subcommands(sub)
     return parser
 
 
@@ -46,6 +48,8 @@ def main(argv: list[str] | None = None) -> int:
         return run_mission(args)
     if args.command == "sweep":
         return run_sweep(args)
+    if args.command == "judge":
+        return run_judge(args)
     return 0
 
 

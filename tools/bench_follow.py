@@ -1,0 +1,214 @@
+"""Follow-Me benchmark (issue 10): the figure-eight scenario flown as a new user would, scored by the judge.
+
+Each run: ``sim-bridge run --scenario follow_bench`` (3 vehicles on the ground 20 m south of the
+target, figure-eight A = 50 m, 60 s lap, 2 px noise, 10 % misses) with its GCS link pointed at a
+:class:`~swarm_ctl.report.recorder.GcsRecorder`; then ``swarm-ctl mission start`` on those vehicles
+(the default mission, only the ports and the log directory set, plus any ``--set`` overrides); the
+run ends once a full lap after form-up is recorded (or at ``--max-s`` simulated seconds). The
+recording is scored by :func:`swarm_ctl.report.judge.judge_recording` and the table printed against
+the Follow-Me column, per run and as the median over runs.
+
+    .venv/bin/python tools/bench_follow.py --runs 3 --speed 2
+    .venv/bin/python tools/bench_follow.py --runs 3 --set control.dt_s=0.05 --out runs/follow-dt05
+    python tools/bench.py follow          # the same with the defaults (3 runs)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from sim_bridge.runner import consecutive_free_udp_ports
+from swarm_ctl.report.emulated import _stop, _tail
+from swarm_ctl.report.judge import (
+    CameraMount,
+    JudgeError,
+    format_table,
+    judge_recording,
+    median_result,
+    result_rows,
+)
+from swarm_ctl.report.recorder import GcsRecorder
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _bin(tool: str) -> str:
+    cand = Path(sys.executable).with_name(tool)
+    return str(cand) if cand.exists() else tool
+
+
+def _set(d: dict, dotted: str, value) -> None:
+    keys = dotted.split(".")
+    for k in keys[:-1]:
+        d = d.setdefault(k, {})
+    d[keys[-1]] = value
+
+
+def run_once(
+    work: Path,
+    seed: int,
+    speed: float,
+    max_s: float,
+    lap_s: float,
+    overrides: list[str],
+    scenario: str,
+    mount: CameraMount,
+    n: int = 3,
+) -> dict:
+    work.mkdir(parents=True, exist_ok=True)
+    base = consecutive_free_udp_ports(n)
+    bus = consecutive_free_udp_ports(1)
+    mission = {
+        "vehicles": [{"url": f"udpin://127.0.0.1:{base + i}", "system_id": i + 1} for i in range(n)],
+        "end_action": "hold",
+        "bus": {"port": bus, "interface": "127.0.0.1"},
+        "log_dir": str(work / "logs"),
+        "runtime_dir": str(work / "rt"),
+    }
+    for item in overrides:
+        key, _, val = item.partition("=")
+        _set(mission, key, yaml.safe_load(val))
+    (work / "mission.yaml").write_text(json.dumps(mission, indent=1) + "\n")
+    rec_path = work / "recording.jsonl"
+    rec = GcsRecorder(rec_path, time_scale=speed)
+    rec.start()
+    sim_cmd = [
+        _bin("sim-bridge"),
+        "run",
+        "--scenario",
+        scenario,
+        "--vehicles",
+        str(n),
+        "--seed",
+        str(seed),
+        "--speed",
+        str(speed),
+        "--base-port",
+        str(base),
+        "--gcs-port",
+        str(rec.port),
+        "--local-port-base",
+        "0",
+        "--gcs-local-port-base",
+        "0",
+        "--no-status",
+        "--duration",
+        str(max_s + 120.0),
+    ]
+    mission_cmd = [
+        _bin("swarm-ctl"),
+        "mission",
+        "start",
+        "--config",
+        str(work / "mission.yaml"),
+        "--name",
+        f"bench-follow-{os.getpid()}-{seed}",
+        "--runtime-dir",
+        str(work / "rt"),
+    ]
+    t_wall = time.monotonic()
+    with (work / "sim.log").open("w") as so, (work / "mission.log").open("w") as mo:
+        sim = subprocess.Popen(sim_cmd, stdout=so, stderr=subprocess.STDOUT)
+        agents = None
+        try:
+            ids = list(range(1, n + 1)) + [200]
+            if not rec.wait_for(lambda c: all(c.get((s, "GLOBAL_POSITION_INT"), 0) > 2 for s in ids), 30.0):
+                raise RuntimeError(f"no telemetry from the emulator\n{_tail(work / 'sim.log')}")
+            rec.mark("mission_start")
+            agents = subprocess.Popen(mission_cmd, stdout=mo, stderr=subprocess.STDOUT)
+            t_end = None
+            while True:
+                time.sleep(2.0)
+                sim_t = rec.now_s() * speed
+                if sim.poll() is not None or agents.poll() is not None:
+                    raise RuntimeError(
+                        f"{'emulator' if sim.poll() is not None else 'mission'} exited\n"
+                        f"{_tail(work / 'sim.log')}\n{_tail(work / 'mission.log')}"
+                    )
+                if t_end is None and sim_t > 20.0:
+                    try:
+                        r = judge_recording(rec_path, mount=mount, lap_s=lap_s)
+                        if r.formup_s is not None:
+                            t_end = r.formup_s + lap_s + 2.0
+                    except JudgeError:
+                        pass
+                if sim_t >= max_s or (t_end is not None and sim_t >= t_end + 2.0):
+                    break
+        finally:
+            if agents is not None:
+                _stop(agents, 10.0)
+            _stop(sim, 10.0)
+            rec.stop()
+    res = judge_recording(rec_path, mount=mount, lap_s=lap_s)
+    res.info["wall_s"] = round(time.monotonic() - t_wall, 1)
+    res.info["seed"] = seed
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=int, default=3)
+    p.add_argument("--seed", type=int, default=10, help="first scenario seed (run k uses seed + k)")
+    p.add_argument("--speed", type=float, default=2.0, help="emulator speed (the agents follow vehicle time)")
+    p.add_argument("--max-s", type=float, default=160.0, help="simulated seconds at most per run")
+    p.add_argument("--lap-s", type=float, default=60.0)
+    p.add_argument("--scenario", default=str(ROOT / "configs" / "follow_bench.yaml"))
+    p.add_argument(
+        "--mount",
+        choices=("fixed", "body", "gimbal"),
+        default="gimbal",
+        help="camera the judge scores (gimbal: the reported gimbal attitude)",
+    )
+    p.add_argument("--pitch-deg", type=float, default=-30.0)
+    p.add_argument(
+        "--set", action="append", default=[], help="mission override KEY=VALUE (dotted, YAML value)"
+    )
+    p.add_argument("--out", type=Path, default=None, help="keep each run here (default: runs/follow-<stamp>)")
+    args = p.parse_args(argv if argv is not None else (sys.argv[1:] if __name__ == "__main__" else []))
+    out = args.out or ROOT / "runs" / time.strftime("follow-%Y%m%dT%H%M%S", time.gmtime())
+    mount = CameraMount(args.mount, args.pitch_deg)
+    results = []
+    for k in range(args.runs):
+        try:
+            r = run_once(
+                out / f"run{k}",
+                args.seed + k,
+                args.speed,
+                args.max_s,
+                args.lap_s,
+                args.set,
+                args.scenario,
+                mount,
+            )
+        except (RuntimeError, JudgeError) as exc:
+            print(f"run {k}: failed: {exc}", flush=True)
+            continue
+        results.append(r)
+        rows = result_rows(r)
+        print(
+            f"run {k} (seed {args.seed + k}, {r.info['wall_s']} s wall): "
+            + "; ".join(f"{row[2]}" for row in rows),
+            flush=True,
+        )
+    if not results:
+        return 1
+    print(format_table(results))
+    med = median_result(results)
+    print("median of runs: " + json.dumps({k: (None if v is None else round(v, 4)) for k, v in med.items()}))
+    (out / "results.json").write_text(
+        json.dumps({"overrides": args.set, "median": med, "runs": [r.to_dict() for r in results]}, indent=1)
+    )
+    print(f"written to {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
