@@ -154,6 +154,9 @@ def _autopilot_command(v: SimVehicle, msg, link: Link, command: int, p: list[flo
     elif command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
         send(link, v.autopilot_version())
         send(link, ack(msg, command, ACCEPTED))
+    elif command in (M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, M.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE) \
+            and not v.has_gimbal:
+        return  # real PX4 without a gimbal (MNT_MODE_IN -1) answers neither (measured, no COMMAND_ACK)
     elif command == M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW:
         # params in degrees and deg/s (NaN = ignore); p5 flags, p7 gimbal device id
         flags = int(p[4]) if math.isfinite(p[4]) else 0
@@ -276,6 +279,24 @@ def parse_setpoint(v: SimVehicle, msg) -> OffboardSetpoint | None:
     elif use_rate:
         sp.yaw_rate_rad_s = float(msg.yaw_rate)
     return sp
+
+
+def handle_gimbal_set_attitude(v: SimVehicle, msg) -> None:
+    """GIMBAL_MANAGER_SET_ATTITUDE (282): q (w, x, y, z) -> pitch, yaw (ZYX); angular velocity y/z as rates
+    (NaN = ignore); flag YAW_LOCK = earth-frame yaw. A non-finite quaternion = no angle setpoint."""
+    w, x, y, z = (float(c) for c in msg.q)
+    n2 = w * w + x * x + y * y + z * z
+    if not math.isfinite(n2) or n2 < 1e-12:
+        pitch = yaw = math.nan
+    else:
+        w, x, y, z = (c / math.sqrt(n2) for c in (w, x, y, z))
+        pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - x * z))))
+        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    rates = (float(msg.angular_velocity_y), float(msg.angular_velocity_z))
+    if any(math.isinf(r) for r in rates):
+        v.faults.fault("non-finite gimbal setpoint", str(rates))
+        return
+    v.set_gimbal(pitch, yaw, rates[0], rates[1], msg.flags)
 
 
 def handle_gimbal_set_pitchyaw(v: SimVehicle, msg) -> None:

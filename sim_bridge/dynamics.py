@@ -157,6 +157,8 @@ class Fleet:
         self.gimbal_rate_rad_s = np.full(n, math.radians(90.0))
         self.gimbal_pitch_min_rad = np.full(n, math.radians(-90.0))
         self.gimbal_pitch_max_rad = np.full(n, math.radians(30.0))
+        #: vehicles without a gimbal: the camera keeps its pitch and follows the heading exactly
+        self.camera_fixed = np.zeros(n, bool)
         # disturbances
         self.wind_ned_m_s = np.asarray(wind_ned_m_s, float).reshape(3)
         self.wind_gust_sigma_m_s = float(wind_gust_sigma_m_s)
@@ -296,6 +298,9 @@ class Fleet:
             np.clip(np.nan_to_num(self.gimbal_sp_yaw_rate_rad_s) * dt, -lim, lim),
         )
         self.gimbal_yaw_rad = (self.gimbal_yaw_rad + d_yaw + np.pi) % (2 * np.pi) - np.pi
+        fx = self.camera_fixed
+        if fx.any():  # no gimbal: the camera looks along the heading (its pitch has no setpoints)
+            self.gimbal_yaw_rad[fx] = self.yaw_rad[fx]
 
     # ------------------------------------------------------------------------------------------
     def reported_pos_ned_m(self) -> np.ndarray:

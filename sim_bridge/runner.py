@@ -160,6 +160,7 @@ class SimRunner:
             wind_gust_sigma_m_s=phys.wind_gust_sigma_m_s,
             gps_noise_m=phys.gps_noise_m,
         )
+        self.fleet.camera_fixed[:] = not sc.vehicles.gimbal
         self.battery = telemetry.BatteryBank(self.n)
         self.geo = telemetry.GeoCache(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m)
         self.snap = telemetry.Snapshot()

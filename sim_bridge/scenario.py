@@ -96,6 +96,9 @@ class VehiclesConfig(_Section):
     start_state: StartState = "airborne_hold"
     altitude_m: float = Field(50.0, gt=0, description="height above home of airborne starts")
     gimbal_pitch_deg: float = Field(-30.0, ge=-90, le=30, description="initial earth-frame gimbal pitch")
+    gimbal: bool = Field(
+        True, description="false: no gimbal (PX4 SITL's default): the camera is fixed at gimbal_pitch_deg, "
+                          "levelled, yaw = heading; no GIMBAL_* messages; gimbal commands unanswered, as PX4")
 
     @model_validator(mode="after")
     def _check(self) -> VehiclesConfig:

@@ -46,6 +46,7 @@ GIMBAL_DEVICE_ATTITUDE_STATUS = M.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS
 POSITION_TARGET_LOCAL_NED = M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED
 GIMBAL_MANAGER_INFORMATION = M.MAVLINK_MSG_ID_GIMBAL_MANAGER_INFORMATION
 GIMBAL_MANAGER_STATUS = M.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS
+GIMBAL_IDS = frozenset({GIMBAL_DEVICE_ATTITUDE_STATUS, GIMBAL_MANAGER_INFORMATION, GIMBAL_MANAGER_STATUS})
 
 OFFBOARD_RATES_HZ: dict[int, float] = {
     HEARTBEAT: 1.0,
@@ -334,6 +335,8 @@ def build(msgid: int, v, t: float):
     Returns None for ids this module does not build.
     """
     fn = _BUILDERS.get(msgid)
+    if msgid in GIMBAL_IDS and not getattr(v, "has_gimbal", True):
+        return None  # PX4 without a gimbal sends none of them (REQUEST_MESSAGE: DENIED)
     return fn(v, t) if fn is not None else None
 
 

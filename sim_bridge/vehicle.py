@@ -128,6 +128,8 @@ class SimVehicle:
         self.camera_tracking = True
         self._camera_info = camera_info
         self.gimbal_device_id = 1
+        #: false (scenario vehicles.gimbal): no gimbal — no GIMBAL_* messages, gimbal input ignored
+        self.has_gimbal = not bool(fleet.camera_fixed[i])
         #: wall seconds between sampling and sending telemetry/camera output (physics.latency_s / speed)
         self.output_delay_s = 0.0
         self._cmd_window_t = -math.inf
@@ -196,6 +198,8 @@ class SimVehicle:
         self, pitch_rad: float, yaw_rad: float, pitch_rate: float, yaw_rate: float, flags: int
     ) -> None:
         """Gimbal manager input (NaN = ignore that value; YAW_LOCK flag = earth-frame yaw)."""
+        if not self.has_gimbal:
+            return
         f, i = self.fleet, self.i
         lock = bool(flags & M.GIMBAL_MANAGER_FLAGS_YAW_LOCK)
         if math.isfinite(pitch_rad):
@@ -260,6 +264,8 @@ class SimVehicle:
                         else self.build(msgid, t)
                     )
                     cache[msgid] = msg
+                if msg is None:  # not built for this vehicle (GIMBAL_* without a gimbal)
+                    continue
                 ep.queue(msg, self.sysid, COMP_AUTOPILOT)
                 if msgid == telemetry.HEARTBEAT and self.camera_enabled:
                     ep.queue(self.camera_heartbeat(), self.sysid, COMP_CAMERA)
@@ -291,6 +297,8 @@ class SimVehicle:
                 self.send(link, reply)
         elif mtype == "GIMBAL_MANAGER_SET_PITCHYAW":
             commands.handle_gimbal_set_pitchyaw(self, msg)
+        elif mtype == "GIMBAL_MANAGER_SET_ATTITUDE":
+            commands.handle_gimbal_set_attitude(self, msg)
         elif mtype == "SET_POSITION_TARGET_GLOBAL_INT" or mtype == "SET_ATTITUDE_TARGET":
             self.faults.fault("unsupported setpoint message", mtype)
         # HEARTBEAT from GCS / companions and anything else: ignored

@@ -31,7 +31,13 @@ class _Section(BaseModel):
 
 
 class CameraConfig(_Section):
-    """Pinhole intrinsics; defaults are the paper's Table 1 (80° horizontal FOV)."""
+    """Pinhole intrinsics (defaults: the paper's Table 1, 80° horizontal FOV) and how it is mounted.
+
+    ``mount``: ``fixed`` = a levelled camera at ``pitch_deg`` (earth frame, < 0 looks down), yaw =
+    the vehicle heading; ``gimbal`` = PX4's gimbal manager (GIMBAL_MANAGER_SET_PITCHYAW out, the
+    *measured* GIMBAL_DEVICE_ATTITUDE_STATUS in); ``auto`` = gimbal if the vehicle announces one
+    within ``mount_detect_s``, else fixed. The pure simulation takes ``auto`` as a gimbal.
+    """
 
     width_px: int = Field(640, gt=0)
     height_px: int = Field(480, gt=0)
@@ -39,6 +45,16 @@ class CameraConfig(_Section):
     cv_px: float = 240.5
     fx_px: float = Field(381.36, gt=0)
     fy_px: float = Field(381.36, gt=0)
+    mount: Literal["auto", "fixed", "gimbal"] = Field("auto", description="camera mount, see the class doc")
+    pitch_deg: float = Field(
+        -30.0, ge=-90.0, le=0.0,
+        description="pitch of a fixed camera (earth frame, < 0 looks down); −30° = the paper's 50 m / 100 m")
+    mount_detect_s: float = Field(
+        3.0, gt=0, le=60, description="auto: wait this long (vehicle s) for GIMBAL_* messages")
+
+    @property
+    def pitch_rad(self) -> float:
+        return math.radians(self.pitch_deg)
 
     def model(self) -> PinholeCamera:
         return PinholeCamera(self.width_px, self.height_px, self.cu_px, self.cv_px, self.fx_px, self.fy_px)

@@ -9,6 +9,7 @@ The fast reference for tests and parameter sweeps.  Per step ``k`` (``t_k = k Δ
     controller: q̇_i = compute_command(...)               (swarm_ctl.control.ibvs)
     kinematics: v_i ← v_i + α (v_cmd − v_i),  α = 1 − exp(−Δt/τ)  (α = 1 without lag)
                 p_i ← p_i + v_i Δt;  ψ_i ← ψ_i + ψ̇ Δt;  θ_i ← θ_i + θ̇ Δt
+                (``camera.mount: fixed``: θ_i = camera.pitch_deg throughout, θ̇ = 0)
     target:     p_q ← p_q + v_q(t_k) Δt                  (the paper's discretised system), or, with
                 ``Scenario.target_motion``, (p_q, v_q) = motion.state(t_k) exactly
 
@@ -194,7 +195,9 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
     pos = np.array(sc.uav_pos_ned_m, dtype=float)
     vel = np.zeros((N, 3))
     yaw = np.array(sc.uav_yaw_rad, dtype=float)
-    pitch = np.full(N, sc.gimbal_pitch_rad)
+    # a fixed camera (camera.mount 'fixed') stays at camera.pitch_deg; 'auto' / 'gimbal' = a gimbal
+    fixed = cfg.camera.mount == "fixed"
+    pitch = np.full(N, cfg.camera.pitch_rad if fixed else sc.gimbal_pitch_rad)
     tgt = np.array(sc.target_pos_ned_m, dtype=float)
     st0 = sc.target_state(0.0)
     if st0 is not None:
@@ -271,7 +274,7 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
             nb_mask[i] = False
             c = compute_command(pos[i], yaw[i], pitch[i], det[i] if have[i] else None, est_p[i], est_v[i],
                                 pos[nb_mask], cfg, prev_vel_ned_m_s=cmd_prev[i],
-                                vel_meas_ned_m_s=vel[i] if lagged else None)
+                                vel_meas_ned_m_s=vel[i] if lagged else None, fixed_camera=fixed)
             cmd_v[i], yaw_rate[i], pitch_rate[i] = c.vel_ned_m_s, c.yaw_rate_rad_s, c.gimbal_pitch_rate_rad_s
             out["e"][k, i] = c.e
             reason_h[k, i] = c.reason

@@ -24,7 +24,8 @@ that tick, keeping the rate at ≈ 1/Δt and never drifting):
    estimate's projection) and the neighbours within γ; search = slow yaw sweep; target lost =
    hold or orbit the last estimate, camera pointed at it;
 4. the safety layer (separation, geofence, saturation) → SET_POSITION_TARGET_LOCAL_NED
-   (velocity + yaw rate, type_mask 0x05C7) and GIMBAL_MANAGER_SET_PITCHYAW (pitch, pitch rate);
+   (velocity + yaw rate, type_mask 0x05C7) and, with a gimbal, GIMBAL_MANAGER_SET_PITCHYAW
+   (:class:`~swarm_ctl.agent.mount.CameraMount`: the camera pose is always *measured*);
 5. one step-log line, one swarm-bus publication (at ``bus.rate_hz``).
 
 Step 1 is :class:`~swarm_ctl.agent.perception.Perception`, 3–4 (before the wire)
@@ -47,8 +48,9 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.agent.clock import VehicleClock
-from swarm_ctl.agent.control_step import SEARCH_GIMBAL_PITCH_RAD, ControlStep, StepInputs
+from swarm_ctl.agent.control_step import ControlStep, StepInputs
 from swarm_ctl.agent.detector import FrameHub
+from swarm_ctl.agent.mount import CameraMount
 from swarm_ctl.agent.peers import BusHub, Home, LocalGeodetic, OwnState, SwarmBus
 from swarm_ctl.agent.perception import Perception
 from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafetyInputs
@@ -61,8 +63,6 @@ from swarm_ctl.link.vehicle_link import LinkConfig, SetpointStreamError
 
 log = logging.getLogger(__name__)
 
-#: A new gimbal pitch setpoint is sent when it moved by more than this (else every 0.5 s).
-GIMBAL_RESEND_RAD = math.radians(0.05)
 #: Streams PX4 sends on the offboard link that nothing in the agent reads; stopped at start-up with
 #: SET_MESSAGE_INTERVAL(-1) (PX4: interval < 0 = stop, mavlink_receiver.cpp set_message_interval),
 #: pymavlink backend only (MAVSDK's own plugins may want them).
@@ -121,13 +121,12 @@ class VehicleAgent:
         self.perception = Perception(cfg, self.camera, self.clock, self.bus, self.stats,
                                      self._camera_pose, self._trigger_tick)
         self.control = ControlStep(cfg, self.core, self.dt_s)
+        self.mount = CameraMount(self.core.camera, self.core.limits, self.link, self.clock, self.name)
         self._home: Home | None = None
         self._home_d_m = 0.0
         self._stop = asyncio.Event()
         self._stopped = asyncio.Event()
         self._trigger = asyncio.Event()
-        self._gimbal_pitch_cmd = SEARCH_GIMBAL_PITCH_RAD
-        self._gimbal_sent = (math.inf, -math.inf)  # (pitch sent, vehicle time)
         self._last_tick_t: float | None = None
         self.last_errors: dict[str, float | None] = {"e_x": None, "e_y": None, "e_z": None, "e_a": None}
         self._neighbour_ids: list[int] = []
@@ -171,6 +170,7 @@ class VehicleAgent:
         return {
             "name": self.name, "system_id": self.vehicle.system_id, "url": self.vehicle.url,
             "phase": self.phase.value, "control_mode": self.decision.mode.value, "link": link,
+            "camera_mount": self.mount.kind,
             "flight_mode": st.mode_name, "armed": st.armed, "landed_state": st.landed_state,
             "pos_ned_m": None if st.pos_ned_m is None else _r(st.pos_ned_m),
             "altitude_m": None if st.altitude_above_home_m is None else round(st.altitude_above_home_m, 2),
@@ -211,6 +211,7 @@ class VehicleAgent:
                 remove()
             self.bus.close()
             self.perception.close()
+            self.mount.close()
             if self._steplog is not None:
                 self._steplog.close()
             with contextlib.suppress(Exception):
@@ -236,6 +237,7 @@ class VehicleAgent:
         except (LinkError, OSError) as exc:
             raise AgentError(f"{self.name}: cannot open {self.vehicle.url}: {exc}") from None
         self._remove_cbs.append(self.link.add_message_callback("LOCAL_POSITION_NED", self._on_time))
+        self.mount.attach()
         try:
             st = await self._until_stopped(self.link.wait_ready(d.connect_s + d.position_s))
         except LinkTimeout as exc:
@@ -272,6 +274,7 @@ class VehicleAgent:
             self._steplog = StepLogger(Path(self.cfg.log_dir) / f"{self.name}.jsonl")
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self._request_streams(), name=f"{self.name}-streams")
+            tg.create_task(self.mount.detect(), name=f"{self.name}-mount")
             tg.create_task(self._flight(tg), name=f"{self.name}-flight")
 
     async def _until_stopped(self, coro):
@@ -290,16 +293,7 @@ class VehicleAgent:
         return None
 
     async def _request_streams(self) -> None:
-        """Best effort: take primary control of the gimbal manager (PX4 ignores
-        GIMBAL_MANAGER_SET_PITCHYAW from a component not in control) and ask for the telemetry rates
-        the control loop wants (PX4 may refuse some)."""
-        try:
-            # param1/2: primary control sysid/compid = us; 3/4: secondary unchanged (-1); 7: all gimbals
-            await self.link.command_long(mavlink2.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
-                                         (float(self.link.own_system_id), float(self.link.own_component_id),
-                                          -1.0, -1.0, math.nan, math.nan, 0.0), timeout_s=2.0)
-        except (CommandError, LinkTimeout) as exc:
-            log.debug("%s: gimbal manager configure not accepted: %s", self.name, exc)
+        """Best effort: ask for the telemetry rates the control loop wants (PX4 may refuse some)."""
         rate = self.cfg.telemetry_rate_hz
         # the control loop uses local position + attitude; nothing in the agent reads
         # GLOBAL_POSITION_INT (the bus converts the local position): 1 Hz keeps the mirror's lat/lon alive
@@ -427,12 +421,12 @@ class VehicleAgent:
         self.perception.on_detection(det)
 
     def _camera_pose(self) -> tuple[np.ndarray, float, float] | None:
+        """Camera position and earth (yaw, pitch), measured (:meth:`CameraMount.pose`), or None."""
         st = self.link.state
-        if st.pos_ned_m is None or st.yaw_rad is None:
+        pose = self.mount.pose()
+        if st.pos_ned_m is None or pose is None:
             return None
-        yaw = st.gimbal_yaw_rad if st.gimbal_yaw_rad is not None else st.yaw_rad
-        pitch = st.gimbal_pitch_rad if st.gimbal_pitch_rad is not None else self._gimbal_pitch_cmd
-        return np.asarray(st.pos_ned_m, float), float(yaw), float(pitch)
+        return np.asarray(st.pos_ned_m, float), pose[0], pose[1]
 
     # ---- control loop --------------------------------------------------------------------------
     async def _control_loop(self) -> None:
@@ -530,26 +524,22 @@ class VehicleAgent:
         if decision.mode is Mode.END:
             self.request_stop(decision.reason or "failsafe")
             return
-        pitch = st.gimbal_pitch_rad if st.gimbal_pitch_rad is not None else self._gimbal_pitch_cmd
+        pose = self.mount.pose()
+        if pose is None:  # mount not resolved yet, or the gimbal's attitude is not measured
+            self._send_hover()
+            return
+        pitch = pose[1]
         uv = per.fresh_uv(t, self.dt_s)
         tq = ukf.pos_ned_m if have_est else None
         tv = ukf.vel_ned_m_s if have_est else None
         mode = decision.mode
-        safe = self.control.compute(mode, StepInputs(t, pos, vel, yaw, pitch, uv, tq, tv, nb_pos, nb_vel))
-        # setpoint + gimbal (pitch target one step ahead, and the rate): one datagram
-        lim = self.core.limits
-        pmin, pmax = math.radians(lim.gimbal_pitch_min_deg), math.radians(lim.gimbal_pitch_max_deg)
-        self._gimbal_pitch_cmd = float(min(max(pitch + safe.gimbal_pitch_rate_rad_s * self.dt_s, pmin), pmax))
+        safe = self.control.compute(mode, StepInputs(t, pos, vel, yaw, pitch, uv, tq, tv, nb_pos, nb_vel,
+                                                     self.mount.fixed_camera))
+        # setpoint + gimbal (gimbal mount: pitch target one step ahead, and the rate): one datagram
         with self.link.batch():
             self.link.send_velocity_ned(safe.vel_ned_m_s, safe.yaw_rate_rad_s)
             self.stats.setpoints += 1
-            # the gimbal manager holds its last setpoint: send on change, and at least every 0.5 s
-            if (abs(self._gimbal_pitch_cmd - self._gimbal_sent[0]) > GIMBAL_RESEND_RAD
-                    or t - self._gimbal_sent[1] >= 0.5):
-                with contextlib.suppress(ValueError):
-                    self.link.send_gimbal_pitch_yaw(self._gimbal_pitch_cmd, math.nan,
-                                                    safe.gimbal_pitch_rate_rad_s, math.nan)
-                    self._gimbal_sent = (self._gimbal_pitch_cmd, t)
+            self.mount.command(t, pitch, safe.gimbal_pitch_rate_rad_s, self.dt_s)
         if self.stats.latency_s is not None and per.last_detection_wall is not None:
             self.stats.latency_s.append(time.perf_counter() - per.last_detection_wall)
             per.last_detection_wall = None

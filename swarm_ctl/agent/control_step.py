@@ -36,6 +36,7 @@ class StepInputs:
     target_vel_ned_m_s: np.ndarray | None
     neighbours_pos_ned_m: np.ndarray      # (k, 3)
     neighbours_vel_ned_m_s: np.ndarray    # (k, 3)
+    fixed_camera: bool = False            # the mount actuates [v_N, v_E, v_D, ψ̇] only
 
 
 class ControlStep:
@@ -54,7 +55,7 @@ class ControlStep:
         if mode is Mode.TRACK or (mode is Mode.SEARCH and have_est):
             cmd = compute_command(pos, x.yaw_rad, pitch, x.uv_px, tq, x.target_vel_ned_m_s,
                                   x.neighbours_pos_ned_m, self.core, gimbal_yaw_rad=0.0,
-                                  prev_vel_ned_m_s=self.prev_cmd)
+                                  prev_vel_ned_m_s=self.prev_cmd, fixed_camera=x.fixed_camera)
             v, yr, pr = cmd.vel_ned_m_s, cmd.yaw_rate_rad_s, cmd.gimbal_pitch_rate_rad_s
         else:
             v = np.zeros(3)
@@ -69,6 +70,8 @@ class ControlStep:
                     h = max(-(pos[2] - tq[2]), 0.0)
                     radius = math.sqrt(max(ctl.desired_distance_m ** 2 - h ** 2, 25.0))
                     v[:2] = orbit_velocity(pos, tq, radius, self.cfg.failsafe.orbit_speed_m_s)[:2]
+            if x.fixed_camera:
+                pr = 0.0
         safe = safe_velocity(v, yr, pr, pos, x.neighbours_pos_ned_m, self.prev_cmd, swarm=self.core.swarm,
                              fence=self.cfg.geofence, limits=lim, dt_s=self.dt_s, gimbal_pitch_rad=pitch,
                              own_vel_ned_m_s=x.vel_ned_m_s, neighbours_vel_ned_m_s=x.neighbours_vel_ned_m_s)

@@ -182,7 +182,8 @@ def _J(R_CN: np.ndarray, pitch: float, n: int) -> np.ndarray:
     J[:3, :3] = R_CN
     # R_CN e_D = [0, cos θ, −sin θ];  R_CN Rz(ψ) e_y = [1, 0, 0]
     J[4, 3], J[5, 3] = math.cos(pitch), -math.sin(pitch)
-    J[3, 4] = 1.0
+    if n >= 5:  # n = 4: a fixed camera, no pitch axis
+        J[3, 4] = 1.0
     if n == 6:
         J[4, 5], J[5, 5] = J[4, 3], J[5, 3]
     return J
@@ -252,29 +253,41 @@ def interaction_matrix(s) -> np.ndarray:
     ], axis=-2)
 
 
+def n_dof(*, fixed_camera: bool = False, gimbal_yaw: bool = False) -> int:
+    """Actuated DOF: 4 = ``[v_N, v_E, v_D, ψ̇]`` (fixed camera), 5 = + gimbal pitch, 6 = + gimbal yaw."""
+    return 4 if fixed_camera else (6 if gimbal_yaw else 5)
+
+
 def robot_jacobian(yaw_rad: float, gimbal_pitch_rad: float, gimbal_yaw_rad: float = 0.0,
-                   *, gimbal_yaw: bool = False) -> np.ndarray:
-    """``J`` (6, n) with ``V_c = J q̇`` (camera twist in the camera frame), n = 5 (6 with ``gimbal_yaw``).
+                   *, gimbal_yaw: bool = False, fixed_camera: bool = False) -> np.ndarray:
+    """``J`` (6, n) with ``V_c = J q̇`` (camera twist in the camera frame), n = :func:`n_dof`.
 
     ``q̇ = [v_N, v_E, v_D, ψ̇, θ̇ (, ψ̇_g)]``; the camera's earth yaw is ``ψ + ψ_g`` (``gimbal_yaw_rad``
     is the gimbal's yaw relative to the vehicle heading), its pitch ``θ``::
 
         J = ⎡ R_CN   0          0                   (0)       ⎤
             ⎣ 0      R_CN e_D   R_CN Rz(ψ+ψ_g) e_y   (R_CN e_D) ⎦
+
+    A fixed camera (``fixed_camera``: levelled at a constant pitch θ, yaw = heading) has only the first
+    four columns, ``q̇ = [v_N, v_E, v_D, ψ̇]``.
     """
     yaw = _num("yaw_rad", yaw_rad)
     pitch = _num("gimbal_pitch_rad", gimbal_pitch_rad)
-    gyaw = _num("gimbal_yaw_rad", gimbal_yaw_rad)
-    return _J(_rot_ned_from_camera(yaw + gyaw, pitch).T, pitch, 6 if gimbal_yaw else 5)
+    gyaw = 0.0 if fixed_camera else _num("gimbal_yaw_rad", gimbal_yaw_rad)
+    return _J(_rot_ned_from_camera(yaw + gyaw, pitch).T, pitch,
+              n_dof(fixed_camera=fixed_camera, gimbal_yaw=gimbal_yaw))
 
 
-def actuator_scale(limits: LimitsConfig, *, gimbal_yaw: bool = False) -> np.ndarray:
+def actuator_scale(limits: LimitsConfig, *, gimbal_yaw: bool = False,
+                   fixed_camera: bool = False) -> np.ndarray:
     """``D`` diagonal (n,) of the weighted pseudo-inverse: each DOF's saturation limit (see module doc)."""
     v_xy = limits.max_speed_xy_m_s
     v_z = min(limits.max_speed_up_m_s, limits.max_speed_down_m_s)
-    d = [v_xy, v_xy, v_z, limits.max_yaw_rate_rad_s, limits.max_gimbal_rate_rad_s]
-    if gimbal_yaw:
+    d = [v_xy, v_xy, v_z, limits.max_yaw_rate_rad_s]
+    if not fixed_camera:
         d.append(limits.max_gimbal_rate_rad_s)
+        if gimbal_yaw:
+            d.append(limits.max_gimbal_rate_rad_s)
     return np.array(d)
 
 
@@ -415,7 +428,9 @@ def _max_fraction(a: np.ndarray, b: np.ndarray, lim: LimitsConfig, r_xy: float |
         beta = min(beta, (-pb + math.sqrt(max(pb * pb - bb * g, 0.0))) / bb)
     # linear bounds lo ≤ a_i + β b_i ≤ hi
     ymax, gmax = lim.max_yaw_rate_rad_s, lim.max_gimbal_rate_rad_s
-    bounds = [(2, -lim.max_speed_up_m_s, lim.max_speed_down_m_s), (3, -ymax, ymax), (4, -gmax, gmax)]
+    bounds = [(2, -lim.max_speed_up_m_s, lim.max_speed_down_m_s), (3, -ymax, ymax)]
+    if a.size > 4:
+        bounds.append((4, -gmax, gmax))
     if a.size > 5:
         bounds.append((5, -gmax, gmax))
     for i, lo, hi in bounds:
@@ -435,8 +450,14 @@ def _lag_compensation(A12: np.ndarray, dv_ned: np.ndarray, lim: LimitsConfig, n:
 
     ``A12`` (2, n) is ``L_{1:2} J``; ``A_v`` its NED-velocity columns, ``A_ω`` its rate columns.  None
     when ``A_ω`` is ill-conditioned (σ_min/σ_max < 0.05), e.g. a yaw-only camera looking straight down.
+    A fixed camera (n = 4, yaw only) cancels what it can in the least-squares sense,
+    ``ω = −A_ωᵀ A_v Δv / ‖A_ω‖²`` (the horizontal image motion).
     """
     Av, Aw = A12[:, :3], A12[:, 3:]
+    if n == 4:
+        a = Aw[:, 0]
+        aa = float(a @ a)
+        return None if aa < 1e-12 else np.array([-float(a @ (Av @ dv_ned)) / aa])
     rates = [lim.max_yaw_rate_rad_s, lim.max_gimbal_rate_rad_s]
     D = np.array(rates + [lim.max_gimbal_rate_rad_s] if n == 6 else rates)
     AwD = Aw * D[None, :]
@@ -515,7 +536,7 @@ def altitude_hold_velocity(pos_down_m: float, altitude_m: float, gain_1_s: float
 def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_uv_px,
                     target_pos_ned_m, target_vel_ned_m_s, neighbours_ned_m, cfg: CoreConfig, *,
                     gimbal_yaw_rad: float = 0.0, prev_vel_ned_m_s=None,
-                    vel_meas_ned_m_s=None) -> Command:
+                    vel_meas_ned_m_s=None, fixed_camera: bool | None = None) -> Command:
     """One control step for one vehicle (pure; used by the pure sim, the agent and the benchmark).
 
     Inputs: own ``pos_ned_m`` (3,), vehicle ``yaw_rad``, gimbal ``gimbal_pitch_rad`` (earth frame,
@@ -535,6 +556,12 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     otherwise the projection of the estimate if it falls inside the image; otherwise look-at
     pointing (reason ``acquire`` / ``behind_camera``) with feed-forward, swarm term and altitude
     hold.  The result is saturated (:mod:`swarm_ctl.control.saturation`).
+
+    ``fixed_camera`` (default: ``cfg.camera.mount == 'fixed'``): the camera is levelled at the fixed
+    pitch ``gimbal_pitch_rad`` with yaw = heading; the robot Jacobian then has only
+    ``[v_N, v_E, v_D, ψ̇]`` (no gimbal rates in the result), the vertical image error and the depth
+    are regulated by translation, the altitude follows from the geometry (no altitude-hold task;
+    while acquiring, the vehicle climbs/descends to ``d_q·sin(−θ)`` above the target).
 
     Raises :class:`GeometryError` for wrong shapes or a non-finite own state (caller bugs);
     non-finite *data* (detection, estimate, neighbour rows) is treated as missing.
@@ -557,15 +584,18 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     prev = None if prev_vel_ned_m_s is None else _arr("prev_vel_ned_m_s", prev_vel_ned_m_s, (3,))
     v_meas = None if vel_meas_ned_m_s is None else _arr("vel_meas_ned_m_s", vel_meas_ned_m_s, (3,))
 
-    n = 6 if ctl.gimbal_yaw else 5
+    fixed = cfg.camera.mount == "fixed" if fixed_camera is None else bool(fixed_camera)
+    if fixed:
+        gyaw = 0.0
+    n = n_dof(fixed_camera=fixed, gimbal_yaw=ctl.gimbal_yaw)
     u_s, sep = swarm_and_separation(p, nb, cfg.swarm, lim.max_speed_xy_m_s)
 
     p_lo, p_hi = math.radians(lim.gimbal_pitch_min_deg), math.radians(lim.gimbal_pitch_max_deg)
 
     def finish(q: np.ndarray, reason: str, e: np.ndarray, source: str,
                A12: np.ndarray | None = None, v_assumed: np.ndarray | None = None) -> Command:
-        v, yr, pr, gr = saturate_unchecked(q[:3], float(q[3]), float(q[4]), float(q[5]) if n == 6 else 0.0,
-                                           lim, pitch, ctl.dt_s, prev)
+        v, yr, pr, gr = saturate_unchecked(q[:3], float(q[3]), float(q[4]) if n >= 5 else 0.0,
+                                           float(q[5]) if n == 6 else 0.0, lim, pitch, ctl.dt_s, prev)
         if A12 is not None:
             # the rates were solved for the translation v_assumed; the vehicle flies v (saturated) or v_meas
             dv = (v_meas if v_meas is not None else v) - (q[:3] if v_assumed is None else v_assumed)
@@ -573,8 +603,9 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
             if w is not None:
                 ymax, gmax = lim.max_yaw_rate_rad_s, lim.max_gimbal_rate_rad_s
                 yr = min(max(yr + float(w[0]), -ymax), ymax)
-                pr = min(max(pr + float(w[1]), -gmax), gmax, max((p_hi - pitch) / ctl.dt_s, 0.0))
-                pr = max(pr, min((p_lo - pitch) / ctl.dt_s, 0.0))
+                if n >= 5:
+                    pr = min(max(pr + float(w[1]), -gmax), gmax, max((p_hi - pitch) / ctl.dt_s, 0.0))
+                    pr = max(pr, min((p_lo - pitch) / ctl.dt_s, 0.0))
                 if n == 6:
                     gr = min(max(gr + float(w[2]), -gmax), gmax)
         return Command(v, yr, pr, gr, reason, e, source)
@@ -586,7 +617,11 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
         return finish(q, REASON_NO_ESTIMATE, np.zeros(3), "none")
     v_ff = tv if tv is not None else np.zeros(3)
     u_sp = spread_unchecked(p, tq, nb, cfg.swarm)
-    v_alt = altitude_hold_velocity(float(p[2]), ctl.altitude_m, ctl.altitude_gain)
+    if fixed:
+        # a fixed camera centres the target at range d_q only from d_q·sin(−θ) above it
+        v_alt = ctl.altitude_gain * (float(tq[2]) + ctl.desired_distance_m * math.sin(pitch) - float(p[2]))
+    else:
+        v_alt = altitude_hold_velocity(float(p[2]), ctl.altitude_m, ctl.altitude_gain)
 
     cam_yaw = yaw + gyaw
     R_CN = _rot_ned_from_camera(cam_yaw, pitch).T
@@ -603,7 +638,9 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
             q[:3] += approach_velocity(p, tq, ctl.desired_distance_m, lim)
         if nb.shape[0]:
             q[:3] = v_ff + remove_approach(q[:3] - v_ff, p, nb, _buffer_m(prev, v_ff, cfg))
-        q[3], q[4] = yr, pr
+        q[3] = yr
+        if n >= 5:
+            q[4] = pr
         return finish(q, reason, np.zeros(3), "none")
 
     Xc, Yc, Zc = float(p_cam[0]), float(p_cam[1]), float(p_cam[2])
@@ -642,7 +679,7 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     A = L @ J
     lam1 = adaptive_gain(max(abs(x1), abs(x2)), ctl.lambda_gain, ctl.lambda_zero, ctl.lambda_slope)
     lam2 = adaptive_gain(abs(float(e[2])) * d_q, ctl.lambda_gain, ctl.lambda_zero, ctl.lambda_slope)
-    if ctl.altitude_gain > 0:
+    if ctl.altitude_gain > 0 and not fixed:  # a fixed camera's altitude follows from centring + depth
         A2 = np.zeros((2, n))
         A2[0] = A[2]
         A2[1, 2] = 1.0
@@ -651,7 +688,7 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
         A2, b2 = A[2:3], np.array([-lam2 * e[2]])
     try:
         (q1, q2), P = task_priority([(A[:2], -lam1 * e[:2]), (A2, b2)],
-                                    actuator_scale(lim, gimbal_yaw=ctl.gimbal_yaw))
+                                    actuator_scale(lim, gimbal_yaw=ctl.gimbal_yaw, fixed_camera=fixed))
     except DegenerateGeometry:
         return pointing(REASON_RANK_LOSS)
     q_s = np.zeros(n)

@@ -103,6 +103,28 @@ def gimbal_pitch_yaw_message(pitch_rad: float, yaw_rad: float, pitch_rate_rad_s:
         target_system, target_component, flags, gimbal_device_id, p, y, pr, yr)
 
 
+def gimbal_attitude_message(pitch_rad: float, yaw_rad: float = 0.0, pitch_rate_rad_s: float = math.nan, *,
+                            target_system: int, target_component: int, yaw_in_earth_frame: bool = False,
+                            gimbal_device_id: int = 0) -> mavlink.MAVLink_gimbal_manager_set_attitude_message:
+    """GIMBAL_MANAGER_SET_ATTITUDE (282): the gimbal's attitude ``q = q_z(ψ) q_y(θ)`` (w, x, y, z),
+    θ = ``pitch_rad`` (< 0 looks down), ψ = ``yaw_rad`` relative to the heading (earth frame with
+    ``yaw_in_earth_frame``); ``pitch_rate_rad_s`` as angular_velocity_y (NaN = none).
+
+    Real PX4 acts on this message (and on MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW) but ignores
+    GIMBAL_MANAGER_SET_PITCHYAW (287) — its mavlink_receiver has no handler for it.
+    Non-finite angles or an infinite rate raise ``ValueError``.
+    """
+    p, y = float(pitch_rad), float(yaw_rad)
+    if not (math.isfinite(p) and math.isfinite(y)):
+        raise ValueError(f"gimbal attitude must be finite, got pitch {pitch_rad!r}, yaw {yaw_rad!r}")
+    rate = _finite_or_nan("pitch_rate_rad_s", pitch_rate_rad_s)
+    cy, sy, cp, sp = math.cos(y / 2), math.sin(y / 2), math.cos(p / 2), math.sin(p / 2)
+    q = [cy * cp, -sy * sp, cy * sp, sy * cp]  # q_z(ψ) ⊗ q_y(θ)
+    flags = GIMBAL_EARTH_FRAME_FLAGS if yaw_in_earth_frame else GIMBAL_VEHICLE_FRAME_FLAGS
+    return mavlink.MAVLink_gimbal_manager_set_attitude_message(
+        target_system, target_component, flags, gimbal_device_id, q, math.nan, rate, math.nan)
+
+
 def gimbal_earth_yaw_pitch(q_wxyz: Sequence[float], flags: int,
                            vehicle_yaw_rad: float | None) -> tuple[float | None, float]:
     """GIMBAL_DEVICE_ATTITUDE_STATUS quaternion -> earth-frame ``(yaw_rad, pitch_rad)``.

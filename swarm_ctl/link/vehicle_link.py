@@ -809,6 +809,15 @@ class VehicleLink:
             pitch_rad, yaw_rad, pitch_rate_rad_s, yaw_rate_rad_s, target_system=self.target_system,
             target_component=self.config.gimbal_manager_component_id, yaw_in_earth_frame=yaw_in_earth_frame))
 
+    def send_gimbal_attitude(self, pitch_rad: float, yaw_rad: float = 0.0,
+                             pitch_rate_rad_s: float = math.nan, *, yaw_in_earth_frame: bool = False) -> None:
+        """GIMBAL_MANAGER_SET_ATTITUDE to the gimbal manager (what real PX4 acts on; yaw relative to the
+        heading unless ``yaw_in_earth_frame``). Non-finite angles raise ``ValueError``."""
+        self._check_fault()
+        self._send(codec.gimbal_attitude_message(
+            pitch_rad, yaw_rad, pitch_rate_rad_s, target_system=self.target_system,
+            target_component=self.config.gimbal_manager_component_id, yaw_in_earth_frame=yaw_in_earth_frame))
+
     def send(self, msg: MAVLinkMessage) -> None:
         """Send any message as our own component (for messages without a helper)."""
         self._check_fault()

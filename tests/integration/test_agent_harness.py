@@ -23,6 +23,9 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 ROOT = Path(__file__).resolve().parents[2]
 SIM_SPEED = 6.0
+#: gimbal setpoints the agent may send (it sends GIMBAL_MANAGER_SET_ATTITUDE: PX4 ignores SET_PITCHYAW)
+GIMBAL_SETPOINT_IDS = frozenset({mavlink2.MAVLINK_MSG_ID_GIMBAL_MANAGER_SET_ATTITUDE,
+                                 mavlink2.MAVLINK_MSG_ID_GIMBAL_MANAGER_SET_PITCHYAW})
 
 
 def free_udp_ports(n: int) -> list[int]:
@@ -51,7 +54,7 @@ def free_udp_ports(n: int) -> list[int]:
 
 def write_scenario(path: Path, *, n: int, start_state: str = "ground", altitude_m: float = 10.0,
                    spacing_m: float = 30.0, target_speed_m_s: float = 1.0,
-                   camera_rate_hz: float = 10.0) -> Path:
+                   camera_rate_hz: float = 10.0, gimbal: bool = True, pitch_deg: float = -30.0) -> Path:
     items = "\n".join(f"    - {{system_id: {i + 1}, north_m: {-10.0 * i}, "
                       f"east_m: {spacing_m * (i - (n - 1) / 2)}, heading_deg: 0.0}}" for i in range(n))
     path.write_text(f"""name: agent_test
@@ -59,7 +62,8 @@ seed: 3
 vehicles:
   start_state: {start_state}
   altitude_m: {altitude_m}
-  gimbal_pitch_deg: -30.0
+  gimbal_pitch_deg: {pitch_deg}
+  gimbal: {str(gimbal).lower()}
   items:
 {items}
 camera:
@@ -145,7 +149,7 @@ class Tap:
                     for m in parse_agent.parse_buffer(data) or []:
                         if m.get_msgId() == mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
                             tap.setpoints.append((now, m.type_mask, m.coordinate_frame, (m.vx, m.vy, m.vz)))
-                        elif m.get_msgId() == mavlink2.MAVLINK_MSG_ID_GIMBAL_MANAGER_SET_PITCHYAW:
+                        elif m.get_msgId() in GIMBAL_SETPOINT_IDS:
                             tap.gimbal += 1
                     if tap._emu is not None:
                         tap._transport.sendto(data, tap._emu)

@@ -35,6 +35,10 @@ def test_estimator_defaults_are_sane():
     [
         ({"camera": {"fx_px": -1.0}}, "camera.fx_px"),
         ({"camera": {"width_px": 0}}, "camera.width_px"),
+        ({"camera": {"mount": "turret"}}, "camera.mount"),
+        ({"camera": {"pitch_deg": 10.0}}, "camera.pitch_deg"),
+        ({"camera": {"pitch_deg": float("nan")}}, "camera.pitch_deg"),
+        ({"camera": {"mount_detect_s": 0.0}}, "camera.mount_detect_s"),
         ({"control": {"lamda_gain": 1.0}}, "control.lamda_gain"),  # unknown key (typo) is refused
         ({"control": {"dt_s": 5.0}}, "control.dt_s"),
         ({"control": {"mode": "magic"}}, "control.mode"),
