@@ -25,7 +25,27 @@ def build_parser() -> argparse.ArgumentParser:
                                          "(see docs/REPORT.md)")
     add_sweep_arguments(sweep)
     add_judge_subcommands(sub)
+    keygen = sub.add_parser("keygen", help="write a new mission signing key (swarm bus + vehicle links) "
+                                           "to PATH, owner-only (see docs/AGENT.md)")
+    keygen.add_argument("path", help="key file to create (refused if it exists, unless --force)")
+    keygen.add_argument("--force", action="store_true", help="overwrite an existing file")
     return parser
+
+
+def run_keygen(args: argparse.Namespace) -> int:
+    from swarm_ctl.link.signing import key_id, write_key_file
+
+    try:
+        key = write_key_file(args.path, force=args.force)
+    except FileExistsError:
+        print(f"swarm-ctl keygen: {args.path} exists (use --force to replace it)", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"swarm-ctl keygen: cannot write {args.path}: {exc.strerror}", file=sys.stderr)
+        return 1
+    print(f"wrote a new signing key to {args.path} (mode 0600, key id {key_id(key)}); name it in the "
+          f"mission file as bus: {{signing: {{key_file: {args.path}}}}}")
+    return 0
 
 
 def run_sweep(args: argparse.Namespace) -> int:
@@ -50,6 +70,8 @@ def main(argv: list[str] | None = None) -> int:
         return run_sweep(args)
     if args.command == "judge":
         return run_judge(args)
+    if args.command == "keygen":
+        return run_keygen(args)
     return 0
 
 

@@ -214,7 +214,7 @@ class VehicleEndpointConfig(_Section):
         return self.name or f"vehicle{self.system_id}"
 
 
-def sitl_vehicles(count: int, base_port: int = 14540, host: str = "0.0.0.0") -> list[VehicleEndpointConfig]:
+def sitl_vehicles(count: int, base_port: int = 14540, host: str = "127.0.0.1") -> list[VehicleEndpointConfig]:
     """PX4-SITL multi-vehicle layout: instance i listens on ``udpin://host:base_port+i``, system id i+1."""
     if count < 1 or count > 254:
         raise ConfigError("vehicles", f"count must be in 1..254, got {count}")
@@ -256,6 +256,42 @@ class GeofenceConfig(_Section):
         return self
 
 
+class BusSigningConfig(_Section):
+    """MAVLink 2 signing of every swarm-bus message with the mission's secret key.
+
+    The key itself never goes into the mission file: name a key file (``swarm-ctl keygen PATH``
+    writes one, owner-only) or an environment variable holding 64 hex digits. Without either the
+    bus is unsigned (anyone who can reach the group/port can steer the swarm; logged at start).
+    """
+
+    key_file: str | None = Field(None, description="path of the key file (64 hex digits, mode 0600)")
+    key_env: str | None = Field(None, pattern=r"^[A-Za-z_][A-Za-z0-9_]*$",
+                                description="name of an environment variable holding the key")
+    replay_window_s: float = Field(
+        5.0, gt=0, le=3600,
+        description="frames whose signing timestamp is further than this from our clock are rejected")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_inline_key(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            for k in ("key", "secret", "secret_key", "key_hex"):
+                if k in data:
+                    raise ValueError(f"'{k}': the key never goes in the mission file; name a key_file "
+                                     "or a key_env variable instead")
+        return data
+
+    @model_validator(mode="after")
+    def _one_source(self) -> BusSigningConfig:
+        if self.key_file is not None and self.key_env is not None:
+            raise ValueError("give key_file or key_env, not both")
+        return self
+
+    @property
+    def enabled(self) -> bool:
+        return self.key_file is not None or self.key_env is not None
+
+
 class SwarmBusConfig(_Section):
     """Neighbour bus: MAVLink over UDP multicast (default, loopback) or broadcast."""
 
@@ -268,6 +304,7 @@ class SwarmBusConfig(_Section):
     rate_hz: float = Field(10.0, gt=0, le=100)
     stale_after_s: float | None = Field(None, gt=0, description="default: failsafe.neighbour_lost_s")
     component_id: int = Field(191, ge=1, le=255, description="source component of bus messages")
+    signing: BusSigningConfig = BusSigningConfig()
 
 
 class DetectionConfig(_Section):
@@ -308,6 +345,9 @@ class MissionConfig(CoreConfig):
     log_dir: str = Field("runs/mission", description="per-step JSON lines go to <log_dir>/<vehicle>.jsonl")
     runtime_dir: str | None = Field(None, description="control socket + PID file (default $XDG_RUNTIME_DIR)")
     link: Literal["pymavlink", "mavsdk"] = "pymavlink"
+    link_signing: Literal["off", "required"] = Field(
+        "off", description="sign the vehicle links (SETUP_SIGNING with a key derived from the mission key) "
+                           "and refuse a vehicle that does not sign; needs bus.signing")
     accept_airborne: bool = Field(True, description="an already-flying vehicle skips arm/take-off")
     telemetry_rate_hz: float = Field(50.0, gt=0, description="requested LOCAL_POSITION_NED / ATTITUDE rate")
 
@@ -326,6 +366,12 @@ class MissionConfig(CoreConfig):
 
     @model_validator(mode="after")
     def _check_mission(self) -> MissionConfig:
+        if self.link_signing == "required":
+            if not self.bus.signing.enabled:
+                raise ValueError("link_signing: required needs the mission key (bus.signing.key_file or "
+                                 "bus.signing.key_env)")
+            if self.link != "pymavlink":
+                raise ValueError("link_signing: required is supported by the pymavlink link only")
         alt = self.mission_altitude_m
         if not self.geofence.min_altitude_m <= alt <= self.geofence.max_altitude_m:
             raise ValueError(f"altitude_m: {alt} outside geofence band "

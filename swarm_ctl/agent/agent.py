@@ -59,6 +59,7 @@ from swarm_ctl.agent.steplog import StepLogger, paper_errors
 from swarm_ctl.config import MissionConfig, VehicleEndpointConfig
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout, SwarmCtlError
 from swarm_ctl.link.mavsdk_link import open_vehicle_link
+from swarm_ctl.link.signing import vehicle_link_key
 from swarm_ctl.link.vehicle_link import LinkConfig, SetpointStreamError
 
 log = logging.getLogger(__name__)
@@ -106,7 +107,8 @@ class VehicleAgent:
         self.camera = self.core.camera.model()
         self.dt_s = cfg.control.dt_s
         self.clock = VehicleClock()
-        link_cfg = link_config or LinkConfig(link_timeout_s=cfg.failsafe.link_lost_s)
+        link_cfg = link_config or LinkConfig(link_timeout_s=cfg.failsafe.link_lost_s,
+                                             signing_key=vehicle_link_key(cfg, vehicle.system_id))
         self.link = open_vehicle_link(vehicle.url, vehicle.system_id, backend=cfg.link, name=self.name,
                                       config=link_cfg)
         self.bus = SwarmBus(cfg.bus, vehicle.system_id, cfg.bus_stale_after_s, self.clock, hub=bus_hub)

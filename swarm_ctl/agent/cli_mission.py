@@ -34,6 +34,7 @@ from swarm_ctl.agent.control_socket import (
 )
 from swarm_ctl.config import MissionConfig, load_yaml, sitl_vehicles, validate
 from swarm_ctl.errors import ConfigError
+from swarm_ctl.link.signing import load_key
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_RUNNING = 0, 1, 2, 3
 #: ``SWARM_CTL_EVENT_LOOP=asyncio`` forces the standard event loop even when uvloop is installed.
@@ -80,6 +81,14 @@ def add_mission_subcommands(subparsers) -> argparse.ArgumentParser:
     start.add_argument("--bus-group", default=None, help="swarm bus multicast group (overrides bus.group)")
     start.add_argument("--link", choices=("pymavlink", "mavsdk"), default=None,
                        help="vehicle link backend (overrides link; default pymavlink)")
+    start.add_argument("--bus-key-file", default=None,
+                       help="mission signing key file (overrides bus.signing; `swarm-ctl keygen PATH`)")
+    start.add_argument("--bus-key-env", default=None, metavar="VAR",
+                       help="environment variable holding the mission signing key (overrides bus.signing)")
+    start.add_argument("--link-signing", choices=("off", "required"), default=None,
+                       help="sign vehicle links, refuse vehicles that do not sign (overrides link_signing)")
+    start.add_argument("--host", default="127.0.0.1",
+                       help="bind address of --vehicles endpoints (default loopback; 0.0.0.0: every NIC)")
     _common(start)
 
     status = msub.add_parser("status", help="per-vehicle status of the running mission")
@@ -101,19 +110,27 @@ def load_mission_config(args: argparse.Namespace) -> MissionConfig:
     else:
         if args.vehicles is None or args.vehicles < 1:
             raise ConfigError("--vehicles", "must be >= 1")
-        data = {"vehicles": [v.model_dump() for v in sitl_vehicles(args.vehicles, args.base_port)]}
+        data = {"vehicles": [v.model_dump() for v in sitl_vehicles(args.vehicles, args.base_port,
+                                                                  getattr(args, "host", "127.0.0.1"))]}
     if args.log_dir:
         data["log_dir"] = args.log_dir
     if args.runtime_dir:
         data["runtime_dir"] = args.runtime_dir
     if getattr(args, "link", None):
         data["link"] = args.link
-    if args.bus_port is not None or args.bus_group is not None:
+    if getattr(args, "link_signing", None):
+        data["link_signing"] = args.link_signing
+    key_file, key_env = getattr(args, "bus_key_file", None), getattr(args, "bus_key_env", None)
+    if args.bus_port is not None or args.bus_group is not None or key_file or key_env:
         bus = dict(data.get("bus") or {})
         if args.bus_port is not None:
             bus["port"] = args.bus_port
         if args.bus_group is not None:
             bus["group"] = args.bus_group
+        if key_file or key_env:
+            signing = dict(bus.get("signing") or {})
+            signing["key_file"], signing["key_env"] = key_file, key_env
+            bus["signing"] = signing
         data["bus"] = bus
     return validate(MissionConfig, data, source=str(args.config) if args.config else "--vehicles")
 
@@ -127,12 +144,14 @@ def _child_argv(args: argparse.Namespace) -> list[str]:
     if args.config is not None:
         argv += ["--config", str(Path(args.config).resolve())]
     else:
-        argv += ["--vehicles", str(args.vehicles), "--base-port", str(args.base_port)]
+        argv += ["--vehicles", str(args.vehicles), "--base-port", str(args.base_port), "--host", args.host]
     for flag, val in (("--log-dir", args.log_dir), ("--bus-port", args.bus_port),
                       ("--bus-group", args.bus_group), ("--name", args.name), ("--link", args.link),
-                      ("--runtime-dir", args.runtime_dir)):
+                      ("--runtime-dir", args.runtime_dir), ("--bus-key-file", args.bus_key_file),
+                      ("--bus-key-env", args.bus_key_env), ("--link-signing", args.link_signing)):
         if val is not None:
-            argv += [flag, str(Path(val).resolve()) if flag in ("--log-dir", "--runtime-dir") else str(val)]
+            resolve = flag in ("--log-dir", "--runtime-dir", "--bus-key-file")
+            argv += [flag, str(Path(val).resolve()) if resolve else str(val)]
     if getattr(args, "verbose", False):
         argv.append("--verbose")
     return argv
@@ -141,6 +160,7 @@ def _child_argv(args: argparse.Namespace) -> list[str]:
 def _start(args: argparse.Namespace) -> int:
     try:
         cfg = load_mission_config(args)
+        load_key(cfg.bus.signing.key_file, cfg.bus.signing.key_env)  # fail now (exit 2), not in flight
         paths = MissionPaths(runtime_dir(cfg.runtime_dir), args.name)
     except (ConfigError, MissionError) as exc:
         _err(str(exc))
@@ -167,7 +187,9 @@ def _start_detached(args: argparse.Namespace, cfg: MissionConfig, paths: Mission
     except MissionRunning as exc:
         _err(str(exc))
         return EXIT_RUNNING
-    with paths.log.open("ab") as logf:
+    log_fd = os.open(paths.log, os.O_WRONLY | os.O_CREAT | os.O_APPEND | getattr(os, "O_NOFOLLOW", 0), 0o600)
+    os.fchmod(log_fd, 0o600)
+    with os.fdopen(log_fd, "ab") as logf:
         child = subprocess.Popen(_child_argv(args), stdin=subprocess.DEVNULL, stdout=logf,
                                  stderr=subprocess.STDOUT, start_new_session=True, cwd=os.getcwd())
     deadline = time.monotonic() + 20.0
@@ -203,6 +225,15 @@ def _fmt_vehicle(v: dict) -> str:
     return line
 
 
+def _fmt_bus(b: dict) -> str:
+    """One line: signing state, accepted frames, rejections by reason."""
+    sign = (f"signed (key id {b['key_id']}, replay window {b['replay_window_s']:g} s)" if b.get("signed")
+            else "UNSIGNED")
+    why = ", ".join(f"{k} {n}" for k, n in (b.get("rejected_by_reason") or {}).items())
+    return f"swarm bus {sign}: accepted {b.get('accepted', 0)}, rejected {b.get('rejected', 0)}" + \
+        (f" ({why})" if why else "")
+
+
 def _status(args: argparse.Namespace) -> int:
     paths = MissionPaths(runtime_dir(args.runtime_dir), args.name)
     try:
@@ -218,6 +249,8 @@ def _status(args: argparse.Namespace) -> int:
     else:
         stopping = " (stopping)" if reply.get("stopping") else ""
         print(f"mission {reply['mission']!r} pid {reply['pid']}{stopping}")
+        if reply.get("bus"):
+            print("  " + _fmt_bus(reply["bus"]))
         for v in reply["vehicles"]:
             print("  " + _fmt_vehicle(v))
     return EXIT_OK

@@ -1,7 +1,9 @@
 """Runtime directory, PID file, endpoint locks and the Unix control socket of a running mission.
 
 Runtime directory (first that applies): the ``--runtime-dir`` flag / ``runtime_dir`` config key,
-``$SWARM_CTL_RUNTIME_DIR``, ``$XDG_RUNTIME_DIR/swarm-ctl``, ``/tmp/swarm-ctl-$UID`` (mode 0700).
+``$SWARM_CTL_RUNTIME_DIR``, ``$XDG_RUNTIME_DIR/swarm-ctl``, ``/tmp/swarm-ctl-$UID`` (mode 0700, ours:
+another user's or a symlinked directory is refused). Everything in it is owner-only (0600): the
+control socket, the PID file, the locks and the log of a detached mission.
 
 A mission called ``NAME`` (default ``default``) owns, inside it:
 
@@ -24,6 +26,7 @@ import json
 import logging
 import os
 import re
+import stat
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
@@ -54,7 +57,11 @@ class NoMission(MissionError):
 
 
 def runtime_dir(override: str | os.PathLike | None = None) -> Path:
-    """Resolve and create (0700) the runtime directory."""
+    """Resolve and create the runtime directory, owner-only (0700).
+
+    An existing directory must be ours (not a symlink, owner = our uid: another user could have
+    created ``/tmp/swarm-ctl-$UID`` first to read our socket); a looser mode is tightened to 0700.
+    """
     if override:
         d = Path(override)
     elif os.environ.get(ENV_RUNTIME_DIR):
@@ -64,7 +71,24 @@ def runtime_dir(override: str | os.PathLike | None = None) -> Path:
     else:
         d = Path(f"/tmp/swarm-ctl-{os.getuid()}")
     d.mkdir(mode=0o700, parents=True, exist_ok=True)
+    st = d.lstat()
+    if stat.S_ISLNK(st.st_mode) or not stat.S_ISDIR(st.st_mode):
+        raise MissionError(f"runtime directory {d} is not a directory (a symlink?); refusing it")
+    if st.st_uid != os.getuid():
+        raise MissionError(f"runtime directory {d} belongs to uid {st.st_uid}, not to us; refusing it")
+    if stat.S_IMODE(st.st_mode) != 0o700:
+        os.chmod(d, 0o700)
     return d
+
+
+def write_private(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` as an owner-only (0600) file (also when it already exists)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_NOFOLLOW", 0), 0o600)
+    try:
+        os.fchmod(fd, 0o600)
+        os.write(fd, text.encode())
+    finally:
+        os.close(fd)
 
 
 def endpoint_key(url: str) -> str:
@@ -141,7 +165,7 @@ class MissionLock:
             os.ftruncate(efd, 0)
             os.write(efd, str(os.getpid()).encode())
             self._fds.append(efd)
-        self.paths.pid.write_text(f"{os.getpid()}\n")
+        write_private(self.paths.pid, f"{os.getpid()}\n")
         return self
 
     def release(self) -> None:
@@ -174,7 +198,12 @@ class ControlServer:
     async def start(self) -> ControlServer:
         with contextlib.suppress(FileNotFoundError):
             self.path.unlink()  # we hold the mission lock, so any socket file here is stale
-        self._server = await asyncio.start_unix_server(self._serve, path=str(self.path), limit=MAX_LINE)
+        # created owner-only (umask), not chmod-ed afterwards: no window in which others may connect
+        old_umask = os.umask(0o177)
+        try:
+            self._server = await asyncio.start_unix_server(self._serve, path=str(self.path), limit=MAX_LINE)
+        finally:
+            os.umask(old_umask)
         os.chmod(self.path, 0o600)
         return self
 

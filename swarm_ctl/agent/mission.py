@@ -77,7 +77,8 @@ class Mission:
 
     def status(self) -> dict[str, Any]:
         return {"ok": True, "mission": self.name, "pid": os.getpid(),
-                "stopping": self._stop_requested.is_set(), "vehicles": [a.status() for a in self.agents]}
+                "stopping": self._stop_requested.is_set(), "bus": self.bus_hub.security_report(),
+                "vehicles": [{**a.status(), "link_signing": a.link.signing_status} for a in self.agents]}
 
     def outcome(self) -> tuple[bool, str]:
         bad = [a for a in self.agents if a.end_result not in OK_END]

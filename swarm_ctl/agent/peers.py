@@ -18,10 +18,19 @@ system id, source component = ``bus.component_id`` (191, onboard computer):
 * ``HEARTBEAT`` (0) at 1 Hz — MAV_TYPE_ONBOARD_CONTROLLER; ``custom_mode`` = agent phase code,
   ``system_status`` = MAV_STATE (ACTIVE tracking, CRITICAL in a failsafe).
 
+Security (``bus.signing``): with a mission key every frame is MAVLink 2-signed (link id = the
+sender's system id, timestamps from the wall clock) and :class:`BusHub` drops, before any agent
+sees them, frames that are unsigned, signed with another key or altered, on the wrong link id,
+outside the replay window, or not newer than the newest accepted from that sender
+(:class:`swarm_ctl.link.signing.SignatureCheck`); each rejection is counted by reason
+(:meth:`BusHub.security_report`, shown by ``mission status``) and logged at most once per reason
+per 10 s. Garbage is counted in both modes.
+
 Transport: UDP multicast on the loopback interface by default (group/port configurable), or UDP
-broadcast. Every agent receives its own datagrams back; they are recognised by system id and
-ignored. A message carrying our system id that we did not send means a duplicate system id on
-the network: it is logged loudly (once) and counted in :attr:`SwarmBus.duplicate_sysid`.
+broadcast (bound to the broadcast address, not to every interface). Every agent receives its own
+datagrams back; they are recognised by system id and ignored. A message carrying our system id
+that we did not send means a duplicate system id on the network: it is logged loudly (once) and
+counted in :attr:`SwarmBus.duplicate_sysid`.
 
 The neighbour table (:class:`PeerTable`) is pure: updates with explicit times, neighbours within
 range γ, stale peers dropped after a timeout (each drop returned so the caller can log it once).
@@ -35,13 +44,15 @@ import logging
 import math
 import socket
 import struct
-from collections import deque
+from collections import Counter, deque
 from dataclasses import dataclass, field
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.config import SwarmBusConfig
+from swarm_ctl.link.signing import SignatureCheck, enable_signing, key_id, load_key, refresh_timestamp
+from swarm_ctl.link.transport import RateLimitedLog
 
 log = logging.getLogger(__name__)
 
@@ -321,7 +332,7 @@ def _open_socket(cfg: SwarmBusConfig) -> socket.socket:
         s.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, cfg.ttl)
     else:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
-        s.bind(("", cfg.port))
+        s.bind((cfg.broadcast_address, cfg.port))  # broadcasts to that address only, not every interface
     s.setblocking(False)
     return s
 
@@ -331,32 +342,61 @@ class _BusProtocol(asyncio.DatagramProtocol):
         self._hub = hub
 
     def datagram_received(self, data: bytes, addr) -> None:  # type: ignore[override]
-        self._hub._on_datagram(data)
+        self._hub._on_datagram(data, addr)
 
     def error_received(self, exc: Exception) -> None:
         log.debug("swarm bus socket error: %s", exc)
 
 
+_UNSET = object()
+
+
 class BusHub:
-    """One bus socket per process: every datagram is parsed once and handed to each local agent's
-    :class:`SwarmBus` (the agents of one process also hear each other through the multicast loop).
+    """One bus socket per process: every datagram is parsed (and, with a mission key, its signatures
+    checked) once and handed to each local agent's :class:`SwarmBus` (the agents of one process
+    also hear each other through the multicast loop).
+
+    ``key``: the mission key; by default loaded from ``cfg.signing`` (key file or environment
+    variable; :class:`~swarm_ctl.errors.ConfigError` if it is named but unusable), None = unsigned.
     """
 
-    def __init__(self, cfg: SwarmBusConfig) -> None:
+    def __init__(self, cfg: SwarmBusConfig, key: bytes | None | object = _UNSET) -> None:
         self.cfg = cfg
         self.dest = (cfg.group if cfg.mode == "multicast" else cfg.broadcast_address, cfg.port)
         self.buses: list[SwarmBus] = []
-        self.bad = 0
+        self.key: bytes | None = (load_key(cfg.signing.key_file, cfg.signing.key_env)
+                                  if key is _UNSET else key)  # type: ignore[assignment]
+        self._check = None if self.key is None else SignatureCheck(
+            self.key, window_s=cfg.signing.replay_window_s, expected_link_id=lambda sysid, _comp: sysid)
+        self.accepted = 0
+        self.rejected: Counter[str] = Counter()
+        self.last_rejected: dict[str, object] | None = None
+        self._rejectlog = RateLimitedLog(log, 10.0)
         self._parser = mavlink2.MAVLink(None)
         self._parser.robust_parsing = True
         self._transport: asyncio.DatagramTransport | None = None
+
+    @property
+    def signed(self) -> bool:
+        return self.key is not None
+
+    @property
+    def bad(self) -> int:
+        """Unparseable input (garbage, bad CRC, truncated frames)."""
+        return self.rejected["garbage"]
 
     async def open(self) -> BusHub:
         if self._transport is None:
             loop = asyncio.get_running_loop()
             sock = _open_socket(self.cfg)
             self._transport, _ = await loop.create_datagram_endpoint(lambda: _BusProtocol(self), sock=sock)
-            log.debug("swarm bus %s %s:%d open", self.cfg.mode, *self.dest)
+            if self.signed:
+                log.info("swarm bus %s %s:%d open, MAVLink 2 signed (key id %s, replay window %.1f s)",
+                         self.cfg.mode, *self.dest, key_id(self.key), self.cfg.signing.replay_window_s)
+            else:
+                log.warning("swarm bus %s %s:%d open UNSIGNED: anyone who can send to it can steer the "
+                            "swarm (set bus.signing.key_file; `swarm-ctl keygen PATH` writes a key)",
+                            self.cfg.mode, *self.dest)
         return self
 
     def attach(self, bus: SwarmBus) -> None:
@@ -372,20 +412,48 @@ class BusHub:
             raise OSError("swarm bus closed")
         self._transport.sendto(buf, self.dest)
 
-    def _on_datagram(self, data: bytes) -> None:
+    def _reject(self, reason: str, addr, msg: mavlink2.MAVLink_message | None) -> None:
+        self.rejected[reason] += 1
+        who = "" if msg is None else \
+            f" {msg.get_type()} from system {msg.get_srcSystem()}/{msg.get_srcComponent()}"
+        src = f"{addr[0]}:{addr[1]}" if addr else "?"
+        self.last_rejected = {"reason": reason, "address": src,
+                              "system_id": None if msg is None else msg.get_srcSystem()}
+        self._rejectlog.fault(f"swarm bus: rejected ({reason})", f"{src}{who}")
+
+    def _on_datagram(self, data: bytes, addr=None) -> None:
+        garbage = False
         try:
             msgs = self._parser.parse_buffer(data) or []
+            garbage = self._parser.buf_len() > 0  # a datagram carries whole frames: rest = truncated
         except Exception:  # pymavlink raises assorted errors on garbage: count, never crash
-            self.bad += 1
+            msgs, garbage = [], True
+        if garbage:
             self._parser = mavlink2.MAVLink(None)
             self._parser.robust_parsing = True
-            return
+        check = self._check
         for m in msgs:
             if m.get_type() == "BAD_DATA":
-                self.bad += 1
+                garbage = True
                 continue
+            if check is not None:
+                reason = check.check(m)
+                if reason is not None:
+                    self._reject(reason, addr, m)
+                    continue
+            self.accepted += 1
             for bus in self.buses:
                 bus._on_message(m)
+        if garbage:  # counted once per datagram
+            self._reject("garbage", addr, None)
+
+    def security_report(self) -> dict[str, object]:
+        """For ``mission status``: signing on/off, frames accepted, rejections by reason."""
+        return {"signed": self.signed, "key_id": key_id(self.key) if self.key is not None else None,
+                "replay_window_s": self.cfg.signing.replay_window_s if self.signed else None,
+                "accepted": self.accepted, "rejected": sum(self.rejected.values()),
+                "rejected_by_reason": dict(sorted(self.rejected.items())),
+                "last_rejected": self.last_rejected}
 
     def close(self) -> None:
         if self._transport is not None:
@@ -436,6 +504,8 @@ class SwarmBus:
         if self._hub is None:
             self._hub = BusHub(self.cfg)
         await self._hub.open()
+        if self._hub.key is not None:  # link id = our system id (one signing stream per vehicle)
+            enable_signing(self._codec, self._hub.key, link_id=self.system_id)
         self._hub.attach(self)
         self._open = True
         return self
@@ -454,6 +524,8 @@ class SwarmBus:
         if not self._open or self._hub is None:
             return
         frames = []
+        if self._codec.signing.sign_outgoing:
+            refresh_timestamp(self._codec)
         for msg in msgs:
             frame = msg.pack(self._codec)
             self._sent_seq.append(frame[4])  # MAVLink 2: seq is byte 4

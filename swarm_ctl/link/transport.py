@@ -41,6 +41,7 @@ from typing import Literal
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.errors import LinkError, LinkTimeout
+from swarm_ctl.link.signing import refresh_timestamp
 
 log = logging.getLogger(__name__)
 
@@ -97,8 +98,8 @@ def parse_url(url: str) -> UdpUrl:
         raise LinkError(f"bad MAVLink URL {url!r}: port {port} out of range 0..65535")
     if host.startswith("[") and host.endswith("]"):
         host = host[1:-1]
-    if not host:
-        host = "0.0.0.0" if scheme == "udpin" else "127.0.0.1"
+    if not host:  # loopback unless asked: udpin://0.0.0.0:P listens on every interface
+        host = "127.0.0.1"
     if scheme == "udpout" and host == "0.0.0.0":
         raise LinkError(f"bad MAVLink URL {url!r}: udpout needs a concrete remote host")
     return UdpUrl(scheme, host, port)  # type: ignore[arg-type]
@@ -327,6 +328,8 @@ class MavlinkEndpoint:
     def pack(self, msg: mavlink2.MAVLink_message, sysid: int, compid: int) -> bytes:
         """Encode ``msg`` as sender (sysid, compid) and advance that sender's sequence number."""
         mav = self.codec(sysid, compid)
+        if mav.signing.sign_outgoing:
+            refresh_timestamp(mav)
         buf = self._packer(msg, mav)
         mav.seq = (mav.seq + 1) % 256
         return buf

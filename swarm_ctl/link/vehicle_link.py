@@ -45,6 +45,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout
 from swarm_ctl.link import codec
 from swarm_ctl.link.px4_modes import FlightMode, do_set_mode_params, mode_name
+from swarm_ctl.link.signing import SignatureCheck, enable_signing, key_id, signing_timestamp
 from swarm_ctl.link.transport import Address, MavlinkEndpoint, parse_url
 
 log = logging.getLogger(__name__)
@@ -95,6 +96,10 @@ class DuplicateSystemId(LinkError):
         self.addresses = addresses
 
 
+class SigningError(LinkError):
+    """Signing is required on this link and the vehicle does not sign (or signs with another key)."""
+
+
 class SetpointStreamError(LinkError):
     """OFFBOARD requested without a setpoint stream PX4 would accept (> 2 Hz for ≥ 1 s)."""
 
@@ -132,6 +137,13 @@ class LinkConfig:
     retry_delay_max_s: float = 1.0
     home_request_period_s: float = 1.0
     subscription_queue_size: int = 64
+    #: MAVLink 2 signing key of this link (32 bytes; never shown in repr). Set = signing *required*:
+    #: SETUP_SIGNING is sent to the autopilot, everything we send is signed, and every received frame
+    #: must carry a valid signature with a newer timestamp (others are dropped and counted).
+    signing_key: bytes | None = field(default=None, repr=False)
+    signing_link_id: int = 1
+    #: refuse the link (SigningError) after this many unsigned autopilot HEARTBEATs and no signed one
+    signing_refuse_after: int = 3
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -141,6 +153,8 @@ class LinkConfig:
                     raise ValueError(f"LinkConfig.{f.name} must be in 0..255, got {v!r}")
             elif isinstance(v, float) and not (math.isfinite(v) and v > 0):
                 raise ValueError(f"LinkConfig.{f.name} must be finite and > 0, got {v!r}")
+        if self.signing_key is not None and len(self.signing_key) != 32:
+            raise ValueError("LinkConfig.signing_key must be 32 bytes")
         if self.command_retries < 0 or self.subscription_queue_size < 1:
             raise ValueError("LinkConfig.command_retries must be >= 0 and subscription_queue_size >= 1")
         if self.ack_backoff < 1.0:
@@ -373,6 +387,11 @@ class VehicleLink:
         # subscriptions
         self._subs: list[MessageSubscription] = []
         self._callbacks: list[_Callback] = []
+        # signing (config.signing_key): receive check, counters (reason -> count), autopilot evidence
+        self._sig_check = None if cfg.signing_key is None else SignatureCheck(cfg.signing_key)
+        self.signing_rejected: collections.Counter[str] = collections.Counter()
+        self._signed_autopilot_hb = 0
+        self._unsigned_autopilot_hb = 0
 
     # ---- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> VehicleLink:
@@ -382,6 +401,10 @@ class VehicleLink:
         self._loop = asyncio.get_running_loop()
         self._t0 = self._loop.time()
         self._endpoint = await self._open_wire()
+        if self.config.signing_key is not None:
+            enable_signing(self._endpoint.codec(self.own_system_id, self.own_component_id),
+                           self.config.signing_key, self.config.signing_link_id)
+            log.info("%s: link signing required (key id %s)", self.name, key_id(self.config.signing_key))
         self._tasks.append(asyncio.create_task(self._heartbeat_loop(), name=f"{self.name}-heartbeat"))
         log.info("%s: %s link on %s (local %s:%d), own id %d/%d", self.name, self.backend, self.url,
                  *self._endpoint.local_address, self.own_system_id, self.own_component_id)
@@ -499,9 +522,13 @@ class VehicleLink:
             if not gaps:
                 log.info("%s: ready (mode %s, armed %s)", self.name, st.mode_name, st.armed)
                 return st
+            refusal = self._signing_refusal()
+            if refusal:
+                raise SigningError(refusal)
             now = loop.time()
             if now >= deadline:
-                raise LinkTimeout(f"{self.name} ready (missing: {', '.join(gaps)})", timeout_s)
+                sig = f"; signing: {self._signing_summary()}" if self._sig_check is not None else ""
+                raise LinkTimeout(f"{self.name} ready (missing: {', '.join(gaps)}{sig})", timeout_s)
             if st.heartbeat_s is not None and st.home is None and now - last_request >= \
                     self.config.home_request_period_s:
                 last_request = now
@@ -932,6 +959,8 @@ class VehicleLink:
         while True:
             if self._send_heartbeats:
                 self._send(hb)
+            if self._sig_check is not None and not self._signed_autopilot_hb:
+                self._send_setup_signing()
             alive = self.link_alive
             if self._alive_logged is not None and alive != self._alive_logged:
                 if alive:
@@ -971,6 +1000,8 @@ class VehicleLink:
             self._scale_ref = (now, vs)
 
     def _on_message(self, msg: MAVLinkMessage, addr: Address) -> None:
+        if self._sig_check is not None and not self._signature_ok(msg):
+            return
         if msg.get_srcSystem() == self.target_system:
             self._handle_vehicle_message(msg, addr)
         mtype = msg.get_type()
@@ -983,6 +1014,59 @@ class VehicleLink:
                     cb.fn(msg)
                 except Exception:  # noqa: BLE001 - a subscriber bug must not kill the link
                     log.exception("%s: message callback for %s failed", self.name, mtype)
+
+    # ---- signing -------------------------------------------------------------------------------------
+    def _send_setup_signing(self) -> None:
+        """SETUP_SIGNING (256) to the autopilot: our key and timestamp (repeated each heartbeat period
+        until the autopilot's HEARTBEATs arrive signed). It travels in clear: provision over a trusted
+        link (docs/LINK.md)."""
+        key = self.config.signing_key
+        assert key is not None
+        self._send(mavlink.MAVLink_setup_signing_message(self.target_system, self.autopilot_component_id,
+                                                         list(key), signing_timestamp()))
+
+    def _signature_ok(self, msg: MAVLinkMessage) -> bool:
+        """Check one received frame; a rejected one is counted (and never handled or delivered)."""
+        if msg.get_msgId() < 0:
+            return False  # BAD_DATA / unknown: the endpoint counts those
+        reason = self._sig_check.check(msg)  # type: ignore[union-attr]
+        autopilot_hb = (msg.get_srcSystem() == self.target_system and msg.get_msgId() == 0
+                        and msg.get_srcComponent() == self.autopilot_component_id)
+        if reason is None:
+            if autopilot_hb and not self._signed_autopilot_hb:
+                log.info("%s: the autopilot signs its messages (signing verified)", self.name)
+            self._signed_autopilot_hb += autopilot_hb
+            return True
+        if not self.signing_rejected:
+            log.warning("%s: dropping a %s frame from %d/%d (%s); signing is required on this link",
+                        self.name, msg.get_type(), msg.get_srcSystem(), msg.get_srcComponent(), reason)
+        self.signing_rejected[reason] += 1
+        if autopilot_hb and reason == "unsigned":
+            self._unsigned_autopilot_hb += 1
+            self._notify()  # wait_ready() decides whether to refuse the vehicle
+        return False
+
+    def _signing_summary(self) -> str:
+        rej = ", ".join(f"{n} {k}" for k, n in sorted(self.signing_rejected.items())) or "none"
+        return f"{self._signed_autopilot_hb} signed autopilot HEARTBEATs, rejected: {rej}"
+
+    def _signing_refusal(self) -> str | None:
+        """Why the vehicle is refused under required signing (None: not (yet) decided)."""
+        if self._sig_check is None or self._signed_autopilot_hb:
+            return None
+        if self._unsigned_autopilot_hb >= self.config.signing_refuse_after:
+            return (f"{self.name}: signing is required (link_signing) but system {self.target_system} does "
+                    f"not sign: {self._unsigned_autopilot_hb} unsigned HEARTBEATs after SETUP_SIGNING "
+                    "(PX4 has no MAVLink signing; ArduPilot does — docs/LINK.md)")
+        return None
+
+    @property
+    def signing_status(self) -> dict[str, object] | None:
+        """For status output: None without signing, else verified?, rejections by reason."""
+        if self._sig_check is None:
+            return None
+        return {"required": True, "verified": self._signed_autopilot_hb > 0,
+                "rejected_by_reason": dict(sorted(self.signing_rejected.items()))}
 
     def _handle_vehicle_message(self, msg: MAVLinkMessage, addr: Address) -> None:
         now = self.now_s()

@@ -10,7 +10,7 @@ ONE = [{"url": "udpin://0.0.0.0:24540", "system_id": 1}]
 
 def test_sitl_layout_ports_and_system_ids():
     v = sitl_vehicles(3, base_port=30000)
-    assert [x.url for x in v] == [f"udpin://0.0.0.0:{30000 + i}" for i in range(3)]
+    assert [x.url for x in v] == [f"udpin://127.0.0.1:{30000 + i}" for i in range(3)]  # loopback by default
     assert [x.system_id for x in v] == [1, 2, 3]
 
 

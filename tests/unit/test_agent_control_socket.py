@@ -71,3 +71,39 @@ def test_control_socket_roundtrip_and_errors(tmp_path):
         assert not path.exists()
 
     asyncio.run(main())
+
+
+def test_local_surfaces_are_owner_only(tmp_path):
+    """Runtime dir 0700 (a looser existing one is tightened; a symlink refused), PID file, locks
+    and the control socket 0600 — nobody else on the machine can read the PID or stop the mission."""
+    import os
+    import stat
+
+    from swarm_ctl.agent.control_socket import MissionError
+
+    d = tmp_path / "rt"
+    d.mkdir(mode=0o755)
+    os.chmod(d, 0o755)
+    assert stat.S_IMODE(runtime_dir(d).stat().st_mode) == 0o700
+    (tmp_path / "link").symlink_to(d)
+    with pytest.raises(MissionError, match="not a directory"):
+        runtime_dir(tmp_path / "link")
+    paths = MissionPaths(d, "perm")
+    lock = MissionLock(paths, ["udpin://127.0.0.1:30002"]).acquire()
+
+    async def serve():
+        async def handler(req):
+            return {"ok": True}
+
+        server = await ControlServer(paths.sock, handler).start()
+        try:
+            return stat.S_IMODE(paths.sock.stat().st_mode)
+        finally:
+            await server.close()
+
+    try:
+        assert asyncio.run(serve()) == 0o600
+        for p in (paths.pid, paths.lock, paths.endpoint_lock("udpin://127.0.0.1:30002")):
+            assert stat.S_IMODE(p.stat().st_mode) == 0o600, p
+    finally:
+        lock.release()
