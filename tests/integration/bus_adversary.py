@@ -162,7 +162,8 @@ class BusAdversary:
             self._forger.signing.timestamp = 2**48 - 1000                               # lock-out attempt
             self._send(self._pack(fake, self._forger), "bad signature")
         if self.target_ft is not None:
-            self._send(self._pack(self._fake_target(self.target_ft, t_ms), self._unsigned[self.fake]), "unsigned")
+            fake_target = self._fake_target(self.target_ft, t_ms)
+            self._send(self._pack(fake_target, self._unsigned[self.fake]), "unsigned")
         old = [r for r in self.recorded if time.monotonic() - r[0] > 0.3]
         if old:
             _, data, n = old[int(self.rng.integers(len(old)))]
