@@ -50,6 +50,7 @@ import logging
 import math
 import signal
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -58,6 +59,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.camera import MAV_COMP_ID_CAMERA, camera_information_message, tracking_message
+from sim_bridge.gimbal_device import MAV_COMP_ID_GIMBAL, GimbalDevice
+from sim_bridge.px4_sitl import Px4Ports
 from sim_bridge.scenario import Scenario, resolve_scenario
 from sim_bridge.target import Target, TargetState
 from sim_bridge.world import World
@@ -69,7 +72,7 @@ from swarm_ctl.geometry.frames import (
     rot_from_quat_wxyz,
 )
 from swarm_ctl.link.px4_modes import decode_custom_mode
-from swarm_ctl.link.transport import Address, MavlinkEndpoint
+from swarm_ctl.link.transport import Address, MavlinkEndpoint, parse_url
 
 __all__ = ["CameraBridge", "ExternalVehicle", "target_messages", "add_camera_subcommand", "run_bridge"]
 
@@ -77,6 +80,19 @@ log = logging.getLogger(__name__)
 
 STALE_S = 0.5
 TARGET_RATE_HZ = 10.0
+#: Streams the bridge asks for on a link it opens towards the autopilot (udpout).  PX4 SITL's payload
+#: link (14280+i) has a 4 kB/s budget: by default GLOBAL_POSITION_INT arrives at ≈ 5 Hz; with the
+#: streams below silenced and these two at 50 Hz both arrive at ≈ 38 Hz (measured).
+REQUESTED_STREAMS_HZ = {mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
+                        mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0}
+SILENCED_STREAMS = tuple(
+    getattr(mavlink, f"MAVLINK_MSG_ID_{n}")
+    for n in ("HIGHRES_IMU", "LOCAL_POSITION_NED", "ODOMETRY", "TIMESYNC", "ALTITUDE", "DISTANCE_SENSOR",
+              "ATTITUDE_TARGET", "POSITION_TARGET_LOCAL_NED", "SERVO_OUTPUT_RAW", "VFR_HUD", "GPS_RAW_INT",
+              "ATTITUDE_QUATERNION", "PING", "ESTIMATOR_STATUS", "OPEN_DRONE_ID_LOCATION",
+              "OPEN_DRONE_ID_SYSTEM", "SCALED_PRESSURE", "SYSTEM_TIME")
+)
+GIMBAL_STATUS_RATE_HZ = 30.0
 _AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1
 _OFFBOARD = mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD
 
@@ -99,9 +115,21 @@ class ExternalVehicle:
     offboard: bool = False
     sent: int = 0
     stats: dict[str, int] = field(default_factory=dict)
+    gimbal: GimbalDevice | None = None
+    stream_acks: int = 0
+    next_stream_request_s: float = 0.0
+    gimbal_endpoint: MavlinkEndpoint | None = None
+    gimbal_address: Address | None = None
 
     def camera_attitude(self, now_s: float, default_pitch_rad: float) -> tuple[float, float]:
-        """Earth-frame (yaw, pitch) of the camera: gimbal status if fresh, else the fixed mount."""
+        """Earth-frame (yaw, pitch) of the camera.
+
+        With the bridge's own gimbal device: that device's (slew-limited) state.  Else a reported
+        gimbal (GIMBAL_DEVICE_ATTITUDE_STATUS) if fresh, else a levelled fixed mount looking along
+        the vehicle heading at ``default_pitch_rad``.
+        """
+        if self.gimbal is not None:
+            return self.gimbal.camera_attitude()
         if self.gimbal_q_wxyz is not None and now_s - self.gimbal_time_s < STALE_S:
             yaw, pitch, _ = euler_zyx_from_rot(rot_from_quat_wxyz(self.gimbal_q_wxyz))
             if not self.gimbal_earth_yaw:
@@ -178,6 +206,9 @@ class CameraBridge:
         speed: float = 1.0,
         clock: Callable[[], float] | None = None,
         agent_ports: dict[int, int] | None = None,
+        gimbal_device: bool = False,
+        greet_system_ids: list[int] | None = None,
+        gimbal_urls: dict[int, str] | None = None,
     ) -> None:
         if camera_out not in ("agent", "autopilot"):
             raise ValueError(f"camera_out must be 'agent' or 'autopilot', got {camera_out!r}")
@@ -187,6 +218,16 @@ class CameraBridge:
             raise ValueError("at least one telemetry URL is needed")
         self.scenario = scenario
         self.telemetry_urls = list(telemetry_urls)
+        self.gimbal_device = bool(gimbal_device) or bool(gimbal_urls)
+        # links on which the autopilot's gimbal manager talks to us as its gimbal device (udpout:
+        # PX4 SITL's gimbal link 13030+i; greeted like the telemetry links); without them the
+        # gimbal messages are expected on the telemetry links
+        self.gimbal_urls = dict(gimbal_urls or {})  # system id -> URL
+        # udpout telemetry links are opened by us: greet them (PX4 latches its first sender) as
+        # (greet id, camera); default: the i-th URL belongs to system i + 1 (PX4 SITL's numbering)
+        self.greet_system_ids = list(greet_system_ids or range(1, len(self.telemetry_urls) + 1))
+        if len(self.greet_system_ids) != len(self.telemetry_urls):
+            raise ValueError("greet_system_ids needs one system id per telemetry URL")
         self.agent_host = agent_host
         self.agent_base_port = agent_base_port
         self.agent_ports = dict(agent_ports or {})
@@ -203,6 +244,9 @@ class CameraBridge:
         self._render_busy = False
         self.vehicles: dict[int, ExternalVehicle] = {}
         self._endpoints: list[MavlinkEndpoint] = []
+        self._greet: list[tuple[MavlinkEndpoint, int]] = []
+        self._greet_gimbal: list[tuple[MavlinkEndpoint, int]] = []
+        self.received: Counter[str] = Counter()  # message types heard on the telemetry links
         self._camera_ep: MavlinkEndpoint | None = None
         self._target_ep: MavlinkEndpoint | None = None
         self._t0 = 0.0
@@ -231,13 +275,26 @@ class CameraBridge:
     # ---- lifecycle -----------------------------------------------------------------------------
     async def start(self) -> CameraBridge:
         self._t0 = self._clock() if self._clock is not None else asyncio.get_running_loop().time()
-        for url in self.telemetry_urls:
+        self._greet: list[tuple[MavlinkEndpoint, int]] = []
+        for url, sid in zip(self.telemetry_urls, self.greet_system_ids, strict=True):
             holder: list[MavlinkEndpoint] = []
             ep = await MavlinkEndpoint.from_url(
                 url, on_message=lambda m, a, h=holder: self._on_message(m, a, h[0]), name=f"bridge-tm {url}"
             )
             holder.append(ep)
             self._endpoints.append(ep)
+            if parse_url(url).mode == "udpout":
+                self._greet.append((ep, sid))
+        for gsid, url in self.gimbal_urls.items():
+            holder = []
+            ep = await MavlinkEndpoint.from_url(
+                url, on_message=lambda m, a, h=holder: self._on_gimbal_link(m, a, h[0]),
+                name=f"bridge-gimbal {url}",
+            )
+            holder.append(ep)
+            self._endpoints.append(ep)
+            if parse_url(url).mode == "udpout":
+                self._greet_gimbal.append((ep, gsid))
         self._camera_ep = await MavlinkEndpoint.open(
             ("127.0.0.1", 0),
             remote=None,
@@ -257,6 +314,36 @@ class CameraBridge:
         )
         return self
 
+    def _greet_links(self) -> None:
+        """A HEARTBEAT on every udpout link whose autopilot has not been heard on it yet."""
+        heard = {v.endpoint for v in self.vehicles.values()}
+        heard_g = {v.gimbal_endpoint for v in self.vehicles.values()}
+        for ep, sid in self._greet:
+            if ep not in heard:
+                ep.send(_camera_heartbeat(), sid, MAV_COMP_ID_CAMERA)
+        for ep, sid in self._greet_gimbal:
+            if ep not in heard_g:
+                ep.send(_gimbal_heartbeat(), sid, MAV_COMP_ID_GIMBAL)
+
+    def _request_streams(self, now_s: float) -> None:
+        """SET_MESSAGE_INTERVAL (REQUESTED_STREAMS_HZ on, SILENCED_STREAMS off) on the links we opened.
+
+        PX4's ACK does not name the message, so the whole set is re-sent every 2 s until as many
+        ACCEPTED ACKs as requests came back.
+        """
+        greeted = {ep for ep, _ in self._greet}
+        wanted = [*((m, 1e6 / r) for m, r in REQUESTED_STREAMS_HZ.items()),
+                  *((m, -1.0) for m in SILENCED_STREAMS)]
+        for v in self.vehicles.values():
+            if v.endpoint not in greeted or now_s < v.next_stream_request_s or v.stream_acks >= len(wanted):
+                continue
+            v.next_stream_request_s = now_s + 2.0
+            v.stream_acks = 0
+            for msg_id, interval_us in wanted:
+                v.endpoint.send(mavlink.MAVLink_command_long_message(
+                    v.system_id, _AUTOPILOT, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id,
+                    interval_us, 0, 0, 0, 0, 0), v.system_id, MAV_COMP_ID_CAMERA, v.address)
+
     def close(self) -> None:
         for ep in [*self._endpoints, self._camera_ep, self._target_ep]:
             if ep is not None:
@@ -275,7 +362,8 @@ class CameraBridge:
         stop = stop or asyncio.Event()
         cam_dt = 1.0 / self.scenario.camera.rate_hz
         tgt_dt = 1.0 / TARGET_RATE_HZ
-        next_cam = next_tgt = next_hb = 0.0
+        gim_dt = 1.0 / GIMBAL_STATUS_RATE_HZ
+        next_cam = next_tgt = next_hb = next_gim = 0.0
         try:
             while not stop.is_set():
                 now = self.now()
@@ -285,14 +373,22 @@ class CameraBridge:
                     self.publish_target(now, heartbeat=now >= next_hb)
                     if now >= next_hb:
                         self._camera_heartbeats()
+                        self._greet_links()
                         next_hb += 1.0
+                    self._request_streams(now)
                     next_tgt += tgt_dt
+                if self.gimbal_device and now >= next_gim:
+                    boot_ms = self._boot_ms(now)
+                    for v in self.vehicles.values():
+                        if v.gimbal is not None:
+                            v.gimbal.tick(now, boot_ms)
+                    next_gim = max(next_gim + gim_dt, now)
                 if now >= next_cam:
                     self.step(now)
                     next_cam += cam_dt
                 if self.world.render_due(now):
                     self._render(now)
-                wake = min(next_cam, next_tgt)
+                wake = min(next_cam, next_tgt, next_gim if self.gimbal_device else math.inf)
                 delay = max(0.0, (wake - self.now()) / self.speed)
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(stop.wait(), timeout=delay)
@@ -309,16 +405,55 @@ class CameraBridge:
         if v is None:
             v = self.vehicles[sid] = ExternalVehicle(sid, ep, addr)
             log.info("camera bridge: autopilot %d at %s:%d", sid, *addr)
-        v.endpoint, v.address = ep, addr
+            if self.gimbal_device:
+                v.gimbal = GimbalDevice(sid, lambda m, v=v: self._send_gimbal(v, m),
+                                        pitch_rad=self._default_pitch, status_rate_hz=GIMBAL_STATUS_RATE_HZ)
+        if not self.gimbal_urls or ep not in [e for e, _ in self._greet_gimbal]:
+            v.endpoint, v.address = ep, addr
         return v
+
+    def _send_gimbal(self, v: ExternalVehicle, msg) -> None:
+        """Device messages go back where the manager talks to us (a gimbal link, else telemetry)."""
+        if v.gimbal_endpoint is not None:
+            v.gimbal_endpoint.send(msg, v.system_id, MAV_COMP_ID_GIMBAL, v.gimbal_address)
+        elif not self.gimbal_urls:
+            v.endpoint.send(msg, v.system_id, MAV_COMP_ID_GIMBAL, v.address)
+
+    def _on_gimbal_link(self, msg, addr: Address, ep: MavlinkEndpoint) -> None:
+        """Gimbal-link traffic: only the gimbal manager's messages to the device are used."""
+        if msg.get_srcComponent() != _AUTOPILOT or msg.get_type() not in (
+                "GIMBAL_DEVICE_SET_ATTITUDE", "AUTOPILOT_STATE_FOR_GIMBAL_DEVICE", "COMMAND_LONG"):
+            return
+        sid = msg.get_srcSystem()
+        v = self.vehicles.get(sid)
+        if v is None:  # gimbal link heard before telemetry: known once its telemetry arrives
+            return
+        v.gimbal_endpoint, v.gimbal_address = ep, addr
+        if v.gimbal is not None:
+            now = self.now()
+            v.gimbal.on_message(msg, now, self._boot_ms(now))
 
     def _on_message(self, msg, addr: Address, ep: MavlinkEndpoint) -> None:
         t = msg.get_type()
         comp = msg.get_srcComponent()
+        self.received[t] += 1
         if t == "COMMAND_LONG" and msg.target_component == MAV_COMP_ID_CAMERA:
             self._answer_command(msg, lambda m, s, c: ep.send(m, s, c, addr))
             return
+        if self.gimbal_device and comp == _AUTOPILOT and t in (
+                "GIMBAL_DEVICE_SET_ATTITUDE", "AUTOPILOT_STATE_FOR_GIMBAL_DEVICE", "COMMAND_LONG"):
+            v = self._vehicle(msg, addr, ep)
+            if v is not None and v.gimbal is not None:
+                v.gimbal.on_message(msg, self.now(), self._boot_ms(self.now()))
+            return
+        if t == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            v = self.vehicles.get(msg.get_srcSystem())
+            if v is not None and msg.result == mavlink.MAV_RESULT_ACCEPTED:
+                v.stream_acks += 1
+            return
         if t == "GIMBAL_DEVICE_ATTITUDE_STATUS":
+            if self.gimbal_device:
+                return  # our own device's state is the camera pose
             v = self._vehicle(msg, addr, ep)
             if v is not None and all(math.isfinite(x) for x in msg.q) and any(msg.q):
                 v.gimbal_q_wxyz = np.array(msg.q, float)
@@ -343,6 +478,8 @@ class CameraBridge:
             v = self._vehicle(msg, addr, ep)
             if v is not None and math.isfinite(msg.yaw):
                 v.yaw_rad, v.att_time_s = float(msg.yaw), self.now()
+                if v.gimbal is not None:
+                    v.gimbal.set_vehicle_yaw(v.yaw_rad)
         elif t == "HEARTBEAT" and msg.type != mavlink.MAV_TYPE_GCS:
             v = self._vehicle(msg, addr, ep)
             if v is None:
@@ -405,12 +542,7 @@ class CameraBridge:
 
     def _camera_heartbeats(self) -> None:
         for v in self.vehicles.values():
-            self._send_camera(
-                v,
-                mavlink.MAVLink_heartbeat_message(
-                    mavlink.MAV_TYPE_CAMERA, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3
-                ),
-            )
+            self._send_camera(v, _camera_heartbeat())
 
     def publish_target(self, now_s: float, heartbeat: bool) -> TargetState:
         state = self.world.update_target(now_s)
@@ -472,6 +604,16 @@ class CameraBridge:
         return n
 
 
+def _camera_heartbeat() -> mavlink.MAVLink_heartbeat_message:
+    return mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_CAMERA, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3)
+
+
+def _gimbal_heartbeat() -> mavlink.MAVLink_heartbeat_message:
+    return mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3)
+
+
 # ---- command line (wired by sim_bridge/cli.py) ---------------------------------------------------
 def add_camera_subcommand(subparsers) -> argparse.ArgumentParser:
     """Add ``camera`` to an argparse sub-parser set; ``run_bridge(args)`` runs it."""
@@ -495,6 +637,21 @@ def add_camera_subcommand(subparsers) -> argparse.ArgumentParser:
         help="listen on udpin://127.0.0.1:PORT+i for i < --vehicles (PX4 SITL onboard link: 14030)",
     )
     p.add_argument("--vehicles", type=int, default=None, help="number of vehicles (default: the scenario's)")
+    p.add_argument(
+        "--px4-instance",
+        action="append",
+        default=[],
+        metavar="I[,J…]",
+        help="PX4 SITL instance(s) to attach to: telemetry and camera out on the payload link "
+        "(udpout://127.0.0.1:14280+i, PX4 forwards the camera to its API link), the gimbal device on the "
+        "gimbal link (13030+i), system id i+1; repeatable or comma-separated",
+    )
+    p.add_argument(
+        "--gimbal-device",
+        action="store_true",
+        help="be each vehicle's MAVLink gimbal device (PX4 with MNT_MODE_IN=4 MNT_MODE_OUT=2) and look "
+        "through it; without it the camera is a levelled fixed mount at vehicles.gimbal_pitch_deg",
+    )
     p.add_argument("--agent-host", default="127.0.0.1")
     p.add_argument(
         "--agent-base-port",
@@ -502,7 +659,8 @@ def add_camera_subcommand(subparsers) -> argparse.ArgumentParser:
         default=14540,
         help="camera messages of system id s go to agent-base-port + s - 1 (with --camera-out agent)",
     )
-    p.add_argument("--camera-out", choices=("agent", "autopilot"), default="agent")
+    p.add_argument("--camera-out", choices=("agent", "autopilot"), default=None,
+                   help="default: autopilot with --px4-instance, else agent")
     p.add_argument("--target-out", default="udpout://127.0.0.1:14550", help="where the target system is sent")
     p.add_argument("--pose", choices=("auto", "local"), default="auto")
     p.add_argument("--speed", type=float, default=1.0, help="bridge clock factor (match the autopilots')")
@@ -521,14 +679,27 @@ def _bridge_from_args(args) -> CameraBridge:
     n = args.vehicles if args.vehicles is not None else sc.vehicles.n
     if args.telemetry_base_port is not None:
         urls += [f"udpin://127.0.0.1:{args.telemetry_base_port + i}" for i in range(n)]
+    instances = [int(x) for arg in args.px4_instance for x in str(arg).split(",") if x.strip()]
+    greet = list(range(1, len(urls) + 1))
+    gimbal_urls: dict[int, str] = {}
+    for i in instances:  # telemetry + camera out on the payload link, the gimbal device on the gimbal link
+        urls.append(f"udpout://127.0.0.1:{Px4Ports(i).payload_local}")
+        greet.append(Px4Ports(i).system_id)
+        if args.gimbal_device:
+            gimbal_urls[Px4Ports(i).system_id] = f"udpout://127.0.0.1:{Px4Ports(i).gimbal_local}"
     if not urls:
         urls = ["udpin://127.0.0.1:14030"]
+        greet = [1]
+    camera_out = args.camera_out or ("autopilot" if instances else "agent")
     return CameraBridge(
         sc,
         telemetry_urls=urls,
+        greet_system_ids=greet,
+        gimbal_device=args.gimbal_device,
+        gimbal_urls=gimbal_urls,
         agent_host=args.agent_host,
         agent_base_port=args.agent_base_port,
-        camera_out=args.camera_out,
+        camera_out=camera_out,
         target_url=args.target_out or None,
         pose=args.pose,
         speed=args.speed,

@@ -1,0 +1,278 @@
+"""Real PX4 SITL flights for the integration tests: PX4 + ``sim-bridge camera`` + ``swarm-ctl mission``.
+
+One :class:`Px4Flight` = fresh PX4 SITL instances (each with its own home, so a shared-frame bug
+shows), the camera bridge and the agents as their own processes, and the judge's recorder
+(:class:`swarm_ctl.report.recorder.GcsRecorder`) on **PX4's own telemetry**: each instance's GCS
+link (PX4 binds 18570+i; the recorder sends from its ephemeral port — PX4 latches the first sender of
+each link for its lifetime, so every link has exactly one client: agents the API link 14580+i, the
+bridge the payload link 14280+i (+ the gimbal link 13030+i as gimbal device), the recorder the GCS
+link) plus the target's ground truth from the bridge.  Everything is on 127.0.0.1 and every
+process is stopped in :meth:`Px4Flight.close` (also on failure).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+
+from sim_bridge.px4_sitl import DEFAULT_HOME, Px4Ports, Px4Sitl
+from swarm_ctl.geometry.frames import ned_to_geodetic
+from swarm_ctl.link.px4_modes import decode_custom_mode
+from swarm_ctl.report.recorder import GcsRecorder
+from tests.support import wait_until
+
+ROOT = Path(__file__).resolve().parents[2]
+GIMBAL_PARAMS = {"MNT_MODE_IN": 4, "MNT_MODE_OUT": 2}
+#: Faster climbs and descents so a 50 m flight fits a test (PX4's own limits, real firmware behaviour).
+FAST_PROFILE = {"MPC_TKO_SPEED": 5.0, "MPC_Z_VEL_MAX_UP": 5.0, "MPC_Z_VEL_MAX_DN": 3.0,
+                "MPC_Z_V_AUTO_DN": 3.0}
+HOME_E7 = (round(DEFAULT_HOME[0] * 1e7), round(DEFAULT_HOME[1] * 1e7), round(DEFAULT_HOME[2] * 1000))
+#: Vehicle homes as NED offsets (m) about the scenario home (= PX4's default home): 45 m apart.
+HOME_OFFSETS_NE_M = [(0.0, 0.0), (45.0, 0.0), (22.5, 39.0)]
+TARGET_ID = 200
+OFFBOARD = mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD
+LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def homes_geodetic(offsets=HOME_OFFSETS_NE_M) -> list[tuple[float, float, float]]:
+    out = []
+    for n, e in offsets:
+        lat, lon, alt = ned_to_geodetic(np.array([n, e, 0.0]), *DEFAULT_HOME)
+        out.append((float(lat), float(lon), float(alt)))
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+# reading the judge's recording while it is written
+# ------------------------------------------------------------------------------------------------
+class RecordingState:
+    """Latest HEARTBEAT / GLOBAL_POSITION_INT per system from a growing recorder file (incremental reads)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._offset = 0
+        self._partial = ""
+        self.last: dict[int, dict] = {}
+        self.target_start_t_s: float | None = None
+
+    def poll(self) -> RecordingState:
+        if not self.path.exists():
+            return self
+        with self.path.open() as fh:
+            fh.seek(self._offset)
+            chunk = fh.read()
+            self._offset = fh.tell()
+        lines = (self._partial + chunk).split("\n")
+        self._partial = lines.pop()
+        for line in lines:
+            if not line:
+                continue
+            r = json.loads(line)
+            sid, msg = r.get("sys"), r.get("msg")
+            if msg == "HEARTBEAT" and sid != TARGET_ID and r.get("type") != mavlink.MAV_TYPE_GCS:
+                st = self.last.setdefault(sid, {})
+                st["mode"] = decode_custom_mode(int(r["custom_mode"]))[0]
+                st["armed"] = bool(int(r["base_mode"]) & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            elif msg == "GLOBAL_POSITION_INT":
+                if sid == TARGET_ID:
+                    if self.target_start_t_s is None and math.hypot(r["vx"], r["vy"]) > 50:  # cm/s
+                        self.target_start_t_s = float(r["t_s"])
+                else:
+                    self.last.setdefault(sid, {})["rel_alt_m"] = r["relative_alt"] / 1000.0
+        return self
+
+    def all_(self, sids, pred) -> bool:
+        self.poll()
+        return all(pred(self.last.get(s, {})) for s in sids)
+
+
+# ------------------------------------------------------------------------------------------------
+# the flight
+# ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FlightPlan:
+    mount: str = "fixed"                 # fixed | gimbal
+    altitude_m: float = 50.0
+    track_s: float = 70.0                # target clock: tracking, judged over its last judge_s
+    judge_s: float = 30.0
+    lost_s: float = 12.0                 # then an occlusion of every camera (lost target)
+    half_length_m: float = 50.0          # figure-eight A
+    speed_m_s: float = 7.4               # peak speed: lap 2π·√2·A / v = 60 s
+    d_q_m: float = 100.0
+    min_separation_m: float = 15.0
+
+
+class Px4Flight:
+    """Start PX4 ×3, the recorder, the bridge and the agents; fly; stop; keep logs for the asserts."""
+
+    def __init__(self, plan: FlightPlan, work: Path) -> None:
+        self.plan = plan
+        self.work = work
+        self.sitl: Px4Sitl | None = None
+        self.ports: list[Px4Ports] = []
+        self.recorder: GcsRecorder | None = None
+        self.state: RecordingState | None = None
+        self.recording = work / "recording.jsonl"
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.events: dict[str, float] = {}
+        self.stop_result: subprocess.CompletedProcess | None = None
+        self.mission_rc: int | None = None
+        homes = np.array(HOME_OFFSETS_NE_M)
+        self.target_start_ne_m = homes.mean(axis=0)   # ≈ 26 m from every vehicle
+
+    # ---- files ------------------------------------------------------------------------------
+    def _scenario(self) -> Path:
+        p = self.plan
+        sc = {
+            "name": f"px4-{p.mount}",
+            "home": {"lat_deg": DEFAULT_HOME[0], "lon_deg": DEFAULT_HOME[1], "alt_m": DEFAULT_HOME[2]},
+            "vehicles": {"items": [{"system_id": s.system_id} for s in self.ports], "gimbal_pitch_deg": -30.0,
+                         "altitude_m": p.altitude_m},
+            "camera": {"occlusions": [{"start_s": p.track_s, "end_s": p.track_s + p.lost_s}]},
+            "target": {"start": "on_first_offboard",
+                       "motion": {"kind": "figure_eight", "half_length_m": p.half_length_m,
+                                  "speed_m_s": p.speed_m_s, "heading_deg": 30.0,
+                                  "center_ned_m": [*map(float, self.target_start_ne_m), 0.0]}},
+        }
+        path = self.work / "scenario.yaml"
+        path.write_text(yaml.safe_dump(sc))
+        return path
+
+    def _mission(self) -> Path:
+        p = self.plan
+        m = {
+            "vehicles": [{"url": f"udpout://127.0.0.1:{s.api_local}", "system_id": s.system_id}
+                         for s in self.ports],
+            "altitude_m": p.altitude_m,
+            "end_action": "land",
+            "control": {"desired_distance_m": p.d_q_m},
+            "swarm": {"min_separation_m": p.min_separation_m},
+            "bus": {"port": free_udp_port()},
+            "log_dir": str(self.work / "logs"),
+        }
+        path = self.work / "mission.yaml"
+        path.write_text(yaml.safe_dump(m))
+        return path
+
+    # ---- lifecycle --------------------------------------------------------------------------
+    def start(self) -> Px4Flight:
+        p = self.plan
+        self.sitl = Px4Sitl(run_root=self.work / "px4")
+        params = {**FAST_PROFILE, **(GIMBAL_PARAMS if p.mount == "gimbal" else {})}
+        self.ports = self.sitl.start(3, params=params, homes=homes_geodetic(), startup_timeout_s=40.0)
+        self.recorder = GcsRecorder(self.recording, px4_gcs=[("127.0.0.1", s.gcs_local) for s in self.ports])
+        self.recorder.start()
+        self.state = RecordingState(self.recording)
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        inst = ",".join(str(s.instance) for s in self.ports)
+        bridge = [sys.executable, "-m", "sim_bridge.cli", "camera", "--scenario", str(self._scenario()),
+                  "--px4-instance", inst, "--target-out", f"udpout://127.0.0.1:{self.recorder.port}"]
+        if p.mount == "gimbal":
+            bridge.append("--gimbal-device")
+        self._spawn("bridge", bridge, env)
+        # PX4 is "Ready for takeoff" a few seconds after boot (EKF + home)
+        rt = str(self.work / "rt")
+        self._spawn("mission", [sys.executable, "-m", "swarm_ctl.cli", "mission", "start", "--config",
+                                str(self._mission()), "--name", "px4", "--runtime-dir", rt], env)
+        return self
+
+    def _spawn(self, name: str, argv: list[str], env: dict) -> None:
+        log = open(self.work / f"{name}.log", "wb")  # noqa: SIM115 - closed with the process
+        self.procs[name] = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                            stdin=subprocess.DEVNULL, start_new_session=True)
+        log.close()
+
+    def _wait(self, what: str, pred, timeout_s: float) -> float:
+        got = wait_until(lambda: pred() or self._died(), timeout_s, 0.2)
+        dead = self._died()
+        if not got or dead:
+            raise AssertionError(f"{self.plan.mount}: timed out ({timeout_s:.0f} s) waiting for {what}"
+                                 f"{'; ' + dead if dead else ''}; last {self._last()}\n{self.tail()}")
+        self.events[what] = time.monotonic()
+        return self.events[what]
+
+    def _died(self) -> str:
+        return "; ".join(f"{n} exited with {p.returncode}" for n, p in self.procs.items()
+                         if p.poll() is not None and not (n == "mission" and "stop" in self.events))
+
+    def _last(self) -> dict:
+        return self.state.last if self.state else {}
+
+    def tail(self, n: int = 1500) -> str:
+        out = []
+        for name in self.procs:
+            f = self.work / f"{name}.log"
+            if f.exists():
+                out.append(f"--- {name}.log\n{f.read_text(errors='replace')[-n:]}")
+        return "\n".join(out)
+
+    def fly(self) -> Px4Flight:
+        """Take-off → OFFBOARD → track → lost target → ``mission stop`` → landed + disarmed."""
+        st, p, rec = self.state, self.plan, self.recorder
+        assert st is not None and rec is not None
+        sids = [s.system_id for s in self.ports]
+        self._wait("all armed", lambda: st.all_(sids, lambda s: s.get("armed")), 60)
+        self.events["mission_start_t_s"] = rec.mark("mission_start")
+        self._wait("all offboard", lambda: st.all_(sids, lambda s: s.get("mode") == OFFBOARD), 90)
+        self._wait("target moving", lambda: st.poll().target_start_t_s, 20)
+        self.events["target_start_t_s"] = st.target_start_t_s
+        # the same instant on this process's monotonic clock
+        t0 = time.monotonic() - (rec.now_s() - st.target_start_t_s)
+        self.events["target start"] = t0
+        wait_until(lambda: time.monotonic() >= t0 + p.track_s + p.lost_s or self._died(),
+                   p.track_s + p.lost_s + 5, 0.5)
+        if self._died():
+            raise AssertionError(f"{self._died()}\n{self.tail()}")
+        self.events["stop"] = time.monotonic()
+        self.stop_result = subprocess.run(
+            [sys.executable, "-m", "swarm_ctl.cli", "mission", "stop", "--name", "px4", "--runtime-dir",
+             str(self.work / "rt")], cwd=ROOT, capture_output=True, text=True, timeout=150)
+        self.events["stop_t_s"] = rec.now_s() - (time.monotonic() - self.events["stop"])
+        # PX4 disarms only once its land detector fired ("Disarmed by landing"); under heavy machine
+        # load SIH's land detection took up to 100 s after touchdown here, hence the long bound
+        self._wait("all landed and disarmed", lambda: st.all_(
+            sids, lambda s: s.get("armed") is False and abs(s.get("rel_alt_m", 99.0)) < 2.0), 180)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.mission_rc = self.procs["mission"].wait(30)
+        return self
+
+    def close(self) -> None:
+        for name, proc in self.procs.items():
+            if proc.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(proc.pid, signal.SIGTERM)
+                try:
+                    proc.wait(15)
+                except subprocess.TimeoutExpired:
+                    with contextlib.suppress(ProcessLookupError):
+                        os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait(5)
+            self.events.setdefault(f"{name} rc", proc.returncode)
+        if self.recorder is not None:
+            self.recorder.stop()
+        if self.sitl is not None:
+            self.sitl.close()
+
+    def dump(self) -> None:
+        """Save the flight's events next to the recording (for a failed run's post-mortem)."""
+        (self.work / "events.json").write_text(json.dumps(self.events, default=str))

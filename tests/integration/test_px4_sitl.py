@@ -1,0 +1,77 @@
+"""Real PX4 SITL (SIH): 3 vehicles, the camera bridge and the agents fly a whole mission.
+
+arm → take-off → OFFBOARD → track a figure-eight target (A = 50 m, 60 s lap, ≤ 7.4 m/s, starting
+≈ 26 m from the vehicles) → every camera occluded (lost target) → ``mission stop`` → landed +
+disarmed, judged from **PX4's own telemetry** on its GCS links (the judge's recorder; the target's
+ground truth from the bridge), never from the agents' logs.  Both camera mounts: ``fixed`` on
+default PX4 (no gimbal: the bridge's levelled camera at −30° along the heading) and ``gimbal``
+(MNT_MODE_IN=4 MNT_MODE_OUT=2: the bridge is PX4's MAVLink gimbal device).  The two flights run at
+the same time (fresh PX4 instances each, every vehicle with its own home) in one module-scoped
+fixture, asserted by several tests.  Skipped, with the reason, without PX4 SITL.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+
+import pytest
+
+from sim_bridge.px4_sitl import px4_sitl_missing_reason
+from swarm_ctl.report.judge import _read_lines
+from tests.integration.px4_flight import FlightPlan, Px4Flight
+
+_MISSING = px4_sitl_missing_reason()
+pytestmark = [pytest.mark.skipif(_MISSING is not None, reason=f"real PX4 SITL not available: {_MISSING}"),
+              pytest.mark.timeout(480)]
+MOUNTS = ("fixed", "gimbal")
+
+
+@pytest.fixture(scope="module")
+def flights(tmp_path_factory):
+    """Both flights, concurrently; every process is stopped whatever happens."""
+    fl = {m: Px4Flight(FlightPlan(mount=m), tmp_path_factory.mktemp(f"px4-{m}")) for m in MOUNTS}
+    errors: dict[str, BaseException] = {}
+    try:
+        with concurrent.futures.ThreadPoolExecutor(len(fl)) as pool:
+            futs = {m: pool.submit(lambda f=f: f.start().fly()) for m, f in fl.items()}
+            for m, fut in futs.items():
+                try:
+                    fut.result()
+                except BaseException as exc:  # noqa: BLE001 - reported per mount by the tests
+                    errors[m] = exc
+        for f in fl.values():
+            f.close()
+            f.dump()
+        yield fl, errors
+    finally:
+        for f in fl.values():
+            f.close()
+
+
+@pytest.fixture(params=MOUNTS)
+def flight(request, flights) -> Px4Flight:
+    fl, errors = flights
+    if request.param in errors:
+        raise errors[request.param]
+    return fl[request.param]
+
+
+def test_lifecycle_arm_takeoff_offboard_stop_landed_disarmed(flight):
+    """Every vehicle reached the altitude, flew OFFBOARD, and `mission stop` left it landed + disarmed."""
+    p = flight.plan
+    assert flight.stop_result is not None and flight.stop_result.returncode == 0, (
+        flight.stop_result.stdout + flight.stop_result.stderr)
+    assert flight.mission_rc == 0, flight.tail()
+    rows = _read_lines(flight.recording)
+    stop_t = flight.events["stop_t_s"]
+    for s in flight.ports:
+        sid = s.system_id
+        hb = [r for r in rows if r.get("sys") == sid and r.get("msg") == "HEARTBEAT" and r.get("type") == 2]
+        gp = [r for r in rows if r.get("sys") == sid and r.get("msg") == "GLOBAL_POSITION_INT"]
+        top_m = max(r["relative_alt"] for r in gp) / 1000.0
+        assert top_m >= 0.85 * p.altitude_m, f"vehicle {sid} never at the mission altitude ({top_m:.1f} m)"
+        assert any((r["custom_mode"] >> 16) & 0xFF == 6 for r in hb), f"vehicle {sid} never in OFFBOARD"
+        after = [r for r in hb if r["t_s"] > stop_t]
+        assert after and not after[-1]["base_mode"] & 128, f"vehicle {sid} still armed after mission stop"
+        # PX4 disarms by itself only after its land detector fired; the EKF altitude then reads ±1–2 m
+        assert abs(gp[-1]["relative_alt"]) / 1000.0 < 2.0, f"vehicle {sid} not on the ground: {gp[-1]}"
