@@ -93,6 +93,9 @@ SILENCED_STREAMS = tuple(
               "OPEN_DRONE_ID_SYSTEM", "SCALED_PRESSURE", "SYSTEM_TIME")
 )
 GIMBAL_STATUS_RATE_HZ = 30.0
+#: What a gimbal manager sends its device (COMMAND_LONG: REQUEST_MESSAGE(GIMBAL_DEVICE_INFORMATION)).
+_GIMBAL_MANAGER_TO_DEVICE = ("GIMBAL_DEVICE_SET_ATTITUDE", "AUTOPILOT_STATE_FOR_GIMBAL_DEVICE",
+                             "COMMAND_LONG")
 _AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1
 _OFFBOARD = mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD
 
@@ -421,8 +424,7 @@ class CameraBridge:
 
     def _on_gimbal_link(self, msg, addr: Address, ep: MavlinkEndpoint) -> None:
         """Gimbal-link traffic: only the gimbal manager's messages to the device are used."""
-        if msg.get_srcComponent() != _AUTOPILOT or msg.get_type() not in (
-                "GIMBAL_DEVICE_SET_ATTITUDE", "AUTOPILOT_STATE_FOR_GIMBAL_DEVICE", "COMMAND_LONG"):
+        if msg.get_srcComponent() != _AUTOPILOT or msg.get_type() not in _GIMBAL_MANAGER_TO_DEVICE:
             return
         sid = msg.get_srcSystem()
         v = self.vehicles.get(sid)
@@ -440,8 +442,8 @@ class CameraBridge:
         if t == "COMMAND_LONG" and msg.target_component == MAV_COMP_ID_CAMERA:
             self._answer_command(msg, lambda m, s, c: ep.send(m, s, c, addr))
             return
-        if self.gimbal_device and comp == _AUTOPILOT and t in (
-                "GIMBAL_DEVICE_SET_ATTITUDE", "AUTOPILOT_STATE_FOR_GIMBAL_DEVICE", "COMMAND_LONG"):
+        if (t in _GIMBAL_MANAGER_TO_DEVICE and comp == _AUTOPILOT and self.gimbal_device
+                and not self.gimbal_urls):  # the device shares the telemetry link
             v = self._vehicle(msg, addr, ep)
             if v is not None and v.gimbal is not None:
                 v.gimbal.on_message(msg, self.now(), self._boot_ms(self.now()))

@@ -212,8 +212,9 @@ class Px4Flight:
         return self.events[what]
 
     def _died(self) -> str:
+        stopping = "stop" in self.events  # after mission stop the mission (and stop CLI) end by design
         return "; ".join(f"{n} exited with {p.returncode}" for n, p in self.procs.items()
-                         if p.poll() is not None and not (n == "mission" and "stop" in self.events))
+                         if p.poll() is not None and not (stopping and n in ("mission", "stop")))
 
     def _last(self) -> dict:
         return self.state.last if self.state else {}
@@ -244,14 +245,24 @@ class Px4Flight:
         if self._died():
             raise AssertionError(f"{self._died()}\n{self.tail()}")
         self.events["stop"] = time.monotonic()
-        self.stop_result = subprocess.run(
+        self.events["stop_t_s"] = rec.now_s()
+        stop = subprocess.Popen(
             [sys.executable, "-m", "swarm_ctl.cli", "mission", "stop", "--name", "px4", "--runtime-dir",
-             str(self.work / "rt")], cwd=ROOT, capture_output=True, text=True, timeout=150)
-        self.events["stop_t_s"] = rec.now_s() - (time.monotonic() - self.events["stop"])
-        # PX4 disarms only once its land detector fired ("Disarmed by landing"); under heavy machine
-        # load SIH's land detection took up to 100 s after touchdown here, hence the long bound
-        self._wait("all landed and disarmed", lambda: st.all_(
-            sids, lambda s: s.get("armed") is False and abs(s.get("rel_alt_m", 99.0)) < 2.0), 180)
+             str(self.work / "rt")], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            start_new_session=True)
+        self.procs["stop"] = stop
+        try:
+            # PX4 disarms only once its land detector fired ("Disarmed by landing"); under heavy machine
+            # load SIH's land detection took up to 100 s after touchdown here, hence the long bound
+            self._wait("all landed and disarmed", lambda: st.all_(
+                sids, lambda s: s.get("armed") is False and abs(s.get("rel_alt_m", 99.0)) < 2.0), 180)
+        finally:
+            try:
+                out, _ = stop.communicate(timeout=30)
+            except subprocess.TimeoutExpired:
+                stop.kill()
+                out, _ = stop.communicate()
+            self.stop_result = subprocess.CompletedProcess(stop.args, stop.returncode, out, "")
         with contextlib.suppress(subprocess.TimeoutExpired):
             self.mission_rc = self.procs["mission"].wait(30)
         return self
