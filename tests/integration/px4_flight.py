@@ -112,6 +112,7 @@ class RecordingState:
 @dataclass(frozen=True)
 class FlightPlan:
     mount: str = "fixed"                 # fixed | gimbal
+    backend: str = "px4"                 # px4 | emulator (the same mission on `sim-bridge run`)
     altitude_m: float = 50.0
     track_s: float = 70.0                # target clock: tracking, judged over its last judge_s
     judge_s: float = 30.0
@@ -154,6 +155,11 @@ class Px4Flight:
                                   "speed_m_s": p.speed_m_s, "heading_deg": 30.0,
                                   "center_ned_m": [*map(float, self.target_start_ne_m), 0.0]}},
         }
+        if p.backend == "emulator":  # one shared home, the vehicles where PX4's homes are, on the ground
+            sc["vehicles"] = {"start_state": "ground", "gimbal": p.mount == "gimbal",
+                              "gimbal_pitch_deg": -30.0, "altitude_m": p.altitude_m,
+                              "items": [{"system_id": k + 1, "north_m": n, "east_m": e, "heading_deg": 0.0}
+                                        for k, (n, e) in enumerate(HOME_OFFSETS_NE_M)]}
         path = self.work / "scenario.yaml"
         path.write_text(yaml.safe_dump(sc))
         return path
@@ -161,10 +167,10 @@ class Px4Flight:
     def _mission(self) -> Path:
         p = self.plan
         m = {
-            "vehicles": [{"url": f"udpout://127.0.0.1:{s.api_local}", "system_id": s.system_id}
-                         for s in self.ports],
+            "vehicles": self._vehicle_urls(),
             "altitude_m": p.altitude_m,
             "end_action": "land",
+            "camera": {"mount": p.mount, "pitch_deg": -30.0},
             "control": {"desired_distance_m": p.d_q_m},
             "swarm": {"min_separation_m": p.min_separation_m},
             "bus": {"port": free_udp_port()},
@@ -174,8 +180,15 @@ class Px4Flight:
         path.write_text(yaml.safe_dump(m))
         return path
 
+    def _vehicle_urls(self) -> list[dict]:
+        if self.plan.backend == "emulator":
+            return [{"url": f"udpin://127.0.0.1:{self._emu_base + k}", "system_id": k + 1} for k in range(3)]
+        return [{"url": f"udpout://127.0.0.1:{s.api_local}", "system_id": s.system_id} for s in self.ports]
+
     # ---- lifecycle --------------------------------------------------------------------------
     def start(self) -> Px4Flight:
+        if self.plan.backend == "emulator":
+            return self._start_emulator()
         p = self.plan
         self.sitl = Px4Sitl(run_root=self.work / "px4")
         params = {**FAST_PROFILE, **(GIMBAL_PARAMS if p.mount == "gimbal" else {})}
@@ -191,6 +204,24 @@ class Px4Flight:
             bridge.append("--gimbal-device")
         self._spawn("bridge", bridge, env)
         # PX4 is "Ready for takeoff" a few seconds after boot (EKF + home)
+        rt = str(self.work / "rt")
+        self._spawn("mission", [sys.executable, "-m", "swarm_ctl.cli", "mission", "start", "--config",
+                                str(self._mission()), "--name", "px4", "--runtime-dir", rt], env)
+        return self
+
+    def _start_emulator(self) -> Px4Flight:
+        """The same mission on the emulator: its GCS link (and the target on it) goes to the recorder."""
+        from sim_bridge.runner import consecutive_free_udp_ports
+
+        self._emu_base = consecutive_free_udp_ports(3)
+        self.ports = [Px4Ports(k) for k in range(3)]  # system ids 1..3 (no PX4 ports are used)
+        self.recorder = GcsRecorder(self.recording)
+        self.recorder.start()
+        self.state = RecordingState(self.recording)
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        self._spawn("emulator", [sys.executable, "-m", "sim_bridge.cli", "run", "--scenario",
+                                 str(self._scenario()), "--base-port", str(self._emu_base),
+                                 "--gcs-port", str(self.recorder.port), "--no-status"], env)
         rt = str(self.work / "rt")
         self._spawn("mission", [sys.executable, "-m", "swarm_ctl.cli", "mission", "start", "--config",
                                 str(self._mission()), "--name", "px4", "--runtime-dir", rt], env)
@@ -287,3 +318,49 @@ class Px4Flight:
     def dump(self) -> None:
         """Save the flight's events next to the recording (for a failed run's post-mortem)."""
         (self.work / "events.json").write_text(json.dumps(self.events, default=str))
+
+
+# ------------------------------------------------------------------------------------------------
+# what the judge says about a flight (the tests assert on it; tools/fly_px4.py prints it)
+# ------------------------------------------------------------------------------------------------
+def judged(f: Px4Flight):
+    """:func:`swarm_ctl.report.judge.judge_recording` over the last ``judge_s`` before the occlusion."""
+    from swarm_ctl.report.judge import CameraMount, judge_recording
+
+    p = f.plan
+    t_target = f.events["target_start_t_s"] - f.events["mission_start_t_s"]  # judge's t = 0: mission start
+    return judge_recording(f.recording, mount=CameraMount(p.mount, -30.0), desired_distance_m=p.d_q_m,
+                           lap_s=p.judge_s, window_start_s=t_target + p.track_s - p.judge_s)
+
+
+def min_separation_m(f: Px4Flight) -> float:
+    """Closest approach of any two vehicles after mission start (judge's track: PX4's GLOBAL_POSITION_INT)."""
+    from swarm_ctl.report.judge import track_from_recording
+
+    tr = track_from_recording(f.recording)
+    pos = tr.pos_ned_m[tr.t_s >= 0]
+    n = tr.n_vehicles
+    pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+    return float(min(np.linalg.norm(pos[:, i] - pos[:, j], axis=-1).min() for i, j in pairs))
+
+
+def lost_target_max_distance_m(f: Px4Flight) -> tuple[float, int]:
+    """Max distance of any vehicle from the target's last seen position during the occlusion (and samples)."""
+    from swarm_ctl.report.judge import track_from_recording
+
+    p, tr = f.plan, track_from_recording(f.recording)
+    t_lost = f.events["target_start_t_s"] - f.events["mission_start_t_s"] + p.track_s
+    k0 = int(np.searchsorted(tr.t_s, t_lost))
+    last = tr.target_pos_ned_m[k0 - 1]  # the cameras' last view of the target
+    during = (tr.t_s >= t_lost) & (tr.t_s < t_lost + p.lost_s)
+    return float(np.linalg.norm(tr.pos_ned_m[during] - last, axis=-1).max()), int(during.sum())
+
+
+def summary(f: Px4Flight) -> dict:
+    res = judged(f)
+    d, _ = lost_target_max_distance_m(f)
+    return {"backend": f.plan.backend, "mount": f.plan.mount, "centring_p95": res.centring_p95,
+            "centring_worst_p95": res.centring_worst_p95, "range_err_p95_m": res.range_err_p95_m,
+            "coverage_fraction": res.coverage_fraction, "coverage_min_deg": res.coverage_min_deg,
+            "in_view_fraction": res.in_view_fraction, "min_separation_m": min_separation_m(f),
+            "lost_max_distance_m": d, "lost_limit_m": 2 * f.plan.d_q_m}

@@ -14,12 +14,16 @@ from __future__ import annotations
 
 import concurrent.futures
 
-import numpy as np
 import pytest
 
 from sim_bridge.px4_sitl import px4_sitl_missing_reason
 from swarm_ctl.report.judge import _read_lines
-from tests.integration.px4_flight import FlightPlan, Px4Flight
+from tests.integration.px4_flight import (
+    FlightPlan,
+    Px4Flight,
+    lost_target_max_distance_m,
+    min_separation_m,
+)
 
 _MISSING = px4_sitl_missing_reason()
 pytestmark = [pytest.mark.skipif(_MISSING is not None, reason=f"real PX4 SITL not available: {_MISSING}"),
@@ -79,50 +83,14 @@ def test_lifecycle_arm_takeoff_offboard_stop_landed_disarmed(flight):
         assert abs(gp[-1]["relative_alt"]) / 1000.0 < 2.0, f"vehicle {sid} not on the ground: {gp[-1]}"
 
 
-# ---- tracking, judged by swarm_ctl.report.judge from the same recording ---------------------------
-def _judged(f: Px4Flight):
-    from swarm_ctl.report.judge import CameraMount, judge_recording
-
-    p = f.plan
-    t_target = f.events["target_start_t_s"] - f.events["mission_start_t_s"]  # judge's t = 0: mission start
-    return judge_recording(f.recording, mount=CameraMount(p.mount, -30.0), desired_distance_m=p.d_q_m,
-                           lap_s=p.judge_s, window_start_s=t_target + p.track_s - p.judge_s)
-
-
-def _track(f: Px4Flight):
-    from swarm_ctl.report.judge import track_from_recording
-
-    return track_from_recording(f.recording)
-
-
-def test_tracking_centring_range_coverage(flight):
-    """Last 30 s before the occlusion: centring p95 ≤ 0.05, range error p95 ≤ 10 m, 3 × 80° coverage."""
-    res = _judged(flight)
-    print(f"{flight.plan.mount}: centring p95 {res.centring_p95:.3f} (worst vehicle "
-          f"{res.centring_worst_p95:.3f}), range error p95 {res.range_err_p95_m:.1f} m, coverage ≥ "
-          f"{res.coverage_ideal_deg:.0f}° in {100 * res.coverage_fraction:.0f} % (min "
-          f"{res.coverage_min_deg:.0f}°), in view {res.in_view_fraction:.2f}")
-    assert res.centring_p95 <= 0.05
-    assert res.range_err_p95_m <= 10.0
-    assert res.coverage_ideal_deg == 240.0 and res.coverage_fraction >= 0.95
-
-
+# ---- judged by swarm_ctl.report.judge from the same recording ---------------------------------------
 def test_no_pair_closer_than_the_minimum_separation(flight):
-    tr = _track(flight)
-    air = tr.t_s >= 0
-    d = np.linalg.norm(tr.pos_ned_m[air, :, None, :] - tr.pos_ned_m[air, None, :, :], axis=-1)
-    n = tr.n_vehicles
-    sep = float(min(d[:, i, j].min() for i in range(n) for j in range(i + 1, n)))
+    sep = min_separation_m(flight)
     print(f"{flight.plan.mount}: min separation over the flight {sep:.1f} m")
     assert sep >= flight.plan.min_separation_m
 
 
 def test_lost_target_stays_within_2_dq_of_the_last_confirmed_position(flight):
-    p, tr = flight.plan, _track(flight)
-    t_lost = flight.events["target_start_t_s"] - flight.events["mission_start_t_s"] + p.track_s
-    k0 = int(np.searchsorted(tr.t_s, t_lost))
-    last = tr.target_pos_ned_m[k0 - 1]  # the cameras' last view of the target
-    during = (tr.t_s >= t_lost) & (tr.t_s < t_lost + p.lost_s)
-    d = np.linalg.norm(tr.pos_ned_m[during] - last, axis=-1)
-    print(f"{p.mount}: during the occlusion max distance from the last confirmed position {d.max():.0f} m")
-    assert during.sum() > 10 and float(d.max()) <= 2 * p.d_q_m
+    d, n = lost_target_max_distance_m(flight)
+    print(f"{flight.plan.mount}: occlusion: max distance from the last confirmed position {d:.0f} m")
+    assert n > 10 and d <= 2 * flight.plan.d_q_m

@@ -1,0 +1,54 @@
+"""Fly the real-PX4 test mission and print what the judge says — on PX4 SITL and on the emulator.
+
+The mission of ``tests/integration/test_px4_sitl.py`` (3 vehicles, figure-eight A = 50 m, 60 s lap,
+≤ 7.4 m/s, 12 s occlusion, ``mission stop``), judged from the GCS-link recording by
+``swarm_ctl.report.judge``.  ``--backend px4`` flies real PX4 SITL (each vehicle its own home) with
+``sim-bridge camera``; ``--backend emulator`` flies ``sim-bridge run`` (same vehicle start points,
+same target, same occlusion; ``vehicles.gimbal`` false for the fixed mount).  One JSON line per run.
+
+Usage: ``python tools/fly_px4.py --backend px4 emulator --mount fixed gimbal [--out DIR]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tests.integration.px4_flight import FlightPlan, Px4Flight, summary  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--backend", nargs="+", default=["px4", "emulator"], choices=("px4", "emulator"))
+    ap.add_argument("--mount", nargs="+", default=["fixed", "gimbal"], choices=("fixed", "gimbal"))
+    ap.add_argument("--out", default=None, help="keep recordings and logs here (default: a temp dir)")
+    args = ap.parse_args(argv)
+    out = Path(args.out or tempfile.mkdtemp(prefix="fly-px4-"))
+    for backend in args.backend:
+        for mount in args.mount:
+            work = out / f"{backend}-{mount}"
+            work.mkdir(parents=True, exist_ok=True)
+            f = Px4Flight(FlightPlan(mount=mount, backend=backend), work)
+            try:
+                f.start().fly()
+                f.close()
+                row = summary(f)
+            except Exception as exc:  # noqa: BLE001 - report and go on with the next run
+                row = {"backend": backend, "mount": mount, "error": f"{type(exc).__name__}: {exc}"[:400]}
+            finally:
+                f.close()
+                f.dump()
+            print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}),
+                  flush=True)
+    print(f"recordings in {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
