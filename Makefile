@@ -3,15 +3,22 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# Pinned, hashed install set (runtime + dev + build backend), refreshed by `make lock`.
+LOCK := requirements.lock
+# The tool that writes the lock (only `make lock` needs it; installs need python3 + pip only).
+UV_VERSION := 0.13.8
+LOCK_VENV := .venv-lock
 
-.PHONY: all install test demo bench lint sweep clean
+.PHONY: all install test demo bench lint sweep clean lock
 
 all: test
 
-$(STAMP): pyproject.toml
+# Dependencies exactly as locked (every file hash-checked, nothing resolved), then the project
+# itself (editable, so it cannot be hashed) without dependencies and with the locked setuptools.
+$(STAMP): pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet --require-hashes --no-deps -r $(LOCK)
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -31,5 +38,13 @@ sweep: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check swarm_ctl sim_bridge tests tools
 
+# Refresh the lock: newest versions allowed by pyproject.toml (+ requirements/build.in) for
+# CPython >= 3.11 on every platform, with the hashes of every file of each pinned release.
+lock:
+	$(PYTHON) -m venv $(LOCK_VENV)
+	$(LOCK_VENV)/bin/python -m pip install --quiet 'uv==$(UV_VERSION)'
+	$(LOCK_VENV)/bin/uv pip compile pyproject.toml requirements/build.in --extra dev --universal \
+		--python-version 3.11 --generate-hashes --upgrade --custom-compile-command 'make lock' -o $(LOCK)
+
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache runs
+	rm -rf $(VENV) $(LOCK_VENV) build *.egg-info .pytest_cache runs
