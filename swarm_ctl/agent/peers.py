@@ -56,6 +56,7 @@ from swarm_ctl.link.transport import RateLimitedLog
 
 log = logging.getLogger(__name__)
 
+BUS_RCVBUF_BYTES = 1 << 20
 FOLLOW_TARGET_POS = 1
 FOLLOW_TARGET_VEL = 2
 CUSTOM_STATE_SEES_TARGET = 1
@@ -320,6 +321,10 @@ def decode_into(table: PeerTable, msg: mavlink2.MAVLink_message, home: Home | Lo
 def _open_socket(cfg: SwarmBusConfig) -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
     s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    # room for ≈ 1000 datagrams: a stalled event loop (a loaded machine) must not drop bus traffic
+    # at the 212 kB default (≈ 250 datagrams); the kernel caps it at net.core.rmem_max
+    with contextlib.suppress(OSError):
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, BUS_RCVBUF_BYTES)
     if hasattr(socket, "SO_REUSEPORT"):
         with contextlib.suppress(OSError):
             s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
