@@ -80,6 +80,9 @@ class ControlConfig(_Section):
         None, gt=0,
         description="adaptive gain λ(0) (ViSP vpAdaptiveGain; λ(∞) = lambda_gain); None = constant λ")
     lambda_slope: float = Field(10.0, gt=0, description="adaptive gain slope λ'(0) (1/s per unit error)")
+    velocity_error_gain: float = Field(
+        0.0, ge=0, le=5, description="k_v: horizontal setpoint v + k_v (v − v_measured), against a lagging "
+        "velocity loop (PX4); the camera rates then also compensate v_measured − v (agent only)")
 
 
 class SwarmConfig(_Section):
@@ -142,6 +145,8 @@ class EstimatorConfig(_Section):
     ground_prior: bool = Field(True, description="target on the ground plane (down = ground_down_m)")
     ground_down_m: float = 0.0
     ground_sigma_m: float = Field(0.5, gt=0)
+    detection_height_m: float = Field(
+        0.0, ge=0, le=50, description="height of the detected point (box centre) above the target's ground point")
     init_pos_sigma_m: float = Field(20.0, gt=0)
     init_vel_sigma_m_s: float = Field(5.0, gt=0)
 
@@ -335,6 +340,8 @@ class MissionConfig(CoreConfig):
     """A mission: the core config (gains etc., paper defaults) plus vehicles, lifecycle and safety."""
 
     vehicles: list[VehicleEndpointConfig] = Field(min_length=1)
+    #: a mission's detector reports a box centre: a car's (1.5 m high) is ≈ 0.75 m above its ground point
+    estimator: EstimatorConfig = EstimatorConfig(detection_height_m=0.75)
     altitude_m: float | None = Field(None, gt=0, description="default control.altitude_m")
     end_action: FailsafeAction = "land"
     failsafe: FailsafeConfig = FailsafeConfig()
@@ -349,6 +356,10 @@ class MissionConfig(CoreConfig):
         "off", description="sign the vehicle links (SETUP_SIGNING with a key derived from the mission key) "
                            "and refuse a vehicle that does not sign; needs bus.signing")
     accept_airborne: bool = Field(True, description="an already-flying vehicle skips arm/take-off")
+    takeoff_handover_m: float = Field(
+        6.0, gt=0, description="OFFBOARD takes over from PX4's take-off at this height above home; the "
+        "climb to altitude_m continues in OFFBOARD (up to limits.max_speed_up_m_s) while flying out to the "
+        "ring. >= the mission altitude: climb all the way in PX4's take-off first")
     telemetry_rate_hz: float = Field(50.0, gt=0, description="requested LOCAL_POSITION_NED / ATTITUDE rate")
 
     @field_validator("vehicles")
@@ -373,6 +384,9 @@ class MissionConfig(CoreConfig):
             if self.link != "pymavlink":
                 raise ValueError("link_signing: required is supported by the pymavlink link only")
         alt = self.mission_altitude_m
+        if self.takeoff_handover_m < min(alt, self.geofence.min_altitude_m):
+            raise ValueError(f"takeoff_handover_m: {self.takeoff_handover_m} is below the geofence's "
+                             f"min_altitude_m {self.geofence.min_altitude_m}")
         if not self.geofence.min_altitude_m <= alt <= self.geofence.max_altitude_m:
             raise ValueError(f"altitude_m: {alt} outside geofence band "
                              f"[{self.geofence.min_altitude_m}, {self.geofence.max_altitude_m}]")

@@ -85,8 +85,6 @@ def run_once(
         "run",
         "--scenario",
         scenario,
-        "--vehicles",
-        str(n),
         "--seed",
         str(seed),
         "--speed",
@@ -175,37 +173,34 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv if argv is not None else (sys.argv[1:] if __name__ == "__main__" else []))
     out = args.out or ROOT / "runs" / time.strftime("follow-%Y%m%dT%H%M%S", time.gmtime())
     mount = CameraMount(args.mount, args.pitch_deg)
-    results = []
-    for k in range(args.runs):
+    results, starved = [], []
+    k = 0
+    # a run whose agents lost telemetry (the shared machine starved the emulator) measures the machine,
+    # not the controller: it is reported, left out of the median, and replaced (at most --runs extra)
+    while len(results) < args.runs and k < 2 * args.runs:
         try:
-            r = run_once(
-                out / f"run{k}",
-                args.seed + k,
-                args.speed,
-                args.max_s,
-                args.lap_s,
-                args.set,
-                args.scenario,
-                mount,
-            )
+            r = run_once(out / f"run{k}", args.seed + k, args.speed, args.max_s, args.lap_s, args.set,
+                         args.scenario, mount)
         except (RuntimeError, JudgeError) as exc:
             print(f"run {k}: failed: {exc}", flush=True)
+            k += 1
             continue
-        results.append(r)
+        lost = (out / f"run{k}" / "mission.log").read_text(errors="replace").count("vehicle link lost")
+        r.info["link_lost_events"] = lost
         rows = result_rows(r)
-        print(
-            f"run {k} (seed {args.seed + k}, {r.info['wall_s']} s wall): "
-            + "; ".join(f"{row[2]}" for row in rows),
-            flush=True,
-        )
+        print(f"run {k} (seed {args.seed + k}, {r.info['wall_s']} s wall, link lost {lost}×): "
+              + "; ".join(f"{row[2]}" for row in rows) + ("  [starved: not counted]" if lost else ""),
+              flush=True)
+        (starved if lost else results).append(r)
+        k += 1
     if not results:
         return 1
     print(format_table(results))
     med = median_result(results)
     print("median of runs: " + json.dumps({k: (None if v is None else round(v, 4)) for k, v in med.items()}))
-    (out / "results.json").write_text(
-        json.dumps({"overrides": args.set, "median": med, "runs": [r.to_dict() for r in results]}, indent=1)
-    )
+    (out / "results.json").write_text(json.dumps({"overrides": args.set, "median": med,
+                                                  "runs": [r.to_dict() for r in results],
+                                                  "starved_runs": [r.to_dict() for r in starved]}, indent=1))
     print(f"written to {out}")
     return 0
 

@@ -326,9 +326,13 @@ class VehicleAgent:
                 await self._until_stopped(self.link.takeoff(alt, timeout_s=d.arm_s))
                 if self._stop.is_set():
                     return await self._end()
+                # PX4's take-off climbs slowly (MPC_TKO_SPEED); OFFBOARD takes over low and climbs
+                # at MPC_Z_VEL_MAX_UP while flying out to the ring (the take-off target stays the
+                # mission altitude: if OFFBOARD is refused, PX4 finishes the climb and holds)
+                handover = min(0.9 * alt, self.cfg.takeoff_handover_m)
                 reached = await self._until_stopped(self.link.wait_for(
-                    lambda s: (s.altitude_above_home_m or 0.0) >= 0.9 * alt, d.takeoff_s,
-                    f"altitude {0.9 * alt:.1f} m"))
+                    lambda s: (s.altitude_above_home_m or 0.0) >= handover, d.takeoff_s,
+                    f"altitude {handover:.1f} m"))
             except CommandError as exc:
                 raise AgentError(f"{self.name}: {self.phase.value} failed: {exc}") from None
             except LinkTimeout as exc:

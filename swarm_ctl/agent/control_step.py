@@ -16,6 +16,7 @@ import numpy as np
 from swarm_ctl.agent.safety import Mode, SafeCommand, orbit_velocity, safe_velocity
 from swarm_ctl.config import CoreConfig, MissionConfig
 from swarm_ctl.control.ibvs import acquisition_rates, altitude_hold_velocity, compute_command
+from swarm_ctl.control.saturation import lag_compensated_velocity
 
 #: Yaw rate of the search pattern (slow sweep) and the gimbal pitch while searching.
 SEARCH_YAW_RATE_RAD_S = math.radians(15.0)
@@ -53,10 +54,14 @@ class ControlStep:
         pos, pitch, tq = x.pos_ned_m, x.pitch_rad, x.target_pos_ned_m
         have_est = tq is not None
         if mode is Mode.TRACK or (mode is Mode.SEARCH and have_est):
+            k_v = ctl.velocity_error_gain
             cmd = compute_command(pos, x.yaw_rad, pitch, x.uv_px, tq, x.target_vel_ned_m_s,
                                   x.neighbours_pos_ned_m, self.core, gimbal_yaw_rad=0.0,
-                                  prev_vel_ned_m_s=self.prev_cmd, fixed_camera=x.fixed_camera)
+                                  prev_vel_ned_m_s=self.prev_cmd, fixed_camera=x.fixed_camera,
+                                  vel_meas_ned_m_s=x.vel_ned_m_s if k_v > 0 else None)
             v, yr, pr = cmd.vel_ned_m_s, cmd.yaw_rate_rad_s, cmd.gimbal_pitch_rate_rad_s
+            if k_v > 0:
+                v = lag_compensated_velocity(v, x.vel_ned_m_s, k_v, lim.max_speed_xy_m_s)
         else:
             v = np.zeros(3)
             v[2] = altitude_hold_velocity(pos[2], ctl.altitude_m, max(ctl.altitude_gain, 0.3))

@@ -27,7 +27,7 @@ from swarm_ctl.agent.detector import (
 from swarm_ctl.agent.peers import SwarmBus
 from swarm_ctl.agent.stats import AgentStats
 from swarm_ctl.config import EstimatorConfig, MissionConfig
-from swarm_ctl.estimation.target_ukf import CameraObservation, TargetEstimate, TargetUKF
+from swarm_ctl.estimation.target_ukf import CameraObservation, TargetEstimate, TargetUKF, ground_point_pixel
 from swarm_ctl.geometry.camera import PinholeCamera
 from swarm_ctl.geometry.frames import rot_ned_from_camera
 
@@ -72,6 +72,7 @@ class Perception:
         self.last_detection_mono: float | None = None
         self.last_detection_any_t: float | None = None  # own or shared (vehicle time)
         self._pending: list[CameraObservation] = []
+        self._last_obs: CameraObservation | None = None
         self._fused_t: dict[int, float] = {}
         self._last_fuse_t = -math.inf
         self._own_hub: FrameHub | None = None
@@ -124,15 +125,22 @@ class Perception:
         self.last_detection_wall = time.perf_counter()
         self.last_detection_mono = time.monotonic()
         self.last_detection_any_t = det.t_s
-        self._pending.append(CameraObservation(det.uv_px, pos, rot_ned_from_camera(yaw, pitch), det.t_s))
+        self._last_obs = CameraObservation(det.uv_px, pos, rot_ned_from_camera(yaw, pitch), det.t_s)
+        self._pending.append(self._last_obs)
         self._on_new()
 
     def fresh_uv(self, t_s: float, dt_s: float) -> np.ndarray | None:
-        """The own detection's pixel if younger than DETECTION_FRESH_PERIODS control periods."""
-        det = self.last_detection
-        if det is not None and t_s - det.t_s <= DETECTION_FRESH_PERIODS * dt_s:
-            return det.uv_px
-        return None
+        """The own detection's pixel if younger than DETECTION_FRESH_PERIODS control periods, moved
+        from the detected point (box centre) to the target's ground point when
+        ``estimator.detection_height_m`` > 0 (``ground_point_pixel``): the controller centres the
+        point the target's position refers to."""
+        det, obs = self.last_detection, self._last_obs
+        if det is None or t_s - det.t_s > DETECTION_FRESH_PERIODS * dt_s:
+            return None
+        h = self.cfg.estimator.detection_height_m
+        if h > 0.0 and obs is not None and self.have_estimate:
+            return ground_point_pixel(det.uv_px, self.ukf.pos_ned_m, obs.cam_pos_ned_m, obs.R_NC, self.camera, h)
+        return det.uv_px
 
     def detection_age_s(self, t_s: float) -> float | None:
         """Age of the last own or shared detection (None = never)."""

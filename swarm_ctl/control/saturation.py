@@ -173,3 +173,21 @@ def saturate_unchecked(v: np.ndarray, yaw_rate: float, pitch_rate: float, gyaw_r
         lo, hi = math.radians(limits.gimbal_pitch_min_deg), math.radians(limits.gimbal_pitch_max_deg)
         pr = min(max(pr, min((lo - pitch) / dt, 0.0)), max((hi - pitch) / dt, 0.0))
     return np.array([vn, ve, vd]), float(yaw), float(pr), float(gr)
+
+
+def lag_compensated_velocity(vel_cmd_ned_m_s, vel_meas_ned_m_s, gain: float, max_speed_xy_m_s: float) -> np.ndarray:
+    """Horizontal velocity-error feedback for a lagging velocity loop (PX4's, seen from outside)::
+
+        v_sp,xy = v_xy + k_v (v_xy − v_meas,xy),   ‖v_sp,xy‖ ≤ v_xy_max  (direction kept),  v_sp,z = v_z
+
+    A first-order loop ``v̇ = (v_sp − v)/τ`` then follows ``v`` with the time constant ``τ/(1 + k_v)``;
+    the setpoint returns to ``v`` as the vehicle catches up (no integrator, nothing to wind up).
+    """
+    v = _vec3("vel_cmd_ned_m_s", vel_cmd_ned_m_s).astype(float).copy()
+    vm = _vec3("vel_meas_ned_m_s", vel_meas_ned_m_s)
+    k = _scalar("gain", gain, nonneg=True)
+    vmax = _scalar("max_speed_xy_m_s", max_speed_xy_m_s, positive=True)
+    xy = v[:2] + k * (v[:2] - vm[:2])
+    n = math.hypot(float(xy[0]), float(xy[1]))
+    v[:2] = xy * min(1.0, vmax / n) if n > 0 else xy
+    return v

@@ -8,6 +8,7 @@ from swarm_ctl.estimation.target_ukf import (
     UpdateResult,
     covariance_intersection,
     cv_predict,
+    ground_point_pixel,
 )
 
 __all__ = [
@@ -18,4 +19,5 @@ __all__ = [
     "UpdateResult",
     "covariance_intersection",
     "cv_predict",
+    "ground_point_pixel",
 ]

@@ -27,6 +27,10 @@ Measurement — the detection's pixel centre in each camera ``k`` with known pos
     z_k = [u, v] = π(p_C)                     (geometry.camera.PinholeCamera.project_many)
     R_k = σ_px² I₂
 
+where ``p`` is the *detected* point ``p = [n, e, d] − [0, 0, h]``, ``h = detection_height_m`` above the
+target's ground point (a detector reports a box's centre, ≈ half its height up; the ground prior
+stays on the state's ``d``, so the state is the ground point a GPS on the target would report).
+
 Several cameras in one update are stacked: ``z = [z_1, …, z_K, (d_ground)]``, ``R = blkdiag(R_k, σ_g²)``.
 The optional ground prior is the pseudo-measurement ``d = ground_down_m`` with ``σ_g = ground_sigma_m``
 (the target is on the ground plane); it gives a single camera its range.
@@ -243,6 +247,26 @@ def cv_predict(mean, cov, dt_s: float, accel_noise_m_s2: float) -> tuple[np.ndar
     return F @ x, F @ P @ F.T + cv_process_noise(dt_s, accel_noise_m_s2)
 
 
+def ground_point_pixel(uv_px, target_pos_ned_m, cam_pos_ned_m, R_NC, camera: PinholeCamera,
+                       detection_height_m: float) -> np.ndarray:
+    """The detection moved from the detected point to the target's ground point, by the estimate's geometry::
+
+        uv_g = uv + π(R_NCᵀ (p̂ − c)) − π(R_NCᵀ (p̂ − [0, 0, h] − c))
+
+    (``p̂`` = estimated ground point, ``h`` = ``detection_height_m``). Returns ``uv_px`` unchanged
+    when ``h = 0`` or either projection is behind the camera.
+    """
+    uv = np.asarray(uv_px, float)
+    if detection_height_m <= 0.0:
+        return uv
+    p = np.asarray(target_pos_ned_m, float)
+    pts = np.stack([p, p - np.array([0.0, 0.0, detection_height_m])])
+    proj, valid = camera.project_many(ned_to_camera(pts, np.asarray(cam_pos_ned_m, float), R_NC))
+    if not valid.all():
+        return uv
+    return uv + proj[0] - proj[1]
+
+
 def _check_vec(name: str, value, n: int) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (n,):
@@ -358,6 +382,7 @@ class TargetUKF:
             raise EstimatorError(f"camera must be a PinholeCamera, got {type(camera).__name__}")
         self.cfg = cfg
         self.camera = camera
+        self._det_offset_ned = np.array([0.0, 0.0, -float(cfg.detection_height_m)])  # detected − ground point
         points = _VectorisedSigmaPoints(DIM_X, _ALPHA, _BETA, _KAPPA)
         self._ukf = _VectorisedUKF(dim_x=DIM_X, dim_z=2, dt=0.1, hx=_hx_unused, fx=_fx_cv, points=points,
                                    sqrt_fn=_upper_cholesky)
@@ -456,8 +481,8 @@ class TargetUKF:
         return d / np.linalg.norm(d)
 
     def initialise_from_observation(self, obs: CameraObservation | Sequence[CameraObservation]) -> None:
-        """Initialise from detections: one -> intersection of its ray with the ground plane
-        ``d = ground_down_m``; several -> least-squares intersection of their rays
+        """Initialise from detections: one -> intersection of its ray with the plane of the detected
+        point ``d = ground_down_m − detection_height_m``; several -> least-squares intersection of their rays
         (``p = (Σ A_k)⁻¹ Σ A_k c_k``, ``A_k = I − r_k r_kᵀ``), falling back to the ground plane when
         the rays are nearly parallel.  Velocity starts at 0 with ``init_vel_sigma_m_s``.
 
@@ -482,8 +507,9 @@ class TargetUKF:
                 A += Ak
                 b += Ak @ o.cam_pos_ned_m
             if np.linalg.eigvalsh(A)[0] > 1e-3 * len(seq):
-                p = np.linalg.solve(A, b)
-                depths = [float((p - o.cam_pos_ned_m) @ r) for o, r in zip(seq, rays, strict=True)]
+                p = np.linalg.solve(A, b) - self._det_offset_ned
+                depths = [float((p + self._det_offset_ned - o.cam_pos_ned_m) @ r)
+                          for o, r in zip(seq, rays, strict=True)]
                 if min(depths) < MIN_DEPTH_M:
                     p = None
         if p is None:
@@ -491,10 +517,10 @@ class TargetUKF:
             # c + s r with c_d + s r_d = ground_down_m
             if abs(r[2]) < 1e-9:
                 raise DegenerateGeometry("ray_misses_ground", "detection ray is horizontal")
-            s = (self.cfg.ground_down_m - o.cam_pos_ned_m[2]) / r[2]
+            s = (self.cfg.ground_down_m + self._det_offset_ned[2] - o.cam_pos_ned_m[2]) / r[2]
             if s < MIN_DEPTH_M:
                 raise DegenerateGeometry("ray_misses_ground", "detection ray points away from the ground")
-            p = o.cam_pos_ned_m + s * r
+            p = o.cam_pos_ned_m + s * r - self._det_offset_ned
             sigmas[2] = self.cfg.ground_sigma_m
         vs = self.cfg.init_vel_sigma_m_s
         self.set_state(np.concatenate([p, np.zeros(3)]),
@@ -646,7 +672,9 @@ class TargetUKF:
                 cam_pos = np.stack([o.cam_pos_ned_m for o in group])  # (K, 3)
                 R_NC = np.stack([o.R_NC for o in group])  # (K, 3, 3)
             # p_C = R_NCᵀ (p − c) for every camera k and sigma point j: (K, 13, 3)
-            p_cam = ned_to_camera(sigmas[None, :, :3], cam_pos[:, None, :], R_NC[:, None, :, :])
+            # the camera detects the point detection_height_m above the target's (ground) position
+            p_det = sigmas[None, :, :3] + self._det_offset_ned
+            p_cam = ned_to_camera(p_det, cam_pos[:, None, :], R_NC[:, None, :, :])
             uv, valid = self.camera.project_many(p_cam)  # (K, 13, 2), (K, 13)
             ok = valid.all(axis=1)
         else:

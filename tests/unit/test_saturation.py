@@ -99,3 +99,25 @@ def test_rate_clip_keeps_sign_and_limit(r, m):
 def test_nan_and_bad_shapes_are_rejected(call):
     with pytest.raises(GeometryError):
         call()
+
+
+def test_lag_compensation_speeds_up_a_first_order_velocity_loop():
+    from swarm_ctl.control.saturation import lag_compensated_velocity
+
+    # v̇ = (v_sp − v)/τ with τ = 0.5 s, step to 4 m/s: with k_v = 1 the lag halves (τ/(1 + k_v))
+    def settle(k: float) -> float:
+        v, dt = np.zeros(3), 0.01
+        for step in range(1000):
+            sp = lag_compensated_velocity([4.0, 0.0, 0.0], v, k, 12.0) if k else np.array([4.0, 0.0, 0.0])
+            v = v + (sp - v) * dt / 0.5
+            if v[0] >= 4.0 * (1 - math.exp(-1)):
+                return step * dt
+        return math.inf
+
+    assert settle(0.0) == pytest.approx(0.5, abs=0.02)
+    assert settle(1.0) == pytest.approx(0.25, abs=0.02)
+    # caught up: the setpoint is the command; the horizontal limit keeps the direction; z untouched
+    assert np.allclose(lag_compensated_velocity([3.0, 4.0, -1.0], [3.0, 4.0, 0.0], 1.0, 12.0), [3, 4, -1])
+    assert np.allclose(lag_compensated_velocity([9.0, 0.0, 1.0], [0.0, 0.0, 0.0], 1.0, 12.0), [12, 0, 1])
+    with pytest.raises(GeometryError):
+        lag_compensated_velocity([np.nan, 0, 0], [0, 0, 0], 1.0, 12.0)

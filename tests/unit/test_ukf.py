@@ -536,3 +536,38 @@ def test_reinitialisation_can_be_disabled():
         assert res.reasons == {0: "gated"} and not res.initialised_now
     with pytest.raises(EstimatorError, match="reinit_after_gated"):
         TargetUKF(EstimatorConfig(), CAM, reinit_after_gated=-1)
+
+
+def test_detection_height_puts_the_estimate_on_the_ground_point():
+    """A detector that reports a point 0.75 m above the target (a car box's centre): with
+    ``detection_height_m`` the estimate is the ground point; without it, it lands ≈ 1.3 m behind it."""
+    h = 0.75
+    up = np.array([0.0, 0.0, -h])
+    cam_off = camera_offsets(1)[0]
+    results = {}
+    for height in (0.0, h):
+        rng = np.random.default_rng(21)
+        ukf = TargetUKF(EstimatorConfig(accel_noise_m_s2=0.5, detection_height_m=height), CAM)
+        err = []
+        for k in range(200):
+            t = k * DT
+            p, _ = cv_target(t)
+            ukf.update([observe(p + up, p + cam_off, t, rng, sigma_px=0.5)], t)
+            err.append(ukf.pos_ned_m - p)
+        results[height] = np.mean(err[-50:], axis=0)
+    horiz_bias = np.linalg.norm(results[0.0][:2])
+    assert horiz_bias == pytest.approx(h / math.tan(math.radians(30)), rel=0.15)  # along the line of sight
+    assert np.linalg.norm(results[h]) < 0.15
+
+
+def test_ground_point_pixel_moves_the_detection_to_the_ground_point():
+    from swarm_ctl.estimation.target_ukf import ground_point_pixel
+
+    p = np.array([3.0, -2.0, 0.0])
+    c = p + camera_offsets(1)[0]
+    R = rot_ned_from_camera(*look_at_yaw_pitch(c, p + np.array([1.0, 0.5, 0.0])))
+    uv_box = CAM.project(ned_to_camera(p + np.array([0.0, 0.0, -0.75]), c, R))
+    uv_ground = CAM.project(ned_to_camera(p, c, R))
+    assert np.allclose(ground_point_pixel(uv_box, p, c, R, CAM, 0.75), uv_ground, atol=1e-9)
+    assert uv_ground[1] - uv_box[1] > 2.0  # the ground point is lower in the image
+    assert np.array_equal(ground_point_pixel(uv_box, p, c, R, CAM, 0.0), uv_box)
