@@ -146,7 +146,8 @@ class EstimatorConfig(_Section):
     ground_down_m: float = 0.0
     ground_sigma_m: float = Field(0.5, gt=0)
     detection_height_m: float = Field(
-        0.0, ge=0, le=50, description="height of the detected point (box centre) above the target's ground point")
+        0.0, ge=0, le=50,
+        description="height of the detected point (box centre) above the target's ground point")
     init_pos_sigma_m: float = Field(20.0, gt=0)
     init_vel_sigma_m_s: float = Field(5.0, gt=0)
 

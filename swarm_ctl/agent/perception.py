@@ -139,7 +139,8 @@ class Perception:
             return None
         h = self.cfg.estimator.detection_height_m
         if h > 0.0 and obs is not None and self.have_estimate:
-            return ground_point_pixel(det.uv_px, self.ukf.pos_ned_m, obs.cam_pos_ned_m, obs.R_NC, self.camera, h)
+            return ground_point_pixel(det.uv_px, self.ukf.pos_ned_m, obs.cam_pos_ned_m, obs.R_NC,
+                                      self.camera, h)
         return det.uv_px
 
     def detection_age_s(self, t_s: float) -> float | None:

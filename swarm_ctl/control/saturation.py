@@ -175,7 +175,8 @@ def saturate_unchecked(v: np.ndarray, yaw_rate: float, pitch_rate: float, gyaw_r
     return np.array([vn, ve, vd]), float(yaw), float(pr), float(gr)
 
 
-def lag_compensated_velocity(vel_cmd_ned_m_s, vel_meas_ned_m_s, gain: float, max_speed_xy_m_s: float) -> np.ndarray:
+def lag_compensated_velocity(vel_cmd_ned_m_s, vel_meas_ned_m_s, gain: float,
+                             max_speed_xy_m_s: float) -> np.ndarray:
     """Horizontal velocity-error feedback for a lagging velocity loop (PX4's, seen from outside)::
 
         v_sp,xy = v_xy + k_v (v_xy − v_meas,xy),   ‖v_sp,xy‖ ≤ v_xy_max  (direction kept),  v_sp,z = v_z
