@@ -120,8 +120,16 @@ def run_once(
             ids = list(range(1, n + 1)) + [200]
             if not rec.wait_for(lambda c: all(c.get((s, "GLOBAL_POSITION_INT"), 0) > 2 for s in ids), 30.0):
                 raise RuntimeError(f"no telemetry from the emulator\n{_tail(work / 'sim.log')}")
-            rec.mark("mission_start")
+            rec.mark("mission_command")
             agents = subprocess.Popen(mission_cmd, stdout=mo, stderr=subprocess.STDOUT)
+            # mission start = the mission process is up (its control socket exists): Python's start-up
+            # (imports) took up to 22 s on this shared machine, which is not the controller's time
+            deadline = time.monotonic() + 90.0
+            while not list((work / "rt").glob("*.sock")):
+                if agents.poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError(f"the mission did not start\n{_tail(work / 'mission.log')}")
+                time.sleep(0.05)
+            rec.mark("mission_start")
             t_end = None
             while True:
                 time.sleep(2.0)
