@@ -8,7 +8,8 @@ run ends once a full lap after form-up is recorded (or at ``--max-s`` simulated 
 recording is scored by :func:`swarm_ctl.report.judge.judge_recording` and the table printed against
 the Follow-Me column, per run and as the median over runs.
 
-    .venv/bin/python tools/bench_follow.py --runs 3 --speed 2
+    .venv/bin/python tools/bench_follow.py --runs 3 --speed 2                  # gimbal camera
+    .venv/bin/python tools/bench_follow.py --runs 3 --speed 2 --camera fixed   # fixed camera at −30°
     .venv/bin/python tools/bench_follow.py --runs 3 --set control.dt_s=0.05 --out runs/follow-dt05
     python tools/bench.py follow          # the same with the defaults (3 runs)
 """
@@ -167,12 +168,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-s", type=float, default=160.0, help="simulated seconds at most per run")
     p.add_argument("--lap-s", type=float, default=60.0)
     p.add_argument("--scenario", default=str(ROOT / "configs" / "follow_bench.yaml"))
-    p.add_argument(
-        "--mount",
-        choices=("fixed", "body", "gimbal"),
-        default="gimbal",
-        help="camera the judge scores (gimbal: the reported gimbal attitude)",
-    )
+    p.add_argument("--camera", choices=("gimbal", "fixed"), default="gimbal",
+                   help="gimbal: the scenario's gimbal, judged on its reported attitude; fixed: the scenario "
+                        "without a gimbal (vehicles.gimbal false, camera levelled at --pitch-deg), judged so")
     p.add_argument("--pitch-deg", type=float, default=-30.0)
     p.add_argument(
         "--set", action="append", default=[], help="mission override KEY=VALUE (dotted, YAML value)"
@@ -180,7 +178,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=None, help="keep each run here (default: runs/follow-<stamp>)")
     args = p.parse_args(argv if argv is not None else (sys.argv[1:] if __name__ == "__main__" else []))
     out = args.out or ROOT / "runs" / time.strftime("follow-%Y%m%dT%H%M%S", time.gmtime())
-    mount = CameraMount(args.mount, args.pitch_deg)
+    mount = CameraMount(args.camera, args.pitch_deg)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.camera == "fixed":  # the same scenario without a gimbal: a camera fixed at --pitch-deg
+        sc = yaml.safe_load(Path(args.scenario).read_text())
+        sc["vehicles"].update(gimbal=False, gimbal_pitch_deg=args.pitch_deg)
+        args.scenario = str(out / "scenario_fixed.yaml")
+        Path(args.scenario).write_text(yaml.safe_dump(sc, sort_keys=False))
     results, starved = [], []
     k = 0
     # a run whose agents lost telemetry (the shared machine starved the emulator) measures the machine,

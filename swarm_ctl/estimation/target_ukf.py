@@ -81,6 +81,9 @@ REASON_DEPTH_UNCERTAIN = "depth_uncertain"
 REASON_GATED = "gated"
 REASON_NOT_INITIALISED = "not_initialised"
 
+#: Initial horizontal position sigma at most this fraction of the distance to the nearest camera.
+INIT_SIGMA_RANGE_FRACTION = 0.25
+
 #: Observations whose time stamps differ by less than this are processed as one stacked update.
 _SAME_TIME_S = 1e-6
 
@@ -522,6 +525,11 @@ class TargetUKF:
                 raise DegenerateGeometry("ray_misses_ground", "detection ray points away from the ground")
             p = o.cam_pos_ned_m + s * r - self._det_offset_ned
             sigmas[2] = self.cfg.ground_sigma_m
+        # a close target: an init spread of init_pos_sigma_m would put sigma points behind the camera
+        # (every later detection then 'depth_uncertain' and the filter never updates): cap the
+        # horizontal sigma at INIT_SIGMA_RANGE_FRACTION of the nearest camera's distance
+        dist = min(float(np.linalg.norm(p + self._det_offset_ned - o.cam_pos_ned_m)) for o in seq)
+        sigmas[:2] = np.minimum(sigmas[:2], max(INIT_SIGMA_RANGE_FRACTION * dist, 0.5))
         vs = self.cfg.init_vel_sigma_m_s
         self.set_state(np.concatenate([p, np.zeros(3)]),
                        np.diag(np.concatenate([sigmas, [vs, vs, vs]]) ** 2), t_s)
@@ -614,7 +622,9 @@ class TargetUKF:
             self._update_group([], [])
             used_ground = True
         rejected.sort(key=lambda r: r.index)
-        gated = [r.index for r in rejected if r.reason == REASON_GATED]
+        # detections that disagree with the estimate, or whose predicted uncertainty straddles the
+        # camera (it grows while nothing is accepted): both count towards the re-initialisation
+        gated = [r.index for r in rejected if r.reason in (REASON_GATED, REASON_DEPTH_UNCERTAIN)]
         if accepted:
             self._gated_streak = 0
         elif gated:
@@ -638,7 +648,7 @@ class TargetUKF:
             return None
         self.predict(t_s)
         log.warning("target estimate re-initialised after %d consecutive gated updates", streak)
-        rest = tuple(r for r in rejected if r.reason != REASON_GATED)
+        rest = tuple(r for r in rejected if r.reason not in (REASON_GATED, REASON_DEPTH_UNCERTAIN))
         return UpdateResult(t_s, tuple(sorted(gated)), rest, d2, True, False)
 
     def _auto_initialise(self, obs_list, good, rejected, t_s) -> UpdateResult:

@@ -571,3 +571,35 @@ def test_ground_point_pixel_moves_the_detection_to_the_ground_point():
     assert np.allclose(ground_point_pixel(uv_box, p, c, R, CAM, 0.75), uv_ground, atol=1e-9)
     assert uv_ground[1] - uv_box[1] > 2.0  # the ground point is lower in the image
     assert np.array_equal(ground_point_pixel(uv_box, p, c, R, CAM, 0.0), uv_box)
+
+
+def test_a_close_target_seen_from_low_altitude_is_tracked_not_rejected_forever():
+    """Regression (issue 10, take-off handover at 6 m, 20 m from the target): a 20 m initial sigma put
+    sigma points behind the camera, every detection was 'depth_uncertain' and the filter never updated."""
+    rng = np.random.default_rng(5)
+    ukf = TargetUKF(EstimatorConfig(detection_height_m=0.75), CAM)
+    accepted = 0
+    for k in range(100):
+        t = k * DT
+        p, _ = cv_target(t, v=(3.0, 0.0, 0.0))
+        cam = np.array([p[0] - 20.0, 0.0, -6.0])  # 6 m up, 20 m behind the target, following it
+        res = ukf.update([observe(p + np.array([0.0, 0.0, -0.75]), cam, t, rng, sigma_px=2.0)], t)
+        accepted += len(res.accepted)
+    assert accepted >= 95
+    assert np.linalg.norm(ukf.pos_ned_m - p) < 1.0
+    assert ukf.trace_pos_m2 < 5.0
+
+
+def test_an_uncertainty_straddling_the_camera_reinitialises_from_the_detections():
+    rng = np.random.default_rng(6)
+    ukf = TargetUKF(EstimatorConfig(), CAM, reinit_after_gated=5)
+    p = np.zeros(3)
+    cam = np.array([-20.0, 0.0, -6.0])
+    # the spread reaches behind the camera
+    ukf.initialise([5.0, 0.0, 0.0], [0, 0, 0], 0.0, pos_sigma_m=25.0, vel_sigma_m_s=5.0)
+    reasons = []
+    for k in range(1, 12):
+        res = ukf.update([observe(p, cam, k * DT, rng)], k * DT)
+        reasons.append(res.initialised_now or bool(res.accepted))
+    assert any(reasons)  # re-initialised (or accepted) instead of rejecting forever
+    assert np.linalg.norm(ukf.pos_ned_m - p) < 2.0
