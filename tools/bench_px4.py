@@ -66,7 +66,7 @@ class _Sink:
                     self.socks[0].sendto(self._hb, ("127.0.0.1", p))
             for s in self.socks:
                 try:
-                    while True:
+                    for _ in range(200):  # bounded, so stop() is seen under a steady stream
                         self.bytes += len(s.recv(65535))
                 except (TimeoutError, BlockingIOError):
                     pass
@@ -98,9 +98,12 @@ def measure(n: int, window_s: float, warmup_s: float = 8.0) -> dict:
         sinks.append(_Sink([base + k for k in range(n + 1)]))
         emu = subprocess.Popen([sys.executable, "-m", "sim_bridge.cli", "run", "--scenario", "ground_start",
                                 "--vehicles", str(n), "--base-port", str(base), "--gcs-port", str(base + n),
+                                "--local-port-base", "0", "--gcs-local-port-base", "0",
                                 "--no-status"], cwd=ROOT, stdin=subprocess.DEVNULL,
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         time.sleep(warmup_s)
+        if emu.poll() is not None:
+            raise RuntimeError(f"sim-bridge run exited: {emu.stderr.read().decode(errors='replace')[-500:]}")
         pids = {"emulator": [emu.pid], "px4": px4_pids}
         c0 = {k: sum(_cpu_s(p) for p in v) for k, v in pids.items() if v}
         t0 = time.monotonic()
@@ -131,10 +134,10 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv if argv is not None else [])
     r = measure(args.vehicles, args.window)
     px4 = r.get("px4_cpu_pct_per_vehicle")
-    px4_s = f"{px4:.1f} %" if px4 is not None else r.get("px4", "—")
+    px4_s = f"{px4:.1f} % of a core" if px4 is not None else f"({r.get('px4')})"
     print(f"CPU per vehicle, {r['vehicles']} vehicles side by side for {r['window_s']:.0f} s (load "
-          f"{r['load_avg_1min']:.1f}): PX4 SITL (SIH) {px4_s} of a core, emulator "
-          f"{r['emulator_cpu_pct_per_vehicle']:.2f} %", flush=True)
+          f"{r['load_avg_1min']:.1f}): PX4 SITL (SIH) {px4_s}, emulator "
+          f"{r['emulator_cpu_pct_per_vehicle']:.2f} % of a core", flush=True)
 
 
 if __name__ == "__main__":

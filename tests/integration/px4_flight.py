@@ -89,7 +89,7 @@ class RecordingState:
                 continue
             r = json.loads(line)
             sid, msg = r.get("sys"), r.get("msg")
-            if msg == "HEARTBEAT" and sid != TARGET_ID and r.get("type") != mavlink.MAV_TYPE_GCS:
+            if msg == "HEARTBEAT" and sid != TARGET_ID and r.get("comp") == mavlink.MAV_COMP_ID_AUTOPILOT1:
                 st = self.last.setdefault(sid, {})
                 st["mode"] = decode_custom_mode(int(r["custom_mode"]))[0]
                 st["armed"] = bool(int(r["base_mode"]) & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -149,7 +149,9 @@ class Px4Flight:
             "home": {"lat_deg": DEFAULT_HOME[0], "lon_deg": DEFAULT_HOME[1], "alt_m": DEFAULT_HOME[2]},
             "vehicles": {"items": [{"system_id": s.system_id} for s in self.ports], "gimbal_pitch_deg": -30.0,
                          "altitude_m": p.altitude_m},
-            "camera": {"occlusions": [{"start_s": p.track_s, "end_s": p.track_s + p.lost_s}]},
+            # a point target: the camera's detection centre is then exactly the judge's projection
+            "camera": {"occlusions": [{"start_s": p.track_s, "end_s": p.track_s + p.lost_s}],
+                       "box": {"length_m": 0.0, "width_m": 0.0, "height_m": 0.0}},
             "target": {"start": "on_first_offboard",
                        "motion": {"kind": "figure_eight", "half_length_m": p.half_length_m,
                                   "speed_m_s": p.speed_m_s, "heading_deg": 30.0,
@@ -221,7 +223,8 @@ class Px4Flight:
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         self._spawn("emulator", [sys.executable, "-m", "sim_bridge.cli", "run", "--scenario",
                                  str(self._scenario()), "--base-port", str(self._emu_base),
-                                 "--gcs-port", str(self.recorder.port), "--no-status"], env)
+                                 "--gcs-port", str(self.recorder.port), "--local-port-base", "0",
+                                 "--gcs-local-port-base", "0", "--no-status"], env)
         rt = str(self.work / "rt")
         self._spawn("mission", [sys.executable, "-m", "swarm_ctl.cli", "mission", "start", "--config",
                                 str(self._mission()), "--name", "px4", "--runtime-dir", rt], env)
