@@ -59,7 +59,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.camera import MAV_COMP_ID_CAMERA, camera_information_message, tracking_message
-from sim_bridge.gimbal_device import MAV_COMP_ID_GIMBAL, GimbalDevice
+from sim_bridge.gimbal_device import MAV_COMP_ID_GIMBAL, GimbalDevice, wrap_pi
 from sim_bridge.px4_sitl import Px4Ports
 from sim_bridge.scenario import Scenario, resolve_scenario
 from sim_bridge.target import Target, TargetState
@@ -132,6 +132,8 @@ class ExternalVehicle:
         the vehicle heading at ``default_pitch_rad``.
         """
         if self.gimbal is not None:
+            if now_s - self.att_time_s < STALE_S:  # the freshest heading: ATTITUDE, not the device's copy
+                return wrap_pi(self.yaw_rad + self.gimbal.yaw_rel_rad), self.gimbal.pitch_rad
             return self.gimbal.camera_attitude()
         if self.gimbal_q_wxyz is not None and now_s - self.gimbal_time_s < STALE_S:
             yaw, pitch, _ = euler_zyx_from_rot(rot_from_quat_wxyz(self.gimbal_q_wxyz))
@@ -481,7 +483,7 @@ class CameraBridge:
             if v is not None and math.isfinite(msg.yaw):
                 v.yaw_rad, v.att_time_s = float(msg.yaw), self.now()
                 if v.gimbal is not None:
-                    v.gimbal.set_vehicle_yaw(v.yaw_rad)
+                    v.gimbal.set_vehicle_yaw(v.yaw_rad, v.att_time_s)
         elif t == "HEARTBEAT" and msg.type != mavlink.MAV_TYPE_GCS:
             v = self._vehicle(msg, addr, ep)
             if v is None:

@@ -111,6 +111,7 @@ class GimbalDevice:
         self.vehicle_yaw_rad = 0.0
         self.counts = {"set_attitude": 0, "info_requests": 0, "status_sent": 0}
         self._last_step_s: float | None = None
+        self._yaw_from_attitude_s = -math.inf
         self._next_status_s = 0.0
         self._next_hb_s = 0.0
 
@@ -127,7 +128,8 @@ class GimbalDevice:
             return True
         if t == "AUTOPILOT_STATE_FOR_GIMBAL_DEVICE":
             q = list(msg.q)
-            if all(math.isfinite(x) for x in q) and any(q):
+            # PX4 sends it at ≈ 15 Hz: ATTITUDE (set_vehicle_yaw), when it flows, is fresher
+            if all(math.isfinite(x) for x in q) and any(q) and now_s - self._yaw_from_attitude_s > 0.5:
                 self.vehicle_yaw_rad = float(euler_zyx_from_rot(rot_from_quat_wxyz(q))[0])
             return True
         if (t == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE
@@ -144,10 +146,13 @@ class GimbalDevice:
     def _for_me(self, msg) -> bool:
         return msg.target_system in (0, self.system_id) and msg.target_component in (0, MAV_COMP_ID_GIMBAL)
 
-    def set_vehicle_yaw(self, yaw_rad: float) -> None:
-        """Vehicle heading from the autopilot's ATTITUDE (AUTOPILOT_STATE_FOR_GIMBAL_DEVICE also sets it)."""
+    def set_vehicle_yaw(self, yaw_rad: float, now_s: float = math.inf) -> None:
+        """Vehicle heading from the autopilot's ATTITUDE (preferred over AUTOPILOT_STATE_FOR_GIMBAL_DEVICE
+        for 0.5 s after ``now_s``)."""
         if math.isfinite(yaw_rad):
             self.vehicle_yaw_rad = float(yaw_rad)
+            if math.isfinite(now_s):
+                self._yaw_from_attitude_s = now_s
 
     # ---- dynamics ------------------------------------------------------------------------------
     def step(self, now_s: float) -> None:
