@@ -4,8 +4,8 @@ One :class:`MavlinkEndpoint` owns one UDP socket:
 
 * it binds a local address (port 0 = let the OS pick; read :attr:`MavlinkEndpoint.local_address`);
 * it sends to a remote that is either fixed (``udpout``), learned from the first valid datagram
-  (``udpin``: answer whoever talks to it), or follows the latest valid sender (PX4's behaviour on
-  its UDP links: ``src/modules/mavlink/mavlink_main.cpp`` replies to the last source address);
+  (``udpin``: answer whoever talks to it), or follows the latest valid sender (real PX4 SITL does
+  *not*: each of its UDP links latches the first sender for the instance's lifetime, measured);
 * it packs messages with one pymavlink codec per ``(sysid, compid)`` sender, so every sender has
   its own sequence number (MAVLink's per-component ``seq``);
 * it parses every datagram on its own (a UDP datagram carries whole frames; bytes left over at the
