@@ -299,6 +299,7 @@ class Px4Flight:
             self.stop_result = subprocess.CompletedProcess(stop.args, stop.returncode, out, "")
         with contextlib.suppress(subprocess.TimeoutExpired):
             self.mission_rc = self.procs["mission"].wait(30)
+        self.events["load_avg"] = os.getloadavg()[0]
         return self
 
     def close(self) -> None:
@@ -317,6 +318,18 @@ class Px4Flight:
             self.recorder.stop()
         if self.sitl is not None:
             self.sitl.close()
+
+    def health(self) -> str:
+        """Signs that the machine starved the real-time run (PX4 sensor timeouts, agents losing PX4)."""
+        px4_timeouts = 0
+        if self.sitl is not None:
+            for f in self.sitl.run_root.glob("*/out.log"):
+                px4_timeouts += f.read_text(errors="replace").count("TIMEOUT")
+        mission = self.work / "mission.log"
+        lost = mission.read_text(errors="replace").count("link to system") if mission.exists() else 0
+        load = self.events.get("load_avg", float("nan"))
+        return (f"PX4 sensor timeouts {px4_timeouts}, agent link-lost events {lost}, load average {load:.1f} "
+                "(a real-time run starved of CPU is not a valid measurement)")
 
     def dump(self) -> None:
         """Save the flight's events next to the recording (for a failed run's post-mortem)."""

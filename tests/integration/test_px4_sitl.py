@@ -96,9 +96,10 @@ def test_tracking_range_and_coverage(flight):
     """Last 30 s before the occlusion: range error p95 ≤ 10 m, 3 × 80° coverage, target in view."""
     res = judged(flight)
     _print_judged(flight, res)
-    assert res.range_err_p95_m <= 10.0
-    assert res.coverage_ideal_deg == 240.0 and res.coverage_fraction >= 0.95
-    assert res.in_view_fraction >= 0.99
+    why = flight.health()
+    assert res.range_err_p95_m <= 10.0, why
+    assert res.coverage_ideal_deg == 240.0 and res.coverage_fraction >= 0.95, why
+    assert res.in_view_fraction >= 0.99, why
 
 
 def test_tracking_centring_fixed_mount(flights):
@@ -111,7 +112,7 @@ def test_tracking_centring_fixed_mount(flights):
     if "fixed" in errors:
         raise errors["fixed"]
     res = judged(fl["fixed"])
-    assert res.centring_p95 <= 0.05
+    assert res.centring_p95 <= 0.05, fl["fixed"].health()
 
 
 def test_no_pair_closer_than_the_minimum_separation(flight):
