@@ -22,7 +22,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sim-bridge", description="PX4-compatible MAVLink vehicle emulator")
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run N emulated PX4 vehicles, the target and the synthetic camera")
-    run.add_argument("--scenario", default=None, help="name in configs/ or a YAML path (default: paper)")
+    run.add_argument(
+        "--scenario",
+        default="px4_sitl",
+        help="name in configs/ or a YAML path (default: px4_sitl = on the ground, disarmed, like PX4 SITL)",
+    )
     run.add_argument("--vehicles", type=int, default=None, help="override the number of vehicles")
     run.add_argument(
         "--speed", type=_positive, default=1.0, help="simulated seconds per wall second ('inf': free-run)"
@@ -45,6 +49,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, default=None, help="override the scenario seed")
     run.add_argument(
         "--camera-on-gcs", action="store_true", help="also send camera detections on the GCS link"
+    )
+    run.add_argument(
+        "--streams",
+        choices=("px4", "lean"),
+        default="px4",
+        help="default telemetry: px4 = PX4 SITL's stream set (default), lean = half the messages (100+ vehicles)",
     )
     run.add_argument("--no-status", action="store_true", help="no live status line")
     run.add_argument("-v", "--verbose", action="count", default=0)
@@ -94,6 +104,7 @@ def _run(args) -> int:
             gcs_local_port_base=args.gcs_local_port_base,
         ),
         camera_on_gcs=args.camera_on_gcs,
+        streams=args.streams,
     )
     tty = sys.stderr.isatty() and not args.no_status
 

@@ -85,6 +85,10 @@ def handle_command(v: SimVehicle, msg, link: Link, t: float) -> None:
     """Answer one COMMAND_LONG / COMMAND_INT addressed to vehicle ``v`` (any component of it)."""
     comp = msg.target_component
     command, p = command_params(msg)
+    if msg.target_system != v.sysid:
+        return  # PX4 (measured): a command to target_system 0 (broadcast) is not answered
+    if comp == COMP_GIMBAL and not getattr(v, "has_gimbal", True):
+        return
     if not v.command_budget(t):
         v.faults.fault("command flood", f"more than {COMMAND_BUDGET_PER_S}/s; dropping (last {command})")
         return
@@ -123,7 +127,10 @@ def _autopilot_command(v: SimVehicle, msg, link: Link, command: int, p: list[flo
     elif command == M.MAV_CMD_NAV_TAKEOFF:
         send(link, ack(msg, command, ap.takeoff(t, p[6], v.home_alt_m)))
     elif command == M.MAV_CMD_NAV_LAND:
-        send(link, ack(msg, command, ap.request_mode(t, px4.LAND)))
+        result = ap.request_mode(t, px4.LAND)
+        send(link, ack(msg, command, result))
+        if result == ACCEPTED and ap.armed and not v.fleet.on_ground[v.i]:
+            v.statustext(M.MAV_SEVERITY_INFO, "Landing at current position")
     elif command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
         send(link, ack(msg, command, ap.request_mode(t, px4.RTL)))
     elif command == M.MAV_CMD_DO_REPOSITION:
@@ -178,15 +185,17 @@ def _request_message(v: SimVehicle, msg, link: Link, command: int, p: list[float
     out = None
     if msgid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
         out = v.autopilot_version()
-    elif msgid == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL and math.isfinite(p[1]):
-        out = M.MAVLink_message_interval_message(int(p[1]), link.scheduler.interval_us(int(p[1])))
-    elif msgid in BUILDABLE:
+    elif msgid in BUILDABLE and msgid not in _NOT_REQUESTABLE:
         out = v.build(msgid, t)
     if out is None:
         send(link, ack(msg, command, DENIED))
         return
     send(link, out)  # PX4: the message first, then the ACK
     send(link, ack(msg, command, ACCEPTED))
+
+
+#: REQUEST_MESSAGE that PX4 SITL answers DENIED although it could build them (measured)
+_NOT_REQUESTABLE = frozenset({M.MAVLINK_MSG_ID_GPS_RAW_INT})
 
 
 def _camera_command(v: SimVehicle, msg, link: Link, command: int, p: list[float], t: float) -> None:
@@ -249,14 +258,17 @@ def parse_setpoint(v: SimVehicle, msg) -> OffboardSetpoint | None:
         + ([msg.yaw] if use_yaw else [])
         + ([msg.yaw_rate] if use_rate else [])
     )
-    if not all(math.isfinite(x) for x in used):
+    # PX4 (measured): NaN in one used axis is accepted (that axis is not controlled) and keeps
+    # OFFBOARD; inf, or nothing finite to fly, is refused
+    pv = ([msg.x, msg.y, msg.z] if use_pos else []) + ([msg.vx, msg.vy, msg.vz] if use_vel else [])
+    if any(math.isinf(x) for x in used) or not any(math.isfinite(x) for x in pv):
         v.faults.fault("non-finite setpoint", f"type_mask 0x{mask:04X}: {used}")
         return None
     if (
         use_pos
-        and max(abs(msg.x), abs(msg.y), abs(msg.z)) > _MAX_ABS_POS_M
+        and _max_abs(msg.x, msg.y, msg.z) > _MAX_ABS_POS_M
         or use_vel
-        and max(abs(msg.vx), abs(msg.vy), abs(msg.vz)) > _MAX_ABS_VEL_M_S
+        and _max_abs(msg.vx, msg.vy, msg.vz) > _MAX_ABS_VEL_M_S
     ):
         v.faults.fault("out-of-range setpoint", f"type_mask 0x{mask:04X}: {used}")
         return None
@@ -268,15 +280,15 @@ def parse_setpoint(v: SimVehicle, msg) -> OffboardSetpoint | None:
     if use_pos:
         x, y = (c * msg.x - s * msg.y, s * msg.x + c * msg.y) if body else (msg.x, msg.y)
         p = np.array([x, y, msg.z], float)
-        if frame != M.MAV_FRAME_LOCAL_NED:
-            p = p + f.pos_ned_m[i]
+        # LOCAL_NED is about the vehicle's own EKF origin; the offset frames about where it is now
+        p = p + (v.origin_ned_m if frame == M.MAV_FRAME_LOCAL_NED else f.pos_ned_m[i])
         sp.pos_ned_m = p
     if use_vel:
         vx, vy = (c * msg.vx - s * msg.vy, s * msg.vx + c * msg.vy) if body else (msg.vx, msg.vy)
         sp.vel_ned_m_s = np.array([vx, vy, msg.vz], float)
-    if use_yaw:
+    if use_yaw and math.isfinite(msg.yaw):
         sp.yaw_rad = float(msg.yaw)
-    elif use_rate:
+    elif use_rate and math.isfinite(msg.yaw_rate):
         sp.yaw_rate_rad_s = float(msg.yaw_rate)
     return sp
 
@@ -297,6 +309,10 @@ def handle_gimbal_set_attitude(v: SimVehicle, msg) -> None:
         v.faults.fault("non-finite gimbal setpoint", str(rates))
         return
     v.set_gimbal(pitch, yaw, rates[0], rates[1], msg.flags)
+
+
+def _max_abs(*xs: float) -> float:
+    return max((abs(x) for x in xs if math.isfinite(x)), default=0.0)
 
 
 def handle_gimbal_set_pitchyaw(v: SimVehicle, msg) -> None:

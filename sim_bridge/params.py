@@ -4,12 +4,19 @@ Names, defaults and ranges follow PX4's parameter reference (docs.px4.io "Parame
 ``src/modules/commander/commander_params.c``, ``src/modules/mc_pos_control/multicopter_*_params.c``,
 ``src/modules/navigator/{mission,rtl,geofence}_params.c``).
 
-Protocol (mavlink ``common.xml`` / "Parameter Protocol"):
+Besides the parameters the emulator *honours* (:data:`PARAM_SPECS`), it serves every parameter a
+fresh PX4 SITL (SIH quadrotor) lists, with PX4's type and default (``data/px4_params.json``, 905
+parameters, dumped from real PX4 by ``tools/px4_reference.py --params``); those are stored and
+echoed, and change nothing here.
 
-* PARAM_REQUEST_LIST -> every parameter as PARAM_VALUE (``param_index`` 0..count−1);
-* PARAM_REQUEST_READ by name (``param_index = −1``) or by index -> one PARAM_VALUE;
-* PARAM_SET -> the new value echoed as PARAM_VALUE; a value out of range or of the wrong type is
-  not applied and the *current* value is echoed (the protocol's way of saying "refused").
+Protocol as measured on PX4 SITL (``tests/data/px4_reference.json``, group ``params``):
+
+* PARAM_REQUEST_LIST -> every parameter as PARAM_VALUE (``param_index`` 0..count−1, by name);
+* PARAM_REQUEST_READ by name (``param_index = −1``) or by index -> one PARAM_VALUE; unknown: silence;
+* PARAM_SET -> applied and echoed **twice** (PX4 answers the set and then publishes the change);
+  a value of the wrong MAV_PARAM_TYPE gets no answer and is not applied; a value outside the
+  documented range *is* applied (PX4 does not check ranges on MAVLink sets) — here the physics
+  then uses the value clamped to the range.
 
 INT32 values travel byte-wise in the float field (PX4 and MAVSDK use
 MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, advertised in AUTOPILOT_VERSION).
@@ -17,10 +24,13 @@ MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, advertised in AUTOPILOT_VERSION).
 
 from __future__ import annotations
 
+import functools
+import json
 import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -60,10 +70,11 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_Z_VEL_MAX_DN", REAL32, 1.5, 0.5, 4.0, "maximum descent rate (m/s)"),
     ParamSpec("MPC_ACC_HOR", REAL32, 3.0, 2.0, 15.0, "horizontal acceleration limit (m/s²)"),
     ParamSpec("MPC_TKO_SPEED", REAL32, 1.5, 1.0, 5.0, "takeoff climb rate (m/s)"),
+    ParamSpec("MPC_TKO_RAMP_T", REAL32, 3.0, 0.1, 5.0, "takeoff: climb-rate ramp-up time (s)"),
     ParamSpec("MPC_LAND_SPEED", REAL32, 0.7, 0.6, 4.0, "landing descent rate (m/s)"),
-    ParamSpec("MPC_YAWRAUTO_MAX", REAL32, 45.0, 5.0, 360.0, "maximum yaw rate (deg/s)"),
+    ParamSpec("MPC_YAWRAUTO_MAX", REAL32, 60.0, 5.0, 360.0, "maximum yaw rate (deg/s)"),
     ParamSpec("MIS_TAKEOFF_ALT", REAL32, 2.5, 0.0, 80.0, "takeoff altitude above home (m)"),
-    ParamSpec("RTL_RETURN_ALT", REAL32, 60.0, 0.0, 150.0, "RTL return altitude above home (m)"),
+    ParamSpec("RTL_RETURN_ALT", REAL32, 30.0, 0.0, 150.0, "RTL return altitude above home (m)"),
     ParamSpec(
         "GF_ACTION",
         INT32,
@@ -76,8 +87,8 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
         "GF_MAX_HOR_DIST", REAL32, 0.0, 0.0, 10000.0, "geofence horizontal radius from home (m, 0 = off)"
     ),
     ParamSpec("GF_MAX_VER_DIST", REAL32, 0.0, 0.0, 10000.0, "geofence height above home (m, 0 = off)"),
-    ParamSpec("MNT_RATE_PITCH", REAL32, 90.0, 1.0, 360.0, "gimbal pitch rate limit (deg/s)"),
-    ParamSpec("BAT1_CAPACITY", REAL32, 5000.0, -1.0, 100000.0, "battery capacity (mAh)"),
+    ParamSpec("MNT_RATE_PITCH", REAL32, 30.0, 1.0, 360.0, "gimbal pitch rate limit (deg/s)"),
+    ParamSpec("BAT1_CAPACITY", REAL32, -1.0, -1.0, 100000.0, "battery capacity (mAh, -1 unknown)"),
     ParamSpec("SYS_HITL", INT32, 0, -1, 2, "read-only here: not HITL"),
     ParamSpec("MAV_SYS_ID", INT32, 1, 1, 250, "read-only here: the vehicle's system id"),
 )
@@ -85,22 +96,52 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
 _READ_ONLY = frozenset({"SYS_HITL", "MAV_SYS_ID"})
 
 
+#: MAV_PARAM_TYPE -> struct code of the integer carried byte-wise in the float field
+_INT_CODES = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
+
+
 def encode_bytewise(value: float, ptype: int) -> float:
-    """The float that carries ``value`` on the wire: INT32 reinterpreted byte-wise, REAL32 as is."""
-    if ptype == INT32:
-        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    """The float that carries ``value`` on the wire: integers reinterpreted byte-wise, REAL32 as is."""
+    code = _INT_CODES.get(ptype)
+    if code is not None:
+        raw = struct.pack(code, int(value)).ljust(4, b"\x00")
+        return struct.unpack("<f", raw)[0]
     return float(value)
 
 
 def decode_bytewise(wire: float, ptype: int) -> float:
-    """Inverse of :func:`encode_bytewise` (a REAL32 stays a float; an INT32 becomes an int)."""
-    if ptype == INT32:
-        return struct.unpack("<i", struct.pack("<f", wire))[0]
+    """Inverse of :func:`encode_bytewise` (a REAL32 stays a float; an integer type becomes an int)."""
+    code = _INT_CODES.get(ptype)
+    if code is not None:
+        raw = struct.pack("<f", wire)[: struct.calcsize(code)]
+        return struct.unpack(code, raw)[0]
     return float(wire)
 
 
+_DATA = Path(__file__).resolve().parent / "data" / "px4_params.json"
+
+
+@functools.cache
+def px4_table() -> tuple[tuple[str, ...], dict[str, int], dict[str, float]]:
+    """PX4's listed parameters (name order, types, defaults) + the honoured ones, shared by every vehicle."""
+    types: dict[str, int] = {}
+    defaults: dict[str, float] = {}
+    if _DATA.exists():
+        for name, ptype, value in json.loads(_DATA.read_text()):
+            types[name] = int(ptype)
+            defaults[name] = float(value)
+    for spec in PARAM_SPECS:
+        types[spec.name] = spec.type
+        defaults[spec.name] = float(spec.default)
+    return tuple(sorted(types)), types, defaults
+
+
 class ParamStore:
-    """One vehicle's parameter values; ``on_change(name, value)`` is called after a successful set."""
+    """One vehicle's parameter values; ``on_change(name, value)`` is called after a successful set.
+
+    The table (names, types, defaults) is shared; a vehicle stores only what was set (≈ nothing per
+    vehicle at 100 vehicles). ``on_change`` gets honoured values clamped to their range.
+    """
 
     def __init__(
         self,
@@ -109,10 +150,11 @@ class ParamStore:
         specs: tuple[ParamSpec, ...] = PARAM_SPECS,
     ) -> None:
         self._specs = {s.name: s for s in specs}
-        self._order = [s.name for s in specs]
-        self._values = {s.name: float(s.default) for s in specs}
+        self._order, self._types, self._defaults = px4_table()
+        self._index = {n: k for k, n in enumerate(self._order)}
+        self._values: dict[str, float] = {}
         for name, value in (overrides or {}).items():
-            if name not in self._specs:
+            if name not in self._types:
                 raise KeyError(f"unknown parameter {name!r}")
             self._values[name] = float(value)
         self.on_change = on_change
@@ -121,27 +163,35 @@ class ParamStore:
         return len(self._order)
 
     def __getitem__(self, name: str) -> float:
-        return self._values[name]
+        """The value the emulator *uses* (honoured parameters clamped to their range)."""
+        v = self._values.get(name)
+        if v is None:
+            return self._defaults[name]
+        spec = self._specs.get(name)
+        return min(max(v, spec.min), spec.max) if spec is not None else v
 
     def spec(self, name: str) -> ParamSpec | None:
         return self._specs.get(name)
 
     def names(self) -> list[str]:
-        return list(self._order)
+        """The honoured parameters (the ones with an effect here)."""
+        return list(self._specs)
+
+    def all_names(self) -> tuple[str, ...]:
+        return self._order
 
     def set(self, name: str, value: float) -> bool:
-        """Set if known, writable, finite, in range (INT32: integral); return whether it was applied."""
-        spec = self._specs.get(name)
-        if spec is None or name in _READ_ONLY:
+        """Set if known, writable, finite (INT32: integral); return whether it was applied."""
+        if name not in self._types or name in _READ_ONLY:
             return False
         v = float(value)
-        if not math.isfinite(v) or not spec.min <= v <= spec.max:
+        if not math.isfinite(v):
             return False
-        if spec.type == INT32 and v != int(v):
+        if self._types[name] != REAL32 and v != int(v):
             return False
         self._values[name] = v
-        if self.on_change is not None:
-            self.on_change(name, v)
+        if self.on_change is not None and name in self._specs:
+            self.on_change(name, self[name])
         return True
 
     def force(self, name: str, value: float) -> None:
@@ -150,19 +200,17 @@ class ParamStore:
 
     # ---- protocol ---------------------------------------------------------------------------
     def value_message(self, name: str) -> mavlink2.MAVLink_param_value_message:
-        spec = self._specs[name]
+        ptype = self._types[name]
+        v = self._values.get(name, self._defaults[name])
         return mavlink2.MAVLink_param_value_message(
-            name.encode(),
-            encode_bytewise(self._values[name], spec.type),
-            spec.type,
-            len(self._order),
-            self._order.index(name),
+            name.encode(), encode_bytewise(v, ptype), ptype, len(self._order), self._index[name]
         )
 
     def handle(self, msg) -> list[mavlink2.MAVLink_param_value_message]:
         """Answer PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET (already addressed to us).
 
-        Returns the PARAM_VALUE messages to send (empty for an unknown name or index: PX4 stays silent).
+        Returns the PARAM_VALUE messages to send (empty for an unknown name or index, or a set of the
+        wrong type: PX4 stays silent).
         """
         t = msg.get_type()
         if t == "PARAM_REQUEST_LIST":
@@ -173,15 +221,16 @@ class ParamStore:
                     return []
                 return [self.value_message(self._order[msg.param_index])]
             name = _name(msg.param_id)
-            return [self.value_message(name)] if name in self._specs else []
+            return [self.value_message(name)] if name in self._types else []
         if t == "PARAM_SET":
             name = _name(msg.param_id)
-            spec = self._specs.get(name)
-            if spec is None:
+            ptype = self._types.get(name)
+            if ptype is None or msg.param_type != ptype:
                 return []
-            ptype = msg.param_type if msg.param_type in (REAL32, INT32) else spec.type
-            self.set(name, decode_bytewise(msg.param_value, ptype) if ptype == INT32 else msg.param_value)
-            return [self.value_message(name)]
+            if not self.set(name, decode_bytewise(msg.param_value, ptype)):
+                return [self.value_message(name)]
+            reply = self.value_message(name)
+            return [reply, reply]
         return []
 
 

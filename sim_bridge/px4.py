@@ -8,12 +8,14 @@ SITL (SIH) recorded in ``/work/shared/PX4_NOTES.md``.  Quirks reproduced on purp
 
 * a mode command is ACKed twice (ACCEPTED at once by the MAVLink layer, the commander's result a
   few ms later) — :meth:`Px4Autopilot.set_mode` returns both;
-* OFFBOARD is *available* only after ≥ 1 s of setpoints at > 2 Hz; a setpoint stays *current* for
-  COM_OF_LOSS_T, so a 1–2 Hz stream keeps OFFBOARD once in it;
+* OFFBOARD is *available* while a setpoint is *current*: the last one arrived within COM_OF_LOSS_T
+  (measured on PX4 SITL: one setpoint, then DO_SET_MODE 0–0.95 s later is accepted, 1.2 s later
+  refused), so MAVSDK's "one set_velocity_ned, then start()" enters OFFBOARD at once;
 * any mode (incl. OFFBOARD without setpoints) is accepted while disarmed; arming in OFFBOARD
   without a stream, or in LAND/RTL, is TEMPORARILY_REJECTED;
-* after any disarm the vehicle reverts to the last *requested* mode (often OFFBOARD), so the next
-  arm needs HOLD first;
+* after any disarm the vehicle reverts to the last requested mode that does not prevent arming
+  and is not a takeoff (``UserModeIntention::_nav_state_after_disarming``: not LAND/RTL/TAKEOFF) —
+  often OFFBOARD, so the next arm needs HOLD first; HOLD after take-off, hold, land;
 * auto-disarm COM_DISARM_PRFLT s after arming without takeoff, COM_DISARM_LAND s after landing;
 * NAV_TAKEOFF while disarmed is ACCEPTED and nothing flies; NaN altitude -> MIS_TAKEOFF_ALT;
 * taking off in OFFBOARD: 1 s spool-up, then a 3 s ramp during which horizontal setpoints are not
@@ -63,6 +65,8 @@ POSCTL: Mode = (MAIN_POSCTL, 0)
 ALTCTL: Mode = (MAIN_ALTCTL, 0)
 MANUAL: Mode = (MAIN_MANUAL, 0)
 _MANUAL_MODES = {MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_ACRO, MAIN_STABILIZED}
+#: modes PX4 never returns to after a disarm (mode_req_prevent_arming, or a takeoff intention)
+_PREVENT_ARMING = {(MAIN_AUTO, SUB_LAND), (MAIN_AUTO, SUB_RTL), (MAIN_AUTO, SUB_TAKEOFF)}
 _AUTO_SUBS = {SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND}
 
 MODE_NAMES = {
@@ -125,13 +129,11 @@ class Px4Timing:
     first_local_position_s: float = 0.5
     first_heartbeat_s: float = 1.3
     arming_ready_s: float = 4.0
-    offboard_qualify_s: float = 1.0  # setpoints must have streamed this long ...
-    offboard_min_rate_hz: float = 2.0  # ... with gaps shorter than 1/rate
     failsafe_switch_delay_s: float = 0.1  # "Failsafe activated" -> mode change
     mode_ack_delay_s: float = 0.005  # second (commander) ACK of a mode command
-    spool_up_s: float = 1.0
+    spool_up_s: float = 1.5
     offboard_takeoff_ramp_s: float = 3.0
-    land_detect_s: float = 0.5
+    land_detect_s: float = 3.0  # PX4's land detector: 3 stages of LNDMC_TRIG_TIME (1 s)
     descend_no_rc_m_s: float = 0.65
     takeoff_done_m: float = 0.1
 
@@ -184,6 +186,8 @@ class Px4Autopilot:
         self.took_off = airborne
         self.nav: Mode = HOLD
         self.user: Mode = HOLD
+        #: the mode taken after a disarm (UserModeIntention: last request that does not prevent arming)
+        self.after_disarm: Mode = HOLD
         self.failsafe: int | None = None
         self._failsafe_t: float | None = None
         self._failsafe_pending = False
@@ -195,7 +199,6 @@ class Px4Autopilot:
         self._landed_t: float | None = boot_t if not airborne else None
         self.setpoint = OffboardSetpoint()
         self._sp_last_t: float | None = None
-        self._sp_stream_start_t: float | None = None
         self._ob_phase: str | None = None
         self._ob_phase_t = 0.0
         self._rtl_phase = ""
@@ -227,20 +230,13 @@ class Px4Autopilot:
         return self._sp_last_t is not None and t - self._sp_last_t <= loss_t
 
     def offboard_available(self, t: float) -> bool:
-        """Setpoints current *and* streaming for ≥ offboard_qualify_s at > 2 Hz (allows entering OFFBOARD)."""
-        return (
-            self.offboard_current(t)
-            and self._sp_stream_start_t is not None
-            and t - self._sp_stream_start_t >= self.timing.offboard_qualify_s
-        )
+        """OFFBOARD may be entered: a setpoint is current (PX4 has no minimum streaming time)."""
+        return self.offboard_current(t)
 
     # ------------------------------------------------------------------------------------------
     # inputs
     def on_setpoint(self, t: float, sp: OffboardSetpoint) -> None:
         """Record a valid offboard setpoint (counts for availability in any mode; flown only in OFFBOARD)."""
-        gap = 1.0 / self.timing.offboard_min_rate_hz
-        if self._sp_last_t is None or t - self._sp_last_t > gap:
-            self._sp_stream_start_t = t
         self._sp_last_t = t
         self.setpoint = sp
         if self.nav == OFFBOARD:
@@ -262,7 +258,7 @@ class Px4Autopilot:
                     return TEMPORARILY_REJECTED
                 if self.nav in (LAND, RTL, MISSION) or self.nav[0] in _MANUAL_MODES:
                     self.statustext(
-                        mavlink2.MAV_SEVERITY_CRITICAL, f"Arming denied: not available in {self.mode_name}"
+                        mavlink2.MAV_SEVERITY_CRITICAL, "Arming denied: Resolve system health failures first"
                     )
                     return TEMPORARILY_REJECTED
             self.armed = True
@@ -285,18 +281,25 @@ class Px4Autopilot:
         return ACCEPTED
 
     def set_mode(self, t: float, base_mode: float, main: float, sub: float) -> tuple[int, int]:
-        """MAV_CMD_DO_SET_MODE -> (immediate ACK, commander ACK) results."""
+        """MAV_CMD_DO_SET_MODE -> (immediate ACK, commander ACK) results.
+
+        As measured on PX4 SITL: without the custom-mode flag, or with an unknown main mode, both
+        ACKs are ACCEPTED and nothing changes; AUTO with sub-mode 0 is MISSION; an unknown AUTO
+        sub-mode is TEMPORARILY_REJECTED ("Unsupported auto mode"); manual/OFFBOARD sub-modes are
+        ignored.
+        """
         if not int(base_mode) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return ACCEPTED, DENIED
+            return ACCEPTED, ACCEPTED
         m, s = int(main), int(sub)
         if m == MAIN_AUTO:
-            s = s if s in _AUTO_SUBS else (SUB_LOITER if s == 0 else -1)
+            s = s if s in _AUTO_SUBS else (SUB_MISSION if s == 0 else -1)
             if s < 0:
-                return ACCEPTED, DENIED
+                self.statustext(mavlink2.MAV_SEVERITY_CRITICAL, "Unsupported auto mode")
+                return ACCEPTED, TEMPORARILY_REJECTED
         elif m in _MANUAL_MODES or m == MAIN_OFFBOARD:
             s = 0
         else:
-            return ACCEPTED, DENIED
+            return ACCEPTED, ACCEPTED
         mode: Mode = (m, s)
         return ACCEPTED, self.request_mode(t, mode)
 
@@ -315,6 +318,8 @@ class Px4Autopilot:
                 self.statustext(mavlink2.MAV_SEVERITY_CRITICAL, "Mission rejected: no mission")
                 return TEMPORARILY_REJECTED
         self.user = mode
+        if mode not in _PREVENT_ARMING:
+            self.after_disarm = mode
         self.failsafe = None
         self._failsafe_pending = False
         self._enter(mode, t)
@@ -327,7 +332,12 @@ class Px4Autopilot:
         )
         self._takeoff_alt_m = max(float(rel), 0.5)
         if not self.armed:
-            return ACCEPTED  # PX4: accepted, nothing flies
+            # PX4 (measured): accepted, the mode becomes TAKEOFF, nothing flies, no text
+            self.user = self.nav = TAKEOFF
+            self.mode_t = t
+            return ACCEPTED
+        if not math.isfinite(alt_amsl_m):
+            self.statustext(mavlink2.MAV_SEVERITY_INFO, f"Using default takeoff altitude: {rel:.1f} m")
         self.user = TAKEOFF
         self.failsafe = None
         self._enter(TAKEOFF, t)
@@ -337,7 +347,7 @@ class Px4Autopilot:
         """MAV_CMD_DO_REPOSITION (MAVSDK ``goto_location``): fly to a point and hold there (HOLD)."""
         if not self.armed or self.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND:
             return TEMPORARILY_REJECTED
-        self.user = HOLD
+        self.user = self.after_disarm = HOLD
         self.failsafe = None
         self._failsafe_pending = False
         self.nav = HOLD
@@ -382,6 +392,8 @@ class Px4Autopilot:
         )
         if not on_ground:
             self._contact_t = None
+            if self._landed_t is not None or not self.took_off:
+                self.statustext(mavlink2.MAV_SEVERITY_INFO, "Takeoff detected")  # PX4's land detector
             self._landed_t = None
             if not self.took_off:
                 self.took_off = True
@@ -422,9 +434,7 @@ class Px4Autopilot:
                 if not self._failsafe_pending:
                     self._failsafe_pending = True
                     self._failsafe_t = t
-                    self.statustext(
-                        mavlink2.MAV_SEVERITY_CRITICAL, "Failsafe activated: offboard signal lost"
-                    )
+                    self.statustext(mavlink2.MAV_SEVERITY_CRITICAL, "Failsafe activated")
                 elif t - (self._failsafe_t or t) >= self.timing.failsafe_switch_delay_s:
                     self._failsafe_pending = False
                     self._start_failsafe(t, int(self.params["COM_OBL_RC_ACT"]))
@@ -479,12 +489,19 @@ class Px4Autopilot:
         f, i, tm = self.fleet, self.i, self.timing
         if self.nav == TAKEOFF:
             if self._ob_phase == "spool" and t - self._ob_phase_t >= tm.spool_up_s:
-                self._ob_phase = None
+                self._ob_phase, self._ob_phase_t = "ramp", t
                 self._apply()
+            elif self._ob_phase == "ramp":
+                # PX4 ramps the climb rate up over MPC_TKO_RAMP_T
+                frac = (t - self._ob_phase_t) / max(self.params["MPC_TKO_RAMP_T"], 0.1)
+                if frac >= 1.0:
+                    self._ob_phase = None
+                    self._apply()
+                else:
+                    f.sp_speed_up_m_s[i] = max(0.1, frac) * self.params["MPC_TKO_SPEED"]
             elif self._ob_phase is None:
                 err = abs(f.pos_ned_m[i, 2] - (self.home_ned_m[2] - self._takeoff_alt_m))
                 if err < tm.takeoff_done_m and abs(f.vel_ned_m_s[i, 2]) < 0.2:
-                    self.statustext(mavlink2.MAV_SEVERITY_INFO, "Takeoff detected")
                     self.user = HOLD
                     self._enter(HOLD, t)
         elif self.nav == OFFBOARD:
@@ -523,8 +540,8 @@ class Px4Autopilot:
         self._failsafe_pending = False
         self._ob_phase = None
         self.statustext(mavlink2.MAV_SEVERITY_INFO, why)
-        # PX4 reverts to the last requested mode after a disarm
-        self.nav = self.user
+        # PX4 reverts to the last requested mode that allows arming (UserModeIntention::onDisarm)
+        self.nav = self.user = self.after_disarm
         self.landed_state = (
             mavlink2.MAV_LANDED_STATE_ON_GROUND
             if self.fleet.on_ground[self.i]

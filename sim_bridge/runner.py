@@ -99,6 +99,9 @@ class RunnerConfig:
     camera_on_gcs: bool = False
     param_overrides: dict[str, float] = field(default_factory=dict)
     log_interval_s: float = 10.0
+    #: default telemetry: "px4" = PX4 SITL's measured stream set (≈ 800 messages/s per vehicle),
+    #: "lean" = what MAVSDK and the agent need (≈ 360/s; 100+ vehicles in real time)
+    streams: str = "px4"
 
 
 @dataclass(slots=True)
@@ -134,6 +137,8 @@ class SimRunner:
             raise ConfigError("speed", f"must be > 0 (inf = free-running), got {config.speed!r}")
         if config.duration_s is not None and not (config.duration_s > 0):
             raise ConfigError("duration_s", f"must be > 0, got {config.duration_s!r}")
+        if config.streams not in ("px4", "lean"):
+            raise ConfigError("streams", f"must be 'px4' or 'lean', got {config.streams!r}")
         if not (0 < config.tick_hz <= 1000):
             raise ConfigError("tick_hz", "must be in (0, 1000]")
         self.config = config
@@ -185,6 +190,7 @@ class SimRunner:
                 camera_enabled=self.camera is not None,
                 camera_info=info,
                 log_interval_s=config.log_interval_s,
+                own_origin=sc.vehicles.local_origin == "own",
             )
             for i, s in enumerate(starts)
         ]
@@ -249,7 +255,7 @@ class SimRunner:
                     packer=pack_v2,
                 )
                 self._endpoints.append(ep)
-                v.links.append(Link("offboard", ep, self._scheduler(telemetry.OFFBOARD_RATES_HZ, i)))
+                v.links.append(Link("offboard", ep, self._scheduler(telemetry.stream_rates(self.config.streams, "offboard", v.has_gimbal), i)))
                 if p.gcs_port:
                     gp = p.gcs_local_port_base + i if p.gcs_local_port_base else 0
                     gep = await MavlinkEndpoint.open(
@@ -266,7 +272,7 @@ class SimRunner:
                         Link(
                             "gcs",
                             gep,
-                            self._scheduler(telemetry.GCS_RATES_HZ, i),
+                            self._scheduler(telemetry.stream_rates(self.config.streams, "gcs", v.has_gimbal), i),
                             camera_detections=self.config.camera_on_gcs,
                         )
                     )

@@ -99,6 +99,9 @@ class VehiclesConfig(_Section):
     gimbal: bool = Field(
         True, description="false: no gimbal (PX4 SITL's default): the camera is fixed at gimbal_pitch_deg, "
                           "levelled, yaw = heading; no GIMBAL_* messages; gimbal commands unanswered, as PX4")
+    local_origin: Literal["own", "shared"] = Field(
+        "own", description="own: each vehicle's LOCAL_POSITION_NED is about its spawn point (PX4's EKF "
+        "origin); shared: about the scenario home for all (not what PX4 does)")
 
     @model_validator(mode="after")
     def _check(self) -> VehiclesConfig:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,39 +48,141 @@ POSITION_TARGET_LOCAL_NED = M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED
 GIMBAL_MANAGER_INFORMATION = M.MAVLINK_MSG_ID_GIMBAL_MANAGER_INFORMATION
 GIMBAL_MANAGER_STATUS = M.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS
 GIMBAL_IDS = frozenset({GIMBAL_DEVICE_ATTITUDE_STATUS, GIMBAL_MANAGER_INFORMATION, GIMBAL_MANAGER_STATUS})
+ATTITUDE_TARGET = M.MAVLINK_MSG_ID_ATTITUDE_TARGET
+DISTANCE_SENSOR = M.MAVLINK_MSG_ID_DISTANCE_SENSOR
+ESTIMATOR_STATUS = M.MAVLINK_MSG_ID_ESTIMATOR_STATUS
+HIGHRES_IMU = M.MAVLINK_MSG_ID_HIGHRES_IMU
+MISSION_CURRENT = M.MAVLINK_MSG_ID_MISSION_CURRENT
+ODOMETRY = M.MAVLINK_MSG_ID_ODOMETRY
+OPEN_DRONE_ID_LOCATION = M.MAVLINK_MSG_ID_OPEN_DRONE_ID_LOCATION
+OPEN_DRONE_ID_SYSTEM = M.MAVLINK_MSG_ID_OPEN_DRONE_ID_SYSTEM
+PING = M.MAVLINK_MSG_ID_PING
+SCALED_PRESSURE = M.MAVLINK_MSG_ID_SCALED_PRESSURE
+SERVO_OUTPUT_RAW = M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW
+SYSTEM_TIME = M.MAVLINK_MSG_ID_SYSTEM_TIME
+TIMESYNC = M.MAVLINK_MSG_ID_TIMESYNC
+VFR_HUD = M.MAVLINK_MSG_ID_VFR_HUD
+VIBRATION = M.MAVLINK_MSG_ID_VIBRATION
+GPS_GLOBAL_ORIGIN = M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN
+FLIGHT_INFORMATION = M.MAVLINK_MSG_ID_FLIGHT_INFORMATION
+STORAGE_INFORMATION = M.MAVLINK_MSG_ID_STORAGE_INFORMATION
+# ids pymavlink 2.4.50 cannot encode: sent as raw frames (RawMessage), CRC extras from PX4's frames
+LINK_NODE_STATUS = 8
+PROTOCOL_VERSION = 300
+TIME_ESTIMATE_TO_TARGET = 380
+CURRENT_MODE = 436
+AVAILABLE_MODES = 435
 
+#: PX4 SITL's default streams, measured on real PX4 (``tests/data/px4_reference.json``, group
+#: ``streams``; "rare" there = 0.5 Hz here). Offboard-API link ("onboard" mode):
 OFFBOARD_RATES_HZ: dict[int, float] = {
     HEARTBEAT: 1.0,
     ATTITUDE: 100.0,
+    ATTITUDE_QUATERNION: 50.0,
+    ATTITUDE_TARGET: 10.0,
+    HIGHRES_IMU: 50.0,
+    GLOBAL_POSITION_INT: 50.0,
     LOCAL_POSITION_NED: 30.0,
+    ODOMETRY: 30.0,
+    ALTITUDE: 10.0,
+    DISTANCE_SENSOR: 10.0,
+    GPS_RAW_INT: 10.0,
+    POSITION_TARGET_LOCAL_NED: 10.0,
+    SERVO_OUTPUT_RAW: 10.0,
+    TIMESYNC: 10.0,
+    VFR_HUD: 10.0,
     SYS_STATUS: 5.0,
     EXTENDED_SYS_STATE: 5.0,
-    GLOBAL_POSITION_INT: 30.0,
-    ATTITUDE_QUATERNION: 10.0,
-    GPS_RAW_INT: 5.0,
-    BATTERY_STATUS: 1.0,
+    ESTIMATOR_STATUS: 1.0,
+    MISSION_CURRENT: 1.0,
+    OPEN_DRONE_ID_LOCATION: 1.0,
+    OPEN_DRONE_ID_SYSTEM: 1.0,
+    PING: 1.0,
+    SCALED_PRESSURE: 1.0,
+    SYSTEM_TIME: 1.0,
+    LINK_NODE_STATUS: 1.0,
+    BATTERY_STATUS: 0.5,
     HOME_POSITION: 0.5,
-    ALTITUDE: 10.0,
-    GIMBAL_DEVICE_ATTITUDE_STATUS: 10.0,
+    VIBRATION: 0.5,
+    CURRENT_MODE: 0.5,
+    TIME_ESTIMATE_TO_TARGET: 0.5,
+    GIMBAL_DEVICE_ATTITUDE_STATUS: 10.0,  # only with a gimbal (not PX4 SITL's default)
     GIMBAL_MANAGER_STATUS: 5.0,
-    POSITION_TARGET_LOCAL_NED: 0.0,
 }
+#: GCS link ("normal" mode + PX4 SITL's extra 50 Hz streams):
 GCS_RATES_HZ: dict[int, float] = {
     HEARTBEAT: 1.0,
     ATTITUDE: 50.0,
-    LOCAL_POSITION_NED: 50.0,
+    ATTITUDE_QUATERNION: 50.0,
+    ATTITUDE_TARGET: 50.0,
     GLOBAL_POSITION_INT: 50.0,
+    LOCAL_POSITION_NED: 50.0,
+    POSITION_TARGET_LOCAL_NED: 50.0,
+    SERVO_OUTPUT_RAW: 50.0,
+    GPS_RAW_INT: 5.0,
+    VFR_HUD: 4.0,
+    ALTITUDE: 1.0,
     SYS_STATUS: 1.0,
     EXTENDED_SYS_STATE: 1.0,
-    GPS_RAW_INT: 1.0,
+    MISSION_CURRENT: 1.0,
+    OPEN_DRONE_ID_LOCATION: 1.0,
+    OPEN_DRONE_ID_SYSTEM: 1.0,
+    SCALED_PRESSURE: 1.0,
+    LINK_NODE_STATUS: 1.0,
     BATTERY_STATUS: 0.5,
     HOME_POSITION: 0.5,
-    ALTITUDE: 1.0,
-    ATTITUDE_QUATERNION: 0.0,
+    DISTANCE_SENSOR: 0.5,
+    ESTIMATOR_STATUS: 0.5,
+    CURRENT_MODE: 0.5,
+    TIME_ESTIMATE_TO_TARGET: 0.5,
     GIMBAL_DEVICE_ATTITUDE_STATUS: 5.0,
     GIMBAL_MANAGER_STATUS: 0.5,
-    POSITION_TARGET_LOCAL_NED: 0.0,
+    ODOMETRY: 0.0,
+    HIGHRES_IMU: 0.0,
 }
+GIMBAL_STREAMS = frozenset({GIMBAL_DEVICE_ATTITUDE_STATUS, GIMBAL_MANAGER_STATUS})
+
+#: ``streams: lean`` (``sim-bridge run --streams lean``): what MAVSDK and the agent need at about half
+#: the messages (≈ 360/s per vehicle instead of ≈ 800) — for 100+ vehicles in real time; not PX4's set
+_LEAN = {
+    HEARTBEAT,
+    ATTITUDE,
+    LOCAL_POSITION_NED,
+    GLOBAL_POSITION_INT,
+    SYS_STATUS,
+    EXTENDED_SYS_STATE,
+    GPS_RAW_INT,
+    BATTERY_STATUS,
+    HOME_POSITION,
+    ALTITUDE,
+    ATTITUDE_QUATERNION,
+    POSITION_TARGET_LOCAL_NED,
+    *GIMBAL_STREAMS,
+}
+LEAN_OFFBOARD_RATES_HZ = {
+    k: (v if k != ATTITUDE_QUATERNION else 10.0) if k in _LEAN else 0.0 for k, v in OFFBOARD_RATES_HZ.items()
+}
+LEAN_OFFBOARD_RATES_HZ.update(
+    {GLOBAL_POSITION_INT: 30.0, GPS_RAW_INT: 5.0, BATTERY_STATUS: 1.0, POSITION_TARGET_LOCAL_NED: 0.0}
+)
+LEAN_GCS_RATES_HZ = {
+    k: (v if k in _LEAN and k not in (ATTITUDE_QUATERNION, POSITION_TARGET_LOCAL_NED) else 0.0)
+    for k, v in GCS_RATES_HZ.items()
+}
+LEAN_GCS_RATES_HZ[GPS_RAW_INT] = 1.0
+
+
+def stream_rates(profile: str, link: str, gimbal: bool = True) -> dict[int, float]:
+    """Default rates (Hz) of ``link`` ('offboard' | 'gcs') for ``profile`` ('px4' | 'lean')."""
+    table = {
+        ("px4", "offboard"): OFFBOARD_RATES_HZ,
+        ("px4", "gcs"): GCS_RATES_HZ,
+        ("lean", "offboard"): LEAN_OFFBOARD_RATES_HZ,
+        ("lean", "gcs"): LEAN_GCS_RATES_HZ,
+    }[(profile, link)]
+    return table if gimbal else {k: (0.0 if k in GIMBAL_STREAMS else v) for k, v in table.items()}
+
+
 #: streams SET_MESSAGE_INTERVAL may not change (PX4 answers MAV_RESULT_FAILED)
 FIXED_STREAMS = frozenset({HEARTBEAT})
 
@@ -132,7 +235,9 @@ class StreamScheduler:
     def interval_us(self, msgid: int) -> int:
         """MESSAGE_INTERVAL semantics: −1 off / not streamed, else µs."""
         s = self._streams.get(msgid)
-        return -1 if s is None or s.interval_s <= 0 else int(round(s.interval_s * 1e6))
+        if s is None:
+            return 0  # PX4 (measured): 0 for a message it does not stream at all
+        return -1 if s.interval_s <= 0 else int(round(s.interval_s * 1e6))
 
     def set_interval(self, msgid: int, interval_us: float, now: float) -> bool:
         """SET_MESSAGE_INTERVAL: −1 off, 0 default, > 0 µs. False if this link cannot stream it."""
@@ -291,22 +396,26 @@ class BatteryBank:
         return int(self.CELLS * (3.5 + 0.7 * self.remaining(i)) * 1000)
 
 
-_SENSORS = (
-    M.MAV_SYS_STATUS_SENSOR_3D_GYRO
-    | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+# SYS_STATUS sensor bits as PX4 SITL (SIH) reports them, disarmed and ready (measured)
+_PRESENT = (
+    M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | M.MAV_SYS_STATUS_SENSOR_3D_GYRO
     | M.MAV_SYS_STATUS_SENSOR_3D_MAG
     | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-    | M.MAV_SYS_STATUS_SENSOR_GPS
-    | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-    | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-    | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
-    | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-    | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-    | M.MAV_SYS_STATUS_AHRS
     | M.MAV_SYS_STATUS_SENSOR_BATTERY
-    | M.MAV_SYS_STATUS_PREARM_CHECK
+    | M.MAV_SYS_STATUS_SENSOR_GPS
+    | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
 )
+_ENABLED = _PRESENT | M.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+_SENSORS = (
+    _PRESENT
+    | M.MAV_SYS_STATUS_AHRS
+    | M.MAV_SYS_STATUS_LOGGING
+    | M.MAV_SYS_STATUS_PREARM_CHECK
+    | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | M.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
+    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+)  # health
 _NOT_READY = M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_PREARM_CHECK
 
 
@@ -364,8 +473,8 @@ def _sys_status(v, t):
     bat = v.battery
     i = v.i
     return M.MAVLink_sys_status_message(
-        _SENSORS,
-        _SENSORS,
+        _PRESENT,
+        _ENABLED,
         health,
         250,
         bat.voltage_mv(i),
@@ -411,7 +520,7 @@ def _attitude_quaternion(v, t):
 
 def _local_position_ned(v, t):
     snap, i = v.snap, v.i
-    p, vel = snap.pos[i], snap.vel[i]
+    p, vel = v.to_local(snap.pos[i]), snap.vel[i]
     return M.MAVLink_local_position_ned_message(_tb_ms(v, t), p[0], p[1], p[2], vel[0], vel[1], vel[2])
 
 
@@ -456,7 +565,7 @@ def _gps_raw_int(v, t):
 
 def _home_position(v, t):
     h = v.home_geo
-    hp = v.autopilot.home_ned_m
+    hp = v.to_local(v.autopilot.home_ned_m)
     return M.MAVLink_home_position_message(
         h[0],
         h[1],
@@ -517,7 +626,7 @@ def _gimbal_device_attitude_status(v, t):
 
 def _position_target_local_ned(v, t):
     f, i = v.fleet, v.i
-    p, vel = f.sp_pos_ned_m[i], f.sp_vel_ned_m_s[i]
+    p, vel = v.to_local(f.sp_pos_ned_m[i]), f.sp_vel_ned_m_s[i]
     return M.MAVLink_position_target_local_ned_message(
         _tb_ms(v, t),
         M.MAV_FRAME_LOCAL_NED,
@@ -567,6 +676,230 @@ def _gimbal_manager_status(v, t):
     return M.MAVLink_gimbal_manager_status_message(_tb_ms(v, t), flags, v.gimbal_device_id, 0, 0, 0, 0)
 
 
+class RawMessage(M.MAVLink_message):
+    """A message pymavlink cannot encode (PROTOCOL_VERSION, CURRENT_MODE…): id, CRC extra and payload."""
+
+    def __init__(self, msgid: int, name: str, crc_extra: int, payload: bytes) -> None:
+        super().__init__(msgid, name)
+        self._raw = payload
+        self._raw_crc_extra = crc_extra
+
+    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+        return M.MAVLink_message._pack(
+            self, mav, self._raw_crc_extra, self._raw
+        )  # pymavlink framing, this id
+
+
+def _attitude_target(v, t):
+    f, i = v.fleet, v.i
+    yaw = float(f.sp_yaw_rad[i]) if math.isfinite(f.sp_yaw_rad[i]) else float(f.yaw_rad[i])
+    q = quat_wxyz_zyx(yaw, float(f.pitch_rad[i]), float(f.roll_rad[i]))
+    thrust = 0.5 if f.motors_on[i] else 0.0
+    return M.MAVLink_attitude_target_message(
+        _tb_ms(v, t), 0, list(q), 0.0, 0.0, float(f.yaw_rate_rad_s[i]), thrust
+    )
+
+
+def _distance_sensor(v, t):
+    agl = max(v.home_down_m - v.snap.pos[v.i][2], 0.0)
+    cm = int(min(agl, 40.0) * 100)
+    return M.MAVLink_distance_sensor_message(
+        _tb_ms(v, t), 10, 4000, cm, M.MAV_DISTANCE_SENSOR_LASER, 0, M.MAV_SENSOR_ROTATION_PITCH_270, 0
+    )
+
+
+def _estimator_status(v, t):
+    flags = (
+        M.ESTIMATOR_ATTITUDE
+        | M.ESTIMATOR_VELOCITY_HORIZ
+        | M.ESTIMATOR_VELOCITY_VERT
+        | M.ESTIMATOR_POS_HORIZ_REL
+        | M.ESTIMATOR_POS_HORIZ_ABS
+        | M.ESTIMATOR_POS_VERT_ABS
+        | M.ESTIMATOR_PRED_POS_HORIZ_REL
+        | M.ESTIMATOR_PRED_POS_HORIZ_ABS
+    )
+    return M.MAVLink_estimator_status_message(_tu(v, t), flags, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.5, 0.5)
+
+
+def _highres_imu(v, t):
+    f, i = v.fleet, v.i
+    return M.MAVLink_highres_imu_message(
+        _tu(v, t),
+        0.0,
+        0.0,
+        -9.81,
+        0.0,
+        0.0,
+        float(f.yaw_rate_rad_s[i]),
+        0.2,
+        0.0,
+        0.4,
+        1013.25,
+        0.0,
+        float(v.home_alt_m - v.snap.pos[i][2]),
+        25.0,
+        0x1FFF,
+        0,
+    )
+
+
+def _mission_current(v, t):
+    n = v.missions.count(0) if getattr(v, "missions", None) is not None else 0
+    return M.MAVLink_mission_current_message(
+        0, n, M.MISSION_STATE_NO_MISSION if n == 0 else M.MISSION_STATE_NOT_STARTED, 0
+    )
+
+
+def _odometry(v, t):
+    snap, i = v.snap, v.i
+    p, vel = v.to_local(snap.pos[i]), snap.vel[i]
+    roll, pitch, yaw, yaw_rate = snap.att[i]
+    q = quat_wxyz_zyx(yaw, pitch, roll)
+    nan21 = [math.nan] * 21
+    return M.MAVLink_odometry_message(
+        _tu(v, t),
+        M.MAV_FRAME_LOCAL_NED,
+        M.MAV_FRAME_BODY_FRD,
+        p[0],
+        p[1],
+        p[2],
+        list(q),
+        vel[0],
+        vel[1],
+        vel[2],
+        0.0,
+        0.0,
+        yaw_rate,
+        nan21,
+        nan21,
+        0,
+        2,
+        100,
+    )  # MAV_ESTIMATOR_TYPE_EKF
+
+
+def _open_drone_id_location(v, t):
+    g, i = v.geo, v.i
+    vel = v.snap.vel[i]
+    alt = g.alt_mm[i] / 1000.0
+    return M.MAVLink_open_drone_id_location_message(
+        0,
+        0,
+        [0] * 20,
+        M.MAV_ODID_STATUS_GROUND
+        if v.autopilot.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+        else M.MAV_ODID_STATUS_AIRBORNE,
+        361,
+        0,
+        0,
+        g.lat_e7[i],
+        g.lon_e7[i],
+        alt,
+        alt,
+        M.MAV_ODID_HEIGHT_REF_OVER_TAKEOFF,
+        float(v.home_down_m - v.snap.pos[i][2]),
+        0,
+        0,
+        0,
+        0,
+        0xFFFF,
+        0,
+    )
+
+
+def _open_drone_id_system(v, t):
+    return M.MAVLink_open_drone_id_system_message(
+        0, 0, [0] * 20, 0, 0, 0, 0, 1, 0, -1000.0, -1000.0, 0, 0, -1000.0, 0
+    )
+
+
+def _ping(v, t):
+    v.ping_seq = (getattr(v, "ping_seq", 0) + 1) & 0xFFFFFFFF
+    return M.MAVLink_ping_message(_tu(v, t), v.ping_seq, 0, 0)
+
+
+def _scaled_pressure(v, t):
+    return M.MAVLink_scaled_pressure_message(_tb_ms(v, t), 1013.25, 0.0, 2500, 0)
+
+
+def _servo_output_raw(v, t):
+    pwm = 1500 if v.fleet.motors_on[v.i] else 900
+    return M.MAVLink_servo_output_raw_message(
+        int(_tu(v, t)) & 0xFFFFFFFF, 0, pwm, pwm, pwm, pwm, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0
+    )
+
+
+def _system_time(v, t):
+    return M.MAVLink_system_time_message(0, _tb_ms(v, t))
+
+
+def _timesync(v, t):
+    return M.MAVLink_timesync_message(0, int((t - v.boot_t) * 1e9))  # a request, as PX4 sends them
+
+
+def _vfr_hud(v, t):
+    snap, i = v.snap, v.i
+    vel = snap.vel[i]
+    hdg = int(round(math.degrees(snap.att[i][2]))) % 360
+    return M.MAVLink_vfr_hud_message(
+        0.0,
+        math.hypot(vel[0], vel[1]),
+        hdg,
+        50 if v.fleet.motors_on[i] else 0,
+        float(v.home_alt_m - snap.pos[i][2]),
+        -vel[2],
+    )
+
+
+def _vibration(v, t):
+    return M.MAVLink_vibration_message(_tu(v, t), 0.01, 0.01, 0.01, 0, 0, 0)
+
+
+def _gps_global_origin(v, t):
+    lat, lon, alt = v.origin_geo
+    return M.MAVLink_gps_global_origin_message(lat, lon, alt, _tu(v, t))
+
+
+def _flight_information(v, t):
+    ap = v.autopilot
+    arm_us = int((ap.armed_t - v.boot_t) * 1e6) if ap.armed else 0
+    return M.MAVLink_flight_information_message(_tb_ms(v, t), arm_us, 0, 0, 0)
+
+
+def _storage_information(v, t):
+    return M.MAVLink_storage_information_message(
+        _tb_ms(v, t), 0, 0, M.STORAGE_STATUS_EMPTY, 0.0, 0.0, 0.0, 0.0, 0.0, 0, b"", 0
+    )
+
+
+def _link_node_status(v, t):
+    return RawMessage(LINK_NODE_STATUS, "LINK_NODE_STATUS", 117, _U64.pack(_tu(v, t)) + bytes(18))
+
+
+def _protocol_version(v, t):
+    return RawMessage(
+        PROTOCOL_VERSION, "PROTOCOL_VERSION", 217, struct.pack("<HHH", 200, 100, 203) + bytes(16)
+    )
+
+
+def _time_estimate_to_target(v, t):
+    return RawMessage(
+        TIME_ESTIMATE_TO_TARGET, "TIME_ESTIMATE_TO_TARGET", 232, struct.pack("<5i", 0, -1, -1, -1, -1)
+    )
+
+
+def _current_mode(v, t):
+    cm = v.custom_mode()
+    return RawMessage(CURRENT_MODE, "CURRENT_MODE", 193, struct.pack("<IIB", cm, cm, 0))
+
+
+def _tu(v, t: float) -> int:
+    return int((t - v.boot_t) * 1e6)
+
+
+_U64 = struct.Struct("<Q")
+
 _BUILDERS = {
     HEARTBEAT: _heartbeat,
     SYS_STATUS: _sys_status,
@@ -583,6 +916,28 @@ _BUILDERS = {
     POSITION_TARGET_LOCAL_NED: _position_target_local_ned,
     GIMBAL_MANAGER_INFORMATION: _gimbal_manager_information,
     GIMBAL_MANAGER_STATUS: _gimbal_manager_status,
+    ATTITUDE_TARGET: _attitude_target,
+    DISTANCE_SENSOR: _distance_sensor,
+    ESTIMATOR_STATUS: _estimator_status,
+    HIGHRES_IMU: _highres_imu,
+    MISSION_CURRENT: _mission_current,
+    ODOMETRY: _odometry,
+    OPEN_DRONE_ID_LOCATION: _open_drone_id_location,
+    OPEN_DRONE_ID_SYSTEM: _open_drone_id_system,
+    PING: _ping,
+    SCALED_PRESSURE: _scaled_pressure,
+    SERVO_OUTPUT_RAW: _servo_output_raw,
+    SYSTEM_TIME: _system_time,
+    TIMESYNC: _timesync,
+    VFR_HUD: _vfr_hud,
+    VIBRATION: _vibration,
+    GPS_GLOBAL_ORIGIN: _gps_global_origin,
+    FLIGHT_INFORMATION: _flight_information,
+    STORAGE_INFORMATION: _storage_information,
+    LINK_NODE_STATUS: _link_node_status,
+    PROTOCOL_VERSION: _protocol_version,
+    TIME_ESTIMATE_TO_TARGET: _time_estimate_to_target,
+    CURRENT_MODE: _current_mode,
 }
 
 #: messages REQUEST_MESSAGE can produce from the autopilot component (besides AUTOPILOT_VERSION)

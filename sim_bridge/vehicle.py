@@ -21,6 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from sim_bridge import commands, px4, telemetry
 from sim_bridge.dynamics import Fleet
+from sim_bridge.mission import MissionStore
 from sim_bridge.params import ParamStore
 from sim_bridge.px4 import Px4Autopilot, Px4Timing
 from swarm_ctl.link.transport import MavlinkEndpoint, RateLimitedLog
@@ -31,12 +32,19 @@ COMP_CAMERA = M.MAV_COMP_ID_CAMERA
 
 #: PX4 v1.15.0 release: major << 24 | minor << 16 | patch << 8 | FIRMWARE_VERSION_TYPE_OFFICIAL
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | M.FIRMWARE_VERSION_TYPE_OFFICIAL
+#: PX4 SITL's AUTOPILOT_VERSION capabilities (measured) minus FTP and SET_ATTITUDE_TARGET, which the
+#: emulator does not serve (claiming them would make QGroundControl/MAVSDK use them)
 CAPABILITIES = (
     M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
     | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
     | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
     | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+    | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
 )
 
 
@@ -93,6 +101,7 @@ class SimVehicle:
         camera_enabled: bool = True,
         camera_info: Callable[[int], object] | None = None,
         log_interval_s: float = 10.0,
+        own_origin: bool = True,
     ) -> None:
         self.i = i
         self.sysid = sysid
@@ -108,10 +117,21 @@ class SimVehicle:
             __import__("logging").getLogger(f"{__name__}.sys{sysid}"), log_interval_s
         )
         self.params = ParamStore(param_overrides, on_change=self._param_changed)
+        self.missions = MissionStore(sysid)
         self.params.force("MAV_SYS_ID", sysid)
         home_lat, home_lon, home_alt = geo.home
         self.home_alt_m = float(home_alt)  # AMSL of the scenario home (NED origin)
         self.home_down_m = fleet.ground_down_m
+        # EKF origin of this vehicle in the fleet frame: its spawn point on the ground, as every PX4
+        # instance has its own (LOCAL_POSITION_NED, HOME_POSITION x/y/z and setpoints are about it);
+        # own_origin=False: the scenario home for all (one shared local frame, not PX4's behaviour)
+        self.origin_ned_m = self._ground_below() if own_origin else np.array([0.0, 0.0, fleet.ground_down_m])
+        self._origin = self.origin_ned_m.tolist()
+        from swarm_ctl.geometry.frames import ned_to_geodetic
+
+        olat, olon, oalt = ned_to_geodetic(self.origin_ned_m, *geo.home)
+        #: GPS_GLOBAL_ORIGIN (degE7, degE7, mm AMSL)
+        self.origin_geo = (int(round(float(olat) * 1e7)), int(round(float(olon) * 1e7)), int(round(float(oalt) * 1e3)))
         self.autopilot = Px4Autopilot(
             i,
             fleet,
@@ -153,6 +173,11 @@ class SimVehicle:
             int(round(float(alt) * 1e3)),
         )
         self._home_geo_src = home_ned.copy()
+
+    def to_local(self, p_fleet) -> list[float]:
+        """Fleet-frame NED -> this vehicle's local frame (about its EKF origin)."""
+        o = self._origin
+        return [p_fleet[0] - o[0], p_fleet[1] - o[1], p_fleet[2] - o[2]]
 
     def reported_pos(self) -> np.ndarray:
         f = self.fleet
@@ -239,13 +264,34 @@ class SimVehicle:
         """Send on ``link`` to ``addr``, else to the sender of the message being handled, else the remote."""
         link.endpoint.send(msg, self.sysid, compid, addr or link.reply_to)
 
+    def send_many(self, link: Link, msgs, compid: int = COMP_AUTOPILOT) -> None:
+        """Send a burst (e.g. ~900 PARAM_VALUEs) to the requester packed several per datagram, as PX4
+        does, so it fits a client's socket buffer."""
+        ep, dest = link.endpoint, link.reply_to
+        buf = bytearray()
+        for m in msgs:
+            frame = ep.pack(m, self.sysid, compid)
+            if buf and len(buf) + len(frame) > ep.max_datagram_bytes:
+                ep.send_bytes(bytes(buf), dest)
+                buf.clear()
+            buf += frame
+        if buf:
+            ep.send_bytes(bytes(buf), dest)
+
     def broadcast(self, msg, compid: int = COMP_AUTOPILOT) -> None:
         for link in self.links:
             link.endpoint.queue(msg, self.sysid, compid)
             link.endpoint.flush(link.peers(link.peer_t))  # rare (STATUSTEXT): the last peer, if any
 
     def statustext(self, severity: int, text: str) -> None:
-        self.broadcast(M.MAVLink_statustext_message(severity, text.encode()[:50]))
+        """STATUSTEXT; longer than 50 bytes -> chunks with one ``id`` and ``chunk_seq`` (as PX4 sends)."""
+        raw = text.encode()
+        if len(raw) <= 50:
+            self.broadcast(M.MAVLink_statustext_message(severity, raw, 0, 0))
+            return
+        self._text_id = getattr(self, "_text_id", 0) % 65535 + 1
+        for k in range(0, len(raw), 50):
+            self.broadcast(M.MAVLink_statustext_message(severity, raw[k : k + 50], self._text_id, k // 50))
 
     def emit_telemetry(self, t: float) -> None:
         """Send every stream that is due at ``t`` on each link (messages built once per tick)."""
@@ -289,8 +335,11 @@ class SimVehicle:
         elif mtype in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             if getattr(msg, "target_component", 0) not in (0, COMP_AUTOPILOT):
                 return
-            for out in self.params.handle(msg):
-                self.send(link, out)
+            self.send_many(link, self.params.handle(msg))
+        elif mtype.startswith("MISSION_"):
+            if getattr(msg, "target_system", 0) != self.sysid or getattr(msg, "target_component", 1) not in (0, 1):
+                return
+            self.missions.handle(msg, lambda out: self.send(link, out))
         elif mtype == "TIMESYNC":
             reply = telemetry.timesync_reply(msg, int((t - self.boot_t) * 1e9))
             if reply is not None:

@@ -402,7 +402,10 @@ async def run_emulated(opts: DemoOptions, progress: Progress | None = None,
             "base_port": ports.base_port, "tracking_start_sim_s": t_track0,
             "tracking_duration_s": opts.duration_s, "interrupted": interrupted.is_set(),
             "agent_loops": loop_stats}
+    # each agent logs about its own vehicle's EKF origin (as on PX4); the truth is in the world frame
+    origins = [v.origin_ned_m for v in runner.vehicles]
     record = from_step_logs(logs, truth_path=run_dir / "truth.jsonl", dt_s=cfg.control.dt_s,
+                            origin_offsets_ned_m=origins,
                             camera=cfg.camera.model(), desired_distance_m=cfg.control.desired_distance_m,
                             fov_deg=80.0, phases={Phase.TRACKING.value}, info=info,
                             # the paper's u, v: the centre of the target's bounding box, as the camera reports

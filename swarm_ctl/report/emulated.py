@@ -237,6 +237,7 @@ class EmulatedRunner:
             have_truth = truth_path.exists() and truth_path.stat().st_size > 0
             record = from_step_logs(paths, truth_path=truth_path if have_truth else None,
                                     phases={"tracking"}, resample_dt_s=float(spec.dt_s),
+                                    origin_offsets_ned_m=_origins(spec.motion, n, spec.seed),
                                     info={"runner": self.name, "seed": spec.seed, "motion": spec.motion,
                                           "scenario": spec.motion, "speed": self.speed})
         except RunRecordError as exc:
@@ -244,6 +245,19 @@ class EmulatedRunner:
         if record.steps > spec.steps:
             record = _head(record, spec.steps)
         return record
+
+
+def _origins(scenario: str, n: int, seed: int):
+    """Each vehicle's EKF origin in the scenario frame (its spawn point on the ground), as
+    ``sim-bridge run --scenario S --vehicles N --seed X`` places them: the agents log about those."""
+    from sim_bridge.scenario import resolve_scenario, with_vehicle_count
+    from swarm_ctl.config import validate
+
+    sc = with_vehicle_count(resolve_scenario(scenario), n)
+    sc = validate(type(sc), {**sc.model_dump(), "seed": seed}, source="seed")
+    if sc.vehicles.local_origin == "shared":
+        return None
+    return [[s.pos_ned_m[0], s.pos_ned_m[1], 0.0] for s in sc.vehicle_starts()]
 
 
 def _head(record: RunRecord, k: int) -> RunRecord:

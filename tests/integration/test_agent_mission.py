@@ -16,6 +16,7 @@ import pytest
 
 from swarm_ctl.agent.agent import Phase
 from swarm_ctl.agent.mission import Mission
+from swarm_ctl.agent.peers import LocalGeodetic
 from swarm_ctl.agent.safety import Mode
 from swarm_ctl.config import MissionConfig, load_yaml
 from swarm_ctl.link.codec import VELOCITY_YAW_RATE_TYPE_MASK
@@ -102,7 +103,11 @@ def test_three_vehicles_one_process_track_share_and_land(tmp_path):
                              "CI fusion of shares")
 
             def consistent() -> bool:  # the three estimates agree (frames and fusion are right)
-                est = [a.perception.ukf.pos_ned_m[:2] for a in mission.agents]
+                # each agent estimates in its own vehicle's local frame (PX4: one EKF origin per
+                # vehicle): compare through geodetic coordinates, in agent 0's frame
+                ref = LocalGeodetic.about(mission.agents[0]._home)
+                est = [ref.to_ned(*LocalGeodetic.about(a._home).to_geodetic(a.perception.ukf.pos_ned_m))[:2]
+                       for a in mission.agents]
                 return max(np.linalg.norm(e - est[0]) for e in est) < 5.0
 
             await wait_until(consistent, 15, "the three target estimates agree within 5 m")

@@ -123,7 +123,7 @@ async def test_mavsdk_flies_vehicle_0():
         assert sim.vehicles[0].autopilot.armed is False
         assert not sim.vehicles[1].autopilot.armed  # the others were left alone
     _check(obs)
-    assert obs["landed_mode"] == FlightMode.LAND
+    assert obs["landed_mode"] == FlightMode.HOLD  # PX4: the mode before LAND, once disarmed
 
 
 @pytest.mark.timeout(90)

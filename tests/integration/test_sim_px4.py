@@ -12,6 +12,7 @@ import asyncio
 import contextlib
 import math
 
+import numpy as np
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
@@ -245,8 +246,10 @@ async def test_pymavlink_full_flight():
         )
         await c.wait_type("STATUSTEXT", lambda m: "Disarmed by landing" in str(m.text), timeout_s=5.0)
         hb = await c.wait_type("HEARTBEAT")
-        assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED and is_mode(hb, mavutil.px4_map["LAND"])
-        # PX4 quirk: arming in LAND after landing is refused; HOLD first
+        # PX4 (measured): after the disarm, the last requested mode that allows arming (HOLD here)
+        assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED and is_mode(hb, HOLD_MODE)
+        # arming in LAND is refused; HOLD first
+        assert (await c.set_mode(mavutil.px4_map["LAND"]))[-1] == M.MAV_RESULT_ACCEPTED
         assert await c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [M.MAV_RESULT_TEMPORARILY_REJECTED]
         assert (await c.set_mode(HOLD_MODE))[-1] == M.MAV_RESULT_ACCEPTED
         assert await c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [M.MAV_RESULT_ACCEPTED]
@@ -259,14 +262,15 @@ async def test_offboard_refused_without_setpoint_stream():
     async with emulator(airborne(1)) as (sim, (c,)):
         await c.wait_type("HEARTBEAT", lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
         assert await c.set_mode(OFFBOARD_MODE) == [M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_TEMPORARILY_REJECTED]
-        # a stream slower than 2 Hz never qualifies either
-        c.start_stream(rate_hz=1.0)
-        await sim_elapsed(c, 2.5)
+        # PX4 (measured): a setpoint is current for COM_OF_LOSS_T (1 s); one older than that: refused
+        c.setpoint()
+        await sim_elapsed(c, 1.3)
         assert (await c.set_mode(OFFBOARD_MODE))[-1] == M.MAV_RESULT_TEMPORARILY_REJECTED
         assert is_mode(c.latest["HEARTBEAT"], HOLD_MODE)
-        # bad setpoints do not count as a stream: NaN, acceleration mask, unsupported frame
+        # bad setpoints do not count as a stream: inf, acceleration mask, unsupported frame
+        # (PX4, measured: NaN in *one* axis is accepted and keeps OFFBOARD)
         c.stop_stream()
-        c.start_stream(vx=math.nan)
+        c.start_stream(vx=math.inf)
         await sim_elapsed(c, 1.5)
         c.start_stream(mask=0x0C38)  # acceleration setpoint
         c.setpoint(frame=M.MAV_FRAME_GLOBAL_INT)
@@ -275,9 +279,11 @@ async def test_offboard_refused_without_setpoint_stream():
         faults = sim.vehicles[0].faults.counts
         assert faults["non-finite setpoint"] > 0 and faults["unsupported setpoint type_mask"] > 0
         assert faults["unsupported setpoint frame"] == 1
-        # a proper 20 Hz stream: accepted after ~1 s
+        # one current setpoint is enough (MAVSDK's set_velocity_ned + start()): accepted at once
+        c.setpoint()
+        assert await c.set_mode(OFFBOARD_MODE) == [M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_ACCEPTED]
         c.start_stream()
-        await enter_offboard(c)
+        await c.wait_type("HEARTBEAT", lambda m: is_mode(m, OFFBOARD_MODE))
 
 
 @pytest.mark.timeout(30)
@@ -336,7 +342,7 @@ async def test_parameters_round_trip():
     async with emulator(airborne(1)) as (sim, (c,)):
         c.record = True
         c.send(M.MAVLink_param_request_list_message(1, 1))
-        n = len(P.PARAM_SPECS)
+        n = len(P.ParamStore())  # every parameter PX4 SITL lists (~900), honoured or not
         await c.wait(
             lambda m: (
                 m.get_type() == "PARAM_VALUE"
@@ -356,9 +362,15 @@ async def test_parameters_round_trip():
         assert (
             await c.wait_type("PARAM_VALUE", lambda m: m.param_index == idx)
         ).param_id == "MIS_TAKEOFF_ALT"
-        # out of range: refused, the current value is echoed
-        assert (await c.param_set("MPC_XY_VEL_MAX", 500.0, P.REAL32)).param_value == pytest.approx(4.0)
         assert sim.fleet.max_speed_xy_m_s[0] == 4.0  # the parameter is honoured by the dynamics
+        # PX4 (measured): out of range is applied and echoed; the dynamics use it clamped to the range
+        assert (await c.param_set("MPC_XY_VEL_MAX", 500.0, P.REAL32)).param_value == pytest.approx(500.0)
+        assert sim.fleet.max_speed_xy_m_s[0] == 20.0
+        # PX4 (measured): a set with the wrong MAV_PARAM_TYPE is not answered and not applied
+        c.send(M.MAVLink_param_set_message(1, 1, b"MIS_TAKEOFF_ALT", P.encode_bytewise(7, P.INT32), P.INT32))
+        c.send(M.MAVLink_param_request_read_message(1, 1, b"MIS_TAKEOFF_ALT", -1))
+        m = await c.wait_type("PARAM_VALUE", lambda m: m.param_id == "MIS_TAKEOFF_ALT")
+        assert m.param_value == pytest.approx(2.5)
 
 
 @pytest.mark.timeout(30)
@@ -521,9 +533,10 @@ async def test_body_ned_velocity_is_rotated_by_heading_and_rtl_returns_home():
         heading = math.atan2(p1.y - p0.y, p1.x - p0.x)
         assert abs((heading - yaw + math.pi) % (2 * math.pi) - math.pi) < 0.1
         c.stop_stream()
+        # climbs to RTL_RETURN_ALT first (from 50 m: 60 m set here; PX4's default is 30 m), then heads home
+        assert (await c.param_set("RTL_RETURN_ALT", 60.0, P.REAL32)).param_value == pytest.approx(60.0)
         assert await c.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH) == [M.MAV_RESULT_ACCEPTED]
         await c.wait_type("HEARTBEAT", lambda m: is_mode(m, mavutil.px4_map["RTL"]))
-        # climbs to RTL_RETURN_ALT (60 m) first, then heads home
         await c.wait_type("LOCAL_POSITION_NED", lambda m: m.z < -59.0, timeout_s=10.0)
 
 
@@ -600,8 +613,9 @@ async def test_do_reposition_command_int_flies_there_in_hold():
         )
         ackm = await c.wait_type("COMMAND_ACK", lambda m: m.command == M.MAV_CMD_DO_REPOSITION)
         assert ackm.result == M.MAV_RESULT_ACCEPTED
+        goal_local = sim.vehicles[0].to_local(goal)  # LOCAL_POSITION_NED is about the vehicle's own origin
         near = await c.wait_type(
-            "LOCAL_POSITION_NED", lambda m: math.dist((m.x, m.y, m.z), goal) < 1.0, timeout_s=15.0
+            "LOCAL_POSITION_NED", lambda m: math.dist((m.x, m.y, m.z), goal_local) < 1.0, timeout_s=15.0
         )
         assert near is not None and is_mode(c.latest["HEARTBEAT"], HOLD_MODE)
 
@@ -610,7 +624,7 @@ async def test_do_reposition_command_int_flies_there_in_hold():
 @run_async(25.0)
 async def test_position_and_position_velocity_setpoints():
     async with emulator(airborne(1)) as (sim, (c,)):
-        p0 = sim.fleet.pos_ned_m[0].copy()
+        p0 = np.array(sim.vehicles[0].to_local(sim.fleet.pos_ned_m[0]))  # LOCAL_NED: about its own origin
         goal = p0 + (10.0, -5.0, -3.0)
         c.start_stream(
             mask=0x09F8, x=float(goal[0]), y=float(goal[1]), z=float(goal[2]), yaw=1.0
