@@ -54,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--streams",
         choices=("px4", "lean"),
         default="px4",
-        help="default telemetry: px4 = PX4 SITL's stream set (default), lean = half the messages (100+ vehicles)",
+        help="default telemetry: px4 = PX4 SITL's stream set, lean = half the messages (100+ vehicles)",
     )
     run.add_argument("--no-status", action="store_true", help="no live status line")
     run.add_argument("-v", "--verbose", action="count", default=0)
@@ -64,10 +64,16 @@ def build_parser() -> argparse.ArgumentParser:
     px4 = sub.add_parser("px4", help="run real PX4 SITL instances (SIH) in the foreground until Ctrl-C")
     px4.add_argument("instances", type=int, nargs="*", help="instance numbers (default: the first free)")
     px4.add_argument("-n", "--count", type=int, default=3, help="how many, when no numbers are given")
-    px4.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
-                     help="PX4 parameter set at boot (repeatable), e.g. MNT_MODE_IN=4")
-    px4.add_argument("--px4-dir", default=None,
-                     help="PX4 SITL build (default: $PX4_SITL_DIR, ../shared/px4-sitl)")
+    px4.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="PX4 parameter set at boot (repeatable), e.g. MNT_MODE_IN=4",
+    )
+    px4.add_argument(
+        "--px4-dir", default=None, help="PX4 SITL build (default: $PX4_SITL_DIR, ../shared/px4-sitl)"
+    )
     px4.add_argument("-v", "--verbose", action="count", default=0)
     px4.set_defaults(func=_px4)
     return parser
@@ -137,12 +143,16 @@ def _px4(args) -> int:
             raise SystemExit(f"sim-bridge px4: --param wants NAME=VALUE, got {item!r}")
         params[name.strip().upper()] = value.strip()
     with Px4Sitl(args.px4_dir) as sitl:
-        ports = sitl.start(None if args.instances else args.count,
-                           instances=args.instances or None, params=params)
+        ports = sitl.start(
+            None if args.instances else args.count, instances=args.instances or None, params=params
+        )
         for p in ports:
-            print(f"PX4 instance {p.instance}: sysid {p.system_id}, API udp 127.0.0.1:{p.api_local} -> "
-                  f"{p.api_remote}, GCS {p.gcs_local} -> {p.gcs_remote}, gimbal {p.gimbal_local} -> "
-                  f"{p.gimbal_remote}, log {sitl.log_path(p.instance)}", flush=True)
+            print(
+                f"PX4 instance {p.instance}: sysid {p.system_id}, API udp 127.0.0.1:{p.api_local} -> "
+                f"{p.api_remote}, GCS {p.gcs_local} -> {p.gcs_remote}, gimbal {p.gimbal_local} -> "
+                f"{p.gimbal_remote}, log {sitl.log_path(p.instance)}",
+                flush=True,
+            )
         signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
         try:
             while all(r.proc.poll() is None for r in sitl.running.values()):

@@ -32,8 +32,16 @@ REFERENCE_PATH = Path(__file__).resolve().parent.parent / "tests" / "data" / "px
 
 #: rate bands (Hz): a measured rate falls in [edge_k, edge_k+1) -> label_k; wide enough that load on
 #: a 2-core machine (PX4's 50 Hz measured as 40, 30 as 25) does not move a stream between bands
-_BANDS = ((0.7, "1Hz"), (1.5, "2Hz"), (3.5, "5Hz"), (7.0, "10Hz"), (14.0, "20-30Hz"), (36.0, "50Hz"),
-          (70.0, "100Hz"), (140.0, "200Hz"))
+_BANDS = (
+    (0.7, "1Hz"),
+    (1.5, "2Hz"),
+    (3.5, "5Hz"),
+    (7.0, "10Hz"),
+    (14.0, "20-30Hz"),
+    (36.0, "50Hz"),
+    (70.0, "100Hz"),
+    (140.0, "200Hz"),
+)
 
 
 def rate_band(times: list[float], window_s: float) -> str:
@@ -105,7 +113,9 @@ class Session:
         return await self.api.command(command, params, **kw)
 
     async def set_mode(self, main: int, sub: int = 0, **kw) -> list[int]:
-        return await self.command(M.MAV_CMD_DO_SET_MODE, [M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub], **kw)
+        return await self.command(
+            M.MAV_CMD_DO_SET_MODE, [M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub], **kw
+        )
 
     def mode_name(self) -> str:
         m = self.api.mode()
@@ -115,11 +125,14 @@ class Session:
 
     async def mode_next(self) -> str:
         """The mode of the next autopilot HEARTBEAT (they come at 1 Hz; the last one may be stale)."""
-        await self.api.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, self.wall(1.6))
+        await self.api.wait(
+            lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, self.wall(1.6)
+        )
         return self.mode_name()
 
     async def wait_ready(self) -> bool:
         """Until the autopilot reports pre-arm checks passed (SYS_STATUS health bit)."""
+
         def ok(m) -> bool:
             return m.get_type() == "SYS_STATUS" and bool(
                 m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
@@ -163,6 +176,7 @@ async def _open_session(target: Target) -> Session:
 
 #: answers and events, not streams
 _REPLIES = frozenset({"PARAM_VALUE", "COMMAND_ACK", "STATUSTEXT", "MISSION_COUNT", "MISSION_ACK"})
+
 
 async def probe_streams(s: Session) -> Obs:
     """Default streams and rates per link and component, disarmed on the ground, after boot."""
@@ -236,7 +250,9 @@ async def probe_identity(s: Session) -> Obs:
         obs[f"heartbeat.{f}"] = getattr(hb, f)
     st = s.api.last("SYS_STATUS")
     for f in ("present", "enabled", "health"):
-        obs.update(_bits(f"sys_status.{f}", getattr(st, f"onboard_control_sensors_{f}"), "MAV_SYS_STATUS_SENSOR"))
+        obs.update(
+            _bits(f"sys_status.{f}", getattr(st, f"onboard_control_sensors_{f}"), "MAV_SYS_STATUS_SENSOR")
+        )
     for msgid, name in _REQUESTS.items():
         t0 = s.api.now()
         acks = await s.command(M.MAV_CMD_REQUEST_MESSAGE, [msgid, 0, 0, 0, 0, 0, 0])
@@ -253,24 +269,39 @@ async def probe_identity(s: Session) -> Obs:
             obs["home_position.local_xyz_m"] = [round(hp.x, 1), round(hp.y, 1), round(hp.z, 1)]
         if name == "GPS_GLOBAL_ORIGIN" and got and (hp := s.api.last("HOME_POSITION")) is not None:
             o = got[0].msg
-            obs["gps_global_origin.equals_home_latlon"] = (o.latitude, o.longitude) == (hp.latitude, hp.longitude)
+            obs["gps_global_origin.equals_home_latlon"] = (o.latitude, o.longitude) == (
+                hp.latitude,
+                hp.longitude,
+            )
     t0 = s.api.now()
     acks = await s.command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, [1])
     obs["request_autopilot_capabilities.ack"] = acks
     obs["request_autopilot_capabilities.reply"] = bool(s.api.since(t0, "AUTOPILOT_VERSION"))
-    for msgid, name in ((30, "ATTITUDE"), (32, "LOCAL_POSITION_NED"), (0, "HEARTBEAT"), (331, "ODOMETRY"),
-                        (85, "POSITION_TARGET_LOCAL_NED"), (12345, "INVALID_12345")):
+    for msgid, name in (
+        (30, "ATTITUDE"),
+        (32, "LOCAL_POSITION_NED"),
+        (0, "HEARTBEAT"),
+        (331, "ODOMETRY"),
+        (85, "POSITION_TARGET_LOCAL_NED"),
+        (12345, "INVALID_12345"),
+    ):
         t0 = s.api.now()
         acks = await s.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, [msgid])
         mi = [r.msg for r in s.api.since(t0, "MESSAGE_INTERVAL") if r.msg.message_id == msgid]
         obs[f"get_message_interval.{name}.ack"] = acks
         obs[f"get_message_interval.{name}.interval_us"] = mi[0].interval_us if mi else None
     obs["set_message_interval.HEARTBEAT.ack"] = await s.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, [0, 200000])
-    obs["set_message_interval.INVALID_12345.ack"] = await s.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, [12345, 200000])
-    obs["set_message_interval.ATTITUDE_5Hz.ack"] = await s.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, [30, 200000])
+    obs["set_message_interval.INVALID_12345.ack"] = await s.command(
+        M.MAV_CMD_SET_MESSAGE_INTERVAL, [12345, 200000]
+    )
+    obs["set_message_interval.ATTITUDE_5Hz.ack"] = await s.command(
+        M.MAV_CMD_SET_MESSAGE_INTERVAL, [30, 200000]
+    )
     t0 = s.api.now()
     await s.sleep(2.0)
-    obs["set_message_interval.ATTITUDE_5Hz.rate"] = rate_band([r.t * s.speed for r in s.api.since(t0, "ATTITUDE")], 2.0)
+    obs["set_message_interval.ATTITUDE_5Hz.rate"] = rate_band(
+        [r.t * s.speed for r in s.api.since(t0, "ATTITUDE")], 2.0
+    )
     # TIMESYNC request: answered with tc1 = its clock, ts1 echoed
     t0 = s.api.now()
     s.api.send(M.MAVLink_timesync_message(0, 123456789))
@@ -281,10 +312,23 @@ async def probe_identity(s: Session) -> Obs:
 
 
 _MODES = {  # name -> (main, sub) as DO_SET_MODE param2/param3
-    "MANUAL": (1, 0), "ALTCTL": (2, 0), "POSCTL": (3, 0), "ACRO": (5, 0), "STABILIZED": (7, 0),
-    "HOLD": (4, 3), "TAKEOFF": (4, 2), "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6),
-    "AUTO_0": (4, 0), "AUTO_99": (4, 99), "OFFBOARD": (6, 0), "OFFBOARD_5": (6, 5), "MAIN_99": (99, 0),
-    "POSCTL_ORBIT": (3, 1), "ALTCTL_3": (2, 3),
+    "MANUAL": (1, 0),
+    "ALTCTL": (2, 0),
+    "POSCTL": (3, 0),
+    "ACRO": (5, 0),
+    "STABILIZED": (7, 0),
+    "HOLD": (4, 3),
+    "TAKEOFF": (4, 2),
+    "MISSION": (4, 4),
+    "RTL": (4, 5),
+    "LAND": (4, 6),
+    "AUTO_0": (4, 0),
+    "AUTO_99": (4, 99),
+    "OFFBOARD": (6, 0),
+    "OFFBOARD_5": (6, 5),
+    "MAIN_99": (99, 0),
+    "POSCTL_ORBIT": (3, 1),
+    "ALTCTL_3": (2, 3),
 }
 
 
@@ -304,9 +348,14 @@ async def probe_commands(s: Session) -> Obs:
     obs["set_mode.no_custom_flag.ack"] = await s.command(M.MAV_CMD_DO_SET_MODE, [0, 4, 3])
     # routing: broadcast system, broadcast component, another component, another system
     arm_req = (M.MAV_CMD_REQUEST_MESSAGE, [M.MAVLINK_MSG_ID_AUTOPILOT_VERSION])
-    for label, kw in (("target_sys0", {"target_system": 0}), ("target_comp0", {"target_component": 0}),
-                      ("target_comp100", {"target_component": 100}), ("target_comp154", {"target_component": 154}),
-                      ("target_comp250", {"target_component": 250}), ("target_sys42", {"target_system": 42})):
+    for label, kw in (
+        ("target_sys0", {"target_system": 0}),
+        ("target_comp0", {"target_component": 0}),
+        ("target_comp100", {"target_component": 100}),
+        ("target_comp154", {"target_component": 154}),
+        ("target_comp250", {"target_component": 250}),
+        ("target_sys42", {"target_system": 42}),
+    ):
         t0 = s.api.now()
         obs[f"routing.{label}.ack"] = await s.command(*arm_req, **kw)
         obs[f"routing.{label}.reply"] = bool(s.api.since(t0, "AUTOPILOT_VERSION"))
@@ -314,7 +363,9 @@ async def probe_commands(s: Session) -> Obs:
     obs["nan_param1_arm.ack"] = await s.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [math.nan])
     # take-off while disarmed; arming in LAND; disarm while disarmed
     t0 = s.api.now()
-    obs["takeoff_disarmed.ack"] = await s.command(M.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, math.nan, math.nan, math.nan, math.nan])
+    obs["takeoff_disarmed.ack"] = await s.command(
+        M.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, math.nan, math.nan, math.nan, math.nan]
+    )
     obs["takeoff_disarmed.mode"] = await s.mode_next()
     obs["takeoff_disarmed.texts"] = await s.texts_during(t0)
     await s.set_mode(4, 3)
@@ -324,7 +375,9 @@ async def probe_commands(s: Session) -> Obs:
     obs["arm_in_land.texts"] = await s.texts_during(t0)
     await s.set_mode(4, 3)
     obs["disarm_disarmed.ack"] = await s.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [0])
-    obs["land_disarmed.ack"] = await s.command(M.MAV_CMD_NAV_LAND, [0, 0, 0, math.nan, math.nan, math.nan, math.nan])
+    obs["land_disarmed.ack"] = await s.command(
+        M.MAV_CMD_NAV_LAND, [0, 0, 0, math.nan, math.nan, math.nan, math.nan]
+    )
     obs["land_disarmed.mode"] = await s.mode_next()
     obs["rtl_disarmed.ack"] = await s.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
     obs["rtl_disarmed.mode"] = await s.mode_next()
@@ -343,16 +396,64 @@ async def probe_commands(s: Session) -> Obs:
 
 #: parameters whose presence, type and default are compared (PX4 names)
 PARAM_NAMES = (
-    "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_DISARM_PRFLT", "COM_DISARM_LAND", "COM_RC_IN_MODE",
-    "COM_ARM_WO_GPS", "COM_RCL_EXCEPT", "COM_POS_FS_DELAY", "COM_LOW_BAT_ACT", "NAV_DLL_ACT", "NAV_RCL_ACT",
-    "MPC_XY_VEL_MAX", "MPC_XY_CRUISE", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_ACC_HOR", "MPC_ACC_HOR_MAX",
-    "MPC_ACC_UP_MAX", "MPC_ACC_DOWN_MAX", "MPC_JERK_AUTO", "MPC_JERK_MAX", "MPC_TKO_SPEED", "MPC_TKO_RAMP_T",
-    "MPC_LAND_SPEED", "MPC_LAND_ALT1", "MPC_LAND_ALT2", "MPC_Z_V_AUTO_UP", "MPC_Z_V_AUTO_DN", "MPC_YAWRAUTO_MAX",
-    "MPC_XY_P", "MPC_Z_P", "MPC_XY_VEL_P_ACC", "MPC_TILTMAX_AIR", "MPC_POS_MODE", "MC_YAWRATE_MAX",
-    "MIS_TAKEOFF_ALT", "RTL_RETURN_ALT", "RTL_DESCEND_ALT", "RTL_LAND_DELAY", "GF_ACTION", "GF_MAX_HOR_DIST",
-    "GF_MAX_VER_DIST", "MNT_MODE_IN", "MNT_MODE_OUT", "MNT_RATE_PITCH", "BAT1_CAPACITY", "BAT1_N_CELLS",
-    "SYS_HITL", "SYS_AUTOSTART", "MAV_SYS_ID", "MAV_COMP_ID", "MAV_TYPE", "LNDMC_Z_VEL_MAX", "EKF2_HGT_REF",
-    "SDLOG_MODE", "CBRK_SUPPLY_CHK", "COM_FLTMODE1", "SIH_VEHICLE_TYPE",
+    "COM_OF_LOSS_T",
+    "COM_OBL_RC_ACT",
+    "COM_DISARM_PRFLT",
+    "COM_DISARM_LAND",
+    "COM_RC_IN_MODE",
+    "COM_ARM_WO_GPS",
+    "COM_RCL_EXCEPT",
+    "COM_POS_FS_DELAY",
+    "COM_LOW_BAT_ACT",
+    "NAV_DLL_ACT",
+    "NAV_RCL_ACT",
+    "MPC_XY_VEL_MAX",
+    "MPC_XY_CRUISE",
+    "MPC_Z_VEL_MAX_UP",
+    "MPC_Z_VEL_MAX_DN",
+    "MPC_ACC_HOR",
+    "MPC_ACC_HOR_MAX",
+    "MPC_ACC_UP_MAX",
+    "MPC_ACC_DOWN_MAX",
+    "MPC_JERK_AUTO",
+    "MPC_JERK_MAX",
+    "MPC_TKO_SPEED",
+    "MPC_TKO_RAMP_T",
+    "MPC_LAND_SPEED",
+    "MPC_LAND_ALT1",
+    "MPC_LAND_ALT2",
+    "MPC_Z_V_AUTO_UP",
+    "MPC_Z_V_AUTO_DN",
+    "MPC_YAWRAUTO_MAX",
+    "MPC_XY_P",
+    "MPC_Z_P",
+    "MPC_XY_VEL_P_ACC",
+    "MPC_TILTMAX_AIR",
+    "MPC_POS_MODE",
+    "MC_YAWRATE_MAX",
+    "MIS_TAKEOFF_ALT",
+    "RTL_RETURN_ALT",
+    "RTL_DESCEND_ALT",
+    "RTL_LAND_DELAY",
+    "GF_ACTION",
+    "GF_MAX_HOR_DIST",
+    "GF_MAX_VER_DIST",
+    "MNT_MODE_IN",
+    "MNT_MODE_OUT",
+    "MNT_RATE_PITCH",
+    "BAT1_CAPACITY",
+    "BAT1_N_CELLS",
+    "SYS_HITL",
+    "SYS_AUTOSTART",
+    "MAV_SYS_ID",
+    "MAV_COMP_ID",
+    "MAV_TYPE",
+    "LNDMC_Z_VEL_MAX",
+    "EKF2_HGT_REF",
+    "SDLOG_MODE",
+    "CBRK_SUPPLY_CHK",
+    "COM_FLTMODE1",
+    "SIH_VEHICLE_TYPE",
 )
 
 
@@ -376,7 +477,9 @@ async def _param_set(s: Session, name: str, value: float, ptype: int) -> list:
     from sim_bridge import params as P
 
     t0 = s.api.now()
-    s.api.send(M.MAVLink_param_set_message(s.target.sysid, 1, name.encode(), P.encode_bytewise(value, ptype), ptype))
+    s.api.send(
+        M.MAVLink_param_set_message(s.target.sysid, 1, name.encode(), P.encode_bytewise(value, ptype), ptype)
+    )
     await s.api.wait_type("PARAM_VALUE", s.wall(0.6), lambda m: m.param_id == name)
     await s.sleep(0.3)
     return [r.msg for r in s.api.since(t0, "PARAM_VALUE") if r.msg.param_id == name]
@@ -392,7 +495,9 @@ async def probe_params(s: Session) -> Obs:
     count = first.param_count if first is not None else 0
     await s.sleep(min(6.0, 1.0 + count / 200))
     got = {r.msg.param_index for r in s.api.since(t0, "PARAM_VALUE")}
-    obs["list.count_band"] = "none" if not count else ">=500" if count >= 500 else ">=100" if count >= 100 else "<100"
+    obs["list.count_band"] = (
+        "none" if not count else ">=500" if count >= 500 else ">=100" if count >= 100 else "<100"
+    )
     obs["list.all_indices_received"] = bool(count) and len(got & set(range(count))) == count
     for name in PARAM_NAMES:
         vals = await _param_read(s, name)
@@ -427,8 +532,23 @@ async def probe_params(s: Session) -> Obs:
 
 
 def _mission_item(sysid: int, seq: int, command: int, mission_type: int, lat=473977420, lon=85455940, z=10.0):
-    return M.MAVLink_mission_item_int_message(sysid, 1, seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command,
-                                              0, 1, 0, 0, 0, math.nan, lat, lon, z, mission_type)
+    return M.MAVLink_mission_item_int_message(
+        sysid,
+        1,
+        seq,
+        M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        command,
+        0,
+        1,
+        0,
+        0,
+        0,
+        math.nan,
+        lat,
+        lon,
+        z,
+        mission_type,
+    )
 
 
 async def _mission_download(s: Session, mission_type: int) -> dict:
@@ -457,8 +577,9 @@ async def _mission_upload(s: Session, items: list, mission_type: int) -> dict:
     s.api.send(M.MAVLink_mission_count_message(s.target.sysid, 1, len(items), mission_type))
     out: dict = {"requests": []}
     while True:
-        m = await s.api.wait(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"),
-                             s.wall(1.5))
+        m = await s.api.wait(
+            lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), s.wall(1.5)
+        )
         if m is None:
             out["result"] = "timeout"
             return out
@@ -478,8 +599,11 @@ async def probe_mission(s: Session) -> Obs:
     for t, tname in ((0, "mission"), (1, "fence"), (2, "rally")):
         for k, v in (await _mission_download(s, t)).items():
             obs[f"download0.{tname}.{k}"] = v
-    items = [_mission_item(sid, 0, M.MAV_CMD_NAV_TAKEOFF, 0), _mission_item(sid, 1, M.MAV_CMD_NAV_WAYPOINT, 0, z=15.0),
-             _mission_item(sid, 2, M.MAV_CMD_NAV_LAND, 0, z=0.0)]
+    items = [
+        _mission_item(sid, 0, M.MAV_CMD_NAV_TAKEOFF, 0),
+        _mission_item(sid, 1, M.MAV_CMD_NAV_WAYPOINT, 0, z=15.0),
+        _mission_item(sid, 2, M.MAV_CMD_NAV_LAND, 0, z=0.0),
+    ]
     for k, v in (await _mission_upload(s, items, 0)).items():
         obs[f"upload3.{k}"] = v
     for k, v in (await _mission_download(s, 0)).items():
@@ -504,14 +628,27 @@ async def probe_flight(s: Session) -> Obs:
     obs["ready"] = True
     t0 = api.now()
     obs["arm.ack"] = await s.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1])
-    obs["takeoff.ack"] = await s.command(M.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, math.nan, math.nan, math.nan, math.nan])
+    obs["takeoff.ack"] = await s.command(
+        M.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, math.nan, math.nan, math.nan, math.nan]
+    )
     t_cmd = api.now()
     mode_takeoff = await api.wait_mode(4, 2, s.wall(3.0))
     obs["takeoff.mode_seen"] = mode_takeoff is not None
-    air = await api.wait_type("EXTENDED_SYS_STATE", s.wall(5.0), lambda m: m.landed_state != M.MAV_LANDED_STATE_ON_GROUND)
-    obs["takeoff.leave_ground_s"] = time_band(None if air is None else s.elapsed(t_cmd), (0.5, 1.0, 2.0, 3.0, 5.0))
-    hold = await api.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
-                          and (m.custom_mode >> 16) & 0xFF == 4 and (m.custom_mode >> 24) & 0xFF == 3, s.wall(15.0))
+    air = await api.wait_type(
+        "EXTENDED_SYS_STATE", s.wall(5.0), lambda m: m.landed_state != M.MAV_LANDED_STATE_ON_GROUND
+    )
+    obs["takeoff.leave_ground_s"] = time_band(
+        None if air is None else s.elapsed(t_cmd), (0.5, 1.0, 2.0, 3.0, 5.0)
+    )
+    hold = await api.wait(
+        lambda m: (
+            m.get_type() == "HEARTBEAT"
+            and m.get_srcComponent() == 1
+            and (m.custom_mode >> 16) & 0xFF == 4
+            and (m.custom_mode >> 24) & 0xFF == 3
+        ),
+        s.wall(15.0),
+    )
     obs["takeoff.to_hold_s"] = time_band(None if hold is None else s.elapsed(t_cmd), (2, 3, 4, 5, 6, 8, 10))
     lp = api.last("LOCAL_POSITION_NED")
     obs["takeoff.alt_at_hold_m"] = round(-lp.z * 2) / 2 if lp else None
@@ -552,7 +689,10 @@ async def probe_flight(s: Session) -> Obs:
         stream["yaw"] = hdg + math.pi / 2
         await s.sleep(2.0)
         att = api.last("ATTITUDE")
-        obs["yaw_step_90.err_2s_deg"] = round(abs(math.degrees((att.yaw - hdg - math.pi / 2 + math.pi) % (2 * math.pi) - math.pi)) / 10) * 10
+        obs["yaw_step_90.err_2s_deg"] = (
+            round(abs(math.degrees((att.yaw - hdg - math.pi / 2 + math.pi) % (2 * math.pi) - math.pi)) / 10)
+            * 10
+        )
         # a NaN in one axis: refused; the stream of NaN setpoints does not keep OFFBOARD
         t2 = api.now()
         stream["nan"] = True
@@ -568,8 +708,12 @@ async def probe_flight(s: Session) -> Obs:
         task.cancel()
     fs = await api.wait_type("STATUSTEXT", s.wall(3.0), lambda m: "ailsafe" in clean_text(m.text))
     obs["loss.failsafe_text_s"] = time_band(None if fs is None else s.elapsed(t3), (0.5, 1.0, 1.3, 2.0))
-    left = await api.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
-                          and (m.custom_mode >> 16) & 0xFF != 6, s.wall(3.0))
+    left = await api.wait(
+        lambda m: (
+            m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and (m.custom_mode >> 16) & 0xFF != 6
+        ),
+        s.wall(3.0),
+    )
     obs["loss.left_offboard_s"] = time_band(None if left is None else s.elapsed(t3), (1.0, 3.5))
     await s.sleep(0.5)
     obs["loss.mode"] = await s.mode_next()
@@ -578,11 +722,19 @@ async def probe_flight(s: Session) -> Obs:
     # land, auto-disarm, mode after
     t4 = api.now()
     obs["land.ack"] = await s.command(M.MAV_CMD_NAV_LAND, [0, 0, 0, math.nan, math.nan, math.nan, math.nan])
-    landed = await api.wait_type("EXTENDED_SYS_STATE", s.wall(20.0), lambda m: m.landed_state == M.MAV_LANDED_STATE_ON_GROUND)
+    landed = await api.wait_type(
+        "EXTENDED_SYS_STATE", s.wall(20.0), lambda m: m.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+    )
     obs["land.landed_s"] = time_band(None if landed is None else s.elapsed(t4), (2, 4, 6, 8, 12, 16))
     t5 = api.now()
-    disarmed = await api.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
-                              and not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, s.wall(6.0))
+    disarmed = await api.wait(
+        lambda m: (
+            m.get_type() == "HEARTBEAT"
+            and m.get_srcComponent() == 1
+            and not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+        ),
+        s.wall(6.0),
+    )
     obs["land.disarm_after_landed_s"] = time_band(None if disarmed is None else s.elapsed(t5), (1, 2, 3, 4))
     await s.mode_next()
     obs["land.mode_after_disarm"] = await s.mode_next()
@@ -616,6 +768,7 @@ async def run_group(name: str, target: Target) -> Obs:
 # ----------------------------------------------------------------------------------------------
 # comparison
 
+
 def compare(reference: Obs, observed: Obs, unstable: set[str] | frozenset[str] = frozenset()) -> list[dict]:
     """Item-by-item rows {item, px4, emulator, agree} over the union of items (minus ``unstable``).
 
@@ -648,8 +801,10 @@ def load_reference(path: Path = REFERENCE_PATH) -> dict:
 # ----------------------------------------------------------------------------------------------
 # running on either autopilot
 
-async def observe_emulator(groups: list[str] | None = None, speed: float = 1.0,
-                           extra_args: tuple[str, ...] = ()) -> Obs:
+
+async def observe_emulator(
+    groups: list[str] | None = None, speed: float = 1.0, extra_args: tuple[str, ...] = ()
+) -> Obs:
     """Every group on its own vehicle of one ``sim-bridge run`` process (its defaults: a PX4 SITL
     stand-in), each on private ports, concurrently — what a client of ``sim-bridge run`` sees."""
     import subprocess
@@ -661,9 +816,26 @@ async def observe_emulator(groups: list[str] | None = None, speed: float = 1.0,
     n = len(names)
     api0, gcs0, remote0 = (consecutive_free_udp_ports(n) for _ in range(3))
     gcs_remote = consecutive_free_udp_ports(1)
-    cmd = [sys.executable, "-m", "sim_bridge.cli", "run", "--vehicles", str(n), "--speed", repr(speed),
-           "--local-port-base", str(api0), "--gcs-local-port-base", str(gcs0), "--base-port", str(remote0),
-           "--gcs-port", str(gcs_remote), "--no-status", *extra_args]
+    cmd = [
+        sys.executable,
+        "-m",
+        "sim_bridge.cli",
+        "run",
+        "--vehicles",
+        str(n),
+        "--speed",
+        repr(speed),
+        "--local-port-base",
+        str(api0),
+        "--gcs-local-port-base",
+        str(gcs0),
+        "--base-port",
+        str(remote0),
+        "--gcs-port",
+        str(gcs_remote),
+        "--no-status",
+        *extra_args,
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         targets = [Target(("127.0.0.1", api0 + i), ("127.0.0.1", gcs0 + i), i + 1, speed) for i in range(n)]
@@ -681,7 +853,9 @@ async def observe_emulator(groups: list[str] | None = None, speed: float = 1.0,
     return out
 
 
-async def observe_px4(groups: list[str] | None = None, max_parallel: int = 3, params: dict | None = None) -> Obs:
+async def observe_px4(
+    groups: list[str] | None = None, max_parallel: int = 3, params: dict | None = None
+) -> Obs:
     """Every group on its own freshly booted PX4 SITL instance (``max_parallel`` at a time)."""
     from sim_bridge.px4_sitl import Px4Sitl
 
@@ -695,7 +869,9 @@ async def observe_px4(groups: list[str] | None = None, max_parallel: int = 3, pa
                 targets = [
                     Target(("127.0.0.1", p.api_local), ("127.0.0.1", p.gcs_local), p.system_id) for p in ports
                 ]
-                results = await asyncio.gather(*(run_group(n, t) for n, t in zip(batch, targets, strict=True)))
+                results = await asyncio.gather(
+                    *(run_group(n, t) for n, t in zip(batch, targets, strict=True))
+                )
             finally:
                 await asyncio.to_thread(sitl.stop, [p.instance for p in ports])
             for r in results:
@@ -703,8 +879,18 @@ async def observe_px4(groups: list[str] | None = None, max_parallel: int = 3, pa
     return out
 
 
-__all__ = ["GROUPS", "Obs", "REFERENCE_PATH", "Target", "compare", "observe_emulator", "observe_px4",
-           "rate_band", "report", "time_band"]
+__all__ = [
+    "GROUPS",
+    "Obs",
+    "REFERENCE_PATH",
+    "Target",
+    "compare",
+    "observe_emulator",
+    "observe_px4",
+    "rate_band",
+    "report",
+    "time_band",
+]
 
 
 async def dump_params(target: Target) -> list[tuple[str, int, float]]:

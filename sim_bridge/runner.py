@@ -255,7 +255,8 @@ class SimRunner:
                     packer=pack_v2,
                 )
                 self._endpoints.append(ep)
-                v.links.append(Link("offboard", ep, self._scheduler(telemetry.stream_rates(self.config.streams, "offboard", v.has_gimbal), i)))
+                rates = telemetry.stream_rates(self.config.streams, "offboard", v.has_gimbal)
+                v.links.append(Link("offboard", ep, self._scheduler(rates, i)))
                 if p.gcs_port:
                     gp = p.gcs_local_port_base + i if p.gcs_local_port_base else 0
                     gep = await MavlinkEndpoint.open(
@@ -272,7 +273,8 @@ class SimRunner:
                         Link(
                             "gcs",
                             gep,
-                            self._scheduler(telemetry.stream_rates(self.config.streams, "gcs", v.has_gimbal), i),
+                            self._scheduler(telemetry.stream_rates(self.config.streams, "gcs", v.has_gimbal),
+                                            i),
                             camera_detections=self.config.camera_on_gcs,
                         )
                     )

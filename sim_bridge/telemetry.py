@@ -781,7 +781,6 @@ def _odometry(v, t):
 
 def _open_drone_id_location(v, t):
     g, i = v.geo, v.i
-    vel = v.snap.vel[i]
     alt = g.alt_mm[i] / 1000.0
     return M.MAVLink_open_drone_id_location_message(
         0,

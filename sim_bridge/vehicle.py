@@ -131,7 +131,11 @@ class SimVehicle:
 
         olat, olon, oalt = ned_to_geodetic(self.origin_ned_m, *geo.home)
         #: GPS_GLOBAL_ORIGIN (degE7, degE7, mm AMSL)
-        self.origin_geo = (int(round(float(olat) * 1e7)), int(round(float(olon) * 1e7)), int(round(float(oalt) * 1e3)))
+        self.origin_geo = (
+            int(round(float(olat) * 1e7)),
+            int(round(float(olon) * 1e7)),
+            int(round(float(oalt) * 1e3)),
+        )
         self.autopilot = Px4Autopilot(
             i,
             fleet,
@@ -337,7 +341,7 @@ class SimVehicle:
                 return
             self.send_many(link, self.params.handle(msg))
         elif mtype.startswith("MISSION_"):
-            if getattr(msg, "target_system", 0) != self.sysid or getattr(msg, "target_component", 1) not in (0, 1):
+            if target != self.sysid or getattr(msg, "target_component", 1) not in (0, COMP_AUTOPILOT):
                 return
             self.missions.handle(msg, lambda out: self.send(link, out))
         elif mtype == "TIMESYNC":

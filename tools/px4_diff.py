@@ -24,7 +24,9 @@ from sim_bridge import conformance as C  # noqa: E402
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reference", type=Path, default=C.REFERENCE_PATH)
-    ap.add_argument("--live", action="store_true", help="observe PX4 SITL now instead of reading the reference")
+    ap.add_argument(
+        "--live", action="store_true", help="observe PX4 SITL now instead of reading the reference"
+    )
     ap.add_argument("--all", action="store_true", help="list agreeing items too")
     ap.add_argument("--json", type=Path, default=None, help="write the rows as JSON")
     args = ap.parse_args(argv)

@@ -44,7 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     groups = args.groups.split(",")
     runs = [asyncio.run(C.observe_px4(groups)) for _ in range(args.runs)]
     obs = runs[0]
-    unstable = sorted({k for r in runs[1:] for k in set(obs) | set(r) if obs.get(k, "absent") != r.get(k, "absent")})
+    unstable = sorted(
+        {k for r in runs[1:] for k in set(obs) | set(r) if obs.get(k, "absent") != r.get(k, "absent")}
+    )
     sitl = find_px4_sitl_dir()
     commit = ""
     readme = sitl / "README.md" if sitl else None

@@ -1,4 +1,4 @@
-"""Client flows run unchanged against real PX4 SITL and against the emulator (tests/integration/test_px4_flows.py).
+"""Client flows run unchanged against real PX4 SITL and the emulator (test_px4_flows.py).
 
 Each flow takes a :class:`Vehicle` (where its bound API port is, its system id, and ``speed``: simulated
 seconds per wall second, 1 for PX4) and returns plain observations; the tests assert the same
@@ -208,8 +208,12 @@ def mavutil_flow(v: Vehicle) -> dict:
         gp = m.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=v.wall(5.0))
         obs["global_position"] = gp is not None and gp.lat != 0
         m.param_fetch_one("MIS_TAKEOFF_ALT")
-        pv = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=v.wall(5.0),
-                          condition="PARAM_VALUE.param_id=='MIS_TAKEOFF_ALT'")
+        pv = m.recv_match(
+            type="PARAM_VALUE",
+            blocking=True,
+            timeout=v.wall(5.0),
+            condition="PARAM_VALUE.param_id=='MIS_TAKEOFF_ALT'",
+        )
         obs["MIS_TAKEOFF_ALT"] = None if pv is None else round(pv.param_value, 2)
         m.wait_heartbeat(timeout=v.wall(3.0))
         obs["flightmode0"] = m.flightmode
@@ -217,17 +221,22 @@ def mavutil_flow(v: Vehicle) -> dict:
         deadline_msgs = 400
         for _ in range(deadline_msgs):
             st = m.recv_match(type="SYS_STATUS", blocking=True, timeout=v.wall(2.0))
-            if st is not None and st.onboard_control_sensors_health & mavutil.mavlink.MAV_SYS_STATUS_PREARM_CHECK:
+            if (
+                st is not None
+                and st.onboard_control_sensors_health & mavutil.mavlink.MAV_SYS_STATUS_PREARM_CHECK
+            ):
                 break
         m.arducopter_arm()
-        ack = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=v.wall(3.0),
-                           condition="COMMAND_ACK.command==400")
+        ack = m.recv_match(
+            type="COMMAND_ACK", blocking=True, timeout=v.wall(3.0), condition="COMMAND_ACK.command==400"
+        )
         obs["arm_ack"] = None if ack is None else ack.result
         m.motors_armed_wait() if ack is not None and ack.result == 0 else None
         obs["armed"] = bool(m.motors_armed())
         m.arducopter_disarm()
-        ack = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=v.wall(3.0),
-                           condition="COMMAND_ACK.command==400")
+        ack = m.recv_match(
+            type="COMMAND_ACK", blocking=True, timeout=v.wall(3.0), condition="COMMAND_ACK.command==400"
+        )
         obs["disarm_ack"] = None if ack is None else ack.result
     finally:
         m.close()

@@ -33,7 +33,7 @@ def test_builds_encodes_and_decodes(vehicle, msgid):
     out = parser.parse_buffer(frame)
     assert out and len(out) == 1
     got = out[0]
-    if got.get_type().startswith("UNKNOWN_"):  # pymavlink has no decoder: the frame is intact (CRC not checked)
+    if got.get_type().startswith("UNKNOWN_"):  # no pymavlink decoder: frame intact
         assert got.get_type() == f"UNKNOWN_{msgid}"
     else:
         assert got.get_msgId() == msgid
