@@ -402,6 +402,10 @@ class VehicleLink:
         self._t0 = self._loop.time()
         self._endpoint = await self._open_wire()
         if self.config.signing_key is not None:
+            if not hasattr(self._endpoint, "codec"):
+                self._endpoint.close()
+                raise LinkError(f"{self.name}: link signing needs the pymavlink backend ({self.backend} "
+                                "owns its own MAVLink codec)")
             enable_signing(self._endpoint.codec(self.own_system_id, self.own_component_id),
                            self.config.signing_key, self.config.signing_link_id)
             log.info("%s: link signing required (key id %s)", self.name, key_id(self.config.signing_key))
