@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sim_bridge import px4
+from sim_bridge import px4, telemetry
 from sim_bridge.px4 import ACCEPTED, DENIED, FAILED, UNSUPPORTED, OffboardSetpoint
 from sim_bridge.telemetry import BUILDABLE
 from swarm_ctl.geometry.frames import geodetic_to_ned
@@ -185,6 +185,18 @@ def _request_message(v: SimVehicle, msg, link: Link, command: int, p: list[float
     out = None
     if msgid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
         out = v.autopilot_version()
+    elif msgid == telemetry.AVAILABLE_MODES:
+        modes = telemetry.available_modes()
+        want = int(p[1]) if math.isfinite(p[1]) else 0
+        if want == 0:
+            v.send_many(link, modes)
+        elif 1 <= want <= len(modes):
+            send(link, modes[want - 1])
+        else:
+            send(link, ack(msg, command, DENIED))
+            return
+        send(link, ack(msg, command, ACCEPTED))
+        return
     elif msgid in BUILDABLE and msgid not in _NOT_REQUESTABLE:
         out = v.build(msgid, t)
     if out is None:

@@ -21,10 +21,13 @@ The scheduler counts every emission as on time (sent before its next slot was du
 
 from __future__ import annotations
 
+import functools
 import heapq
+import json
 import math
 import struct
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
@@ -891,6 +894,15 @@ def _time_estimate_to_target(v, t):
 def _current_mode(v, t):
     cm = v.custom_mode()
     return RawMessage(CURRENT_MODE, "CURRENT_MODE", 193, struct.pack("<IIB", cm, cm, 0))
+
+
+@functools.cache
+def available_modes() -> tuple[RawMessage, ...]:
+    """AVAILABLE_MODES (435) as PX4 SITL answers REQUEST_MESSAGE(435, 0): its 25 modes, replayed
+    from PX4's frames (``data/px4_available_modes.json``: payloads, mode_index 1..25)."""
+    path = Path(__file__).resolve().parent / "data" / "px4_available_modes.json"
+    return tuple(RawMessage(AVAILABLE_MODES, "AVAILABLE_MODES", 134, bytes.fromhex(h))
+                 for h in json.loads(path.read_text()))
 
 
 def _tu(v, t: float) -> int:

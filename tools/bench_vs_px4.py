@@ -1,0 +1,111 @@
+"""Cost per vehicle: one real PX4 SITL (SIH) instance vs the emulator, measured side by side.
+
+Both as a client sees them in real time: PX4 with a client on its API and GCS links (it streams its
+full default set to them); ``sim-bridge run --vehicles N`` (default ``px4_sitl`` scenario, PX4's
+stream set on both links). CPU = utime + stime of the process (all threads) over the window, from
+``/proc/<pid>/stat``; RSS from ``/proc/<pid>/status``. Run under ``flock /work/wt/heavy.lock``.
+
+    .venv/bin/python tools/bench_vs_px4.py [--vehicles 20] [--window 20] [--streams px4|lean]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from sim_bridge.conformance import Target, _open_session  # noqa: E402
+
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_s(pid: int) -> float:
+    f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(f[11]) + int(f[12])) / TICK
+
+
+def rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+async def measure(pid: int, window_s: float) -> tuple[float, float]:
+    c0, t0 = cpu_s(pid), time.monotonic()
+    await asyncio.sleep(window_s)  # the measurement window
+    return 100 * (cpu_s(pid) - c0) / (time.monotonic() - t0), rss_mb(pid)
+
+
+async def px4(window_s: float) -> tuple[float, float]:
+    from sim_bridge.px4_sitl import Px4Sitl
+
+    with Px4Sitl() as sitl:
+        p = (await asyncio.to_thread(sitl.start, 1))[0]
+        s = await _open_session(Target(("127.0.0.1", p.api_local), ("127.0.0.1", p.gcs_local), p.system_id))
+        try:
+            await s.wait_ready()
+            return await measure(sitl.running[p.instance].proc.pid, window_s)
+        finally:
+            s.api.close()
+            s.gcs.close()
+
+
+async def emulator(n: int, window_s: float, streams: str) -> tuple[float, float]:
+    from sim_bridge.runner import consecutive_free_udp_ports
+
+    a, g, r, gr = (consecutive_free_udp_ports(n) for _ in range(4))
+    cmd = [
+        sys.executable,
+        "-m",
+        "sim_bridge.cli",
+        "run",
+        "--vehicles",
+        str(n),
+        "--streams",
+        streams,
+        "--local-port-base",
+        str(a),
+        "--gcs-local-port-base",
+        str(g),
+        "--base-port",
+        str(r),
+        "--gcs-port",
+        str(gr),
+        "--no-status",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        await asyncio.sleep(6.0)  # start-up (imports, bind), then a steady state
+        return await measure(proc.pid, window_s)
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--vehicles", type=int, default=20)
+    ap.add_argument("--window", type=float, default=20.0)
+    ap.add_argument("--streams", default="px4", choices=("px4", "lean"))
+    args = ap.parse_args(argv)
+    p_cpu, p_rss = asyncio.run(px4(args.window))
+    e_cpu, e_rss = asyncio.run(emulator(args.vehicles, args.window, args.streams))
+    per = e_cpu / args.vehicles
+    print(f"PX4 SITL, 1 instance:            {p_cpu:5.1f} % of a core, {p_rss:6.1f} MB")
+    print(
+        f"emulator, {args.vehicles} vehicles ({args.streams}): {e_cpu:5.1f} % of a core, {e_rss:6.1f} MB "
+        f"-> {per:.2f} % per vehicle = 1/{p_cpu / per:.0f} of a PX4 instance"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

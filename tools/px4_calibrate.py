@@ -1,0 +1,73 @@
+"""Velocity, yaw and climb step responses of real PX4 SITL vs the emulator (issue 9, calibration).
+
+One scripted offboard flight (take-off, then velocity-NED + yaw setpoints at 20 Hz): north 2 m/s,
+stop, east 5 m/s, stop, climb 1.5 m/s, stop, descend 1 m/s, stop, yaw +90°, yaw back, land. The
+vehicle's own LOCAL_POSITION_NED / ATTITUDE (time_boot_ms) are recorded at 10 Hz per step.
+
+    .venv/bin/python tools/px4_calibrate.py --record   # PX4 SITL -> tests/data/px4_step_responses.json
+    .venv/bin/python tools/px4_calibrate.py            # the emulator vs that file: a metric table
+
+``tests/integration/test_sim_calibration.py`` flies the same steps on the emulator (4× real time)
+and asserts the metrics against the recorded PX4 values (:func:`sim_bridge.conformance.step_metrics`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import math
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from sim_bridge.conformance import STEP_DATA_PATH as DATA  # noqa: E402
+from sim_bridge.conformance import Target, record_steps, step_metrics  # noqa: E402
+
+
+async def on_px4() -> dict:
+    from sim_bridge.px4_sitl import Px4Sitl
+
+    with Px4Sitl() as sitl:
+        p = (await asyncio.to_thread(sitl.start, 1))[0]
+        return await record_steps(Target(("127.0.0.1", p.api_local), None, p.system_id))
+
+
+async def on_emulator(speed: float = 1.0) -> dict:
+    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+    from sim_bridge.scenario import resolve_scenario, with_vehicle_count
+
+    base = consecutive_free_udp_ports(1)
+    cfg = RunnerConfig(
+        scenario=with_vehicle_count(resolve_scenario("px4_sitl"), 1),
+        speed=speed,
+        ports=PortPlan(base_port=base, gcs_port=0, local_port_base=0, gcs_local_port_base=0),
+    )
+    async with SimRunner(cfg) as sim:
+        return await record_steps(Target(sim.endpoint_addresses()[0]["offboard"], None, 1, speed))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--record", action="store_true", help="fly PX4 SITL and write the data file")
+    ap.add_argument("--speed", type=float, default=2.0, help="emulator speed for the comparison")
+    args = ap.parse_args(argv)
+    if args.record:
+        rec = asyncio.run(on_px4())
+        rec["command"] = "python tools/px4_calibrate.py --record"
+        rec["metrics"] = step_metrics(rec)
+        DATA.write_text(json.dumps(rec, separators=(",", ":")) + "\n")
+        print(f"{sum(len(s['rows']) for s in rec['steps'])} samples -> {DATA}")
+        return 0
+    px4 = json.loads(DATA.read_text())
+    emu = step_metrics(asyncio.run(on_emulator(args.speed)))
+    print(f"{'metric':36s} {'PX4':>8s} {'emulator':>9s}")
+    for k, v in px4["metrics"].items():
+        print(f"{k:36s} {v:8.2f} {emu.get(k, math.nan):9.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
