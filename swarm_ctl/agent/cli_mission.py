@@ -107,6 +107,11 @@ def load_mission_config(args: argparse.Namespace) -> MissionConfig:
     if args.config is not None:
         cfg = load_yaml(args.config, MissionConfig)
         data = cfg.model_dump()
+        key_file = data["bus"]["signing"]["key_file"]
+        if key_file and not Path(key_file).expanduser().is_absolute():  # relative to the mission file
+            data["bus"]["signing"]["key_file"] = str((Path(args.config).parent / key_file).resolve())
+        elif key_file:
+            data["bus"]["signing"]["key_file"] = str(Path(key_file).expanduser())
     else:
         if args.vehicles is None or args.vehicles < 1:
             raise ConfigError("--vehicles", "must be >= 1")
@@ -220,6 +225,10 @@ def _fmt_vehicle(v: dict) -> str:
     line = (f"{v['name']:<12} sys {v['system_id']:<3} link {v['link']:<5} phase {v['phase']:<9} "
             f"{v['control_mode']:<17} mode {v['flight_mode']:<10} armed {str(v['armed']):<5} pos {pos_s:<24} "
             f"e_a {'-' if ea is None else f'{ea:.4f}':<7} neighbours {nb}")
+    sig = v.get("link_signing")
+    if sig:
+        rej = sum((sig.get("rejected_by_reason") or {}).values())
+        line += f" link signing {'verified' if sig.get('verified') else 'NOT verified'} (rejected {rej})"
     if v.get("error"):
         line += f"\n{'':<12} error: {v['error']}"
     return line

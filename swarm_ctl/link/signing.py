@@ -81,7 +81,7 @@ def parse_key(text: str, where: str) -> bytes:
 
 def read_key_file(path: str | os.PathLike, where: str = "key_file") -> bytes:
     """Read a key file; refuse one that the group or others may read or write (like ssh does)."""
-    p = Path(path)
+    p = Path(path).expanduser()
     try:
         st = p.stat()
     except FileNotFoundError:

@@ -142,3 +142,22 @@ def test_config_never_takes_the_key_inline_and_link_signing_needs_it():
                                    "bus": {"signing": {"key_env": "SWARM_KEY"}}})
     assert cfg.bus.signing.enabled and cfg.bus.signing.replay_window_s == 5.0
     assert not validate(MissionConfig, {"vehicles": ONE}).bus.signing.enabled
+
+
+def test_mission_file_key_path_is_relative_to_the_mission_file(tmp_path, monkeypatch):
+    import argparse
+
+    from swarm_ctl.agent.cli_mission import load_mission_config
+
+    (tmp_path / "m").mkdir()
+    write_key_file(tmp_path / "m" / "bus.key")
+    cfg_path = tmp_path / "m" / "mission.yaml"
+    cfg_path.write_text("vehicles:\n  - {url: 'udpin://127.0.0.1:24540', system_id: 1}\n"
+                        "bus: {signing: {key_file: bus.key}}\n")
+    monkeypatch.chdir(tmp_path)  # elsewhere: the path still resolves next to the mission file
+    args = argparse.Namespace(config=cfg_path, vehicles=None, base_port=14540, log_dir=None, runtime_dir=None,
+                              link=None, bus_port=None, bus_group=None, bus_key_file=None, bus_key_env=None,
+                              link_signing=None, host="127.0.0.1")
+    cfg = load_mission_config(args)
+    assert cfg.bus.signing.key_file == str(tmp_path / "m" / "bus.key")
+    assert load_key(cfg.bus.signing.key_file, None) == read_key_file(tmp_path / "m" / "bus.key")
