@@ -135,7 +135,6 @@ class Px4Timing:
     offboard_takeoff_ramp_s: float = 3.0
     land_detect_s: float = 3.0  # PX4's land detector: 3 stages of LNDMC_TRIG_TIME (1 s)
     descend_no_rc_m_s: float = 0.65
-    takeoff_done_m: float = 0.1
 
 
 @dataclass(slots=True)
@@ -488,10 +487,13 @@ class Px4Autopilot:
     def _tick_mode(self, t: float, on_ground: bool) -> None:
         f, i, tm = self.fleet, self.i, self.timing
         if self.nav == TAKEOFF:
-            if self._ob_phase == "spool" and t - self._ob_phase_t >= tm.spool_up_s:
-                self._ob_phase, self._ob_phase_t = "ramp", t
-                self._apply()
-            elif self._ob_phase == "ramp":
+            if self._ob_phase == "spool":
+                if t - self._ob_phase_t >= tm.spool_up_s:
+                    self._ob_phase, self._ob_phase_t = "ramp", t
+                    self._apply()
+                return
+            alt_down = self.home_ned_m[2] - self._takeoff_alt_m
+            if self._ob_phase == "ramp":
                 # PX4 ramps the climb rate up over MPC_TKO_RAMP_T
                 frac = (t - self._ob_phase_t) / max(self.params["MPC_TKO_RAMP_T"], 0.1)
                 if frac >= 1.0:
@@ -499,11 +501,13 @@ class Px4Autopilot:
                     self._apply()
                 else:
                     f.sp_speed_up_m_s[i] = max(0.1, frac) * self.params["MPC_TKO_SPEED"]
-            elif self._ob_phase is None:
-                err = abs(f.pos_ned_m[i, 2] - (self.home_ned_m[2] - self._takeoff_alt_m))
-                if err < tm.takeoff_done_m and abs(f.vel_ned_m_s[i, 2]) < 0.2:
-                    self.user = HOLD
-                    self._enter(HOLD, t)
+            if self._ob_phase != "spool" and abs(f.pos_ned_m[i, 2] - alt_down) < self.params["NAV_MC_ALT_RAD"]:
+                # the navigator's takeoff is done within NAV_MC_ALT_RAD (PX4: HOLD at ≈ 2.0 m of 2.5 m);
+                # HOLD then holds the takeoff altitude (it settles at 2.5 m)
+                self.user = HOLD
+                self._enter(HOLD, t)
+                self._hold_pos[2] = alt_down
+                self._apply()
         elif self.nav == OFFBOARD:
             if self._ob_phase is None and on_ground and self.setpoint.wants_climb(f.pos_ned_m[i]):
                 self._ob_phase, self._ob_phase_t = "spool", t

@@ -228,8 +228,11 @@ async def test_pymavlink_full_flight():
         assert await c.command(M.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)) == [M.MAV_RESULT_ACCEPTED]
         await c.wait_type("HEARTBEAT", lambda m: is_mode(m, mavutil.px4_map["TAKEOFF"]))
         await c.wait_type("HEARTBEAT", lambda m: is_mode(m, HOLD_MODE), timeout_s=10.0)
+        # PX4 (measured): HOLD within NAV_MC_ALT_RAD (0.8 m) of MIS_TAKEOFF_ALT (2.5 m), then it settles
+        assert 1.6 < -c.latest["LOCAL_POSITION_NED"].z < 2.8
+        await sim_elapsed(c, 2.0)
         alt = -c.latest["LOCAL_POSITION_NED"].z
-        assert 2.2 < alt < 2.8, alt  # MIS_TAKEOFF_ALT 2.5 m
+        assert 2.3 < alt < 2.7, alt
 
         c.start_stream(vx=2.0)
         acks = await enter_offboard(c)
