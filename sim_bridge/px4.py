@@ -501,7 +501,7 @@ class Px4Autopilot:
                     self._apply()
                 else:
                     f.sp_speed_up_m_s[i] = max(0.1, frac) * self.params["MPC_TKO_SPEED"]
-            if self._ob_phase != "spool" and abs(f.pos_ned_m[i, 2] - alt_down) < self.params["NAV_MC_ALT_RAD"]:
+            if abs(f.pos_ned_m[i, 2] - alt_down) < self.params["NAV_MC_ALT_RAD"]:
                 # the navigator's takeoff is done within NAV_MC_ALT_RAD (PX4: HOLD at ≈ 2.0 m of 2.5 m);
                 # HOLD then holds the takeoff altitude (it settles at 2.5 m)
                 self.user = HOLD
