@@ -104,7 +104,7 @@ def _check(obs: dict) -> None:
     assert obs["mode0"] == FlightMode.HOLD
     assert obs["offboard_attempts"] >= 1
     assert abs(obs["start_position"].relative_altitude_m) < 0.5
-    assert 1.6 < obs["takeoff_alt_m"] < 3.0  # HOLD within NAV_MC_ALT_RAD (0.8 m) of MIS_TAKEOFF_ALT 2.5 m, as PX4
+    assert 1.6 < obs["takeoff_alt_m"] < 3.0  # HOLD within NAV_MC_ALT_RAD (0.8 m) of 2.5 m, as PX4
     assert obs["north_speed_m_s"] > 0.5
     assert obs["east_drift_m"] < 1.0
 
