@@ -331,6 +331,28 @@ class Px4Flight:
         return (f"PX4 sensor timeouts {px4_timeouts}, agent link-lost events {lost}, load average {load:.1f} "
                 "(a real-time run starved of CPU is not a valid measurement)")
 
+    def starved(self, max_late_fraction: float = 0.05) -> str | None:
+        """Why this real-time run is no valid measurement of tracking, or None.
+
+        PX4 sends its HEARTBEAT at 1 Hz; on a machine with CPU to spare (our passing runs) at most
+        ≈ 1 % of the gaps on the GCS link exceed 1.5 s, on a starved one (load average 6–13 on 2
+        cores) 25 % and more, with PX4 logging sensor timeouts and its position stream pausing.
+        """
+        from swarm_ctl.report.judge import _read_lines
+
+        rows = _read_lines(self.recording)
+        t0 = self.events.get("mission_start_t_s", 0.0)
+        worst = 0.0
+        for sid in {p.system_id for p in self.ports}:
+            t = np.array([r["t_s"] for r in rows if r.get("msg") == "HEARTBEAT" and r.get("sys") == sid
+                          and r.get("comp") == mavlink.MAV_COMP_ID_AUTOPILOT1 and r["t_s"] >= t0])
+            if t.size > 10:
+                worst = max(worst, float(np.mean(np.diff(t) > 1.5)))
+        if worst <= max_late_fraction:
+            return None
+        return (f"the machine starved this real-time run: {100 * worst:.0f} % of PX4's 1 Hz HEARTBEAT gaps "
+                f"> 1.5 s (valid runs: ≤ {100 * max_late_fraction:.0f} %); {self.health()}")
+
     def dump(self) -> None:
         """Save the flight's events next to the recording (for a failed run's post-mortem)."""
         (self.work / "events.json").write_text(json.dumps(self.events, default=str))

@@ -92,10 +92,18 @@ def _print_judged(flight, res) -> None:
           f"{res.coverage_min_deg:.0f}°), in view {res.in_view_fraction:.2f}")
 
 
+def _valid_measurement(flight: Px4Flight) -> None:
+    """Tracking quality is only measurable when PX4 ran in real time (not on a starved machine)."""
+    why = flight.starved()
+    if why:
+        pytest.skip(why)
+
+
 def test_tracking_range_and_coverage(flight):
     """Last 30 s before the occlusion: range error p95 ≤ 10 m, 3 × 80° coverage, target in view."""
     res = judged(flight)
     _print_judged(flight, res)
+    _valid_measurement(flight)
     why = flight.health()
     assert res.range_err_p95_m <= 10.0, why
     assert res.coverage_ideal_deg == 240.0 and res.coverage_fraction >= 0.95, why
@@ -112,6 +120,7 @@ def test_tracking_centring_fixed_mount(flights):
     if "fixed" in errors:
         raise errors["fixed"]
     res = judged(fl["fixed"])
+    _valid_measurement(fl["fixed"])
     assert res.centring_p95 <= 0.05, fl["fixed"].health()
 
 
@@ -124,4 +133,5 @@ def test_no_pair_closer_than_the_minimum_separation(flight):
 def test_lost_target_stays_within_2_dq_of_the_last_confirmed_position(flight):
     d, n = lost_target_max_distance_m(flight)
     print(f"{flight.plan.mount}: occlusion: max distance from the last confirmed position {d:.0f} m")
+    _valid_measurement(flight)
     assert n > 10 and d <= 2 * flight.plan.d_q_m
