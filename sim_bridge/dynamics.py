@@ -63,7 +63,7 @@ class ResponseModel:
     acc_z_max_m_s2: float = 3.0
     kp_xy_1_s: float = 0.95  # MPC_XY_P
     kp_z_1_s: float = 1.0  # MPC_Z_P
-    kp_yaw_1_s: float = 2.8  # MC_YAW_P
+    kp_yaw_1_s: float = 1.12  # MC_YAW_P 2.8 × MC_YAW_WEIGHT 0.4: PX4 is 10° short of a 90° step after 2 s
     drag_1_s: float = 0.1  # tilt needed per m/s of steady speed (display only)
     max_fall_m_s: float = 20.0
     wind_coupling: float = 0.05
