@@ -1,0 +1,34 @@
+"""The agent's control step: velocity-error feedback against a lagging velocity loop (issue 10)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm_ctl.agent.control_step import ControlStep, StepInputs
+from swarm_ctl.agent.safety import Mode
+from swarm_ctl.config import MissionConfig, sitl_vehicles
+
+
+def _step(k_v: float, vel_meas, prev_cmd=None):
+    cfg = MissionConfig(vehicles=sitl_vehicles(1, host="127.0.0.1"), control={"velocity_error_gain": k_v})
+    core = cfg.core()
+    cs = ControlStep(cfg, core, core.control.dt_s)
+    if prev_cmd is not None:
+        cs.prev_cmd = np.asarray(prev_cmd, float)
+    # 86.6 m south of a target moving north at 5 m/s, 50 m up, looking at it (centred)
+    x = StepInputs(0.0, np.array([-86.6, 0.0, -50.0]), np.asarray(vel_meas, float), 0.0, np.radians(-30.0),
+                   np.array([320.5, 240.5]), np.zeros(3), np.array([5.0, 0.0, 0.0]), np.zeros((0, 3)),
+                   np.zeros((0, 3)))
+    return cs.compute(Mode.TRACK, x)
+
+
+def test_velocity_error_feedback_boosts_a_lagging_vehicle_and_vanishes_when_caught_up():
+    caught_up = _step(0.0, [5.0, 0.0, 0.0], prev_cmd=[5.0, 0.0, 0.0]).vel_ned_m_s
+    assert np.allclose(caught_up[:2], [5.0, 0.0], atol=0.2)  # feed-forward = the target's velocity
+    same = _step(1.0, caught_up, prev_cmd=caught_up).vel_ned_m_s
+    assert np.allclose(same, caught_up, atol=0.05)  # nothing to compensate
+    lagging = _step(1.0, [3.0, 0.0, 0.0], prev_cmd=caught_up).vel_ned_m_s
+    plain = _step(0.0, [3.0, 0.0, 0.0], prev_cmd=caught_up).vel_ned_m_s
+    # v + k_v (v − v_meas) = 7 m/s wanted; the acceleration limit (5 m/s² × 0.1 s) passes +0.5 per step
+    assert lagging[0] > plain[0] + 0.45
+    assert np.hypot(*lagging[:2]) <= 12.0 + 1e-9
