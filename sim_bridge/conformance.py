@@ -921,8 +921,12 @@ async def fly_steps(s: Session) -> dict:
     out: dict = {"yaw0_rad": yaw0, "steps": []}
     try:
         await asyncio.sleep(0.2)
-        await s.set_mode(6, 0)
-        await api.wait_mode(6, 0, s.wall(3.0))
+        for _ in range(5):  # confirm from HEARTBEAT, retry (a loaded machine can lose a command)
+            await s.set_mode(6, 0)
+            if await api.wait_mode(6, 0, s.wall(2.0)) is not None:
+                break
+        else:
+            raise TimeoutError("OFFBOARD never confirmed")
         for name, dur, v, dyaw in STEPS:
             sp["v"], sp["yaw"] = v, yaw0 + dyaw
             lp0 = api.last("LOCAL_POSITION_NED")

@@ -16,7 +16,7 @@ Per vehicle i (arrays over i; NED world frame, metres, seconds, radians):
   both the quick initial rise and the slow tail, so::
 
       v̇_f = (v_des − v_f) / τ_f,  v̇_s = (v_des − v_s) / τ_s,  v_xy = a v_f + (1 − a) v_s
-      with τ_f = 0.5 s, τ_s = 6 s, a = 0.61, and ‖Δv_xy‖ ≤ MPC_ACC_HOR · dt
+      with τ_f = 0.5 s, τ_s = 6 s, a = 0.66, and ‖Δv_xy‖ ≤ MPC_ACC_HOR · dt
 
   A 2 m/s step then gives v(5 s) = 1.66 m/s, v(10 s) = 1.85 m/s, v(15 s) = 1.94 m/s, and 6.8 m
   in 5 s.  (The slow tail is PX4's velocity-integrator catching up with drag in SIH.)  The slow
@@ -58,12 +58,12 @@ class ResponseModel:
 
     tau_fast_s: float = 0.5
     tau_slow_s: float = 6.0
-    fast_fraction: float = 0.61
+    fast_fraction: float = 0.66
     tau_z_s: float = 0.4
     acc_z_max_m_s2: float = 3.0
     kp_xy_1_s: float = 0.95  # MPC_XY_P
     kp_z_1_s: float = 1.0  # MPC_Z_P
-    kp_yaw_1_s: float = 1.12  # MC_YAW_P 2.8 × MC_YAW_WEIGHT 0.4: PX4 is 10° short of a 90° step after 2 s
+    kp_yaw_1_s: float = 2.8  # MC_YAW_P (PX4: 2.4° short of a 90° offboard yaw step after 1 s, measured)
     drag_1_s: float = 0.1  # tilt needed per m/s of steady speed (display only)
     max_fall_m_s: float = 20.0
     wind_coupling: float = 0.05

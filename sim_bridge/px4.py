@@ -588,6 +588,11 @@ class Px4Autopilot:
         f.sp_vel_ned_m_s[i] = 0.0
         f.sp_yaw_rate_rad_s[i] = 0.0
         f.sp_yaw_rad[i] = self._hold_yaw
+        # yaw-rate limit: MPC_YAWRAUTO_MAX in auto modes, MC_YAWRATE_MAX in OFFBOARD (measured: PX4 turns
+        # a 90° offboard yaw step within 1 s, faster than 60 °/s)
+        f.max_yaw_rate_rad_s[i] = math.radians(
+            self.params["MC_YAWRATE_MAX"] if self.nav == OFFBOARD else self.params["MPC_YAWRAUTO_MAX"]
+        )
         if not self.armed:
             f.motors_on[i] = False
             f.sp_pos_ned_m[i] = nan3

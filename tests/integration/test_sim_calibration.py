@@ -1,0 +1,70 @@
+"""The emulator's velocity, climb and yaw step responses match real PX4 SITL's recorded ones.
+
+``tests/data/px4_step_responses.json`` was recorded on PX4 SITL by ``tools/px4_calibrate.py
+--record`` (one offboard flight: north 2 m/s, stop, east 5 m/s, stop, climb 1.5 m/s, stop, descend
+1 m/s, stop, yaw +90°, yaw back); here the same flight runs on the emulator at 2× real time
+(metrics in the vehicle's own time) and every metric must be within tolerance of PX4's.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+
+import pytest
+
+from sim_bridge import conformance as C
+from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+from sim_bridge.scenario import resolve_scenario, with_vehicle_count
+
+PX4 = json.loads(C.STEP_DATA_PATH.read_text())
+#: not modelled (docs/SIM.md): PX4's slow braking tail (0.2–0.6 m/s for seconds after a stop) and its
+#: hover drift (≈ 0.1 m/s); the emulator stops within ≈ 2 s and hovers still
+KNOWN_DIFFERENT = (
+    "hover.",
+    "stop_north.speed_2",
+    "stop_north.speed_3",
+    "stop_north.speed_4",
+    "stop_north.dist",
+    "stop_east.speed_2",
+    "stop_east.speed_3",
+    "stop_east.speed_5",
+    "stop_climb.speed_2",
+    "stop_climb.speed_3",
+    "stop_descend.dist",
+    "yaw_plus_90.speed",
+    "yaw_plus_90.dist",
+    "yaw_back.speed",
+    "yaw_back.dist",
+)
+
+
+def tolerance(name: str, px4: float) -> float:
+    if "yaw_err" in name:
+        return 12.0  # degrees
+    if name.endswith("dist_m"):
+        return max(0.6, 0.25 * abs(px4))
+    return max(0.35, 0.2 * abs(px4))  # m/s
+
+
+async def fly_emulator(speed: float = 2.0) -> dict:
+    base = consecutive_free_udp_ports(1)
+    cfg = RunnerConfig(
+        scenario=with_vehicle_count(resolve_scenario("px4_sitl"), 1),
+        speed=speed,
+        ports=PortPlan(base_port=base, gcs_port=0, local_port_base=0, gcs_local_port_base=0),
+    )
+    async with SimRunner(cfg) as sim:
+        return await C.record_steps(C.Target(sim.endpoint_addresses()[0]["offboard"], None, 1, speed))
+
+
+@pytest.mark.timeout(120)
+def test_step_responses_match_px4():
+    emu = C.step_metrics(asyncio.run(asyncio.wait_for(fly_emulator(), 100)))
+    bad = {
+        k: (v, emu.get(k))
+        for k, v in PX4["metrics"].items()
+        if not k.startswith(KNOWN_DIFFERENT) and (emu.get(k) is None or abs(emu[k] - v) > tolerance(k, v))
+    }
+    assert not bad, f"metric: (PX4, emulator) {bad}"
+    assert len([k for k in PX4["metrics"] if not k.startswith(KNOWN_DIFFERENT)]) >= 30
