@@ -81,13 +81,14 @@ async def emulator(n: int, window_s: float, streams: str) -> tuple[float, float]
         str(gr),
         "--no-status",
     ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         await asyncio.sleep(6.0)  # start-up (imports, bind), then a steady state
         return await measure(proc.pid, window_s)
     finally:
         proc.terminate()
-        proc.wait(10)
+        out, _ = proc.communicate(timeout=10)
+        print(out.strip())  # sim-bridge's summary: messages sent, telemetry on time
 
 
 def main(argv: list[str] | None = None) -> int:
