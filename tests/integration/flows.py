@@ -182,7 +182,8 @@ async def mavsdk_mission_param_telemetry_flow(v: Vehicle) -> dict:
         except MissionRawError as exc:
             obs["mission_empty_upload"] = getattr(exc.result, "name", str(exc.result))
         obs["mission_empty_down"] = len(await mission.download_mission())
-        # RTL after a take-off: RTL mode, lands, disarms
+        # RTL after a take-off: RTL mode, lands, disarms (return altitude 5 m: bounded test time)
+        await param.set_param_float("RTL_RETURN_ALT", 5.0)
         obs.update(await takeoff(v, tel, action))
         await action.return_to_launch()
         obs["rtl_mode"] = await first(
