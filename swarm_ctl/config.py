@@ -237,13 +237,29 @@ class FailsafeConfig(_Section):
     link_lost_s: float = Field(1.5, gt=0, description="no vehicle telemetry this long = link lost")
     link_lost_abort_s: float = Field(30.0, gt=0, description="link lost longer than this ends the mission")
     target_lost_s: float = Field(3.0, gt=0, description="no detection (own or shared) for this long")
-    target_lost_action: Literal["hold", "orbit"] = Field("orbit", description="hold / orbit last estimate")
+    target_lost_action: Literal["hold", "orbit"] = Field(
+        "orbit", description="hold / orbit the last *confirmed* target position at d_q")
     orbit_speed_m_s: float = Field(3.0, gt=0, description="tangential speed while orbiting the last estimate")
+    target_coast_s: float = Field(
+        1.0, gt=0, description="the estimate is predicted through a detection gap this long, then frozen at "
+                               "the last confirmed position (velocity 0, position covariance grown)")
+    target_lost_end_s: float | None = Field(
+        120.0, gt=0,
+        description="no confirmed detection this long -> end_action (null: hold/orbit until stopped)")
     neighbour_lost_s: float = Field(3.0, gt=0, description="a neighbour silent this long is dropped")
     neighbour_lost_action: Literal["continue", "hold"] = Field(
         "continue", description="continue (the swarm term re-spaces the others) or hold")
     low_battery_pct: float = Field(20.0, ge=0, le=100, description="battery remaining below this -> action")
     low_battery_action: FailsafeAction = Field("rtl", description="action on low battery")
+
+    @model_validator(mode="after")
+    def _check(self) -> FailsafeConfig:
+        if self.target_coast_s > self.target_lost_s:
+            raise ValueError("target_coast_s must not exceed target_lost_s (never chase an unconfirmed "
+                             "estimate longer than the target-lost timeout)")
+        if self.target_lost_end_s is not None and self.target_lost_end_s <= self.target_lost_s:
+            raise ValueError("target_lost_end_s must be greater than target_lost_s")
+        return self
 
 
 class GeofenceConfig(_Section):

@@ -51,7 +51,7 @@ from swarm_ctl.agent.clock import VehicleClock
 from swarm_ctl.agent.control_step import ControlStep, StepInputs
 from swarm_ctl.agent.detector import FrameHub
 from swarm_ctl.agent.mount import CameraMount
-from swarm_ctl.agent.peers import BusHub, Home, LocalGeodetic, OwnState, SwarmBus
+from swarm_ctl.agent.peers import BusHub, Home, OwnState, SwarmBus, origin_from_home
 from swarm_ctl.agent.perception import Perception
 from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafetyInputs
 from swarm_ctl.agent.stats import RECENT_WINDOW_S, AgentStats, LoopTiming
@@ -121,11 +121,12 @@ class VehicleAgent:
         self.loop_stats = self.timing.loop
         self.stats = AgentStats(latency_s=[] if record_latency else None)
         self.perception = Perception(cfg, self.camera, self.clock, self.bus, self.stats,
-                                     self._camera_pose, self._trigger_tick)
+                                     self._camera_pose, self._trigger_tick, name=self.name)
         self.control = ControlStep(cfg, self.core, self.dt_s)
         self.mount = CameraMount(self.core.camera, self.core.limits, self.link, self.clock, self.name)
         self._home: Home | None = None
         self._home_d_m = 0.0
+        self._home_ned_m = np.zeros(3)  # home in the local frame (the geofence is about home)
         self._stop = asyncio.Event()
         self._stopped = asyncio.Event()
         self._trigger = asyncio.Event()
@@ -168,7 +169,9 @@ class VehicleAgent:
         ukf = self.perception.ukf
         if self.perception.have_estimate:
             est = {"pos_ned_m": _r(ukf.pos_ned_m), "vel_ned_m_s": _r(ukf.vel_ned_m_s),
-                   "cov_trace": round(float(ukf.trace_P), 3)}
+                   "cov_trace": round(float(ukf.trace_P), 3), "frozen": self.perception.frozen,
+                   "confirmed_pos_ned_m": None if self.perception.confirmed_pos_ned_m is None
+                   else _r(self.perception.confirmed_pos_ned_m)}
         return {
             "name": self.name, "system_id": self.vehicle.system_id, "url": self.vehicle.url,
             "phase": self.phase.value, "control_mode": self.decision.mode.value, "link": link,
@@ -253,12 +256,10 @@ class VehicleAgent:
                 self.error = f"{self.name}: stopped before the vehicle was ready (not connected)"
             return
         home = st.home
-        # the bus needs the geodetic point of the *local-frame origin*; HOME_POSITION gives the home's
-        # geodetic position and its position (x, y, z) in the local frame, which need not be 0
-        # (a vehicle that booted elsewhere, an emulator sharing one world frame)
-        lat0, lon0, alt0 = LocalGeodetic.about(Home(home.lat_deg, home.lon_deg, home.alt_amsl_m)).to_geodetic(
-            -np.asarray(home.pos_ned_m, float))
-        self._home = Home(lat0, lon0, alt0)
+        # every vehicle has its own local origin (PX4: its EKF origin): what is shared (bus, estimates,
+        # logs for metrics) goes through the geodetic point of that origin, never a shared local frame
+        self._home = origin_from_home(Home(home.lat_deg, home.lon_deg, home.alt_amsl_m), home.pos_ned_m)
+        self._home_ned_m = np.asarray(home.pos_ned_m, float).copy()
         self._home_d_m = float(home.pos_ned_m[2])
         self.bus.home = self._home
         self._setup_estimator()
@@ -417,7 +418,7 @@ class VehicleAgent:
         alt_origin_m = self.cfg.mission_altitude_m - self._home_d_m
         ctl = self.core.control.model_copy(update={"altitude_m": alt_origin_m})
         self.core = self.core.model_copy(update={"control": ctl, "estimator": est_cfg})
-        self.control = ControlStep(self.cfg, self.core, self.dt_s)
+        self.control = ControlStep(self.cfg, self.core, self.dt_s, home_ned_m=self._home_ned_m)
 
     def _on_time(self, msg) -> None:
         self.clock.observe(msg.time_boot_ms)
@@ -568,6 +569,11 @@ class VehicleAgent:
             "target_pos_ned_m": ukf.pos_ned_m if have else None,
             "target_vel_ned_m_s": ukf.vel_ned_m_s if have else None,
             "target_cov_trace": ukf.trace_P if have else None,
+            "target_frozen": self.perception.frozen,
+            # geodetic [lat°, lon°, alt m AMSL] of this vehicle's local origin: metrics across vehicles
+            # convert through it (each PX4 has its own EKF origin)
+            "origin_lla": None if self._home is None else (self._home.lat_deg, self._home.lon_deg,
+                                                           self._home.alt_m),
             "neighbours": self._neighbour_ids,
         })
 

@@ -43,11 +43,14 @@ class StepInputs:
 class ControlStep:
     """Keeps the previous command (acceleration limits); ``compute`` is otherwise a pure function."""
 
-    def __init__(self, cfg: MissionConfig, core: CoreConfig, dt_s: float) -> None:
+    def __init__(self, cfg: MissionConfig, core: CoreConfig, dt_s: float, home_ned_m=None) -> None:
         self.cfg = cfg
         self.core = core
         self.dt_s = dt_s
         self.prev_cmd = np.zeros(3)
+        #: home in the vehicle's local frame: the geofence is a cylinder about *home* (PX4's local
+        #: origin is its EKF origin, which need not be home)
+        self.home_ned_m = np.zeros(3) if home_ned_m is None else np.asarray(home_ned_m, float).copy()
 
     def compute(self, mode: Mode, x: StepInputs) -> SafeCommand:
         ctl, lim = self.core.control, self.core.limits
@@ -77,8 +80,10 @@ class ControlStep:
                     v[:2] = orbit_velocity(pos, tq, radius, self.cfg.failsafe.orbit_speed_m_s)[:2]
             if x.fixed_camera:
                 pr = 0.0
-        safe = safe_velocity(v, yr, pr, pos, x.neighbours_pos_ned_m, self.prev_cmd, swarm=self.core.swarm,
-                             fence=self.cfg.geofence, limits=lim, dt_s=self.dt_s, gimbal_pitch_rad=pitch,
+        h = self.home_ned_m  # positions about home for the fence; separation only sees differences
+        safe = safe_velocity(v, yr, pr, pos - h, x.neighbours_pos_ned_m - h, self.prev_cmd,
+                             swarm=self.core.swarm, fence=self.cfg.geofence, limits=lim, dt_s=self.dt_s,
+                             gimbal_pitch_rad=pitch,
                              own_vel_ned_m_s=x.vel_ned_m_s, neighbours_vel_ned_m_s=x.neighbours_vel_ned_m_s)
         self.prev_cmd = safe.vel_ned_m_s
         return safe

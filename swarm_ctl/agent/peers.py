@@ -225,6 +225,13 @@ class LocalGeodetic:
                          math.radians(lon_deg - self.lon_deg) * self.m_per_rad_lon, self.alt_m - alt_m])
 
 
+def origin_from_home(home: Home, home_pos_ned_m) -> Home:
+    """Geodetic point of the local frame's origin (PX4: the EKF origin, GPS_GLOBAL_ORIGIN) from
+    HOME_POSITION: its geodetic ``home`` and its position ``(x, y, z)`` in the local frame, which need
+    not be 0 (a vehicle armed away from where its EKF started). ``origin = home ⊕ (−p_home)``."""
+    return Home(*LocalGeodetic.about(home).to_geodetic(-np.asarray(home_pos_ned_m, float)))
+
+
 def _local(home: Home) -> LocalGeodetic:
     return home if isinstance(home, LocalGeodetic) else LocalGeodetic.about(home)
 

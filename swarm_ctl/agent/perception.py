@@ -6,6 +6,14 @@ image-detector plug-in; each detection becomes a :class:`CameraObservation` with
 :meth:`Perception.step` updates the UKF with them and fuses neighbours' shared estimates by
 covariance intersection (``TargetUKF.fuse``: consistent for unknown cross-correlation, so repeated
 exchange of partly shared information never makes the filter over-confident).
+
+Safe target loss: an update that used a detection (own, or a neighbour's share whose camera sees
+the target) *confirms* the estimate. Without confirmation the constant-velocity prediction is trusted
+for ``failsafe.target_coast_s`` only; then the estimate is **frozen** at the last confirmed position
+(:meth:`Perception.freeze`: velocity 0, the position covariance grown by the distance the target
+could have covered, ``(‖v‖·gap)²``), so nothing — feed-forward, the orbit centre, the bus share —
+follows an extrapolation no camera confirms (the fly-away of issue 8: vehicles chased a
+constant-velocity extrapolation at 12 m/s for 600 m). The next confirmation thaws it.
 """
 
 from __future__ import annotations
@@ -27,6 +35,7 @@ from swarm_ctl.agent.detector import (
 from swarm_ctl.agent.peers import SwarmBus
 from swarm_ctl.agent.stats import AgentStats
 from swarm_ctl.config import EstimatorConfig, MissionConfig
+from swarm_ctl.errors import SwarmCtlError
 from swarm_ctl.estimation.target_ukf import CameraObservation, TargetEstimate, TargetUKF, ground_point_pixel
 from swarm_ctl.geometry.camera import PinholeCamera
 from swarm_ctl.geometry.frames import rot_ned_from_camera
@@ -58,8 +67,10 @@ class Perception:
     """Detections → observations → the UKF (own) + covariance intersection (neighbours)."""
 
     def __init__(self, cfg: MissionConfig, camera: PinholeCamera, clock, bus: SwarmBus,
-                 stats: AgentStats, camera_pose: CameraPose, on_new: Callable[[], None]) -> None:
+                 stats: AgentStats, camera_pose: CameraPose, on_new: Callable[[], None],
+                 name: str = "agent") -> None:
         self.cfg = cfg
+        self.name = name
         self.camera = camera
         self.clock = clock
         self.bus = bus
@@ -76,6 +87,11 @@ class Perception:
         self._fused_t: dict[int, float] = {}
         self._last_fuse_t = -math.inf
         self._own_hub: FrameHub | None = None
+        #: the estimate at its last confirmation (vehicle time, NED position, NED velocity)
+        self.confirmed_t: float | None = None
+        self.confirmed_pos_ned_m: np.ndarray | None = None
+        self.confirmed_vel_ned_m_s: np.ndarray | None = None
+        self.frozen = False
 
     # ---- set-up --------------------------------------------------------------------------------
     def start_estimator(self, est_cfg: EstimatorConfig) -> None:
@@ -158,16 +174,67 @@ class Perception:
             t_upd = max([t] + [o.t_s for o in obs])
             if ukf.initialised:
                 t_upd = max(t_upd, ukf.t_s)
-            ukf.update(obs, t_upd)
+            if obs and self.frozen and self._reacquire(obs):
+                pass
+            else:
+                res = ukf.update(obs, t_upd)
+                if obs and (res.accepted or res.initialised_now):
+                    self._confirm()
         # Each neighbour at most every FUSE_PERIOD_S, at most FUSE_MAX_PER_TICK per tick, those
         # whose camera sees the target first, then the most certain (smallest trace).
+        self._fuse_shares(t)
+        age = self.detection_age_s(t)
+        if (ukf.initialised and not self.frozen and self.confirmed_t is not None and age is not None
+                and age > self.cfg.failsafe.target_coast_s):
+            self.freeze(t)
+
+    def _confirm(self) -> None:
+        ukf = self.ukf
+        self.confirmed_t = ukf.t_s
+        self.confirmed_pos_ned_m = ukf.pos_ned_m.copy()
+        self.confirmed_vel_ned_m_s = ukf.vel_ned_m_s.copy()
+        if self.frozen:
+            log.info("%s: target confirmed again: the estimate follows the detections", self.name)
+        self.frozen = False
+
+    def _reacquire(self, obs: list[CameraObservation]) -> bool:
+        """A detection after a freeze starts the estimate afresh from its ray (as the first acquisition
+        does): the frozen mean is a placeholder, not evidence to gate the detection against."""
+        try:
+            self.ukf.initialise_from_observation(obs)
+        except SwarmCtlError as exc:
+            log.debug("%s: re-acquisition from %d detection(s) failed: %s", self.name, len(obs), exc)
+            return False
+        self._confirm()
+        return True
+
+    def freeze(self, t: float) -> None:
+        """Hold the estimate at the last confirmed position: ``x = [p_c, 0]``,
+        ``P = diag(P_pp + (‖v_c‖·(t − t_c))² I, P_vv)`` (cross terms dropped), at ``t``; the next
+        detection re-initialises it (:meth:`_reacquire`)."""
+        ukf = self.ukf
+        gap = max(t - (self.confirmed_t or t), 0.0)
+        speed = float(np.linalg.norm(self.confirmed_vel_ned_m_s))
+        P = np.array(ukf.P, float)
+        cov = np.zeros((6, 6))
+        cov[:3, :3] = P[:3, :3] + (speed * gap) ** 2 * np.eye(3)
+        cov[3:, 3:] = P[3:, 3:]
+        cov = 0.5 * (cov + cov.T)
+        ukf.set_state(np.concatenate([self.confirmed_pos_ned_m, np.zeros(3)]), cov, max(t, ukf.t_s))
+        self.frozen = True
+        log.warning("%s: target not confirmed for %.1f s: estimate frozen at the last confirmed position "
+                    "(%.0f, %.0f, %.0f) m NED", self.name, gap, *self.confirmed_pos_ned_m)
+
+    def _fuse_shares(self, t: float) -> None:
+        ukf = self.ukf
         own_fresh = self.last_detection is not None and t - self.last_detection.t_s <= 1.0
         if own_fresh and t - self._last_fuse_t < FUSE_INTERVAL_OWN_FRESH_S:
             return
         period = FUSE_PERIOD_OWN_FRESH_S if own_fresh else FUSE_PERIOD_S
+        # a frozen estimate takes only shares of cameras that see the target (they confirm it)
         shares = [(sid, sh) for sid, sh in self.bus.table.target_shares(t, self.cfg.failsafe.target_lost_s)
                   if sh.t_s - self._fused_t.get(sid, -math.inf) >= period
-                  and (sh.sees_target or not own_fresh)]
+                  and (sh.sees_target or not (own_fresh or self.frozen))]
         shares.sort(key=lambda x: (not x[1].sees_target, float(np.trace(x[1].cov))))
         for sid, share in shares[:FUSE_MAX_PER_TICK]:
             self._fused_t[sid] = share.t_s
@@ -182,3 +249,5 @@ class Perception:
                     continue
                 ukf.fuse(est)
             self.stats.fused += 1
+            if share.sees_target:
+                self._confirm()

@@ -209,7 +209,8 @@ class FailsafeMachine:
 
     Priority: low battery (latched, END with ``low_battery_action``) > link lost > link lost for
     ``link_lost_abort_s`` (END, ``end_action``) > neighbour lost (hold, if configured, until a
-    neighbour is heard again or ``target_lost_s`` passes) > target lost > search > track.
+    neighbour is heard again or ``target_lost_s`` passes) > target lost for ``target_lost_end_s``
+    (END, ``end_action``) > target lost (hold / orbit) > search > track.
     """
 
     cfg: FailsafeConfig
@@ -270,6 +271,13 @@ class FailsafeMachine:
             return self._set(Mode.NEIGHBOUR_HOLD, events, "neighbour lost")
         if not x.have_estimate or x.detection_age_s is None:
             return self._set(Mode.SEARCH, events, "no estimate")
+        end_s = self.cfg.target_lost_end_s
+        if end_s is not None and x.detection_age_s > end_s:
+            self._event(events, f"target lost for {x.detection_age_s:.0f} s > {end_s:g} s "
+                                f"-> {self.end_action}")
+            self._latched = Decision(Mode.END, self.end_action, "target lost", tuple(events))
+            self.mode = Mode.END
+            return self._latched
         if x.detection_age_s > self.cfg.target_lost_s:
             mode = Mode.TARGET_LOST_ORBIT if self.cfg.target_lost_action == "orbit" else Mode.TARGET_LOST_HOLD
             return self._set(mode, events, f"target lost for {x.detection_age_s:.1f} s")

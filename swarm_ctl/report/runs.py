@@ -578,9 +578,11 @@ def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = 
     wanted ticks, each filled from every vehicle's nearest tick (agents tick on detections, so
     their logs are irregular); without it, repeated tick times keep their last line.
 
-    Each agent logs NED about its *own* home (docs/AGENT.md); ``origin_offsets_ned_m`` (N, 3) is each
-    vehicle's home in the common world frame and is added to its logged ``pos_ned_m`` and target
-    estimate (needed without truth whenever the homes differ; the truth is already in the world frame).
+    Each agent logs NED about its *own* origin (docs/AGENT.md); ``origin_offsets_ned_m`` (N, 3) is each
+    vehicle's origin in the common world frame and is added to its logged ``pos_ned_m`` and target
+    estimate (needed without truth whenever the origins differ; the truth is already in the world
+    frame). Without truth and offsets, logs that carry ``origin_lla`` (the geodetic point of the
+    vehicle's origin, written by the agent) are put into the first vehicle's frame through it.
 
     ``dt_s`` defaults to the median tick interval. Raises :class:`RunRecordError` naming the file.
     """
@@ -595,6 +597,11 @@ def from_step_logs(paths: Iterable[str | Path], truth_path: str | Path | None = 
     cam = camera or PinholeCamera()
     if origin_offsets_ned_m is None:
         offsets = np.zeros((N, 3))
+        origins = [next((r.get("origin_lla") for r in rows if r.get("origin_lla")), None) for rows in logs]
+        if truth_path is None and N > 1 and all(o is not None for o in origins):
+            # each agent logs its own origin's geodetic point: the common frame is the first vehicle's
+            from swarm_ctl.geometry.frames import geodetic_to_ned
+            offsets = np.array([geodetic_to_ned(*o, *origins[0]) for o in origins], dtype=float).reshape(N, 3)
     else:
         offsets = np.asarray(origin_offsets_ned_m, dtype=float)
         if offsets.shape != (N, 3) or not np.all(np.isfinite(offsets)):

@@ -133,6 +133,9 @@ class Tap:
     drop_ids: set[int] = field(default_factory=set)
     setpoints: list[tuple[float, int, int, tuple[float, float, float]]] = field(default_factory=list)
     gimbal: int = 0
+    #: set to a list to record the emulator's LOCAL_POSITION_NED (its ground truth without GPS noise):
+    #: (monotonic s, time_boot_ms, (x, y, z))
+    truth: list | None = None
     _emu: tuple[str, int] | None = None
     _transport: asyncio.DatagramTransport | None = None
 
@@ -158,8 +161,11 @@ class Tap:
                         tap._transport.sendto(data, tap._emu)
                 else:
                     tap._emu = addr
-                    if tap.drop_ids:
+                    if tap.drop_ids or tap.truth is not None:
                         msgs = parse_emu.parse_buffer(data) or []
+                        if tap.truth is not None:
+                            tap.truth.extend((time.monotonic(), m.time_boot_ms, (m.x, m.y, m.z)) for m in msgs
+                                             if m.get_msgId() == mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
                         if any(m.get_msgId() in tap.drop_ids for m in msgs):
                             return  # the emulator sends one message per datagram
                     tap._transport.sendto(data, ("127.0.0.1", tap.agent_port))

@@ -120,3 +120,58 @@ def test_bus_detects_duplicate_system_id():
             b.close()
 
     asyncio.run(main())
+
+
+def test_origin_from_home_position_matches_pymap3d():
+    """HOME_POSITION (geodetic home + its local x, y, z) -> the local origin's geodetic point."""
+    import pymap3d
+
+    from swarm_ctl.agent.peers import origin_from_home
+
+    home, p_home = Home(47.397742, 8.545594, 488.0), np.array([120.0, -80.0, 3.0])
+    o = origin_from_home(home, p_home)
+    lat, lon, alt = pymap3d.ned2geodetic(*(-p_home), home.lat_deg, home.lon_deg, home.alt_m)
+    assert (o.lat_deg, o.lon_deg) == pytest.approx((lat, lon), abs=1e-7)
+    assert o.alt_m == pytest.approx(alt, abs=0.01)
+    # the home, expressed about that origin, is where HOME_POSITION says it is
+    back = np.asarray(pymap3d.geodetic2ned(home.lat_deg, home.lon_deg, home.alt_m,
+                                           o.lat_deg, o.lon_deg, o.alt_m))
+    assert back == pytest.approx(p_home, abs=0.02)
+
+
+def test_two_vehicles_with_different_ekf_origins_agree_on_positions_and_the_target():
+    """Vehicles A and B with their own EKF origins (~300 m apart, 12 m of altitude): one physical point
+    (B's position, the target) decoded by A lands where A's own frame has it (pymap3d reference)."""
+    import pymap3d
+
+    o_a, o_b = Home(47.3977, 8.5456, 488.0), Home(47.3990, 8.5490, 500.0)
+    world_target = (47.3985, 8.5470, 488.0)  # on the ground, 488 m AMSL
+    b_pos = np.asarray(pymap3d.geodetic2ned(47.3987, 8.5475, 538.0, o_b.lat_deg, o_b.lon_deg, o_b.alt_m))
+    b_tgt = np.asarray(pymap3d.geodetic2ned(*world_target, o_b.lat_deg, o_b.lon_deg, o_b.alt_m))
+    own_b = OwnState(b_pos, np.array([1.0, 0.0, 0.0]), 0.0, b_tgt, np.zeros(3), np.eye(6), True, 3)
+    table_a = PeerTable(own_system_id=1, stale_after_s=5.0)
+    _roundtrip(encode_own_state(own_b, o_b, 100), table_a, home=o_a, t=1.0)
+    p = table_a.get(2)
+    want_pos = pymap3d.geodetic2ned(47.3987, 8.5475, 538.0, o_a.lat_deg, o_a.lon_deg, o_a.alt_m)
+    want_tgt = pymap3d.geodetic2ned(*world_target, o_a.lat_deg, o_a.lon_deg, o_a.alt_m)
+    assert p.pos_ned_m == pytest.approx(want_pos, abs=0.1)
+    assert p.target.pos_ned_m == pytest.approx(want_tgt, abs=0.1)
+    # a shared-local-frame assumption would be off by the origins' offset (hundreds of metres)
+    assert np.linalg.norm(b_pos - np.asarray(want_pos)) > 100.0
+
+
+def test_geofence_is_about_home_not_the_local_origin():
+    """PX4's local origin (EKF origin) need not be home: the fence cylinder is centred on home."""
+    from swarm_ctl.agent.control_step import ControlStep, StepInputs
+    from swarm_ctl.agent.safety import Mode
+    from swarm_ctl.config import MissionConfig
+
+    cfg = MissionConfig.model_validate({"vehicles": [{"url": "udpin://127.0.0.1:1", "system_id": 1}],
+                                        "geofence": {"radius_m": 500.0}})
+    home = np.array([800.0, 0.0, 0.0])  # home 800 m north of the origin
+    x = StepInputs(0.0, np.array([0.0, 0.0, -50.0]), np.zeros(3), 0.0, -0.5, None, None, None,
+                   np.zeros((0, 3)), np.zeros((0, 3)))
+    v = ControlStep(cfg, cfg.core(), 0.1, home_ned_m=home).compute(Mode.TARGET_LOST_HOLD, x).vel_ned_m_s
+    assert v[0] > 0.4  # 800 m from home, outside the 500 m fence: back towards home (north)
+    v0 = ControlStep(cfg, cfg.core(), 0.1).compute(Mode.TARGET_LOST_HOLD, x).vel_ned_m_s
+    assert abs(v0[0]) < 1e-6  # the same position with home at the origin: inside, nothing to do

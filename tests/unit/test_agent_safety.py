@@ -142,3 +142,31 @@ def test_separation_guard_brakes_early_when_closing_fast():
     v = min_separation_velocity([0.5, 0.0, 0.0], pos, nb, sw, 5.0, own_vel_ned_m_s=[0.5, 0.0, 0.0],
                                 neighbours_vel_ned_m_s=[[0.0, 0.0, 0.0]])
     assert v[0] == pytest.approx(0.5)
+
+
+def test_failsafe_target_lost_for_too_long_ends_with_the_end_action():
+    fm = FailsafeMachine(FailsafeConfig(target_lost_s=2.0, target_lost_end_s=10.0), end_action="land",
+                         name="v1")
+    fm.step(_inp(0, det=0.0))
+    assert fm.step(_inp(5, det=5.0)).mode is Mode.TARGET_LOST_ORBIT
+    d = fm.step(_inp(11, det=10.5))
+    assert d.mode is Mode.END and d.end_action == "land" and d.reason == "target lost"
+    assert any("target lost for 10 s > 10 s -> land" in e for e in d.events)
+    assert fm.step(_inp(12, det=0.0)).mode is Mode.END  # latched
+    never = FailsafeMachine(FailsafeConfig(target_lost_s=2.0, target_lost_end_s=None))
+    assert never.step(_inp(1000, det=999.0)).mode is Mode.TARGET_LOST_ORBIT
+
+
+@pytest.mark.parametrize("bad, field", [({"target_coast_s": 5.0, "target_lost_s": 3.0}, "failsafe"),
+                                        ({"target_lost_end_s": 2.0, "target_lost_s": 3.0}, "failsafe"),
+                                        ({"target_coast_s": 0.0}, "failsafe.target_coast_s")])
+def test_target_loss_config_errors_name_the_field(bad, field):
+    from swarm_ctl.config import CoreConfig, validate
+    from swarm_ctl.errors import ConfigError
+
+    class _M(CoreConfig):
+        failsafe: FailsafeConfig = FailsafeConfig()
+
+    with pytest.raises(ConfigError) as info:
+        validate(_M, {"failsafe": bad})
+    assert info.value.field == field
