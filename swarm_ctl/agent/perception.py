@@ -183,9 +183,9 @@ class Perception:
         # Each neighbour at most every FUSE_PERIOD_S, at most FUSE_MAX_PER_TICK per tick, those
         # whose camera sees the target first, then the most certain (smallest trace).
         self._fuse_shares(t)
-        age = self.detection_age_s(t)
-        if (ukf.initialised and not self.frozen and self.confirmed_t is not None and age is not None
-                and age > self.cfg.failsafe.target_coast_s):
+        # unconfirmed for target_coast_s (detections that the filter rejects do not count): freeze
+        if (ukf.initialised and not self.frozen and self.confirmed_t is not None
+                and t - self.confirmed_t > self.cfg.failsafe.target_coast_s):
             self.freeze(t)
 
     def _confirm(self) -> None:
