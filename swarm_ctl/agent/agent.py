@@ -532,8 +532,12 @@ class VehicleAgent:
             self.request_stop(decision.reason or "failsafe")
             return
         pose = self.mount.pose()
-        if pose is None:  # mount not resolved yet, or the gimbal's attitude is not measured
-            self._send_hover()
+        if pose is None:  # mount not resolved yet, or the gimbal's attitude is not measured:
+            # no camera geometry to act on — hover, but through the safety layer (separation, fence)
+            safe = self.control.hover(pos, vel, nb_pos, nb_vel)
+            with contextlib.suppress(LinkError, ValueError):
+                self.link.send_velocity_ned(safe.vel_ned_m_s, 0.0)
+                self.stats.setpoints += 1
             return
         pitch = pose[1]
         uv = per.fresh_uv(t, self.dt_s)

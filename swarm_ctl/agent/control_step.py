@@ -52,6 +52,17 @@ class ControlStep:
         #: origin is its EKF origin, which need not be home)
         self.home_ned_m = np.zeros(3) if home_ned_m is None else np.asarray(home_ned_m, float).copy()
 
+    def hover(self, pos_ned_m, vel_ned_m_s, neighbours_pos_ned_m, neighbours_vel_ned_m_s) -> SafeCommand:
+        """Zero velocity through the safety layer (separation, geofence, acceleration limit): the
+        command while the camera's pose is unknown."""
+        h = self.home_ned_m
+        safe = safe_velocity(np.zeros(3), 0.0, 0.0, pos_ned_m - h, neighbours_pos_ned_m - h, self.prev_cmd,
+                             swarm=self.core.swarm, fence=self.cfg.geofence, limits=self.core.limits,
+                             dt_s=self.dt_s, own_vel_ned_m_s=vel_ned_m_s,
+                             neighbours_vel_ned_m_s=neighbours_vel_ned_m_s)
+        self.prev_cmd = safe.vel_ned_m_s
+        return safe
+
     def compute(self, mode: Mode, x: StepInputs) -> SafeCommand:
         ctl, lim = self.core.control, self.core.limits
         pos, pitch, tq = x.pos_ned_m, x.pitch_rad, x.target_pos_ned_m

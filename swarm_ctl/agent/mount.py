@@ -30,8 +30,9 @@ log = logging.getLogger(__name__)
 
 #: Messages that announce a gimbal (device attitude, or the manager's description).
 GIMBAL_MESSAGES = ("GIMBAL_DEVICE_ATTITUDE_STATUS", "GIMBAL_MANAGER_INFORMATION")
-#: A measured gimbal attitude older than this (vehicle s) is not used.
-GIMBAL_STALE_S = 1.0
+#: A measured gimbal attitude older than this (vehicle s) is not used (PX4 streams it at ≥ 10 Hz; the
+#: margin covers a loaded machine's delivery gaps, as failsafe.link_lost_s does for the link).
+GIMBAL_STALE_S = 1.5
 #: A new gimbal pitch setpoint is sent when it moved by more than this (else every GIMBAL_RESEND_S).
 GIMBAL_RESEND_RAD = math.radians(0.05)
 GIMBAL_RESEND_S = 0.5

@@ -170,3 +170,18 @@ def test_target_loss_config_errors_name_the_field(bad, field):
     with pytest.raises(ConfigError) as info:
         validate(_M, {"failsafe": bad})
     assert info.value.field == field
+
+
+def test_hover_without_a_camera_pose_still_keeps_separation_and_the_fence():
+    """The command while the camera pose is unknown: zero velocity through the safety layer."""
+    from swarm_ctl.agent.control_step import ControlStep
+    from swarm_ctl.config import MissionConfig
+
+    cfg = MissionConfig.model_validate({"vehicles": [{"url": "udpin://127.0.0.1:1", "system_id": 1}],
+                                        "swarm": {"min_separation_m": 15.0}})
+    step = ControlStep(cfg, cfg.core(), 0.1)
+    v = step.hover(np.array([0.0, 0.0, -50.0]), np.zeros(3), np.array([[0.0, 5.0, -50.0]]), np.zeros((1, 3)))
+    assert v.vel_ned_m_s[1] < -0.1 and v.separation_active  # pushed away from the neighbour 5 m east
+    v = ControlStep(cfg, cfg.core(), 0.1).hover(np.array([0.0, 0.0, -50.0]), np.zeros(3), np.zeros((0, 3)),
+                                                np.zeros((0, 3)))
+    assert np.allclose(v.vel_ned_m_s, 0.0)
