@@ -111,7 +111,10 @@ def test_three_vehicles_one_process_track_share_and_land(tmp_path):
                 return max(np.linalg.norm(e - est[0]) for e in est) < 5.0
 
             await wait_until(consistent, 15, "the three target estimates agree within 5 m")
-            pos = [a.link.state.pos_ned_m for a in mission.agents]
+            # separations through geodetic coordinates too (each vehicle's NED has its own origin)
+            ref = LocalGeodetic.about(mission.agents[0]._home)
+            pos = [ref.to_ned(*LocalGeodetic.about(a._home).to_geodetic(a.link.state.pos_ned_m))
+                   for a in mission.agents]
             assert min(np.linalg.norm(pos[i] - pos[j]) for i in range(3) for j in range(i)) > 8.0
             mission.request_stop("test")
             rc = await asyncio.wait_for(task, 50)
