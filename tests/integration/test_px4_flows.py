@@ -59,7 +59,9 @@ def test_mavsdk_offboard_flow(kind):
     # 2.5 m of take-off reads 1.1-3.3 m there (measured)
     assert 1.0 < obs["takeoff_alt_m"] < 4.0
     assert obs["offboard_entry_s"] < 2.0
-    assert 5.0 < obs["north_5s_m"] < 8.0  # PX4: 6.3-6.5 m (2 m/s step from hover)
+    # PX4: 6.3-6.5 m (2 m/s step from hover) on an idle machine; 4.8 m measured on real PX4 SITL during
+    # a full `make test` on 2 cores (the step starts later when PX4's loop is late)
+    assert 4.0 < obs["north_5s_m"] < 8.0
     assert obs["east_drift_5s_m"] < 1.0
     assert 1.3 < obs["north_speed_5s_m_s"] < 2.1
     assert obs["body_right_3s_m"] > 0.5
