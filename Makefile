@@ -23,8 +23,15 @@ $(STAMP): pyproject.toml $(LOCK)
 
 install: $(STAMP)
 
+# Most tests wait on real time (emulators, sockets), so they run in parallel (one worker per file, so
+# module fixtures are shared); the real-PX4 flights (marker `realtime`) are measurements that need the
+# machine to themselves, so they run alone afterwards. Both parts always run; either failing fails.
+TEST_JOBS ?= 3
 test: $(STAMP)
-	$(BIN)/python -m pytest -q tests
+	@rc=0; \
+	$(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile -m "not realtime" tests || rc=$$?; \
+	$(BIN)/python -m pytest -q -m realtime tests || rc=$$?; \
+	exit $$rc
 
 demo: $(STAMP)
 	$(BIN)/swarm-ctl demo

@@ -37,9 +37,12 @@ from tests.support import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 GIMBAL_PARAMS = {"MNT_MODE_IN": 4, "MNT_MODE_OUT": 2}
-#: Faster climbs and descents so a 50 m flight fits a test (PX4's own limits, real firmware behaviour).
-FAST_PROFILE = {"MPC_TKO_SPEED": 5.0, "MPC_Z_VEL_MAX_UP": 5.0, "MPC_Z_VEL_MAX_DN": 3.0,
-                "MPC_Z_V_AUTO_DN": 3.0}
+#: Faster climbs and descents so a 50 m flight fits a test (PX4's own limits, real firmware behaviour):
+#: LAND descends at MPC_Z_V_AUTO_DN down to MPC_LAND_ALT1, then slows to MPC_LAND_SPEED by MPC_LAND_ALT2
+#: (defaults 10 m / 5 m / 0.7 m/s: ≈ 10 s of the landing), and disarms COM_DISARM_LAND after touchdown.
+FAST_PROFILE = {"MPC_TKO_SPEED": 5.0, "MPC_Z_VEL_MAX_UP": 5.0, "MPC_Z_VEL_MAX_DN": 4.0,
+                "MPC_Z_V_AUTO_DN": 4.0, "MPC_LAND_ALT1": 6.0, "MPC_LAND_ALT2": 3.0, "MPC_LAND_SPEED": 1.2,
+                "COM_DISARM_LAND": 1.0}
 HOME_E7 = (round(DEFAULT_HOME[0] * 1e7), round(DEFAULT_HOME[1] * 1e7), round(DEFAULT_HOME[2] * 1000))
 #: Vehicle homes as NED offsets (m) about the scenario home (= PX4's default home): 45 m apart.
 HOME_OFFSETS_NE_M = [(0.0, 0.0), (45.0, 0.0), (22.5, 39.0)]
@@ -114,9 +117,9 @@ class FlightPlan:
     mount: str = "fixed"                 # fixed | gimbal
     backend: str = "px4"                 # px4 | emulator (the same mission on `sim-bridge run`)
     altitude_m: float = 50.0
-    track_s: float = 70.0                # target clock: tracking, judged over its last judge_s
-    judge_s: float = 30.0
-    lost_s: float = 12.0                 # then an occlusion of every camera (lost target)
+    track_s: float = 55.0                # target clock: tracking, judged over its last judge_s (form-up on
+    judge_s: float = 30.0                # PX4 took 20 s from mission start, measured)
+    lost_s: float = 10.0                 # then an occlusion of every camera (lost target)
     half_length_m: float = 50.0          # figure-eight A
     speed_m_s: float = 7.4               # peak speed: lap 2π·√2·A / v = 60 s
     d_q_m: float = 100.0

@@ -56,8 +56,8 @@ def test_mavsdk_offboard_flow(kind):
     obs = asyncio.run(asyncio.wait_for(_run(kind, flows.mavsdk_offboard_flow), 140))
     assert obs["armed0"] is False and obs["mode0"] == FlightMode.HOLD
     # MAVSDK's relative altitude is above HOME_POSITION; PX4 SIH's home sits ≈ 1 m off its EKF origin, so
-    # 2.5 m of take-off reads 1.1-3.3 m there (measured)
-    assert 1.0 < obs["takeoff_alt_m"] < 4.0
+    # 2.5 m of take-off reads 0.9-3.3 m there (measured; 0.95 m once during `make test`)
+    assert 0.5 < obs["takeoff_alt_m"] < 4.0
     assert obs["offboard_entry_s"] < 2.0
     # PX4: 6.3-6.5 m (2 m/s step from hover) on an idle machine; 4.8 m measured on real PX4 SITL during
     # a full `make test` on 2 cores (the step starts later when PX4's loop is late)

@@ -5,14 +5,15 @@ arm → take-off → OFFBOARD → track a figure-eight target (A = 50 m, 60 s la
 disarmed, judged from **PX4's own telemetry** on its GCS links (the judge's recorder; the target's
 ground truth from the bridge), never from the agents' logs.  Both camera mounts: ``fixed`` on
 default PX4 (no gimbal: the bridge's levelled camera at −30° along the heading) and ``gimbal``
-(MNT_MODE_IN=4 MNT_MODE_OUT=2: the bridge is PX4's MAVLink gimbal device).  The two flights run at
-the same time (fresh PX4 instances each, every vehicle with its own home) in one module-scoped
-fixture, asserted by several tests.  Skipped, with the reason, without PX4 SITL.
+(MNT_MODE_IN=4 MNT_MODE_OUT=2: the bridge is PX4's MAVLink gimbal device).  The two flights run one
+after the other (fresh PX4 instances each, every vehicle with its own home) in one module-scoped
+fixture, asserted by several tests.  One flight is 3 PX4 + 3 agents + bridge + recorder ≈ 1.2 cores
+(measured); two at once starved this 2-core machine (PX4 sensor timeouts, centring 0.08), so they
+never overlap, and ``make test`` runs this module alone (marker ``realtime``) after the parallel
+part of the suite.  Skipped, with the reason, without PX4 SITL.
 """
 
 from __future__ import annotations
-
-import concurrent.futures
 
 import pytest
 
@@ -28,31 +29,28 @@ from tests.integration.px4_flight import (
 
 _MISSING = px4_sitl_missing_reason()
 pytestmark = [pytest.mark.skipif(_MISSING is not None, reason=f"real PX4 SITL not available: {_MISSING}"),
-              pytest.mark.timeout(600)]
+              pytest.mark.timeout(600), pytest.mark.realtime]
 MOUNTS = ("fixed", "gimbal")
 
 
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory):
-    """Both flights, concurrently; every process is stopped whatever happens."""
+    """Both flights, one after the other; every process is stopped whatever happens."""
     fl = {m: Px4Flight(FlightPlan(mount=m), tmp_path_factory.mktemp(f"px4-{m}")) for m in MOUNTS}
     errors: dict[str, Exception] = {}
-    pool = concurrent.futures.ThreadPoolExecutor(len(fl))
     try:
-        futs = {m: pool.submit(lambda f=f: f.start().fly()) for m, f in fl.items()}
-        for m, fut in futs.items():
+        for m, f in fl.items():
             try:
-                fut.result()
+                f.start().fly()
             except Exception as exc:  # noqa: BLE001 - reported per mount by the tests
                 errors[m] = exc
-        for f in fl.values():
-            f.close()
-            f.dump()
+            finally:
+                f.close()
+                f.dump()
         yield fl, errors
-    finally:  # also on a pytest timeout / Ctrl-C: kill everything, the flight threads then fail fast
+    finally:  # also on a pytest timeout / Ctrl-C: kill everything
         for f in fl.values():
             f.close()
-        pool.shutdown(wait=True, cancel_futures=True)
 
 
 @pytest.fixture(params=MOUNTS)
@@ -110,18 +108,11 @@ def test_tracking_range_and_coverage(flight):
     assert res.in_view_fraction >= 0.99, why
 
 
-def test_tracking_centring_fixed_mount(flights):
-    """Fixed camera on default PX4: centring max(|e_x|, |e_y|) p95 ≤ 0.05 over the last 30 s.
-
-    The gimbal flight's centring is measured (printed above, docs/RESULTS.md) but not asserted:
-    on real PX4 it is 0.057 (e_x, i.e. yaw, dominates), above the 0.05 bound.
-    """
-    fl, errors = flights
-    if "fixed" in errors:
-        raise errors["fixed"]
-    res = judged(fl["fixed"])
-    _valid_measurement(fl["fixed"])
-    assert res.centring_p95 <= 0.05, fl["fixed"].health()
+def test_tracking_centring(flight):
+    """Centring max(|e_x|, |e_y|) p95 ≤ 0.05 over the last 30 s (pooled over the three cameras)."""
+    res = judged(flight)
+    _valid_measurement(flight)
+    assert res.centring_p95 <= 0.05, flight.health()
 
 
 def test_no_pair_closer_than_the_minimum_separation(flight):
