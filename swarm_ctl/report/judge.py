@@ -30,7 +30,6 @@ Pure numpy; no I/O except :func:`track_from_recording`, which reads a file.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -55,6 +54,7 @@ from swarm_ctl.metrics import (
     effective_view_angle_rad,
     image_errors,
 )
+from swarm_ctl.report.jsonl import read_jsonl
 
 #: centring value of a target behind the camera (larger than any in-image error, finite for percentiles)
 BEHIND = 10.0
@@ -287,20 +287,9 @@ def judge_track(
 
 
 # --- recording -> track -----------------------------------------------------------------------------
-def _read_lines(path: Path) -> list[dict[str, Any]]:
-    rows = []
-    with path.open() as fh:
-        for k, line in enumerate(fh, 1):
-            line = line.strip()
-            if not line:
-                continue
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError as exc:
-                if k > 1 and not line.endswith("}"):  # a truncated last line of a killed recorder
-                    continue
-                raise JudgeError(f"{path}:{k}: not JSON ({exc.msg})") from None
-    return rows
+def read_recording(path: Path) -> list[dict[str, Any]]:
+    """The recorder's JSON lines (a truncated last line of a killed recorder is dropped)."""
+    return read_jsonl(path, JudgeError, truncated_tail_ok=True)
 
 
 def _interp(t_grid: np.ndarray, t: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -345,7 +334,7 @@ def track_from_recording(
     other than the target, in id order.
     """
     path = Path(path)
-    rows = _read_lines(path)
+    rows = read_recording(path)
     for r in rows:
         if r.get("event") == "recorder" and "time_scale" in r:
             time_scale = float(r["time_scale"])

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from swarm_ctl.geometry.camera import PinholeCamera
+from swarm_ctl.report.jsonl import read_jsonl
 
 log = logging.getLogger(__name__)
 
@@ -413,17 +414,7 @@ def demo_summary_text(summary: Mapping[str, Any], paths: RunPaths | None = None)
 
 # --- converters ------------------------------------------------------------------------------------
 def _read_jsonl(path: Path) -> list[dict[str, Any]]:
-    rows = []
-    with path.open() as fh:
-        for n, line in enumerate(fh, 1):
-            line = line.strip()
-            if not line:
-                continue
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError as exc:
-                raise RunRecordError(f"{path}:{n}: not valid JSON ({exc.msg})") from None
-    return rows
+    return read_jsonl(path, RunRecordError)
 
 
 def _vec(row: Mapping[str, Any], keys: Sequence[str], n: int, where: str) -> np.ndarray:

@@ -341,9 +341,9 @@ class Px4Flight:
         ≈ 1 % of the gaps on the GCS link exceed 1.5 s, on a starved one (load average 6–13 on 2
         cores) 25 % and more, with PX4 logging sensor timeouts and its position stream pausing.
         """
-        from swarm_ctl.report.judge import _read_lines
+        from swarm_ctl.report.judge import read_recording
 
-        rows = _read_lines(self.recording)
+        rows = read_recording(self.recording)
         t0 = self.events.get("mission_start_t_s", 0.0)
         worst = 0.0
         for sid in {p.system_id for p in self.ports}:

@@ -18,7 +18,7 @@ from __future__ import annotations
 import pytest
 
 from sim_bridge.px4_sitl import px4_sitl_missing_reason
-from swarm_ctl.report.judge import _read_lines
+from swarm_ctl.report.judge import read_recording
 from tests.integration.px4_flight import (
     FlightPlan,
     Px4Flight,
@@ -67,7 +67,7 @@ def test_lifecycle_arm_takeoff_offboard_stop_landed_disarmed(flight):
     assert flight.stop_result is not None and flight.stop_result.returncode == 0, (
         flight.stop_result.stdout + flight.stop_result.stderr)
     assert flight.mission_rc == 0, flight.tail()
-    rows = _read_lines(flight.recording)
+    rows = read_recording(flight.recording)
     stop_t = flight.events["stop_t_s"]
     for s in flight.ports:
         sid = s.system_id
