@@ -552,7 +552,9 @@ class VehicleLink:
             wait = (min(deadline, next_request) if math.isfinite(next_request) else deadline) - now
             try:
                 n_gaps = len(gaps)
-                await self.wait_for(lambda s, n=n_gaps: len(missing(s)) < n, max(wait, 0.01), "ready")
+                # woken by a refusal too (unsigned HEARTBEATs change no state): refuse at once
+                await self.wait_for(lambda s, n=n_gaps: len(missing(s)) < n or bool(self._signing_refusal()),
+                                    max(wait, 0.01), "ready")
             except LinkTimeout:
                 pass
 
