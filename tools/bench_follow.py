@@ -12,6 +12,14 @@ the Follow-Me column, per run and as the median over runs.
     .venv/bin/python tools/bench_follow.py --runs 3 --speed 2 --camera fixed   # fixed camera at −30°
     .venv/bin/python tools/bench_follow.py --runs 3 --set control.dt_s=0.05 --out runs/follow-dt05
     python tools/bench.py follow          # the same with the defaults (3 runs)
+
+``--backend px4`` flies the same protocol on real PX4 SITL (``$PX4_SITL_DIR`` or ``../shared/px4-sitl``;
+PX4 defaults, each vehicle its own home at the scenario's start points, ``sim-bridge camera`` with the
+scenario's noise and misses, the car box; ``tests.integration.px4_flight.FOLLOW_BENCH_PLAN``), judged from
+PX4's own GCS telemetry. Real time only (≈ 3.5 min per run); form-up counts from all vehicles armed
+(PX4 accepts arming once its estimator is ready, ≈ 10 s after boot — PX4's boot, not the controller's).
+
+    PX4_SITL_DIR=../shared/px4-sitl .venv/bin/python tools/bench_follow.py --backend px4 [--camera fixed]
 """
 
 from __future__ import annotations
@@ -160,9 +168,35 @@ def run_once(
     return res
 
 
+def run_once_px4(work: Path, mount: CameraMount, lap_s: float):
+    """One run of the protocol on real PX4 SITL (see the module doc), judged like the emulator's."""
+    import dataclasses
+
+    sys.path.insert(0, str(ROOT))
+    from tests.integration.px4_flight import FOLLOW_BENCH_PLAN, Px4Flight
+
+    work.mkdir(parents=True, exist_ok=True)
+    f = Px4Flight(dataclasses.replace(FOLLOW_BENCH_PLAN, mount=mount.kind), work)
+    t_wall = time.monotonic()
+    try:
+        f.start().fly()
+    except AssertionError as exc:
+        raise RuntimeError(str(exc)[:2000]) from None
+    finally:
+        f.close()
+        f.dump()
+    res = judge_recording(f.recording, mount=mount, lap_s=lap_s)
+    res.info["wall_s"] = round(time.monotonic() - t_wall, 1)
+    res.info["starved"] = f.starved()
+    res.info["health"] = f.health()
+    return res
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=3)
+    p.add_argument("--backend", choices=("emulator", "px4"), default="emulator",
+                   help="emulator: sim-bridge run (default); px4: real PX4 SITL (real time)")
     p.add_argument("--seed", type=int, default=10, help="first scenario seed (run k uses seed + k)")
     p.add_argument("--speed", type=float, default=2.0, help="emulator speed (the agents follow vehicle time)")
     p.add_argument("--max-s", type=float, default=160.0, help="simulated seconds at most per run")
@@ -191,13 +225,19 @@ def main(argv: list[str] | None = None) -> int:
     # not the controller: it is reported, left out of the median, and replaced (at most --runs extra)
     while len(results) < args.runs and k < 2 * args.runs:
         try:
-            r = run_once(out / f"run{k}", args.seed + k, args.speed, args.max_s, args.lap_s, args.set,
-                         args.scenario, mount)
+            if args.backend == "px4":
+                r = run_once_px4(out / f"run{k}", mount, args.lap_s)
+            else:
+                r = run_once(out / f"run{k}", args.seed + k, args.speed, args.max_s, args.lap_s, args.set,
+                             args.scenario, mount)
         except (RuntimeError, JudgeError) as exc:
             print(f"run {k}: failed: {exc}", flush=True)
             k += 1
             continue
-        lost = (out / f"run{k}" / "mission.log").read_text(errors="replace").count("vehicle link lost")
+        if args.backend == "px4":  # PX4 itself late (its HEARTBEAT gaps): the machine, not the controller
+            lost = int(bool(r.info["starved"]))
+        else:
+            lost = (out / f"run{k}" / "mission.log").read_text(errors="replace").count("vehicle link lost")
         r.info["link_lost_events"] = lost
         rows = result_rows(r)
         print(f"run {k} (seed {args.seed + k}, {r.info['wall_s']} s wall, link lost {lost}×): "

@@ -45,7 +45,7 @@ FAST_PROFILE = {"MPC_TKO_SPEED": 5.0, "MPC_Z_VEL_MAX_UP": 5.0, "MPC_Z_VEL_MAX_DN
                 "COM_DISARM_LAND": 1.0}
 HOME_E7 = (round(DEFAULT_HOME[0] * 1e7), round(DEFAULT_HOME[1] * 1e7), round(DEFAULT_HOME[2] * 1000))
 #: Vehicle homes as NED offsets (m) about the scenario home (= PX4's default home): 45 m apart.
-HOME_OFFSETS_NE_M = [(0.0, 0.0), (45.0, 0.0), (22.5, 39.0)]
+HOME_OFFSETS_NE_M = ((0.0, 0.0), (45.0, 0.0), (22.5, 39.0))
 TARGET_ID = 200
 OFFBOARD = mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD
 LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
@@ -119,11 +119,30 @@ class FlightPlan:
     altitude_m: float = 50.0
     track_s: float = 55.0                # target clock: tracking, judged over its last judge_s (form-up on
     judge_s: float = 30.0                # PX4 took 20 s from mission start, measured)
-    lost_s: float = 10.0                 # then an occlusion of every camera (lost target)
+    lost_s: float = 10.0                 # then an occlusion of every camera (lost target); 0 = none
     half_length_m: float = 50.0          # figure-eight A
     speed_m_s: float = 7.4               # peak speed: lap 2π·√2·A / v = 60 s
     d_q_m: float = 100.0
     min_separation_m: float = 15.0
+    homes_ne_m: tuple[tuple[float, float], ...] = HOME_OFFSETS_NE_M  # vehicle homes about DEFAULT_HOME
+    target_center_ne_m: tuple[float, float] | None = None           # None: the homes' centroid
+    target_heading_deg: float = 30.0
+    pixel_noise_px: float = 0.0
+    miss_probability: float = 0.0
+    #: a point target (the detection centre is exactly the judge's projection) or the bridge's car box
+    point_target: bool = True
+    #: PX4 with FAST_PROFILE (tests: quick climb and landing) or all PX4 defaults (benchmarks)
+    fast_profile: bool = True
+
+
+#: Issue 10's Follow-Me protocol on real PX4 (configs/follow_bench.yaml): 3 vehicles on the ground 20 m
+#: south of the target, figure-eight A = 50 m, 60 s lap, 2 px noise, 10 % misses, the car box, PX4
+#: defaults; tracked long enough for the form-up and one full lap after it.
+FOLLOW_BENCH_PLAN = FlightPlan(track_s=110.0, lost_s=0.0,
+                               homes_ne_m=((-20.0, 0.0), (-20.0, 10.0), (-20.0, -10.0)),
+                               target_center_ne_m=(0.0, 0.0), target_heading_deg=0.0, speed_m_s=7.4048,
+                               pixel_noise_px=2.0, miss_probability=0.1, point_target=False,
+                               fast_profile=False)
 
 
 class Px4Flight:
@@ -141,8 +160,10 @@ class Px4Flight:
         self.events: dict[str, float] = {}
         self.stop_result: subprocess.CompletedProcess | None = None
         self.mission_rc: int | None = None
-        homes = np.array(HOME_OFFSETS_NE_M)
-        self.target_start_ne_m = homes.mean(axis=0)   # ≈ 26 m from every vehicle
+        homes = np.array(plan.homes_ne_m)
+        # default: the homes' centroid, ≈ 26 m from every vehicle
+        self.target_start_ne_m = (homes.mean(axis=0) if plan.target_center_ne_m is None
+                                  else np.array(plan.target_center_ne_m))
 
     # ---- files ------------------------------------------------------------------------------
     def _scenario(self) -> Path:
@@ -152,19 +173,21 @@ class Px4Flight:
             "home": {"lat_deg": DEFAULT_HOME[0], "lon_deg": DEFAULT_HOME[1], "alt_m": DEFAULT_HOME[2]},
             "vehicles": {"items": [{"system_id": s.system_id} for s in self.ports], "gimbal_pitch_deg": -30.0,
                          "altitude_m": p.altitude_m},
-            # a point target: the camera's detection centre is then exactly the judge's projection
-            "camera": {"occlusions": [{"start_s": p.track_s, "end_s": p.track_s + p.lost_s}],
-                       "box": {"length_m": 0.0, "width_m": 0.0, "height_m": 0.0}},
+            "camera": {"pixel_noise_px": p.pixel_noise_px, "miss_probability": p.miss_probability},
             "target": {"start": "on_first_offboard",
                        "motion": {"kind": "figure_eight", "half_length_m": p.half_length_m,
-                                  "speed_m_s": p.speed_m_s, "heading_deg": 30.0,
+                                  "speed_m_s": p.speed_m_s, "heading_deg": p.target_heading_deg,
                                   "center_ned_m": [*map(float, self.target_start_ne_m), 0.0]}},
         }
+        if p.lost_s > 0:
+            sc["camera"]["occlusions"] = [{"start_s": p.track_s, "end_s": p.track_s + p.lost_s}]
+        if p.point_target:  # the camera's detection centre is then exactly the judge's projection
+            sc["camera"]["box"] = {"length_m": 0.0, "width_m": 0.0, "height_m": 0.0}
         if p.backend == "emulator":  # one shared home, the vehicles where PX4's homes are, on the ground
             sc["vehicles"] = {"start_state": "ground", "gimbal": p.mount == "gimbal",
                               "gimbal_pitch_deg": -30.0, "altitude_m": p.altitude_m,
                               "items": [{"system_id": k + 1, "north_m": n, "east_m": e, "heading_deg": 0.0}
-                                        for k, (n, e) in enumerate(HOME_OFFSETS_NE_M)]}
+                                        for k, (n, e) in enumerate(p.homes_ne_m)]}
         path = self.work / "scenario.yaml"
         path.write_text(yaml.safe_dump(sc))
         return path
@@ -178,6 +201,8 @@ class Px4Flight:
             "camera": {"mount": p.mount, "pitch_deg": -30.0},
             "control": {"desired_distance_m": p.d_q_m},
             "swarm": {"min_separation_m": p.min_separation_m},
+            # the estimator's box-centre height above the ground point: 0 for a point target
+            **({"estimator": {"detection_height_m": 0.0}} if p.point_target else {}),
             "bus": {"port": free_udp_port()},
             "log_dir": str(self.work / "logs"),
         }
@@ -196,8 +221,10 @@ class Px4Flight:
             return self._start_emulator()
         p = self.plan
         self.sitl = Px4Sitl(run_root=self.work / "px4")
-        params = {**FAST_PROFILE, **(GIMBAL_PARAMS if p.mount == "gimbal" else {})}
-        self.ports = self.sitl.start(3, params=params, homes=homes_geodetic(), startup_timeout_s=40.0)
+        params = {**(FAST_PROFILE if p.fast_profile else {}),
+                  **(GIMBAL_PARAMS if p.mount == "gimbal" else {})}
+        self.ports = self.sitl.start(len(p.homes_ne_m), params=params, homes=homes_geodetic(p.homes_ne_m),
+                                     startup_timeout_s=40.0)
         self.recorder = GcsRecorder(self.recording, px4_gcs=[("127.0.0.1", s.gcs_local) for s in self.ports])
         self.recorder.start()
         self.state = RecordingState(self.recording)
