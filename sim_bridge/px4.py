@@ -84,18 +84,10 @@ MODE_NAMES = {
     (MAIN_AUTO, SUB_READY): "READY",
 }
 
-#: base_mode flags PX4 puts in HEARTBEAT for a mode (pymavlink ``mavutil.px4_map``)
-_PX4_MAP_KEY = {
-    HOLD: "LOITER",
-    TAKEOFF: "TAKEOFF",
-    LAND: "LAND",
-    RTL: "RTL",
-    MISSION: "MISSION",
-    OFFBOARD: "OFFBOARD",
-    POSCTL: "POSCTL",
-    ALTCTL: "ALTCTL",
-    MANUAL: "MANUAL",
-}
+#: key of a mode in pymavlink's ``mavutil.px4_map`` (base_mode flags PX4 puts in HEARTBEAT): the
+#: display name, except that pymavlink calls HOLD "LOITER"
+_PX4_MAP_KEY = {m: "LOITER" if m == HOLD else MODE_NAMES[m]
+                for m in (HOLD, TAKEOFF, LAND, RTL, MISSION, OFFBOARD, POSCTL, ALTCTL, MANUAL)}
 
 ACCEPTED = mavlink2.MAV_RESULT_ACCEPTED
 TEMPORARILY_REJECTED = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
