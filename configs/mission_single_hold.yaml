@@ -1,6 +1,6 @@
 # One vehicle, end action hold, the image-detector path (renderer frames + OpenCV colour detector).
 vehicles:
-  - {url: "udpin://0.0.0.0:14540", system_id: 1, name: alpha}
+  - {url: "udpin://127.0.0.1:14540", system_id: 1, name: alpha}
 altitude_m: 40.0
 end_action: hold
 failsafe:

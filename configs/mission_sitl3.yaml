@@ -1,9 +1,9 @@
 # Three PX4-SITL instances on this machine (PX4's multi-vehicle layout), paper gains (Table 1).
 # Run: swarm-ctl mission start --config configs/mission_sitl3.yaml
 vehicles:
-  - {url: "udpin://0.0.0.0:14540", system_id: 1}
-  - {url: "udpin://0.0.0.0:14541", system_id: 2}
-  - {url: "udpin://0.0.0.0:14542", system_id: 3}
+  - {url: "udpin://127.0.0.1:14540", system_id: 1}
+  - {url: "udpin://127.0.0.1:14541", system_id: 2}
+  - {url: "udpin://127.0.0.1:14542", system_id: 3}
 altitude_m: 50.0
 end_action: land          # land | rtl | hold
 control:
