@@ -80,6 +80,10 @@ class ControlConfig(_Section):
         None, gt=0,
         description="adaptive gain λ(0) (ViSP vpAdaptiveGain; λ(∞) = lambda_gain); None = constant λ")
     lambda_slope: float = Field(10.0, gt=0, description="adaptive gain slope λ'(0) (1/s per unit error)")
+    centring_gain: float | None = Field(
+        None, gt=0, le=20,
+        description="λ₁, 1/s: gain of the centring rows (x1, x2) only; None = lambda_gain. The camera rates "
+        "that centre have no lag, the depth/range row (lambda_gain) goes through the velocity loop")
     velocity_error_gain: float = Field(
         0.0, ge=0, le=5, description="k_v: horizontal setpoint v + k_v (v − v_measured), against a lagging "
         "velocity loop (PX4); the camera rates then also compensate v_measured − v (agent only)")
@@ -89,7 +93,7 @@ class SwarmConfig(_Section):
     """Predator–prey term ``u_i = Σ_j k((r_i − r_j)/‖r_ij‖² − (r_i − r_j)/d_U²)`` over ‖r_ij‖ < γ,
     plus the bearing-spread task (swarm_ctl.control.swarm.spread_velocity)::
 
-        u_spread,i = clip(ρ_i k_φ c_i, ±v_spread) t̂_i
+        u_spread,i = clip(ρ_i k_φ c_i, ±v_spread) t̂_i      (optionally ≤ sqrt(a_b ρ_i |c_i|) in size)
 
     (c_i the bearing from UAV i to its slot among N evenly spaced slots fitted by least squares to
     the bearings seen from the target; ρ_i the horizontal range; t̂_i the tangent of increasing
@@ -105,6 +109,10 @@ class SwarmConfig(_Section):
         1.0, ge=0, description="k_φ, 1/s: even-bearing spread about the target (0 = off, the paper)")
     spread_max_speed_m_s: float = Field(
         10.0, gt=0, description="v_spread, bound on the spread's tangential speed")
+    spread_brake_accel_m_s2: float | None = Field(
+        None, gt=0, le=50,
+        description="a_b: the spread's speed is also at most sqrt(a_b·ρ|c|) (brakes to rest at its slot at "
+        "a_b/2 instead of overshooting it); None = no braking shape")
 
     @model_validator(mode="after")
     def _check(self) -> SwarmConfig:

@@ -78,7 +78,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm_ctl.config import CoreConfig, LimitsConfig
+from swarm_ctl.config import ControlConfig, CoreConfig, LimitsConfig
 from swarm_ctl.control.saturation import saturate_unchecked
 from swarm_ctl.control.swarm import remove_approach, spread_unchecked, swarm_and_separation
 from swarm_ctl.errors import DegenerateGeometry, GeometryError
@@ -411,6 +411,17 @@ def adaptive_gain(err: float, lambda_inf: float, lambda_zero: float | None, slop
     return float(dl * math.exp(-slope * x / dl) + lambda_inf)
 
 
+def centring_lambda(control: ControlConfig) -> float:
+    """λ₁ of the centring rows: ``control.centring_gain`` if set, else ``control.lambda_gain``.
+
+    Per-row gains keep the exponential decay per feature, ``ė_i = −λ_i e_i`` with
+    ``Λ = diag(λ₁, λ₁, λ₂)``; unsaturated, a target-velocity error δv (m/s, across the line of sight)
+    leaves a steady centring error ``e ≈ δv / (λ₁ Z)`` — λ₁ = 2 halves it — while the depth row keeps
+    λ₂ = ``lambda_gain`` (its correction is flown through the vehicle's lagging velocity loop).
+    """
+    return control.lambda_gain if control.centring_gain is None else float(control.centring_gain)
+
+
 def _max_fraction(a: np.ndarray, b: np.ndarray, lim: LimitsConfig, r_xy: float | None = None) -> float:
     """Largest β ∈ [0, 1] such that the command ``a + β b`` (n,) respects the speed and rate limits;
     0 if ``a`` itself does not.  (Acceleration is limited afterwards by the rate limiter.)
@@ -669,7 +680,8 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     J = _J(R_CN, pitch, n)
     if ctl.mode == "paper":
         # V_c = −λ L⁺ e + V_q + [R_CN u_s; 0];  q̇ = J⁺ V_c
-        V = -ctl.lambda_gain * (np.linalg.pinv(L) @ e)
+        lam_c = centring_lambda(ctl)
+        V = -(np.linalg.pinv(L) @ (np.array([lam_c, lam_c, ctl.lambda_gain]) * e))
         V[:3] += R_CN @ (v_ff + u_s + u_sp)
         q = np.linalg.lstsq(J, V, rcond=None)[0]
         q[:3] += sep
@@ -677,7 +689,7 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
 
     # priority 1: centring (x1, x2); 2: depth x3 (+ altitude hold); 3: swarm term (null space)
     A = L @ J
-    lam1 = adaptive_gain(max(abs(x1), abs(x2)), ctl.lambda_gain, ctl.lambda_zero, ctl.lambda_slope)
+    lam1 = adaptive_gain(max(abs(x1), abs(x2)), centring_lambda(ctl), ctl.lambda_zero, ctl.lambda_slope)
     lam2 = adaptive_gain(abs(float(e[2])) * d_q, ctl.lambda_gain, ctl.lambda_zero, ctl.lambda_slope)
     if ctl.altitude_gain > 0 and not fixed:  # a fixed camera's altitude follows from centring + depth
         A2 = np.zeros((2, n))

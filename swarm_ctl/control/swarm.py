@@ -29,6 +29,12 @@ least squares and flies to its own slot, bounded in speed::
     c_i = (1/N) Σ_k (δ_(k) − 2πk/N)                                        (own slot − own bearing)
     u_spread,i = clip(ρ_i k_φ c_i, −v_spread, v_spread) · [−sin φ_i, cos φ_i, 0]
 
+Braking shape (``spread_brake_accel_m_s2`` = a_b, optional): the tangential speed is also bounded by
+``sqrt(a_b ρ_i |c_i|)`` — the speed from which a deceleration of a_b/2 stops exactly at the slot,
+``ρ_i |c_i|`` metres of arc away (the depth task's shape in :mod:`swarm_ctl.control.ibvs`).  Without it
+the linear law asks, 0.1 rad before the slot, for ρ k_φ · 0.1 ≈ 9 m/s and a stop within ~1/k_φ s,
+more than the vehicle's acceleration limit gives: the UAVs overshoot their slots and swing back.
+
 In one common frame (bearings unwrapped in their circular order ψ_0 < … < ψ_{N−1} < ψ_0 + 2π)
 every UAV computes the same slots ``ψ*_j = m + 2πj/N``, ``m`` the mean of ``ψ_j − 2πj/N``, and
 ``c_i = ψ*_i − ψ_i`` (the 2π wraps of δ and of 2πk/N cancel).  Σ_i c_i = 0 keeps the mean, so
@@ -175,6 +181,8 @@ def spread_velocity(pos_ned_m, target_ned_m, neighbours_ned_m, cfg: SwarmConfig)
 
         u = clip(ρ k_φ c, ±v_spread) [−sin φ, cos φ, 0],   c = (1/N) Σ_k (δ_(k) − 2πk/N)
 
+    (with ``spread_brake_accel_m_s2`` = a_b also ``|u| ≤ sqrt(a_b ρ |c|)``).
+
     ``pos_ned_m`` (3,) own position, ``target_ned_m`` (3,) the target (estimate), ``neighbours_ned_m``
     (k, 3).  Zeros without neighbours, with ``spread_gain = 0``, or closer than
     :data:`SPREAD_MIN_RANGE_M` horizontally to the target (no bearing); neighbours that close to the
@@ -208,7 +216,9 @@ def spread_unchecked(p: np.ndarray, q: np.ndarray, nb: np.ndarray, cfg: SwarmCon
     n = delta.size + 1
     # c = (1/N) Σ_k (δ_(k) − 2πk/N): own slot minus own bearing (the k = 0 term is 0)
     c = float((delta - 2.0 * math.pi * np.arange(1, n) / n).sum()) / n
-    # v_t = clip(ρ k_φ c, ±v_spread) along t̂ = [−sin φ, cos φ, 0]
+    # v_t = clip(ρ k_φ c, ±v_spread) along t̂ = [−sin φ, cos φ, 0], braking shape sqrt(a_b ρ |c|)
     vmax = cfg.spread_max_speed_m_s
+    if cfg.spread_brake_accel_m_s2 is not None:
+        vmax = min(vmax, math.sqrt(cfg.spread_brake_accel_m_s2 * rho * abs(c)))
     v_t = min(max(rho * k * c, -vmax), vmax)
     return np.array([-v_t * de / rho, v_t * dn / rho, 0.0])

@@ -35,6 +35,7 @@ def test_defaults_compose_core_and_follow_mission_altitude():
     ({"vehicles": ONE, "bus": {"port": 70000}}, "bus.port"),
     ({"vehicles": ONE, "bogus": 1}, "bogus"),
     ({"vehicles": ONE, "control": {"lambda_gain": 0}}, "control.lambda_gain"),
+    ({"vehicles": ONE, "control": {"centring_gain": -1}}, "control.centring_gain"),
 ])
 def test_errors_name_the_field(data, field):
     with pytest.raises(ConfigError) as exc:

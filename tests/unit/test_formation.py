@@ -68,6 +68,26 @@ def test_spread_is_bounded_and_zero_at_even_spacing():
         assert np.allclose(u, 0.0, atol=1e-9)
 
 
+def test_spread_braking_shape_slows_down_near_the_slot():
+    """|u| = min(ρ k_φ |c|, sqrt(a_b ρ |c|), v_spread): far from the slot the bound, near it the
+    braking speed (a_b/2 stops it exactly at the slot), and the direction is unchanged."""
+    p = ring([0.0])[0]
+    far = ring([math.radians(30.0), math.radians(-40.0)])      # c = (30° − 120° + 320° − 240°)/3 = −10/3°
+    plain = SwarmConfig()
+    braked = SwarmConfig(spread_brake_accel_m_s2=2.5)
+    c = math.radians(-10.0 / 3.0)
+    u0 = spread_velocity(p, np.zeros(3), far, plain)
+    u1 = spread_velocity(p, np.zeros(3), far, braked)
+    assert u0 == pytest.approx([0.0, max(RHO * c, -plain.spread_max_speed_m_s), 0.0], abs=1e-9)
+    assert u1 == pytest.approx([0.0, -math.sqrt(2.5 * RHO * abs(c)), 0.0], abs=1e-9)
+    assert np.linalg.norm(u1) < np.linalg.norm(u0)
+    # from that speed, braking at a_b/2 covers exactly the remaining arc ρ|c|
+    assert float(u1 @ u1) / (2.0 * 1.25) == pytest.approx(RHO * abs(c))
+    # far away the speed bound still applies
+    u2 = spread_velocity(p, np.zeros(3), ring([math.radians(2.0), math.radians(4.0)]), braked)
+    assert np.linalg.norm(u2) == pytest.approx(braked.spread_max_speed_m_s)
+
+
 def test_spread_does_not_rotate_the_formation():
     """Every UAV fits the same slots, so Σ_i c_i = 0: the bearing rates φ̇_i = u_i·t̂_i/ρ_i sum to
     zero (unsaturated), whatever the ranges."""

@@ -222,6 +222,42 @@ def test_unsaturated_law_gives_exponential_error_dynamics(gimbal_yaw, altitude_g
     assert np.allclose(edot, -0.8 * e, rtol=1e-6, atol=1e-12)
 
 
+@pytest.mark.parametrize("mode", ["nullspace", "paper"])
+@pytest.mark.parametrize("fixed", [False, True])
+def test_centring_gain_sets_only_the_centring_rows(mode, fixed):
+    """``control.centring_gain`` λ₁: ė_{1:2} = −λ₁ e_{1:2}, ė_3 = −λ e_3 (λ = lambda_gain) unsaturated."""
+    cfg = CoreConfig(limits=WIDE, control=ControlConfig(lambda_gain=0.8, centring_gain=2.5, mode=mode,
+                                                        altitude_gain=0.0))
+    cam = cfg.camera.model()
+    target, v_t = np.array([5.0, -3.0, 0.0]), np.array([2.0, 1.0, 0.0])
+    p = np.array([-90.0, 20.0, -45.0])
+    yaw, pitch = _pose_seeing(target, p)
+    p_cam = ned_to_camera(target, p, rot_ned_from_camera(yaw, pitch))
+    c = compute_command(p, yaw, pitch, cam.project(p_cam), target, v_t, np.zeros((0, 3)), cfg,
+                        fixed_camera=fixed)
+    s = feature_from_point(p_cam)
+    e = s - desired_feature(cfg.control.desired_distance_m)
+    assert abs(e[0]) > 1e-3 and abs(e[1]) > 1e-3 and abs(e[2]) > 1e-4  # every row has an error to decay
+    n = 4 if fixed else 5
+    q = c.qdot[:n].copy()
+    q[:3] -= v_t
+    edot = interaction_matrix(s) @ robot_jacobian(yaw, pitch, fixed_camera=fixed) @ q
+    # None (the default) is lambda_gain for all three rows
+    base = CoreConfig(limits=WIDE, control=ControlConfig(lambda_gain=0.8, mode=mode, altitude_gain=0.0))
+    assert ibvs.centring_lambda(base.control) == 0.8 and ibvs.centring_lambda(cfg.control) == 2.5
+    if mode == "nullspace":
+        assert np.allclose(edot, [-2.5 * e[0], -2.5 * e[1], -0.8 * e[2]], rtol=1e-6, atol=1e-12)
+        return
+    # the paper's law matches the 6-D twist by least squares (roll / a fixed camera's pitch are not
+    # actuated): the rows are coupled, but the centring still decays clearly faster than with λ alone
+    c0 = compute_command(p, yaw, pitch, cam.project(p_cam), target, v_t, np.zeros((0, 3)), base,
+                         fixed_camera=fixed)
+    q0 = c0.qdot[:n].copy()
+    q0[:3] -= v_t
+    edot0 = interaction_matrix(s) @ robot_jacobian(yaw, pitch, fixed_camera=fixed) @ q0
+    assert edot[0] / e[0] < 1.5 * (edot0[0] / e[0]) < 0.0
+
+
 def test_feed_forward_cancels_target_motion_at_the_goal():
     """At s = s* the command is exactly the target's velocity plus the (projected) secondary terms."""
     cfg = CoreConfig(limits=WIDE, control=ControlConfig(altitude_gain=0.0))
