@@ -361,12 +361,22 @@ class DeadlinesConfig(_Section):
     offboard_prestream_s: float = Field(1.2, gt=0, description="setpoints streamed before asking OFFBOARD")
 
 
+#: Where a mission's defaults differ from the pure core's (the paper's), per section and field.  They
+#: apply to every field a mission file leaves out, also inside a section it gives in part (a mission
+#: with ``estimator: {accel_noise_m_s2: 1}`` keeps detection_height_m 0.75).
+MISSION_SECTION_DEFAULTS: dict[str, dict[str, Any]] = {
+    # a mission's detector reports a box centre: a car's (1.5 m high) is ≈ 0.75 m above its ground point
+    "estimator": {"detection_height_m": 0.75},
+}
+
+
 class MissionConfig(CoreConfig):
-    """A mission: the core config (gains etc., paper defaults) plus vehicles, lifecycle and safety."""
+    """A mission: the core config (gains etc., paper defaults) plus vehicles, lifecycle and safety.
+
+    Sections default as in the core except for :data:`MISSION_SECTION_DEFAULTS`."""
 
     vehicles: list[VehicleEndpointConfig] = Field(min_length=1)
-    #: a mission's detector reports a box centre: a car's (1.5 m high) is ≈ 0.75 m above its ground point
-    estimator: EstimatorConfig = EstimatorConfig(detection_height_m=0.75)
+    estimator: EstimatorConfig = EstimatorConfig(**MISSION_SECTION_DEFAULTS["estimator"])
     altitude_m: float | None = Field(None, gt=0, description="default control.altitude_m")
     end_action: FailsafeAction = "land"
     failsafe: FailsafeConfig = FailsafeConfig()
@@ -386,6 +396,17 @@ class MissionConfig(CoreConfig):
         "climb to altitude_m continues in OFFBOARD (up to limits.max_speed_up_m_s) while flying out to the "
         "ring. >= the mission altitude: climb all the way in PX4's take-off first")
     telemetry_rate_hz: float = Field(50.0, gt=0, description="requested LOCAL_POSITION_NED / ATTITUDE rate")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _mission_section_defaults(cls, data: Any) -> Any:
+        # a section given in part keeps the mission's defaults for the fields it leaves out
+        if isinstance(data, dict):
+            for section, defaults in MISSION_SECTION_DEFAULTS.items():
+                given = data.get(section)
+                if isinstance(given, dict):
+                    data = {**data, section: {**defaults, **given}}
+        return data
 
     @field_validator("vehicles")
     @classmethod

@@ -2,7 +2,14 @@
 
 import pytest
 
-from swarm_ctl.config import CoreConfig, MissionConfig, load_yaml, sitl_vehicles, validate
+from swarm_ctl.config import (
+    MISSION_SECTION_DEFAULTS,
+    CoreConfig,
+    MissionConfig,
+    load_yaml,
+    sitl_vehicles,
+    validate,
+)
 from swarm_ctl.errors import ConfigError
 
 ONE = [{"url": "udpin://0.0.0.0:24540", "system_id": 1}]
@@ -20,6 +27,22 @@ def test_defaults_compose_core_and_follow_mission_altitude():
     assert m.core().control.altitude_m == 30
     assert m.core().control.lambda_gain == 1.0 and m.swarm.spacing_m == 200.0  # paper Table 1
     assert m.end_action == "land" and m.bus.interface == "127.0.0.1"
+
+
+def test_mission_defaults_survive_a_section_given_in_part():
+    """A mission's own defaults (MISSION_SECTION_DEFAULTS) hold for every field a section leaves out:
+    ``estimator: {accel_noise_m_s2: 1}`` used to drop detection_height_m back to the core's 0."""
+    assert MISSION_SECTION_DEFAULTS["estimator"]["detection_height_m"] == 0.75
+    assert CoreConfig().estimator.detection_height_m == 0.0  # the pure core keeps the paper's
+    whole = validate(MissionConfig, {"vehicles": ONE})
+    part = validate(MissionConfig, {"vehicles": ONE, "estimator": {"accel_noise_m_s2": 1.0}})
+    assert whole.estimator.detection_height_m == part.estimator.detection_height_m == 0.75
+    assert part.estimator.accel_noise_m_s2 == 1.0
+    explicit = validate(MissionConfig, {"vehicles": ONE, "estimator": {"detection_height_m": 0.0}})
+    assert explicit.estimator.detection_height_m == 0.0
+    with pytest.raises(ConfigError) as exc:
+        validate(MissionConfig, {"vehicles": ONE, "estimator": {"detection_height_m": -1}})
+    assert exc.value.field == "estimator.detection_height_m"
 
 
 @pytest.mark.parametrize("data, field", [
