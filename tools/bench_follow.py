@@ -186,6 +186,10 @@ def run_once_px4(work: Path, mount: CameraMount, lap_s: float):
         f.close()
         f.dump()
     res = judge_recording(f.recording, mount=mount, lap_s=lap_s)
+    stop_s = f.events["stop_t_s"] - f.events["mission_start_t_s"]
+    if res.formup_s is None or res.lap_end_s > stop_s:
+        raise RuntimeError(f"no full lap after the form-up before mission stop (form-up {res.formup_s} s, "
+                           f"stop at {stop_s:.0f} s)")
     res.info["wall_s"] = round(time.monotonic() - t_wall, 1)
     res.info["starved"] = f.starved()
     res.info["health"] = f.health()

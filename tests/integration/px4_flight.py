@@ -137,8 +137,8 @@ class FlightPlan:
 
 #: Issue 10's Follow-Me protocol on real PX4 (configs/follow_bench.yaml): 3 vehicles on the ground 20 m
 #: south of the target, figure-eight A = 50 m, 60 s lap, 2 px noise, 10 % misses, the car box, PX4
-#: defaults; tracked long enough for the form-up and one full lap after it.
-FOLLOW_BENCH_PLAN = FlightPlan(track_s=110.0, lost_s=0.0,
+#: defaults; tracked long enough for the form-up (26–72 s measured on PX4) and one full lap after it.
+FOLLOW_BENCH_PLAN = FlightPlan(track_s=140.0, lost_s=0.0,
                                homes_ne_m=((-20.0, 0.0), (-20.0, 10.0), (-20.0, -10.0)),
                                target_center_ne_m=(0.0, 0.0), target_heading_deg=0.0, speed_m_s=7.4048,
                                pixel_noise_px=2.0, miss_probability=0.1, point_target=False,
