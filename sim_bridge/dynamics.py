@@ -52,6 +52,12 @@ from swarm_ctl.errors import ConfigError
 G_M_S2 = 9.80665
 
 
+def _nan_to_zero(x: np.ndarray) -> np.ndarray:
+    """NaN -> 0, ±inf kept (every use is clipped at once, where numpy's ``nan_to_num`` ±max-float
+    gives the same result; 5× cheaper than ``nan_to_num``)."""
+    return np.where(np.isnan(x), 0.0, x)
+
+
 @dataclass(frozen=True, slots=True)
 class ResponseModel:
     """Time constants and gains of the kinematic model (defaults calibrated as in the module doc)."""
@@ -167,14 +173,37 @@ class Fleet:
         self.gps_err_ned_m = np.zeros((n, 3))
         if self.gps_noise_m > 0:
             self.gps_err_ned_m = self.rng.standard_normal((n, 3)) * self.gps_noise_m
+        self._rest_fingerprint: tuple | None = None
 
     # ------------------------------------------------------------------------------------------
     def step(self, dt_s: float) -> None:
-        """Advance every vehicle by ``dt_s`` seconds (see the module docstring for the equations)."""
+        """Advance every vehicle by ``dt_s`` seconds (see the module docstring for the equations).
+
+        A fleet at rest (PX4 SITL's idle state: every vehicle disarmed on the ground) is a fixed point
+        of the step: when the state and every input are bit-identical to those of an earlier step
+        that changed nothing, the step is skipped — the result would be the same bits.
+        """
         if not (dt_s > 0 and math.isfinite(dt_s)):
             raise ValueError(f"dt_s must be a positive finite number, got {dt_s!r}")
+        # only worth checking with every motor off and no random disturbance (no draws to skip)
+        quiet = self.gps_noise_m == 0 and self.wind_gust_sigma_m_s == 0 and not self.motors_on.any()
+        if not quiet:
+            self._rest_fingerprint = None
+            self._step(float(dt_s))
+            return
+        before = self._fingerprint(dt_s)
+        if before == self._rest_fingerprint:
+            return
+        self._step(float(dt_s))
+        self._rest_fingerprint = before if self._fingerprint(dt_s) == before else None
+
+    def _fingerprint(self, dt_s: float) -> tuple:
+        """Everything :meth:`_step` reads or writes: ``dt``, the model, and every array's bytes."""
+        arrays = b"".join(a.tobytes() for a in vars(self).values() if isinstance(a, np.ndarray))
+        return (dt_s, self.response, self.ground_down_m, arrays)
+
+    def _step(self, dt: float) -> None:
         r = self.response
-        dt = float(dt_s)
         p, v = self.pos_ned_m, self.vel_ned_m_s
         v_old = v.copy()
 
@@ -255,8 +284,8 @@ class Fleet:
         yaw_err = (self.sp_yaw_rad - self.yaw_rad + np.pi) % (2 * np.pi) - np.pi
         rate = np.where(
             np.isfinite(self.sp_yaw_rad),
-            r.kp_yaw_1_s * np.nan_to_num(yaw_err),
-            np.nan_to_num(self.sp_yaw_rate_rad_s),
+            r.kp_yaw_1_s * _nan_to_zero(yaw_err),
+            _nan_to_zero(self.sp_yaw_rate_rad_s),
         )
         rate = np.clip(rate, -self.max_yaw_rate_rad_s, self.max_yaw_rate_rad_s)
         rate[off | resting] = 0.0
@@ -282,8 +311,8 @@ class Fleet:
         lim = self.gimbal_rate_rad_s * dt
         # pitch: angle setpoint if finite, else rate setpoint
         tgt = self.gimbal_sp_pitch_rad
-        d_angle = np.clip(np.nan_to_num(tgt - self.gimbal_pitch_rad), -lim, lim)
-        d_rate = np.clip(np.nan_to_num(self.gimbal_sp_pitch_rate_rad_s) * dt, -lim, lim)
+        d_angle = np.clip(_nan_to_zero(tgt - self.gimbal_pitch_rad), -lim, lim)
+        d_rate = np.clip(_nan_to_zero(self.gimbal_sp_pitch_rate_rad_s) * dt, -lim, lim)
         self.gimbal_pitch_rad = np.clip(
             self.gimbal_pitch_rad + np.where(np.isfinite(tgt), d_angle, d_rate),
             self.gimbal_pitch_min_rad,
@@ -294,8 +323,8 @@ class Fleet:
         yerr = (ytgt - self.gimbal_yaw_rad + np.pi) % (2 * np.pi) - np.pi
         d_yaw = np.where(
             np.isfinite(ytgt),
-            np.clip(np.nan_to_num(yerr), -lim, lim),
-            np.clip(np.nan_to_num(self.gimbal_sp_yaw_rate_rad_s) * dt, -lim, lim),
+            np.clip(_nan_to_zero(yerr), -lim, lim),
+            np.clip(_nan_to_zero(self.gimbal_sp_yaw_rate_rad_s) * dt, -lim, lim),
         )
         self.gimbal_yaw_rad = (self.gimbal_yaw_rad + d_yaw + np.pi) % (2 * np.pi) - np.pi
         fx = self.camera_fixed

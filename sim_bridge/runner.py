@@ -194,6 +194,9 @@ class SimRunner:
             )
             for i, s in enumerate(starts)
         ]
+        self.fleet_streams = telemetry.FleetStreams(self.vehicles, self.fleet, self.snap, self.geo)
+        for v in self.vehicles:
+            v.fleet_streams = self.fleet_streams
         # physics.latency_s: telemetry and camera output leave that much (simulated) time after sampling
         latency = sc.physics.latency_s
         for v in self.vehicles:
@@ -391,6 +394,7 @@ class SimRunner:
                 # positions only change in physics steps: convert to lat/lon once per step
                 self.geo.update(self.stats.physics_steps, self.fleet.reported_pos_ned_m())
                 self.snap.update(self.stats.physics_steps, self.fleet)
+                self.fleet_streams.begin_tick(t)
                 for v in self.vehicles:
                     v.emit_telemetry(t)
                 self._world(t)

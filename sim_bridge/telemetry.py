@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from sim_bridge.framing import Payload, payload, truncate
 from swarm_ctl.geometry.frames import ned_to_geodetic
 
 M = mavlink2
@@ -311,11 +312,13 @@ class Snapshot:
         if step == self._step:
             return
         self._step = step
-        self.pos = fleet.reported_pos_ned_m().tolist()
-        self.vel = fleet.vel_ned_m_s.tolist()
-        self.att = np.column_stack(
-            [fleet.roll_rad, fleet.pitch_rad, fleet.yaw_rad, fleet.yaw_rate_rad_s]
-        ).tolist()
+        # numpy copies for the fleet-wide builders (FleetStreams), lists for the per-vehicle ones
+        self.pos_arr = np.array(fleet.reported_pos_ned_m(), float)
+        self.vel_arr = fleet.vel_ned_m_s.copy()
+        self.att_arr = np.column_stack([fleet.roll_rad, fleet.pitch_rad, fleet.yaw_rad, fleet.yaw_rate_rad_s])
+        self.pos = self.pos_arr.tolist()
+        self.vel = self.vel_arr.tolist()
+        self.att = self.att_arr.tolist()
 
 
 class GeoCache:
@@ -366,9 +369,13 @@ class GeoCache:
         lat = lat0 + j_ln * d[:, 0] + j_le * d[:, 1]
         lon = lon0 + j_on * d[:, 0] + j_oe * d[:, 1]
         alt = alt0 - d[:, 2]
-        self.lat_e7 = np.round(lat * 1e7).astype(np.int64).tolist()
-        self.lon_e7 = np.round(lon * 1e7).astype(np.int64).tolist()
-        self.alt_mm = np.round(alt * 1e3).astype(np.int64).tolist()
+        #: (N,) int64 arrays (fleet-wide builders) and the same as lists (per-vehicle builders)
+        self.lat_e7_arr = np.round(lat * 1e7).astype(np.int64)
+        self.lon_e7_arr = np.round(lon * 1e7).astype(np.int64)
+        self.alt_mm_arr = np.round(alt * 1e3).astype(np.int64)
+        self.lat_e7 = self.lat_e7_arr.tolist()
+        self.lon_e7 = self.lon_e7_arr.tolist()
+        self.alt_mm = self.alt_mm_arr.tolist()
 
 
 class BatteryBank:
@@ -446,10 +453,30 @@ def build(msgid: int, v, t: float):
 
     Returns None for ids this module does not build.
     """
+    spec = build_spec(msgid, v, t)
+    return None if spec is None else spec[0](*spec[1])
+
+
+def build_spec(msgid: int, v, t: float) -> tuple[type, tuple] | None:
+    """``(message class, constructor arguments)`` of :func:`build` — what both the message object
+    (:func:`build`) and the streamed payload (:func:`build_payload`) are made from."""
     fn = _BUILDERS.get(msgid)
-    if msgid in GIMBAL_IDS and not getattr(v, "has_gimbal", True):
+    if fn is None or (msgid in GIMBAL_IDS and not getattr(v, "has_gimbal", True)):
         return None  # PX4 without a gimbal sends none of them (REQUEST_MESSAGE: DENIED)
-    return fn(v, t) if fn is not None else None
+    return fn(v, t)
+
+
+def build_payload(msgid: int, v, t: float) -> Payload | None:
+    """The streamed form of :func:`build`: the serialised payload, framed per link by ``pack_v2``
+    (byte-identical to packing ``build(msgid, v, t)``; no message object per message)."""
+    spec = build_spec(msgid, v, t)
+    if spec is None:
+        return None
+    cls, args = spec
+    if cls is RawMessage:
+        msgid, name, crc_extra, data = args
+        return Payload(msgid, name, crc_extra, truncate(data))
+    return payload(cls, args)
 
 
 def _tb_ms(v, t: float) -> int:
@@ -461,7 +488,7 @@ def _heartbeat(v, t):
     state = M.MAV_STATE_ACTIVE if ap.armed else M.MAV_STATE_STANDBY
     if ap.failsafe is not None:
         state = M.MAV_STATE_CRITICAL
-    return M.MAVLink_heartbeat_message(
+    return M.MAVLink_heartbeat_message, (
         M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, v.base_mode(), v.custom_mode(), state, 3
     )
 
@@ -475,7 +502,7 @@ def _sys_status(v, t):
         health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
     bat = v.battery
     i = v.i
-    return M.MAVLink_sys_status_message(
+    return M.MAVLink_sys_status_message, (
         _PRESENT,
         _ENABLED,
         health,
@@ -495,7 +522,7 @@ def _sys_status(v, t):
 def _battery_status(v, t):
     bat, i = v.battery, v.i
     mv = bat.voltage_mv(i)
-    return M.MAVLink_battery_status_message(
+    return M.MAVLink_battery_status_message, (
         0,
         M.MAV_BATTERY_FUNCTION_ALL,
         M.MAV_BATTERY_TYPE_LIPO,
@@ -510,13 +537,13 @@ def _battery_status(v, t):
 
 def _attitude(v, t):
     roll, pitch, yaw, yaw_rate = v.snap.att[v.i]
-    return M.MAVLink_attitude_message(_tb_ms(v, t), roll, pitch, yaw, 0.0, 0.0, yaw_rate)
+    return M.MAVLink_attitude_message, (_tb_ms(v, t), roll, pitch, yaw, 0.0, 0.0, yaw_rate)
 
 
 def _attitude_quaternion(v, t):
     f, i = v.fleet, v.i
     q = quat_wxyz_zyx(float(f.yaw_rad[i]), float(f.pitch_rad[i]), float(f.roll_rad[i]))
-    return M.MAVLink_attitude_quaternion_message(
+    return M.MAVLink_attitude_quaternion_message, (
         _tb_ms(v, t), q[0], q[1], q[2], q[3], 0.0, 0.0, float(f.yaw_rate_rad_s[i])
     )
 
@@ -524,7 +551,7 @@ def _attitude_quaternion(v, t):
 def _local_position_ned(v, t):
     snap, i = v.snap, v.i
     p, vel = v.to_local(snap.pos[i]), snap.vel[i]
-    return M.MAVLink_local_position_ned_message(_tb_ms(v, t), p[0], p[1], p[2], vel[0], vel[1], vel[2])
+    return M.MAVLink_local_position_ned_message, (_tb_ms(v, t), p[0], p[1], p[2], vel[0], vel[1], vel[2])
 
 
 def _global_position_int(v, t):
@@ -533,7 +560,7 @@ def _global_position_int(v, t):
     vel = snap.vel[i]
     rel_mm = int(round((v.home_down_m - snap.pos[i][2]) * 1000))
     hdg = int(round(math.degrees(snap.att[i][2]) * 100)) % 36000
-    return M.MAVLink_global_position_int_message(
+    return M.MAVLink_global_position_int_message, (
         _tb_ms(v, t),
         g.lat_e7[i],
         g.lon_e7[i],
@@ -552,7 +579,7 @@ def _gps_raw_int(v, t):
     ready = v.autopilot.ready_to_arm(t)
     speed = math.hypot(vel[0], vel[1])
     cog = int(round(math.degrees(math.atan2(vel[1], vel[0])) * 100)) % 36000 if speed > 0.2 else 65535
-    return M.MAVLink_gps_raw_int_message(
+    return M.MAVLink_gps_raw_int_message, (
         int((t - v.boot_t) * 1e6),
         3 if ready else 0,
         g.lat_e7[i],
@@ -569,7 +596,7 @@ def _gps_raw_int(v, t):
 def _home_position(v, t):
     h = v.home_geo
     hp = v.to_local(v.autopilot.home_ned_m)
-    return M.MAVLink_home_position_message(
+    return M.MAVLink_home_position_message, (
         h[0],
         h[1],
         h[2],
@@ -585,7 +612,7 @@ def _home_position(v, t):
 
 
 def _extended_sys_state(v, t):
-    return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, v.autopilot.landed_state)
+    return M.MAVLink_extended_sys_state_message, (M.MAV_VTOL_STATE_UNDEFINED, v.autopilot.landed_state)
 
 
 def _altitude(v, t):
@@ -593,7 +620,7 @@ def _altitude(v, t):
     amsl = v.home_alt_m - p[2]
     rel = v.home_down_m - p[2]
     ground = -v.fleet.ground_down_m
-    return M.MAVLink_altitude_message(
+    return M.MAVLink_altitude_message, (
         int((t - v.boot_t) * 1e6),
         float(amsl),
         float(amsl),
@@ -611,7 +638,7 @@ def _gimbal_device_attitude_status(v, t):
         M.GIMBAL_DEVICE_FLAGS_YAW_LOCK if f.gimbal_yaw_lock[i] else 0
     )
     delta_yaw = float((f.gimbal_yaw_rad[i] - f.yaw_rad[i] + math.pi) % (2 * math.pi) - math.pi)
-    return M.MAVLink_gimbal_device_attitude_status_message(
+    return M.MAVLink_gimbal_device_attitude_status_message, (
         0,
         0,
         _tb_ms(v, t),
@@ -630,7 +657,7 @@ def _gimbal_device_attitude_status(v, t):
 def _position_target_local_ned(v, t):
     f, i = v.fleet, v.i
     p, vel = v.to_local(f.sp_pos_ned_m[i]), f.sp_vel_ned_m_s[i]
-    return M.MAVLink_position_target_local_ned_message(
+    return M.MAVLink_position_target_local_ned_message, (
         _tb_ms(v, t),
         M.MAV_FRAME_LOCAL_NED,
         0,
@@ -661,7 +688,7 @@ _GIMBAL_CAPS = (
 
 def _gimbal_manager_information(v, t):
     f, i = v.fleet, v.i
-    return M.MAVLink_gimbal_manager_information_message(
+    return M.MAVLink_gimbal_manager_information_message, (
         _tb_ms(v, t),
         _GIMBAL_CAPS,
         v.gimbal_device_id,
@@ -676,7 +703,7 @@ def _gimbal_manager_information(v, t):
 
 def _gimbal_manager_status(v, t):
     flags = M.GIMBAL_MANAGER_FLAGS_YAW_LOCK if v.fleet.gimbal_yaw_lock[v.i] else 0
-    return M.MAVLink_gimbal_manager_status_message(_tb_ms(v, t), flags, v.gimbal_device_id, 0, 0, 0, 0)
+    return M.MAVLink_gimbal_manager_status_message, (_tb_ms(v, t), flags, v.gimbal_device_id, 0, 0, 0, 0)
 
 
 class RawMessage(M.MAVLink_message):
@@ -698,7 +725,7 @@ def _attitude_target(v, t):
     yaw = float(f.sp_yaw_rad[i]) if math.isfinite(f.sp_yaw_rad[i]) else float(f.yaw_rad[i])
     q = quat_wxyz_zyx(yaw, float(f.pitch_rad[i]), float(f.roll_rad[i]))
     thrust = 0.5 if f.motors_on[i] else 0.0
-    return M.MAVLink_attitude_target_message(
+    return M.MAVLink_attitude_target_message, (
         _tb_ms(v, t), 0, list(q), 0.0, 0.0, float(f.yaw_rate_rad_s[i]), thrust
     )
 
@@ -706,7 +733,7 @@ def _attitude_target(v, t):
 def _distance_sensor(v, t):
     agl = max(v.home_down_m - v.snap.pos[v.i][2], 0.0)
     cm = int(min(agl, 40.0) * 100)
-    return M.MAVLink_distance_sensor_message(
+    return M.MAVLink_distance_sensor_message, (
         _tb_ms(v, t), 10, 4000, cm, M.MAV_DISTANCE_SENSOR_LASER, 0, M.MAV_SENSOR_ROTATION_PITCH_270, 0
     )
 
@@ -722,12 +749,12 @@ def _estimator_status(v, t):
         | M.ESTIMATOR_PRED_POS_HORIZ_REL
         | M.ESTIMATOR_PRED_POS_HORIZ_ABS
     )
-    return M.MAVLink_estimator_status_message(_tu(v, t), flags, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.5, 0.5)
+    return M.MAVLink_estimator_status_message, (_tu(v, t), flags, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.5, 0.5)
 
 
 def _highres_imu(v, t):
     f, i = v.fleet, v.i
-    return M.MAVLink_highres_imu_message(
+    return M.MAVLink_highres_imu_message, (
         _tu(v, t),
         0.0,
         0.0,
@@ -749,7 +776,7 @@ def _highres_imu(v, t):
 
 def _mission_current(v, t):
     n = v.missions.count(0) if getattr(v, "missions", None) is not None else 0
-    return M.MAVLink_mission_current_message(
+    return M.MAVLink_mission_current_message, (
         0, n, M.MISSION_STATE_NO_MISSION if n == 0 else M.MISSION_STATE_NOT_STARTED, 0
     )
 
@@ -760,7 +787,7 @@ def _odometry(v, t):
     roll, pitch, yaw, yaw_rate = snap.att[i]
     q = quat_wxyz_zyx(yaw, pitch, roll)
     nan21 = [math.nan] * 21
-    return M.MAVLink_odometry_message(
+    return M.MAVLink_odometry_message, (
         _tu(v, t),
         M.MAV_FRAME_LOCAL_NED,
         M.MAV_FRAME_BODY_FRD,
@@ -785,7 +812,7 @@ def _odometry(v, t):
 def _open_drone_id_location(v, t):
     g, i = v.geo, v.i
     alt = g.alt_mm[i] / 1000.0
-    return M.MAVLink_open_drone_id_location_message(
+    return M.MAVLink_open_drone_id_location_message, (
         0,
         0,
         [0] * 20,
@@ -811,40 +838,40 @@ def _open_drone_id_location(v, t):
 
 
 def _open_drone_id_system(v, t):
-    return M.MAVLink_open_drone_id_system_message(
+    return M.MAVLink_open_drone_id_system_message, (
         0, 0, [0] * 20, 0, 0, 0, 0, 1, 0, -1000.0, -1000.0, 0, 0, -1000.0, 0
     )
 
 
 def _ping(v, t):
     v.ping_seq = (getattr(v, "ping_seq", 0) + 1) & 0xFFFFFFFF
-    return M.MAVLink_ping_message(_tu(v, t), v.ping_seq, 0, 0)
+    return M.MAVLink_ping_message, (_tu(v, t), v.ping_seq, 0, 0)
 
 
 def _scaled_pressure(v, t):
-    return M.MAVLink_scaled_pressure_message(_tb_ms(v, t), 1013.25, 0.0, 2500, 0)
+    return M.MAVLink_scaled_pressure_message, (_tb_ms(v, t), 1013.25, 0.0, 2500, 0)
 
 
 def _servo_output_raw(v, t):
     pwm = 1500 if v.fleet.motors_on[v.i] else 900
-    return M.MAVLink_servo_output_raw_message(
+    return M.MAVLink_servo_output_raw_message, (
         int(_tu(v, t)) & 0xFFFFFFFF, 0, pwm, pwm, pwm, pwm, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0
     )
 
 
 def _system_time(v, t):
-    return M.MAVLink_system_time_message(0, _tb_ms(v, t))
+    return M.MAVLink_system_time_message, (0, _tb_ms(v, t))
 
 
 def _timesync(v, t):
-    return M.MAVLink_timesync_message(0, int((t - v.boot_t) * 1e9))  # a request, as PX4 sends them
+    return M.MAVLink_timesync_message, (0, int((t - v.boot_t) * 1e9))  # a request, as PX4 sends them
 
 
 def _vfr_hud(v, t):
     snap, i = v.snap, v.i
     vel = snap.vel[i]
     hdg = int(round(math.degrees(snap.att[i][2]))) % 360
-    return M.MAVLink_vfr_hud_message(
+    return M.MAVLink_vfr_hud_message, (
         0.0,
         math.hypot(vel[0], vel[1]),
         hdg,
@@ -855,45 +882,45 @@ def _vfr_hud(v, t):
 
 
 def _vibration(v, t):
-    return M.MAVLink_vibration_message(_tu(v, t), 0.01, 0.01, 0.01, 0, 0, 0)
+    return M.MAVLink_vibration_message, (_tu(v, t), 0.01, 0.01, 0.01, 0, 0, 0)
 
 
 def _gps_global_origin(v, t):
     lat, lon, alt = v.origin_geo
-    return M.MAVLink_gps_global_origin_message(lat, lon, alt, _tu(v, t))
+    return M.MAVLink_gps_global_origin_message, (lat, lon, alt, _tu(v, t))
 
 
 def _flight_information(v, t):
     ap = v.autopilot
     arm_us = int((ap.armed_t - v.boot_t) * 1e6) if ap.armed else 0
-    return M.MAVLink_flight_information_message(_tb_ms(v, t), arm_us, 0, 0, 0)
+    return M.MAVLink_flight_information_message, (_tb_ms(v, t), arm_us, 0, 0, 0)
 
 
 def _storage_information(v, t):
-    return M.MAVLink_storage_information_message(
+    return M.MAVLink_storage_information_message, (
         _tb_ms(v, t), 0, 0, M.STORAGE_STATUS_EMPTY, 0.0, 0.0, 0.0, 0.0, 0.0, 0, b"", 0
     )
 
 
 def _link_node_status(v, t):
-    return RawMessage(LINK_NODE_STATUS, "LINK_NODE_STATUS", 117, _U64.pack(_tu(v, t)) + bytes(18))
+    return RawMessage, (LINK_NODE_STATUS, "LINK_NODE_STATUS", 117, _U64.pack(_tu(v, t)) + bytes(18))
 
 
 def _protocol_version(v, t):
-    return RawMessage(
+    return RawMessage, (
         PROTOCOL_VERSION, "PROTOCOL_VERSION", 217, struct.pack("<HHH", 200, 100, 203) + bytes(16)
     )
 
 
 def _time_estimate_to_target(v, t):
-    return RawMessage(
+    return RawMessage, (
         TIME_ESTIMATE_TO_TARGET, "TIME_ESTIMATE_TO_TARGET", 232, struct.pack("<5i", 0, -1, -1, -1, -1)
     )
 
 
 def _current_mode(v, t):
     cm = v.custom_mode()
-    return RawMessage(CURRENT_MODE, "CURRENT_MODE", 193, struct.pack("<IIB", cm, cm, 0))
+    return RawMessage, (CURRENT_MODE, "CURRENT_MODE", 193, struct.pack("<IIB", cm, cm, 0))
 
 
 @functools.cache
@@ -960,3 +987,142 @@ def timesync_reply(msg, now_ns: int):
     if msg.tc1 != 0:
         return None
     return M.MAVLink_timesync_message(now_ns, msg.ts1)
+
+
+# ----------------------------------------------------------------------------------------------
+# Fleet-wide builders of the high-rate streams. At PX4's rates (ATTITUDE 100 Hz, the position
+# streams 30–50 Hz on two links) most of the emulator's time went into building the same few
+# messages vehicle by vehicle. These build one message type for every vehicle in one numpy pass
+# per tick, from exactly the sources and with exactly the arithmetic of the per-vehicle builders
+# above (snapshot / live fleet arrays, truncating ``int()``, half-even ``round``), into pymavlink's
+# wire layout of the class; ``tests/unit/test_sim_messages.py`` checks the bytes are identical.
+
+_NP_CODES = {"Q": "<u8", "q": "<i8", "I": "<u4", "i": "<i4", "H": "<u2", "h": "<i2", "B": "u1",
+             "b": "i1", "f": "<f4", "d": "<f8", "c": "S1"}
+
+
+@functools.cache
+def wire_dtype(cls: type) -> np.dtype:
+    """pymavlink's payload layout of ``cls`` (``cls.unpacker.format``, fields in wire order) as a
+    packed numpy structured dtype (one row = one untruncated payload)."""
+    import re
+
+    items = re.findall(r"(\d*)([a-zA-Z])", cls.unpacker.format.lstrip("<"))
+    fields = []
+    for name, (count, code) in zip(cls.ordered_fieldnames, items, strict=True):
+        if code == "s":
+            fields.append((name, f"S{count or 1}"))
+        elif count:
+            fields.append((name, _NP_CODES[code], (int(count),)))
+        else:
+            fields.append((name, _NP_CODES[code]))
+    dt = np.dtype(fields)
+    if dt.itemsize != cls.unpacker.size:
+        raise AssertionError(f"{cls.msgname}: numpy layout {dt.itemsize} B != struct {cls.unpacker.size} B")
+    return dt
+
+
+class _Tick:
+    """Per-tick inputs of the fleet-wide builders (arrays over vehicles)."""
+
+    __slots__ = ("t", "fleet", "snap", "geo", "tb_ms", "tu", "origin", "home_down_m", "home_alt_m")
+
+
+def _vec_attitude(c: _Tick) -> dict:
+    att = c.snap.att_arr  # as _attitude: snapshot roll, pitch, yaw, yaw rate
+    return {"time_boot_ms": c.tb_ms, "roll": att[:, 0], "pitch": att[:, 1], "yaw": att[:, 2],
+            "yawspeed": att[:, 3]}
+
+
+def _vec_local_position_ned(c: _Tick) -> dict:
+    p, vel = c.snap.pos_arr - c.origin, c.snap.vel_arr  # as _local_position_ned: about the EKF origin
+    return {"time_boot_ms": c.tb_ms, "x": p[:, 0], "y": p[:, 1], "z": p[:, 2],
+            "vx": vel[:, 0], "vy": vel[:, 1], "vz": vel[:, 2]}
+
+
+def _vec_global_position_int(c: _Tick) -> dict:
+    g, snap = c.geo, c.snap
+    vel = snap.vel_arr
+    # rel = round((home_down − d) · 1000) mm, v = trunc(100 v) cm/s, hdg = round(100 deg(ψ)) mod 36000
+    rel_mm = np.rint((c.home_down_m - snap.pos_arr[:, 2]) * 1000)
+    hdg = np.rint(np.degrees(snap.att_arr[:, 2]) * 100).astype(np.int64) % 36000
+    return {"time_boot_ms": c.tb_ms, "lat": g.lat_e7_arr, "lon": g.lon_e7_arr, "alt": g.alt_mm_arr,
+            "relative_alt": rel_mm, "vx": np.trunc(vel[:, 0] * 100), "vy": np.trunc(vel[:, 1] * 100),
+            "vz": np.trunc(vel[:, 2] * 100), "hdg": hdg}
+
+
+def _vec_highres_imu(c: _Tick) -> dict:
+    return {"time_usec": c.tu, "zacc": -9.81, "zgyro": c.fleet.yaw_rate_rad_s, "xmag": 0.2, "zmag": 0.4,
+            "abs_pressure": 1013.25, "pressure_alt": c.home_alt_m - c.snap.pos_arr[:, 2],
+            "temperature": 25.0, "fields_updated": 0x1FFF}
+
+
+def _vec_position_target_local_ned(c: _Tick) -> dict:
+    f = c.fleet
+    p, vel = f.sp_pos_ned_m - c.origin, f.sp_vel_ned_m_s
+    return {"time_boot_ms": c.tb_ms, "coordinate_frame": M.MAV_FRAME_LOCAL_NED, "x": p[:, 0], "y": p[:, 1],
+            "z": p[:, 2], "vx": vel[:, 0], "vy": vel[:, 1], "vz": vel[:, 2], "yaw": f.sp_yaw_rad,
+            "yaw_rate": f.sp_yaw_rate_rad_s}
+
+
+def _vec_servo_output_raw(c: _Tick) -> dict:
+    pwm = np.where(c.fleet.motors_on, 1500, 900)
+    return {"time_usec": c.tu & 0xFFFFFFFF, "servo1_raw": pwm, "servo2_raw": pwm, "servo3_raw": pwm,
+            "servo4_raw": pwm}
+
+
+#: msgid -> (pymavlink class, fleet-wide builder); each equals the per-vehicle builder of that id
+_VEC_BUILDERS = {
+    ATTITUDE: (M.MAVLink_attitude_message, _vec_attitude),
+    LOCAL_POSITION_NED: (M.MAVLink_local_position_ned_message, _vec_local_position_ned),
+    GLOBAL_POSITION_INT: (M.MAVLink_global_position_int_message, _vec_global_position_int),
+    HIGHRES_IMU: (M.MAVLink_highres_imu_message, _vec_highres_imu),
+    POSITION_TARGET_LOCAL_NED: (M.MAVLink_position_target_local_ned_message, _vec_position_target_local_ned),
+    SERVO_OUTPUT_RAW: (M.MAVLink_servo_output_raw_message, _vec_servo_output_raw),
+}
+VECTORISED = frozenset(_VEC_BUILDERS)
+
+
+class FleetStreams:
+    """Payloads of the :data:`VECTORISED` streams for every vehicle of one fleet, built once per tick.
+
+    The runner calls :meth:`begin_tick` after the snapshot/geodetic refresh; a vehicle's
+    ``emit_telemetry`` then takes its row with :meth:`payload` (the first request of a message id
+    in a tick builds that id for the whole fleet).
+    """
+
+    def __init__(self, vehicles, fleet, snapshot: Snapshot, geo: GeoCache) -> None:
+        self.fleet, self.snap, self.geo = fleet, snapshot, geo
+        if [v.i for v in vehicles] != list(range(fleet.n)):
+            raise ValueError("FleetStreams needs vehicle k = fleet index k")
+        self._boot_t = np.array([v.boot_t for v in vehicles], float)
+        self._origin = np.array([v._origin for v in vehicles], float)
+        self._home_down_m = np.array([v.home_down_m for v in vehicles], float)
+        self._home_alt_m = np.array([v.home_alt_m for v in vehicles], float)
+        self._tick: _Tick | None = None
+        self._rows: dict[int, tuple[bytes, int]] = {}
+
+    def begin_tick(self, t: float) -> None:
+        """Start tick ``t``: payloads are built from the state as it is now."""
+        c = _Tick()
+        c.t, c.fleet, c.snap, c.geo = t, self.fleet, self.snap, self.geo
+        since_boot = t - self._boot_t
+        c.tb_ms = (since_boot * 1000).astype(np.int64) & 0xFFFFFFFF  # _tb_ms
+        c.tu = (since_boot * 1e6).astype(np.int64)  # _tu
+        c.origin, c.home_down_m, c.home_alt_m = self._origin, self._home_down_m, self._home_alt_m
+        self._tick = c
+        self._rows.clear()
+
+    def payload(self, msgid: int, i: int) -> Payload:
+        """Vehicle ``i``'s payload of stream ``msgid`` (one of :data:`VECTORISED`) at this tick."""
+        rows = self._rows.get(msgid)
+        if rows is None:
+            cls, fn = _VEC_BUILDERS[msgid]
+            dt = wire_dtype(cls)
+            arr = np.zeros(self.fleet.n, dt)
+            for name, col in fn(self._tick).items():
+                arr[name] = col
+            rows = self._rows[msgid] = (arr.tobytes(), dt.itemsize)
+        data, size = rows
+        cls = _VEC_BUILDERS[msgid][0]
+        return Payload(msgid, cls.msgname, cls.crc_extra, truncate(data[i * size:(i + 1) * size]))

@@ -21,6 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from sim_bridge import commands, px4, telemetry
 from sim_bridge.dynamics import Fleet
+from sim_bridge.framing import payload
 from sim_bridge.mission import MissionStore
 from sim_bridge.params import ParamStore
 from sim_bridge.px4 import Px4Autopilot, Px4Timing
@@ -50,6 +51,11 @@ CAPABILITIES = (
 
 #: a peer that talked to a link within this many simulated seconds also receives its telemetry
 PEER_TIMEOUT_S = 5.0
+
+_CAMERA_HEARTBEAT_ARGS = (M.MAV_TYPE_CAMERA, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3)
+#: the camera component's HEARTBEAT never changes: serialised once
+_CAMERA_HEARTBEAT = payload(M.MAVLink_heartbeat_message, _CAMERA_HEARTBEAT_ARGS)
+_NOT_BUILT = object()
 
 
 @dataclass(slots=True)
@@ -156,6 +162,8 @@ class SimVehicle:
         self.has_gimbal = not bool(fleet.camera_fixed[i])
         #: wall seconds between sampling and sending telemetry/camera output (physics.latency_s / speed)
         self.output_delay_s = 0.0
+        #: fleet-wide builders of the high-rate streams (set by the runner; None: build per vehicle)
+        self.fleet_streams: telemetry.FleetStreams | None = None
         self._cmd_window_t = -math.inf
         self._cmd_count = 0
         for name in self.params.names():
@@ -194,11 +202,12 @@ class SimVehicle:
         return px4.custom_mode(self.autopilot.nav)
 
     def build(self, msgid: int, t: float):
-        if msgid == telemetry.HOME_POSITION and not np.array_equal(
-            self._home_geo_src, self.autopilot.home_ned_m
-        ):
-            self._home_geo_for(self.autopilot.home_ned_m)
+        self._refresh_home()
         return telemetry.build(msgid, self, t)
+
+    def _refresh_home(self) -> None:
+        if not np.array_equal(self._home_geo_src, self.autopilot.home_ned_m):
+            self._home_geo_for(self.autopilot.home_ned_m)
 
     def autopilot_version(self):
         uid = 0x5157_0000_0000 + self.sysid
@@ -207,9 +216,7 @@ class SimVehicle:
         )
 
     def camera_heartbeat(self):
-        return M.MAVLink_heartbeat_message(
-            M.MAV_TYPE_CAMERA, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3
-        )
+        return M.MAVLink_heartbeat_message(*_CAMERA_HEARTBEAT_ARGS)
 
     def camera_information(self, t: float):
         if self._camera_info is None:
@@ -298,28 +305,34 @@ class SimVehicle:
             self.broadcast(M.MAVLink_statustext_message(severity, raw[k : k + 50], self._text_id, k // 50))
 
     def emit_telemetry(self, t: float) -> None:
-        """Send every stream that is due at ``t`` on each link (messages built once per tick)."""
+        """Send every stream that is due at ``t`` on each link: each payload serialised once per tick
+        (the high-rate ones fleet-wide, :class:`telemetry.FleetStreams`), framed per link."""
         cache: dict[int, object] = {}
+        fleet_streams = self.fleet_streams
         for link in self.links:
             due = link.scheduler.due(t)
             if not due:
                 continue
-            ep = link.endpoint
+            out = []
             for msgid in due:
                 msg = cache.get(msgid)
                 if msg is None:
-                    msg = (
-                        telemetry.build(msgid, self, t)
-                        if msgid != telemetry.HOME_POSITION
-                        else self.build(msgid, t)
-                    )
+                    if fleet_streams is not None and msgid in telemetry.VECTORISED:
+                        msg = fleet_streams.payload(msgid, self.i)
+                    else:
+                        if msgid == telemetry.HOME_POSITION:
+                            self._refresh_home()
+                        msg = telemetry.build_payload(msgid, self, t) or _NOT_BUILT
                     cache[msgid] = msg
-                if msg is None:  # not built for this vehicle (GIMBAL_* without a gimbal)
+                if msg is _NOT_BUILT:  # not built for this vehicle (GIMBAL_* without a gimbal)
                     continue
-                ep.queue(msg, self.sysid, COMP_AUTOPILOT)
+                out.append(msg)
                 if msgid == telemetry.HEARTBEAT and self.camera_enabled:
-                    ep.queue(self.camera_heartbeat(), self.sysid, COMP_CAMERA)
-            ep.flush(link.peers(t), self.output_delay_s)
+                    link.endpoint.queue_many(out, self.sysid, COMP_AUTOPILOT)
+                    link.endpoint.queue(_CAMERA_HEARTBEAT, self.sysid, COMP_CAMERA)
+                    out = []
+            link.endpoint.queue_many(out, self.sysid, COMP_AUTOPILOT)
+            link.endpoint.flush(link.peers(t), self.output_delay_s)
 
     # ---- input ---------------------------------------------------------------------------------
     def handle(self, msg, link: Link, t: float) -> None:

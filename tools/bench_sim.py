@@ -11,7 +11,8 @@ Each measurement runs in a fresh subprocess (clean RSS, no cross-talk) with the 
 * **memory**: resident set size after start-up with 1 and 100 vehicles, and per extra vehicle.
 
 Medians over ``--repeats`` runs are printed. Numbers are measurements, never pass/fail (the
-machine is shared). Usage: ``python tools/bench_sim.py [--repeats 3] [--duration 6]``.
+machine is shared). Usage: ``python tools/bench_sim.py [--repeats 3] [--duration 6] [--streams px4|lean]``
+(``--streams``: the default telemetry set, ``px4`` = PX4 SITL's ≈ 800 messages/s per vehicle).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ _CHILD = textwrap.dedent(
     from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
     from sim_bridge.scenario import resolve_scenario, with_vehicle_count
 
-    n, speed, duration = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
+    n, speed, duration, streams = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]), sys.argv[4]
 
     def rss_mb():
         with open("/proc/self/status") as f:
@@ -47,7 +48,7 @@ _CHILD = textwrap.dedent(
         base = consecutive_free_udp_ports(n)
         gcs = consecutive_free_udp_ports(1)
         ports = PortPlan(base_port=base, gcs_port=gcs, local_port_base=0, gcs_local_port_base=0)
-        cfg = RunnerConfig(scenario=sc, speed=speed, duration_s=duration, ports=ports)
+        cfg = RunnerConfig(scenario=sc, speed=speed, duration_s=duration, ports=ports, streams=streams)
         sim = SimRunner(cfg)
         c0 = time.process_time()
         st = await sim.run()
@@ -61,9 +62,9 @@ _CHILD = textwrap.dedent(
 )
 
 
-def _child(n: int, speed: float, duration_s: float) -> dict:
+def _child(n: int, speed: float, duration_s: float, streams: str = "px4") -> dict:
     out = subprocess.run(
-        [sys.executable, "-c", _CHILD, str(n), str(speed), str(duration_s)],
+        [sys.executable, "-c", _CHILD, str(n), str(speed), str(duration_s), streams],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -82,6 +83,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--duration", type=float, default=6.0, help="simulated seconds per real-time run")
     ap.add_argument("--counts", default="10,50,100", help="vehicle counts held in real time")
+    ap.add_argument("--streams", default="px4", choices=("px4", "lean"), help="default telemetry set")
     args = ap.parse_args(argv if argv is not None else [])
     results: dict = {"real_time": {}, "free_run": {}, "rss": {}}
     load0 = os.getloadavg()[0]
@@ -90,9 +92,9 @@ def main(argv: list[str] | None = None) -> dict:
         "steals the event loop's core and shows up as late telemetry)"
     )
 
-    print("real time (--speed 1), default telemetry (offboard + GCS links), camera 20 Hz:")
+    print(f"real time (--speed 1), --streams {args.streams} (offboard + GCS links), camera 20 Hz:")
     for n in [int(x) for x in args.counts.split(",")]:
-        runs = [_child(n, 1.0, args.duration) for _ in range(args.repeats)]
+        runs = [_child(n, 1.0, args.duration, args.streams) for _ in range(args.repeats)]
         on_time = _median(runs, "on_time")
         cpu_pct_per_vehicle = 100 * statistics.median(r["cpu_s"] / r["wall_s"] / n for r in runs)
         rate = statistics.median(r["sent"] / r["wall_s"] for r in runs)
@@ -106,14 +108,14 @@ def main(argv: list[str] | None = None) -> dict:
 
     print("faster than real time (free-running, all telemetry still sent):")
     for n in (3, 10):
-        runs = [_child(n, float("inf"), 20.0) for _ in range(args.repeats)]
+        runs = [_child(n, float("inf"), 20.0, args.streams) for _ in range(args.repeats)]
         factor = statistics.median(r["sim_s"] / r["wall_s"] for r in runs)
         results["free_run"][n] = factor
         print(f"  {n:4d} vehicles: {factor:5.1f}x real time")
 
     print("memory (resident set size):")
     for n in (1, 100):
-        runs = [_child(n, 1.0, 1.0) for _ in range(args.repeats)]
+        runs = [_child(n, 1.0, 1.0, args.streams) for _ in range(args.repeats)]
         results["rss"][n] = _median(runs, "rss_mb")
     per = (results["rss"][100] - results["rss"][1]) / 99
     results["rss_per_extra_vehicle_mb"] = per

@@ -3,9 +3,12 @@
 Both as a client sees them in real time: PX4 with a client on its API and GCS links (it streams its
 full default set to them); ``sim-bridge run --vehicles N`` (default ``px4_sitl`` scenario, PX4's
 stream set on both links). CPU = utime + stime of the process (all threads) over the window, from
-``/proc/<pid>/stat``; RSS from ``/proc/<pid>/status``. Run under ``flock /work/wt/heavy.lock``.
+``/proc/<pid>/stat``; RSS from ``/proc/<pid>/status``; the emulator's telemetry on-time fraction
+from its exit summary. Medians of ``--repeats`` runs (PX4 measured that often too). Run under
+``flock /work/wt/heavy.lock``:
 
-    .venv/bin/python tools/bench_vs_px4.py [--vehicles 20] [--window 20] [--streams px4|lean]
+    .venv/bin/python tools/bench_vs_px4.py [--vehicles 20,50,100] [--streams px4,lean] \
+        [--repeats 3] [--window 20]
 """
 
 from __future__ import annotations
@@ -13,6 +16,8 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
+import re
+import statistics
 import subprocess
 import sys
 import time
@@ -58,7 +63,7 @@ async def px4(window_s: float) -> tuple[float, float]:
             s.gcs.close()
 
 
-async def emulator(n: int, window_s: float, streams: str) -> tuple[float, float]:
+async def emulator(n: int, window_s: float, streams: str) -> tuple[float, float, float]:
     from sim_bridge.runner import consecutive_free_udp_ports
 
     a, g, r, gr = (consecutive_free_udp_ports(n) for _ in range(4))
@@ -84,27 +89,48 @@ async def emulator(n: int, window_s: float, streams: str) -> tuple[float, float]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         await asyncio.sleep(6.0)  # start-up (imports, bind), then a steady state
-        return await measure(proc.pid, window_s)
+        cpu, rss = await measure(proc.pid, window_s)
     finally:
         proc.terminate()
         out, _ = proc.communicate(timeout=10)
-        print(out.strip())  # sim-bridge's summary: messages sent, telemetry on time
+    print("   ", out.strip())  # sim-bridge's summary: messages sent, telemetry on time
+    m = re.search(r"([0-9.]+)% on time", out)
+    return cpu, rss, float(m.group(1)) if m else float("nan")
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--vehicles", type=int, default=20)
+    ap.add_argument("--vehicles", default="20", help="comma-separated vehicle counts")
     ap.add_argument("--window", type=float, default=20.0)
-    ap.add_argument("--streams", default="px4", choices=("px4", "lean"))
+    ap.add_argument("--streams", default="px4", help="comma-separated: px4, lean")
+    ap.add_argument("--repeats", type=int, default=1)
     args = ap.parse_args(argv)
-    p_cpu, p_rss = asyncio.run(px4(args.window))
-    e_cpu, e_rss = asyncio.run(emulator(args.vehicles, args.window, args.streams))
-    per = e_cpu / args.vehicles
-    print(f"PX4 SITL, 1 instance:            {p_cpu:5.1f} % of a core, {p_rss:6.1f} MB")
-    print(
-        f"emulator, {args.vehicles} vehicles ({args.streams}): {e_cpu:5.1f} % of a core, {e_rss:6.1f} MB "
-        f"-> {per:.2f} % per vehicle = 1/{p_cpu / per:.0f} of a PX4 instance"
-    )
+    counts = [int(x) for x in args.vehicles.split(",")]
+    profiles = args.streams.split(",")
+    if not set(profiles) <= {"px4", "lean"}:
+        ap.error("--streams: px4 and/or lean")
+    print(f"load average at start: {os.getloadavg()[0]:.2f}")
+    px = [asyncio.run(px4(args.window)) for _ in range(args.repeats)]
+    p_cpu, p_rss = statistics.median(c for c, _ in px), statistics.median(r for _, r in px)
+    print(f"PX4 SITL, 1 instance: runs {', '.join(f'{c:.1f}' for c, _ in px)} % of a core "
+          f"-> median {p_cpu:.1f} %, {p_rss:.1f} MB")
+    rows = []
+    for streams in profiles:
+        for n in counts:
+            runs = [asyncio.run(emulator(n, args.window, streams)) for _ in range(args.repeats)]
+            cpu = statistics.median(r[0] for r in runs)
+            rss = statistics.median(r[1] for r in runs)
+            on_time = statistics.median(r[2] for r in runs)
+            per = cpu / n
+            rows.append((n, streams, cpu, per, p_cpu / per, on_time, rss))
+            print(f"emulator, {n} vehicles ({streams}): runs {', '.join(f'{r[0]:.1f}' for r in runs)} % "
+                  f"-> median {cpu:.1f} % of a core, {per:.2f} % per vehicle = 1/{p_cpu / per:.0f} of a PX4 "
+                  f"instance, {on_time:.1f} % on time, {rss:.0f} MB")
+    print(f"load average at the end: {os.getloadavg()[0]:.2f}")
+    print("| emulator | CPU (% of a core) | per vehicle | vs one PX4 instance | telemetry on time |")
+    for n, streams, cpu, per, ratio, on_time, _ in rows:
+        print(f"| {n} vehicles, `--streams {streams}` | {cpu:.0f} % | {per:.2f} % | 1/{ratio:.0f} "
+              f"| {on_time:.1f} % |")
     return 0
 
 

@@ -367,6 +367,25 @@ class MavlinkEndpoint:
         pending += buf
         self._pending_count += 1
 
+    def queue_many(self, msgs, sysid: int, compid: int) -> None:
+        """:meth:`queue` for several messages of one sender (the checks and codec lookup once)."""
+        if not msgs:
+            return
+        if self._remote is None or self._transport is None or self._transport.is_closing():
+            self.stats.dropped_no_remote += len(msgs)
+            return
+        mav = self.codec(sysid, compid)
+        packer, limit, signed = self._packer, self.max_datagram_bytes, mav.signing.sign_outgoing
+        for msg in msgs:
+            if signed:
+                refresh_timestamp(mav)
+            buf = packer(msg, mav)
+            mav.seq = (mav.seq + 1) % 256
+            if self._pending and len(self._pending) + len(buf) > limit:
+                self.flush()
+            self._pending += buf
+            self._pending_count += 1
+
     def flush(self, also_to: tuple[Address, ...] = (), delay_s: float = 0.0) -> None:
         """Send the datagram built by :meth:`queue` (no-op when empty), also to ``also_to`` peers.
 

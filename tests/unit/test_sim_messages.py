@@ -47,3 +47,65 @@ def test_raw_frames_have_px4_crc():
     assert frame[7:10] == bytes((436 & 0xFF, 436 >> 8, 0))
     body = frame[1:-2]
     assert int.from_bytes(frame[-2:], "little") == M.x25crc(body + bytes((193,))).crc
+
+
+@pytest.mark.parametrize("scenario", ["px4_sitl", "paper"])
+def test_streamed_payloads_are_byte_identical_to_pymavlink(scenario):
+    """The streamed form (``build_payload``, framed by ``pack_v2``) of every message, on the ground
+    and in the air with a gimbal, equals pymavlink's own ``msg.pack(mav)`` of the built message."""
+    sim = SimRunner(RunnerConfig(scenario=resolve_scenario(scenario)))
+    sim._physics_step(0.02)
+    sim.geo.update(1, sim.fleet.reported_pos_ned_m())
+    sim.snap.update(1, sim.fleet)
+    checked = 0
+    for v in sim.vehicles:
+        for msgid in sorted(telemetry.BUILDABLE):
+            v.ping_seq = 41  # PING counts its builds: the same sequence for both forms
+            msg = telemetry.build(msgid, v, 7.25)
+            v.ping_seq = 41
+            fast = telemetry.build_payload(msgid, v, 7.25)
+            assert (msg is None) == (fast is None), msgid
+            if msg is None:
+                continue
+            for seq in (0, 200):
+                a = M.MAVLink(None, srcSystem=v.sysid, srcComponent=1)
+                b = M.MAVLink(None, srcSystem=v.sysid, srcComponent=1)
+                a.seq = b.seq = seq
+                assert pack_v2(fast, a) == msg.pack(b), (scenario, msgid)
+            checked += 1
+    assert checked >= 3 * 30
+
+
+def test_fleet_wide_builders_equal_the_per_vehicle_ones():
+    """FleetStreams (one numpy pass per message id and tick) gives every vehicle the very bytes of
+    the per-vehicle builder — over random states: in the air, on the ground, NaN setpoints, negative
+    yaw, motors on and off."""
+    import numpy as np
+
+    from sim_bridge.scenario import with_vehicle_count
+
+    sim = SimRunner(RunnerConfig(scenario=with_vehicle_count(resolve_scenario("paper"), 12)))
+    f = sim.fleet
+    rng = np.random.default_rng(7)
+    for trial in range(25):
+        f.pos_ned_m[:] = rng.normal(0, 300, (f.n, 3))
+        f.pos_ned_m[: f.n // 3, 2] = 0.0
+        f.vel_ned_m_s[:] = rng.normal(0, 6, (f.n, 3))
+        f.roll_rad[:], f.pitch_rad[:] = rng.normal(0, 0.3, f.n), rng.normal(0, 0.3, f.n)
+        f.yaw_rad[:] = rng.uniform(-np.pi, np.pi, f.n)
+        f.yaw_rate_rad_s[:] = rng.normal(0, 0.5, f.n)
+        f.sp_pos_ned_m[:] = rng.normal(0, 100, (f.n, 3))
+        f.sp_pos_ned_m[rng.random((f.n, 3)) < 0.3] = np.nan
+        f.sp_vel_ned_m_s[:] = rng.normal(0, 3, (f.n, 3))
+        f.sp_yaw_rad[:] = np.where(rng.random(f.n) < 0.3, np.nan, rng.uniform(-3, 3, f.n))
+        f.motors_on[:] = rng.random(f.n) < 0.5
+        sim.geo.update(trial, f.reported_pos_ned_m())
+        sim.snap.update(trial, f)
+        t = 3.0 + 17.123 * trial
+        sim.fleet_streams.begin_tick(t)
+        for v in sim.vehicles:
+            for msgid in sorted(telemetry.VECTORISED):
+                fast = sim.fleet_streams.payload(msgid, v.i)
+                ref = telemetry.build_payload(msgid, v, t)
+                assert (fast.msgid, fast.crc_extra, fast.data) == (ref.msgid, ref.crc_extra, ref.data), (
+                    trial, v.i, msgid)
