@@ -233,7 +233,8 @@ class StreamScheduler:
             # phase_frac spreads N vehicles' streams over the interval (instances never boot in lockstep)
             start = boot_t + (heartbeat_start_s if msgid == HEARTBEAT else data_start_s) + phase_frac * iv
             self._streams[msgid] = _Stream(iv, start)
-        self._heap: list[tuple[float, int]] = []
+        self._heap: list[tuple[float, int]] = []  # (due time, group index)
+        self._groups: list[tuple[float, list[int]]] = []  # (interval, message ids)
         self._rebuild()
 
     def interval_us(self, msgid: int) -> int:
@@ -248,6 +249,7 @@ class StreamScheduler:
         s = self._streams.get(msgid)
         if s is None or msgid in FIXED_STREAMS or not math.isfinite(interval_us):
             return False
+        self._sync()
         if interval_us < 0:
             s.interval_s = 0.0
         elif interval_us == 0:
@@ -261,8 +263,21 @@ class StreamScheduler:
         return True
 
     def _rebuild(self) -> None:
-        self._heap = [(s.next_due, msgid) for msgid, s in self._streams.items() if s.interval_s > 0]
+        """One heap entry per group of streams that share interval and due time (most of a link's
+        streams: PX4's rates are few), so a tick costs one heap operation per group, not per message."""
+        groups: dict[tuple[float, float], list[int]] = {}
+        for msgid, s in self._streams.items():
+            if s.interval_s > 0:
+                groups.setdefault((s.next_due, s.interval_s), []).append(msgid)
+        self._groups = [(iv, sorted(ids)) for (_, iv), ids in groups.items()]
+        self._heap = [(nd, k) for k, (nd, _) in enumerate(groups)]
         heapq.heapify(self._heap)
+
+    def _sync(self) -> None:
+        """Write the groups' due times back to their streams (before an interval changes)."""
+        for nd, k in self._heap:
+            for msgid in self._groups[k][1]:
+                self._streams[msgid].next_due = nd
 
     def due(self, t: float) -> list[int]:
         """Message ids due at ``t``; advances each stream's next due time (drift-free, a heap)."""
@@ -271,26 +286,22 @@ class StreamScheduler:
             return []
         out: list[int] = []
         stats = self.stats
-        streams = self._streams
+        groups = self._groups
         tick = self.tick_s
         while h and h[0][0] <= t:
-            nd, msgid = heapq.heappop(h)
-            s = streams[msgid]
-            iv = s.interval_s
-            if iv <= 0 or nd != s.next_due:
-                continue  # stale entry
+            nd, k = h[0]
+            iv, ids = groups[k]
             if t - nd <= (iv if iv > tick else tick):  # sent before its next slot was due
-                stats.on_time += 1
+                stats.on_time += len(ids)
             else:
-                stats.late += 1
-            out.append(msgid)
+                stats.late += len(ids)
+            out += ids
             nd += iv
             if nd <= t:
                 missed = int((t - nd) // iv) + 1
-                stats.skipped += missed
+                stats.skipped += missed * len(ids)
                 nd += missed * iv
-            s.next_due = nd
-            heapq.heappush(h, (nd, msgid))
+            heapq.heapreplace(h, (nd, k))
         return out
 
 
