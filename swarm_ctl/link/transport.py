@@ -161,18 +161,35 @@ class RateLimitedLog:
 # --------------------------------------------------------------------------------------------
 # endpoint
 # --------------------------------------------------------------------------------------------
+#: Message ids real PX4 SITL sends that pymavlink's ``common`` dialect does not define (measured on
+#: ../shared/px4-sitl: LINK_NODE_STATUS 8, TIME_ESTIMATE_TO_TARGET 380, EVENT 410,
+#: CURRENT_EVENT_SEQUENCE 411, CURRENT_MODE 436; and their siblings RESPONSE_EVENT_ERROR 413,
+#: AVAILABLE_MODES 435, AVAILABLE_MODES_MONITOR 437). Every PX4 link carries them: not a fault.
+UNDECODED_PX4_IDS = frozenset({8, 380, 410, 411, 413, 435, 436, 437})
+
+
 @dataclass(slots=True)
 class EndpointStats:
     """Traffic counters of one endpoint (faults are in :attr:`MavlinkEndpoint.faults`)."""
 
     datagrams_in: int = 0
     messages_in: int = 0
+    #: valid frames of ids in :data:`UNDECODED_PX4_IDS` (counted, neither delivered nor logged)
+    undecoded_px4_in: int = 0
     messages_out: int = 0
     datagrams_out: int = 0
     bytes_out: int = 0
     dropped_no_remote: int = 0
     dropped_queue_full: int = 0
     send_errors: int = 0
+
+
+def _unknown_id(msg: mavlink2.MAVLink_message) -> int:
+    """The message id of pymavlink's ``MAVLink_unknown`` (its type name is ``UNKNOWN_<id>``)."""
+    try:
+        return int(msg.get_type().rpartition("_")[2])
+    except ValueError:
+        return -1
 
 
 class _Protocol(asyncio.DatagramProtocol):
@@ -473,7 +490,10 @@ class MavlinkEndpoint:
                 self._faultlog.fault(kind, f"from {addr}: {reason}")
                 continue
             if msgid == mavlink2.MAVLINK_MSG_ID_UNKNOWN:
-                self._faultlog.fault("unknown message id", f"from {addr}: {msg.get_type()}")
+                if _unknown_id(msg) in UNDECODED_PX4_IDS:  # its CRC cannot be checked: never a remote
+                    self.stats.undecoded_px4_in += 1
+                else:
+                    self._faultlog.fault("unknown message id", f"from {addr}: {msg.get_type()}")
                 continue
             good = True
             self.stats.messages_in += 1

@@ -108,6 +108,31 @@ async def test_bad_frames_counted_and_link_survives():
 
 
 @run_async
+async def test_px4_messages_pymavlink_lacks_are_counted_not_faults():
+    """PX4 sends TIME_ESTIMATE_TO_TARGET (380), EVENT (410), … on every link; pymavlink's common lacks them."""
+    got: list[mavlink2.MAVLink_message] = []
+    rx = await MavlinkEndpoint.open(("127.0.0.1", 0), on_message=lambda m, a: got.append(m))
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        frames = []
+        for msgid in (380, 411, 0x5555):
+            f = bytearray(_hb().pack(mavlink2.MAVLink(None, 7, 1)))
+            f[7:10] = msgid.to_bytes(3, "little")
+            frames.append(bytes(f))
+        for payload in (*frames, _hb().pack(mavlink2.MAVLink(None, 7, 1))):
+            raw.sendto(payload, rx.local_address)
+        async with asyncio.timeout(3.0):
+            while not got:
+                await asyncio.sleep(0.01)
+        assert [m.get_type() for m in got] == ["HEARTBEAT"]
+        assert rx.stats.undecoded_px4_in == 2
+        assert rx.faults["unknown message id"] == 1  # 0x5555: a real unknown
+    finally:
+        raw.close()
+        rx.close()
+
+
+@run_async
 async def test_recv_timeout_and_queue_bound():
     rx = await MavlinkEndpoint.open(("127.0.0.1", 0), queue_size=2)
     tx = await MavlinkEndpoint.open(("127.0.0.1", 0), remote=rx.local_address)
