@@ -1006,7 +1006,9 @@ def timesync_reply(msg, now_ns: int):
 # messages vehicle by vehicle. These build one message type for every vehicle in one numpy pass
 # per tick, from exactly the sources and with exactly the arithmetic of the per-vehicle builders
 # above (snapshot / live fleet arrays, truncating ``int()``, half-even ``round``), into pymavlink's
-# wire layout of the class; ``tests/unit/test_sim_messages.py`` checks the bytes are identical.
+# wire layout of the class; ``tests/unit/test_sim_messages.py`` checks the bytes are identical
+# (the quaternions use numpy's cos/sin, equal to libm's here; where a SIMD build differs by an ulp
+# of float64, the float32 on the wire almost never does).
 
 _NP_CODES = {"Q": "<u8", "q": "<i8", "I": "<u4", "i": "<i4", "H": "<u2", "h": "<i2", "B": "u1",
              "b": "i1", "f": "<f4", "d": "<f8", "c": "S1"}
@@ -1082,6 +1084,42 @@ def _vec_servo_output_raw(c: _Tick) -> dict:
             "servo4_raw": pwm}
 
 
+def _quat_rows(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:
+    """:func:`quat_wxyz_zyx` over arrays (N × [w, x, y, z]), the same operations in the same order."""
+    cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
+    cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
+    cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
+    return np.column_stack([
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ])
+
+
+def _vec_attitude_quaternion(c: _Tick) -> dict:
+    f = c.fleet  # as _attitude_quaternion: the live fleet attitude
+    q = _quat_rows(f.yaw_rad, f.pitch_rad, f.roll_rad)
+    return {"time_boot_ms": c.tb_ms, "q1": q[:, 0], "q2": q[:, 1], "q3": q[:, 2], "q4": q[:, 3],
+            "yawspeed": f.yaw_rate_rad_s}
+
+
+def _vec_attitude_target(c: _Tick) -> dict:
+    f = c.fleet
+    yaw = np.where(np.isfinite(f.sp_yaw_rad), f.sp_yaw_rad, f.yaw_rad)
+    return {"time_boot_ms": c.tb_ms, "q": _quat_rows(yaw, f.pitch_rad, f.roll_rad),
+            "body_yaw_rate": f.yaw_rate_rad_s, "thrust": np.where(f.motors_on, 0.5, 0.0)}
+
+
+def _vec_odometry(c: _Tick) -> dict:
+    snap = c.snap
+    p, vel, att = snap.pos_arr - c.origin, snap.vel_arr, snap.att_arr
+    return {"time_usec": c.tu, "frame_id": M.MAV_FRAME_LOCAL_NED, "child_frame_id": M.MAV_FRAME_BODY_FRD,
+            "x": p[:, 0], "y": p[:, 1], "z": p[:, 2], "q": _quat_rows(att[:, 2], att[:, 1], att[:, 0]),
+            "vx": vel[:, 0], "vy": vel[:, 1], "vz": vel[:, 2], "yawspeed": att[:, 3],
+            "pose_covariance": math.nan, "velocity_covariance": math.nan, "estimator_type": 2, "quality": 100}
+
+
 #: msgid -> (pymavlink class, fleet-wide builder); each equals the per-vehicle builder of that id
 _VEC_BUILDERS = {
     ATTITUDE: (M.MAVLink_attitude_message, _vec_attitude),
@@ -1090,6 +1128,9 @@ _VEC_BUILDERS = {
     HIGHRES_IMU: (M.MAVLink_highres_imu_message, _vec_highres_imu),
     POSITION_TARGET_LOCAL_NED: (M.MAVLink_position_target_local_ned_message, _vec_position_target_local_ned),
     SERVO_OUTPUT_RAW: (M.MAVLink_servo_output_raw_message, _vec_servo_output_raw),
+    ATTITUDE_QUATERNION: (M.MAVLink_attitude_quaternion_message, _vec_attitude_quaternion),
+    ATTITUDE_TARGET: (M.MAVLink_attitude_target_message, _vec_attitude_target),
+    ODOMETRY: (M.MAVLink_odometry_message, _vec_odometry),
 }
 VECTORISED = frozenset(_VEC_BUILDERS)
 
