@@ -26,7 +26,7 @@ install: $(STAMP)
 # Most tests wait on real time (emulators, sockets), so they run in parallel (one worker per file, so
 # module fixtures are shared); the real-PX4 flights (marker `realtime`) are measurements that need the
 # machine to themselves, so they run alone afterwards. Both parts always run; either failing fails.
-TEST_JOBS ?= 3
+TEST_JOBS ?= 2
 test: $(STAMP)
 	@rc=0; \
 	$(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile -m "not realtime" tests || rc=$$?; \
