@@ -164,6 +164,8 @@ class VehicleAgent:
             alive = self.link.link_alive
         except LinkError:
             alive = False
+        # "lost" also while the failsafe acts on it (its vehicle-time position age can trip first)
+        alive = alive and self.decision.mode is not Mode.LINK_LOST
         link = "ok" if alive else ("never" if st.heartbeat_s is None else "lost")
         est = None
         ukf = self.perception.ukf
