@@ -109,7 +109,8 @@ async def test_bad_frames_counted_and_link_survives():
 
 @run_async
 async def test_px4_messages_pymavlink_lacks_are_counted_not_faults():
-    """PX4 sends TIME_ESTIMATE_TO_TARGET (380), EVENT (410), … on every link; pymavlink's common lacks them."""
+    """PX4 sends TIME_ESTIMATE_TO_TARGET (380), EVENT (410), … on every link; pymavlink's common
+    lacks them: counted, not faults."""
     got: list[mavlink2.MAVLink_message] = []
     rx = await MavlinkEndpoint.open(("127.0.0.1", 0), on_message=lambda m, a: got.append(m))
     raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
