@@ -17,6 +17,9 @@ from sim_bridge import conformance as C
 from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
 from sim_bridge.scenario import resolve_scenario, with_vehicle_count
 
+#: a timing measurement (response 1 s after each step): it needs the machine to itself — in the parallel
+#: part of `make test` one step started 1 s late once (east 5 m/s: 0.0 m/s at 1 s, PX4 3.1)
+pytestmark = pytest.mark.realtime
 PX4 = json.loads(C.STEP_DATA_PATH.read_text())
 #: not modelled (docs/SIM.md): PX4's slow braking tail (0.2–0.6 m/s for seconds after a stop) and its
 #: hover drift (≈ 0.1 m/s); the emulator stops within ≈ 2 s and hovers still
