@@ -21,7 +21,10 @@ from tests.integration import flows
 
 EMU_SPEED = 2.0
 NO_PX4 = px4_sitl_missing_reason()
-TARGETS = ["emulator", pytest.param("px4", marks=pytest.mark.skipif(NO_PX4 is not None, reason=str(NO_PX4)))]
+#: real PX4 flies in real time and its drift / step timing bands are measurements: the PX4 cases run in
+#: the real-time part of `make test` (in the parallel part: take-off 0.95 m, east drift 1.19 m once)
+TARGETS = ["emulator", pytest.param("px4", marks=[pytest.mark.skipif(NO_PX4 is not None, reason=str(NO_PX4)),
+                                                  pytest.mark.realtime])]
 
 
 @contextlib.asynccontextmanager
