@@ -24,8 +24,9 @@ $(STAMP): pyproject.toml $(LOCK)
 install: $(STAMP)
 
 # Most tests wait on real time (emulators, sockets), so they run in parallel (one worker per file, so
-# module fixtures are shared); the real-PX4 flights (marker `realtime`) are measurements that need the
-# machine to themselves, so they run alone afterwards. Both parts always run; either failing fails.
+# module fixtures are shared); real-time measurements (marker `realtime`: the real-PX4 flights and
+# client flows, the emulator's step-response calibration) need the machine to themselves, so they run
+# alone afterwards. Both parts always run; either failing fails.
 TEST_JOBS ?= 2
 test: $(STAMP)
 	@rc=0; \
