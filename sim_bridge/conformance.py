@@ -1008,6 +1008,21 @@ async def record_steps(target: Target) -> dict:
             s.gcs.close()
 
 
+async def record_steps_on_emulator(speed: float = 1.0) -> dict:
+    """:func:`record_steps` on one freshly started emulated vehicle (PX4 SITL's default scenario)."""
+    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+    from sim_bridge.scenario import resolve_scenario, with_vehicle_count
+
+    cfg = RunnerConfig(
+        scenario=with_vehicle_count(resolve_scenario("px4_sitl"), 1),
+        speed=speed,
+        ports=PortPlan(base_port=consecutive_free_udp_ports(1), gcs_port=0, local_port_base=0,
+                       gcs_local_port_base=0),
+    )
+    async with SimRunner(cfg) as sim:
+        return await record_steps(Target(sim.endpoint_addresses()[0]["offboard"], None, 1, speed))
+
+
 __all__ = [
     "GROUPS",
     "Obs",

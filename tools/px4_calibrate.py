@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from sim_bridge.conformance import STEP_DATA_PATH as DATA  # noqa: E402
-from sim_bridge.conformance import Target, record_steps, step_metrics  # noqa: E402
+from sim_bridge.conformance import Target, record_steps, record_steps_on_emulator, step_metrics  # noqa: E402
 
 
 async def on_px4() -> dict:
@@ -33,20 +33,6 @@ async def on_px4() -> dict:
     with Px4Sitl() as sitl:
         p = (await asyncio.to_thread(sitl.start, 1))[0]
         return await record_steps(Target(("127.0.0.1", p.api_local), None, p.system_id))
-
-
-async def on_emulator(speed: float = 1.0) -> dict:
-    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
-    from sim_bridge.scenario import resolve_scenario, with_vehicle_count
-
-    base = consecutive_free_udp_ports(1)
-    cfg = RunnerConfig(
-        scenario=with_vehicle_count(resolve_scenario("px4_sitl"), 1),
-        speed=speed,
-        ports=PortPlan(base_port=base, gcs_port=0, local_port_base=0, gcs_local_port_base=0),
-    )
-    async with SimRunner(cfg) as sim:
-        return await record_steps(Target(sim.endpoint_addresses()[0]["offboard"], None, 1, speed))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{sum(len(s['rows']) for s in rec['steps'])} samples -> {DATA}")
         return 0
     px4 = json.loads(DATA.read_text())
-    emu = step_metrics(asyncio.run(on_emulator(args.speed)))
+    emu = step_metrics(asyncio.run(record_steps_on_emulator(args.speed)))
     print(f"{'metric':36s} {'PX4':>8s} {'emulator':>9s}")
     for k, v in px4["metrics"].items():
         print(f"{k:36s} {v:8.2f} {emu.get(k, math.nan):9.2f}")

@@ -14,8 +14,6 @@ import json
 import pytest
 
 from sim_bridge import conformance as C
-from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
-from sim_bridge.scenario import resolve_scenario, with_vehicle_count
 
 #: a timing measurement (response 1 s after each step): it needs the machine to itself — in the parallel
 #: part of `make test` one step started 1 s late once (east 5 m/s: 0.0 m/s at 1 s, PX4 3.1)
@@ -50,20 +48,9 @@ def tolerance(name: str, px4: float) -> float:
     return max(0.35, 0.2 * abs(px4))  # m/s
 
 
-async def fly_emulator(speed: float = 2.0) -> dict:
-    base = consecutive_free_udp_ports(1)
-    cfg = RunnerConfig(
-        scenario=with_vehicle_count(resolve_scenario("px4_sitl"), 1),
-        speed=speed,
-        ports=PortPlan(base_port=base, gcs_port=0, local_port_base=0, gcs_local_port_base=0),
-    )
-    async with SimRunner(cfg) as sim:
-        return await C.record_steps(C.Target(sim.endpoint_addresses()[0]["offboard"], None, 1, speed))
-
-
 @pytest.mark.timeout(120)
 def test_step_responses_match_px4():
-    emu = C.step_metrics(asyncio.run(asyncio.wait_for(fly_emulator(), 100)))
+    emu = C.step_metrics(asyncio.run(asyncio.wait_for(C.record_steps_on_emulator(2.0), 100)))
     bad = {
         k: (v, emu.get(k))
         for k, v in PX4["metrics"].items()
