@@ -223,9 +223,6 @@ class VehicleState:
         t = self.updated_s.get(name)
         return math.inf if t is None else now_s - t
 
-    def heartbeat_age_s(self, now_s: float) -> float:
-        return math.inf if self.heartbeat_s is None else now_s - self.heartbeat_s
-
     def silence_s(self, now_s: float) -> float:
         """Seconds since the autopilot last sent anything (inf before its first HEARTBEAT)."""
         if self.heartbeat_s is None or self.last_message_s is None:
