@@ -84,6 +84,16 @@ class ControlConfig(_Section):
         None, gt=0, le=20,
         description="λ₁, 1/s: gain of the centring rows (x1, x2) only; None = lambda_gain. The camera rates "
         "that centre have no lag, the depth/range row (lambda_gain) goes through the velocity loop")
+    altitude_decoupled: bool = Field(
+        False, description="the altitude-hold task's vertical speed is clipped to the vertical limits "
+        "and kept whole when the depth level is scaled down (β₂ then scales only its horizontal/rate "
+        "part); off: a saturated climb scales the whole depth level, starving the range correction")
+    depth_budget: Literal["spread_reserve", "shared", "depth_first"] = Field(
+        "spread_reserve", description="how the depth correction (braking-shaped) and the bearing spread "
+        "share the horizontal speed limit: spread_reserve = the depth level leaves the spread "
+        "sqrt(v_max² − v_sp²) first; shared = both scaled by one common fraction, then depth, then "
+        "spread fill the rest; depth_first = the depth correction first, the spread fills what is left. "
+        "With an altitude-hold row only (gimbal); a fixed camera keeps spread_reserve")
     velocity_error_gain: float = Field(
         0.0, ge=0, le=5, description="k_v: horizontal setpoint v + k_v (v − v_measured), against a lagging "
         "velocity loop (PX4); the camera rates then also compensate v_measured − v (agent only)")

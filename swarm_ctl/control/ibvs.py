@@ -691,7 +691,11 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     A = L @ J
     lam1 = adaptive_gain(max(abs(x1), abs(x2)), centring_lambda(ctl), ctl.lambda_zero, ctl.lambda_slope)
     lam2 = adaptive_gain(abs(float(e[2])) * d_q, ctl.lambda_gain, ctl.lambda_zero, ctl.lambda_slope)
-    if ctl.altitude_gain > 0 and not fixed:  # a fixed camera's altitude follows from centring + depth
+    alt_row = ctl.altitude_gain > 0 and not fixed  # a fixed camera's altitude follows from centring + depth
+    decouple = alt_row and ctl.altitude_decoupled
+    if alt_row:
+        if decouple:  # a feasible climb: the depth level is not scaled down by the vertical limit
+            v_alt = min(max(v_alt, -lim.max_speed_up_m_s), lim.max_speed_down_m_s)
         A2 = np.zeros((2, n))
         A2[0] = A[2]
         A2[1, 2] = 1.0
@@ -727,10 +731,29 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     v2 = math.hypot(float(q2[0]), float(q2[1]))
     a_max = lim.max_accel_xy_m_s2
     v_brake = math.sqrt(a_max * abs(rng - d_q)) + a_max * ctl.dt_s
-    beta2 = min(1.0 if v2 <= v_brake else v_brake / v2, _max_fraction(q, q2, lim, r_depth))
-    q += beta2 * q2
-    if q_sp is not None:
-        q += _max_fraction(q, q_sp, lim) * q_sp
+    if decouple:
+        # the vertical (altitude row) whole, β₂ on the rest: q_D = (q̇_ff + q̇_1 + q̇_2)_D = v_alt
+        q[2] += float(q2[2])
+        q2 = q2.copy()
+        q2[2] = 0.0
+    beta_brake = 1.0 if v2 <= v_brake else v_brake / v2
+    if q_sp is not None and ctl.depth_budget == "shared" and alt_row:
+        # one common fraction s for both, then the depth, then the spread fill what is left
+        d = beta_brake * q2
+        s_common = _max_fraction(q, d + q_sp, lim)
+        q += s_common * (d + q_sp)
+        f = _max_fraction(q, (1.0 - s_common) * d, lim)
+        q += f * (1.0 - s_common) * d
+        beta2 = beta_brake * (s_common + f * (1.0 - s_common))
+        q += _max_fraction(q, (1.0 - s_common) * q_sp, lim) * (1.0 - s_common) * q_sp
+    else:
+        # depth_first where the depth correction is horizontal (the altitude row holds v_D); a fixed
+        # camera's depth moves along its line of sight and needs the vertical: the spread keeps its reserve
+        r = None if ctl.depth_budget == "depth_first" and alt_row else r_depth
+        beta2 = min(beta_brake, _max_fraction(q, q2, lim, r))
+        q += beta2 * q2
+        if q_sp is not None:
+            q += _max_fraction(q, q_sp, lim) * q_sp
     if beta2 >= 1.0:
         q += _max_fraction(q, q3, lim) * q3
     v_assumed = q[:3].copy()

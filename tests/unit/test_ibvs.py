@@ -426,3 +426,93 @@ def test_one_level_primary_task():
     assert np.allclose(L @ J @ P, 0, atol=1e-12)
     with pytest.raises(GeometryError):
         ibvs.primary_task(e, L, J, -1.0, actuator_scale(LimitsConfig()))
+
+
+# --- issue 10: the depth level under saturation (climb, spread) -------------------------------------
+def _radial_tangential(c, p: np.ndarray, target: np.ndarray, v_t: np.ndarray) -> tuple[float, float]:
+    """Commanded horizontal velocity relative to the target's: (outward radial, tangential) m/s."""
+    d = (p - target)[:2]
+    u = d / np.linalg.norm(d)
+    rel = c.vel_ned_m_s[:2] - v_t[:2]
+    return float(rel @ u), float(rel[0] * -u[1] + rel[1] * u[0])
+
+
+def test_altitude_decoupled_climbs_at_the_limit_without_starving_the_range_correction():
+    """Low and close (h 15 m, 35 m out, range error −62 m): the altitude task asks ≈ 17 m/s up, far
+    past MPC_Z_VEL_MAX_UP. Coupled, that scales the whole depth level (horizontal share included) by
+    ≈ 3/17; decoupled, the climb is clipped to the limit and the range correction keeps its speed."""
+    target, v_t = np.zeros(3), np.array([7.4, 0.0, 0.0])
+    p = np.array([-35.0, 0.0, -15.0])
+    yaw, pitch = _pose_seeing(target, p, 0.0, 0.0)
+    nb = np.array([[-31.5, 15.0, -15.0], [-31.5, -15.0, -15.0]])
+    out = {}
+    for dec in (False, True):
+        cfg = CoreConfig(control=ControlConfig(altitude_decoupled=dec))
+        c = compute_command(p, yaw, pitch, None, target, v_t, nb, cfg)
+        assert c.reason == "track_estimate"
+        assert math.hypot(*c.vel_ned_m_s[:2]) <= cfg.limits.max_speed_xy_m_s + 1e-9
+        out[dec] = (c, _radial_tangential(c, p, target, v_t)[0])
+    lim = LimitsConfig()
+    for dec in (False, True):  # both climb at the limit ...
+        assert out[dec][0].vel_ned_m_s[2] == pytest.approx(-lim.max_speed_up_m_s)
+    # ... but only the decoupled law flies out fast (relative to the target: against its 7.4 m/s)
+    assert out[False][1] < 6.0
+    assert out[True][1] > 12.0
+    # at altitude the altitude row is idle and both laws agree
+    q = np.array([-95.0, 0.0, -50.0])
+    yq, pq = _pose_seeing(target, q, 0.0, 0.0)
+    a, b = (compute_command(q, yq, pq, None, target, v_t, nb * [3, 1, 3.3], CoreConfig(
+        control=ControlConfig(altitude_decoupled=dec))) for dec in (False, True))
+    assert np.allclose(a.vel_ned_m_s, b.vel_ned_m_s, atol=1e-9)
+
+
+@pytest.mark.parametrize("budget", ["spread_reserve", "shared", "depth_first"])
+def test_depth_budget_against_a_spread_at_its_bound(budget):
+    """12 m outside the ring, the spread asking its bound (10 m/s) across a 7.4 m/s target motion:
+    spread_reserve leaves the range correction (braking-shaped, ≈ sqrt(a_max·12) ≈ 7.7 m/s) a few m/s,
+    depth_first gives it all of it, shared scales both by one fraction; every mode stays in the limits."""
+    lim = LimitsConfig()
+    rho = math.sqrt(112.0**2 - 50.0**2)
+    p = np.array([-rho, 0.0, -50.0])
+    target, v_t = np.zeros(3), np.array([0.0, 7.4, 0.0])  # the target moves along the tangent
+    yaw, pitch = _pose_seeing(target, p, 0.0, 0.0)
+    # both neighbours a few degrees east of bearing 180°: the slot is ≈ 120° away, the spread saturates
+    b = np.radians([170.0, 165.0])
+    nb = np.stack([86.6 * np.cos(b), 86.6 * np.sin(b), np.full(2, -50.0)], axis=1)
+    cfg = CoreConfig(control=ControlConfig(altitude_decoupled=True, depth_budget=budget))
+    c = compute_command(p, yaw, pitch, None, target, v_t, nb, cfg)
+    assert c.reason == "track_estimate"
+    assert math.hypot(*c.vel_ned_m_s[:2]) <= lim.max_speed_xy_m_s + 1e-9
+    radial, tangential = _radial_tangential(c, p, target, v_t)
+    v_brake = math.sqrt(lim.max_accel_xy_m_s2 * 12.0) + lim.max_accel_xy_m_s2 * cfg.control.dt_s
+    if budget == "spread_reserve":  # the spread's reserve plus the target's speed fill the disc: no depth
+        assert -0.5 * v_brake < radial <= 1e-9 and abs(tangential) > 4.0
+        return
+    assert radial < 0.0
+    if budget == "depth_first":
+        assert -radial > 0.9 * v_brake
+    else:
+        ref = compute_command(p, yaw, pitch, None, target, v_t, nb, cfg.model_copy(
+            update={"control": cfg.control.model_copy(update={"depth_budget": "spread_reserve"})}))
+        first = compute_command(p, yaw, pitch, None, target, v_t, nb, cfg.model_copy(
+            update={"control": cfg.control.model_copy(update={"depth_budget": "depth_first"})}))
+        r_ref = _radial_tangential(ref, p, target, v_t)[0]
+        r_first, t_first = _radial_tangential(first, p, target, v_t)
+        assert r_first - 1e-9 <= radial < r_ref and abs(tangential) >= abs(t_first) - 1e-9
+
+
+def test_depth_budget_leaves_a_fixed_camera_to_the_spread_reserve():
+    """A fixed camera's depth moves along its line of sight (no altitude row): every budget is the
+    spread_reserve law there (depth_first stalled the climb in the follow benchmark, docs/RESULTS.md)."""
+    rho = math.sqrt(112.0**2 - 50.0**2)
+    p = np.array([-rho, 0.0, -50.0])
+    b = np.radians([170.0, 165.0])
+    nb = np.stack([86.6 * np.cos(b), 86.6 * np.sin(b), np.full(2, -50.0)], axis=1)
+    yaw, _ = _pose_seeing(np.zeros(3), p, 0.0, 0.0)
+    cmds = [compute_command(p, yaw, math.radians(-30.0), None, np.zeros(3), np.array([0.0, 7.4, 0.0]), nb,
+                            CoreConfig(control=ControlConfig(depth_budget=budget)), fixed_camera=True)
+            for budget in ("spread_reserve", "shared", "depth_first")]
+    assert cmds[0].reason == "track_estimate"
+    for c in cmds[1:]:
+        assert np.array_equal(c.vel_ned_m_s, cmds[0].vel_ned_m_s)
+        assert c.yaw_rate_rad_s == cmds[0].yaw_rate_rad_s
