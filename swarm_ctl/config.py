@@ -51,6 +51,10 @@ class CameraConfig(_Section):
         description="pitch of a fixed camera (earth frame, < 0 looks down); −30° = the paper's 50 m / 100 m")
     mount_detect_s: float = Field(
         3.0, gt=0, le=60, description="auto: wait this long (vehicle s) for GIMBAL_* messages")
+    gimbal_pitch_integrate: bool = Field(
+        False, description="gimbal: the pitch target integrates the commanded rate from the previous target "
+        "(re-anchored to the measured pitch when they differ by more than 3°) instead of stepping from the "
+        "measured pitch, which a 10 Hz attitude status makes up to 0.1 s stale (a delayed position loop)")
 
     @property
     def pitch_rad(self) -> float:

@@ -23,7 +23,7 @@ import math
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.config import CameraConfig, LimitsConfig
-from swarm_ctl.control.mount import MountKind, MountModel, resolve_auto
+from swarm_ctl.control.mount import MountKind, MountModel, gimbal_pitch_target, resolve_auto
 from swarm_ctl.errors import CommandError, LinkTimeout
 
 log = logging.getLogger(__name__)
@@ -56,6 +56,7 @@ class CameraMount:
         self._warned_stale = False
         self._sent = (math.inf, -math.inf)  # (pitch sent, vehicle time)
         self.pitch_cmd_rad = cfg.pitch_rad  # last commanded gimbal pitch (output only, never the state)
+        self._integrating = False  # pitch_cmd_rad holds a target to integrate from
 
     # ---- resolution ------------------------------------------------------------------------------
     @property
@@ -135,7 +136,9 @@ class CameraMount:
             return
         lim = self.limits
         pmin, pmax = math.radians(lim.gimbal_pitch_min_deg), math.radians(lim.gimbal_pitch_max_deg)
-        self.pitch_cmd_rad = float(min(max(pitch_rad + pitch_rate_rad_s * dt_s, pmin), pmax))
+        prev = self.pitch_cmd_rad if self.cfg.gimbal_pitch_integrate and self._integrating else None
+        self.pitch_cmd_rad = gimbal_pitch_target(pitch_rad, pitch_rate_rad_s, dt_s, pmin, pmax, prev)
+        self._integrating = True
         moved = abs(self.pitch_cmd_rad - self._sent[0]) > GIMBAL_RESEND_RAD
         if moved or t_s - self._sent[1] >= GIMBAL_RESEND_S:
             with contextlib.suppress(ValueError):

@@ -58,3 +58,24 @@ def resolve_auto(gimbal_heard: bool, waited_s: float, detect_s: float) -> MountK
     if gimbal_heard:
         return "gimbal"
     return "fixed" if waited_s >= detect_s else None
+
+
+#: :func:`gimbal_pitch_target` re-anchors an integrated target to the measured pitch beyond this
+#: difference (the gimbal could not follow: rate limit, end of range, a reset)
+GIMBAL_REANCHOR_RAD = math.radians(3.0)
+
+
+def gimbal_pitch_target(measured_rad: float, rate_rad_s: float, dt_s: float, lo_rad: float, hi_rad: float,
+                        prev_target_rad: float | None = None) -> float:
+    """The gimbal pitch target one step ahead, clipped to ``[lo, hi]``::
+
+        θ*_k = clip(b + θ̇ Δt, lo, hi),   b = θ*_{k−1}  if given and |θ*_{k−1} − θ_meas| ≤ 3°,  else θ_meas
+
+    Stepping from the measured pitch (``prev_target_rad`` None) closes a position loop through the
+    attitude status, which arrives at 10 Hz (up to 0.1 s stale): with a fast centring gain that delayed
+    loop rings at the control rate's Nyquist frequency. Integrating the commanded rate from the previous
+    target leaves the loop to the image, which is current."""
+    base = measured_rad
+    if prev_target_rad is not None and abs(prev_target_rad - measured_rad) <= GIMBAL_REANCHOR_RAD:
+        base = prev_target_rad
+    return float(min(max(base + rate_rad_s * dt_s, lo_rad), hi_rad))

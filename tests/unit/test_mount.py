@@ -20,7 +20,7 @@ from swarm_ctl.control.ibvs import (
     interaction_matrix,
     robot_jacobian,
 )
-from swarm_ctl.control.mount import FIXED_DOF, GIMBAL_DOF, MountModel, resolve_auto
+from swarm_ctl.control.mount import FIXED_DOF, GIMBAL_DOF, MountModel, gimbal_pitch_target, resolve_auto
 from swarm_ctl.geometry.frames import ned_to_camera, rot_ned_from_camera
 from swarm_ctl.sim import Scenario, paper_core_config, simulate, summary
 
@@ -153,3 +153,37 @@ def test_pure_sim_fixed_minus_30_converges_from_the_papers_start_at_50_m():
     # the geometry sets the altitude: d_q·sin 30° = 50 m (the paper's 50 m / 100 m)
     assert np.allclose(-r.pos_ned_m[-1, :, 2], 50.0, atol=0.5)
     assert s.min_separation_m > 15.0
+
+
+# --- gimbal pitch target (camera.gimbal_pitch_integrate) ---------------------------------------------
+def test_gimbal_pitch_target_steps_from_the_measurement_or_integrates_the_rate():
+    lo, hi = math.radians(-90.0), math.radians(30.0)
+    assert gimbal_pitch_target(-0.5, 0.2, 0.1, lo, hi) == pytest.approx(-0.48)
+    assert gimbal_pitch_target(-0.5, 0.2, 0.1, lo, hi, prev_target_rad=-0.49) == pytest.approx(-0.47)
+    # re-anchored when the gimbal did not follow (more than 3° apart), clipped to the range
+    far = -0.5 + math.radians(4.0)
+    assert gimbal_pitch_target(-0.5, 0.2, 0.1, lo, hi, prev_target_rad=far) == pytest.approx(-0.48)
+    assert gimbal_pitch_target(hi - 0.001, 1.0, 0.1, lo, hi) == hi
+
+
+@pytest.mark.parametrize("gain", [1.0, 3.0])
+def test_gimbal_pitch_target_integrated_does_not_ring_through_a_stale_status(gain):
+    """A gimbal that reaches its target within a step, its attitude reported one step late (a 10 Hz
+    status), the rate θ̇ = −λ₁ (θ − θ_d) from the current image: stepping from the stale measurement
+    gives θ_{k+1} = θ_{k−1} − λ₁Δt (θ_k − θ_d), whose root ≈ −(1 + λ₁Δt/2) rings and grows at the
+    Nyquist frequency for any gain; integrating gives θ_{k+1} = θ_k − λ₁Δt (θ_k − θ_d)."""
+    lo, hi, dt, goal = math.radians(-90.0), math.radians(30.0), 0.1, -0.5
+
+    def fly(integrate: bool) -> np.ndarray:
+        theta = [-0.5 + math.radians(1.0)] * 2
+        target = None
+        for _ in range(60):
+            rate = -gain * (theta[-1] - goal)
+            target = gimbal_pitch_target(theta[-2], rate, dt, lo, hi, target if integrate else None)
+            theta.append(target)
+        return np.abs(np.array(theta) - goal)
+
+    stepped, integrated = fly(False), fly(True)
+    assert integrated[-1] < 1e-2 * integrated[0]
+    assert stepped[-10:].max() > 0.5 * stepped[0]  # still ringing (or growing, at the higher gain)
+    assert np.all(np.abs(np.diff(np.sign(np.diff(integrated[2:])))) < 2)  # monotone: no ringing
