@@ -405,6 +405,10 @@ class MissionConfig(CoreConfig):
         "off", description="sign the vehicle links (SETUP_SIGNING with a key derived from the mission key) "
                            "and refuse a vehicle that does not sign; needs bus.signing")
     accept_airborne: bool = Field(True, description="an already-flying vehicle skips arm/take-off")
+    takeoff_prestream: bool = Field(
+        False, description="stream setpoints (run the control loop) from the take-off command on, so that "
+        "OFFBOARD is requested as soon as takeoff_handover_m is reached instead of streaming "
+        "deadlines.offboard_prestream_s after it (PX4 ignores setpoints outside OFFBOARD)")
     takeoff_handover_m: float = Field(
         6.0, gt=0, description="OFFBOARD takes over from PX4's take-off at this height above home; the "
         "climb to altitude_m continues in OFFBOARD (up to limits.max_speed_up_m_s) while flying out to the "

@@ -315,6 +315,8 @@ class VehicleAgent:
         d = self.cfg.deadlines
         alt = self.cfg.mission_altitude_m
         st = self.link.state
+        control: asyncio.Task | None = None
+        stream_t0 = time.monotonic()
         airborne = bool(st.armed) and st.on_ground is False and (st.altitude_above_home_m or 0.0) > 1.0
         if airborne and self.cfg.accept_airborne:
             log.info("%s: already airborne at %.1f m: skipping arm / take-off", self.name,
@@ -329,6 +331,9 @@ class VehicleAgent:
                 await self._until_stopped(self.link.takeoff(alt, timeout_s=d.arm_s))
                 if self._stop.is_set():
                     return await self._end()
+                if self.cfg.takeoff_prestream:  # the setpoint stream runs during the climb
+                    control = tg.create_task(self._control_loop(), name=f"{self.name}-control")
+                    stream_t0 = time.monotonic()
                 # PX4's take-off climbs slowly (MPC_TKO_SPEED); OFFBOARD takes over low and climbs
                 # at MPC_Z_VEL_MAX_UP while flying out to the ring (the take-off target stays the
                 # mission altitude: if OFFBOARD is refused, PX4 finishes the climb and holds)
@@ -346,11 +351,15 @@ class VehicleAgent:
             return await self._end()
         # stream setpoints before asking for OFFBOARD (PX4 refuses otherwise)
         self.phase = Phase.PRESTREAM
-        control = tg.create_task(self._control_loop(), name=f"{self.name}-control")
+        if control is None:
+            control = tg.create_task(self._control_loop(), name=f"{self.name}-control")
+            stream_t0 = time.monotonic()
         # vehicle time for PX4, but at least the link's own (wall-clock) stream check
         prestream_wall_s = max(d.offboard_prestream_s / max(self.clock.speed, 1e-3),
                                1.2 * self.link.config.offboard_min_stream_s)
-        await self._until_stopped(asyncio.sleep(prestream_wall_s))
+        remaining_s = prestream_wall_s - (time.monotonic() - stream_t0)
+        if remaining_s > 0:
+            await self._until_stopped(asyncio.sleep(remaining_s))
         if not self._stop.is_set():
             self.phase = Phase.OFFBOARD
             await self._enter_offboard()

@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -86,6 +87,52 @@ def test_one_vehicle_start_offboard_track_stop_landed_with_wire_checks(tmp_path)
     tracked = [r for r in rows if r["mode"] == "track" and r["e_a"] is not None]
     assert tracked and {"e_x", "e_y", "e_z", "cmd_vel_ned_m_s", "meas_vel_ned_m_s", "target_cov_trace",
                         "neighbours"} <= set(tracked[-1])
+
+
+def test_takeoff_prestream_streams_during_the_climb_and_hands_over_at_the_height(tmp_path):
+    """``takeoff_prestream``: setpoints flow from the take-off command on (PX4 ignores them outside
+    OFFBOARD), so OFFBOARD is asked for once ``takeoff_handover_m`` is reached, without the prestream
+    wait after it; the vehicle still climbs in TAKEOFF until then and tracks afterwards."""
+    agent_port, tap_port = free_udp_ports(2)
+    scen = write_scenario(tmp_path / "scen.yaml", n=1, altitude_m=20.0)
+
+    async def main():
+        tap = await Tap(tap_port, agent_port).open()
+        tap.truth = []
+        mission = _mission(tmp_path, [agent_port], altitude_m=20.0,
+                           extra="takeoff_prestream: true\ntakeoff_handover_m: 6.0")
+        agent = mission.agents[0]
+        modes: list[tuple[float, str, float]] = []  # (monotonic s, mode, altitude above home)
+
+        async def watch():
+            while True:
+                st = agent.link.state
+                modes.append((time.monotonic(), st.mode_name, st.altitude_above_home_m or 0.0))
+                await asyncio.sleep(0.02)
+
+        watcher = asyncio.create_task(watch())
+        task = asyncio.create_task(mission.run())
+        try:
+            await wait_until(lambda: _tracking(agent), 40, "vehicle1 tracking in OFFBOARD")
+            mission.request_stop("test")
+            rc = await asyncio.wait_for(task, 40)
+        finally:
+            watcher.cancel()
+            if not task.done():
+                task.cancel()
+            tap.close()
+        assert rc == 0
+        takeoff = [t for t, m, _ in modes if m == "TAKEOFF"]
+        offboard = [(t, h) for t, m, h in modes if m == "OFFBOARD"]
+        assert takeoff and offboard
+        # setpoints streamed while PX4 was still taking off (low: below the handover height)
+        low = [t for t, m, h in modes if m == "TAKEOFF" and h < 4.0]
+        assert any(low[0] <= ts <= low[-1] for ts, *_ in tap.setpoints)
+        # OFFBOARD from about the handover height (not metres above it after a prestream wait)
+        assert 5.0 <= offboard[0][1] <= 8.0, offboard[0]
+
+    with emulator(scen, tap_port, 1):
+        asyncio.run(main())
 
 
 def test_three_vehicles_one_process_track_share_and_land(tmp_path):
