@@ -92,6 +92,10 @@ class ControlConfig(_Section):
         False, description="the altitude-hold task's vertical speed is clipped to the vertical limits "
         "and kept whole when the depth level is scaled down (β₂ then scales only its horizontal/rate "
         "part); off: a saturated climb scales the whole depth level, starving the range correction")
+    depth_brake_accel_m_s2: float | None = Field(
+        None, gt=0, le=50, description="a_d: the range correction's speed ≤ sqrt(2 a_d |range − d_q|) "
+        "+ a_max Δt, the speed from which a_d stops at d_q; None = limits.max_accel_xy_m_s2 / 2 (the other "
+        "half is left to the feed-forward — but a spread accelerating at the same time shares it too)")
     depth_budget: Literal["spread_reserve", "shared", "depth_first"] = Field(
         "spread_reserve", description="how the depth correction (braking-shaped) and the bearing spread "
         "share the horizontal speed limit: spread_reserve = the depth level leaves the spread "

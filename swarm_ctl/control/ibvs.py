@@ -730,7 +730,8 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     # (half of it is left to the feed-forward)
     v2 = math.hypot(float(q2[0]), float(q2[1]))
     a_max = lim.max_accel_xy_m_s2
-    v_brake = math.sqrt(a_max * abs(rng - d_q)) + a_max * ctl.dt_s
+    a_brake = 0.5 * a_max if ctl.depth_brake_accel_m_s2 is None else ctl.depth_brake_accel_m_s2
+    v_brake = math.sqrt(2.0 * a_brake * abs(rng - d_q)) + a_max * ctl.dt_s
     if decouple:
         # the vertical (altitude row) whole, β₂ on the rest: q_D = (q̇_ff + q̇_1 + q̇_2)_D = v_alt
         q[2] += float(q2[2])

@@ -516,3 +516,18 @@ def test_depth_budget_leaves_a_fixed_camera_to_the_spread_reserve():
     for c in cmds[1:]:
         assert np.array_equal(c.vel_ned_m_s, cmds[0].vel_ned_m_s)
         assert c.yaw_rate_rad_s == cmds[0].yaw_rate_rad_s
+
+
+@pytest.mark.parametrize("a_d", [None, 1.25])
+def test_depth_brake_accel_sets_the_braking_shape(a_d):
+    """No neighbours, no climb: 15 m short of the ring the range correction is the braking shape,
+    ``sqrt(2 a_d |range − d_q|) + a_max Δt`` (a_d = a_max/2 by default)."""
+    lim = LimitsConfig()
+    rho = math.sqrt(85.0**2 - 50.0**2)
+    p, target = np.array([-rho, 0.0, -50.0]), np.zeros(3)
+    yaw, pitch = _pose_seeing(target, p, 0.0, 0.0)
+    cfg = CoreConfig(control=ControlConfig(depth_brake_accel_m_s2=a_d, altitude_decoupled=True))
+    c = compute_command(p, yaw, pitch, None, target, np.zeros(3), np.zeros((0, 3)), cfg)
+    a = 0.5 * lim.max_accel_xy_m_s2 if a_d is None else a_d
+    expect = math.sqrt(2.0 * a * 15.0) + lim.max_accel_xy_m_s2 * cfg.control.dt_s
+    assert -c.vel_ned_m_s[0] == pytest.approx(expect, rel=0.02)  # outwards = south here
