@@ -33,17 +33,27 @@ _FRAMERS: dict[type, Callable] = {}
 _MCRF4XX = getattr(mavlink2, "mcrf4xx", None)
 
 
-def _frame(mav: mavlink2.MAVLink, msgid: int, crc_extra: int, p: bytes) -> bytes:
-    """Unsigned MAVLink 2 frame of the (already truncated) payload ``p`` as sender ``mav``.
+def _crc_python(data: bytes, init: int) -> int:
+    return mavlink2.x25crc(data).crc  # init 0xFFFF, as pymavlink's
+
+
+_crc16 = _MCRF4XX if _MCRF4XX is not None else _crc_python
+_EXTRA = tuple(bytes((k,)) for k in range(256))
+
+
+def frame_v2(seq: int, sysid: int, compid: int, msgid: int, crc_extra: int, p: bytes) -> bytes:
+    """Unsigned MAVLink 2 frame of the (already truncated) payload ``p``.
 
     ``STX 0xFD | len | incompat 0 | compat 0 | seq | sysid | compid | msgid (24 bit LE) | p | crc``,
     crc = CRC-16/MCRF4XX over everything after STX, then ``crc_extra`` (what pymavlink's ``_pack`` does).
     """
-    body = _V2_HEADER.pack(253, len(p), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
-                           msgid & 0xFFFF, msgid >> 16) + p
-    crc_input = body[1:] + bytes((crc_extra,))
-    crc = _MCRF4XX(crc_input, 0xFFFF) if _MCRF4XX is not None else mavlink2.x25crc(crc_input).crc
-    return body + _CRC.pack(crc)
+    body = _V2_HEADER.pack(253, len(p), 0, 0, seq, sysid, compid, msgid & 0xFFFF, msgid >> 16) + p
+    return body + _CRC.pack(_crc16(body[1:] + _EXTRA[crc_extra], 0xFFFF))
+
+
+def _frame(mav: mavlink2.MAVLink, msgid: int, crc_extra: int, p: bytes) -> bytes:
+    """:func:`frame_v2` as sender ``mav`` (its sequence number and ids)."""
+    return frame_v2(mav.seq, mav.srcSystem, mav.srcComponent, msgid, crc_extra, p)
 
 
 def truncate(payload: bytes) -> bytes:

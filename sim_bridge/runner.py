@@ -50,7 +50,7 @@ from sim_bridge.dynamics import Fleet
 from sim_bridge.framing import pack_v2
 from sim_bridge.px4 import Px4Timing
 from sim_bridge.scenario import Scenario
-from sim_bridge.vehicle import COMP_CAMERA, Link, SimVehicle
+from sim_bridge.vehicle import COMP_CAMERA, Link, SimVehicle, emit_fleet_telemetry
 from sim_bridge.world import World
 from swarm_ctl.errors import ConfigError
 from swarm_ctl.geometry.frames import ned_to_geodetic
@@ -395,8 +395,7 @@ class SimRunner:
                 self.geo.update(self.stats.physics_steps, self.fleet.reported_pos_ned_m())
                 self.snap.update(self.stats.physics_steps, self.fleet)
                 self.fleet_streams.begin_tick(t)
-                for v in self.vehicles:
-                    v.emit_telemetry(t)
+                emit_fleet_telemetry(self.vehicles, self.fleet_streams, t)
                 self._world(t)
                 if cfg.duration_s is not None and t >= cfg.duration_s:
                     break

@@ -314,15 +314,16 @@ class Snapshot:
     """
 
     def __init__(self) -> None:
-        self._step = -1
+        #: the physics step these copies are of
+        self.step = -1
         self.pos: list[list[float]] = []
         self.vel: list[list[float]] = []
         self.att: list[list[float]] = []
 
     def update(self, step: int, fleet) -> None:
-        if step == self._step:
+        if step == self.step:
             return
-        self._step = step
+        self.step = step
         # numpy copies for the fleet-wide builders (FleetStreams), lists for the per-vehicle ones
         self.pos_arr = np.array(fleet.reported_pos_ned_m(), float)
         self.vel_arr = fleet.vel_ned_m_s.copy()
@@ -1043,13 +1044,13 @@ class _Tick:
 
 def _vec_attitude(c: _Tick) -> dict:
     att = c.snap.att_arr  # as _attitude: snapshot roll, pitch, yaw, yaw rate
-    return {"time_boot_ms": c.tb_ms, "roll": att[:, 0], "pitch": att[:, 1], "yaw": att[:, 2],
+    return {"roll": att[:, 0], "pitch": att[:, 1], "yaw": att[:, 2],
             "yawspeed": att[:, 3]}
 
 
 def _vec_local_position_ned(c: _Tick) -> dict:
     p, vel = c.snap.pos_arr - c.origin, c.snap.vel_arr  # as _local_position_ned: about the EKF origin
-    return {"time_boot_ms": c.tb_ms, "x": p[:, 0], "y": p[:, 1], "z": p[:, 2],
+    return {"x": p[:, 0], "y": p[:, 1], "z": p[:, 2],
             "vx": vel[:, 0], "vy": vel[:, 1], "vz": vel[:, 2]}
 
 
@@ -1059,13 +1060,13 @@ def _vec_global_position_int(c: _Tick) -> dict:
     # rel = round((home_down − d) · 1000) mm, v = trunc(100 v) cm/s, hdg = round(100 deg(ψ)) mod 36000
     rel_mm = np.rint((c.home_down_m - snap.pos_arr[:, 2]) * 1000)
     hdg = np.rint(np.degrees(snap.att_arr[:, 2]) * 100).astype(np.int64) % 36000
-    return {"time_boot_ms": c.tb_ms, "lat": g.lat_e7_arr, "lon": g.lon_e7_arr, "alt": g.alt_mm_arr,
+    return {"lat": g.lat_e7_arr, "lon": g.lon_e7_arr, "alt": g.alt_mm_arr,
             "relative_alt": rel_mm, "vx": np.trunc(vel[:, 0] * 100), "vy": np.trunc(vel[:, 1] * 100),
             "vz": np.trunc(vel[:, 2] * 100), "hdg": hdg}
 
 
 def _vec_highres_imu(c: _Tick) -> dict:
-    return {"time_usec": c.tu, "zacc": -9.81, "zgyro": c.fleet.yaw_rate_rad_s, "xmag": 0.2, "zmag": 0.4,
+    return {"zacc": -9.81, "zgyro": c.fleet.yaw_rate_rad_s, "xmag": 0.2, "zmag": 0.4,
             "abs_pressure": 1013.25, "pressure_alt": c.home_alt_m - c.snap.pos_arr[:, 2],
             "temperature": 25.0, "fields_updated": 0x1FFF}
 
@@ -1073,14 +1074,14 @@ def _vec_highres_imu(c: _Tick) -> dict:
 def _vec_position_target_local_ned(c: _Tick) -> dict:
     f = c.fleet
     p, vel = f.sp_pos_ned_m - c.origin, f.sp_vel_ned_m_s
-    return {"time_boot_ms": c.tb_ms, "coordinate_frame": M.MAV_FRAME_LOCAL_NED, "x": p[:, 0], "y": p[:, 1],
+    return {"coordinate_frame": M.MAV_FRAME_LOCAL_NED, "x": p[:, 0], "y": p[:, 1],
             "z": p[:, 2], "vx": vel[:, 0], "vy": vel[:, 1], "vz": vel[:, 2], "yaw": f.sp_yaw_rad,
             "yaw_rate": f.sp_yaw_rate_rad_s}
 
 
 def _vec_servo_output_raw(c: _Tick) -> dict:
     pwm = np.where(c.fleet.motors_on, 1500, 900)
-    return {"time_usec": c.tu & 0xFFFFFFFF, "servo1_raw": pwm, "servo2_raw": pwm, "servo3_raw": pwm,
+    return {"servo1_raw": pwm, "servo2_raw": pwm, "servo3_raw": pwm,
             "servo4_raw": pwm}
 
 
@@ -1100,39 +1101,56 @@ def _quat_rows(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarr
 def _vec_attitude_quaternion(c: _Tick) -> dict:
     f = c.fleet  # as _attitude_quaternion: the live fleet attitude
     q = _quat_rows(f.yaw_rad, f.pitch_rad, f.roll_rad)
-    return {"time_boot_ms": c.tb_ms, "q1": q[:, 0], "q2": q[:, 1], "q3": q[:, 2], "q4": q[:, 3],
+    return {"q1": q[:, 0], "q2": q[:, 1], "q3": q[:, 2], "q4": q[:, 3],
             "yawspeed": f.yaw_rate_rad_s}
 
 
 def _vec_attitude_target(c: _Tick) -> dict:
     f = c.fleet
     yaw = np.where(np.isfinite(f.sp_yaw_rad), f.sp_yaw_rad, f.yaw_rad)
-    return {"time_boot_ms": c.tb_ms, "q": _quat_rows(yaw, f.pitch_rad, f.roll_rad),
+    return {"q": _quat_rows(yaw, f.pitch_rad, f.roll_rad),
             "body_yaw_rate": f.yaw_rate_rad_s, "thrust": np.where(f.motors_on, 0.5, 0.0)}
 
 
 def _vec_odometry(c: _Tick) -> dict:
     snap = c.snap
     p, vel, att = snap.pos_arr - c.origin, snap.vel_arr, snap.att_arr
-    return {"time_usec": c.tu, "frame_id": M.MAV_FRAME_LOCAL_NED, "child_frame_id": M.MAV_FRAME_BODY_FRD,
+    return {"frame_id": M.MAV_FRAME_LOCAL_NED, "child_frame_id": M.MAV_FRAME_BODY_FRD,
             "x": p[:, 0], "y": p[:, 1], "z": p[:, 2], "q": _quat_rows(att[:, 2], att[:, 1], att[:, 0]),
             "vx": vel[:, 0], "vy": vel[:, 1], "vz": vel[:, 2], "yawspeed": att[:, 3],
             "pose_covariance": math.nan, "velocity_covariance": math.nan, "estimator_type": 2, "quality": 100}
 
 
-#: msgid -> (pymavlink class, fleet-wide builder); each equals the per-vehicle builder of that id
+def _time_boot_ms(c: _Tick) -> tuple[str, np.ndarray]:
+    return "time_boot_ms", c.tb_ms
+
+
+def _time_usec(c: _Tick) -> tuple[str, np.ndarray]:
+    return "time_usec", c.tu
+
+
+def _time_usec32(c: _Tick) -> tuple[str, np.ndarray]:
+    return "time_usec", c.tu & 0xFFFFFFFF
+
+
+#: msgid -> (pymavlink class, fleet-wide builder of the state fields, its time field); together they
+#: equal the per-vehicle builder of that id. The state fields change only in a physics step (the
+#: setpoint fields too: the controller takes a new setpoint in its step), the time field every tick.
 _VEC_BUILDERS = {
-    ATTITUDE: (M.MAVLink_attitude_message, _vec_attitude),
-    LOCAL_POSITION_NED: (M.MAVLink_local_position_ned_message, _vec_local_position_ned),
-    GLOBAL_POSITION_INT: (M.MAVLink_global_position_int_message, _vec_global_position_int),
-    HIGHRES_IMU: (M.MAVLink_highres_imu_message, _vec_highres_imu),
-    POSITION_TARGET_LOCAL_NED: (M.MAVLink_position_target_local_ned_message, _vec_position_target_local_ned),
-    SERVO_OUTPUT_RAW: (M.MAVLink_servo_output_raw_message, _vec_servo_output_raw),
-    ATTITUDE_QUATERNION: (M.MAVLink_attitude_quaternion_message, _vec_attitude_quaternion),
-    ATTITUDE_TARGET: (M.MAVLink_attitude_target_message, _vec_attitude_target),
-    ODOMETRY: (M.MAVLink_odometry_message, _vec_odometry),
+    ATTITUDE: (M.MAVLink_attitude_message, _vec_attitude, _time_boot_ms),
+    LOCAL_POSITION_NED: (M.MAVLink_local_position_ned_message, _vec_local_position_ned, _time_boot_ms),
+    GLOBAL_POSITION_INT: (M.MAVLink_global_position_int_message, _vec_global_position_int, _time_boot_ms),
+    HIGHRES_IMU: (M.MAVLink_highres_imu_message, _vec_highres_imu, _time_usec),
+    POSITION_TARGET_LOCAL_NED: (
+        M.MAVLink_position_target_local_ned_message, _vec_position_target_local_ned, _time_boot_ms),
+    SERVO_OUTPUT_RAW: (M.MAVLink_servo_output_raw_message, _vec_servo_output_raw, _time_usec32),
+    ATTITUDE_QUATERNION: (M.MAVLink_attitude_quaternion_message, _vec_attitude_quaternion, _time_boot_ms),
+    ATTITUDE_TARGET: (M.MAVLink_attitude_target_message, _vec_attitude_target, _time_boot_ms),
+    ODOMETRY: (M.MAVLink_odometry_message, _vec_odometry, _time_usec),
 }
 VECTORISED = frozenset(_VEC_BUILDERS)
+#: msgid -> CRC extra of the :data:`VECTORISED` streams
+VECTORISED_CRC_EXTRA = {k: spec[0].crc_extra for k, spec in _VEC_BUILDERS.items()}
 
 
 class FleetStreams:
@@ -1153,6 +1171,7 @@ class FleetStreams:
         self._home_alt_m = np.array([v.home_alt_m for v in vehicles], float)
         self._tick: _Tick | None = None
         self._rows: dict[int, tuple[bytes, int]] = {}
+        self._built: dict[int, tuple[int, np.ndarray]] = {}
 
     def begin_tick(self, t: float) -> None:
         """Start tick ``t``: payloads are built from the state as it is now."""
@@ -1165,16 +1184,28 @@ class FleetStreams:
         self._tick = c
         self._rows.clear()
 
-    def payload(self, msgid: int, i: int) -> Payload:
-        """Vehicle ``i``'s payload of stream ``msgid`` (one of :data:`VECTORISED`) at this tick."""
+    def data(self, msgid: int) -> tuple[bytes, int]:
+        """Every vehicle's untruncated payload of stream ``msgid`` (one of :data:`VECTORISED`) at this
+        tick, back to back (vehicle k at ``k * size``), and ``size``. The state fields are rebuilt
+        once per physics step (:attr:`Snapshot.step`), the time field on the tick's first request."""
         rows = self._rows.get(msgid)
         if rows is None:
-            cls, fn = _VEC_BUILDERS[msgid]
-            dt = wire_dtype(cls)
-            arr = np.zeros(self.fleet.n, dt)
-            for name, col in fn(self._tick).items():
-                arr[name] = col
-            rows = self._rows[msgid] = (arr.tobytes(), dt.itemsize)
-        data, size = rows
+            cls, fn, time_field = _VEC_BUILDERS[msgid]
+            built = self._built.get(msgid)
+            if built is None or built[0] != self.snap.step:
+                arr = np.zeros(self.fleet.n, wire_dtype(cls))
+                for name, col in fn(self._tick).items():
+                    arr[name] = col
+                self._built[msgid] = (self.snap.step, arr)
+            else:
+                arr = built[1]
+            name, col = time_field(self._tick)
+            arr[name] = col
+            rows = self._rows[msgid] = (arr.tobytes(), arr.itemsize)
+        return rows
+
+    def payload(self, msgid: int, i: int) -> Payload:
+        """Vehicle ``i``'s payload of stream ``msgid`` (one of :data:`VECTORISED`) at this tick."""
+        data, size = self.data(msgid)
         cls = _VEC_BUILDERS[msgid][0]
         return Payload(msgid, cls.msgname, cls.crc_extra, truncate(data[i * size:(i + 1) * size]))

@@ -13,7 +13,7 @@ the gimbal device reporting GIMBAL_DEVICE_ATTITUDE_STATUS with ``gimbal_device_i
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,7 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from sim_bridge import commands, px4, telemetry
 from sim_bridge.dynamics import Fleet
-from sim_bridge.framing import payload
+from sim_bridge.framing import frame_v2, payload
 from sim_bridge.mission import MissionStore
 from sim_bridge.params import ParamStore
 from sim_bridge.px4 import Px4Autopilot, Px4Timing
@@ -55,7 +55,7 @@ PEER_TIMEOUT_S = 5.0
 _CAMERA_HEARTBEAT_ARGS = (M.MAV_TYPE_CAMERA, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3)
 #: the camera component's HEARTBEAT never changes: serialised once
 _CAMERA_HEARTBEAT = payload(M.MAVLink_heartbeat_message, _CAMERA_HEARTBEAT_ARGS)
-_NOT_BUILT = object()
+_UNCACHED = object()
 
 
 @dataclass(slots=True)
@@ -304,35 +304,14 @@ class SimVehicle:
         for k in range(0, len(raw), 50):
             self.broadcast(M.MAVLink_statustext_message(severity, raw[k : k + 50], self._text_id, k // 50))
 
-    def emit_telemetry(self, t: float) -> None:
-        """Send every stream that is due at ``t`` on each link: each payload serialised once per tick
-        (the high-rate ones fleet-wide, :class:`telemetry.FleetStreams`), framed per link."""
-        cache: dict[int, object] = {}
-        fleet_streams = self.fleet_streams
-        for link in self.links:
-            due = link.scheduler.due(t)
-            if not due:
-                continue
-            out = []
-            for msgid in due:
-                msg = cache.get(msgid)
-                if msg is None:
-                    if fleet_streams is not None and msgid in telemetry.VECTORISED:
-                        msg = fleet_streams.payload(msgid, self.i)
-                    else:
-                        if msgid == telemetry.HOME_POSITION:
-                            self._refresh_home()
-                        msg = telemetry.build_payload(msgid, self, t) or _NOT_BUILT
-                    cache[msgid] = msg
-                if msg is _NOT_BUILT:  # not built for this vehicle (GIMBAL_* without a gimbal)
-                    continue
-                out.append(msg)
-                if msgid == telemetry.HEARTBEAT and self.camera_enabled:
-                    link.endpoint.queue_many(out, self.sysid, COMP_AUTOPILOT)
-                    link.endpoint.queue(_CAMERA_HEARTBEAT, self.sysid, COMP_CAMERA)
-                    out = []
-            link.endpoint.queue_many(out, self.sysid, COMP_AUTOPILOT)
-            link.endpoint.flush(link.peers(t), self.output_delay_s)
+    def stream_payload(self, msgid: int, t: float):
+        """Stream ``msgid``'s payload now (a :class:`framing.Payload`), or None (GIMBAL_* without a
+        gimbal)."""
+        if self.fleet_streams is not None and msgid in telemetry.VECTORISED:
+            return self.fleet_streams.payload(msgid, self.i)
+        if msgid == telemetry.HOME_POSITION:
+            self._refresh_home()
+        return telemetry.build_payload(msgid, self, t)
 
     # ---- input ---------------------------------------------------------------------------------
     def handle(self, msg, link: Link, t: float) -> None:
@@ -368,3 +347,74 @@ class SimVehicle:
         elif mtype == "SET_POSITION_TARGET_GLOBAL_INT" or mtype == "SET_ATTITUDE_TARGET":
             self.faults.fault("unsupported setpoint message", mtype)
         # HEARTBEAT from GCS / companions and anything else: ignored
+
+
+def emit_fleet_telemetry(
+    vehicles: Sequence[SimVehicle], fleet_streams: telemetry.FleetStreams, t: float
+) -> None:
+    """Send every stream due at ``t`` on every link of every vehicle: one datagram per link and tick
+    (more when it would exceed the endpoint's limit), as PX4 batches its UDP output.
+
+    Each payload is serialised once per tick and vehicle (the :data:`telemetry.VECTORISED` high-rate
+    streams fleet-wide, :meth:`telemetry.FleetStreams.data`) and framed per link (:func:`frame_v2`)
+    with the link's autopilot sequence numbers, in the order PX4's would be: the link's due streams
+    in order, the camera's HEARTBEAT right after the autopilot's. A signing link (never, for an
+    emulated PX4) packs through pymavlink.
+    """
+    extras = telemetry.VECTORISED_CRC_EXTRA
+    tick_data: dict[int, tuple[bytes, int]] = {}
+    for v in vehicles:
+        cache: dict[int, tuple[int, bytes] | None] = {}
+        sysid, i = v.sysid, v.i
+        for link in v.links:
+            due = link.scheduler.due(t)
+            if not due:
+                continue
+            ep = link.endpoint
+            if not ep.can_queue():
+                ep.stats.dropped_no_remote += len(due)
+                continue
+            mav = ep.codec(sysid, COMP_AUTOPILOT)
+            if mav.signing.sign_outgoing:
+                _emit_packed(v, link, due, t)
+                continue
+            seq = mav.seq
+            frames = []
+            for msgid in due:
+                item = cache.get(msgid, _UNCACHED)
+                if item is _UNCACHED:
+                    extra = extras.get(msgid)
+                    if extra is not None:
+                        d = tick_data.get(msgid)
+                        if d is None:
+                            d = tick_data[msgid] = fleet_streams.data(msgid)
+                        data, size = d
+                        item = (extra, data[i * size : (i + 1) * size].rstrip(b"\x00") or b"\x00")
+                    else:
+                        p = v.stream_payload(msgid, t)
+                        item = None if p is None else (p.crc_extra, p.data)
+                    cache[msgid] = item
+                if item is None:  # not built for this vehicle (GIMBAL_* without a gimbal)
+                    continue
+                frames.append(frame_v2(seq & 0xFF, sysid, COMP_AUTOPILOT, msgid, item[0], item[1]))
+                seq += 1
+                if msgid == telemetry.HEARTBEAT and v.camera_enabled:
+                    frames.append(ep.pack(_CAMERA_HEARTBEAT, sysid, COMP_CAMERA))
+            mav.seq = seq & 0xFF
+            ep.send_frames(frames, link.peers(t), v.output_delay_s)
+
+
+def _emit_packed(v: SimVehicle, link: Link, due: list[int], t: float) -> None:
+    """:func:`emit_fleet_telemetry` for one link through the endpoint's packer (signing)."""
+    ep, out = link.endpoint, []
+    for msgid in due:
+        p = v.stream_payload(msgid, t)
+        if p is None:
+            continue
+        out.append(p)
+        if msgid == telemetry.HEARTBEAT and v.camera_enabled:
+            ep.queue_many(out, v.sysid, COMP_AUTOPILOT)
+            ep.queue(_CAMERA_HEARTBEAT, v.sysid, COMP_CAMERA)
+            out = []
+    ep.queue_many(out, v.sysid, COMP_AUTOPILOT)
+    ep.flush(link.peers(t), v.output_delay_s)

@@ -34,7 +34,7 @@ import logging
 import socket
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -373,31 +373,54 @@ class MavlinkEndpoint:
         batch, flushed before the datagram would exceed :attr:`max_datagram_bytes`); every MAVLink
         parser (pymavlink, MAVSDK) reads them one after another.
         """
-        if self._remote is None or self._transport is None or self._transport.is_closing():
+        if not self.can_queue():
             self.stats.dropped_no_remote += 1
             return
-        buf = self.pack(msg, sysid, compid)
-        pending = self._pending
-        if pending and len(pending) + len(buf) > self.max_datagram_bytes:
-            self.flush()
-            pending = self._pending
-        pending += buf
-        self._pending_count += 1
+        self._append((self.pack(msg, sysid, compid),))
 
     def queue_many(self, msgs, sysid: int, compid: int) -> None:
         """:meth:`queue` for several messages of one sender (the checks and codec lookup once)."""
         if not msgs:
             return
-        if self._remote is None or self._transport is None or self._transport.is_closing():
+        if not self.can_queue():
             self.stats.dropped_no_remote += len(msgs)
             return
         mav = self.codec(sysid, compid)
-        packer, limit, signed = self._packer, self.max_datagram_bytes, mav.signing.sign_outgoing
+        packer, signed = self._packer, mav.signing.sign_outgoing
+        frames = []
         for msg in msgs:
             if signed:
                 refresh_timestamp(mav)
-            buf = packer(msg, mav)
+            frames.append(packer(msg, mav))
             mav.seq = (mav.seq + 1) % 256
+        self._append(frames)
+
+    def can_queue(self) -> bool:
+        """Whether :meth:`queue` would send (a remote is known and the endpoint is open)."""
+        return self._remote is not None and self._transport is not None and not self._transport.is_closing()
+
+    def send_frames(
+        self, frames: Sequence[bytes], also_to: tuple[Address, ...] = (), delay_s: float = 0.0
+    ) -> None:
+        """:meth:`queue` then :meth:`flush` for frames packed elsewhere (their senders' :meth:`codec`
+        sequence numbers already advanced by the caller); dropped and counted like :meth:`queue`
+        without a remote. One datagram when they fit, as :meth:`flush` would send them."""
+        if not frames:
+            return
+        if not self.can_queue():
+            self.stats.dropped_no_remote += len(frames)
+            return
+        if not self._pending:
+            data = b"".join(frames)
+            if len(data) <= self.max_datagram_bytes:
+                self._send_datagram(data, len(frames), also_to, delay_s)
+                return
+        self._append(frames)
+        self.flush(also_to, delay_s)
+
+    def _append(self, frames: Sequence[bytes]) -> None:
+        limit = self.max_datagram_bytes
+        for buf in frames:
             if self._pending and len(self._pending) + len(buf) > limit:
                 self.flush()
             self._pending += buf
@@ -413,6 +436,9 @@ class MavlinkEndpoint:
         data, n = bytes(self._pending), self._pending_count
         self._pending.clear()
         self._pending_count = 0
+        self._send_datagram(data, n, also_to, delay_s)
+
+    def _send_datagram(self, data: bytes, n: int, also_to: tuple[Address, ...], delay_s: float) -> None:
         dests = ((self._remote,) if self._remote is not None else ()) + tuple(
             a for a in also_to if a != self._remote
         )

@@ -239,3 +239,65 @@ def test_rate_limited_log(caplog):
         rl.fault("bad crc", "x")
     assert rl.counts["bad crc"] == 101
     assert len(caplog.records) == 2
+
+
+async def _emulator_wire_body(scenario_name: str, n: int) -> None:
+    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+    from sim_bridge.scenario import resolve_scenario, with_vehicle_count
+
+    base = consecutive_free_udp_ports(n + 1)
+    sinks = []
+    for port in range(base, base + n + 1):  # offboard remotes base..base+n-1, GCS base+n
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        s.bind(("127.0.0.1", port))
+        s.setblocking(False)
+        sinks.append(s)
+    ports = PortPlan(base_port=base, gcs_port=base + n, local_port_base=0, gcs_local_port_base=0)
+    sc = with_vehicle_count(resolve_scenario(scenario_name), n)
+    datagrams: list[bytes] = []
+    loop = asyncio.get_running_loop()
+    for s in sinks:
+        loop.add_reader(s.fileno(), lambda s=s: datagrams.append(s.recv(65536)))
+    try:
+        await SimRunner(RunnerConfig(scenario=sc, duration_s=2.5, ports=ports)).run()
+    finally:
+        for s in sinks:
+            loop.remove_reader(s.fileno())
+            s.close()
+    frames = checked = 0
+    ids = set()
+    for data in datagrams:
+        last: dict[tuple[int, int], int] = {}
+        k = 0
+        while k < len(data):  # MAVLink 2 frames back to back: STX 0xFD, len, ..., payload, CRC
+            assert data[k] == 253, f"not a MAVLink 2 frame at byte {k}"
+            raw = data[k : k + 12 + data[k + 1]]
+            k += len(raw)
+            frames += 1
+            seq, key, msgid = raw[4], (raw[5], raw[6]), int.from_bytes(raw[7:10], "little")
+            if key in last:  # one sender's frames in one datagram: consecutive sequence numbers
+                assert seq == (last[key] + 1) % 256, (msgid, key)
+            last[key] = seq
+            ids.add(msgid)
+            if msgid not in mavlink2.mavlink_map:
+                continue  # ids pymavlink cannot encode (raw frames, tests/unit/test_sim_messages.py)
+            parser = mavlink2.MAVLink(None)
+            (m,) = parser.parse_buffer(raw)
+            assert m.get_type() != "BAD_DATA", "a frame with a bad CRC or header"
+            packer = mavlink2.MAVLink(None, *key)
+            packer.seq = seq
+            assert m.pack(packer) == raw, m.get_type()
+            checked += 1
+    assert frames > n * 500 and checked > 0.9 * frames, (frames, checked)
+    assert {mavlink2.MAVLINK_MSG_ID_ATTITUDE, mavlink2.MAVLINK_MSG_ID_ODOMETRY,
+            mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink2.MAVLINK_MSG_ID_SYS_STATUS} <= ids
+
+
+@pytest.mark.parametrize("scenario_name", ["px4_sitl", "paper"])
+def test_emulator_wire_output_is_pymavlink_exact(scenario_name):
+    """Everything the emulator streams (both links, a small fleet, on the ground and airborne with
+    camera and gimbal), received on real sockets: every frame parses with a valid CRC, one sender's
+    frames in a datagram have consecutive sequence numbers, and re-packing each decoded message
+    with pymavlink (same sender, same sequence number) gives the very bytes on the wire."""
+    asyncio.run(asyncio.wait_for(_emulator_wire_body(scenario_name, 4), 30.0))

@@ -109,3 +109,25 @@ def test_fleet_wide_builders_equal_the_per_vehicle_ones():
                 ref = telemetry.build_payload(msgid, v, t)
                 assert (fast.msgid, fast.crc_extra, fast.data) == (ref.msgid, ref.crc_extra, ref.data), (
                     trial, v.i, msgid)
+
+
+def test_fleet_wide_payloads_rebuild_state_per_physics_step_and_time_per_tick():
+    """Within one physics step the state fields are reused and only the time field follows the
+    tick; a new physics step rebuilds them — both equal the per-vehicle builder at that moment."""
+    sim = SimRunner(RunnerConfig(scenario=resolve_scenario("paper")))
+    fs, v = sim.fleet_streams, sim.vehicles[1]
+
+    def check(t: float) -> None:
+        fs.begin_tick(t)
+        for msgid in sorted(telemetry.VECTORISED):
+            assert fs.payload(msgid, v.i).data == telemetry.build_payload(msgid, v, t).data, (t, msgid)
+
+    sim.geo.update(1, sim.fleet.reported_pos_ned_m())
+    sim.snap.update(1, sim.fleet)
+    check(5.00)
+    check(5.01)  # same step, next tick: new time, same state
+    sim._physics_step(0.02)
+    sim.fleet.yaw_rad[:] += 0.5  # a state change the next snapshot must carry
+    sim.geo.update(2, sim.fleet.reported_pos_ned_m())
+    sim.snap.update(2, sim.fleet)
+    check(5.02)
