@@ -298,9 +298,10 @@ def parse_setpoint(v: SimVehicle, msg) -> OffboardSetpoint | None:
     if use_vel:
         vx, vy = (c * msg.vx - s * msg.vy, s * msg.vx + c * msg.vy) if body else (msg.vx, msg.vy)
         sp.vel_ned_m_s = np.array([vx, vy, msg.vz], float)
+    # PX4: yaw and yaw rate may come together — the angle is the setpoint, the rate its feed-forward
     if use_yaw and math.isfinite(msg.yaw):
         sp.yaw_rad = float(msg.yaw)
-    elif use_rate and math.isfinite(msg.yaw_rate):
+    if use_rate and math.isfinite(msg.yaw_rate):
         sp.yaw_rate_rad_s = float(msg.yaw_rate)
     return sp
 

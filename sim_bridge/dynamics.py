@@ -24,7 +24,8 @@ Per vehicle i (arrays over i; NED world frame, metres, seconds, radians):
   braking or turning both parts use τ_f — drag helps there, and a symmetric slow lag would make
   position setpoints creep past their goal.
 * **Vertical**: one first-order lag ``v̇_z = (v_des,z − v_z)/τ_z`` (τ_z = 0.4 s), |a_z| ≤ 3 m/s².
-* **Yaw**: ``ψ̇ = clip(K_ψ wrap(ψ_sp − ψ), ±ψ̇_max)`` when a yaw setpoint is given, else
+* **Yaw**: ``ψ̇ = clip(K_ψ wrap(ψ_sp − ψ) + ψ̇_sp, ±ψ̇_max)`` when a yaw setpoint is given (the
+  rate setpoint, 0 unless sent with it, is the feed-forward, as in PX4), else
   ``ψ̇ = clip(ψ̇_sp, ±ψ̇_max)``.
 * **Tilt** (for ATTITUDE only): roll/pitch that produce the horizontal acceleration plus a linear
   drag term, ``θ = −atan((a_fwd + c_d v_fwd)/g)``, ``φ = atan((a_right + c_d v_right)/g)``.
@@ -280,13 +281,14 @@ class Fleet:
         self.acc_ned_m_s2 = (v_new - v_old) / dt
         self.vel_ned_m_s = v_new
 
-        # yaw: ψ̇ = clip(K wrap(ψ_sp − ψ), ±max) or clip(ψ̇_sp, ±max)
+        # yaw: ψ̇ = clip(K wrap(ψ_sp − ψ) + ψ̇_sp, ±max) (PX4: the rate is the angle's feed-forward)
+        # or clip(ψ̇_sp, ±max)
         yaw_err = (self.sp_yaw_rad - self.yaw_rad + np.pi) % (2 * np.pi) - np.pi
         rate = np.where(
             np.isfinite(self.sp_yaw_rad),
             r.kp_yaw_1_s * _nan_to_zero(yaw_err),
-            _nan_to_zero(self.sp_yaw_rate_rad_s),
-        )
+            0.0,
+        ) + _nan_to_zero(self.sp_yaw_rate_rad_s)
         rate = np.clip(rate, -self.max_yaw_rate_rad_s, self.max_yaw_rate_rad_s)
         rate[off | resting] = 0.0
         self.yaw_rate_rad_s = rate

@@ -627,8 +627,9 @@ class Px4Autopilot:
             if self._ob_phase == "ramp":
                 f.hold_xy[i] = True
                 f.sp_pos_ned_m[i, :2] = np.nan
-            if math.isfinite(sp.yaw_rad):
+            if math.isfinite(sp.yaw_rad):  # angle (+ rate feed-forward; PX4: an ignored rate = 0)
                 f.sp_yaw_rad[i] = sp.yaw_rad
+                f.sp_yaw_rate_rad_s[i] = sp.yaw_rate_rad_s if math.isfinite(sp.yaw_rate_rad_s) else 0.0
             elif math.isfinite(sp.yaw_rate_rad_s):
                 f.sp_yaw_rad[i] = np.nan
                 f.sp_yaw_rate_rad_s[i] = sp.yaw_rate_rad_s

@@ -105,6 +105,15 @@ class ControlConfig(_Section):
     velocity_error_gain: float = Field(
         0.0, ge=0, le=5, description="k_v: horizontal setpoint v + k_v (v − v_measured), against a lagging "
         "velocity loop (PX4); the camera rates then also compensate v_measured − v (agent only)")
+    setpoint_smoothing_s: float = Field(
+        0.0, ge=0, le=5, description="τ, s: first-order low-pass of the horizontal velocity setpoint while "
+        "tracking (0 = off; against PX4's tilt-to-heading coupling, swarm_ctl.control.saturation)")
+    yaw_setpoint: Literal["rate", "angle"] = Field(
+        "rate", description="what the agent sends for yaw (agent only): 'rate' = yaw rate (type_mask "
+        "0x05C7); 'angle' = the integrated rate as the yaw angle plus the rate as feed-forward "
+        "(0x01C7), so the autopilot's attitude loop holds the commanded heading (swarm_ctl.control.yaw)")
+    yaw_setpoint_max_lead_deg: float = Field(
+        10.0, gt=0, le=90, description="'angle': the yaw setpoint stays within this of the measured heading")
 
 
 class SwarmConfig(_Section):

@@ -168,7 +168,7 @@ def run_once(
     return res
 
 
-def run_once_px4(work: Path, mount: CameraMount, lap_s: float):
+def run_once_px4(work: Path, mount: CameraMount, lap_s: float, overrides: list[str] = ()):
     """One run of the protocol on real PX4 SITL (see the module doc), judged like the emulator's."""
     import dataclasses
 
@@ -176,7 +176,8 @@ def run_once_px4(work: Path, mount: CameraMount, lap_s: float):
     from tests.integration.px4_flight import FOLLOW_BENCH_PLAN, Px4Flight
 
     work.mkdir(parents=True, exist_ok=True)
-    f = Px4Flight(dataclasses.replace(FOLLOW_BENCH_PLAN, mount=mount.kind), work)
+    sets = tuple((k, yaml.safe_load(v)) for k, _, v in (item.partition("=") for item in overrides))
+    f = Px4Flight(dataclasses.replace(FOLLOW_BENCH_PLAN, mount=mount.kind, mission_set=sets), work)
     t_wall = time.monotonic()
     try:
         f.start().fly()
@@ -230,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     while len(results) < args.runs and k < 2 * args.runs:
         try:
             if args.backend == "px4":
-                r = run_once_px4(out / f"run{k}", mount, args.lap_s)
+                r = run_once_px4(out / f"run{k}", mount, args.lap_s, args.set)
             else:
                 r = run_once(out / f"run{k}", args.seed + k, args.speed, args.max_s, args.lap_s, args.set,
                              args.scenario, mount)

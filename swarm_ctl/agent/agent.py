@@ -24,7 +24,8 @@ that tick, keeping the rate at ≈ 1/Δt and never drifting):
    estimate's projection) and the neighbours within γ; search = slow yaw sweep; target lost =
    hold or orbit the last estimate, camera pointed at it;
 4. the safety layer (separation, geofence, saturation) → SET_POSITION_TARGET_LOCAL_NED
-   (velocity + yaw rate, type_mask 0x05C7) and, with a gimbal, GIMBAL_MANAGER_SET_PITCHYAW
+   (velocity + yaw rate, type_mask 0x05C7; ``control.yaw_setpoint: angle`` adds the integrated
+   heading as the yaw angle, 0x01C7) and, with a gimbal, GIMBAL_MANAGER_SET_ATTITUDE
    (:class:`~swarm_ctl.agent.mount.CameraMount`: the camera pose is always *measured*);
 5. one step-log line, one swarm-bus publication (at ``bus.rate_hz``).
 
@@ -57,6 +58,7 @@ from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafetyInputs
 from swarm_ctl.agent.stats import RECENT_WINDOW_S, AgentStats, LoopTiming
 from swarm_ctl.agent.steplog import StepLogger, paper_errors
 from swarm_ctl.config import MissionConfig, VehicleEndpointConfig
+from swarm_ctl.control.yaw import yaw_setpoint_sent, yaw_setpoint_step
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout, SwarmCtlError
 from swarm_ctl.link.mavsdk_link import open_vehicle_link
 from swarm_ctl.link.signing import vehicle_link_key
@@ -128,6 +130,8 @@ class VehicleAgent:
         self._home_d_m = 0.0
         self._home_ned_m = np.zeros(3)  # home in the local frame (the geofence is about home)
         self._stop = asyncio.Event()
+        self._yaw_sp: float | None = None  # control.yaw_setpoint 'angle': the integrated heading (rad)
+        self._yaw_sp_t = 0.0
         self._stopped = asyncio.Event()
         self._trigger = asyncio.Event()
         self._last_tick_t: float | None = None
@@ -510,8 +514,26 @@ class VehicleAgent:
 
     def _send_hover(self) -> None:
         with contextlib.suppress(LinkError, ValueError):
-            self.link.send_velocity_ned(np.zeros(3), 0.0)
+            self._send_setpoint(np.zeros(3), 0.0)
             self.stats.setpoints += 1
+
+    def _send_setpoint(self, vel_ned_m_s, yaw_rate_rad_s: float) -> None:
+        """Velocity + yaw rate on the wire; with ``control.yaw_setpoint: angle`` also the integrated
+        heading as the yaw angle (:mod:`swarm_ctl.control.yaw`), the rate as its feed-forward."""
+        ctl = self.cfg.control
+        yaw = self.link.state.yaw_rad
+        if ctl.yaw_setpoint != "angle" or yaw is None or not math.isfinite(yaw_rate_rad_s):
+            self._yaw_sp = None
+            self.link.send_velocity_ned(vel_ned_m_s, yaw_rate_rad_s)
+            return
+        now = self.clock.now()
+        dt = now - self._yaw_sp_t
+        prev = self._yaw_sp if 0.0 <= dt <= 1.0 else None  # a pause re-anchors on the measured heading
+        self._yaw_sp = yaw_setpoint_step(prev, float(yaw), yaw_rate_rad_s, dt,
+                                         math.radians(ctl.yaw_setpoint_max_lead_deg))
+        self._yaw_sp_t = now
+        self.link.send_velocity_ned(vel_ned_m_s, yaw_rate_rad_s,
+                                    yaw_setpoint_sent(self._yaw_sp, yaw_rate_rad_s, self.dt_s))
 
     def _tick(self, t: float) -> None:
         """One control tick: perception → failsafe → control step → setpoints → log → bus."""
@@ -547,7 +569,7 @@ class VehicleAgent:
             # no camera geometry to act on — hover, but through the safety layer (separation, fence)
             safe = self.control.hover(pos, vel, nb_pos, nb_vel)
             with contextlib.suppress(LinkError, ValueError):
-                self.link.send_velocity_ned(safe.vel_ned_m_s, 0.0)
+                self._send_setpoint(safe.vel_ned_m_s, 0.0)
                 self.stats.setpoints += 1
             return
         pitch = pose[1]
@@ -559,7 +581,7 @@ class VehicleAgent:
                                                      self.mount.fixed_camera))
         # setpoint + gimbal (gimbal mount: pitch target one step ahead, and the rate): one datagram
         with self.link.batch():
-            self.link.send_velocity_ned(safe.vel_ned_m_s, safe.yaw_rate_rad_s)
+            self._send_setpoint(safe.vel_ned_m_s, safe.yaw_rate_rad_s)
             self.stats.setpoints += 1
             self.mount.command(t, pitch, safe.gimbal_pitch_rate_rad_s, self.dt_s)
         if self.stats.latency_s is not None and per.last_detection_wall is not None:

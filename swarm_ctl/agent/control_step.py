@@ -16,7 +16,7 @@ import numpy as np
 from swarm_ctl.agent.safety import Mode, SafeCommand, orbit_velocity, safe_velocity
 from swarm_ctl.config import CoreConfig, MissionConfig
 from swarm_ctl.control.ibvs import acquisition_rates, altitude_hold_velocity, compute_command
-from swarm_ctl.control.saturation import lag_compensated_velocity
+from swarm_ctl.control.saturation import lag_compensated_velocity, smoothed_velocity
 
 #: Yaw rate of the search pattern (slow sweep) and the gimbal pitch while searching.
 SEARCH_YAW_RATE_RAD_S = math.radians(15.0)
@@ -76,6 +76,8 @@ class ControlStep:
             v, yr, pr = cmd.vel_ned_m_s, cmd.yaw_rate_rad_s, cmd.gimbal_pitch_rate_rad_s
             if k_v > 0:
                 v = lag_compensated_velocity(v, x.vel_ned_m_s, k_v, lim.max_speed_xy_m_s)
+            if ctl.setpoint_smoothing_s > 0:
+                v = smoothed_velocity(v, self.prev_cmd, self.dt_s, ctl.setpoint_smoothing_s)
         else:
             v = np.zeros(3)
             v[2] = altitude_hold_velocity(pos[2], ctl.altitude_m, max(ctl.altitude_gain, 0.3))

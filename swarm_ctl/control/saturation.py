@@ -175,6 +175,20 @@ def saturate_unchecked(v: np.ndarray, yaw_rate: float, pitch_rate: float, gyaw_r
     return np.array([vn, ve, vd]), float(yaw), float(pr), float(gr)
 
 
+def smoothed_velocity(vel_ned_m_s, prev_vel_ned_m_s, dt_s: float, tau_s: float) -> np.ndarray:
+    """First-order low-pass of the horizontal setpoint: ``v_xy ← v_prev,xy + Δt/(τ+Δt)·(v_xy − v_prev,xy)``.
+
+    Against real PX4 (SIH): velocity-setpoint jitter at 0.25–0.9 Hz (estimate noise fed forward)
+    makes the vehicle's roll/pitch oscillate at 30–40° of tilt, which turns the (Euler) heading —
+    and with it the camera — by ψ̇ ≈ θ̇ tanφ / cosθ (measured corr 0.87). ``v_D`` passes unchanged.
+    """
+    v = np.array(vel_ned_m_s, float)
+    a = dt_s / (tau_s + dt_s)
+    prev = np.asarray(prev_vel_ned_m_s, float)
+    v[:2] = prev[:2] + a * (v[:2] - prev[:2])
+    return v
+
+
 def lag_compensated_velocity(vel_cmd_ned_m_s, vel_meas_ned_m_s, gain: float,
                              max_speed_xy_m_s: float) -> np.ndarray:
     """Horizontal velocity-error feedback for a lagging velocity loop (PX4's, seen from outside)::

@@ -2,7 +2,8 @@
 
 * :func:`velocity_ned_setpoint` builds SET_POSITION_TARGET_LOCAL_NED (84) for a NED velocity + yaw
   rate, with :data:`VELOCITY_YAW_RATE_TYPE_MASK` (= 0x05C7 = 1479: ignore position, acceleration
-  and yaw; use vx, vy, vz, yaw_rate).
+  and yaw; use vx, vy, vz, yaw_rate), or — given ``yaw_rad`` — velocity + yaw + yaw rate with
+  :data:`VELOCITY_YAW_TYPE_MASK` (= 0x01C7; PX4 holds the yaw angle, the rate is its feed-forward).
 * :func:`gimbal_pitch_yaw_message` builds GIMBAL_MANAGER_SET_PITCHYAW (287) (radians, rad/s; NaN =
   "ignore this field", allowed there by the MAVLink spec).
 * :func:`gimbal_earth_yaw_pitch` turns GIMBAL_DEVICE_ATTITUDE_STATUS (285) into earth-frame
@@ -33,6 +34,9 @@ VELOCITY_YAW_RATE_TYPE_MASK: int = (
     | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
     | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
 )
+#: SET_POSITION_TARGET_*: vx, vy, vz, yaw and yaw_rate used. PX4 (mc_pos_control / mc_att_control)
+#: controls the yaw angle with the rate as feed-forward: ψ̇_sp = MC_YAW_P·(ψ_sp − ψ) + ψ̇_ff.
+VELOCITY_YAW_TYPE_MASK: int = VELOCITY_YAW_RATE_TYPE_MASK & ~mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
 
 #: GIMBAL_MANAGER_SET_PITCHYAW flags: yaw is absolute in the earth frame (new flag + legacy lock).
 GIMBAL_EARTH_FRAME_FLAGS: int = (mavlink.GIMBAL_MANAGER_FLAGS_YAW_LOCK
@@ -55,25 +59,27 @@ def require_finite(name: str, value) -> np.ndarray:
 
 
 def velocity_ned_setpoint(vel_ned_m_s, yaw_rate_rad_s: float, *, target_system: int,
-                          target_component: int, time_boot_ms: int
+                          target_component: int, time_boot_ms: int, yaw_rad: float | None = None,
                           ) -> mavlink.MAVLink_set_position_target_local_ned_message:
-    """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED using only (vx, vy, vz, yaw_rate).
+    """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED using (vx, vy, vz, yaw_rate) — and the
+    yaw angle too when ``yaw_rad`` is given (:data:`VELOCITY_YAW_TYPE_MASK`).
 
     ``vel_ned_m_s`` is (north, east, down) in m/s; ``yaw_rate_rad_s`` positive turns clockwise
-    seen from above. Ignored fields are sent as 0, never NaN. Raises ``ValueError`` on a
-    non-finite or mis-shaped input.
+    seen from above; ``yaw_rad`` from north. Ignored fields are sent as 0, never NaN. Raises
+    ``ValueError`` on a non-finite or mis-shaped input.
     """
     v = require_finite("vel_ned_m_s", vel_ned_m_s)
     if v.shape != (3,):
         raise ValueError(f"vel_ned_m_s must have shape (3,), got {v.shape}")
     r = float(require_finite("yaw_rate_rad_s", yaw_rate_rad_s))
+    yaw = 0.0 if yaw_rad is None else _wrap_pi(float(require_finite("yaw_rad", yaw_rad)))
     return mavlink.MAVLink_set_position_target_local_ned_message(
         int(time_boot_ms) % _UINT32, target_system, target_component, mavlink.MAV_FRAME_LOCAL_NED,
-        VELOCITY_YAW_RATE_TYPE_MASK,
+        VELOCITY_YAW_RATE_TYPE_MASK if yaw_rad is None else VELOCITY_YAW_TYPE_MASK,
         0.0, 0.0, 0.0,
         float(v[0]), float(v[1]), float(v[2]),
         0.0, 0.0, 0.0,
-        0.0, r)
+        yaw, r)
 
 
 def _finite_or_nan(name: str, value: float) -> float:

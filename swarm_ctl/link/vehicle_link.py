@@ -814,17 +814,18 @@ class VehicleLink:
         await self.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, (float(codec.message_id(message)),))
 
     # ---- offboard setpoints --------------------------------------------------------------------
-    def send_velocity_ned(self, vel_ned_m_s, yaw_rate_rad_s: float) -> None:
-        """Send one SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED, type_mask 0x05C7).
+    def send_velocity_ned(self, vel_ned_m_s, yaw_rate_rad_s: float, yaw_rad: float | None = None) -> None:
+        """Send one SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED, type_mask 0x05C7; with
+        ``yaw_rad`` 0x01C7: the yaw angle is the setpoint and the rate its feed-forward).
 
-        ``vel_ned_m_s`` (north, east, down) m/s, ``yaw_rate_rad_s`` rad/s. NaN/inf raise
-        ``ValueError`` before anything is sent. Stream at > 2 Hz (10–20 Hz typical) while in
-        OFFBOARD: PX4 fails safe ~1 s after the last setpoint.
+        ``vel_ned_m_s`` (north, east, down) m/s, ``yaw_rate_rad_s`` rad/s, ``yaw_rad`` rad from north.
+        NaN/inf raise ``ValueError`` before anything is sent. Stream at > 2 Hz (10–20 Hz typical) while
+        in OFFBOARD: PX4 fails safe ~1 s after the last setpoint.
         """
         self._check_fault()
         msg = codec.velocity_ned_setpoint(vel_ned_m_s, yaw_rate_rad_s, target_system=self.target_system,
                                           target_component=self.autopilot_component_id,
-                                          time_boot_ms=self._own_time_ms())
+                                          time_boot_ms=self._own_time_ms(), yaw_rad=yaw_rad)
         self._send(msg)
         now = self.now_s()
         if self._sp_times and now - self._sp_times[-1] > 1.0 / self.config.offboard_min_rate_hz:

@@ -133,6 +133,8 @@ class FlightPlan:
     point_target: bool = True
     #: PX4 with FAST_PROFILE (tests: quick climb and landing) or all PX4 defaults (benchmarks)
     fast_profile: bool = True
+    #: mission overrides ("dotted.key", value), applied last (tools/bench_follow.py --set)
+    mission_set: tuple[tuple[str, object], ...] = ()
 
 
 #: Issue 10's Follow-Me protocol on real PX4 (configs/follow_bench.yaml): 3 vehicles on the ground 20 m
@@ -206,6 +208,12 @@ class Px4Flight:
             "bus": {"port": free_udp_port()},
             "log_dir": str(self.work / "logs"),
         }
+        for dotted, value in p.mission_set:
+            d = m
+            *head, last = dotted.split(".")
+            for k in head:
+                d = d.setdefault(k, {})
+            d[last] = value
         path = self.work / "mission.yaml"
         path.write_text(yaml.safe_dump(m))
         return path

@@ -644,3 +644,21 @@ async def test_position_and_position_velocity_setpoints():
         c.start_stream(mask=0x09C0, x=float(goal2[0]), y=float(goal2[1]), z=float(goal2[2]), vy=1.0, yaw=1.0)
         m = await c.wait_type("LOCAL_POSITION_NED", lambda m: abs(m.y - goal2[1]) < 1.0, timeout_s=15.0)
         assert abs(m.x - goal2[0]) < 0.5
+
+
+@pytest.mark.timeout(30)
+@run_async(25.0)
+async def test_yaw_angle_with_rate_feed_forward():
+    """0x01C7 (velocity + yaw + yaw rate, what the agent sends with control.yaw_setpoint 'angle'): PX4
+    holds the angle with the rate as feed-forward (ψ̇ = K(ψ_sp − ψ) + ψ̇_ff), so a constant rate ahead
+    of a fixed angle settles ψ̇_ff/K past it; the angle alone (0x09C7) settles on it."""
+    async with emulator(airborne(1)) as (sim, (c,)):
+        sp = float(sim.fleet.yaw_rad[0]) + 0.3
+        k = sim.fleet.response.kp_yaw_1_s
+        c.start_stream(mask=0x01C7, yaw=sp, yaw_rate=0.4)
+        await enter_offboard(c)
+        await c.wait_type("POSITION_TARGET_LOCAL_NED",  # the setpoint echoed: both fields in use
+                          lambda m: abs(m.yaw - sp) < 1e-4 and abs(m.yaw_rate - 0.4) < 1e-4, timeout_s=5.0)
+        await c.wait_type("ATTITUDE", lambda m: abs(m.yaw - (sp + 0.4 / k)) < 0.01, timeout_s=10.0)
+        c.start_stream(mask=0x09C7, yaw=sp)
+        await c.wait_type("ATTITUDE", lambda m: abs(m.yaw - sp) < 0.01, timeout_s=10.0)

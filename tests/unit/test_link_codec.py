@@ -38,6 +38,17 @@ def test_velocity_setpoint_on_the_wire():
     assert all(math.isfinite(v) and v == 0.0 for v in values)  # ignored fields: 0, never NaN
 
 
+def test_velocity_yaw_setpoint_carries_angle_and_rate():
+    """With a yaw angle: type_mask 0x01C7 (PX4 uses both: the angle, the rate as its feed-forward)."""
+    msg = _roundtrip(codec.velocity_ned_setpoint([1.0, 0.0, 0.0], -0.2, target_system=1, target_component=1,
+                                                 time_boot_ms=0, yaw_rad=3.5))
+    assert msg.type_mask == 0x01C7 == codec.VELOCITY_YAW_TYPE_MASK
+    assert (msg.yaw, msg.yaw_rate) == pytest.approx((3.5 - 2 * math.pi, -0.2), abs=1e-6)
+    with pytest.raises(ValueError, match="yaw_rad"):
+        codec.velocity_ned_setpoint([0, 0, 0], 0.0, target_system=1, target_component=1, time_boot_ms=0,
+                                    yaw_rad=math.nan)
+
+
 @pytest.mark.parametrize("vel,rate", [([math.nan, 0, 0], 0.0), ([0, 0, math.inf], 0.0), ([0, 0, 0], math.nan),
                                       ([0, 0], 0.0), ([[0, 0, 0]], 0.0)])
 def test_velocity_setpoint_rejects_bad_values(vel, rate):

@@ -16,6 +16,7 @@ from swarm_ctl.control.saturation import (
     limit_gimbal_pitch_rate,
     saturate_command,
     saturate_velocity,
+    smoothed_velocity,
 )
 from swarm_ctl.errors import GeometryError
 
@@ -121,3 +122,12 @@ def test_lag_compensation_speeds_up_a_first_order_velocity_loop():
     assert np.allclose(lag_compensated_velocity([9.0, 0.0, 1.0], [0.0, 0.0, 0.0], 1.0, 12.0), [12, 0, 1])
     with pytest.raises(GeometryError):
         lag_compensated_velocity([np.nan, 0, 0], [0, 0, 0], 1.0, 12.0)
+
+
+def test_smoothed_velocity_low_passes_only_the_horizontal_setpoint():
+    v = smoothed_velocity([4.0, -2.0, 1.0], [0.0, 0.0, -1.0], 0.1, 0.4)
+    assert v == pytest.approx([0.8, -0.4, 1.0])  # Δt/(τ+Δt) = 0.2 of the step; v_D unchanged
+    prev = np.zeros(3)
+    for _ in range(60):  # a constant command is reached (no steady-state error)
+        prev = smoothed_velocity([3.0, 1.0, 0.0], prev, 0.1, 0.4)
+    assert prev == pytest.approx([3.0, 1.0, 0.0], abs=1e-5)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from sim_bridge.dynamics import Fleet
 
@@ -45,3 +46,19 @@ def test_resting_fleet_skips_steps_with_identical_results():
     both(40, lambda f: f.motors_on.__setitem__(1, True) or f.sp_vel_ned_m_s.__setitem__(1, [0.0, 0.0, -1.0]))
     assert len(calls) == n + 40  # motors on: every step computed
     assert skipping.pos_ned_m[1, 2] < -0.1  # and it climbs
+
+
+def test_yaw_angle_setpoint_takes_the_rate_as_feed_forward():
+    """PX4 semantics (mc_att_control): ψ̇ = K wrap(ψ_sp − ψ) + ψ̇_sp; with the angle on target the
+    vehicle turns at the feed-forward rate; a rate alone is flown as it is."""
+    f = Fleet(np.array([[0.0, 0.0, -10.0], [0.0, 10.0, -10.0]]), np.zeros(2))
+    f.motors_on[:] = True
+    f.sp_pos_ned_m[:] = np.nan
+    f.sp_vel_ned_m_s[:] = 0.0
+    f.sp_yaw_rad[:] = [0.0, np.nan]
+    f.sp_yaw_rate_rad_s[:] = 0.2
+    f.step(0.01)
+    assert f.yaw_rate_rad_s == pytest.approx([0.2, 0.2])
+    f.sp_yaw_rad[0] = f.yaw_rad[0] + 0.1
+    f.step(0.01)
+    assert f.yaw_rate_rad_s[0] == pytest.approx(0.2 + f.response.kp_yaw_1_s * 0.1, rel=0.05)
