@@ -55,6 +55,10 @@ class CameraConfig(_Section):
         False, description="gimbal: the pitch target integrates the commanded rate from the previous target "
         "(re-anchored to the measured pitch when they differ by more than 3°) instead of stepping from the "
         "measured pitch, which a 10 Hz attitude status makes up to 0.1 s stale (a delayed position loop)")
+    gimbal_yaw_lock: bool = Field(
+        False, description="gimbal: command the camera's yaw in the earth frame (the integrated yaw rate of "
+        "the law, GIMBAL_MANAGER_SET_ATTITUDE yaw lock), so the gimbal holds the heading the vehicle's "
+        "own yaw wobbles about; off = yaw 0 relative to the vehicle (the camera turns with it)")
 
     @property
     def pitch_rad(self) -> float:

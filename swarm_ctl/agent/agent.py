@@ -577,13 +577,19 @@ class VehicleAgent:
         tq = ukf.pos_ned_m if have_est else None
         tv = ukf.vel_ned_m_s if have_est else None
         mode = decision.mode
-        safe = self.control.compute(mode, StepInputs(t, pos, vel, yaw, pitch, uv, tq, tv, nb_pos, nb_vel,
-                                                     self.mount.fixed_camera))
+        lock = self.mount.yaw_locked
+        # a yaw-locked gimbal's camera yaw is its own (measured), not the heading's: the law acts on it
+        safe = self.control.compute(mode, StepInputs(t, pos, vel, pose[0] if lock else yaw, pitch, uv, tq, tv,
+                                                     nb_pos, nb_vel, self.mount.fixed_camera))
         # setpoint + gimbal (gimbal mount: pitch target one step ahead, and the rate): one datagram
+        yaw_rate = safe.yaw_rate_rad_s
+        if lock:
+            yaw_rate = self.mount.vehicle_yaw_rate(yaw_rate, pose[0], yaw)
         with self.link.batch():
-            self._send_setpoint(safe.vel_ned_m_s, safe.yaw_rate_rad_s)
+            self._send_setpoint(safe.vel_ned_m_s, yaw_rate)
             self.stats.setpoints += 1
-            self.mount.command(t, pitch, safe.gimbal_pitch_rate_rad_s, self.dt_s)
+            self.mount.command(t, pitch, safe.gimbal_pitch_rate_rad_s, self.dt_s, pose[0],
+                               safe.yaw_rate_rad_s)
         if self.stats.latency_s is not None and per.last_detection_wall is not None:
             self.stats.latency_s.append(time.perf_counter() - per.last_detection_wall)
             per.last_detection_wall = None

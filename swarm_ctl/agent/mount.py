@@ -24,6 +24,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.config import CameraConfig, LimitsConfig
 from swarm_ctl.control.mount import MountKind, MountModel, gimbal_pitch_target, resolve_auto
+from swarm_ctl.control.yaw import yaw_setpoint_sent, yaw_setpoint_step
 from swarm_ctl.errors import CommandError, LinkTimeout
 
 log = logging.getLogger(__name__)
@@ -36,6 +37,10 @@ GIMBAL_STALE_S = 1.5
 #: A new gimbal pitch setpoint is sent when it moved by more than this (else every GIMBAL_RESEND_S).
 GIMBAL_RESEND_RAD = math.radians(0.05)
 GIMBAL_RESEND_S = 0.5
+#: camera.gimbal_yaw_lock: the earth-frame yaw setpoint stays within this of the measured camera yaw.
+GIMBAL_YAW_MAX_LEAD_RAD = math.radians(10.0)
+#: camera.gimbal_yaw_lock: gain (1/s) with which the heading follows the locked camera yaw.
+GIMBAL_YAW_FOLLOW_GAIN_1_S = 1.0
 
 
 class CameraMount:
@@ -57,6 +62,8 @@ class CameraMount:
         self._sent = (math.inf, -math.inf)  # (pitch sent, vehicle time)
         self.pitch_cmd_rad = cfg.pitch_rad  # last commanded gimbal pitch (output only, never the state)
         self._integrating = False  # pitch_cmd_rad holds a target to integrate from
+        self._yaw_sp: float | None = None  # camera.gimbal_yaw_lock: earth-frame camera yaw setpoint
+        self._yaw_sp_t = -math.inf
 
     # ---- resolution ------------------------------------------------------------------------------
     @property
@@ -129,9 +136,24 @@ class CameraMount:
         self._warned_stale = False
         return self.model.camera_pose(st.yaw_rad, st.gimbal_yaw_rad, st.gimbal_pitch_rad)
 
+    @property
+    def yaw_locked(self) -> bool:
+        """A gimbal holding the camera's earth-frame yaw (``camera.gimbal_yaw_lock``)."""
+        return self.kind == "gimbal" and self.cfg.gimbal_yaw_lock
+
+    def vehicle_yaw_rate(self, yaw_rate_rad_s: float, camera_yaw_rad: float, vehicle_yaw_rad: float) -> float:
+        """Yaw-locked gimbal: the heading follows the camera, ``ψ̇ + k (ψ_cam − ψ)`` (k = 1/s), clipped to
+        the yaw-rate limit, so the gimbal stays near the middle of its yaw range."""
+        d = math.remainder(camera_yaw_rad - vehicle_yaw_rad, 2.0 * math.pi)
+        ymax = self.limits.max_yaw_rate_rad_s
+        return float(min(max(yaw_rate_rad_s + GIMBAL_YAW_FOLLOW_GAIN_1_S * d, -ymax), ymax))
+
     # ---- output ----------------------------------------------------------------------------------
-    def command(self, t_s: float, pitch_rad: float, pitch_rate_rad_s: float, dt_s: float) -> None:
-        """Gimbal mount: pitch target one step ahead (and the rate) to the gimbal manager."""
+    def command(self, t_s: float, pitch_rad: float, pitch_rate_rad_s: float, dt_s: float,
+                yaw_rad: float | None = None, yaw_rate_rad_s: float = 0.0) -> None:
+        """Gimbal mount: pitch target one step ahead (and the rate) to the gimbal manager; with
+        ``camera.gimbal_yaw_lock`` also the earth-frame yaw, the camera's measured yaw ``yaw_rad``
+        advanced by the commanded yaw rate (:func:`swarm_ctl.control.yaw.yaw_setpoint_step`)."""
         if self.kind != "gimbal":
             return
         lim = self.limits
@@ -139,6 +161,17 @@ class CameraMount:
         prev = self.pitch_cmd_rad if self.cfg.gimbal_pitch_integrate and self._integrating else None
         self.pitch_cmd_rad = gimbal_pitch_target(pitch_rad, pitch_rate_rad_s, dt_s, pmin, pmax, prev)
         self._integrating = True
+        if self.cfg.gimbal_yaw_lock and yaw_rad is not None and math.isfinite(yaw_rate_rad_s):
+            gap = t_s - self._yaw_sp_t
+            self._yaw_sp = yaw_setpoint_step(self._yaw_sp if 0.0 <= gap <= 1.0 else None, yaw_rad,
+                                             yaw_rate_rad_s, gap, GIMBAL_YAW_MAX_LEAD_RAD)
+            self._yaw_sp_t = t_s
+            with contextlib.suppress(ValueError):  # every tick: the yaw is the fast axis here
+                self.link.send_gimbal_attitude(self.pitch_cmd_rad,
+                                               yaw_setpoint_sent(self._yaw_sp, yaw_rate_rad_s, dt_s),
+                                               pitch_rate_rad_s, yaw_in_earth_frame=True)
+                self._sent = (self.pitch_cmd_rad, t_s)
+            return
         moved = abs(self.pitch_cmd_rad - self._sent[0]) > GIMBAL_RESEND_RAD
         if moved or t_s - self._sent[1] >= GIMBAL_RESEND_S:
             with contextlib.suppress(ValueError):
