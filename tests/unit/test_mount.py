@@ -187,3 +187,35 @@ def test_gimbal_pitch_target_integrated_does_not_ring_through_a_stale_status(gai
     assert integrated[-1] < 1e-2 * integrated[0]
     assert stepped[-10:].max() > 0.5 * stepped[0]  # still ringing (or growing, at the higher gain)
     assert np.all(np.abs(np.diff(np.sign(np.diff(integrated[2:])))) < 2)  # monotone: no ringing
+
+class _GimbalLink:
+    """Records GIMBAL_MANAGER_SET_ATTITUDE calls (the only output of CameraMount.command)."""
+
+    def __init__(self) -> None:
+        self.sent: list[tuple[float, float, float, bool]] = []
+
+    def send_gimbal_attitude(self, pitch_rad, yaw_rad=0.0, pitch_rate_rad_s=math.nan, *,
+                             yaw_in_earth_frame=False):
+        self.sent.append((pitch_rad, yaw_rad, pitch_rate_rad_s, yaw_in_earth_frame))
+
+
+def test_gimbal_yaw_lock_sends_the_integrated_earth_yaw_and_the_heading_follows():
+    from swarm_ctl.agent.mount import CameraMount
+    from swarm_ctl.config import LimitsConfig
+
+    cfg = CameraConfig(mount="gimbal", gimbal_yaw_lock=True)
+    link = _GimbalLink()
+    m = CameraMount(cfg, LimitsConfig(), link, clock=None, name="v1")
+    assert m.yaw_locked
+    for k in range(3):  # the camera does not turn (measured 0.5 rad): the setpoint advances by ψ̇Δt
+        m.command(0.1 * k, -0.5, 0.0, 0.1, yaw_rad=0.5, yaw_rate_rad_s=0.2)
+    assert [s[3] for s in link.sent] == [True] * 3  # earth frame, every tick
+    assert [s[1] for s in link.sent] == pytest.approx([0.51, 0.53, 0.55])  # 0.5 + 0.02 k + half a step
+    # the heading follows the camera (k = 1/s) on top of the law's rate, within the yaw-rate limit
+    assert m.vehicle_yaw_rate(0.2, 0.5, 0.4) == pytest.approx(0.3)
+    assert m.vehicle_yaw_rate(0.0, 3.0, -3.0) == pytest.approx(6.0 - 2 * math.pi)  # across ±π
+    assert m.vehicle_yaw_rate(0.0, 2.0, 0.0) == pytest.approx(math.radians(60.0))  # clipped
+    off = CameraMount(CameraConfig(mount="gimbal"), LimitsConfig(), _GimbalLink(), clock=None, name="v2")
+    assert not off.yaw_locked
+    off.command(0.0, -0.5, 0.0, 0.1, yaw_rad=0.5, yaw_rate_rad_s=0.2)
+    assert off.link.sent[0][1:] == (0.0, 0.0, False)  # yaw relative to the heading: 0
