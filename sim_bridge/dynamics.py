@@ -175,6 +175,8 @@ class Fleet:
         if self.gps_noise_m > 0:
             self.gps_err_ned_m = self.rng.standard_normal((n, 3)) * self.gps_noise_m
         self._rest_fingerprint: tuple | None = None
+        #: counts the steps that ran (a skipped step at rest changes no bit): state caches key on it
+        self.version = 0
 
     # ------------------------------------------------------------------------------------------
     def step(self, dt_s: float) -> None:
@@ -191,11 +193,13 @@ class Fleet:
         if not quiet:
             self._rest_fingerprint = None
             self._step(float(dt_s))
+            self.version += 1
             return
         before = self._fingerprint(dt_s)
         if before == self._rest_fingerprint:
             return
         self._step(float(dt_s))
+        self.version += 1
         self._rest_fingerprint = before if self._fingerprint(dt_s) == before else None
 
     def _fingerprint(self, dt_s: float) -> tuple:

@@ -391,9 +391,9 @@ class SimRunner:
                         break
                 self._tick += 1
                 self.stats.ticks += 1
-                # positions only change in physics steps: convert to lat/lon once per step
-                self.geo.update(self.stats.physics_steps, self.fleet.reported_pos_ned_m())
-                self.snap.update(self.stats.physics_steps, self.fleet)
+                # the state only changes in a physics step that ran: lat/lon, snapshot once per such step
+                self.geo.update(self.fleet.version, self.fleet.reported_pos_ned_m())
+                self.snap.update(self.fleet.version, self.fleet)
                 self.fleet_streams.begin_tick(t)
                 emit_fleet_telemetry(self.vehicles, self.fleet_streams, t)
                 self._world(t)

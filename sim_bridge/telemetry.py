@@ -628,7 +628,7 @@ def _extended_sys_state(v, t):
 
 
 def _altitude(v, t):
-    p = v.reported_pos()
+    p = v.snap.pos[v.i]  # the reported position of this physics step
     amsl = v.home_alt_m - p[2]
     rel = v.home_down_m - p[2]
     ground = -v.fleet.ground_down_m
@@ -885,7 +885,7 @@ def _vfr_hud(v, t):
     hdg = int(round(math.degrees(snap.att[i][2]))) % 360
     return M.MAVLink_vfr_hud_message, (
         0.0,
-        math.hypot(vel[0], vel[1]),
+        math.sqrt(vel[0] * vel[0] + vel[1] * vel[1]),  # not hypot: the fleet form is bit-identical
         hdg,
         50 if v.fleet.motors_on[i] else 0,
         float(v.home_alt_m - snap.pos[i][2]),
@@ -1039,7 +1039,8 @@ def wire_dtype(cls: type) -> np.dtype:
 class _Tick:
     """Per-tick inputs of the fleet-wide builders (arrays over vehicles)."""
 
-    __slots__ = ("t", "fleet", "snap", "geo", "tb_ms", "tu", "origin", "home_down_m", "home_alt_m")
+    __slots__ = ("t", "fleet", "snap", "geo", "since_boot", "tb_ms", "tu", "origin", "home_down_m",
+                 "home_alt_m")
 
 
 def _vec_attitude(c: _Tick) -> dict:
@@ -1121,12 +1122,49 @@ def _vec_odometry(c: _Tick) -> dict:
             "pose_covariance": math.nan, "velocity_covariance": math.nan, "estimator_type": 2, "quality": 100}
 
 
+def _vec_altitude(c: _Tick) -> dict:
+    p2 = c.snap.pos_arr[:, 2]  # as _altitude: reported position
+    amsl, rel = c.home_alt_m - p2, c.home_down_m - p2
+    return {"altitude_monotonic": amsl, "altitude_amsl": amsl, "altitude_local": -p2,
+            "altitude_relative": rel, "altitude_terrain": rel,
+            "bottom_clearance": -p2 - (-c.fleet.ground_down_m)}
+
+
+def _vec_distance_sensor(c: _Tick) -> dict:
+    agl = np.maximum(c.home_down_m - c.snap.pos_arr[:, 2], 0.0)
+    cm = np.trunc(np.minimum(agl, 40.0) * 100)
+    return {"min_distance": 10, "max_distance": 4000, "current_distance": cm,
+            "type": M.MAV_DISTANCE_SENSOR_LASER, "id": 0, "orientation": M.MAV_SENSOR_ROTATION_PITCH_270,
+            "covariance": 0}
+
+
+def _vec_vfr_hud(c: _Tick) -> dict:
+    snap = c.snap
+    vel = snap.vel_arr
+    return {"airspeed": 0.0, "groundspeed": np.sqrt(vel[:, 0] * vel[:, 0] + vel[:, 1] * vel[:, 1]),
+            "heading": np.rint(np.degrees(snap.att_arr[:, 2])).astype(np.int64) % 360,
+            "throttle": np.where(c.fleet.motors_on, 50, 0), "alt": c.home_alt_m - snap.pos_arr[:, 2],
+            "climb": -vel[:, 2]}
+
+
+def _vec_timesync(c: _Tick) -> dict:
+    return {"tc1": 0}
+
+
 def _time_boot_ms(c: _Tick) -> tuple[str, np.ndarray]:
     return "time_boot_ms", c.tb_ms
 
 
 def _time_usec(c: _Tick) -> tuple[str, np.ndarray]:
     return "time_usec", c.tu
+
+
+def _time_ts1_ns(c: _Tick) -> tuple[str, np.ndarray]:
+    return "ts1", (c.since_boot * 1e9).astype(np.int64)
+
+
+def _no_time(c: _Tick) -> None:
+    return None
 
 
 def _time_usec32(c: _Tick) -> tuple[str, np.ndarray]:
@@ -1147,6 +1185,10 @@ _VEC_BUILDERS = {
     ATTITUDE_QUATERNION: (M.MAVLink_attitude_quaternion_message, _vec_attitude_quaternion, _time_boot_ms),
     ATTITUDE_TARGET: (M.MAVLink_attitude_target_message, _vec_attitude_target, _time_boot_ms),
     ODOMETRY: (M.MAVLink_odometry_message, _vec_odometry, _time_usec),
+    ALTITUDE: (M.MAVLink_altitude_message, _vec_altitude, _time_usec),
+    DISTANCE_SENSOR: (M.MAVLink_distance_sensor_message, _vec_distance_sensor, _time_boot_ms),
+    VFR_HUD: (M.MAVLink_vfr_hud_message, _vec_vfr_hud, _no_time),
+    TIMESYNC: (M.MAVLink_timesync_message, _vec_timesync, _time_ts1_ns),
 }
 VECTORISED = frozenset(_VEC_BUILDERS)
 #: msgid -> CRC extra of the :data:`VECTORISED` streams
@@ -1177,7 +1219,7 @@ class FleetStreams:
         """Start tick ``t``: payloads are built from the state as it is now."""
         c = _Tick()
         c.t, c.fleet, c.snap, c.geo = t, self.fleet, self.snap, self.geo
-        since_boot = t - self._boot_t
+        c.since_boot = since_boot = t - self._boot_t
         c.tb_ms = (since_boot * 1000).astype(np.int64) & 0xFFFFFFFF  # _tb_ms
         c.tu = (since_boot * 1e6).astype(np.int64)  # _tu
         c.origin, c.home_down_m, c.home_alt_m = self._origin, self._home_down_m, self._home_alt_m
@@ -1199,8 +1241,9 @@ class FleetStreams:
                 self._built[msgid] = (self.snap.step, arr)
             else:
                 arr = built[1]
-            name, col = time_field(self._tick)
-            arr[name] = col
+            stamp = time_field(self._tick)
+            if stamp is not None:
+                arr[stamp[0]] = stamp[1]
             rows = self._rows[msgid] = (arr.tobytes(), arr.itemsize)
         return rows
 

@@ -2,9 +2,10 @@
 
 Both as a client sees them in real time: PX4 with a client on its API and GCS links (it streams its
 full default set to them); ``sim-bridge run --vehicles N`` (default ``px4_sitl`` scenario, PX4's
-stream set on both links). CPU = utime + stime of the process (all threads) over the window, from
-``/proc/<pid>/stat``; RSS from ``/proc/<pid>/status``; the emulator's telemetry on-time fraction
-from its exit summary. Medians of ``--repeats`` runs (PX4 measured that often too). Run under
+stream set on both links) with a client socket on each of its remote ports (drained by a thread).
+CPU = utime + stime of the process (all threads) over the window, from ``/proc/<pid>/stat``; RSS
+from ``/proc/<pid>/status``; the emulator's telemetry on-time fraction from its exit summary.
+Medians of ``--repeats`` runs (PX4 measured that often too). Run under
 ``flock /work/wt/heavy.lock``:
 
     .venv/bin/python tools/bench_vs_px4.py [--vehicles 20,50,100] [--streams px4,lean] \
@@ -15,11 +16,15 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import os
 import re
+import selectors
+import socket
 import statistics
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -63,10 +68,48 @@ async def px4(window_s: float) -> tuple[float, float]:
             s.gcs.close()
 
 
+class Sinks:
+    """Clients for the emulator's telemetry: sockets on its remote ports, drained by a thread (PX4 is
+    measured streaming to live clients too; datagrams to a closed port cost the sender an ICMP)."""
+
+    def __init__(self, ports: list[int]) -> None:
+        self.socks = []
+        for p in ports:
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", p))
+            s.setblocking(False)
+            self.socks.append(s)
+        self.datagrams = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._drain, daemon=True)
+        self._thread.start()
+
+    def _drain(self) -> None:
+        sel = selectors.DefaultSelector()
+        for s in self.socks:
+            sel.register(s, selectors.EVENT_READ)
+        while not self._stop.is_set():
+            for key, _ in sel.select(0.2):
+                with contextlib.suppress(BlockingIOError):
+                    while True:
+                        key.fileobj.recv(65536)
+                        self.datagrams += 1
+        sel.close()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        for s in self.socks:
+            s.close()
+
+
 async def emulator(n: int, window_s: float, streams: str) -> tuple[float, float, float]:
     from sim_bridge.runner import consecutive_free_udp_ports
 
-    a, g, r, gr = (consecutive_free_udp_ports(n) for _ in range(4))
+    # one block: offboard remotes (n), the shared GCS remote (1), offboard locals (n), GCS locals (n)
+    r = consecutive_free_udp_ports(3 * n + 1)
+    gr, a, g = r + n, r + n + 1, r + 2 * n + 1
+    sinks = Sinks([*range(r, r + n), gr])
     cmd = [
         sys.executable,
         "-m",
@@ -93,6 +136,7 @@ async def emulator(n: int, window_s: float, streams: str) -> tuple[float, float,
     finally:
         proc.terminate()
         out, _ = proc.communicate(timeout=10)
+        sinks.close()
     print("   ", out.strip())  # sim-bridge's summary: messages sent, telemetry on time
     m = re.search(r"([0-9.]+)% on time", out)
     return cpu, rss, float(m.group(1)) if m else float("nan")

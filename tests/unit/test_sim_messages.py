@@ -99,8 +99,8 @@ def test_fleet_wide_builders_equal_the_per_vehicle_ones():
         f.sp_vel_ned_m_s[:] = rng.normal(0, 3, (f.n, 3))
         f.sp_yaw_rad[:] = np.where(rng.random(f.n) < 0.3, np.nan, rng.uniform(-3, 3, f.n))
         f.motors_on[:] = rng.random(f.n) < 0.5
-        sim.geo.update(trial, f.reported_pos_ned_m())
-        sim.snap.update(trial, f)
+        sim.geo.update(trial + 1, f.reported_pos_ned_m())  # step 0 is the runner's initial snapshot
+        sim.snap.update(trial + 1, f)
         t = 3.0 + 17.123 * trial
         sim.fleet_streams.begin_tick(t)
         for v in sim.vehicles:
