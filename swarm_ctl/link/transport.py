@@ -413,7 +413,14 @@ class MavlinkEndpoint:
         if not self._pending:
             data = b"".join(frames)
             if len(data) <= self.max_datagram_bytes:
-                self._send_datagram(data, len(frames), also_to, delay_s)
+                if delay_s > 0:
+                    self._send_datagram(data, len(frames), also_to, delay_s)
+                    return
+                remote = self._remote  # the common case, without _send_datagram's bookkeeping
+                self._sendto(data, remote, len(frames))
+                for addr in also_to:
+                    if addr != remote:
+                        self._sendto(data, addr, len(frames))
                 return
         self._append(frames)
         self.flush(also_to, delay_s)
