@@ -38,6 +38,7 @@ def test_resting_fleet_skips_steps_with_identical_results():
 
     both(50)  # at rest: a few real steps, then skipped
     assert len(calls) < 10
+    assert skipping.version == len(calls)  # the state caches' key moves only with a step that ran
     n = len(calls)
     both(30, lambda f: f.gimbal_sp_pitch_rad.__setitem__(2, -1.2))  # the gimbal moves while disarmed
     assert len(calls) > n + 15
@@ -45,6 +46,7 @@ def test_resting_fleet_skips_steps_with_identical_results():
     n = len(calls)
     both(40, lambda f: f.motors_on.__setitem__(1, True) or f.sp_vel_ned_m_s.__setitem__(1, [0.0, 0.0, -1.0]))
     assert len(calls) == n + 40  # motors on: every step computed
+    assert skipping.version == len(calls)
     assert skipping.pos_ned_m[1, 2] < -0.1  # and it climbs
 
 
