@@ -133,6 +133,8 @@ class Tap:
     drop_ids: set[int] = field(default_factory=set)
     setpoints: list[tuple[float, int, int, tuple[float, float, float]]] = field(default_factory=list)
     gimbal: int = 0
+    #: (monotonic s, command id) of every COMMAND_LONG the agent sent
+    commands: list[tuple[float, int]] = field(default_factory=list)
     #: set to a list to record the emulator's LOCAL_POSITION_NED (its ground truth without GPS noise):
     #: (monotonic s, time_boot_ms, (x, y, z))
     truth: list | None = None
@@ -157,6 +159,8 @@ class Tap:
                             tap.setpoints.append((now, m.type_mask, m.coordinate_frame, (m.vx, m.vy, m.vz)))
                         elif m.get_msgId() in GIMBAL_SETPOINT_IDS:
                             tap.gimbal += 1
+                        elif m.get_msgId() == mavlink2.MAVLINK_MSG_ID_COMMAND_LONG:
+                            tap.commands.append((now, m.command))
                     if tap._emu is not None:
                         tap._transport.sendto(data, tap._emu)
                 else:

@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.agent.agent import Phase
 from swarm_ctl.agent.mission import Mission
@@ -123,13 +124,17 @@ def test_takeoff_prestream_streams_during_the_climb_and_hands_over_at_the_height
             tap.close()
         assert rc == 0
         takeoff = [t for t, m, _ in modes if m == "TAKEOFF"]
-        offboard = [(t, h) for t, m, h in modes if m == "OFFBOARD"]
-        assert takeoff and offboard
+        assert takeoff and any(m == "OFFBOARD" for _, m, _ in modes)
         # setpoints streamed while PX4 was still taking off (low: below the handover height)
         low = [t for t, m, h in modes if m == "TAKEOFF" and h < 4.0]
         assert any(low[0] <= ts <= low[-1] for ts, *_ in tap.setpoints)
-        # OFFBOARD from about the handover height (not metres above it after a prestream wait)
-        assert 5.0 <= offboard[0][1] <= 8.0, offboard[0]
+        # OFFBOARD was *requested* at about the handover height (the emulator's own altitude when the
+        # DO_SET_MODE left the agent), not metres above it after a prestream wait (1.2 s wall = 7 s
+        # of vehicle time at SIM_SPEED, ≈ 10 m of PX4's 1.5 m/s climb)
+        t_req = next(t for t, cmd in tap.commands if cmd == mavlink2.MAV_CMD_DO_SET_MODE and t > takeoff[0])
+        t_truth = np.array([t for t, _, _ in tap.truth])
+        h_req = -float(np.interp(t_req, t_truth, np.array([xyz[2] for _, _, xyz in tap.truth])))
+        assert 5.5 <= h_req <= 8.0, h_req
 
     with emulator(scen, tap_port, 1):
         asyncio.run(main())
