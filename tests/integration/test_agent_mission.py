@@ -95,13 +95,15 @@ def test_takeoff_prestream_streams_during_the_climb_and_hands_over_at_the_height
     OFFBOARD), so OFFBOARD is asked for once ``takeoff_handover_m`` is reached, without the prestream
     wait after it; the vehicle still climbs in TAKEOFF until then and tracks afterwards."""
     agent_port, tap_port = free_udp_ports(2)
-    scen = write_scenario(tmp_path / "scen.yaml", n=1, altitude_m=20.0)
+    scen = write_scenario(tmp_path / "scen.yaml", n=1, altitude_m=30.0)
 
     async def main():
         tap = await Tap(tap_port, agent_port).open()
         tap.truth = []
-        mission = _mission(tmp_path, [agent_port], altitude_m=20.0,
-                           extra="takeoff_prestream: true\ntakeoff_handover_m: 6.0")
+        # handover at 12 m: PX4's climb there (≈ 9.5 s of vehicle time) outlasts the link's own
+        # wall-clock stream check (1.2 s wall) at SIM_SPEED, which then adds nothing
+        mission = _mission(tmp_path, [agent_port], altitude_m=30.0,
+                           extra="takeoff_prestream: true\ntakeoff_handover_m: 12.0")
         agent = mission.agents[0]
         modes: list[tuple[float, str, float]] = []  # (monotonic s, mode, altitude above home)
 
@@ -130,11 +132,11 @@ def test_takeoff_prestream_streams_during_the_climb_and_hands_over_at_the_height
         assert any(low[0] <= ts <= low[-1] for ts, *_ in tap.setpoints)
         # OFFBOARD was *requested* at about the handover height (the emulator's own altitude when the
         # DO_SET_MODE left the agent), not metres above it after a prestream wait (1.2 s wall = 7 s
-        # of vehicle time at SIM_SPEED, ≈ 10 m of PX4's 1.5 m/s climb)
+        # of vehicle time at SIM_SPEED, ≈ 10 m of PX4's 1.5 m/s climb: ≈ 22 m)
         t_req = next(t for t, cmd in tap.commands if cmd == mavlink2.MAV_CMD_DO_SET_MODE and t > takeoff[0])
         t_truth = np.array([t for t, _, _ in tap.truth])
         h_req = -float(np.interp(t_req, t_truth, np.array([xyz[2] for _, _, xyz in tap.truth])))
-        assert 5.5 <= h_req <= 8.0, h_req
+        assert 11.5 <= h_req <= 15.0, h_req
 
     with emulator(scen, tap_port, 1):
         asyncio.run(main())
