@@ -53,7 +53,6 @@ from sim_bridge.scenario import Scenario
 from sim_bridge.vehicle import COMP_CAMERA, Link, SimVehicle, emit_fleet_telemetry
 from sim_bridge.world import World
 from swarm_ctl.errors import ConfigError
-from swarm_ctl.geometry.frames import ned_to_geodetic
 from swarm_ctl.link.transport import MavlinkEndpoint
 
 log = logging.getLogger(__name__)
@@ -217,6 +216,8 @@ class SimRunner:
         self._system_ids_arr = np.asarray(ids, int)
         self._next_target = 0.0
         self._next_target_hb = 0.0
+        self._target_geo = telemetry.GeoCache(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m)
+        self._target_fixes = 0
         self._started = False
 
     # ---- time -------------------------------------------------------------------------------
@@ -494,14 +495,16 @@ class SimRunner:
             sid,
             comp,
         )
-        lat, lon, alt = ned_to_geodetic(p, *self.geo.home)
+        self._target_fixes += 1
+        tg = self._target_geo  # linearised between exact anchors, like the vehicles' positions
+        tg.update(self._target_fixes, p)
         hdg = int(round(math.degrees(st.heading_rad) * 100)) % 36000
         ep.send(
             M.MAVLink_global_position_int_message(
                 tb,
-                int(round(float(lat) * 1e7)),
-                int(round(float(lon) * 1e7)),
-                int(round(float(alt) * 1e3)),
+                tg.lat_e7[0],
+                tg.lon_e7[0],
+                tg.alt_mm[0],
                 int(round(-p[2] * 1000)),
                 int(vel[0] * 100),
                 int(vel[1] * 100),
