@@ -98,7 +98,7 @@ class RunnerConfig:
     camera_on_gcs: bool = False
     param_overrides: dict[str, float] = field(default_factory=dict)
     log_interval_s: float = 10.0
-    #: default telemetry: "px4" = PX4 SITL's measured stream set (≈ 800 messages/s per vehicle),
+    #: default telemetry: "px4" = PX4 SITL's measured stream set (≈ 750 messages/s per vehicle),
     #: "lean" = what MAVSDK and the agent need (≈ 360/s; 100+ vehicles in real time)
     streams: str = "px4"
 

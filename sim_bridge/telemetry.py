@@ -147,7 +147,7 @@ GCS_RATES_HZ: dict[int, float] = {
 GIMBAL_STREAMS = frozenset({GIMBAL_DEVICE_ATTITUDE_STATUS, GIMBAL_MANAGER_STATUS})
 
 #: ``streams: lean`` (``sim-bridge run --streams lean``): what MAVSDK and the agent need at about half
-#: the messages (≈ 360/s per vehicle instead of ≈ 800) — for 100+ vehicles in real time; not PX4's set
+#: the messages (≈ 360/s per vehicle instead of ≈ 750) — for 100+ vehicles in real time; not PX4's set
 _LEAN = {
     HEARTBEAT,
     ATTITUDE,
