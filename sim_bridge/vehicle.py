@@ -358,8 +358,8 @@ def emit_fleet_telemetry(
     Each payload is serialised once per tick and vehicle (the :data:`telemetry.VECTORISED` high-rate
     streams fleet-wide, :meth:`telemetry.FleetStreams.data`) and framed per link (:func:`frame_v2`)
     with the link's autopilot sequence numbers, in the order PX4's would be: the link's due streams
-    in order, the camera's HEARTBEAT right after the autopilot's. A signing link (never, for an
-    emulated PX4) packs through pymavlink.
+    in order, the camera's HEARTBEAT right after the autopilot's. Unsigned, as PX4 SITL's links
+    (PX4 ignores SETUP_SIGNING; so does the emulator).
     """
     extras = telemetry.VECTORISED_CRC_EXTRA
     tick_data: dict[int, tuple[bytes, int]] = {}
@@ -375,9 +375,6 @@ def emit_fleet_telemetry(
                 ep.stats.dropped_no_remote += len(due)
                 continue
             mav = ep.codec(sysid, COMP_AUTOPILOT)
-            if mav.signing.sign_outgoing:
-                _emit_packed(v, link, due, t)
-                continue
             seq = mav.seq
             frames = []
             for msgid in due:
@@ -403,18 +400,3 @@ def emit_fleet_telemetry(
             mav.seq = seq & 0xFF
             ep.send_frames(frames, link.peers(t), v.output_delay_s)
 
-
-def _emit_packed(v: SimVehicle, link: Link, due: list[int], t: float) -> None:
-    """:func:`emit_fleet_telemetry` for one link through the endpoint's packer (signing)."""
-    ep, out = link.endpoint, []
-    for msgid in due:
-        p = v.stream_payload(msgid, t)
-        if p is None:
-            continue
-        out.append(p)
-        if msgid == telemetry.HEARTBEAT and v.camera_enabled:
-            ep.queue_many(out, v.sysid, COMP_AUTOPILOT)
-            ep.queue(_CAMERA_HEARTBEAT, v.sysid, COMP_CAMERA)
-            out = []
-    ep.queue_many(out, v.sysid, COMP_AUTOPILOT)
-    ep.flush(link.peers(t), v.output_delay_s)
