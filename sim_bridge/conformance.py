@@ -140,6 +140,15 @@ class Session:
 
         return await self.api.wait(ok, self.wall(40.0)) is not None
 
+    async def take_off_to_hold(self) -> None:
+        """Ready, arm, take off, wait until PX4 holds above 2.3 m, then 2 s more to settle."""
+        await self.wait_ready()
+        await self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1])
+        await self.command(M.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, math.nan, math.nan, math.nan, math.nan])
+        await self.api.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.z < -2.3, self.wall(20.0))
+        await self.api.wait_mode(4, 3, self.wall(15.0))
+        await self.sleep(2.0)
+
     async def texts_during(self, t0: float) -> list[str]:
         """STATUSTEXTs since ``t0``, chunked ones (same ``id`` ≠ 0) joined in ``chunk_seq`` order."""
         out: list[str] = []
@@ -903,12 +912,7 @@ STEPS = (
 async def fly_steps(s: Session) -> dict:
     """The calibration flight (:data:`STEPS`) on one vehicle; 10 Hz samples of each step in vehicle time."""
     api = s.api
-    await s.wait_ready()
-    await s.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1])
-    await s.command(M.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, math.nan, math.nan, math.nan, math.nan])
-    await api.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.z < -2.3, s.wall(20.0))
-    await api.wait_mode(4, 3, s.wall(15.0))
-    await s.sleep(2.0)
+    await s.take_off_to_hold()
     yaw0 = api.last("ATTITUDE").yaw
     sp = {"v": (0.0, 0.0, 0.0), "yaw": yaw0}
 

@@ -65,12 +65,7 @@ def segments() -> list[tuple[str, float, int, object]]:
 
 async def fly(s: Session) -> dict:
     api = s.api
-    await s.wait_ready()
-    await s.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1])
-    await s.command(M.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, math.nan, math.nan, math.nan, math.nan])
-    await api.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.z < -2.3, s.wall(20.0))
-    await api.wait_mode(4, 3, s.wall(15.0))
-    await s.sleep(2.0)
+    await s.take_off_to_hold()
     cur = {"mask": MASK_RATE, "yaw": 0.0, "rate": 0.0}
 
     async def stream():
