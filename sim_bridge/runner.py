@@ -194,8 +194,6 @@ class SimRunner:
             for i, s in enumerate(starts)
         ]
         self.fleet_streams = telemetry.FleetStreams(self.vehicles, self.fleet, self.snap, self.geo)
-        for v in self.vehicles:
-            v.fleet_streams = self.fleet_streams
         # physics.latency_s: telemetry and camera output leave that much (simulated) time after sampling
         latency = sc.physics.latency_s
         for v in self.vehicles:

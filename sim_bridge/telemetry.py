@@ -1247,8 +1247,12 @@ class FleetStreams:
             rows = self._rows[msgid] = (arr.tobytes(), arr.itemsize)
         return rows
 
+    def payload_data(self, msgid: int, i: int) -> bytes:
+        """Vehicle ``i``'s truncated payload bytes of stream ``msgid`` (one of :data:`VECTORISED`)."""
+        data, size = self.data(msgid)
+        return truncate(data[i * size:(i + 1) * size])
+
     def payload(self, msgid: int, i: int) -> Payload:
         """Vehicle ``i``'s payload of stream ``msgid`` (one of :data:`VECTORISED`) at this tick."""
-        data, size = self.data(msgid)
         cls = _VEC_BUILDERS[msgid][0]
-        return Payload(msgid, cls.msgname, cls.crc_extra, truncate(data[i * size:(i + 1) * size]))
+        return Payload(msgid, cls.msgname, cls.crc_extra, self.payload_data(msgid, i))

@@ -162,8 +162,6 @@ class SimVehicle:
         self.has_gimbal = not bool(fleet.camera_fixed[i])
         #: wall seconds between sampling and sending telemetry/camera output (physics.latency_s / speed)
         self.output_delay_s = 0.0
-        #: fleet-wide builders of the high-rate streams (set by the runner; None: build per vehicle)
-        self.fleet_streams: telemetry.FleetStreams | None = None
         self._cmd_window_t = -math.inf
         self._cmd_count = 0
         for name in self.params.names():
@@ -305,10 +303,9 @@ class SimVehicle:
             self.broadcast(M.MAVLink_statustext_message(severity, raw[k : k + 50], self._text_id, k // 50))
 
     def stream_payload(self, msgid: int, t: float):
-        """Stream ``msgid``'s payload now (a :class:`framing.Payload`), or None (GIMBAL_* without a
-        gimbal)."""
-        if self.fleet_streams is not None and msgid in telemetry.VECTORISED:
-            return self.fleet_streams.payload(msgid, self.i)
+        """Stream ``msgid``'s payload now, built for this vehicle alone (a :class:`framing.Payload`;
+        the :data:`telemetry.VECTORISED` ones come from :class:`telemetry.FleetStreams`), or None
+        (GIMBAL_* without a gimbal)."""
         if msgid == telemetry.HOME_POSITION:
             self._refresh_home()
         return telemetry.build_payload(msgid, self, t)
@@ -356,13 +353,12 @@ def emit_fleet_telemetry(
     (more when it would exceed the endpoint's limit), as PX4 batches its UDP output.
 
     Each payload is serialised once per tick and vehicle (the :data:`telemetry.VECTORISED` high-rate
-    streams fleet-wide, :meth:`telemetry.FleetStreams.data`) and framed per link (:func:`frame_v2`)
+    streams fleet-wide, :meth:`telemetry.FleetStreams.payload_data`) and framed per link (:func:`frame_v2`)
     with the link's autopilot sequence numbers, in the order PX4's would be: the link's due streams
     in order, the camera's HEARTBEAT right after the autopilot's. Unsigned, as PX4 SITL's links
     (PX4 ignores SETUP_SIGNING; so does the emulator).
     """
     extras = telemetry.VECTORISED_CRC_EXTRA
-    tick_data: dict[int, tuple[bytes, int]] = {}
     for v in vehicles:
         cache: dict[int, tuple[int, bytes] | None] = {}
         sysid, i = v.sysid, v.i
@@ -382,11 +378,7 @@ def emit_fleet_telemetry(
                 if item is _UNCACHED:
                     extra = extras.get(msgid)
                     if extra is not None:
-                        d = tick_data.get(msgid)
-                        if d is None:
-                            d = tick_data[msgid] = fleet_streams.data(msgid)
-                        data, size = d
-                        item = (extra, data[i * size : (i + 1) * size].rstrip(b"\x00") or b"\x00")
+                        item = (extra, fleet_streams.payload_data(msgid, i))
                     else:
                         p = v.stream_payload(msgid, t)
                         item = None if p is None else (p.crc_extra, p.data)

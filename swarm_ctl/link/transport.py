@@ -413,14 +413,7 @@ class MavlinkEndpoint:
         if not self._pending:
             data = b"".join(frames)
             if len(data) <= self.max_datagram_bytes:
-                if delay_s > 0:
-                    self._send_datagram(data, len(frames), also_to, delay_s)
-                    return
-                remote = self._remote  # the common case, without _send_datagram's bookkeeping
-                self._sendto(data, remote, len(frames))
-                for addr in also_to:
-                    if addr != remote:
-                        self._sendto(data, addr, len(frames))
+                self._send_datagram(data, len(frames), also_to, delay_s)
                 return
         self._append(frames)
         self.flush(also_to, delay_s)
@@ -446,10 +439,11 @@ class MavlinkEndpoint:
         self._send_datagram(data, n, also_to, delay_s)
 
     def _send_datagram(self, data: bytes, n: int, also_to: tuple[Address, ...], delay_s: float) -> None:
-        dests = ((self._remote,) if self._remote is not None else ()) + tuple(
-            a for a in also_to if a != self._remote
-        )
-        if self._remote is None:
+        remote = self._remote
+        dests = (remote,) if remote is not None else ()
+        if also_to:
+            dests += tuple(a for a in also_to if a != remote)
+        if remote is None:
             self.stats.dropped_no_remote += n
         if delay_s > 0:
             asyncio.get_running_loop().call_later(delay_s, self._send_all, data, dests, n)
