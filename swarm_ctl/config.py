@@ -92,6 +92,15 @@ class ControlConfig(_Section):
         None, gt=0, le=20,
         description="λ₁, 1/s: gain of the centring rows (x1, x2) only; None = lambda_gain. The camera rates "
         "that centre have no lag, the depth/range row (lambda_gain) goes through the velocity loop")
+    gimbal_centring_gain: float | None = Field(
+        None, gt=0, le=20,
+        description="λ₁ with a gimbal camera, 1/s; wins over centring_gain there (missions: 3; null = "
+        "centring_gain for every mount): the gimbal's pitch (and with "
+        "camera.gimbal_yaw_lock its yaw) centres without the vehicle's yaw-loop lag; a fixed camera "
+        "centres through that loop (PX4: ≈ 0.3 s), where λ₁ = 3 rings (docs/RESULTS.md)")
+    gimbal_lambda_gain: float | None = Field(
+        None, gt=0, le=20, description="λ of the depth row with a gimbal camera, 1/s; wins over lambda_gain "
+        "there (missions: 2; null = lambda_gain for every mount)")
     altitude_decoupled: bool = Field(
         False, description="the altitude-hold task's vertical speed is clipped to the vertical limits "
         "and kept whole when the depth level is scaled down (β₂ then scales only its horizontal/rate "
@@ -100,6 +109,12 @@ class ControlConfig(_Section):
         None, gt=0, le=50, description="a_d: the range correction's speed ≤ sqrt(2 a_d |range − d_q|) "
         "+ a_max Δt, the speed from which a_d stops at d_q; None = limits.max_accel_xy_m_s2 / 2 (the other "
         "half is left to the feed-forward — but a spread accelerating at the same time shares it too)")
+    depth_reference: Literal["slant", "ring"] = Field(
+        "slant", description="the range the depth row regulates to: slant = d_q at the current height; "
+        "ring = the slant range that puts the vehicle on the final ring, sqrt(ρ*² + Δh²) with "
+        "ρ* = sqrt(d_q² − (h* − h_q)²) (= d_q at the held altitude h*), so a vehicle that reaches its "
+        "range while still climbing is not carried past the ring by the climb. With an altitude-hold "
+        "row only (gimbal); a fixed camera's height follows from its range")
     depth_budget: Literal["spread_reserve", "shared", "depth_first"] = Field(
         "spread_reserve", description="how the depth correction (braking-shaped) and the bearing spread "
         "share the horizontal speed limit: spread_reserve = the depth level leaves the spread "

@@ -411,15 +411,25 @@ def adaptive_gain(err: float, lambda_inf: float, lambda_zero: float | None, slop
     return float(dl * math.exp(-slope * x / dl) + lambda_inf)
 
 
-def centring_lambda(control: ControlConfig) -> float:
-    """λ₁ of the centring rows: ``control.centring_gain`` if set, else ``control.lambda_gain``.
+def centring_lambda(control: ControlConfig, fixed_camera: bool = True) -> float:
+    """λ₁ of the centring rows: with a gimbal ``control.gimbal_centring_gain`` if set, else
+    ``control.centring_gain`` if set, else ``control.lambda_gain``.
 
     Per-row gains keep the exponential decay per feature, ``ė_i = −λ_i e_i`` with
     ``Λ = diag(λ₁, λ₁, λ₂)``; unsaturated, a target-velocity error δv (m/s, across the line of sight)
     leaves a steady centring error ``e ≈ δv / (λ₁ Z)`` — λ₁ = 2 halves it — while the depth row keeps
     λ₂ = ``lambda_gain`` (its correction is flown through the vehicle's lagging velocity loop).
     """
+    if not fixed_camera and control.gimbal_centring_gain is not None:
+        return float(control.gimbal_centring_gain)
     return control.lambda_gain if control.centring_gain is None else float(control.centring_gain)
+
+
+def depth_lambda(control: ControlConfig, fixed_camera: bool = True) -> float:
+    """λ₂ of the depth row: ``control.gimbal_lambda_gain`` with a gimbal if set, else ``lambda_gain``."""
+    if not fixed_camera and control.gimbal_lambda_gain is not None:
+        return float(control.gimbal_lambda_gain)
+    return control.lambda_gain
 
 
 def _max_fraction(a: np.ndarray, b: np.ndarray, lim: LimitsConfig, r_xy: float | None = None) -> float:
@@ -536,6 +546,21 @@ def approach_velocity(pos_ned_m: np.ndarray, target_ned_m: np.ndarray, desired_d
     eps = r - math.sqrt(max(desired_distance_m**2 - dd * dd, 0.0))
     v = math.copysign(min(math.sqrt(limits.max_accel_xy_m_s2 * abs(eps)), limits.max_speed_xy_m_s), eps)
     return np.array([v * dn / r, v * de / r, 0.0])
+
+
+def ring_range_m(height_m: float, held_height_m: float, desired_distance_m: float) -> float:
+    """Slant range that puts the camera on the final ring at its current height (``control.depth_reference
+    = 'ring'``)::
+
+        ρ* = sqrt(d_q² − h*²),   d* = sqrt(ρ*² + Δh²)
+
+    ``height_m`` Δh and ``held_height_m`` h* are heights above the target (m).  At h* it is d_q; while
+    climbing it is less, so the range correction flies to ρ* instead of past it.  ``d_q`` where the
+    held height is not below d_q (no ring) or the camera is higher than the ring's own height.
+    """
+    if held_height_m >= desired_distance_m or abs(height_m) >= held_height_m:
+        return desired_distance_m
+    return math.sqrt(desired_distance_m**2 - held_height_m**2 + height_m * height_m)
 
 
 def altitude_hold_velocity(pos_down_m: float, altitude_m: float, gain_1_s: float) -> float:
@@ -675,13 +700,17 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     reason = REASON_TRACK if source == "detection" else REASON_TRACK_ESTIMATE
 
     d_q = ctl.desired_distance_m
-    e = np.array([x1, x2, x3 - 1.0 / d_q])
+    alt_row = ctl.altitude_gain > 0 and not fixed  # a fixed camera's altitude follows from centring + depth
+    d_ref = d_q
+    if alt_row and ctl.depth_reference == "ring" and ctl.mode != "paper":
+        d_ref = ring_range_m(float(d_n[2]), ctl.altitude_m + float(tq[2]), d_q)
+    e = np.array([x1, x2, x3 - 1.0 / d_ref])
     L = _L(x1, x2, x3)
     J = _J(R_CN, pitch, n)
     if ctl.mode == "paper":
         # V_c = −λ L⁺ e + V_q + [R_CN u_s; 0];  q̇ = J⁺ V_c
-        lam_c = centring_lambda(ctl)
-        V = -(np.linalg.pinv(L) @ (np.array([lam_c, lam_c, ctl.lambda_gain]) * e))
+        lam_c = centring_lambda(ctl, fixed)
+        V = -(np.linalg.pinv(L) @ (np.array([lam_c, lam_c, depth_lambda(ctl, fixed)]) * e))
         V[:3] += R_CN @ (v_ff + u_s + u_sp)
         q = np.linalg.lstsq(J, V, rcond=None)[0]
         q[:3] += sep
@@ -689,9 +718,9 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
 
     # priority 1: centring (x1, x2); 2: depth x3 (+ altitude hold); 3: swarm term (null space)
     A = L @ J
-    lam1 = adaptive_gain(max(abs(x1), abs(x2)), centring_lambda(ctl), ctl.lambda_zero, ctl.lambda_slope)
-    lam2 = adaptive_gain(abs(float(e[2])) * d_q, ctl.lambda_gain, ctl.lambda_zero, ctl.lambda_slope)
-    alt_row = ctl.altitude_gain > 0 and not fixed  # a fixed camera's altitude follows from centring + depth
+    lam1 = adaptive_gain(max(abs(x1), abs(x2)), centring_lambda(ctl, fixed), ctl.lambda_zero,
+                         ctl.lambda_slope)
+    lam2 = adaptive_gain(abs(float(e[2])) * d_q, depth_lambda(ctl, fixed), ctl.lambda_zero, ctl.lambda_slope)
     decouple = alt_row and ctl.altitude_decoupled
     if alt_row:
         if decouple:  # a feasible climb: the depth level is not scaled down by the vertical limit
@@ -731,7 +760,7 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     v2 = math.hypot(float(q2[0]), float(q2[1]))
     a_max = lim.max_accel_xy_m_s2
     a_brake = 0.5 * a_max if ctl.depth_brake_accel_m_s2 is None else ctl.depth_brake_accel_m_s2
-    v_brake = math.sqrt(2.0 * a_brake * abs(rng - d_q)) + a_max * ctl.dt_s
+    v_brake = math.sqrt(2.0 * a_brake * abs(rng - d_ref)) + a_max * ctl.dt_s
     if decouple:
         # the vertical (altitude row) whole, β₂ on the rest: q_D = (q̇_ff + q̇_1 + q̇_2)_D = v_alt
         q[2] += float(q2[2])

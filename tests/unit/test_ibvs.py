@@ -22,6 +22,7 @@ from swarm_ctl.control.ibvs import (
     feature_from_pixel,
     feature_from_point,
     interaction_matrix,
+    ring_range_m,
     robot_jacobian,
     task_priority,
     weighted_pinv,
@@ -531,3 +532,56 @@ def test_depth_brake_accel_sets_the_braking_shape(a_d):
     a = 0.5 * lim.max_accel_xy_m_s2 if a_d is None else a_d
     expect = math.sqrt(2.0 * a * 15.0) + lim.max_accel_xy_m_s2 * cfg.control.dt_s
     assert -c.vel_ned_m_s[0] == pytest.approx(expect, rel=0.02)  # outwards = south here
+
+
+def test_ring_range_is_d_q_at_the_held_height_and_less_below_it():
+    """d* = sqrt(d_q² − h*² + Δh²): d_q at h*, the ring radius ρ* on the ground, d_q without a ring."""
+    assert ring_range_m(50.0, 50.0, 100.0) == pytest.approx(100.0)
+    assert ring_range_m(0.0, 50.0, 100.0) == pytest.approx(math.sqrt(100.0**2 - 50.0**2))
+    assert ring_range_m(25.0, 50.0, 100.0) == pytest.approx(math.hypot(math.sqrt(7500.0), 25.0))
+    assert ring_range_m(60.0, 50.0, 100.0) == 100.0   # above the held height: d_q
+    assert ring_range_m(10.0, 120.0, 100.0) == 100.0  # held height beyond d_q: no ring
+
+
+def test_depth_reference_ring_stops_a_climbing_vehicle_at_the_ring_radius():
+    """Climbing at 20 m, 95 m out horizontally (slant ≈ 97 m, the ring's radius is 86.6 m): the slant
+    reference still flies outwards (3 m short of d_q), the ring reference flies inwards towards ρ*;
+    at the held altitude both are the same law."""
+    target = np.zeros(3)
+    p = np.array([-95.0, 0.0, -20.0])
+    yaw, pitch = _pose_seeing(target, p, 0.0, 0.0)
+    radial = {}
+    for ref in ("slant", "ring"):
+        cfg = CoreConfig(control=ControlConfig(altitude_decoupled=True, depth_reference=ref))
+        c = compute_command(p, yaw, pitch, None, target, np.zeros(3), np.zeros((0, 3)), cfg)
+        assert c.reason == "track_estimate"
+        radial[ref] = _radial_tangential(c, p, target, np.zeros(3))[0]
+    assert radial["slant"] > 0.3 and radial["ring"] < -0.3
+    q = np.array([-86.6, 0.0, -50.0])
+    yq, pq = _pose_seeing(target, q, 0.0, 0.0)
+    a, b = (compute_command(q, yq, pq, None, target, np.zeros(3), np.zeros((0, 3)), CoreConfig(
+        control=ControlConfig(altitude_decoupled=True, depth_reference=ref))) for ref in ("slant", "ring"))
+    assert np.allclose(a.vel_ned_m_s, b.vel_ned_m_s, atol=1e-6)
+
+
+@pytest.mark.parametrize("fixed", [False, True])
+def test_gimbal_gains_apply_only_to_a_gimbal_camera(fixed):
+    """``gimbal_centring_gain`` / ``gimbal_lambda_gain`` set λ₁ / λ₂ with a gimbal; a fixed camera keeps
+    ``centring_gain`` / ``lambda_gain``: ė = −diag(λ₁, λ₁, λ₂) e unsaturated either way."""
+    ctl = ControlConfig(lambda_gain=0.8, centring_gain=1.5, gimbal_centring_gain=3.0, gimbal_lambda_gain=2.0,
+                        altitude_gain=0.0)
+    cfg = CoreConfig(limits=WIDE, control=ctl)
+    lam1, lam2 = (1.5, 0.8) if fixed else (3.0, 2.0)
+    assert ibvs.centring_lambda(ctl, fixed) == lam1 and ibvs.depth_lambda(ctl, fixed) == lam2
+    target, v_t = np.array([5.0, -3.0, 0.0]), np.array([2.0, 1.0, 0.0])
+    p = np.array([-90.0, 20.0, -45.0])
+    yaw, pitch = _pose_seeing(target, p)
+    p_cam = ned_to_camera(target, p, rot_ned_from_camera(yaw, pitch))
+    c = compute_command(p, yaw, pitch, cfg.camera.model().project(p_cam), target, v_t, np.zeros((0, 3)), cfg,
+                        fixed_camera=fixed)
+    s = feature_from_point(p_cam)
+    e = s - desired_feature(ctl.desired_distance_m)
+    q = c.qdot[:4 if fixed else 5].copy()
+    q[:3] -= v_t
+    edot = interaction_matrix(s) @ robot_jacobian(yaw, pitch, fixed_camera=fixed) @ q
+    assert np.allclose(edot, [-lam1 * e[0], -lam1 * e[1], -lam2 * e[2]], rtol=1e-6, atol=1e-12)
