@@ -580,7 +580,8 @@ class VehicleAgent:
         lock = self.mount.yaw_locked
         # a yaw-locked gimbal's camera yaw is its own (measured), not the heading's: the law acts on it
         safe = self.control.compute(mode, StepInputs(t, pos, vel, pose[0] if lock else yaw, pitch, uv, tq, tv,
-                                                     nb_pos, nb_vel, self.mount.fixed_camera))
+                                                     nb_pos, nb_vel, self.mount.fixed_camera,
+                                                     search_yaw=self.phase is Phase.TRACKING))
         # setpoint + gimbal (gimbal mount: pitch target one step ahead, and the rate): one datagram
         yaw_rate = safe.yaw_rate_rad_s
         if lock:

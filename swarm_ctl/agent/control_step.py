@@ -38,6 +38,11 @@ class StepInputs:
     neighbours_pos_ned_m: np.ndarray      # (k, 3)
     neighbours_vel_ned_m_s: np.ndarray    # (k, 3)
     fixed_camera: bool = False            # the mount actuates [v_N, v_E, v_D, ψ̇] only
+    #: sweep the camera's yaw while searching; off during the take-off climb, where the camera sees
+    #: no ground far out yet: the launch heading (towards the target's area) is kept until the
+    #: vehicle flies its own setpoints (a yaw-locked gimbal would otherwise sweep away before
+    #: the target can come into view: real PX4, docs/RESULTS.md)
+    search_yaw: bool = True
 
 
 class ControlStep:
@@ -82,7 +87,7 @@ class ControlStep:
             v = np.zeros(3)
             v[2] = altitude_hold_velocity(pos[2], ctl.altitude_m, max(ctl.altitude_gain, 0.3))
             if mode is Mode.SEARCH or tq is None:
-                yr = SEARCH_YAW_RATE_RAD_S
+                yr = SEARCH_YAW_RATE_RAD_S if x.search_yaw else 0.0
                 gmax = lim.max_gimbal_rate_rad_s
                 pr = float(np.clip(ctl.acquire_gain * (SEARCH_GIMBAL_PITCH_RAD - pitch), -gmax, gmax))
             else:

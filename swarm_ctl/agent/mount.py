@@ -39,6 +39,10 @@ GIMBAL_RESEND_RAD = math.radians(0.05)
 GIMBAL_RESEND_S = 0.5
 #: camera.gimbal_yaw_lock: the earth-frame yaw setpoint stays within this of the measured camera yaw.
 GIMBAL_YAW_MAX_LEAD_RAD = math.radians(10.0)
+#: GIMBAL_MANAGER_INFORMATION cap_flags that camera.gimbal_yaw_lock needs (PX4's manager passes its
+#: device's on; it does not set SUPPORTS_YAW_IN_EARTH_FRAME, but converts an earth-frame yaw itself).
+_YAW_LOCK_CAPS = (mavlink2.GIMBAL_MANAGER_CAP_FLAGS_HAS_YAW_AXIS
+                  | mavlink2.GIMBAL_MANAGER_CAP_FLAGS_HAS_YAW_LOCK)
 #: camera.gimbal_yaw_lock: gain (1/s) with which the heading follows the locked camera yaw.
 GIMBAL_YAW_FOLLOW_GAIN_1_S = 1.0
 
@@ -64,6 +68,8 @@ class CameraMount:
         self._integrating = False  # pitch_cmd_rad holds a target to integrate from
         self._yaw_sp: float | None = None  # camera.gimbal_yaw_lock: earth-frame camera yaw setpoint
         self._yaw_sp_t = -math.inf
+        #: the gimbal manager's cap_flags allow an earth-frame yaw lock (None: not announced yet)
+        self.yaw_lock_capable: bool | None = None
 
     # ---- resolution ------------------------------------------------------------------------------
     @property
@@ -80,6 +86,14 @@ class CameraMount:
             self._remove.append(self.link.add_message_callback(m, self._on_gimbal))
 
     def _on_gimbal(self, msg) -> None:
+        if msg.get_type() == "GIMBAL_MANAGER_INFORMATION":
+            caps = int(msg.cap_flags)
+            yaw_lock = _YAW_LOCK_CAPS & caps == _YAW_LOCK_CAPS
+            if self.cfg.gimbal_yaw_lock and self.yaw_lock_capable is not False and not yaw_lock:
+                log.warning("%s: the gimbal has no earth-frame yaw lock (cap_flags 0x%x): "
+                            "camera.gimbal_yaw_lock is not used, the camera turns with the heading",
+                            self.name, caps)
+            self.yaw_lock_capable = yaw_lock
         if not self._heard.is_set():
             self._heard.set()
             if self.kind == "fixed" and self.cfg.mount == "fixed":
@@ -139,7 +153,7 @@ class CameraMount:
     @property
     def yaw_locked(self) -> bool:
         """A gimbal holding the camera's earth-frame yaw (``camera.gimbal_yaw_lock``)."""
-        return self.kind == "gimbal" and self.cfg.gimbal_yaw_lock
+        return self.kind == "gimbal" and self.cfg.gimbal_yaw_lock and self.yaw_lock_capable is not False
 
     def vehicle_yaw_rate(self, yaw_rate_rad_s: float, camera_yaw_rad: float, vehicle_yaw_rad: float) -> float:
         """Yaw-locked gimbal: the heading follows the camera, ``ψ̇ + k (ψ_cam − ψ)`` (k = 1/s), clipped to
@@ -161,7 +175,7 @@ class CameraMount:
         prev = self.pitch_cmd_rad if self.cfg.gimbal_pitch_integrate and self._integrating else None
         self.pitch_cmd_rad = gimbal_pitch_target(pitch_rad, pitch_rate_rad_s, dt_s, pmin, pmax, prev)
         self._integrating = True
-        if self.cfg.gimbal_yaw_lock and yaw_rad is not None and math.isfinite(yaw_rate_rad_s):
+        if self.yaw_locked and yaw_rad is not None and math.isfinite(yaw_rate_rad_s):
             gap = t_s - self._yaw_sp_t
             self._yaw_sp = yaw_setpoint_step(self._yaw_sp if 0.0 <= gap <= 1.0 else None, yaw_rad,
                                              yaw_rate_rad_s, gap, GIMBAL_YAW_MAX_LEAD_RAD)

@@ -32,3 +32,21 @@ def test_velocity_error_feedback_boosts_a_lagging_vehicle_and_vanishes_when_caug
     # v + k_v (v − v_meas) = 7 m/s wanted; the acceleration limit (5 m/s² × 0.1 s) passes +0.5 per step
     assert lagging[0] > plain[0] + 0.45
     assert np.hypot(*lagging[:2]) <= 12.0 + 1e-9
+
+
+def test_search_sweeps_the_camera_yaw_only_once_the_vehicle_flies_its_own_setpoints():
+    """No estimate yet: the search yaws at SEARCH_YAW_RATE_RAD_S, but not during the take-off climb
+    (``search_yaw`` off): there the launch heading is kept for the target to come into view."""
+    from swarm_ctl.agent.control_step import SEARCH_YAW_RATE_RAD_S
+
+    cfg = MissionConfig(vehicles=sitl_vehicles(1, host="127.0.0.1"))
+    core = cfg.core()
+    rates = {}
+    for sweep in (True, False):
+        cs = ControlStep(cfg, core, core.control.dt_s)
+        x = StepInputs(0.0, np.array([0.0, 0.0, -3.0]), np.zeros(3), 0.0, np.radians(-35.0), None, None,
+                       None, np.zeros((0, 3)), np.zeros((0, 3)), search_yaw=sweep)
+        rates[sweep] = cs.compute(Mode.SEARCH, x).yaw_rate_rad_s
+    assert rates[True] == SEARCH_YAW_RATE_RAD_S
+    assert rates[False] == 0.0
+

@@ -219,3 +219,31 @@ def test_gimbal_yaw_lock_sends_the_integrated_earth_yaw_and_the_heading_follows(
     assert not off.yaw_locked
     off.command(0.0, -0.5, 0.0, 0.1, yaw_rad=0.5, yaw_rate_rad_s=0.2)
     assert off.link.sent[0][1:] == (0.0, 0.0, False)  # yaw relative to the heading: 0
+
+
+def test_gimbal_yaw_lock_is_not_used_on_a_gimbal_without_a_yaw_lock(caplog):
+    """GIMBAL_MANAGER_INFORMATION without HAS_YAW_AXIS | HAS_YAW_LOCK (a pitch-only gimbal): the lock is
+    dropped with one warning and the camera turns with the heading; a capable gimbal keeps it."""
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from swarm_ctl.agent.mount import CameraMount
+    from swarm_ctl.config import LimitsConfig
+
+    def info(caps: int):
+        return mavlink2.MAVLink_gimbal_manager_information_message(0, caps, 154, 0, 0, -1.5, 0.5, 0, 0)
+
+    F = mavlink2
+    pitch_only = F.GIMBAL_MANAGER_CAP_FLAGS_HAS_PITCH_AXIS | F.GIMBAL_MANAGER_CAP_FLAGS_HAS_PITCH_LOCK
+    full = pitch_only | F.GIMBAL_MANAGER_CAP_FLAGS_HAS_YAW_AXIS | F.GIMBAL_MANAGER_CAP_FLAGS_HAS_YAW_LOCK
+    for caps, locked in ((pitch_only, False), (full, True)):
+        link = _GimbalLink()
+        m = CameraMount(CameraConfig(mount="gimbal", gimbal_yaw_lock=True), LimitsConfig(), link, clock=None,
+                        name="v1")
+        caplog.clear()
+        m._on_gimbal(info(caps))
+        m._on_gimbal(info(caps))
+        assert m.yaw_locked is locked
+        warned = [r for r in caplog.records if "no earth-frame yaw lock" in r.message]
+        assert len(warned) == (0 if locked else 1)
+        m.command(0.0, -0.5, 0.0, 0.1, yaw_rad=0.5, yaw_rate_rad_s=0.2)
+        assert link.sent[0][3] is locked
