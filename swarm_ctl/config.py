@@ -378,6 +378,9 @@ class SwarmBusConfig(_Section):
     broadcast_address: str = Field("127.255.255.255", description="destination in mode broadcast")
     ttl: int = Field(1, ge=0, le=255)
     rate_hz: float = Field(10.0, gt=0, le=100)
+    share_detections: bool = Field(
+        True, description="share each own detection as a ray (CAMERA_TRACKING_GEO_STATUS) and update the "
+        "own estimate with the neighbours' rays: the cameras see the target from different sides")
     stale_after_s: float | None = Field(None, gt=0, description="default: failsafe.neighbour_lost_s")
     component_id: int = Field(191, ge=1, le=255, description="source component of bus messages")
     signing: BusSigningConfig = BusSigningConfig()

@@ -622,7 +622,13 @@ class VehicleAgent:
         })
 
     def _publish(self, t: float, pos, vel, yaw: float, sees: bool) -> None:
-        if t - self._last_publish_t < 1.0 / self.cfg.bus.rate_hz - 1e-6:
+        period = 1.0 / self.cfg.bus.rate_hz
+        since = t - self._last_publish_t
+        if since < 0.5 * period - 1e-6:
+            return
+        # a fresh own detection goes out with this tick's position (the ray's origin), else at the rate
+        ray = self.perception.own_ray(t, self.dt_s)
+        if ray is None and since < period - 1e-6:
             return
         self._last_publish_t = t
         ukf = self.perception.ukf
@@ -630,7 +636,7 @@ class VehicleAgent:
         status = (mavlink2.MAV_STATE_CRITICAL if self.decision.mode in (Mode.LINK_LOST, Mode.END)
                   else mavlink2.MAV_STATE_ACTIVE)
         own = OwnState(pos, vel, yaw, ukf.pos_ned_m if have else None, ukf.vel_ned_m_s if have else None,
-                       ukf.P if have else None, sees, PHASE_CODES[self.phase], status)
+                       ukf.P if have else None, sees, PHASE_CODES[self.phase], status, ray)
         self.bus.publish(own, int(t * 1000))
 
 

@@ -15,6 +15,13 @@ system id, source component = ``bus.component_id`` (191, onboard computer):
   ``c · diag(P)`` with ``c = λ_max(D^{-1/2} P D^{-1/2})`` (D = diag P), the smallest c with
   ``c·D ⪰ P``. A receiver fusing it by covariance intersection therefore never becomes
   over-confident, although the cross-correlations are not transmitted.
+* ``CAMERA_TRACKING_GEO_STATUS`` (276) — the agent's *own* detection of this tick (``bus.share_detections``),
+  right after its GLOBAL_POSITION_INT in the same datagram: ``lat``/``lon``/``alt`` = a point on the
+  detection's ray, ``dist`` (m) its distance from the camera, i.e. the ray runs from the position just
+  sent (the camera is co-located with the vehicle) through that point. A receiver updates its own
+  filter with the ray (:func:`swarm_ctl.estimation.target_ukf.ray_observation`): the cameras see the
+  target from different sides, so one's poorly observed range is another's well observed bearing.
+  ``h_acc``/``v_acc``/``vel_*``/``hdg`` are NaN (unknown).
 * ``HEARTBEAT`` (0) at 1 Hz — MAV_TYPE_ONBOARD_CONTROLLER; ``custom_mode`` = agent phase code,
   ``system_status`` = MAV_STATE (ACTIVE tracking, CRITICAL in a failsafe).
 
@@ -57,6 +64,10 @@ from swarm_ctl.link.transport import RateLimitedLog
 log = logging.getLogger(__name__)
 
 BUS_RCVBUF_BYTES = 1 << 20
+#: A shared ray's origin is the sender's position from the same datagram: at most this old (s).
+RAY_POSITION_MAX_AGE_S = 0.05
+#: ... and it must lie ``dist`` from the ray point within this (m; the geodetic encoding's rounding).
+RAY_DIST_TOLERANCE_M = 0.1
 FOLLOW_TARGET_POS = 1
 FOLLOW_TARGET_VEL = 2
 CUSTOM_STATE_SEES_TARGET = 1
@@ -86,6 +97,16 @@ class TargetShare:
     sees_target: bool
 
 
+@dataclass(frozen=True, slots=True)
+class RayShare:
+    """A neighbour's detection ray in *our* NED frame: from ``origin_ned_m`` (its camera) through
+    ``point_ned_m``, received at ``t_s`` (our clock)."""
+
+    t_s: float
+    origin_ned_m: np.ndarray
+    point_ned_m: np.ndarray
+
+
 @dataclass(slots=True)
 class PeerState:
     """Latest known state of one neighbour, in *our* NED frame; times in our clock's seconds.
@@ -100,6 +121,7 @@ class PeerState:
     status: int = 0
     status_t_s: float = 0.0
     system_status: int = 0
+    ray: RayShare | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,6 +137,8 @@ class OwnState:
     sees_target: bool = False
     status: int = 0
     system_status: int = mavlink2.MAV_STATE_ACTIVE
+    #: this tick's own detection: camera → a point on its ray (NED m), relative to ``pos_ned_m``
+    ray_ned_m: np.ndarray | None = None
 
 
 class PeerTable:
@@ -150,6 +174,27 @@ class PeerTable:
         if system_id == self.own_system_id or old is None:
             return  # a target share only counts once we know where the peer is
         old.target = share
+
+    def update_ray(self, system_id: int, t_s: float, point_ned_m, dist_m: float) -> bool:
+        """A ray from the peer's latest position through ``point_ned_m``; refused (False) when the
+        peer's position is unknown or older than this datagram can be, or the ray is inconsistent
+        with ``dist_m`` (a datagram split or reordered on the way)."""
+        old = self._peers.get(system_id)
+        if system_id == self.own_system_id or old is None or t_s - old.t_s > RAY_POSITION_MAX_AGE_S:
+            return False
+        point = np.asarray(point_ned_m, float)
+        d = math.dist(old.pos_ned_m, point)
+        if not (d > 1.0 and abs(d - dist_m) <= RAY_DIST_TOLERANCE_M + 1e-3 * dist_m):
+            return False
+        old.ray = RayShare(t_s, old.pos_ned_m.copy(), point)
+        return True
+
+    def rays(self, since_s: float, now_s: float, max_age_s: float) -> list[tuple[int, RayShare]]:
+        """Neighbours' rays received after ``since_s`` and at most ``max_age_s`` old, newest first."""
+        out = [(p.system_id, p.ray) for p in self._peers.values()
+               if p.ray is not None and p.ray.t_s > since_s and now_s - p.ray.t_s <= max_age_s]
+        out.sort(key=lambda x: -x[1].t_s)
+        return out
 
     def update_status(self, system_id: int, t_s: float, status: int, system_status: int) -> None:
         old = self._peers.get(system_id)
@@ -284,6 +329,15 @@ def encode_own_state(own: OwnState, home: Home | LocalGeodetic,
             int(round(float(tlon) * 1e7)), float(talt), [float(x) for x in tv], [float(x) for x in var[3:]],
             [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [float(x) for x in var[:3]],
             CUSTOM_STATE_SEES_TARGET if own.sees_target else 0))
+    if own.ray_ned_m is not None:
+        ray = np.asarray(own.ray_ned_m, float)
+        dist = float(np.linalg.norm(ray))
+        if math.isfinite(dist) and dist > 1.0:
+            plat, plon, palt = geo.to_geodetic(np.asarray(own.pos_ned_m, float) + ray)
+            nan = math.nan
+            msgs.append(mavlink2.MAVLink_camera_tracking_geo_status_message(
+                mavlink2.CAMERA_TRACKING_STATUS_FLAGS_ACTIVE, int(round(float(plat) * 1e7)),
+                int(round(float(plon) * 1e7)), float(palt), nan, nan, nan, nan, nan, nan, dist, nan, nan))
     return msgs
 
 
@@ -316,6 +370,12 @@ def decode_into(table: PeerTable, msg: mavlink2.MAVLink_message, home: Home | Lo
         cov = np.diag(var)
         table.update_target(sid, TargetShare(now_s, pos, vel, cov, bool(msg.custom_state & 1)))
         return True
+    if mid == mavlink2.MAVLINK_MSG_ID_CAMERA_TRACKING_GEO_STATUS:
+        if msg.tracking_status != mavlink2.CAMERA_TRACKING_STATUS_FLAGS_ACTIVE or not (
+                math.isfinite(msg.alt) and math.isfinite(msg.dist) and 1.0 < msg.dist < 1e4):
+            return False
+        point = _local(home).to_ned(msg.lat / 1e7, msg.lon / 1e7, msg.alt)
+        return table.update_ray(sid, now_s, point, float(msg.dist))
     if mid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT and msg.type == mavlink2.MAV_TYPE_ONBOARD_CONTROLLER:
         table.update_status(sid, now_s, msg.custom_mode, msg.system_status)
         return True

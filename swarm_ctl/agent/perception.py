@@ -36,7 +36,13 @@ from swarm_ctl.agent.peers import SwarmBus
 from swarm_ctl.agent.stats import AgentStats
 from swarm_ctl.config import EstimatorConfig, MissionConfig
 from swarm_ctl.errors import SwarmCtlError
-from swarm_ctl.estimation.target_ukf import CameraObservation, TargetEstimate, TargetUKF, ground_point_pixel
+from swarm_ctl.estimation.target_ukf import (
+    CameraObservation,
+    TargetEstimate,
+    TargetUKF,
+    ground_point_pixel,
+    ray_observation,
+)
 from swarm_ctl.geometry.camera import PinholeCamera
 from swarm_ctl.geometry.frames import rot_ned_from_camera
 
@@ -58,6 +64,11 @@ FUSE_INTERVAL_OWN_FRESH_S = 1.0
 DEFAULT_FRAME_URL = "udp://127.0.0.1:5600"
 #: A detection is used as the IBVS feature while younger than this many control periods.
 DETECTION_FRESH_PERIODS = 1.5
+
+#: bus.share_detections: neighbours' rays at most this old (vehicle s) are used, at most
+#: RAYS_MAX_PER_TICK per tick (the newest; one per neighbour), so a large swarm stays within a tick.
+RAY_MAX_AGE_S = 0.3
+RAYS_MAX_PER_TICK = 4
 
 #: ``camera_pose()`` → (camera position NED m, earth yaw rad, earth pitch rad), or None when unknown.
 CameraPose = Callable[[], "tuple[np.ndarray, float, float] | None"]
@@ -86,6 +97,8 @@ class Perception:
         self._last_obs: CameraObservation | None = None
         self._fused_t: dict[int, float] = {}
         self._last_fuse_t = -math.inf
+        self._rays_t = -math.inf  # newest neighbour ray used (vehicle time)
+        self._ray_sent_t = -math.inf  # own detection last shared (vehicle time)
         self._own_hub: FrameHub | None = None
         #: the estimate at its last confirmation (vehicle time, NED position, NED velocity)
         self.confirmed_t: float | None = None
@@ -170,6 +183,8 @@ class Perception:
         if ukf is None:
             return
         obs, self._pending = self._pending, []
+        rays = self._neighbour_rays(t) if self.cfg.bus.share_detections else []
+        obs += rays
         if obs or ukf.initialised:
             t_upd = max([t] + [o.t_s for o in obs])
             if ukf.initialised:
@@ -180,6 +195,9 @@ class Perception:
                 res = ukf.update(obs, t_upd)
                 if obs and (res.accepted or res.initialised_now):
                     self._confirm()
+            if rays:
+                self.last_detection_any_t = max(self.last_detection_any_t or -math.inf,
+                                                max(r.t_s for r in rays))
         # Each neighbour at most every FUSE_PERIOD_S, at most FUSE_MAX_PER_TICK per tick, those
         # whose camera sees the target first, then the most certain (smallest trace).
         self._fuse_shares(t)
@@ -187,6 +205,33 @@ class Perception:
         if (ukf.initialised and not self.frozen and self.confirmed_t is not None
                 and t - self.confirmed_t > self.cfg.failsafe.target_coast_s):
             self.freeze(t)
+
+    def _neighbour_rays(self, t: float) -> list[CameraObservation]:
+        """Neighbours' detection rays (swarm bus) not used yet, as virtual-camera observations."""
+        rays = self.bus.table.rays(self._rays_t, t, RAY_MAX_AGE_S)[:RAYS_MAX_PER_TICK]
+        if not rays:
+            return []
+        self._rays_t = max(r.t_s for _, r in rays)
+        self.stats.neighbour_rays += len(rays)
+        return [ray_observation(r.origin_ned_m, r.point_ned_m, min(r.t_s, t), self.camera) for _, r in rays]
+
+    def own_ray(self, t: float, dt_s: float) -> np.ndarray | None:
+        """This tick's own detection as a ray to share (camera → a point at the estimated range, NED m),
+        once per detection and only while fresh (half a control period): the receiver takes the ray's
+        origin from the position published with it."""
+        det, obs = self.last_detection, self._last_obs
+        if (det is None or obs is None or det.t_s <= self._ray_sent_t or t - det.t_s > 0.5 * dt_s
+                or not self.cfg.bus.share_detections):
+            return None
+        uv = np.asarray(det.uv_px, float)
+        d_cam = np.array([(uv[0] - self.camera.cu_px) / self.camera.fx_px,
+                          (uv[1] - self.camera.cv_px) / self.camera.fy_px, 1.0])
+        u = obs.R_NC @ (d_cam / np.linalg.norm(d_cam))
+        rng = float(np.linalg.norm(self.ukf.pos_ned_m - obs.cam_pos_ned_m)) if self.have_estimate else 100.0
+        if not np.isfinite(u).all() or not math.isfinite(rng):
+            return None
+        self._ray_sent_t = det.t_s
+        return u * min(max(rng, 10.0), 1000.0)
 
     def _confirm(self) -> None:
         ukf = self.ukf

@@ -21,6 +21,7 @@ class AgentStats:
     detections: int = 0
     detection_triggered_ticks: int = 0
     fused: int = 0
+    neighbour_rays: int = 0  # neighbours' detection rays used (bus.share_detections)
     compute_s_total: float = 0.0
     latency_s: list[float] | None = None  # detection receipt → setpoint sent (wall s), if recording
 

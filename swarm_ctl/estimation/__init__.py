@@ -9,6 +9,7 @@ from swarm_ctl.estimation.target_ukf import (
     covariance_intersection,
     cv_predict,
     ground_point_pixel,
+    ray_observation,
 )
 
 __all__ = [
@@ -20,4 +21,5 @@ __all__ = [
     "covariance_intersection",
     "cv_predict",
     "ground_point_pixel",
+    "ray_observation",
 ]

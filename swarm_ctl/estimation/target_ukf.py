@@ -250,6 +250,29 @@ def cv_predict(mean, cov, dt_s: float, accel_noise_m_s2: float) -> tuple[np.ndar
     return F @ x, F @ P @ F.T + cv_process_noise(dt_s, accel_noise_m_s2)
 
 
+def ray_observation(origin_ned_m, point_ned_m, t_s: float, camera: PinholeCamera) -> CameraObservation:
+    """A detection ray (another camera's, shared over the bus) as an observation of a virtual camera
+    at ``origin_ned_m`` looking along it, the target at its principal point::
+
+        z_C = (p − o)/‖p − o‖,   y_C = unit(e_D − (e_D·z_C) z_C) (north if z_C ∥ e_D),   x_C = y_C × z_C
+        R_NC = [x_C y_C z_C],   uv = (c_u, c_v)
+
+    The virtual camera has ``camera``'s intrinsics, so its pixel noise is the sender's angular noise
+    (the senders' cameras are configured alike). ``origin`` and ``point`` at least 1e-6 m apart.
+    """
+    o = np.asarray(origin_ned_m, float)
+    z = np.asarray(point_ned_m, float) - o
+    n = float(np.linalg.norm(z))
+    if not n > 1e-6:
+        raise EstimatorError(f"ray_observation: origin and point coincide ({n:.3g} m apart)")
+    z = z / n
+    y = np.array([0.0, 0.0, 1.0]) - z[2] * z
+    ny = float(np.linalg.norm(y))
+    y = y / ny if ny > 1e-9 else np.array([1.0, 0.0, 0.0])
+    R_NC = np.column_stack([np.cross(y, z), y, z])
+    return CameraObservation(np.array([camera.cu_px, camera.cv_px]), o, R_NC, float(t_s))
+
+
 def ground_point_pixel(uv_px, target_pos_ned_m, cam_pos_ned_m, R_NC, camera: PinholeCamera,
                        detection_height_m: float) -> np.ndarray:
     """The detection moved from the detected point to the target's ground point, by the estimate's geometry::

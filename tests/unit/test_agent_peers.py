@@ -175,3 +175,33 @@ def test_geofence_is_about_home_not_the_local_origin():
     assert v[0] > 0.4  # 800 m from home, outside the 500 m fence: back towards home (north)
     v0 = ControlStep(cfg, cfg.core(), 0.1).compute(Mode.TARGET_LOST_HOLD, x).vel_ned_m_s
     assert abs(v0[0]) < 1e-6  # the same position with home at the origin: inside, nothing to do
+
+
+def test_detection_ray_roundtrip_between_different_homes():
+    """CAMERA_TRACKING_GEO_STATUS after GLOBAL_POSITION_INT: the receiver gets the sender's ray in its own
+    frame — origin the sender's position, direction kept within 1e-4 rad — and refuses a ray whose
+    ``dist`` does not match (a split datagram) or from a sender whose position it does not know."""
+    other = Home(42.3005, -83.2290, 181.0)
+    pos = np.array([30.0, -40.0, -50.0])
+    ray = np.array([70.0, 20.0, 50.0])
+    table = PeerTable(own_system_id=1, stale_after_s=2.0)
+    _roundtrip(encode_own_state(OwnState(pos, np.zeros(3), ray_ned_m=ray), HOME, 0), table, home=other, t=5.0)
+    p = table.get(2)
+    assert p is not None and p.ray is not None and p.ray.t_s == 5.0
+    assert np.allclose(p.ray.origin_ned_m, p.pos_ned_m)
+    d = p.ray.point_ned_m - p.ray.origin_ned_m
+    cos = float(d @ ray) / (np.linalg.norm(d) * np.linalg.norm(ray))
+    assert np.arccos(min(cos, 1.0)) < 1e-4
+    assert [sid for sid, _ in table.rays(-1.0, 5.1, 0.3)] == [2]
+    assert table.rays(5.0, 5.1, 0.3) == [] and table.rays(-1.0, 5.5, 0.3) == []  # used / too old
+    # the ray's geo point without the position it is relative to: refused
+    lone = PeerTable(own_system_id=1, stale_after_s=2.0)
+    msgs = encode_own_state(OwnState(pos, np.zeros(3), ray_ned_m=ray), HOME, 0)
+    assert [m.get_type() for m in msgs] == ["GLOBAL_POSITION_INT", "CAMERA_TRACKING_GEO_STATUS"]
+    _roundtrip(msgs[1:], lone)
+    assert lone.get(2) is None
+    # a position that does not fit the ray's distance (another datagram's): refused
+    table2 = PeerTable(own_system_id=1, stale_after_s=2.0)
+    table2.update_position(2, 0.0, pos + [20.0, 0.0, 0.0], np.zeros(3))
+    _roundtrip(msgs[1:], table2)
+    assert table2.get(2).ray is None

@@ -603,3 +603,43 @@ def test_an_uncertainty_straddling_the_camera_reinitialises_from_the_detections(
         reasons.append(res.initialised_now or bool(res.accepted))
     assert any(reasons)  # re-initialised (or accepted) instead of rejecting forever
     assert np.linalg.norm(ukf.pos_ned_m - p) < 2.0
+
+
+def test_a_shared_ray_is_the_senders_detection_seen_by_a_virtual_camera():
+    """``ray_observation``: the ray's points project to the principal point of a camera at its origin
+    looking along it; with the neighbours' rays (three cameras 120° apart, each seeing the target
+    noisy) the filter's error along one camera's line of sight is far below that camera's own."""
+    from swarm_ctl.estimation.target_ukf import ray_observation
+
+    o, pt = np.array([-80.0, 30.0, -50.0]), np.array([5.0, -2.0, 0.0])
+    obs = ray_observation(o, pt, 1.0, CAM)
+    for s in (0.3, 1.0, 2.5):
+        assert CAM.project(obs.R_NC.T @ (o + s * (pt - o) - o)) == pytest.approx([CAM.cu_px, CAM.cv_px])
+    assert obs.R_NC.T @ obs.R_NC == pytest.approx(np.eye(3))
+    with pytest.raises(EstimatorError):
+        ray_observation(o, o, 0.0, CAM)
+
+    def along_los_rms(shared: bool, seed: int = 3) -> float:
+        rng = np.random.default_rng(seed)
+        ukf = TargetUKF(EstimatorConfig(), CAM)
+        offs = camera_offsets(3)
+        err = []
+        for k in range(300):
+            t = k * DT
+            p, _ = cv_target(t)
+            own = observe(p, p + offs[0], t, rng)
+            batch = [own]
+            if shared:  # the neighbours' detections, as their rays
+                for off in offs[1:]:
+                    d = observe(p, p + off, t, rng)
+                    x = np.array([(d.uv_px[0] - CAM.cu_px) / CAM.fx_px,
+                                  (d.uv_px[1] - CAM.cv_px) / CAM.fy_px, 1.0])
+                    batch.append(ray_observation(p + off, p + off + 100.0 * (d.R_NC @ x), t, CAM))
+            ukf.update(batch, t)
+            if k >= 100:
+                u = -offs[0] / np.linalg.norm(offs[0])
+                err.append(float((ukf.pos_ned_m - p) @ u))
+        return float(np.sqrt(np.mean(np.square(err))))
+
+    alone, shared = along_los_rms(False), along_los_rms(True)
+    assert shared < 0.6 * alone, (alone, shared)
