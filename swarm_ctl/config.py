@@ -416,6 +416,12 @@ class DeadlinesConfig(_Section):
 MISSION_SECTION_DEFAULTS: dict[str, dict[str, Any]] = {
     # a mission's detector reports a box centre: a car's (1.5 m high) is ≈ 0.75 m above its ground point
     "estimator": {"detection_height_m": 0.75},
+    # issue 10, measured on the follow benchmark (emulator and real PX4 SITL, docs/RESULTS.md): a
+    # vehicle flies real limits and lags — the pure core keeps the paper's law
+    "control": {"altitude_decoupled": True, "depth_budget": "shared", "depth_reference": "ring",
+                "gimbal_centring_gain": 3.0, "gimbal_lambda_gain": 2.0},
+    "camera": {"gimbal_pitch_integrate": True, "gimbal_yaw_lock": True},
+    "swarm": {"spread_brake_accel_m_s2": 2.5},
 }
 
 
@@ -426,6 +432,9 @@ class MissionConfig(CoreConfig):
 
     vehicles: list[VehicleEndpointConfig] = Field(min_length=1)
     estimator: EstimatorConfig = EstimatorConfig(**MISSION_SECTION_DEFAULTS["estimator"])
+    control: ControlConfig = ControlConfig(**MISSION_SECTION_DEFAULTS["control"])
+    camera: CameraConfig = CameraConfig(**MISSION_SECTION_DEFAULTS["camera"])
+    swarm: SwarmConfig = SwarmConfig(**MISSION_SECTION_DEFAULTS["swarm"])
     altitude_m: float | None = Field(None, gt=0, description="default control.altitude_m")
     end_action: FailsafeAction = "land"
     failsafe: FailsafeConfig = FailsafeConfig()
@@ -441,7 +450,7 @@ class MissionConfig(CoreConfig):
                            "and refuse a vehicle that does not sign; needs bus.signing")
     accept_airborne: bool = Field(True, description="an already-flying vehicle skips arm/take-off")
     takeoff_prestream: bool = Field(
-        False, description="stream setpoints (run the control loop) from the take-off command on, so that "
+        True, description="stream setpoints (run the control loop) from the take-off command on, so that "
         "OFFBOARD is requested as soon as takeoff_handover_m is reached instead of streaming "
         "deadlines.offboard_prestream_s after it (PX4 ignores setpoints outside OFFBOARD)")
     takeoff_handover_m: float = Field(
