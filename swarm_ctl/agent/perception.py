@@ -41,6 +41,7 @@ from swarm_ctl.estimation.target_ukf import (
     TargetEstimate,
     TargetUKF,
     ground_point_pixel,
+    observation_ray_ned,
     ray_observation,
 )
 from swarm_ctl.geometry.camera import PinholeCamera
@@ -223,10 +224,7 @@ class Perception:
         if (det is None or obs is None or det.t_s <= self._ray_sent_t or t - det.t_s > 0.5 * dt_s
                 or not self.cfg.bus.share_detections):
             return None
-        uv = np.asarray(det.uv_px, float)
-        d_cam = np.array([(uv[0] - self.camera.cu_px) / self.camera.fx_px,
-                          (uv[1] - self.camera.cv_px) / self.camera.fy_px, 1.0])
-        u = obs.R_NC @ (d_cam / np.linalg.norm(d_cam))
+        u = observation_ray_ned(obs, self.camera)
         rng = float(np.linalg.norm(self.ukf.pos_ned_m - obs.cam_pos_ned_m)) if self.have_estimate else 100.0
         if not np.isfinite(u).all() or not math.isfinite(rng):
             return None

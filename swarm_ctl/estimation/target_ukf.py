@@ -250,6 +250,12 @@ def cv_predict(mean, cov, dt_s: float, accel_noise_m_s2: float) -> tuple[np.ndar
     return F @ x, F @ P @ F.T + cv_process_noise(dt_s, accel_noise_m_s2)
 
 
+def observation_ray_ned(obs: CameraObservation, camera: PinholeCamera) -> np.ndarray:
+    """Unit ray direction in NED through the detection: ``R_NC [x1, x2, 1] / ‖·‖``."""
+    d = obs.R_NC @ np.append(camera.normalized(obs.uv_px), 1.0)
+    return d / np.linalg.norm(d)
+
+
 def ray_observation(origin_ned_m, point_ned_m, t_s: float, camera: PinholeCamera) -> CameraObservation:
     """A detection ray (another camera's, shared over the bus) as an observation of a virtual camera
     at ``origin_ned_m`` looking along it, the target at its principal point::
@@ -501,11 +507,6 @@ class TargetUKF:
             raise EstimatorError(f"{name} must be a positive finite scalar or (3,), got {value!r}")
         return arr
 
-    def _ray_ned(self, obs: CameraObservation) -> np.ndarray:
-        """Unit ray direction in NED through the detection: ``R_NC [x1, x2, 1] / ‖·‖``."""
-        d = obs.R_NC @ np.append(self.camera.normalized(obs.uv_px), 1.0)
-        return d / np.linalg.norm(d)
-
     def initialise_from_observation(self, obs: CameraObservation | Sequence[CameraObservation]) -> None:
         """Initialise from detections: one -> intersection of its ray with the plane of the detected
         point ``d = ground_down_m − detection_height_m``; several -> least-squares intersection of their rays
@@ -521,7 +522,7 @@ class TargetUKF:
         if not all(o.finite() for o in seq):
             raise DegenerateGeometry(REASON_NONFINITE, "observation has non-finite values")
         t_s = max(o.t_s for o in seq)
-        rays = [self._ray_ned(o) for o in seq]
+        rays = [observation_ray_ned(o, self.camera) for o in seq]
         sig_p = self.cfg.init_pos_sigma_m
         p = None
         sigmas = np.array([sig_p, sig_p, sig_p])

@@ -609,7 +609,7 @@ def test_a_shared_ray_is_the_senders_detection_seen_by_a_virtual_camera():
     """``ray_observation``: the ray's points project to the principal point of a camera at its origin
     looking along it; with the neighbours' rays (three cameras 120° apart, each seeing the target
     noisy) the filter's error along one camera's line of sight is far below that camera's own."""
-    from swarm_ctl.estimation.target_ukf import ray_observation
+    from swarm_ctl.estimation.target_ukf import observation_ray_ned, ray_observation
 
     o, pt = np.array([-80.0, 30.0, -50.0]), np.array([5.0, -2.0, 0.0])
     obs = ray_observation(o, pt, 1.0, CAM)
@@ -632,9 +632,8 @@ def test_a_shared_ray_is_the_senders_detection_seen_by_a_virtual_camera():
             if shared:  # the neighbours' detections, as their rays
                 for off in offs[1:]:
                     d = observe(p, p + off, t, rng)
-                    x = np.array([(d.uv_px[0] - CAM.cu_px) / CAM.fx_px,
-                                  (d.uv_px[1] - CAM.cv_px) / CAM.fy_px, 1.0])
-                    batch.append(ray_observation(p + off, p + off + 100.0 * (d.R_NC @ x), t, CAM))
+                    ray = 100.0 * observation_ray_ned(d, CAM)
+                    batch.append(ray_observation(p + off, p + off + ray, t, CAM))
             ukf.update(batch, t)
             if k >= 100:
                 u = -offs[0] / np.linalg.norm(offs[0])
