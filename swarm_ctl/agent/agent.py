@@ -58,7 +58,7 @@ from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafetyInputs
 from swarm_ctl.agent.stats import RECENT_WINDOW_S, AgentStats, LoopTiming
 from swarm_ctl.agent.steplog import StepLogger, paper_errors
 from swarm_ctl.config import MissionConfig, VehicleEndpointConfig
-from swarm_ctl.control.yaw import yaw_setpoint_sent, yaw_setpoint_step
+from swarm_ctl.control.yaw import IntegratedYaw
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout, SwarmCtlError
 from swarm_ctl.link.mavsdk_link import open_vehicle_link
 from swarm_ctl.link.signing import vehicle_link_key
@@ -130,8 +130,8 @@ class VehicleAgent:
         self._home_d_m = 0.0
         self._home_ned_m = np.zeros(3)  # home in the local frame (the geofence is about home)
         self._stop = asyncio.Event()
-        self._yaw_sp: float | None = None  # control.yaw_setpoint 'angle': the integrated heading (rad)
-        self._yaw_sp_t = 0.0
+        # control.yaw_setpoint 'angle': the integrated heading
+        self._yaw_sp = IntegratedYaw(math.radians(cfg.control.yaw_setpoint_max_lead_deg))
         self._stopped = asyncio.Event()
         self._trigger = asyncio.Event()
         self._last_tick_t: float | None = None
@@ -523,17 +523,11 @@ class VehicleAgent:
         ctl = self.cfg.control
         yaw = self.link.state.yaw_rad
         if ctl.yaw_setpoint != "angle" or yaw is None or not math.isfinite(yaw_rate_rad_s):
-            self._yaw_sp = None
+            self._yaw_sp.reset()
             self.link.send_velocity_ned(vel_ned_m_s, yaw_rate_rad_s)
             return
-        now = self.clock.now()
-        dt = now - self._yaw_sp_t
-        prev = self._yaw_sp if 0.0 <= dt <= 1.0 else None  # a pause re-anchors on the measured heading
-        self._yaw_sp = yaw_setpoint_step(prev, float(yaw), yaw_rate_rad_s, dt,
-                                         math.radians(ctl.yaw_setpoint_max_lead_deg))
-        self._yaw_sp_t = now
-        self.link.send_velocity_ned(vel_ned_m_s, yaw_rate_rad_s,
-                                    yaw_setpoint_sent(self._yaw_sp, yaw_rate_rad_s, self.dt_s))
+        yaw_sent = self._yaw_sp.step(self.clock.now(), float(yaw), yaw_rate_rad_s, self.dt_s)
+        self.link.send_velocity_ned(vel_ned_m_s, yaw_rate_rad_s, yaw_sent)
 
     def _tick(self, t: float) -> None:
         """One control tick: perception → failsafe → control step → setpoints → log → bus."""

@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.config import CameraConfig, LimitsConfig
 from swarm_ctl.control.mount import MountKind, MountModel, gimbal_pitch_target, resolve_auto
-from swarm_ctl.control.yaw import yaw_setpoint_sent, yaw_setpoint_step
+from swarm_ctl.control.yaw import IntegratedYaw
 from swarm_ctl.errors import CommandError, LinkTimeout
 
 log = logging.getLogger(__name__)
@@ -66,8 +66,7 @@ class CameraMount:
         self._sent = (math.inf, -math.inf)  # (pitch sent, vehicle time)
         self.pitch_cmd_rad = cfg.pitch_rad  # last commanded gimbal pitch (output only, never the state)
         self._integrating = False  # pitch_cmd_rad holds a target to integrate from
-        self._yaw_sp: float | None = None  # camera.gimbal_yaw_lock: earth-frame camera yaw setpoint
-        self._yaw_sp_t = -math.inf
+        self._yaw_sp = IntegratedYaw(GIMBAL_YAW_MAX_LEAD_RAD)  # camera.gimbal_yaw_lock: earth-frame yaw
         #: the gimbal manager's cap_flags allow an earth-frame yaw lock (None: not announced yet)
         self.yaw_lock_capable: bool | None = None
 
@@ -176,14 +175,10 @@ class CameraMount:
         self.pitch_cmd_rad = gimbal_pitch_target(pitch_rad, pitch_rate_rad_s, dt_s, pmin, pmax, prev)
         self._integrating = True
         if self.yaw_locked and yaw_rad is not None and math.isfinite(yaw_rate_rad_s):
-            gap = t_s - self._yaw_sp_t
-            self._yaw_sp = yaw_setpoint_step(self._yaw_sp if 0.0 <= gap <= 1.0 else None, yaw_rad,
-                                             yaw_rate_rad_s, gap, GIMBAL_YAW_MAX_LEAD_RAD)
-            self._yaw_sp_t = t_s
+            yaw_sent = self._yaw_sp.step(t_s, yaw_rad, yaw_rate_rad_s, dt_s)
             with contextlib.suppress(ValueError):  # every tick: the yaw is the fast axis here
-                self.link.send_gimbal_attitude(self.pitch_cmd_rad,
-                                               yaw_setpoint_sent(self._yaw_sp, yaw_rate_rad_s, dt_s),
-                                               pitch_rate_rad_s, yaw_in_earth_frame=True)
+                self.link.send_gimbal_attitude(self.pitch_cmd_rad, yaw_sent, pitch_rate_rad_s,
+                                               yaw_in_earth_frame=True)
                 self._sent = (self.pitch_cmd_rad, t_s)
             return
         moved = abs(self.pitch_cmd_rad - self._sent[0]) > GIMBAL_RESEND_RAD

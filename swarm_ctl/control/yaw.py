@@ -17,7 +17,12 @@ limit, a wind-up, a mode change — never accumulates a backlog).
 
 from __future__ import annotations
 
+import math
+
 from swarm_ctl.geometry.frames import wrap_pi
+
+#: A pause longer than this (s) between two setpoints re-anchors the integrated yaw on the measured one.
+REANCHOR_AFTER_S = 1.0
 
 
 def yaw_setpoint_step(prev_sp_rad: float | None, yaw_rad: float, yaw_rate_rad_s: float, dt_s: float,
@@ -39,4 +44,26 @@ def yaw_setpoint_sent(sp_rad: float, yaw_rate_rad_s: float, dt_s: float) -> floa
     return float(wrap_pi(sp_rad + 0.5 * yaw_rate_rad_s * dt_s))
 
 
-__all__ = ["yaw_setpoint_sent", "yaw_setpoint_step"]
+class IntegratedYaw:
+    """ψ_sp carried from one setpoint to the next (explicit times): :func:`yaw_setpoint_step` from the
+    previous one, re-anchored on the measured yaw after a pause (> :data:`REANCHOR_AFTER_S`, or time
+    running back) and after :meth:`reset`; :meth:`step` returns the angle to send
+    (:func:`yaw_setpoint_sent`)."""
+
+    def __init__(self, max_lead_rad: float) -> None:
+        self.max_lead_rad = max_lead_rad
+        self.sp_rad: float | None = None
+        self._t_s = -math.inf
+
+    def reset(self) -> None:
+        self.sp_rad = None
+
+    def step(self, t_s: float, yaw_rad: float, yaw_rate_rad_s: float, dt_next_s: float) -> float:
+        gap = t_s - self._t_s
+        prev = self.sp_rad if 0.0 <= gap <= REANCHOR_AFTER_S else None
+        self.sp_rad = yaw_setpoint_step(prev, yaw_rad, yaw_rate_rad_s, gap, self.max_lead_rad)
+        self._t_s = t_s
+        return yaw_setpoint_sent(self.sp_rad, yaw_rate_rad_s, dt_next_s)
+
+
+__all__ = ["REANCHOR_AFTER_S", "IntegratedYaw", "yaw_setpoint_sent", "yaw_setpoint_step"]

@@ -34,3 +34,16 @@ def test_clamped_to_the_lead_bound_and_wrapped():
 def test_sent_angle_leads_by_half_a_step():
     assert yaw_setpoint_sent(1.0, 0.4, 0.1) == pytest.approx(1.02)
     assert yaw_setpoint_sent(math.pi - 0.01, 1.0, 0.1) == pytest.approx(-math.pi + 0.04)
+
+
+def test_integrated_yaw_carries_the_setpoint_and_re_anchors_after_a_pause():
+    """IntegratedYaw: the first setpoint and one after a pause (> REANCHOR_AFTER_S) or a reset start at
+    the measured heading; in between the setpoint integrates the rate, sent half a step ahead."""
+    from swarm_ctl.control.yaw import REANCHOR_AFTER_S, IntegratedYaw
+
+    y = IntegratedYaw(B)
+    assert y.step(0.0, 1.0, 0.2, 0.1) == pytest.approx(1.0 + 0.01)
+    assert y.step(0.1, 0.9, 0.2, 0.1) == pytest.approx(1.02 + 0.01)  # integrates, not the measured 0.9
+    assert y.step(0.1 + REANCHOR_AFTER_S + 0.01, 0.5, 0.2, 0.1) == pytest.approx(0.5 + 0.01)
+    y.reset()
+    assert y.step(1.3, -0.3, 0.0, 0.1) == pytest.approx(-0.3)
