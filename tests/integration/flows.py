@@ -109,6 +109,7 @@ async def mavsdk_offboard_flow(v: Vehicle) -> dict:
         obs["north_5s_m"] = pv.position.north_m - start.position.north_m
         obs["east_drift_5s_m"] = abs(pv.position.east_m - start.position.east_m)
         obs["north_speed_5s_m_s"] = pv.velocity.north_m_s
+        obs["east_speed_5s_m_s"] = pv.velocity.east_m_s
 
         # body frame: forward along the heading
         await off.set_velocity_body(VelocityBodyYawspeed(0.0, 1.5, 0.0, 0.0))  # right = east at yaw 0

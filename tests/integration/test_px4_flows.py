@@ -65,7 +65,11 @@ def test_mavsdk_offboard_flow(kind):
     # PX4: 6.3-6.5 m (2 m/s step from hover) on an idle machine; 4.8 m measured on real PX4 SITL during
     # a full `make test` on 2 cores (the step starts later when PX4's loop is late)
     assert 4.0 < obs["north_5s_m"] < 8.0
-    assert obs["east_drift_5s_m"] < 1.0
+    # "flies north", not sideways: PX4 drifts 0.33-0.69 m east over the 10 m commanded on an idle machine and
+    # 1.0-1.19 m during `make test` (measured), so the bound is a track error of 0.2 rad, which a
+    # body/NED mix-up (≈ 10 m east) or an ignored setpoint still breaks
+    assert obs["east_drift_5s_m"] < 0.2 * 2.0 * 5.0
+    assert abs(obs["east_speed_5s_m_s"]) < 0.5
     assert 1.3 < obs["north_speed_5s_m_s"] < 2.1
     assert obs["body_right_3s_m"] > 0.5
     assert obs["position_reached"]
