@@ -190,10 +190,20 @@ class LimitsConfig(_Section):
 
 
 class EstimatorConfig(_Section):
-    """Target UKF (constant-velocity model in NED) noise and gating parameters."""
+    """Target UKF (NED) motion model, noise and gating parameters."""
 
+    motion_model: Literal["cv", "ca"] = Field(
+        "cv", description="'cv' = constant velocity [p, v] driven by white acceleration (accel_noise_m_s2); "
+        "'ca' = constant acceleration [p, v, a] driven by white jerk (jerk_noise_m_s3), which follows a "
+        "smoothly curving target without the CV model's lag and passes less detection noise into the "
+        "velocity (swarm_ctl.estimation.target_ukf)")
     pixel_noise_px: float = Field(2.0, gt=0, description="1-σ detection noise")
-    accel_noise_m_s2: float = Field(3.0, gt=0, description="white-acceleration process noise density")
+    accel_noise_m_s2: float = Field(
+        3.0, gt=0, description="'cv': white-acceleration process noise density (also propagates the "
+        "[p, v] estimates neighbours share)")
+    jerk_noise_m_s3: float = Field(0.5, gt=0, description="'ca': white-jerk process noise density")
+    init_accel_sigma_m_s2: float = Field(
+        2.0, gt=0, description="'ca': 1-σ of the acceleration at initialisation")
     gate_chi2: float = Field(13.8, gt=0, description="Mahalanobis² gate (13.8 = 99.9% for 2 dof)")
     stale_after_s: float = Field(0.5, gt=0, description="detections older than this are rejected")
     ground_prior: bool = Field(True, description="target on the ground plane (down = ground_down_m)")
@@ -415,7 +425,10 @@ class DeadlinesConfig(_Section):
 #: with ``estimator: {accel_noise_m_s2: 1}`` keeps detection_height_m 0.75).
 MISSION_SECTION_DEFAULTS: dict[str, dict[str, Any]] = {
     # a mission's detector reports a box centre: a car's (1.5 m high) is ≈ 0.75 m above its ground point
-    "estimator": {"detection_height_m": 0.75},
+    "estimator": {"detection_height_m": 0.75,
+                  # a car follows curves, smoothly: the CA model follows them without the CV model's lag and
+                  # feeds forward a velocity with ≈ 3× less detection noise (issue 10, docs/EST.md)
+                  "motion_model": "ca"},
     # issue 10, measured on the follow benchmark (emulator and real PX4 SITL, docs/RESULTS.md): a
     # vehicle flies real limits and lags — the pure core keeps the paper's law
     "control": {"altitude_decoupled": True, "depth_budget": "shared", "depth_reference": "ring",

@@ -630,7 +630,7 @@ class VehicleAgent:
         status = (mavlink2.MAV_STATE_CRITICAL if self.decision.mode in (Mode.LINK_LOST, Mode.END)
                   else mavlink2.MAV_STATE_ACTIVE)
         own = OwnState(pos, vel, yaw, ukf.pos_ned_m if have else None, ukf.vel_ned_m_s if have else None,
-                       ukf.P if have else None, sees, PHASE_CODES[self.phase], status, ray)
+                       ukf.P_pv if have else None, sees, PHASE_CODES[self.phase], status, ray)
         self.bus.publish(own, int(t * 1000))
 
 

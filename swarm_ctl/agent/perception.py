@@ -258,7 +258,7 @@ class Perception:
         ukf = self.ukf
         gap = max(t - (self.confirmed_t or t), 0.0)
         speed = float(np.linalg.norm(self.confirmed_vel_ned_m_s))
-        P = np.array(ukf.P, float)
+        P = ukf.P_pv
         cov = np.zeros((6, 6))
         cov[:3, :3] = P[:3, :3] + (speed * gap) ** 2 * np.eye(3)
         cov[3:, 3:] = P[3:, 3:]

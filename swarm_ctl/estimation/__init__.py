@@ -9,6 +9,8 @@ from swarm_ctl.estimation.target_ukf import (
     covariance_intersection,
     cv_predict,
     ground_point_pixel,
+    kinematic_predict,
+    partial_covariance_intersection,
     ray_observation,
 )
 
@@ -21,5 +23,7 @@ __all__ = [
     "covariance_intersection",
     "cv_predict",
     "ground_point_pixel",
+    "kinematic_predict",
+    "partial_covariance_intersection",
     "ray_observation",
 ]

@@ -1,14 +1,28 @@
 """Target estimator: an unscented Kalman filter (filterpy) on pixel detections from known-pose cameras.
 
-State (NED, m and m/s)::
+State (NED, m, m/s and m/s²)::
 
-    x = [n, e, d, v_n, v_e, v_d]
+    x = [n, e, d, v_n, v_e, v_d]                      motion_model 'cv' (6)
+    x = [n, e, d, v_n, v_e, v_d, a_n, a_e, a_d]       motion_model 'ca' (9)
 
-Process model — constant velocity driven by continuous white acceleration of power spectral
+Process model 'cv' — constant velocity driven by continuous white acceleration of power spectral
 density ``q = σ_a²`` per axis (``σ_a = EstimatorConfig.accel_noise_m_s2``)::
 
     x(t+Δt) = F x(t),   F = [[I, Δt·I], [0, I]]
     Q(Δt)   = q · [[Δt³/3 · I, Δt²/2 · I], [Δt²/2 · I, Δt · I]]
+
+Process model 'ca' — constant acceleration driven by continuous white jerk, ``q = σ_j²``
+(``σ_j = jerk_noise_m_s3``)::
+
+    F = [[I, Δt·I, Δt²/2·I], [0, I, Δt·I], [0, 0, I]]
+    Q = q · [[Δt⁵/20, Δt⁴/8, Δt³/6], [Δt⁴/8, Δt³/3, Δt²/2], [Δt³/6, Δt²/2, Δt]] ⊗ I
+
+A car on a curving road changes its acceleration slowly: the CA model follows it without the CV
+model's lag, and its velocity — an integral of the estimated acceleration — carries much less
+detection noise (a figure-eight at 3.5–7.4 m/s, 3 cameras at 10 Hz: velocity jitter at
+0.25–0.9 Hz ≈ 3× lower than CV with σ_a = 3, docs/EST.md).  What neighbours share stays
+``[p, v]`` (FOLLOW_TARGET); a 9-state filter fuses it on its ``[p, v]`` block
+(:func:`partial_covariance_intersection`).
 
 Why constant velocity: a ground vehicle's acceleration is unknown and bounded; the CV model with
 white-acceleration noise is the standard minimal model that still estimates the velocity the
@@ -69,7 +83,8 @@ from swarm_ctl.geometry.frames import ned_to_camera
 
 log = logging.getLogger(__name__)
 
-DIM_X = 6
+DIM_X = 6      # [p, v]: the CV state and what neighbours share
+DIM_X_CA = 9   # [p, v, a]
 
 #: Rejection reasons (machine-readable tags in :class:`Rejection`).
 REASON_NONFINITE = "nonfinite"
@@ -205,7 +220,8 @@ class UpdateResult:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class TargetEstimate:
-    """Snapshot of the estimate at ``t_s``: ``mean`` (6,) = [p_ned_m, v_ned_m_s], ``cov`` (6, 6)."""
+    """Snapshot of the estimate at ``t_s``: ``mean`` (6,) = [p_ned_m, v_ned_m_s] or (9,) with the
+    acceleration, ``cov`` (n, n)."""
 
     t_s: float
     mean: np.ndarray
@@ -217,7 +233,7 @@ class TargetEstimate:
 
     @property
     def vel_ned_m_s(self) -> np.ndarray:
-        return self.mean[3:]
+        return self.mean[3:6]
 
 
 # --- pure model functions -------------------------------------------------------------------------
@@ -226,6 +242,19 @@ def cv_transition(dt_s: float) -> np.ndarray:
     F = np.eye(DIM_X)
     F[0, 3] = F[1, 4] = F[2, 5] = dt_s
     return F
+
+
+def ca_transition(dt_s: float) -> np.ndarray:
+    """``F(Δt) = [[I, Δt I, Δt²/2 I], [0, I, Δt I], [0, 0, I]]`` (9, 9)."""
+    return np.kron(np.array([[1.0, dt_s, 0.5 * dt_s**2], [0.0, 1.0, dt_s], [0.0, 0.0, 1.0]]), np.eye(3))
+
+
+def ca_process_noise(dt_s: float, jerk_noise_m_s3: float) -> np.ndarray:
+    """``Q = σ_j² [[Δt⁵/20, Δt⁴/8, Δt³/6], [Δt⁴/8, Δt³/3, Δt²/2], [Δt³/6, Δt²/2, Δt]] ⊗ I`` (9, 9),
+    continuous white jerk."""
+    t = dt_s
+    q = np.array([[t**5 / 20, t**4 / 8, t**3 / 6], [t**4 / 8, t**3 / 3, t**2 / 2], [t**3 / 6, t**2 / 2, t]])
+    return np.kron(jerk_noise_m_s3**2 * q, np.eye(3))
 
 
 _Q_PP = np.kron(np.array([[1.0, 0.0], [0.0, 0.0]]), np.eye(3))
@@ -248,6 +277,19 @@ def cv_predict(mean, cov, dt_s: float, accel_noise_m_s2: float) -> tuple[np.ndar
         raise EstimatorError(f"dt_s must be finite and >= 0, got {dt_s!r}")
     F = cv_transition(dt_s)
     return F @ x, F @ P @ F.T + cv_process_noise(dt_s, accel_noise_m_s2)
+
+
+def kinematic_predict(mean, cov, dt_s: float, cfg: EstimatorConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Linear prediction ``(F x, F P Fᵀ + Q)`` of a [p, v] (6) estimate with the CV model
+    (:func:`cv_predict`) or of a [p, v, a] (9) one with the CA model (σ_j = ``jerk_noise_m_s3``)."""
+    if np.shape(mean) == (DIM_X,):
+        return cv_predict(mean, cov, dt_s, cfg.accel_noise_m_s2)
+    x = _check_vec("mean", mean, DIM_X_CA)
+    P = _check_cov("cov", cov, DIM_X_CA)
+    if not (math.isfinite(dt_s) and dt_s >= 0):
+        raise EstimatorError(f"dt_s must be finite and >= 0, got {dt_s!r}")
+    F = ca_transition(dt_s)
+    return F @ x, F @ P @ F.T + ca_process_noise(dt_s, cfg.jerk_noise_m_s3)
 
 
 def observation_ray_ned(obs: CameraObservation, camera: PinholeCamera) -> np.ndarray:
@@ -370,17 +412,49 @@ def covariance_intersection(mean_a, cov_a, mean_b, cov_b) -> tuple[np.ndarray, n
     return x, P, w
 
 
-class _VectorisedUKF(UnscentedKalmanFilter):
-    """filterpy's UKF with the process sigma points propagated in one matrix product (linear CV model)."""
+def partial_covariance_intersection(mean_a, cov_a, mean_b, cov_b) -> tuple[np.ndarray, np.ndarray, float]:
+    """Fuse an estimate ``b`` (m,) of the first m components of a state ``a`` (n,) — a neighbour's
+    [p, v] share into a [p, v, a] filter: covariance intersection on the shared block, the rest
+    carried by its regression on that block (b says nothing about it)::
 
-    def compute_process_sigmas(self, dt, fx=None, **fx_args):  # filterpy signature; fx is fixed (CV)
+        (x₁', P₁₁', ω) = CI(x_a,1, P_a,11; x_b, P_b)                   (covariance_intersection)
+        G = P_a,21 P_a,11⁻¹
+        x₂' = x_a,2 + G (x₁' − x_a,1)
+        P₂₁' = G P₁₁',   P₂₂' = P_a,22 − G P_a,12 + G P₁₁' Gᵀ
+
+    Defined for every ω ∈ [0, 1] (ω = 0: b replaces the block). Returns ``(x, P, ω)``."""
+    xa = np.asarray(mean_a, dtype=float)
+    xb = np.asarray(mean_b, dtype=float)
+    if xa.ndim != 1 or xb.ndim != 1 or not 1 <= xb.shape[0] <= xa.shape[0]:
+        raise EstimatorError(f"mean_b must be a vector no longer than mean_a, got {xb.shape} and {xa.shape}")
+    n, m = xa.shape[0], xb.shape[0]
+    xa = _check_vec("mean_a", xa, n)
+    Pa = _check_cov("cov_a", cov_a, n)
+    x1, P11, w = covariance_intersection(xa[:m], Pa[:m, :m], xb, cov_b)
+    G = np.linalg.solve(Pa[:m, :m], Pa[:m, m:]).T
+    x = np.concatenate([x1, xa[m:] + G @ (x1 - xa[:m])])
+    P = np.empty((n, n))
+    P[:m, :m] = P11
+    P[m:, :m] = G @ P11
+    P[:m, m:] = P[m:, :m].T
+    P[m:, m:] = Pa[m:, m:] - G @ Pa[:m, m:] + G @ P11 @ G.T
+    return x, 0.5 * (P + P.T), w
+
+
+class _VectorisedUKF(UnscentedKalmanFilter):
+    """filterpy's UKF with the process sigma points propagated in one matrix product (a linear
+    kinematic model: ``transition`` = :func:`cv_transition` or :func:`ca_transition`)."""
+
+    transition = staticmethod(cv_transition)
+
+    def compute_process_sigmas(self, dt, fx=None, **fx_args):  # filterpy signature; fx is linear
         sigmas = self.points_fn.sigma_points(self.x, self.P)
         # X_f = X Fᵀ (each row is a sigma point)
-        self.sigmas_f = sigmas @ cv_transition(dt).T
+        self.sigmas_f = sigmas @ self.transition(dt).T
 
 
-def _fx_cv(x: np.ndarray, dt: float) -> np.ndarray:
-    return cv_transition(dt) @ x
+def _fx_unused(x: np.ndarray, dt: float) -> np.ndarray:  # _VectorisedUKF propagates the sigma points
+    raise AssertionError("unused")
 
 
 def _hx_unused(x: np.ndarray) -> np.ndarray:  # the update is done in TargetUKF._update_group
@@ -415,9 +489,13 @@ class TargetUKF:
         self.cfg = cfg
         self.camera = camera
         self._det_offset_ned = np.array([0.0, 0.0, -float(cfg.detection_height_m)])  # detected − ground point
-        points = _VectorisedSigmaPoints(DIM_X, _ALPHA, _BETA, _KAPPA)
-        self._ukf = _VectorisedUKF(dim_x=DIM_X, dim_z=2, dt=0.1, hx=_hx_unused, fx=_fx_cv, points=points,
-                                   sqrt_fn=_upper_cholesky)
+        #: state dimension: 6 = [p, v] ('cv'), 9 = [p, v, a] ('ca')
+        self.dim_x = DIM_X_CA if cfg.motion_model == "ca" else DIM_X
+        points = _VectorisedSigmaPoints(self.dim_x, _ALPHA, _BETA, _KAPPA)
+        self._ukf = _VectorisedUKF(dim_x=self.dim_x, dim_z=2, dt=0.1, hx=_hx_unused, fx=_fx_unused,
+                                   points=points, sqrt_fn=_upper_cholesky)
+        if self.dim_x == DIM_X_CA:
+            self._ukf.transition = ca_transition
         self._wm = points.Wm
         self._wc = points.Wc
         self._t_s = 0.0
@@ -440,7 +518,7 @@ class TargetUKF:
 
     @property
     def x(self) -> np.ndarray:
-        """State (6,) = [n, e, d, v_n, v_e, v_d] (copy)."""
+        """State (dim_x,) = [n, e, d, v_n, v_e, v_d(, a_n, a_e, a_d)] (copy)."""
         return self._ukf.x.copy()
 
     @property
@@ -449,12 +527,22 @@ class TargetUKF:
 
     @property
     def vel_ned_m_s(self) -> np.ndarray:
-        return self._ukf.x[3:].copy()
+        return self._ukf.x[3:6].copy()
+
+    @property
+    def accel_ned_m_s2(self) -> np.ndarray:
+        """Estimated acceleration (3,); zeros for the CV model."""
+        return self._ukf.x[6:9].copy() if self.dim_x == DIM_X_CA else np.zeros(3)
 
     @property
     def P(self) -> np.ndarray:
-        """State covariance (6, 6) (copy)."""
+        """State covariance (dim_x, dim_x) (copy)."""
         return self._ukf.P.copy()
+
+    @property
+    def P_pv(self) -> np.ndarray:
+        """Covariance of [p, v] (6, 6) (copy) — what is shared with neighbours."""
+        return self._ukf.P[:DIM_X, :DIM_X].copy()
 
     @property
     def pos_sigma_m(self) -> np.ndarray:
@@ -463,7 +551,7 @@ class TargetUKF:
 
     @property
     def vel_sigma_m_s(self) -> np.ndarray:
-        return np.sqrt(np.diag(self._ukf.P)[3:])
+        return np.sqrt(np.diag(self._ukf.P)[3:6])
 
     @property
     def trace_pos_m2(self) -> float:
@@ -471,7 +559,8 @@ class TargetUKF:
 
     @property
     def trace_P(self) -> float:
-        return float(np.trace(self._ukf.P))
+        """Trace of the [p, v] covariance (the same quantity for both motion models)."""
+        return float(np.trace(self._ukf.P[:DIM_X, :DIM_X]))
 
     def estimate(self) -> TargetEstimate:
         """Snapshot (mean, covariance, time) — what a vehicle shares with its neighbours."""
@@ -491,10 +580,19 @@ class TargetUKF:
         self.set_state(np.concatenate([p, v]), np.diag(np.concatenate([ps, vs]) ** 2), t_s)
 
     def set_state(self, mean, cov, t_s: float) -> None:
-        """Overwrite the estimate (e.g. with a fused one); marks the filter initialised."""
+        """Overwrite the estimate (e.g. with a fused one); marks the filter initialised.  A [p, v]
+        (6) state given to the CA filter starts at zero acceleration, σ = ``init_accel_sigma_m_s2``."""
         self._gated_streak = 0
-        self._ukf.x = _check_vec("mean", mean, DIM_X).copy()
-        self._ukf.P = _check_cov("cov", cov, DIM_X).copy()
+        n = self.dim_x
+        if n == DIM_X_CA and np.shape(mean) == (DIM_X,):
+            x = np.zeros(n)
+            x[:DIM_X] = _check_vec("mean", mean, DIM_X)
+            P = np.eye(n) * self.cfg.init_accel_sigma_m_s2**2
+            P[:DIM_X, :DIM_X] = _check_cov("cov", cov, DIM_X)
+            self._ukf.x, self._ukf.P = x, P
+        else:
+            self._ukf.x = _check_vec("mean", mean, n).copy()
+            self._ukf.P = _check_cov("cov", cov, n).copy()
         self._t_s = float(t_s)
         self._initialised = True
         self._sigmas_fresh = False
@@ -561,7 +659,7 @@ class TargetUKF:
 
     # --- predict ------------------------------------------------------------------------------
     def predict(self, t_s: float) -> None:
-        """Propagate to absolute time ``t_s`` (≥ current time; equal -> no-op) with the CV model."""
+        """Propagate to absolute time ``t_s`` (≥ current time; equal -> no-op) with the motion model."""
         self._require_initialised("predict")
         t_s = float(t_s)
         if not math.isfinite(t_s):
@@ -571,7 +669,8 @@ class TargetUKF:
             raise EstimatorError(f"time went backwards: predict to {t_s} s, estimate at {self._t_s} s")
         if dt <= 0.0:
             return
-        self._ukf.Q = cv_process_noise(dt, self.cfg.accel_noise_m_s2)
+        self._ukf.Q = (ca_process_noise(dt, self.cfg.jerk_noise_m_s3) if self.dim_x == DIM_X_CA
+                       else cv_process_noise(dt, self.cfg.accel_noise_m_s2))
         self._ukf.predict(dt=dt)
         self._t_s = t_s
         self._sigmas_fresh = True  # filterpy left the sigma points of the prior in sigmas_f
@@ -694,7 +793,7 @@ class TargetUKF:
         """One stacked UKF update at the current time (all ``group`` observations taken now)."""
         ukf = self._ukf
         x, P = ukf.x, ukf.P
-        # sigma points of (x, P), shape (13, 6); predict() already computed them
+        # sigma points of (x, P), shape (2n + 1, n); predict() already computed them
         sigmas = ukf.sigmas_f if self._sigmas_fresh else ukf.points_fn.sigma_points(x, P)
         n_cam = len(group)
         rejected: list[Rejection] = []
@@ -782,8 +881,10 @@ class TargetUKF:
     def fuse(self, other: TargetEstimate) -> float:
         """Fuse a neighbour's shared estimate by covariance intersection; returns ω.
 
-        The older of the two is first propagated with :func:`cv_predict` to the newer time (the
-        local filter is advanced with :meth:`predict` if the neighbour's estimate is newer).
+        The older of the two is first propagated with :func:`kinematic_predict` to the newer time
+        (the local filter is advanced with :meth:`predict` if the neighbour's estimate is newer).  A
+        [p, v] estimate fuses into a [p, v, a] filter on that block
+        (:func:`partial_covariance_intersection`).
         """
         self._require_initialised("fuse")
         if not isinstance(other, TargetEstimate):
@@ -792,8 +893,13 @@ class TargetUKF:
         if other.t_s > self._t_s:
             self.predict(other.t_s)
         elif other.t_s < self._t_s:
-            mean, cov = cv_predict(mean, cov, self._t_s - other.t_s, self.cfg.accel_noise_m_s2)
-        x, P, w = covariance_intersection(self._ukf.x, self._ukf.P, mean, cov)
+            mean, cov = kinematic_predict(mean, cov, self._t_s - other.t_s, self.cfg)
+        if np.shape(mean) == (self.dim_x,):
+            x, P, w = covariance_intersection(self._ukf.x, self._ukf.P, mean, cov)
+        elif np.shape(mean) == (DIM_X,):
+            x, P, w = partial_covariance_intersection(self._ukf.x, self._ukf.P, mean, cov)
+        else:
+            raise EstimatorError(f"fuse() needs a (6,) or ({self.dim_x},) estimate, got {np.shape(mean)}")
         self._ukf.x, self._ukf.P = x, P
         self._sigmas_fresh = False
         return w

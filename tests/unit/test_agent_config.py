@@ -38,6 +38,14 @@ def test_mission_defaults_survive_a_section_given_in_part():
     part = validate(MissionConfig, {"vehicles": ONE, "estimator": {"accel_noise_m_s2": 1.0}})
     assert whole.estimator.detection_height_m == part.estimator.detection_height_m == 0.75
     assert part.estimator.accel_noise_m_s2 == 1.0
+    # the mission's target model is CA, the paper case's CV; a file can set it back, a typo is named
+    assert whole.estimator.motion_model == part.estimator.motion_model == "ca"
+    assert CoreConfig().estimator.motion_model == "cv"
+    back = validate(MissionConfig, {"vehicles": ONE, "estimator": {"motion_model": "cv"}})
+    assert back.estimator.motion_model == "cv"
+    with pytest.raises(ConfigError) as exc:
+        validate(MissionConfig, {"vehicles": ONE, "estimator": {"motion_model": "imm"}})
+    assert exc.value.field == "estimator.motion_model"
     explicit = validate(MissionConfig, {"vehicles": ONE, "estimator": {"detection_height_m": 0.0}})
     assert explicit.estimator.detection_height_m == 0.0
     with pytest.raises(ConfigError) as exc:

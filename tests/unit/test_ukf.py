@@ -15,10 +15,14 @@ from swarm_ctl.estimation.target_ukf import (
     CameraObservation,
     TargetEstimate,
     TargetUKF,
+    ca_process_noise,
+    ca_transition,
     covariance_intersection,
     cv_predict,
     cv_process_noise,
     cv_transition,
+    kinematic_predict,
+    partial_covariance_intersection,
 )
 from swarm_ctl.geometry.frames import look_at_yaw_pitch, ned_to_camera, rot_ned_from_camera
 
@@ -642,3 +646,131 @@ def test_a_shared_ray_is_the_senders_detection_seen_by_a_virtual_camera():
 
     alone, shared = along_los_rms(False), along_los_rms(True)
     assert shared < 0.6 * alone, (alone, shared)
+
+
+# --- constant-acceleration model ('ca') -------------------------------------------------------------
+CA = EstimatorConfig(motion_model="ca")
+
+
+def figure_eight(t: float, a_m: float = 50.0, lap_s: float = 60.0) -> tuple[np.ndarray, np.ndarray]:
+    """Issue 10's course: x = A sin ωt, y = (A/2) sin 2ωt (3.5–7.4 m/s)."""
+    w = 2 * math.pi / lap_s
+    p = np.array([a_m * math.sin(w * t), 0.5 * a_m * math.sin(2 * w * t), 0.0])
+    v = np.array([a_m * w * math.cos(w * t), a_m * w * math.cos(2 * w * t), 0.0])
+    return p, v
+
+
+def test_ca_process_noise_is_additive_over_split_intervals():
+    Q = ca_process_noise(0.3, 0.7)
+    F2 = ca_transition(0.2)
+    Q_split = F2 @ ca_process_noise(0.1, 0.7) @ F2.T + ca_process_noise(0.2, 0.7)
+    np.testing.assert_allclose(Q, Q_split, atol=1e-12)
+    np.testing.assert_allclose(ca_transition(0.3), ca_transition(0.1) @ F2, atol=1e-12)
+
+
+def test_ca_prediction_equals_linear_kf_prediction():
+    rng = np.random.default_rng(3)
+    ukf = TargetUKF(CA, CAM)
+    assert ukf.dim_x == 9
+    x0 = np.array([1.0, -2.0, 0.0, 3.0, 1.0, 0.0, 0.5, -0.2, 0.0])
+    P0 = _random_spd(rng, 9, 0.5)
+    ukf.set_state(x0, P0, 1.0)
+    ukf.predict(1.37)
+    x_kf, P_kf = kinematic_predict(x0, P0, 0.37, CA)
+    np.testing.assert_allclose(ukf.x, x_kf, atol=1e-9)
+    np.testing.assert_allclose(ukf.P, P_kf, atol=1e-9)
+    np.testing.assert_allclose(ukf.accel_ned_m_s2, [0.5, -0.2, 0.0], atol=1e-12)
+
+
+def test_ca_follows_a_figure_eight_with_less_velocity_error_and_jitter_than_cv():
+    """Three cameras, 2 px noise at 10 Hz, the issue-10 course: the CA model's velocity error and its
+    tick-to-tick change (what the controller feeds forward) are well below the CV model's."""
+    offsets = camera_offsets(3)
+    result = {}
+    for cfg in (EstimatorConfig(), CA):
+        rng = np.random.default_rng(7)
+        ukf = TargetUKF(cfg, CAM)
+        p0, v0 = figure_eight(0.0)
+        ukf.initialise(p0, v0, 0.0, pos_sigma_m=2.0, vel_sigma_m_s=1.0)
+        _, vel_err, _ = run(ukf, figure_eight, offsets, rng, 900)
+        e = vel_err[300:]  # after 30 s
+        result[cfg.motion_model] = (rms(e), rms(np.diff(e, axis=0)))
+    (cv_err, cv_step), (ca_err, ca_step) = result["cv"], result["ca"]
+    assert ca_err < 0.6 * cv_err, result
+    assert ca_step < 0.5 * cv_step, result
+    assert ca_err < 0.5, result
+
+
+def test_ca_nees_is_consistent_over_seeds():
+    """Truth drawn from the CA + white-jerk model; 3 cameras, no ground prior: NEES (9 dof) in band."""
+    cfg = EstimatorConfig(motion_model="ca", ground_prior=False, jerk_noise_m_s3=1.0)
+    nees = []
+    for seed in range(12):
+        rng = np.random.default_rng(300 + seed)
+        x = np.array([0.0, 0.0, 0.0, 4.0, -2.0, 0.0, 0.3, 0.1, 0.0])
+        Lq = np.linalg.cholesky(ca_process_noise(DT, cfg.jerk_noise_m_s3))
+        F = ca_transition(DT)
+        ukf = TargetUKF(cfg, CAM)
+        P0 = np.diag([3.0, 3.0, 3.0, 2.0, 2.0, 2.0, 1.0, 1.0, 1.0]) ** 2
+        ukf.set_state(x + np.linalg.cholesky(P0) @ rng.normal(size=9), P0, 0.0)
+        for k in range(1, 80):
+            x = F @ x + Lq @ rng.normal(size=9)
+            obs = [observe(x[:3], x[:3] + off, k * DT, rng) for off in camera_offsets(3)]
+            ukf.update(obs, k * DT)
+            if k >= 40:
+                e = ukf.x - x
+                nees.append(float(e @ np.linalg.solve(ukf.P, e)))
+    mean_nees = float(np.mean(nees))
+    assert 6.5 < mean_nees < 12.0, mean_nees
+
+
+def test_partial_covariance_intersection_is_consistent_and_reduces_to_ci():
+    rng = np.random.default_rng(61)
+    worst = math.inf
+    for _ in range(40):
+        # joint error covariance of a 9-state a and a 6-state b; b's error correlates with a's [p, v] error
+        # (shared detections), not with the part of a's acceleration error that [p, v] does not explain
+        J = _random_spd(rng, 15)
+        Pa, Pb, Pab = J[:9, :9], J[9:, 9:], J[:9, 9:].copy()
+        G = np.linalg.solve(Pa[:6, :6], Pa[:6, 6:]).T
+        Pab[6:] = G @ Pab[:6]
+        x, P, w = partial_covariance_intersection(np.zeros(9), Pa, np.ones(6), Pb)
+        P11 = P[:6, :6]
+        Ka = w * P11 @ np.linalg.inv(Pa[:6, :6])
+        Kb = (1 - w) * P11 @ np.linalg.inv(Pb)
+        Ma = np.zeros((9, 9))
+        Ma[:6, :6], Ma[6:, :6], Ma[6:, 6:] = Ka, G @ (Ka - np.eye(6)), np.eye(3)
+        Mb = np.vstack([Kb, G @ Kb])
+        true_cov = Ma @ Pa @ Ma.T + Mb @ Pb @ Mb.T + Ma @ Pab @ Mb.T + Mb @ Pab.T @ Ma.T
+        worst = min(worst, np.linalg.eigvalsh(P - true_cov).min())
+        np.testing.assert_allclose(x[:6], Kb @ np.ones(6), atol=1e-9)
+    assert worst > -1e-8
+    # ω = 0 (the share is far better on every [p, v] axis) keeps a finite acceleration covariance
+    Pa = np.diag([100.0] * 6 + [1.0] * 3)
+    x, P, w = partial_covariance_intersection(np.zeros(9), Pa, np.ones(6), np.eye(6))
+    assert w == 0.0 and np.all(np.isfinite(P)) and np.allclose(P[6:, 6:], np.eye(3))
+    Pa, Pb = _random_spd(rng, 6), _random_spd(rng, 6)
+    full = covariance_intersection(np.zeros(6), Pa, np.ones(6), Pb)
+    part = partial_covariance_intersection(np.zeros(6), Pa, np.ones(6), Pb)
+    for a, b in zip(full, part, strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-8)
+    with pytest.raises(EstimatorError, match="mean_b"):
+        partial_covariance_intersection(np.zeros(6), Pa, np.zeros(9), np.eye(9))
+
+
+def test_ca_filter_takes_a_shared_pv_estimate():
+    """A neighbour's [p, v] share (FOLLOW_TARGET) initialises a CA filter (zero acceleration,
+    init_accel_sigma_m_s2) and fuses into it on the [p, v] block; what it shares is 6 × 6."""
+    ukf = TargetUKF(CA, CAM)
+    ukf.set_state(np.array([0.0, 0.5, 0.0, 1.0, 0.0, 0.0]), np.eye(6), 2.0)
+    assert ukf.x.shape == (9,) and np.all(ukf.accel_ned_m_s2 == 0.0)
+    np.testing.assert_allclose(np.diag(ukf.P)[6:], CA.init_accel_sigma_m_s2**2)
+    ukf.set_state(ukf.x, np.diag([1.0, 10.0, 1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.5]) ** 2, 2.0)
+    before = ukf.P
+    w = ukf.fuse(TargetEstimate(1.9, np.array([0.0, 0.5, 0.0, 1.0, 0.0, 0.0]),
+                                np.diag([10.0, 1.0, 1.0, 1.0, 1.0, 1.0]) ** 2))
+    assert 0.0 < w < 1.0 and ukf.t_s == 2.0
+    assert ukf.pos_sigma_m[1] < math.sqrt(before[1, 1])
+    assert ukf.P_pv.shape == (6, 6) and ukf.trace_P == pytest.approx(np.trace(ukf.P_pv))
+    with pytest.raises(EstimatorError, match="fuse"):
+        ukf.fuse(TargetEstimate(2.0, np.zeros(4), np.eye(4)))
