@@ -30,8 +30,8 @@ install: $(STAMP)
 TEST_JOBS ?= 2
 test: $(STAMP)
 	@rc=0; \
-	$(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile -m "not realtime" tests || rc=$$?; \
-	$(BIN)/python -m pytest -q -m realtime tests || rc=$$?; \
+	$(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile -m "not realtime" --durations=12 tests || rc=$$?; \
+	$(BIN)/python -m pytest -q -m realtime --durations=6 tests || rc=$$?; \
 	exit $$rc
 
 demo: $(STAMP)
