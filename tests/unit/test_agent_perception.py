@@ -72,7 +72,10 @@ def test_detections_confirm_then_the_estimate_coasts_then_freezes_at_the_confirm
     for k in range(100):  # 10 s more without detections
         clock.t = t_c + 1.6 + 0.1 * k
         per.step(clock.t)
-    assert np.linalg.norm(per.ukf.pos_ned_m - p_c) < 1e-6 and per.confirmed_t == t_c
+    # it stays where it was confirmed; only its height may settle onto the ground prior (a CA
+    # estimate's frozen height grows uncertain with its acceleration, so the prior pulls it the 1 mm)
+    assert np.linalg.norm(per.ukf.pos_ned_m[:2] - p_c[:2]) < 1e-6 and per.confirmed_t == t_c
+    assert abs(per.ukf.pos_ned_m[2] - p_c[2]) < 0.01
     # a detection again (the target is 14 m further on): accepted, confirmed, thawed
     target = p_c + np.array([0.0, 14.0, 0.0])
     pose["p"] = target + np.array([-80.0, 0.0, -50.0])
