@@ -23,7 +23,9 @@ scenario through the same writer instead.
 Limits (``--limits``): ``paper`` (default) widens the vehicles' limits as far as the emulated PX4
 parameters allow (MPC_XY_VEL_MAX 20 m/s, MPC_ACC_HOR 15 m/s², yaw 120 °/s) — the paper's target
 speeds up as ‖v_q‖ = t m/s — and gives the agents the same limits and the adaptive IBVS gain of
-:func:`swarm_ctl.sim.paper_core_config`; ``px4`` keeps PX4's defaults on both sides.
+:func:`swarm_ctl.sim.paper_core_config`, and its target model (constant velocity: the paper's
+target's jerk defeats the missions' constant-acceleration default); ``px4`` keeps PX4's defaults on
+both sides and the mission defaults.
 """
 
 from __future__ import annotations
@@ -138,8 +140,13 @@ def core_sections(opts: DemoOptions, scenario) -> dict[str, Any]:
 
     sections: dict[str, Any] = {"camera": scenario.camera.intrinsics.model_dump()}
     if opts.limits == "paper":
-        sections["control"] = paper_core_config().control.model_dump()
+        paper = paper_core_config()
+        sections["control"] = paper.control.model_dump()
         sections["limits"] = PAPER_AGENT_LIMITS
+        # the paper's target speeds up as ‖v_q‖ = t with kinks: its jerk defeats the missions' CA model
+        # (docs/EST.md), so the reproduction keeps the paper case's CV model (other estimator
+        # fields keep the mission defaults)
+        sections["estimator"] = {"motion_model": paper.estimator.motion_model}
     return sections
 
 

@@ -82,6 +82,18 @@ def test_options_are_validated():
         DemoOptions(duration_s=math.nan)
 
 
+def test_the_paper_reproduction_flies_the_paper_case_estimator_and_px4_limits_the_missions(tmp_path):
+    """``--limits paper`` gives the agents the paper case's control, limits and CV target model (its
+    target's jerk defeats the missions' CA default); ``--limits px4`` keeps every mission default."""
+    from swarm_ctl.demo import load_demo_scenario, mission_config
+
+    for limits, model in (("paper", "cv"), ("px4", "ca")):
+        opts = DemoOptions(limits=limits)
+        cfg = mission_config(opts, load_demo_scenario(opts), 20000, 20100, tmp_path, tmp_path)
+        assert cfg.estimator.motion_model == model, limits
+        assert cfg.estimator.detection_height_m == 0.75  # the rest of the section stays the mission's
+
+
 def test_truth_sampler_writes_the_fleet_and_target(tmp_path):
     """The ground-truth sampler reads the (not yet started) emulator's fleet and resting target."""
     from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner
