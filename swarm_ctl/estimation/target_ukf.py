@@ -69,6 +69,7 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter, unscented_transform
@@ -268,28 +269,37 @@ def cv_process_noise(dt_s: float, accel_noise_m_s2: float) -> np.ndarray:
     return (q * dt_s**3 / 3.0) * _Q_PP + (q * dt_s**2 / 2.0) * _Q_PV + (q * dt_s) * _Q_VV
 
 
+def _linear_predict(mean, cov, dt_s: float, transition, process_noise) -> tuple[np.ndarray, np.ndarray]:
+    """``(F x, F P Fᵀ + Q)`` with ``F = transition(Δt)``, ``Q = process_noise(Δt)`` (n from F)."""
+    if not (math.isfinite(dt_s) and dt_s >= 0):
+        raise EstimatorError(f"dt_s must be finite and >= 0, got {dt_s!r}")
+    F = transition(dt_s)
+    x = _check_vec("mean", mean, F.shape[0])
+    P = _check_cov("cov", cov, F.shape[0])
+    return F @ x, F @ P @ F.T + process_noise(dt_s)
+
+
 def cv_predict(mean, cov, dt_s: float, accel_noise_m_s2: float) -> tuple[np.ndarray, np.ndarray]:
     """Linear CV prediction ``(F x, F P Fᵀ + Q)`` — e.g. to bring a neighbour's shared estimate to
     the local time before :func:`covariance_intersection`."""
-    x = _check_vec("mean", mean, DIM_X)
-    P = _check_cov("cov", cov, DIM_X)
-    if not (math.isfinite(dt_s) and dt_s >= 0):
-        raise EstimatorError(f"dt_s must be finite and >= 0, got {dt_s!r}")
-    F = cv_transition(dt_s)
-    return F @ x, F @ P @ F.T + cv_process_noise(dt_s, accel_noise_m_s2)
+    return _linear_predict(mean, cov, dt_s, cv_transition,
+                           partial(cv_process_noise, accel_noise_m_s2=accel_noise_m_s2))
+
+
+def kinematic_model(n: int, cfg: EstimatorConfig):
+    """``(transition(Δt), process_noise(Δt))`` of an n-state estimate: 6 = [p, v] with the CV model
+    (σ_a = ``accel_noise_m_s2``), 9 = [p, v, a] with the CA model (σ_j = ``jerk_noise_m_s3``)."""
+    if n == DIM_X_CA:
+        return ca_transition, partial(ca_process_noise, jerk_noise_m_s3=cfg.jerk_noise_m_s3)
+    if n == DIM_X:
+        return cv_transition, partial(cv_process_noise, accel_noise_m_s2=cfg.accel_noise_m_s2)
+    raise EstimatorError(f"a kinematic estimate has 6 or 9 states, got {n}")
 
 
 def kinematic_predict(mean, cov, dt_s: float, cfg: EstimatorConfig) -> tuple[np.ndarray, np.ndarray]:
     """Linear prediction ``(F x, F P Fᵀ + Q)`` of a [p, v] (6) estimate with the CV model
-    (:func:`cv_predict`) or of a [p, v, a] (9) one with the CA model (σ_j = ``jerk_noise_m_s3``)."""
-    if np.shape(mean) == (DIM_X,):
-        return cv_predict(mean, cov, dt_s, cfg.accel_noise_m_s2)
-    x = _check_vec("mean", mean, DIM_X_CA)
-    P = _check_cov("cov", cov, DIM_X_CA)
-    if not (math.isfinite(dt_s) and dt_s >= 0):
-        raise EstimatorError(f"dt_s must be finite and >= 0, got {dt_s!r}")
-    F = ca_transition(dt_s)
-    return F @ x, F @ P @ F.T + ca_process_noise(dt_s, cfg.jerk_noise_m_s3)
+    (:func:`cv_predict`) or of a [p, v, a] (9) one with the CA model (:func:`kinematic_model`)."""
+    return _linear_predict(mean, cov, dt_s, *kinematic_model(int(np.size(mean)), cfg))
 
 
 def observation_ray_ned(obs: CameraObservation, camera: PinholeCamera) -> np.ndarray:
@@ -445,7 +455,7 @@ class _VectorisedUKF(UnscentedKalmanFilter):
     """filterpy's UKF with the process sigma points propagated in one matrix product (a linear
     kinematic model: ``transition`` = :func:`cv_transition` or :func:`ca_transition`)."""
 
-    transition = staticmethod(cv_transition)
+    transition = staticmethod(cv_transition)  # TargetUKF sets its model's
 
     def compute_process_sigmas(self, dt, fx=None, **fx_args):  # filterpy signature; fx is linear
         sigmas = self.points_fn.sigma_points(self.x, self.P)
@@ -494,8 +504,7 @@ class TargetUKF:
         points = _VectorisedSigmaPoints(self.dim_x, _ALPHA, _BETA, _KAPPA)
         self._ukf = _VectorisedUKF(dim_x=self.dim_x, dim_z=2, dt=0.1, hx=_hx_unused, fx=_fx_unused,
                                    points=points, sqrt_fn=_upper_cholesky)
-        if self.dim_x == DIM_X_CA:
-            self._ukf.transition = ca_transition
+        self._ukf.transition, self._process_noise = kinematic_model(self.dim_x, cfg)
         self._wm = points.Wm
         self._wc = points.Wc
         self._t_s = 0.0
@@ -669,8 +678,7 @@ class TargetUKF:
             raise EstimatorError(f"time went backwards: predict to {t_s} s, estimate at {self._t_s} s")
         if dt <= 0.0:
             return
-        self._ukf.Q = (ca_process_noise(dt, self.cfg.jerk_noise_m_s3) if self.dim_x == DIM_X_CA
-                       else cv_process_noise(dt, self.cfg.accel_noise_m_s2))
+        self._ukf.Q = self._process_noise(dt)
         self._ukf.predict(dt=dt)
         self._t_s = t_s
         self._sigmas_fresh = True  # filterpy left the sigma points of the prior in sigmas_f
