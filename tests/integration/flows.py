@@ -176,7 +176,12 @@ async def mavsdk_mission_param_telemetry_flow(v: Vehicle) -> dict:
         obs["mission_down"] = [(it.seq, it.command, it.x, it.y) for it in down]
         obs["mission_up"] = [(it.seq, it.command, it.x, it.y) for it in items]
         await mission.clear_mission()
-        obs["mission_after_clear"] = len(await mission.download_mission())
+        # real PX4 under `make test` load once still returned the 3 items on the first download after an
+        # acknowledged clear: the clear must show within a few downloads (each a MAVLink round trip)
+        for _ in range(5):
+            obs["mission_after_clear"] = len(await mission.download_mission())
+            if obs["mission_after_clear"] == 0:
+                break
         try:  # MAVSDK refuses an empty upload itself (NO_MISSION_AVAILABLE) before sending anything
             await mission.upload_mission([])
             obs["mission_empty_upload"] = "ok"
