@@ -124,6 +124,12 @@ class ControlConfig(_Section):
     velocity_error_gain: float = Field(
         0.0, ge=0, le=5, description="k_v: horizontal setpoint v + k_v (v − v_measured), against a lagging "
         "velocity loop (PX4); the camera rates then also compensate v_measured − v (agent only)")
+    rate_compensation: Literal["command", "measured"] = Field(
+        "command", description="the translation whose image motion the camera rates cancel, beyond the "
+        "one the law solved for: 'command' = the saturated setpoint; 'measured' = the vehicle's measured "
+        "velocity (agent only), for an autopilot that flies metres per second behind its setpoint (PX4 "
+        "against drag): the command's line-of-sight rotation is then not the one the camera sees "
+        "(velocity_error_gain > 0 implies 'measured')")
     setpoint_smoothing_s: float = Field(
         0.0, ge=0, le=5, description="τ, s: first-order low-pass of the horizontal velocity setpoint while "
         "tracking (0 = off; against PX4's tilt-to-heading coupling, swarm_ctl.control.saturation)")

@@ -50,3 +50,25 @@ def test_search_sweeps_the_camera_yaw_only_once_the_vehicle_flies_its_own_setpoi
     assert rates[True] == SEARCH_YAW_RATE_RAD_S
     assert rates[False] == 0.0
 
+
+
+def test_measured_rate_compensation_turns_the_camera_with_the_line_of_sight_the_vehicle_really_flies():
+    """Target 86.6 m north moving east at 5 m/s, the vehicle lagging at 3 m/s east (its setpoint 5):
+    the line of sight turns east at (5 − 3)/86.6 rad/s. With ``rate_compensation: measured`` the yaw
+    rate carries that rotation; with ``command`` it assumes the vehicle flies its 5 m/s (none)."""
+
+    def yaw_rate(mode: str, vel_meas) -> float:
+        cfg = MissionConfig(vehicles=sitl_vehicles(1, host="127.0.0.1"), camera={"mount": "fixed"},
+                            control={"rate_compensation": mode})
+        core = cfg.core()
+        cs = ControlStep(cfg, core, core.control.dt_s)
+        cs.prev_cmd = np.array([0.0, 5.0, 0.0])
+        x = StepInputs(0.0, np.array([-86.6, 0.0, -50.0]), np.asarray(vel_meas, float), 0.0,
+                       np.radians(-30.0), np.array([320.5, 240.5]), np.zeros(3), np.array([0.0, 5.0, 0.0]),
+                       np.zeros((0, 3)), np.zeros((0, 3)), fixed_camera=True)
+        return cs.compute(Mode.TRACK, x).yaw_rate_rad_s
+
+    lag = yaw_rate("measured", [0.0, 3.0, 0.0]) - yaw_rate("command", [0.0, 3.0, 0.0])
+    assert abs(lag - 2.0 / 86.6) < 0.2 * 2.0 / 86.6
+    # a vehicle that flies its setpoint: the two agree
+    assert abs(yaw_rate("measured", [0.0, 5.0, 0.0]) - yaw_rate("command", [0.0, 5.0, 0.0])) < 1e-3
