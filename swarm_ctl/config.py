@@ -207,7 +207,9 @@ class EstimatorConfig(_Section):
     accel_noise_m_s2: float = Field(
         3.0, gt=0, description="'cv': white-acceleration process noise density (also propagates the "
         "[p, v] estimates neighbours share)")
-    jerk_noise_m_s3: float = Field(0.5, gt=0, description="'ca': white-jerk process noise density")
+    jerk_noise_m_s3: float = Field(
+        0.2, gt=0, description="'ca': white-jerk process noise density; 0.2 suits a car (a figure-eight, a "
+        "circle or a turn-in at 7–8 m/s: velocity error no worse than 0.5, half the jitter; docs/EST.md)")
     init_accel_sigma_m_s2: float = Field(
         2.0, gt=0, description="'ca': 1-σ of the acceleration at initialisation")
     gate_chi2: float = Field(13.8, gt=0, description="Mahalanobis² gate (13.8 = 99.9% for 2 dof)")
@@ -438,7 +440,9 @@ MISSION_SECTION_DEFAULTS: dict[str, dict[str, Any]] = {
     # issue 10, measured on the follow benchmark (emulator and real PX4 SITL, docs/RESULTS.md): a
     # vehicle flies real limits and lags — the pure core keeps the paper's law
     "control": {"altitude_decoupled": True, "depth_budget": "shared", "depth_reference": "ring",
-                "gimbal_centring_gain": 3.0, "gimbal_lambda_gain": 2.0},
+                "gimbal_centring_gain": 3.0, "gimbal_lambda_gain": 2.0,
+                # PX4 flies ≈ 2 m/s behind its setpoint against drag: the camera turns with what it flies
+                "rate_compensation": "measured"},
     "camera": {"gimbal_pitch_integrate": True, "gimbal_yaw_lock": True},
     "swarm": {"spread_brake_accel_m_s2": 2.5},
 }

@@ -73,8 +73,9 @@ def test_detections_confirm_then_the_estimate_coasts_then_freezes_at_the_confirm
         clock.t = t_c + 1.6 + 0.1 * k
         per.step(clock.t)
     # it stays where it was confirmed; only its height may settle onto the ground prior (a CA
-    # estimate's frozen height grows uncertain with its acceleration, so the prior pulls it the 1 mm)
-    assert np.linalg.norm(per.ukf.pos_ned_m[:2] - p_c[:2]) < 1e-6 and per.confirmed_t == t_c
+    # estimate's frozen height grows uncertain with its acceleration, so the prior pulls it the 1 mm,
+    # and the horizontal by its µm of correlation with the height)
+    assert np.linalg.norm(per.ukf.pos_ned_m[:2] - p_c[:2]) < 1e-4 and per.confirmed_t == t_c
     assert abs(per.ukf.pos_ned_m[2] - p_c[2]) < 0.01
     # a detection again (the target is 14 m further on): accepted, confirmed, thawed
     target = p_c + np.array([0.0, 14.0, 0.0])
