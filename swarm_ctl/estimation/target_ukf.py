@@ -245,17 +245,27 @@ def cv_transition(dt_s: float) -> np.ndarray:
     return F
 
 
+def _kron_i3(block: list[list[float]]) -> np.ndarray:
+    """``B ⊗ I₃`` (9, 9) of a 3 × 3 ``block``: three strided writes (``np.kron`` costs ≈ 10× more,
+    and CA prediction builds two of these per predict)."""
+    b = np.asarray(block, float)
+    out = np.zeros((9, 9))
+    for k in range(3):
+        out[k::3, k::3] = b
+    return out
+
+
 def ca_transition(dt_s: float) -> np.ndarray:
     """``F(Δt) = [[I, Δt I, Δt²/2 I], [0, I, Δt I], [0, 0, I]]`` (9, 9)."""
-    return np.kron(np.array([[1.0, dt_s, 0.5 * dt_s**2], [0.0, 1.0, dt_s], [0.0, 0.0, 1.0]]), np.eye(3))
+    return _kron_i3([[1.0, dt_s, 0.5 * dt_s**2], [0.0, 1.0, dt_s], [0.0, 0.0, 1.0]])
 
 
 def ca_process_noise(dt_s: float, jerk_noise_m_s3: float) -> np.ndarray:
     """``Q = σ_j² [[Δt⁵/20, Δt⁴/8, Δt³/6], [Δt⁴/8, Δt³/3, Δt²/2], [Δt³/6, Δt²/2, Δt]] ⊗ I`` (9, 9),
     continuous white jerk."""
-    t = dt_s
-    q = np.array([[t**5 / 20, t**4 / 8, t**3 / 6], [t**4 / 8, t**3 / 3, t**2 / 2], [t**3 / 6, t**2 / 2, t]])
-    return np.kron(jerk_noise_m_s3**2 * q, np.eye(3))
+    t, q = dt_s, jerk_noise_m_s3**2
+    return _kron_i3([[q * t**5 / 20, q * t**4 / 8, q * t**3 / 6], [q * t**4 / 8, q * t**3 / 3, q * t**2 / 2],
+                     [q * t**3 / 6, q * t**2 / 2, q * t]])
 
 
 _Q_PP = np.kron(np.array([[1.0, 0.0], [0.0, 0.0]]), np.eye(3))
@@ -319,15 +329,17 @@ def ray_observation(origin_ned_m, point_ned_m, t_s: float, camera: PinholeCamera
     (the senders' cameras are configured alike). ``origin`` and ``point`` at least 1e-6 m apart.
     """
     o = np.asarray(origin_ned_m, float)
-    z = np.asarray(point_ned_m, float) - o
-    n = float(np.linalg.norm(z))
+    # scalar arithmetic: one observation per neighbour ray and tick (np.cross / norm cost ≈ 10× more)
+    zn, ze, zd = (float(a) for a in np.asarray(point_ned_m, float) - o)
+    n = math.sqrt(zn * zn + ze * ze + zd * zd)
     if not n > 1e-6:
         raise EstimatorError(f"ray_observation: origin and point coincide ({n:.3g} m apart)")
-    z = z / n
-    y = np.array([0.0, 0.0, 1.0]) - z[2] * z
-    ny = float(np.linalg.norm(y))
-    y = y / ny if ny > 1e-9 else np.array([1.0, 0.0, 0.0])
-    R_NC = np.column_stack([np.cross(y, z), y, z])
+    zn, ze, zd = zn / n, ze / n, zd / n
+    yn, ye, yd = -zd * zn, -zd * ze, 1.0 - zd * zd
+    ny = math.sqrt(yn * yn + ye * ye + yd * yd)
+    yn, ye, yd = (yn / ny, ye / ny, yd / ny) if ny > 1e-9 else (1.0, 0.0, 0.0)
+    xn, xe, xd = ye * zd - yd * ze, yd * zn - yn * zd, yn * ze - ye * zn  # x = y × z
+    R_NC = np.array([[xn, yn, zn], [xe, ye, ze], [xd, yd, zd]])
     return CameraObservation(np.array([camera.cu_px, camera.cv_px]), o, R_NC, float(t_s))
 
 
