@@ -68,8 +68,11 @@ log = logging.getLogger(__name__)
 
 #: Streams PX4 sends on the offboard link that nothing in the agent reads; stopped at start-up with
 #: SET_MESSAGE_INTERVAL(-1) (PX4: interval < 0 = stop, mavlink_receiver.cpp set_message_interval),
-#: pymavlink backend only (MAVSDK's own plugins may want them).
-UNUSED_STREAMS = ("ATTITUDE_QUATERNION", "ALTITUDE", "GPS_RAW_INT", "GIMBAL_MANAGER_STATUS")
+#: pymavlink backend only (MAVSDK's own plugins may want them). PX4 SITL's onboard link streams
+#: ≈ 280 messages/s; ≈ 120 of them are the IMU, odometry and actuator streams below.
+UNUSED_STREAMS = ("ATTITUDE_QUATERNION", "ALTITUDE", "GPS_RAW_INT", "GIMBAL_MANAGER_STATUS",
+                  "HIGHRES_IMU", "ODOMETRY", "DISTANCE_SENSOR", "SERVO_OUTPUT_RAW", "ATTITUDE_TARGET",
+                  "VFR_HUD")
 
 
 class AgentError(SwarmCtlError):

@@ -138,6 +138,8 @@ class Tap:
     #: set to a list to record the emulator's LOCAL_POSITION_NED (its ground truth without GPS noise):
     #: (monotonic s, time_boot_ms, (x, y, z))
     truth: list | None = None
+    #: set to a list to record the id of every message the emulator sends the agent: (monotonic s, id)
+    emu_ids: list | None = None
     _emu: tuple[str, int] | None = None
     _transport: asyncio.DatagramTransport | None = None
 
@@ -165,8 +167,11 @@ class Tap:
                         tap._transport.sendto(data, tap._emu)
                 else:
                     tap._emu = addr
-                    if tap.drop_ids or tap.truth is not None:
+                    if tap.drop_ids or tap.truth is not None or tap.emu_ids is not None:
                         msgs = parse_emu.parse_buffer(data) or []
+                        if tap.emu_ids is not None:
+                            now = time.monotonic()
+                            tap.emu_ids.extend((now, m.get_msgId()) for m in msgs)
                         if tap.truth is not None:
                             tap.truth.extend((time.monotonic(), m.time_boot_ms, (m.x, m.y, m.z)) for m in msgs
                                              if m.get_msgId() == mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED)

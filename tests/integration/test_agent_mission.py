@@ -11,12 +11,13 @@ import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from swarm_ctl.agent.agent import Phase
+from swarm_ctl.agent.agent import UNUSED_STREAMS, Phase
 from swarm_ctl.agent.mission import Mission
 from swarm_ctl.agent.peers import LocalGeodetic
 from swarm_ctl.agent.safety import Mode
@@ -51,7 +52,7 @@ def test_one_vehicle_start_offboard_track_stop_landed_with_wire_checks(tmp_path)
     scen = write_scenario(tmp_path / "scen.yaml", n=1)
 
     async def main():
-        tap = await Tap(tap_port, agent_port).open()
+        tap = await Tap(tap_port, agent_port, emu_ids=[]).open()
         mission = _mission(tmp_path, [agent_port])
         agent = mission.agents[0]
         task = asyncio.create_task(mission.run())
@@ -61,10 +62,17 @@ def test_one_vehicle_start_offboard_track_stop_landed_with_wire_checks(tmp_path)
             await wait_until(lambda: agent.perception.have_estimate and agent.last_errors["e_a"] is not None,
                              10, "estimate")
             # setpoint rate on the wire, per second of *vehicle* time (10 Hz nominal = 1/Δt)
-            t0, n0 = agent.clock.now(), len(tap.setpoints)
+            t0, n0, k0 = agent.clock.now(), len(tap.setpoints), len(tap.emu_ids)
             await wait_until(lambda: agent.clock.now() - t0 >= 3.0, 10, "3 s of vehicle time")
-            rate = (len(tap.setpoints) - n0) / (agent.clock.now() - t0)
+            span = agent.clock.now() - t0
+            rate = (len(tap.setpoints) - n0) / span
             assert 7.0 <= rate <= 14.0, rate
+            # the streams the agent reads at telemetry_rate_hz (50), the ones it never reads stopped
+            got = Counter(i for _, i in tap.emu_ids[k0:])
+            for name in ("LOCAL_POSITION_NED", "ATTITUDE"):
+                assert 35.0 <= got[getattr(mavlink2, f"MAVLINK_MSG_ID_{name}")] / span <= 65.0, (name, got)
+            for name in UNUSED_STREAMS:
+                assert got[getattr(mavlink2, f"MAVLINK_MSG_ID_{name}")] == 0, (name, got)
             masks = {(m, f) for _, m, f, _ in tap.setpoints}
             assert masks == {(VELOCITY_YAW_RATE_TYPE_MASK, 1)}  # 0x05C7, MAV_FRAME_LOCAL_NED
             assert all(np.all(np.isfinite(v)) for *_, v in tap.setpoints)
