@@ -85,6 +85,13 @@ def _scenario(args):
 
     sc = resolve_scenario(args.scenario)
     if args.vehicles is not None:
+        listed = len(sc.vehicles.items)
+        if listed:
+            # the benchmark scenarios place their vehicles on purpose: say what --vehicles does to them
+            logging.getLogger("sim_bridge").warning(
+                "--vehicles %d replaces the %d vehicle(s) the scenario lists (positions, ids) by %d in its "
+                "generated '%s' layout; omit --vehicles to fly the scenario's own",
+                args.vehicles, listed, args.vehicles, sc.vehicles.layout)
         sc = with_vehicle_count(sc, args.vehicles)
     if args.seed is not None:
         data = sc.model_dump()

@@ -104,3 +104,21 @@ def test_vehicle_count_override_layouts():
     np.testing.assert_allclose([s.pos_ned_m for s in a], [s.pos_ned_m for s in b])
     with pytest.raises(ConfigError, match="count"):
         validate(Scenario, {"vehicles": {"count": 2}})
+
+
+def test_cli_vehicles_override_warns_when_it_replaces_listed_vehicles(caplog):
+    """``sim-bridge run --scenario follow_bench --vehicles 3`` flies a 150 m ring, not the scenario's
+    three vehicles 20 m south of the target: the CLI says so (a generated-layout scenario: silent)."""
+    import argparse
+    import logging
+
+    from sim_bridge.cli import _scenario
+
+    with caplog.at_level(logging.WARNING, logger="sim_bridge"):
+        sc = _scenario(argparse.Namespace(scenario="follow_bench", vehicles=3, seed=None))
+    assert len(sc.vehicles.items) == 0 and sc.vehicles.count == 3
+    assert any("replaces the 3 vehicle(s) the scenario lists" in r.getMessage() for r in caplog.records)
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="sim_bridge"):
+        _scenario(argparse.Namespace(scenario="px4_sitl", vehicles=3, seed=None))
+    assert not [r for r in caplog.records if "replaces" in r.getMessage()]
