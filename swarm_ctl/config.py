@@ -208,8 +208,9 @@ class EstimatorConfig(_Section):
         3.0, gt=0, description="'cv': white-acceleration process noise density (also propagates the "
         "[p, v] estimates neighbours share)")
     jerk_noise_m_s3: float = Field(
-        0.2, gt=0, description="'ca': white-jerk process noise density; 0.2 suits a car (a figure-eight, a "
-        "circle or a turn-in at 7–8 m/s: velocity error no worse than 0.5, half the jitter; docs/EST.md)")
+        0.2, gt=0, description="'ca': white-jerk process noise density; 0.2 suits a car (on a "
+        "figure-eight or a circle at 7–8 m/s less velocity error than 0.5 with half its jitter, 10 % more "
+        "in a sudden turn-in; docs/EST.md)")
     init_accel_sigma_m_s2: float = Field(
         2.0, gt=0, description="'ca': 1-σ of the acceleration at initialisation")
     gate_chi2: float = Field(13.8, gt=0, description="Mahalanobis² gate (13.8 = 99.9% for 2 dof)")

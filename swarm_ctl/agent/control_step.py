@@ -74,13 +74,15 @@ class ControlStep:
         have_est = tq is not None
         if mode is Mode.TRACK or (mode is Mode.SEARCH and have_est):
             k_v = ctl.velocity_error_gain
-            measured = k_v > 0 or ctl.rate_compensation == "measured"
+            # a non-finite measured velocity (an autopilot's invalid estimate) falls back to the command
+            measured = ((k_v > 0 or ctl.rate_compensation == "measured")
+                        and bool(np.isfinite(x.vel_ned_m_s).all()))
             cmd = compute_command(pos, x.yaw_rad, pitch, x.uv_px, tq, x.target_vel_ned_m_s,
                                   x.neighbours_pos_ned_m, self.core, gimbal_yaw_rad=0.0,
                                   prev_vel_ned_m_s=self.prev_cmd, fixed_camera=x.fixed_camera,
                                   vel_meas_ned_m_s=x.vel_ned_m_s if measured else None)
             v, yr, pr = cmd.vel_ned_m_s, cmd.yaw_rate_rad_s, cmd.gimbal_pitch_rate_rad_s
-            if k_v > 0:
+            if k_v > 0 and measured:
                 v = lag_compensated_velocity(v, x.vel_ned_m_s, k_v, lim.max_speed_xy_m_s)
             if ctl.setpoint_smoothing_s > 0:
                 v = smoothed_velocity(v, self.prev_cmd, self.dt_s, ctl.setpoint_smoothing_s)
