@@ -17,7 +17,6 @@ agent's own detection (signed ``e_x = (u − c_u)/f``, 2 px noise included):
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -27,6 +26,7 @@ from scipy.signal import butter, filtfilt
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from swarm_ctl.agent.steplog import read_steps  # noqa: E402
 from swarm_ctl.config import CameraConfig  # noqa: E402
 
 SETTLE_S = 40.0
@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{run}: no logs/vehicle*.jsonl", file=sys.stderr)
             return 2
         for path in logs:
-            steps = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+            steps = read_steps(path)
             try:
                 res = diagnose(steps, cam)
             except ValueError as exc:

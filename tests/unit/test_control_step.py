@@ -9,16 +9,20 @@ from swarm_ctl.agent.safety import Mode
 from swarm_ctl.config import MissionConfig, sitl_vehicles
 
 
-def _step(k_v: float, vel_meas, prev_cmd=None):
-    cfg = MissionConfig(vehicles=sitl_vehicles(1, host="127.0.0.1"), control={"velocity_error_gain": k_v})
+def _step(k_v: float, vel_meas, prev_cmd=None, *, target_vel=(5.0, 0.0, 0.0), fixed: bool = False,
+          **control):
+    """One TRACK step 86.6 m south of a target moving at ``target_vel`` (north by default), 50 m up,
+    looking at it (centred); ``control`` overrides more of the mission's control section."""
+    cfg = MissionConfig(vehicles=sitl_vehicles(1, host="127.0.0.1"),
+                        camera={"mount": "fixed"} if fixed else {},
+                        control={"velocity_error_gain": k_v, **control})
     core = cfg.core()
     cs = ControlStep(cfg, core, core.control.dt_s)
     if prev_cmd is not None:
         cs.prev_cmd = np.asarray(prev_cmd, float)
-    # 86.6 m south of a target moving north at 5 m/s, 50 m up, looking at it (centred)
     x = StepInputs(0.0, np.array([-86.6, 0.0, -50.0]), np.asarray(vel_meas, float), 0.0, np.radians(-30.0),
-                   np.array([320.5, 240.5]), np.zeros(3), np.array([5.0, 0.0, 0.0]), np.zeros((0, 3)),
-                   np.zeros((0, 3)))
+                   np.array([320.5, 240.5]), np.zeros(3), np.asarray(target_vel, float), np.zeros((0, 3)),
+                   np.zeros((0, 3)), fixed_camera=fixed)
     return cs.compute(Mode.TRACK, x)
 
 
@@ -58,15 +62,8 @@ def test_measured_rate_compensation_turns_the_camera_with_the_line_of_sight_the_
     rate carries that rotation; with ``command`` it assumes the vehicle flies its 5 m/s (none)."""
 
     def yaw_rate(mode: str, vel_meas) -> float:
-        cfg = MissionConfig(vehicles=sitl_vehicles(1, host="127.0.0.1"), camera={"mount": "fixed"},
-                            control={"rate_compensation": mode})
-        core = cfg.core()
-        cs = ControlStep(cfg, core, core.control.dt_s)
-        cs.prev_cmd = np.array([0.0, 5.0, 0.0])
-        x = StepInputs(0.0, np.array([-86.6, 0.0, -50.0]), np.asarray(vel_meas, float), 0.0,
-                       np.radians(-30.0), np.array([320.5, 240.5]), np.zeros(3), np.array([0.0, 5.0, 0.0]),
-                       np.zeros((0, 3)), np.zeros((0, 3)), fixed_camera=True)
-        return cs.compute(Mode.TRACK, x).yaw_rate_rad_s
+        return _step(0.0, vel_meas, prev_cmd=[0.0, 5.0, 0.0], target_vel=(0.0, 5.0, 0.0), fixed=True,
+                     rate_compensation=mode).yaw_rate_rad_s
 
     lag = yaw_rate("measured", [0.0, 3.0, 0.0]) - yaw_rate("command", [0.0, 3.0, 0.0])
     assert abs(lag - 2.0 / 86.6) < 0.2 * 2.0 / 86.6
