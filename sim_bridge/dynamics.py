@@ -97,8 +97,7 @@ class Fleet:
     ``sp_pos_ned_m`` (N,3; NaN = no position term on that axis), ``sp_vel_ned_m_s`` (N,3, feed-forward),
     ``sp_yaw_rad`` (N,; NaN = use ``sp_yaw_rate_rad_s``), ``sp_yaw_rate_rad_s`` (N,),
     ``sp_speed_xy_m_s`` / ``sp_speed_up_m_s`` (N,; NaN = the parameter limit, used by takeoff/RTL
-    profiles), ``motors_on`` (N,) bool, ``hold_xy`` (N,) bool (ignore horizontal setpoints: takeoff
-    ramp), gimbal: ``gimbal_sp_pitch_rad``, ``gimbal_sp_yaw_rad`` (NaN = use the rate),
+    profiles), ``motors_on`` (N,) bool, gimbal: ``gimbal_sp_pitch_rad``, ``gimbal_sp_yaw_rad`` (NaN = use the rate),
     ``gimbal_sp_pitch_rate_rad_s``, ``gimbal_sp_yaw_rate_rad_s``, ``gimbal_yaw_lock`` (True: the yaw
     setpoint is earth-frame, else relative to the heading).
 
@@ -149,7 +148,6 @@ class Fleet:
         self.sp_speed_xy_m_s = np.full(n, np.nan)
         self.sp_speed_up_m_s = np.full(n, np.nan)
         self.motors_on = ~self.on_ground
-        self.hold_xy = np.zeros(n, bool)
         self.gimbal_sp_pitch_rad = self.gimbal_pitch_rad.copy()
         self.gimbal_sp_yaw_rad = np.zeros(n)
         self.gimbal_sp_pitch_rate_rad_s = np.zeros(n)
@@ -217,7 +215,6 @@ class Fleet:
         kp = np.array([r.kp_xy_1_s, r.kp_xy_1_s, r.kp_z_1_s])
         pos_term = np.where(np.isfinite(err), err * kp, 0.0)
         v_des = np.where(np.isfinite(self.sp_vel_ned_m_s), self.sp_vel_ned_m_s, 0.0) + pos_term
-        v_des[self.hold_xy, :2] = 0.0
 
         # ‖v_des,xy‖ ≤ min(v_xy,max, profile limit);  −v_up ≤ v_des,z ≤ v_dn
         lim_xy = np.fmin(self.max_speed_xy_m_s, self.sp_speed_xy_m_s)

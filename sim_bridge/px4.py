@@ -18,8 +18,10 @@ SITL (SIH) recorded in ``/work/shared/PX4_NOTES.md``.  Quirks reproduced on purp
   often OFFBOARD, so the next arm needs HOLD first; HOLD after take-off, hold, land;
 * auto-disarm COM_DISARM_PRFLT s after arming without takeoff, COM_DISARM_LAND s after landing;
 * NAV_TAKEOFF while disarmed is ACCEPTED and nothing flies; NaN altitude -> MIS_TAKEOFF_ALT;
-* taking off in OFFBOARD: 1 s spool-up, then a 3 s ramp during which horizontal setpoints are not
-  flown;
+* taking off: NAV_TAKEOFF leaves the ground ≈ 2.5 s after the command and climbs at
+  MPC_TKO_SPEED; in OFFBOARD (armed, a climb setpoint) ≈ 1 s spool-up, then a ≈ 1.5 s climb-rate
+  ramp during which horizontal setpoints are flown, but slowly (measured on SITL: 0.4 m/s after
+  1 s, 2.2 m/s after 2.5 s of a 10 m/s setpoint);
 * offboard loss: "Failsafe activated" after COM_OF_LOSS_T, mode change 0.1 s later into
   COM_OBL_RC_ACT; Position/Altitude/Manual with no RC descend at 0.65 m/s and land; when the stream
   resumes, the vehicle returns to OFFBOARD by itself (non-terminal actions).
@@ -123,8 +125,10 @@ class Px4Timing:
     arming_ready_s: float = 4.0
     failsafe_switch_delay_s: float = 0.1  # "Failsafe activated" -> mode change
     mode_ack_delay_s: float = 0.005  # second (commander) ACK of a mode command
-    spool_up_s: float = 1.5
-    offboard_takeoff_ramp_s: float = 3.0
+    takeoff_spool_up_s: float = 2.5  # NAV_TAKEOFF: command -> lift-off
+    offboard_spool_up_s: float = 1.0  # OFFBOARD: armed with a climb setpoint -> lift-off
+    offboard_takeoff_ramp_s: float = 1.5
+    offboard_ramp_speed_xy_m_s: float = 2.0  # horizontal speed allowed at the end of that ramp
     land_detect_s: float = 3.0  # PX4's land detector: 3 stages of LNDMC_TRIG_TIME (1 s)
     descend_no_rc_m_s: float = 0.65
 
@@ -480,7 +484,7 @@ class Px4Autopilot:
         f, i, tm = self.fleet, self.i, self.timing
         if self.nav == TAKEOFF:
             if self._ob_phase == "spool":
-                if t - self._ob_phase_t >= tm.spool_up_s:
+                if t - self._ob_phase_t >= tm.takeoff_spool_up_s:
                     self._ob_phase, self._ob_phase_t = "ramp", t
                     self._apply()
                 return
@@ -504,7 +508,7 @@ class Px4Autopilot:
             if self._ob_phase is None and on_ground and self.setpoint.wants_climb(f.pos_ned_m[i]):
                 self._ob_phase, self._ob_phase_t = "spool", t
                 self._apply()
-            elif self._ob_phase == "spool" and t - self._ob_phase_t >= tm.spool_up_s:
+            elif self._ob_phase == "spool" and t - self._ob_phase_t >= tm.offboard_spool_up_s:
                 self._ob_phase, self._ob_phase_t = "ramp", t
                 self._apply()
             elif self._ob_phase == "ramp":
@@ -514,6 +518,7 @@ class Px4Autopilot:
                     self._apply()
                 else:
                     f.sp_speed_up_m_s[i] = max(0.2, frac) * f.max_speed_up_m_s[i]
+                    f.sp_speed_xy_m_s[i] = max(0.2, frac) * tm.offboard_ramp_speed_xy_m_s
         elif self.nav == RTL:
             p = f.pos_ned_m[i]
             if self._rtl_phase == "climb" and abs(p[2] - f.sp_pos_ned_m[i, 2]) < 0.5:
@@ -576,7 +581,6 @@ class Px4Autopilot:
         nan3 = np.full(3, np.nan)
         f.sp_speed_xy_m_s[i] = np.nan
         f.sp_speed_up_m_s[i] = np.nan
-        f.hold_xy[i] = False
         f.sp_vel_ned_m_s[i] = 0.0
         f.sp_yaw_rate_rad_s[i] = 0.0
         f.sp_yaw_rad[i] = self._hold_yaw
@@ -625,8 +629,7 @@ class Px4Autopilot:
             f.sp_pos_ned_m[i] = sp.pos_ned_m
             f.sp_vel_ned_m_s[i] = np.nan_to_num(sp.vel_ned_m_s)
             if self._ob_phase == "ramp":
-                f.hold_xy[i] = True
-                f.sp_pos_ned_m[i, :2] = np.nan
+                f.sp_speed_xy_m_s[i] = 0.2 * self.timing.offboard_ramp_speed_xy_m_s
             if math.isfinite(sp.yaw_rad):  # angle (+ rate feed-forward; PX4: an ignored rate = 0)
                 f.sp_yaw_rad[i] = sp.yaw_rad
                 f.sp_yaw_rate_rad_s[i] = sp.yaw_rate_rad_s if math.isfinite(sp.yaw_rate_rad_s) else 0.0

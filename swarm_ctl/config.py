@@ -477,10 +477,17 @@ class MissionConfig(CoreConfig):
         True, description="stream setpoints (run the control loop) from the take-off command on, so that "
         "OFFBOARD is requested as soon as takeoff_handover_m is reached instead of streaming "
         "deadlines.offboard_prestream_s after it (PX4 ignores setpoints outside OFFBOARD)")
+    takeoff_mode: Literal["offboard", "navigator"] = Field(
+        "offboard", description="offboard: arm, switch to OFFBOARD on the ground and climb on the agent's "
+        "own setpoints, straight up at limits.max_speed_up_m_s to takeoff_handover_m, then the law flies "
+        "out to the ring while climbing; navigator: PX4's take-off (NAV_TAKEOFF at MPC_TKO_SPEED) to "
+        "takeoff_handover_m, then OFFBOARD (if OFFBOARD is refused PX4 finishes the climb and holds). "
+        "Measured on PX4 SITL: offboard reaches 50 m ≈ 5 s sooner (docs/AGENT.md)")
     takeoff_handover_m: float = Field(
-        6.0, gt=0, description="OFFBOARD takes over from PX4's take-off at this height above home; the "
-        "climb to altitude_m continues in OFFBOARD (up to limits.max_speed_up_m_s) while flying out to the "
-        "ring. >= the mission altitude: climb all the way in PX4's take-off first")
+        6.0, gt=0, description="height above home where the take-off's straight climb ends and the law "
+        "takes over (takeoff_mode: navigator — OFFBOARD takes over from PX4's take-off here); the climb "
+        "to altitude_m continues (up to limits.max_speed_up_m_s) while flying out to the ring. >= the "
+        "mission altitude: climb all the way first")
     telemetry_rate_hz: float = Field(50.0, gt=0, description="requested LOCAL_POSITION_NED / ATTITUDE rate")
 
     @model_validator(mode="before")

@@ -54,7 +54,7 @@ from swarm_ctl.agent.detector import FrameHub
 from swarm_ctl.agent.mount import CameraMount
 from swarm_ctl.agent.peers import BusHub, Home, OwnState, SwarmBus, origin_from_home
 from swarm_ctl.agent.perception import Perception
-from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafetyInputs
+from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafeCommand, SafetyInputs
 from swarm_ctl.agent.stats import RECENT_WINDOW_S, AgentStats, LoopTiming
 from swarm_ctl.agent.steplog import StepLogger, paper_errors
 from swarm_ctl.config import MissionConfig, VehicleEndpointConfig
@@ -135,6 +135,8 @@ class VehicleAgent:
         self._stop = asyncio.Event()
         # control.yaw_setpoint 'angle': the integrated heading
         self._yaw_sp = IntegratedYaw(math.radians(cfg.control.yaw_setpoint_max_lead_deg))
+        #: OFFBOARD take-off: straight up until this height above home (None = the law flies)
+        self._climb_out_m: float | None = None
         self._stopped = asyncio.Event()
         self._trigger = asyncio.Event()
         self._last_tick_t: float | None = None
@@ -324,27 +326,45 @@ class VehicleAgent:
         st = self.link.state
         control: asyncio.Task | None = None
         stream_t0 = time.monotonic()
+        in_offboard = False  # already in OFFBOARD after the take-off
         airborne = bool(st.armed) and st.on_ground is False and (st.altitude_above_home_m or 0.0) > 1.0
         if airborne and self.cfg.accept_airborne:
             log.info("%s: already airborne at %.1f m: skipping arm / take-off", self.name,
                      st.altitude_above_home_m)
         elif not self._stop.is_set():
+            handover = min(0.9 * alt, self.cfg.takeoff_handover_m)
+            in_offboard = self.cfg.takeoff_mode == "offboard"
+            if in_offboard:  # the stream is current by the time the vehicle is armed
+                self._climb_out_m = handover
+                control = tg.create_task(self._control_loop(), name=f"{self.name}-control")
+                stream_t0 = time.monotonic()
             self.phase = Phase.ARMING
             try:
                 await self._until_stopped(self.link.arm(timeout_s=d.arm_s))
                 if self._stop.is_set():
                     return await self._end()
-                self.phase = Phase.TAKEOFF
-                await self._until_stopped(self.link.takeoff(alt, timeout_s=d.arm_s))
-                if self._stop.is_set():
-                    return await self._end()
-                if self.cfg.takeoff_prestream:  # the setpoint stream runs during the climb
-                    control = tg.create_task(self._control_loop(), name=f"{self.name}-control")
-                    stream_t0 = time.monotonic()
-                # PX4's take-off climbs slowly (MPC_TKO_SPEED); OFFBOARD takes over low and climbs
-                # at MPC_Z_VEL_MAX_UP while flying out to the ring (the take-off target stays the
-                # mission altitude: if OFFBOARD is refused, PX4 finishes the climb and holds)
-                handover = min(0.9 * alt, self.cfg.takeoff_handover_m)
+                if in_offboard:
+                    # PX4 takes off in OFFBOARD when armed with a climb setpoint (≈ 1 s spool-up);
+                    # refused: the vehicle stays on the ground and PX4 disarms it (COM_DISARM_PRFLT)
+                    self.phase = Phase.PRESTREAM
+                    await self._prestream(stream_t0)
+                    if not self._stop.is_set():
+                        self.phase = Phase.OFFBOARD
+                        await self._enter_offboard()
+                    if self._stop.is_set():
+                        return await self._end()
+                    self.phase = Phase.TAKEOFF
+                else:
+                    self.phase = Phase.TAKEOFF
+                    await self._until_stopped(self.link.takeoff(alt, timeout_s=d.arm_s))
+                    if self._stop.is_set():
+                        return await self._end()
+                    if self.cfg.takeoff_prestream:  # the setpoint stream runs during the climb
+                        control = tg.create_task(self._control_loop(), name=f"{self.name}-control")
+                        stream_t0 = time.monotonic()
+                # navigator: PX4's take-off climbs slowly (MPC_TKO_SPEED); OFFBOARD takes over low
+                # and climbs at MPC_Z_VEL_MAX_UP while flying out to the ring (the take-off target
+                # stays the mission altitude: if OFFBOARD is refused, PX4 finishes the climb and holds)
                 reached = await self._until_stopped(self.link.wait_for(
                     lambda s: (s.altitude_above_home_m or 0.0) >= handover, d.takeoff_s,
                     f"altitude {handover:.1f} m"))
@@ -352,30 +372,39 @@ class VehicleAgent:
                 raise AgentError(f"{self.name}: {self.phase.value} failed: {exc}") from None
             except LinkTimeout as exc:
                 raise AgentError(f"{self.name}: {self.phase.value} did not complete: {exc}") from None
+            finally:
+                self._climb_out_m = None
             if reached is None:
                 return await self._end()
         if self._stop.is_set():
             return await self._end()
-        # stream setpoints before asking for OFFBOARD (PX4 refuses otherwise)
-        self.phase = Phase.PRESTREAM
-        if control is None:
-            control = tg.create_task(self._control_loop(), name=f"{self.name}-control")
-            stream_t0 = time.monotonic()
-        # vehicle time for PX4, but at least the link's own (wall-clock) stream check
-        prestream_wall_s = max(d.offboard_prestream_s / max(self.clock.speed, 1e-3),
-                               1.2 * self.link.config.offboard_min_stream_s)
-        remaining_s = prestream_wall_s - (time.monotonic() - stream_t0)
-        if remaining_s > 0:
-            await self._until_stopped(asyncio.sleep(remaining_s))
-        if not self._stop.is_set():
-            self.phase = Phase.OFFBOARD
-            await self._enter_offboard()
+        if not in_offboard:
+            # stream setpoints before asking for OFFBOARD (PX4 refuses otherwise)
+            self.phase = Phase.PRESTREAM
+            if control is None:
+                control = tg.create_task(self._control_loop(), name=f"{self.name}-control")
+                stream_t0 = time.monotonic()
+            await self._prestream(stream_t0)
+            if not self._stop.is_set():
+                self.phase = Phase.OFFBOARD
+                await self._enter_offboard()
         if not self._stop.is_set():
             self.phase = Phase.TRACKING
             log.info("%s: OFFBOARD, tracking", self.name)
             await self._stop.wait()
         await control
         await self._end()
+
+    async def _prestream(self, stream_t0: float) -> None:
+        """Let the setpoint stream begun at ``stream_t0`` (monotonic) run long enough for OFFBOARD:
+        ``deadlines.offboard_prestream_s`` of vehicle time, at least the link's own (wall-clock)
+        stream check."""
+        d = self.cfg.deadlines
+        prestream_wall_s = max(d.offboard_prestream_s / max(self.clock.speed, 1e-3),
+                               1.2 * self.link.config.offboard_min_stream_s)
+        remaining_s = prestream_wall_s - (time.monotonic() - stream_t0)
+        if remaining_s > 0:
+            await self._until_stopped(asyncio.sleep(remaining_s))
 
     async def _enter_offboard(self) -> None:
         d = self.cfg.deadlines
@@ -564,7 +593,7 @@ class VehicleAgent:
         pose = self.mount.pose()
         if pose is None:  # mount not resolved yet, or the gimbal's attitude is not measured:
             # no camera geometry to act on — hover, but through the safety layer (separation, fence)
-            safe = self.control.hover(pos, vel, nb_pos, nb_vel)
+            safe = self._climbing_out(self.control.hover(pos, vel, nb_pos, nb_vel), pos)
             with contextlib.suppress(LinkError, ValueError):
                 self._send_setpoint(safe.vel_ned_m_s, 0.0)
                 self.stats.setpoints += 1
@@ -579,6 +608,7 @@ class VehicleAgent:
         safe = self.control.compute(mode, StepInputs(t, pos, vel, pose[0] if lock else yaw, pitch, uv, tq, tv,
                                                      nb_pos, nb_vel, self.mount.fixed_camera,
                                                      search_yaw=self.phase is Phase.TRACKING))
+        safe = self._climbing_out(safe, pos)
         # setpoint + gimbal (gimbal mount: pitch target one step ahead, and the rate): one datagram
         yaw_rate = safe.yaw_rate_rad_s
         if lock:
@@ -593,6 +623,12 @@ class VehicleAgent:
             per.last_detection_wall = None
         self._log_step(t, pos, vel, yaw, pitch, uv, safe.vel_ned_m_s, safe.yaw_rate_rad_s, mode)
         self._publish(t, pos, vel, yaw, uv is not None)
+
+    def _climbing_out(self, safe: SafeCommand, pos_ned_m: np.ndarray) -> SafeCommand:
+        """An OFFBOARD take-off below its handover height climbs straight up (ControlStep.climb_out)."""
+        if self._climb_out_m is None or -(pos_ned_m[2] - self._home_d_m) >= self._climb_out_m:
+            return safe
+        return self.control.climb_out(safe)
 
     def _log_step(self, t, pos, vel, yaw, pitch, uv, cmd_v, cmd_yr, mode) -> None:
         ukf = self.perception.ukf

@@ -9,7 +9,7 @@ layer (separation, geofence, saturation). The caller sends the result.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -67,6 +67,15 @@ class ControlStep:
                              neighbours_vel_ned_m_s=neighbours_vel_ned_m_s)
         self.prev_cmd = safe.vel_ned_m_s
         return safe
+
+    def climb_out(self, safe: SafeCommand) -> SafeCommand:
+        """``safe`` with the velocity replaced by a straight climb at ``limits.max_speed_up_m_s``
+        (yaw and gimbal rates kept): an OFFBOARD take-off below ``takeoff_handover_m``. PX4 flies
+        horizontal setpoints from the moment it leaves the ground (measured, SITL), and the
+        neighbours started beside this vehicle: nothing but up until the vehicle is clear."""
+        v = np.array([0.0, 0.0, -self.core.limits.max_speed_up_m_s])
+        self.prev_cmd = v
+        return replace(safe, vel_ned_m_s=v, separation_active=False)
 
     def compute(self, mode: Mode, x: StepInputs) -> SafeCommand:
         ctl, lim = self.core.control, self.core.limits

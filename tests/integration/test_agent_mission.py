@@ -98,10 +98,68 @@ def test_one_vehicle_start_offboard_track_stop_landed_with_wire_checks(tmp_path)
                         "neighbours"} <= set(tracked[-1])
 
 
-def test_takeoff_prestream_streams_during_the_climb_and_hands_over_at_the_height(tmp_path):
-    """``takeoff_prestream``: setpoints flow from the take-off command on (PX4 ignores them outside
-    OFFBOARD), so OFFBOARD is asked for once ``takeoff_handover_m`` is reached, without the prestream
-    wait after it; the vehicle still climbs in TAKEOFF until then and tracks afterwards."""
+def test_offboard_takeoff_arms_enters_offboard_on_the_ground_and_climbs_straight_to_the_handover(tmp_path):
+    """``takeoff_mode: offboard`` (the default): no NAV_TAKEOFF; armed, OFFBOARD on the ground, and the
+    agent's own setpoints climb straight up at ``limits.max_speed_up_m_s`` (nothing horizontal) to
+    ``takeoff_handover_m``; above it the law flies, and the climb goes on to the mission altitude."""
+    agent_port, tap_port = free_udp_ports(2)
+    scen = write_scenario(tmp_path / "scen.yaml", n=1, altitude_m=30.0)
+
+    async def main():
+        tap = await Tap(tap_port, agent_port).open()
+        tap.truth = []
+        mission = _mission(tmp_path, [agent_port], altitude_m=30.0, extra="takeoff_handover_m: 12.0")
+        agent = mission.agents[0]
+        modes: list[tuple[float, str, float]] = []  # (monotonic s, mode, altitude above home)
+
+        async def watch():
+            while True:
+                st = agent.link.state
+                modes.append((time.monotonic(), st.mode_name, st.altitude_above_home_m or 0.0))
+                await asyncio.sleep(0.02)
+
+        watcher = asyncio.create_task(watch())
+        task = asyncio.create_task(mission.run())
+        try:
+            await wait_until(lambda: _tracking(agent), 40, "vehicle1 tracking in OFFBOARD")
+            await wait_until(lambda: (agent.link.state.altitude_above_home_m or 0.0) > 20.0, 30,
+                             "climbing on past the handover")
+            mission.request_stop("test")
+            rc = await asyncio.wait_for(task, 40)
+        finally:
+            watcher.cancel()
+            if not task.done():
+                task.cancel()
+            tap.close()
+        assert rc == 0
+        assert mavlink2.MAV_CMD_NAV_TAKEOFF not in {cmd for _, cmd in tap.commands}
+        assert "TAKEOFF" not in {m for _, m, _ in modes}
+        ob = [(t, h) for t, m, h in modes if m == "OFFBOARD"]
+        assert ob and ob[0][1] < 1.0  # OFFBOARD while still on the ground
+        # every setpoint the agent sent from OFFBOARD up to the handover height: straight up at 3 m/s
+        t_truth = np.array([t for t, _, _ in tap.truth])
+        h_truth = -np.array([xyz[2] for _, _, xyz in tap.truth])
+        t_handover = t_truth[np.argmax(h_truth >= 12.0)]
+        climb = [v for ts, *_, v in tap.setpoints if ob[0][0] <= ts < t_handover - 0.2]
+        assert len(climb) > 10
+        assert all(abs(v[0]) < 1e-6 and abs(v[1]) < 1e-6 and abs(v[2] + 3.0) < 1e-6 for v in climb), climb[:3]
+        # and the vehicle flew it (the emulator's truth): no horizontal drift below the handover
+        xy = np.array([xyz[:2] for _, _, xyz in tap.truth])
+        low = t_truth < t_handover
+        assert np.max(np.hypot(*(xy[low] - xy[0]).T)) < 0.5
+        # above it the law's setpoints, horizontal among them
+        later = [v for ts, *_, v in tap.setpoints if ts > t_handover + 0.1]
+        assert later and max(np.hypot(v[0], v[1]) for v in later) > 0.5
+
+    with emulator(scen, tap_port, 1):
+        asyncio.run(main())
+
+
+def test_navigator_takeoff_prestream_streams_during_the_climb_and_hands_over_at_the_height(tmp_path):
+    """``takeoff_mode: navigator`` with ``takeoff_prestream``: setpoints flow from the take-off
+    command on (PX4 ignores them outside OFFBOARD), so OFFBOARD is asked for once
+    ``takeoff_handover_m`` is reached, without the prestream wait after it; the vehicle still climbs
+    in TAKEOFF until then and tracks afterwards."""
     agent_port, tap_port = free_udp_ports(2)
     scen = write_scenario(tmp_path / "scen.yaml", n=1, altitude_m=30.0)
 
@@ -111,7 +169,7 @@ def test_takeoff_prestream_streams_during_the_climb_and_hands_over_at_the_height
         # handover at 12 m: PX4's climb there (≈ 9.5 s of vehicle time) outlasts the link's own
         # wall-clock stream check (1.2 s wall) at SIM_SPEED, which then adds nothing
         mission = _mission(tmp_path, [agent_port], altitude_m=30.0,
-                           extra="takeoff_prestream: true\ntakeoff_handover_m: 12.0")
+                           extra="takeoff_mode: navigator\ntakeoff_prestream: true\ntakeoff_handover_m: 12.0")
         agent = mission.agents[0]
         modes: list[tuple[float, str, float]] = []  # (monotonic s, mode, altitude above home)
 

@@ -504,22 +504,25 @@ def test_bad_runner_config_named():
 
 @pytest.mark.timeout(30)
 @run_async(25.0)
-async def test_takeoff_in_offboard_spools_then_ramps_before_flying_horizontally():
+async def test_takeoff_in_offboard_spools_then_ramps_flying_horizontally_slowly():
+    """PX4 SITL, armed in OFFBOARD with a 10 m/s north + 3 m/s up setpoint: on the ground for ≈ 1 s,
+    then a climb-rate ramp in which the horizontal setpoint is flown but slowly (0.4 m/s after 1 s,
+    2.2 m/s after 2.5 s), full speed after it (5 m/s after 4 s)."""
     async with emulator(ground(1)) as (sim, (c,)):
         await ready_to_arm(c)
-        c.start_stream(vx=2.0, vz=-1.0)
+        c.start_stream(vx=10.0, vz=-3.0)
         await sim_elapsed(c, 1.5)  # ≥ 1 s of 20 Hz setpoints: OFFBOARD available
         await enter_offboard(c)
         assert await c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [M.MAV_RESULT_ACCEPTED]
         t_arm = (await c.wait_type("LOCAL_POSITION_NED")).time_boot_ms
         # spool-up (1 s): still on the ground
         early = await c.wait_type("LOCAL_POSITION_NED", lambda m: m.time_boot_ms >= t_arm + 800)
-        assert early.z > -0.05
-        # takeoff ramp (3 s): climbing, horizontal setpoint not flown yet
-        mid = await c.wait_type("LOCAL_POSITION_NED", lambda m: m.time_boot_ms >= t_arm + 3500, timeout_s=5.0)
-        assert mid.z < -0.3 and abs(mid.x - early.x) < 0.2
-        late = await c.wait_type("LOCAL_POSITION_NED", lambda m: m.x - early.x > 1.0, timeout_s=5.0)
-        assert late.time_boot_ms >= t_arm + 4000
+        assert early.z > -0.05 and abs(early.vx) < 0.1
+        # the ramp: climbing, flying north slowly
+        mid = await c.wait_type("LOCAL_POSITION_NED", lambda m: m.time_boot_ms >= t_arm + 2500, timeout_s=5.0)
+        assert mid.z < -0.5 and 0.1 < mid.vx < 2.5 and mid.x - early.x < 2.0
+        late = await c.wait_type("LOCAL_POSITION_NED", lambda m: m.time_boot_ms >= t_arm + 4500, timeout_s=5.0)
+        assert late.vx > 4.0 and late.vz < -2.5
 
 
 @pytest.mark.timeout(30)
