@@ -673,7 +673,8 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
         if ctl.acquire_approach and reason != REASON_TOO_CLOSE:
             q[:3] += approach_velocity(p, tq, ctl.desired_distance_m, lim)
         if nb.shape[0]:
-            q[:3] = v_ff + remove_approach(q[:3] - v_ff, p, nb, _buffer_m(prev, v_ff, cfg))
+            q[:3] = v_ff + remove_approach(q[:3] - v_ff, p, nb, _buffer_m(prev, v_ff, cfg),
+                                                  horizontal=cfg.swarm.horizontal_only)
         q[3] = yr
         if n >= 5:
             q[4] = pr
@@ -788,5 +789,6 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
         q += _max_fraction(q, q3, lim) * q3
     v_assumed = q[:3].copy()
     if nb.shape[0]:
-        q[:3] = v_ff + remove_approach(q[:3] - v_ff, p, nb, _buffer_m(prev, v_ff, cfg))
+        q[:3] = v_ff + remove_approach(q[:3] - v_ff, p, nb, _buffer_m(prev, v_ff, cfg),
+                                                  horizontal=cfg.swarm.horizontal_only)
     return finish(q, reason, e, source, A[:2], v_assumed)

@@ -146,21 +146,28 @@ def swarm_and_separation(pos_ned_m: np.ndarray, neighbours_ned_m: np.ndarray, cf
     return u, w @ d
 
 
-def remove_approach(vel_rel_m_s, pos_ned_m, neighbours_ned_m, radius_m: float) -> np.ndarray:
+def remove_approach(vel_rel_m_s, pos_ned_m, neighbours_ned_m, radius_m: float, *,
+                    horizontal: bool = False) -> np.ndarray:
     """Remove the components of a (swarm-relative) velocity that close on neighbours within ``radius_m``.
 
-    For each neighbour j with ``‖r_ij‖ < radius`` (nearest first), ``n = r_ij/‖r_ij‖`` (3-D)::
+    For each neighbour j with ``‖r_ij‖ < radius`` (nearest first), ``n = r_ij/‖r_ij‖``::
 
         v ← v − min(0, v·n) n
 
     so the UAV never flies *towards* a close neighbour (it may still slide past or move away).
     ``vel_rel_m_s`` is the velocity relative to the swarm's common motion (the target feed-forward).
-    No input checks (the controller's hot path); neighbours (k, 3) finite.
+    ``horizontal`` (the swarm's ``horizontal_only``): ``r_ij``, ``n`` and the change are horizontal,
+    the vertical is left alone — the neighbours are taken as still in the swarm's frame, which they
+    are not while they climb too: a climb "towards" a neighbour above, 30 m off, would be turned
+    into a descent (3-D closing is the safety layer's, with measured velocities). No input checks
+    (the controller's hot path); neighbours (k, 3) finite.
     """
     v = np.array(vel_rel_m_s, dtype=float)
     if neighbours_ned_m.shape[0] == 0 or radius_m <= 0:
         return v
     d = pos_ned_m[None, :] - neighbours_ned_m
+    if horizontal:
+        d[:, 2] = 0.0
     n = np.sqrt((d * d).sum(axis=1))
     if n.min() >= radius_m:
         return v

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -115,6 +117,23 @@ def test_remove_approach_never_closes_on_a_near_neighbour():
     away = np.array([-5.0, 3.0, 1.0])
     assert np.allclose(remove_approach(away, np.zeros(3), nb, 30.0), away)
     assert np.allclose(remove_approach(away, np.zeros(3), np.zeros((0, 3)), 30.0), away)
+
+
+def test_remove_approach_horizontal_leaves_a_climb_towards_a_neighbour_above():
+    """A fixed camera's take-off: a neighbour 10 m higher and 28 m off. 3-D, the climb is an approach
+    and the removal turns it into a descent; horizontal (``swarm.horizontal_only``) keeps the climb
+    and removes only the horizontal closing."""
+    from swarm_ctl.control.swarm import remove_approach
+
+    nb = np.array([[15.0, -22.0, -10.0]])
+    v = np.array([12.0, -6.0, -2.6])  # towards it, relative to the swarm
+    v3 = remove_approach(v, np.zeros(3), nb, 40.0)
+    assert v3[2] > 0.0  # the 3-D removal descends
+    vh = remove_approach(v, np.zeros(3), nb, 40.0, horizontal=True)
+    assert vh[2] == -2.6
+    u = np.array([-15.0, 22.0]) / math.hypot(15.0, 22.0)  # from the neighbour to us
+    assert float(vh[:2] @ u) == pytest.approx(0.0, abs=1e-12) and float(v[:2] @ u) < 0.0
+    assert np.allclose(remove_approach(-v, np.zeros(3), nb, 40.0, horizontal=True), -v)  # moving away
 
 
 def test_many_uavs_keep_the_minimum_separation_in_the_closed_loop():
