@@ -155,6 +155,37 @@ def test_offboard_takeoff_arms_enters_offboard_on_the_ground_and_climbs_straight
         asyncio.run(main())
 
 
+def test_mission_stop_during_the_offboard_climb_out_lands_and_disarms(tmp_path):
+    """``mission stop`` while the OFFBOARD take-off still climbs straight up: the agent leaves
+    OFFBOARD with the end action (land) and the vehicle is on the ground, disarmed, never having
+    flown the law's setpoints."""
+    agent_port = free_udp_ports(1)[0]
+    scen = write_scenario(tmp_path / "scen.yaml", n=1, altitude_m=40.0)
+
+    async def main():
+        mission = _mission(tmp_path, [agent_port], altitude_m=40.0, extra="takeoff_handover_m: 30.0")
+        agent = mission.agents[0]
+        peak = 0.0
+        task = asyncio.create_task(mission.run())
+        try:
+            await wait_until(lambda: agent.phase is Phase.TAKEOFF
+                             and (agent.link.state.altitude_above_home_m or 0.0) > 8.0, 40, "climbing out")
+            mission.request_stop("test")
+            while not task.done():
+                peak = max(peak, agent.link.state.altitude_above_home_m or 0.0)
+                await asyncio.sleep(0.02)
+            rc = await asyncio.wait_for(task, 60)
+        finally:
+            if not task.done():
+                task.cancel()
+        assert rc == 0
+        assert agent.phase is Phase.LANDED and agent.link.state.armed is False
+        assert agent.end_result == "landed" and peak < 30.0
+
+    with emulator(scen, agent_port, 1):
+        asyncio.run(main())
+
+
 def test_navigator_takeoff_prestream_streams_during_the_climb_and_hands_over_at_the_height(tmp_path):
     """``takeoff_mode: navigator`` with ``takeoff_prestream``: setpoints flow from the take-off
     command on (PX4 ignores them outside OFFBOARD), so OFFBOARD is asked for once
