@@ -4,9 +4,11 @@ Lifecycle (:meth:`VehicleAgent.run`, one ``asyncio.TaskGroup`` per vehicle — a
 cancels its siblings, and :meth:`run` raises the first error)::
 
     connect (link up, HEARTBEAT + local position + home; deadline deadlines.connect_s + position_s)
-      → arm → take off to the mission altitude (or accept an already-airborne vehicle)
-      → stream setpoints (hover) for deadlines.offboard_prestream_s → OFFBOARD (retried with backoff,
-        confirmed from HEARTBEAT by the link) → track
+      → takeoff_mode offboard (default): stream setpoints → arm → OFFBOARD on the ground (retried
+        with backoff, confirmed from HEARTBEAT by the link) → straight climb to takeoff_handover_m
+      → takeoff_mode navigator: arm → NAV_TAKEOFF → at takeoff_handover_m stream setpoints for
+        deadlines.offboard_prestream_s (already streaming with takeoff_prestream) → OFFBOARD
+      (or accept an already-airborne vehicle: stream, OFFBOARD) → track
       → on stop / failsafe END: stop streaming and leave OFFBOARD with the end action
         (land | rtl | hold) → wait for landed + disarmed (or HOLD) → done.
 
