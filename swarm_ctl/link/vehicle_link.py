@@ -134,7 +134,8 @@ class LinkConfig:
     offboard_min_stream_s: float = 1.0
     offboard_min_rate_hz: float = 2.0
     retry_delay_s: float = 0.25
-    retry_delay_max_s: float = 1.0
+    #: PX4 is ready to arm ≈ 4 s after boot: a 1 s step overshot that by up to 1 s (measured on SITL)
+    retry_delay_max_s: float = 0.5
     home_request_period_s: float = 1.0
     subscription_queue_size: int = 64
     #: MAVLink 2 signing key of this link (32 bytes; never shown in repr). Set = signing *required*:
