@@ -97,9 +97,9 @@ class Fleet:
     ``sp_pos_ned_m`` (N,3; NaN = no position term on that axis), ``sp_vel_ned_m_s`` (N,3, feed-forward),
     ``sp_yaw_rad`` (N,; NaN = use ``sp_yaw_rate_rad_s``), ``sp_yaw_rate_rad_s`` (N,),
     ``sp_speed_xy_m_s`` / ``sp_speed_up_m_s`` (N,; NaN = the parameter limit, used by takeoff/RTL
-    profiles), ``motors_on`` (N,) bool, gimbal: ``gimbal_sp_pitch_rad``, ``gimbal_sp_yaw_rad`` (NaN = use the rate),
-    ``gimbal_sp_pitch_rate_rad_s``, ``gimbal_sp_yaw_rate_rad_s``, ``gimbal_yaw_lock`` (True: the yaw
-    setpoint is earth-frame, else relative to the heading).
+    profiles), ``motors_on`` (N,) bool, gimbal: ``gimbal_sp_pitch_rad``, ``gimbal_sp_yaw_rad`` (NaN =
+    use the rate), ``gimbal_sp_pitch_rate_rad_s``, ``gimbal_sp_yaw_rate_rad_s``, ``gimbal_yaw_lock``
+    (True: the yaw setpoint is earth-frame, else relative to the heading).
 
     Limits (PX4 parameters, per vehicle): ``max_speed_xy_m_s`` (MPC_XY_VEL_MAX), ``max_speed_up_m_s``
     (MPC_Z_VEL_MAX_UP), ``max_speed_down_m_s`` (MPC_Z_VEL_MAX_DN), ``max_acc_xy_m_s2`` (MPC_ACC_HOR),

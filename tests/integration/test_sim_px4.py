@@ -521,7 +521,8 @@ async def test_takeoff_in_offboard_spools_then_ramps_flying_horizontally_slowly(
         # the ramp: climbing, flying north slowly
         mid = await c.wait_type("LOCAL_POSITION_NED", lambda m: m.time_boot_ms >= t_arm + 2500, timeout_s=5.0)
         assert mid.z < -0.5 and 0.1 < mid.vx < 2.5 and mid.x - early.x < 2.0
-        late = await c.wait_type("LOCAL_POSITION_NED", lambda m: m.time_boot_ms >= t_arm + 4500, timeout_s=5.0)
+        late = await c.wait_type("LOCAL_POSITION_NED", lambda m: m.time_boot_ms >= t_arm + 4500,
+                                 timeout_s=5.0)
         assert late.vx > 4.0 and late.vz < -2.5
 
 
