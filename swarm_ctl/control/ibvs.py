@@ -653,6 +653,11 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
         return finish(q, REASON_NO_ESTIMATE, np.zeros(3), "none")
     v_ff = tv if tv is not None else np.zeros(3)
     u_sp = spread_unchecked(p, tq, nb, cfg.swarm)
+
+    def no_approach(v: np.ndarray) -> np.ndarray:
+        # never towards a close neighbour, relative to the swarm's common motion (the feed-forward)
+        return v_ff + remove_approach(v - v_ff, p, nb, _buffer_m(prev, v_ff, cfg),
+                                      horizontal=cfg.swarm.horizontal_only)
     if fixed:
         # a fixed camera centres the target at range d_q only from d_q·sin(−θ) above it
         v_alt = ctl.altitude_gain * (float(tq[2]) + ctl.desired_distance_m * math.sin(pitch) - float(p[2]))
@@ -673,8 +678,7 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
         if ctl.acquire_approach and reason != REASON_TOO_CLOSE:
             q[:3] += approach_velocity(p, tq, ctl.desired_distance_m, lim)
         if nb.shape[0]:
-            q[:3] = v_ff + remove_approach(q[:3] - v_ff, p, nb, _buffer_m(prev, v_ff, cfg),
-                                                  horizontal=cfg.swarm.horizontal_only)
+            q[:3] = no_approach(q[:3])
         q[3] = yr
         if n >= 5:
             q[4] = pr
@@ -789,6 +793,5 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
         q += _max_fraction(q, q3, lim) * q3
     v_assumed = q[:3].copy()
     if nb.shape[0]:
-        q[:3] = v_ff + remove_approach(q[:3] - v_ff, p, nb, _buffer_m(prev, v_ff, cfg),
-                                                  horizontal=cfg.swarm.horizontal_only)
+        q[:3] = no_approach(q[:3])
     return finish(q, reason, e, source, A[:2], v_assumed)

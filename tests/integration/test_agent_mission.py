@@ -43,6 +43,14 @@ def _mission(tmp_path, ports, **kw) -> Mission:
     return Mission(cfg, name="t", runtime=str(tmp_path / "rt"), handle_signals=False)
 
 
+async def _record_modes(agent, modes: list) -> None:
+    """Append (monotonic s, mode, altitude above home) of the agent's link mirror every 20 ms."""
+    while True:
+        st = agent.link.state
+        modes.append((time.monotonic(), st.mode_name, st.altitude_above_home_m or 0.0))
+        await asyncio.sleep(0.02)
+
+
 def _tracking(a) -> bool:
     return a.phase is Phase.TRACKING and a.decision.mode is Mode.TRACK and a.stats.detections > 5
 
@@ -111,14 +119,7 @@ def test_offboard_takeoff_arms_enters_offboard_on_the_ground_and_climbs_straight
         mission = _mission(tmp_path, [agent_port], altitude_m=30.0, extra="takeoff_handover_m: 12.0")
         agent = mission.agents[0]
         modes: list[tuple[float, str, float]] = []  # (monotonic s, mode, altitude above home)
-
-        async def watch():
-            while True:
-                st = agent.link.state
-                modes.append((time.monotonic(), st.mode_name, st.altitude_above_home_m or 0.0))
-                await asyncio.sleep(0.02)
-
-        watcher = asyncio.create_task(watch())
+        watcher = asyncio.create_task(_record_modes(agent, modes))
         task = asyncio.create_task(mission.run())
         try:
             await wait_until(lambda: _tracking(agent), 40, "vehicle1 tracking in OFFBOARD")
@@ -203,14 +204,7 @@ def test_navigator_takeoff_prestream_streams_during_the_climb_and_hands_over_at_
                            extra="takeoff_mode: navigator\ntakeoff_prestream: true\ntakeoff_handover_m: 12.0")
         agent = mission.agents[0]
         modes: list[tuple[float, str, float]] = []  # (monotonic s, mode, altitude above home)
-
-        async def watch():
-            while True:
-                st = agent.link.state
-                modes.append((time.monotonic(), st.mode_name, st.altitude_above_home_m or 0.0))
-                await asyncio.sleep(0.02)
-
-        watcher = asyncio.create_task(watch())
+        watcher = asyncio.create_task(_record_modes(agent, modes))
         task = asyncio.create_task(mission.run())
         try:
             await wait_until(lambda: _tracking(agent), 40, "vehicle1 tracking in OFFBOARD")
