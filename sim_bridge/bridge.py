@@ -3,7 +3,7 @@
 The bridge attaches :mod:`sim_bridge.camera` and :mod:`sim_bridge.target` to autopilots it does not
 simulate — PX4 SITL instances, or another ``sim-bridge run`` whose scenario has ``camera.enabled:
 false`` — by reading their poses from MAVLink telemetry, so agents fly real PX4 firmware with
-emulated vision.  It uses the project's one MAVLink/UDP layer (:mod:`swarm_ctl.link.transport`).
+emulated vision.  It uses the project's one MAVLink/UDP layer (:mod:`swarm_ctl.wire.udp`).
 
 Inputs (``--telemetry URL``, repeatable, or ``--telemetry-base-port P`` = ``udpin://127.0.0.1:P+i``
 for i < ``--vehicles``): every autopilot (component 1) that sends on them is tracked by system id:
@@ -71,8 +71,8 @@ from swarm_ctl.geometry.frames import (
     ned_to_global_position_int,
     rot_from_quat_wxyz,
 )
-from swarm_ctl.link.px4_modes import decode_custom_mode
-from swarm_ctl.link.transport import Address, MavlinkEndpoint, parse_url
+from swarm_ctl.wire.px4_modes import decode_custom_mode
+from swarm_ctl.wire.udp import Address, MavlinkEndpoint, parse_url
 
 __all__ = ["CameraBridge", "ExternalVehicle", "target_messages", "add_camera_subcommand", "run_bridge"]
 

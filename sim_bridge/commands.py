@@ -11,7 +11,7 @@ mavlink ``common.xml`` (MAV_CMD_* parameters).  MAV_RESULT choices:
 * anything unknown -> UNSUPPORTED.
 
 Bad input never raises: NaN/inf in used setpoint fields, unsupported frames or type masks, and
-command floods are refused and logged once per kind (:class:`swarm_ctl.link.transport.RateLimitedLog`).
+command floods are refused and logged once per kind (:class:`swarm_ctl.wire.udp.RateLimitedLog`).
 """
 
 from __future__ import annotations

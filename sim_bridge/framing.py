@@ -13,7 +13,7 @@ emulator sends, ``tests/integration/test_sim_transport.py`` the framing):
   with that link's sequence number, CRC) and nothing else.
 
 Emulator-only: the agent's link uses pymavlink's ``pack`` as it is
-(``swarm_ctl.link.transport.pymavlink_pack``).
+(``swarm_ctl.wire.udp.pymavlink_pack``).
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ Rendering (:func:`render_frame`, pure numpy + OpenCV, through the shared pinhole
   so a colour threshold finds it.  Its bounding rectangle is the synthetic camera's rectangle.
 
 Transport: rendered frames go to the agent's image-detector path over the UDP frame transport of
-:mod:`swarm_ctl.link.frame_transport` (its wire format is documented there; ``render_port`` 5600 by
+:mod:`swarm_ctl.wire.frames` (its wire format is documented there; ``render_port`` 5600 by
 default — the port PX4 SITL uses for video). :func:`detect_red_target` is the reference
 detector-side function (HSV threshold + contours).
 """

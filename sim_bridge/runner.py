@@ -53,7 +53,7 @@ from sim_bridge.scenario import Scenario
 from sim_bridge.vehicle import COMP_CAMERA, Link, SimVehicle, emit_fleet_telemetry
 from sim_bridge.world import World
 from swarm_ctl.errors import ConfigError
-from swarm_ctl.link.transport import MavlinkEndpoint
+from swarm_ctl.wire.udp import MavlinkEndpoint
 
 log = logging.getLogger(__name__)
 M = mavlink2

@@ -25,7 +25,8 @@ from sim_bridge.framing import frame_v2, payload
 from sim_bridge.mission import MissionStore
 from sim_bridge.params import ParamStore
 from sim_bridge.px4 import Px4Autopilot, Px4Timing
-from swarm_ctl.link.transport import MavlinkEndpoint, RateLimitedLog
+from swarm_ctl.wire.ratelog import RateLimitedLog
+from swarm_ctl.wire.udp import MavlinkEndpoint
 
 M = mavlink2
 COMP_AUTOPILOT = M.MAV_COMP_ID_AUTOPILOT1

@@ -126,7 +126,7 @@ class World:
         self, system_ids, cam_pos_ned_m, gimbal_yaw_rad, gimbal_pitch_rad, time_boot_us: int
     ) -> None:
         """Render every vehicle's frame and send it to ``127.0.0.1:camera.render_port`` (UDP)."""
-        from swarm_ctl.link.frame_transport import FrameSender
+        from swarm_ctl.wire.frames import FrameSender
 
         if self._sender is None:
             self._sender = FrameSender(

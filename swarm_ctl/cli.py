@@ -33,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run_keygen(args: argparse.Namespace) -> int:
-    from swarm_ctl.link.signing import key_id, write_key_file
+    from swarm_ctl.wire.signing import key_id, write_key_file
 
     try:
         key = write_key_file(args.path, force=args.force)

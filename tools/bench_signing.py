@@ -2,7 +2,7 @@
 
 Measures one agent's publication as the bus sends it (GLOBAL_POSITION_INT + FOLLOW_TARGET +
 HEARTBEAT packed by ``SwarmBus._send_many``'s codec) unsigned vs signed, and the receive side
-(pymavlink parse + :class:`swarm_ctl.link.signing.SignatureCheck`) unsigned vs signed, on the same
+(pymavlink parse + :class:`swarm_ctl.wire.signing.SignatureCheck`) unsigned vs signed, on the same
 frames. ``python tools/bench_signing.py [--n 20000]``.
 """
 
@@ -16,7 +16,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.agent.peers import Home, LocalGeodetic, OwnState, encode_own_state, encode_status
-from swarm_ctl.link.signing import SignatureCheck, enable_signing, refresh_timestamp
+from swarm_ctl.wire.signing import SignatureCheck, enable_signing, refresh_timestamp
 
 KEY = bytes(range(32))
 

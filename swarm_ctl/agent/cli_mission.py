@@ -34,7 +34,7 @@ from swarm_ctl.agent.control_socket import (
 )
 from swarm_ctl.config import MissionConfig, load_yaml, sitl_vehicles, validate
 from swarm_ctl.errors import ConfigError
-from swarm_ctl.link.signing import load_key
+from swarm_ctl.wire.signing import load_key
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_RUNNING = 0, 1, 2, 3
 #: ``SWARM_CTL_EVENT_LOOP=asyncio`` forces the standard event loop even when uvloop is installed.

@@ -169,12 +169,12 @@ def load_detector(cfg: DetectionConfig) -> ImageDetector:
 
 
 # --------------------------------------------------------------------------------------------
-# frame path: the renderer's UDP frame stream (swarm_ctl.link.frame_transport wire format) → detector
+# frame path: the renderer's UDP frame stream (swarm_ctl.wire.frames wire format) → detector
 # --------------------------------------------------------------------------------------------
 class FrameHub:
     """One UDP socket for rendered frames (``udp://HOST:PORT``), dispatching by system id.
 
-    Frames follow :mod:`swarm_ctl.link.frame_transport`'s documented wire format (chunked JPEG with a
+    Frames follow :mod:`swarm_ctl.wire.frames`'s documented wire format (chunked JPEG with a
     ``SBF1`` header carrying the sender system id and the vehicle boot time); reassembly uses that
     module's :class:`FrameReassembler`. Several agents in one process share one hub per URL.
     ``subscribe(sysid, callback)`` calls ``callback(image_bgr, time_s)`` for each complete frame.
@@ -195,7 +195,7 @@ class FrameHub:
         import asyncio
         import socket
 
-        from swarm_ctl.link.frame_transport import FrameReassembler
+        from swarm_ctl.wire.frames import FrameReassembler
 
         self._reasm = FrameReassembler()
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -29,7 +29,7 @@ Security (``bus.signing``): with a mission key every frame is MAVLink 2-signed (
 sender's system id, timestamps from the wall clock) and :class:`BusHub` drops, before any agent
 sees them, frames that are unsigned, signed with another key or altered, on the wrong link id,
 outside the replay window, or not newer than the newest accepted from that sender
-(:class:`swarm_ctl.link.signing.SignatureCheck`); each rejection is counted by reason
+(:class:`swarm_ctl.wire.signing.SignatureCheck`); each rejection is counted by reason
 (:meth:`BusHub.security_report`, shown by ``mission status``) and logged at most once per reason
 per 10 s. Garbage is counted in both modes.
 
@@ -58,8 +58,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.config import SwarmBusConfig
-from swarm_ctl.link.signing import SignatureCheck, enable_signing, key_id, load_key, refresh_timestamp
-from swarm_ctl.link.transport import RateLimitedLog
+from swarm_ctl.wire.ratelog import RateLimitedLog
+from swarm_ctl.wire.signing import SignatureCheck, enable_signing, key_id, load_key, refresh_timestamp
 
 log = logging.getLogger(__name__)
 

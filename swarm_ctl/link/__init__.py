@@ -1,1 +1,1 @@
-"""MAVLink link layer: UDP transport (:mod:`.transport`) and the agent's vehicle link."""
+"""The agent's link to its vehicle (endpoints live in :mod:`swarm_ctl.wire`)."""

@@ -32,8 +32,9 @@ import math
 from pymavlink.dialects.v20 import common as mavlink
 
 from swarm_ctl.errors import LinkError
-from swarm_ctl.link.transport import Address, EndpointStats, RateLimitedLog, UdpUrl
 from swarm_ctl.link.vehicle_link import VehicleLink
+from swarm_ctl.wire.ratelog import RateLimitedLog
+from swarm_ctl.wire.udp import Address, EndpointStats, UdpUrl
 
 log = logging.getLogger(__name__)
 

@@ -44,9 +44,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout
 from swarm_ctl.link import codec
-from swarm_ctl.link.px4_modes import FlightMode, do_set_mode_params, mode_name
-from swarm_ctl.link.signing import SignatureCheck, enable_signing, key_id, signing_timestamp
-from swarm_ctl.link.transport import Address, MavlinkEndpoint, parse_url
+from swarm_ctl.wire.px4_modes import FlightMode, do_set_mode_params, mode_name
+from swarm_ctl.wire.signing import SignatureCheck, enable_signing, key_id, signing_timestamp
+from swarm_ctl.wire.udp import Address, MavlinkEndpoint, parse_url
 
 log = logging.getLogger(__name__)
 
@@ -340,7 +340,7 @@ class VehicleLink:
     ``target_system``: the autopilot's MAVLink system id. ``config``: :class:`LinkConfig`.
     ``name``: label in log lines (default ``vehicle<sysid>``).
 
-    The wire is :class:`~swarm_ctl.link.transport.MavlinkEndpoint`; a subclass may replace it by
+    The wire is :class:`~swarm_ctl.wire.udp.MavlinkEndpoint`; a subclass may replace it by
     overriding :meth:`_open_wire` (see :mod:`swarm_ctl.link.mavsdk_link`).
     """
 

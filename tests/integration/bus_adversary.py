@@ -18,7 +18,7 @@ from collections import Counter, deque
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from swarm_ctl.link.signing import enable_signing, refresh_timestamp
+from swarm_ctl.wire.signing import enable_signing, refresh_timestamp
 
 M_PER_DEG_LAT = 111_320.0
 FOREIGN_KEY = bytes(range(100, 132))

@@ -31,8 +31,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.px4_sitl import DEFAULT_HOME, Px4Ports, Px4Sitl
 from swarm_ctl.geometry.frames import ned_to_geodetic
-from swarm_ctl.link.px4_modes import decode_custom_mode
 from swarm_ctl.report.recorder import GcsRecorder
+from swarm_ctl.wire.px4_modes import decode_custom_mode
 from tests.support import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -17,7 +17,7 @@ from swarm_ctl.agent.mission import Mission
 from swarm_ctl.agent.safety import Mode
 from swarm_ctl.config import MissionConfig, load_yaml
 from swarm_ctl.geometry.camera import PinholeCamera
-from swarm_ctl.link.frame_transport import FrameSender
+from swarm_ctl.wire.frames import FrameSender
 from tests.integration.test_agent_harness import (
     Tap,
     emulator,

@@ -28,8 +28,8 @@ from swarm_ctl.geometry.frames import (
     quat_wxyz_from_rot,
     rot_ned_from_body,
 )
-from swarm_ctl.link.px4_modes import encode_custom_mode
-from swarm_ctl.link.transport import MavlinkEndpoint
+from swarm_ctl.wire.px4_modes import encode_custom_mode
+from swarm_ctl.wire.udp import MavlinkEndpoint
 
 TARGET_NED = np.array([12.0, -7.0, 0.0])
 VEHICLES = {1: np.array([-90.0, 10.0, -50.0]), 2: np.array([40.0, 80.0, -45.0])}
@@ -421,7 +421,7 @@ def test_bridge_against_a_second_sim_bridge_process(tmp_path):
 
 def test_bridge_renders_frames_for_external_autopilots():
     from sim_bridge.render import detect_red_target
-    from swarm_ctl.link.frame_transport import FrameReceiver
+    from swarm_ctl.wire.frames import FrameReceiver
 
     rx = FrameReceiver(0)
 

@@ -30,7 +30,7 @@ from swarm_ctl.agent.mission import Mission
 from swarm_ctl.agent.peers import Home, LocalGeodetic
 from swarm_ctl.agent.safety import Mode
 from swarm_ctl.config import MissionConfig, load_yaml
-from swarm_ctl.link.signing import read_key_file, write_key_file
+from swarm_ctl.wire.signing import read_key_file, write_key_file
 from tests.integration.bus_adversary import BusAdversary
 from tests.integration.test_agent_harness import (
     emulator,

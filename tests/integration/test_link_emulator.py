@@ -20,7 +20,6 @@ pytest.importorskip("sim_bridge.runner", reason="SIM's emulator runner not avail
 from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner  # noqa: E402
 from sim_bridge.scenario import Scenario, VehiclesConfig, VehicleSpec  # noqa: E402
 from swarm_ctl.errors import CommandError, LinkTimeout
-from swarm_ctl.link.px4_modes import FlightMode
 from swarm_ctl.link.vehicle_link import (
     CommandTimeout,
     DuplicateSystemId,
@@ -28,6 +27,7 @@ from swarm_ctl.link.vehicle_link import (
     SetpointStreamError,
     VehicleLink,
 )
+from swarm_ctl.wire.px4_modes import FlightMode
 from tests.integration.test_link_scripted import _until, run_async
 
 SPEED = 4.0

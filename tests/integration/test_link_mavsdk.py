@@ -22,8 +22,8 @@ from swarm_ctl.link.mavsdk_link import (
     open_vehicle_link,
     to_mavsdk_fields,
 )
-from swarm_ctl.link.px4_modes import FlightMode
 from swarm_ctl.link.vehicle_link import VehicleLink
+from swarm_ctl.wire.px4_modes import FlightMode
 from tests.integration.test_link_scripted import FAST, SYSID, ScriptedPX4, _stream, _until, run_async
 
 pytest.importorskip("mavsdk.asyncio")

@@ -18,8 +18,6 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout
 from swarm_ctl.link.codec import VELOCITY_YAW_RATE_TYPE_MASK
-from swarm_ctl.link.px4_modes import FlightMode, decode_custom_mode, encode_custom_mode
-from swarm_ctl.link.transport import MavlinkEndpoint
 from swarm_ctl.link.vehicle_link import (
     CommandTimeout,
     DuplicateSystemId,
@@ -27,6 +25,8 @@ from swarm_ctl.link.vehicle_link import (
     SetpointStreamError,
     VehicleLink,
 )
+from swarm_ctl.wire.px4_modes import FlightMode, decode_custom_mode, encode_custom_mode
+from swarm_ctl.wire.udp import MavlinkEndpoint
 from tests.support import run_async
 
 SYSID = 7

@@ -20,7 +20,7 @@ from sim_bridge.bridge import CameraBridge
 from sim_bridge.px4_sitl import Px4Sitl, px4_sitl_missing_reason
 from sim_bridge.scenario import resolve_scenario
 from swarm_ctl.link import codec
-from swarm_ctl.link.transport import MavlinkEndpoint
+from swarm_ctl.wire.udp import MavlinkEndpoint
 from tests.integration.px4_flight import GIMBAL_PARAMS
 from tests.support import run_async
 

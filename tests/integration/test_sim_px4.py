@@ -22,7 +22,7 @@ from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_fre
 from sim_bridge.scenario import Scenario, resolve_scenario, with_vehicle_count
 from swarm_ctl.config import validate
 from swarm_ctl.errors import ConfigError
-from swarm_ctl.link.transport import MavlinkEndpoint
+from swarm_ctl.wire.udp import MavlinkEndpoint
 from tests.support import run_async
 
 SPEED = 5.0

@@ -9,7 +9,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.errors import LinkError, LinkTimeout
-from swarm_ctl.link.transport import MavlinkEndpoint, RateLimitedLog, parse_url
+from swarm_ctl.wire.ratelog import RateLimitedLog
+from swarm_ctl.wire.udp import MavlinkEndpoint, parse_url
 
 
 def run_async(fn):

@@ -21,7 +21,7 @@ from sim_bridge.dynamics import Fleet
 from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
 from sim_bridge.scenario import resolve_scenario, with_vehicle_count
 from swarm_ctl.geometry.frames import look_at_yaw_pitch
-from swarm_ctl.link.transport import MavlinkEndpoint
+from swarm_ctl.wire.udp import MavlinkEndpoint
 from tests.support import run_async
 
 

@@ -6,7 +6,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from swarm_ctl.link.px4_modes import (
+from swarm_ctl.wire.px4_modes import (
     FlightMode,
     decode_custom_mode,
     do_set_mode_params,

@@ -8,7 +8,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.config import MissionConfig, validate
 from swarm_ctl.errors import ConfigError
-from swarm_ctl.link.signing import (
+from swarm_ctl.wire.signing import (
     SignatureCheck,
     derive_key,
     enable_signing,

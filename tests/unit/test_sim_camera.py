@@ -162,7 +162,7 @@ def test_from_scenario_config():
 # --- rendering and the frame transport (sim_bridge.render) -------------------------------------
 def test_render_round_trip_matches_pinhole_rectangle():
     from sim_bridge.render import detect_red_target, render_frame
-    from swarm_ctl.link.frame_transport import FrameReceiver, FrameSender
+    from swarm_ctl.wire.frames import FrameReceiver, FrameSender
 
     rx = FrameReceiver(0)
     tx = FrameSender(rx.port)
@@ -201,7 +201,7 @@ def test_render_ground_texture_is_world_fixed_and_target_free():
 
 
 def test_frame_reassembler_faults_and_loss():
-    from swarm_ctl.link.frame_transport import FrameReassembler, encode_chunks
+    from swarm_ctl.wire.frames import FrameReassembler, encode_chunks
 
     noisy = np.random.default_rng(0).integers(0, 255, (480, 640, 3), dtype=np.uint8)
     chunks = encode_chunks(3, 9, 42, noisy, jpeg_quality=95)

@@ -41,7 +41,8 @@ from typing import Literal
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.errors import LinkError, LinkTimeout
-from swarm_ctl.link.signing import refresh_timestamp
+from swarm_ctl.wire.ratelog import RateLimitedLog
+from swarm_ctl.wire.signing import refresh_timestamp
 
 log = logging.getLogger(__name__)
 
@@ -113,49 +114,6 @@ Packer = Callable[[mavlink2.MAVLink_message, mavlink2.MAVLink], bytes]
 def pymavlink_pack(msg: mavlink2.MAVLink_message, mav: mavlink2.MAVLink) -> bytes:
     """``msg.pack(mav)``: pymavlink's MAVLink 2 encoding (payload, framing, CRC, signing)."""
     return msg.pack(mav)
-
-
-# --------------------------------------------------------------------------------------------
-# rate-limited fault log
-# --------------------------------------------------------------------------------------------
-class RateLimitedLog:
-    """One log line per fault *kind* per ``interval_s``, with the count since the last line.
-
-    The first occurrence of a kind is logged at once; later ones are summarised
-    (``"<kind>: 37 more in the last 10.0 s (last: ...)"``) at most once per interval.
-    """
-
-    def __init__(
-        self,
-        logger: logging.Logger,
-        interval_s: float = 10.0,
-        clock: Callable[[], float] = time.monotonic,
-        level: int = logging.WARNING,
-    ) -> None:
-        self._logger = logger
-        self._interval_s = interval_s
-        self._clock = clock
-        self._level = level
-        self._last_logged: dict[str, float] = {}
-        self._pending: Counter[str] = Counter()
-        self.counts: Counter[str] = Counter()
-
-    def fault(self, kind: str, detail: str = "") -> None:
-        """Record one fault of ``kind``; log it if this kind has not been logged recently."""
-        self.counts[kind] += 1
-        now = self._clock()
-        last = self._last_logged.get(kind)
-        if last is None:
-            self._last_logged[kind] = now
-            self._logger.log(self._level, "%s%s", kind, f": {detail}" if detail else "")
-        elif now - last >= self._interval_s:
-            n = self._pending.pop(kind, 0) + 1
-            self._last_logged[kind] = now
-            self._logger.log(
-                self._level, "%s: %d more in the last %.1f s (last: %s)", kind, n, now - last, detail
-            )
-        else:
-            self._pending[kind] += 1
 
 
 # --------------------------------------------------------------------------------------------
