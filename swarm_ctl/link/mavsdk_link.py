@@ -33,8 +33,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from swarm_ctl.errors import LinkError
 from swarm_ctl.link.vehicle_link import VehicleLink
+from swarm_ctl.wire.endpoint import Address, EndpointStats
 from swarm_ctl.wire.ratelog import RateLimitedLog
-from swarm_ctl.wire.udp import Address, EndpointStats, UdpUrl
+from swarm_ctl.wire.udp import UdpUrl
 
 log = logging.getLogger(__name__)
 
