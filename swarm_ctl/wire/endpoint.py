@@ -74,6 +74,8 @@ class EndpointStats:
     dropped_queue_full: int = 0
     send_errors: int = 0
     bytes_in: int = 0
+    #: writes refused because the transport's buffer is full (a serial line slower than the sender)
+    dropped_backpressure: int = 0
 
 
 def _unknown_id(msg: mavlink2.MAVLink_message) -> int:

@@ -33,7 +33,6 @@ import logging
 import socket
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Literal
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -46,6 +45,7 @@ from swarm_ctl.wire.endpoint import (
     Packer,
     pymavlink_pack,
 )
+from swarm_ctl.wire.url import UdpUrl, parse_url
 
 log = logging.getLogger(__name__)
 
@@ -53,57 +53,6 @@ LearnMode = Literal["never", "first", "latest"]
 
 _HEADER_LEN_V1 = 6
 _FRESH_EXPECTED_LENGTH = _HEADER_LEN_V1 + 2  # pymavlink's initial ``expected_length``
-
-
-# --------------------------------------------------------------------------------------------
-# URLs
-# --------------------------------------------------------------------------------------------
-@dataclass(frozen=True, slots=True)
-class UdpUrl:
-    """A MAVSDK-style UDP URL: ``mode://host:port``.
-
-    ``udpin``: bind ``host:port`` and answer whoever talks to it.
-    ``udpout``: send to ``host:port`` from an ephemeral local port.
-    """
-
-    mode: Literal["udpin", "udpout"]
-    host: str
-    port: int
-
-    @property
-    def address(self) -> Address:
-        return (self.host, self.port)
-
-    def __str__(self) -> str:
-        return f"{self.mode}://{self.host}:{self.port}"
-
-
-def parse_url(url: str) -> UdpUrl:
-    """Parse ``udpin://HOST:PORT`` / ``udpout://HOST:PORT`` (also MAVSDK's ``udp://`` = udpin).
-
-    Raises :class:`~swarm_ctl.errors.LinkError` naming the URL when it is malformed.
-    """
-    scheme, sep, rest = url.partition("://")
-    if not sep:
-        raise LinkError(f"bad MAVLink URL {url!r}: expected udpin://HOST:PORT or udpout://HOST:PORT")
-    scheme = scheme.lower()
-    if scheme == "udp":
-        scheme = "udpin"
-    if scheme not in ("udpin", "udpout"):
-        raise LinkError(f"bad MAVLink URL {url!r}: scheme must be udpin or udpout, got {scheme!r}")
-    host, colon, port_s = rest.rpartition(":")
-    if not colon or not port_s.isdigit():
-        raise LinkError(f"bad MAVLink URL {url!r}: missing or non-numeric port")
-    port = int(port_s)
-    if not 0 <= port <= 65535:
-        raise LinkError(f"bad MAVLink URL {url!r}: port {port} out of range 0..65535")
-    if host.startswith("[") and host.endswith("]"):
-        host = host[1:-1]
-    if not host:  # loopback unless asked: udpin://0.0.0.0:P listens on every interface
-        host = "127.0.0.1"
-    if scheme == "udpout" and host == "0.0.0.0":
-        raise LinkError(f"bad MAVLink URL {url!r}: udpout needs a concrete remote host")
-    return UdpUrl(scheme, host, port)  # type: ignore[arg-type]
 
 
 # --------------------------------------------------------------------------------------------
@@ -214,6 +163,8 @@ class MavlinkEndpoint(EndpointCore):
         """``udpin://H:P`` binds H:P and learns the remote; ``udpout://H:P`` sends to H:P from an
         ephemeral port on the matching interface (127.0.0.1 for loopback remotes)."""
         u = parse_url(url) if isinstance(url, str) else url
+        if not isinstance(u, UdpUrl):
+            raise LinkError(f"{u} is not a UDP endpoint (open it with swarm_ctl.wire.open_endpoint)")
         if u.mode == "udpin":
             return await cls.open((u.host, u.port), remote=None, **kwargs)
         local_host = "127.0.0.1" if u.host.startswith("127.") or u.host == "localhost" else "0.0.0.0"
