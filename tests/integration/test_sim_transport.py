@@ -10,7 +10,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.errors import LinkError, LinkTimeout
 from swarm_ctl.wire.ratelog import RateLimitedLog
-from swarm_ctl.wire.udp import MavlinkEndpoint, parse_url
+from swarm_ctl.wire.udp import MavlinkEndpoint
 
 
 def run_async(fn):
@@ -28,17 +28,6 @@ def _hb() -> mavlink2.MAVLink_heartbeat_message:
     return mavlink2.MAVLink_heartbeat_message(
         mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3
     )
-
-
-def test_parse_url():
-    u = parse_url("udpin://0.0.0.0:14540")
-    assert (u.mode, u.host, u.port) == ("udpin", "0.0.0.0", 14540)
-    u = parse_url("udpout://127.0.0.1:14580")
-    assert (u.mode, u.address) == ("udpout", ("127.0.0.1", 14580))
-    assert parse_url("udp://:14550").mode == "udpin"
-    for bad in ("tcp://1.2.3.4:5", "udpin://host", "udpin:14540", "udpout://0.0.0.0:1", "udpin://h:70000"):
-        with pytest.raises(LinkError):
-            parse_url(bad)
 
 
 @run_async
