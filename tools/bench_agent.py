@@ -179,7 +179,7 @@ def bench_one(window_s: float, tmp: Path) -> dict:
 
 BARE_LINK = """
 import asyncio, sys, time
-from swarm_ctl.link.vehicle_link import VehicleLink
+from swarm_ctl.link import VehicleLink
 try:
     from swarm_ctl.agent.agent import UNUSED_STREAMS
     GPI_HZ = 1.0

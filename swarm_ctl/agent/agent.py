@@ -62,8 +62,8 @@ from swarm_ctl.agent.steplog import StepLogger, paper_errors
 from swarm_ctl.config import MissionConfig, VehicleEndpointConfig
 from swarm_ctl.control.yaw import IntegratedYaw
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout, SwarmCtlError
-from swarm_ctl.link.mavsdk_link import open_vehicle_link
-from swarm_ctl.link.vehicle_link import LinkConfig, SetpointStreamError
+from swarm_ctl.link import LinkConfig, open_vehicle_link
+from swarm_ctl.link.offboard import SetpointStreamError
 from swarm_ctl.wire.signing import vehicle_link_key
 
 log = logging.getLogger(__name__)

@@ -20,13 +20,10 @@ pytest.importorskip("sim_bridge.runner", reason="SIM's emulator runner not avail
 from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner  # noqa: E402
 from sim_bridge.scenario import Scenario, VehiclesConfig, VehicleSpec  # noqa: E402
 from swarm_ctl.errors import CommandError, LinkTimeout
-from swarm_ctl.link.vehicle_link import (
-    CommandTimeout,
-    DuplicateSystemId,
-    LinkConfig,
-    SetpointStreamError,
-    VehicleLink,
-)
+from swarm_ctl.link import LinkConfig, VehicleLink
+from swarm_ctl.link.command import CommandTimeout
+from swarm_ctl.link.core import DuplicateSystemId
+from swarm_ctl.link.offboard import SetpointStreamError
 from swarm_ctl.wire.px4_modes import FlightMode
 from tests.integration.test_link_scripted import _until, run_async
 

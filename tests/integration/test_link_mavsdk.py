@@ -15,14 +15,13 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from swarm_ctl.errors import CommandError, LinkError
+from swarm_ctl.link import VehicleLink, open_vehicle_link
 from swarm_ctl.link.codec import VELOCITY_YAW_RATE_TYPE_MASK
-from swarm_ctl.link.mavsdk_link import (
+from swarm_ctl.link.mavsdk_backend import (
     MavsdkVehicleLink,
     from_mavsdk_message,
-    open_vehicle_link,
     to_mavsdk_fields,
 )
-from swarm_ctl.link.vehicle_link import VehicleLink
 from swarm_ctl.wire.px4_modes import FlightMode
 from tests.integration.test_link_scripted import FAST, SYSID, ScriptedPX4, _stream, _until, run_async
 

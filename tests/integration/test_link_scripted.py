@@ -17,14 +17,11 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout
+from swarm_ctl.link import LinkConfig, VehicleLink
 from swarm_ctl.link.codec import VELOCITY_YAW_RATE_TYPE_MASK
-from swarm_ctl.link.vehicle_link import (
-    CommandTimeout,
-    DuplicateSystemId,
-    LinkConfig,
-    SetpointStreamError,
-    VehicleLink,
-)
+from swarm_ctl.link.command import CommandTimeout
+from swarm_ctl.link.core import DuplicateSystemId
+from swarm_ctl.link.offboard import SetpointStreamError
 from swarm_ctl.wire.px4_modes import FlightMode, decode_custom_mode, encode_custom_mode
 from swarm_ctl.wire.udp import MavlinkEndpoint
 from tests.support import run_async

@@ -12,7 +12,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.px4_sitl import Px4Sitl, px4_sitl_missing_reason
-from swarm_ctl.link.vehicle_link import LinkConfig, SigningError, VehicleLink
+from swarm_ctl.link import LinkConfig, VehicleLink
+from swarm_ctl.link.signing import SigningError
 from swarm_ctl.wire.signing import SignatureCheck, enable_signing, is_signed_frame
 from swarm_ctl.wire.udp import MavlinkEndpoint
 from tests.integration.test_link_scripted import FAST, SYSID, ScriptedPX4

@@ -1,10 +1,12 @@
 """Second backend: :class:`VehicleLink`'s API over MAVSDK's native binding (``mavsdk.asyncio``).
 
-``--link mavsdk`` selects it. MAVSDK owns the connection (its UDP code, system discovery,
-HEARTBEAT at 1 Hz as our component, TIMESYNC); its ``mavlink_direct`` plugin carries the
-messages, so every behaviour of :class:`~swarm_ctl.link.vehicle_link.VehicleLink` — command
-retries and double-ACK handling, HEARTBEAT-confirmed modes, the offboard stream check, NaN
-refusal, the state mirror and subscriptions — is the same code on both backends.
+``--link mavsdk`` selects it (:func:`swarm_ctl.link.open_vehicle_link` imports this module only
+then, and this module imports ``mavsdk`` only when a link opens). MAVSDK owns the connection
+(its UDP code, system discovery, HEARTBEAT at 1 Hz as our component, TIMESYNC); its
+``mavlink_direct`` plugin carries the messages, so every behaviour of
+:class:`~swarm_ctl.link.vehicle_link.VehicleLink` — command retries and double-ACK handling,
+HEARTBEAT-confirmed modes, the offboard stream check, NaN refusal, the state mirror and
+subscriptions — is the same code on both backends.
 
 Wire adaptation (:class:`MavsdkWire`): outgoing pymavlink messages become MAVSDK
 ``MavlinkMessage`` objects with JSON fields (NaN is sent as JSON ``null``, which libmav decodes
@@ -196,12 +198,3 @@ class MavsdkVehicleLink(VehicleLink):
                     await t
                 except (asyncio.CancelledError, LinkError):
                     pass
-
-
-def open_vehicle_link(url: str, target_system: int, *, backend: str = "pymavlink", **kwargs) -> VehicleLink:
-    """A not-yet-started link of the chosen ``backend`` (``"pymavlink"`` default, or ``"mavsdk"``)."""
-    if backend == "pymavlink":
-        return VehicleLink(url, target_system, **kwargs)
-    if backend == "mavsdk":
-        return MavsdkVehicleLink(url, target_system, **kwargs)
-    raise ValueError(f"link backend must be 'pymavlink' or 'mavsdk', got {backend!r}")
