@@ -12,7 +12,9 @@ talk on the link: :class:`DuplicateSystemId`), and hands every received message 
 * :attr:`LinkCore.subscriptions` (:mod:`.subscriptions`) gets everything accepted.
 
 :class:`~swarm_ctl.link.vehicle_link.VehicleLink` adds the behaviour parts (action, offboard,
-gimbal) and the public methods. All times are the event loop's clock (``loop.time()``, s).
+gimbal) and the public methods; those parts use the core's underscore helpers (``_send`` without
+the fault check, ``_check_fault``, ``_require_loop``, ``_own_time_ms``), callers never do.
+All times are the event loop's clock (``loop.time()``, s).
 """
 
 from __future__ import annotations
