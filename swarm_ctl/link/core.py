@@ -1,7 +1,7 @@
 """The link's core: the connection to one vehicle, our HEARTBEAT, sending, and the receive dispatch.
 
-:class:`LinkCore` opens the wire (:class:`~swarm_ctl.wire.udp.MavlinkEndpoint`, or a backend's
-replacement from :meth:`LinkCore._open_wire`), sends HEARTBEAT at 1 Hz as
+:class:`LinkCore` opens the wire (:func:`~swarm_ctl.wire.connect.open_endpoint`: UDP, TCP or serial;
+or a backend's replacement from :meth:`LinkCore._open_wire`), sends HEARTBEAT at 1 Hz as
 MAV_TYPE_ONBOARD_CONTROLLER from MAV_COMP_ID_ONBOARD_COMPUTER (191), answers TIMESYNC, knows which
 source address is *the* autopilot (and refuses to work when two autopilots with the same system id
 talk on the link: :class:`DuplicateSystemId`), and hands every received message to its parts:
@@ -33,8 +33,10 @@ from swarm_ctl.link.config import LinkConfig
 from swarm_ctl.link.signing import LinkSigning, SigningError
 from swarm_ctl.link.subscriptions import Subscriptions
 from swarm_ctl.link.telemetry import Telemetry, VehicleState
+from swarm_ctl.wire.connect import open_endpoint
+from swarm_ctl.wire.endpoint import Address
 from swarm_ctl.wire.signing import enable_signing, key_id
-from swarm_ctl.wire.udp import Address, MavlinkEndpoint, parse_url
+from swarm_ctl.wire.url import parse_url
 
 log = logging.getLogger(__name__)
 
@@ -55,7 +57,9 @@ class DuplicateSystemId(LinkError):
 class LinkCore:
     """Connection, heartbeat, send and receive dispatch of one vehicle link (see the module docstring).
 
-    ``url``: ``udpin://HOST:PORT`` (bind, answer whoever talks) or ``udpout://HOST:PORT``.
+    ``url``: any endpoint URL of :mod:`swarm_ctl.wire.url` — ``udpin://HOST:PORT`` (bind, answer
+    whoever talks), ``udpout://HOST:PORT``, ``tcpin://`` / ``tcpout://HOST:PORT``,
+    ``serial:///dev/ttyX[:BAUD]``.
     ``target_system``: the autopilot's MAVLink system id. ``config``: :class:`LinkConfig`.
     ``name``: label in log lines (default ``vehicle<sysid>``).
     """
@@ -132,7 +136,7 @@ class LinkCore:
     async def _open_wire(self):
         """Open the transport; it must offer ``send(msg, sysid, compid)``, ``close()`` and
         ``local_address`` and deliver every received message to ``self._on_message(msg, addr)``."""
-        return await MavlinkEndpoint.from_url(self.url, on_message=self._on_message, name=self.name)
+        return await open_endpoint(self.url, on_message=self._on_message, name=self.name)
 
     async def close(self) -> None:
         """Stop the tasks, end subscriptions, close the socket (idempotent)."""

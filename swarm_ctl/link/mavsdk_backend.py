@@ -37,7 +37,7 @@ from swarm_ctl.errors import LinkError
 from swarm_ctl.link.vehicle_link import VehicleLink
 from swarm_ctl.wire.endpoint import Address, EndpointStats
 from swarm_ctl.wire.ratelog import RateLimitedLog
-from swarm_ctl.wire.udp import UdpUrl
+from swarm_ctl.wire.url import EndpointUrl, SerialUrl
 
 log = logging.getLogger(__name__)
 
@@ -85,6 +85,13 @@ def from_mavsdk_message(name: str, fields_json: str, system_id: int,
     return msg
 
 
+def mavsdk_url(u: EndpointUrl) -> str:
+    """MAVSDK's spelling of an endpoint URL (the same forms: ``serial:///dev/ttyX:BAUD``)."""
+    if isinstance(u, SerialUrl):
+        return f"serial://{u.device}:{u.baud}"
+    return f"{u.mode}://{u.host}:{u.port}"
+
+
 class MavsdkWire:
     """The link's wire over one MAVSDK instance (``send``, ``close``, ``local_address``, ``stats``)."""
 
@@ -95,16 +102,17 @@ class MavsdkWire:
         self._tasks: list[asyncio.Task] = []
         self.stats = EndpointStats()
         self._faultlog = RateLimitedLog(log)
-        u: UdpUrl = link.url
-        self._url = f"{u.mode}://{u.host}:{u.port}"
-        self.local_address: Address = (u.host, u.port) if u.mode == "udpin" else ("0.0.0.0", 0)
-        self.remote_address: Address | None = None if u.mode == "udpin" else u.address
+        u = link.url
+        self._url = mavsdk_url(u)
+        listens = u.mode in ("udpin", "tcpin")
+        self.local_address: Address = u.address if listens or isinstance(u, SerialUrl) else ("0.0.0.0", 0)
+        self.remote_address: Address | None = None if listens else u.address
 
     async def open(self) -> MavsdkWire:
         from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
         from mavsdk.asyncio.exceptions import MavsdkConnectionError
 
-        if self._link.url.port == 0:
+        if getattr(self._link.url, "port", None) == 0:
             raise LinkError(f"{self._link.name}: MAVSDK needs a concrete port, got {self._url}")
         # companion-computer type (HEARTBEAT as MAV_TYPE_ONBOARD_CONTROLLER), our ids
         cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
