@@ -434,7 +434,7 @@ def test_link_config_validation_and_url_errors():
     with pytest.raises(ValueError):
         VehicleLink("udpin://127.0.0.1:0", 0)
     with pytest.raises(LinkError):
-        VehicleLink("tcp://1.2.3.4:5", 1)
+        VehicleLink("ftp://1.2.3.4:5", 1)
     idle = VehicleLink("udpin://127.0.0.1:0", 1)
     assert idle.state.heartbeat_s is None and idle.state.mode is None  # empty mirror before start()
     with pytest.raises(LinkError):
