@@ -58,7 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--no-status", action="store_true", help="no live status line")
     run.add_argument("-v", "--verbose", action="count", default=0)
-    from sim_bridge.bridge import add_camera_subcommand  # WORLD's bridge mode: ``sim-bridge camera ...``
+    from sim_bridge.bridge.camera_bridge import (
+        add_camera_subcommand,  # WORLD's bridge mode: ``sim-bridge camera ...``
+    )
 
     add_camera_subcommand(sub)
     px4 = sub.add_parser("px4", help="run real PX4 SITL instances (SIH) in the foreground until Ctrl-C")

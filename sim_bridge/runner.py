@@ -44,14 +44,19 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sim_bridge import px4, telemetry
-from sim_bridge.camera import tracking_message
-from sim_bridge.dynamics import Fleet
-from sim_bridge.framing import pack_v2
-from sim_bridge.px4 import Px4Timing
+from sim_bridge.autopilot.modes import OFFBOARD, Px4Timing
+from sim_bridge.mavlink.fleet_payloads import FleetStreams
+from sim_bridge.mavlink.framing import pack_v2
+from sim_bridge.mavlink.link import Link
+from sim_bridge.mavlink.rates import stream_rates
+from sim_bridge.mavlink.scheduler import StreamScheduler
+from sim_bridge.mavlink.snapshot import GeoCache, Snapshot
+from sim_bridge.mavlink.vehicle import COMP_CAMERA, SimVehicle, emit_fleet_telemetry
 from sim_bridge.scenario import Scenario
-from sim_bridge.vehicle import COMP_CAMERA, Link, SimVehicle, emit_fleet_telemetry
-from sim_bridge.world import World
+from sim_bridge.sensors.camera import tracking_message
+from sim_bridge.world.battery import BatteryBank
+from sim_bridge.world.dynamics import Fleet
+from sim_bridge.world.world import World
 from swarm_ctl.errors import ConfigError
 from swarm_ctl.wire.udp import MavlinkEndpoint
 
@@ -165,9 +170,9 @@ class SimRunner:
             gps_noise_m=phys.gps_noise_m,
         )
         self.fleet.camera_fixed[:] = not sc.vehicles.gimbal
-        self.battery = telemetry.BatteryBank(self.n)
-        self.geo = telemetry.GeoCache(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m)
-        self.snap = telemetry.Snapshot()
+        self.battery = BatteryBank(self.n)
+        self.geo = GeoCache(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m)
+        self.snap = Snapshot()
         self.snap.update(0, self.fleet)
         # WORLD's facade: target, synthetic camera, optional renderer (generators from the scenario seed)
         self.world = World(sc)
@@ -193,7 +198,7 @@ class SimRunner:
             )
             for i, s in enumerate(starts)
         ]
-        self.fleet_streams = telemetry.FleetStreams(self.vehicles, self.fleet, self.snap, self.geo)
+        self.fleet_streams = FleetStreams(self.vehicles, self.fleet, self.snap, self.geo)
         # physics.latency_s: telemetry and camera output leave that much (simulated) time after sampling
         latency = sc.physics.latency_s
         for v in self.vehicles:
@@ -214,7 +219,7 @@ class SimRunner:
         self._system_ids_arr = np.asarray(ids, int)
         self._next_target = 0.0
         self._next_target_hb = 0.0
-        self._target_geo = telemetry.GeoCache(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m)
+        self._target_geo = GeoCache(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m)
         self._target_fixes = 0
         self._started = False
 
@@ -257,7 +262,7 @@ class SimRunner:
                     packer=pack_v2,
                 )
                 self._endpoints.append(ep)
-                rates = telemetry.stream_rates(self.config.streams, "offboard", v.has_gimbal)
+                rates = stream_rates(self.config.streams, "offboard", v.has_gimbal)
                 v.links.append(Link("offboard", ep, self._scheduler(rates, i)))
                 if p.gcs_port:
                     gp = p.gcs_local_port_base + i if p.gcs_local_port_base else 0
@@ -275,7 +280,7 @@ class SimRunner:
                         Link(
                             "gcs",
                             gep,
-                            self._scheduler(telemetry.stream_rates(self.config.streams, "gcs", v.has_gimbal),
+                            self._scheduler(stream_rates(self.config.streams, "gcs", v.has_gimbal),
                                             i),
                             camera_detections=self.config.camera_on_gcs,
                         )
@@ -309,9 +314,9 @@ class SimRunner:
         base = 1.0 / self.config.tick_hz
         return base if self.free_running else max(base, self.config.speed * MIN_WALL_TICK_S)
 
-    def _scheduler(self, rates: dict[int, float], i: int) -> telemetry.StreamScheduler:
+    def _scheduler(self, rates: dict[int, float], i: int) -> StreamScheduler:
         tm = self.config.timing
-        return telemetry.StreamScheduler(
+        return StreamScheduler(
             rates,
             data_start_s=tm.first_local_position_s,
             heartbeat_start_s=tm.first_heartbeat_s,
@@ -426,7 +431,7 @@ class SimRunner:
         started = self.target.started
         for v in self.vehicles:
             v.autopilot.tick(t)
-            if not started and v.autopilot.nav == px4.OFFBOARD:
+            if not started and v.autopilot.nav == OFFBOARD:
                 self.target.start(t)
                 started = True
 

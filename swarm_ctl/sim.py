@@ -43,7 +43,7 @@ log = logging.getLogger(__name__)
 
 
 class TargetMotionLike(Protocol):
-    """A target motion ``state(t_s) -> (pos_ned_m (3,), vel_ned_m_s (3,))`` (as sim_bridge.target's)."""
+    """A target motion ``state(t_s) -> (pos_ned_m (3,), vel_ned_m_s (3,))`` (as sim_bridge.world.target's)."""
 
     def state(self, t_s): ...
 
@@ -86,7 +86,7 @@ class Scenario:
     ``target_velocity`` maps t (s) to the target's NED velocity (3,).  ``target_motion`` (optional)
     overrides both ``target_pos_ned_m`` and ``target_velocity``: any object with
     ``state(t_s) -> (pos_ned_m (3,), vel_ned_m_s (3,))`` — the emulator's pure motions in
-    :mod:`sim_bridge.target` (``FigureEightMotion``, ``CircleMotion``, …) qualify; nothing is imported
+    :mod:`sim_bridge.world.target` (``FigureEightMotion``, ``CircleMotion``, …) qualify; nothing is imported
     from there (duck typing), so this module stays free of the emulator.
     """
 

@@ -31,7 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sim_bridge.conformance import Target, _open_session  # noqa: E402
+from sim_bridge.conformance.probes import Target, _open_session  # noqa: E402
 
 TICK = os.sysconf("SC_CLK_TCK")
 

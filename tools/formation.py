@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from sim_bridge.target import FigureEightMotion
+from sim_bridge.world.target import FigureEightMotion
 from swarm_ctl.config import CoreConfig, SwarmConfig
 from swarm_ctl.sim import (
     PAPER_SWARM,

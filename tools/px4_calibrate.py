@@ -8,7 +8,7 @@ vehicle's own LOCAL_POSITION_NED / ATTITUDE (time_boot_ms) are recorded at 10 Hz
     .venv/bin/python tools/px4_calibrate.py            # the emulator vs that file: a metric table
 
 ``tests/integration/test_sim_calibration.py`` flies the same steps on the emulator (4× real time)
-and asserts the metrics against the recorded PX4 values (:func:`sim_bridge.conformance.step_metrics`).
+and asserts the metrics against the recorded PX4 values (:func:`sim_bridge.conformance.probes.step_metrics`).
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sim_bridge.conformance import STEP_DATA_PATH as DATA  # noqa: E402
-from sim_bridge.conformance import Target, record_steps, record_steps_on_emulator, step_metrics  # noqa: E402
+from sim_bridge.conformance.probes import STEP_DATA_PATH as DATA  # noqa: E402
+from sim_bridge.conformance.probes import Target, record_steps, record_steps_on_emulator, step_metrics  # noqa: E402
 
 
 async def on_px4() -> dict:

@@ -18,7 +18,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sim_bridge import conformance as C  # noqa: E402
+from sim_bridge.conformance import probes as C  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,6 +1,6 @@
 """Record real PX4 SITL's behaviour as the emulator's reference: ``tests/data/px4_reference.json``.
 
-Runs every probe group of :mod:`sim_bridge.conformance` on freshly booted PX4 SITL instances
+Runs every probe group of :mod:`sim_bridge.conformance.probes` on freshly booted PX4 SITL instances
 (``sim_bridge.px4_sitl``, 3 at a time), twice; items the two runs disagree on are stored as
 ``unstable`` (left out of comparisons). ``--params`` also rewrites ``sim_bridge/data/px4_params.json``
 (PX4's listed parameters with types and defaults). About 5 minutes on a 2-core machine.
@@ -20,7 +20,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sim_bridge import conformance as C  # noqa: E402
+from sim_bridge.conformance import probes as C  # noqa: E402
 from sim_bridge.px4_sitl import Px4Sitl, find_px4_sitl_dir, px4_sitl_missing_reason  # noqa: E402
 
 
@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         m = re.search(r"commit `([0-9a-f]{40})`", readme.read_text())
         commit = m.group(1) if m else ""
     doc = {
-        "what": "PX4 SITL (SIH quadrotor, default parameters) as seen by sim_bridge.conformance probes",
+        "what": "PX4 SITL (SIH quadrotor, default parameters) as seen by sim_bridge.conformance.probes probes",
         "command": "python tools/px4_reference.py",
         "px4_commit": commit,
         "recorded_utc": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%MZ"),

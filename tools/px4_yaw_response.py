@@ -29,7 +29,7 @@ from pymavlink.dialects.v20 import common as M
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sim_bridge.conformance import Session, Target, _open_session  # noqa: E402
+from sim_bridge.conformance.probes import Session, Target, _open_session  # noqa: E402
 
 MASK_RATE = 0x05C7    # velocity + yaw rate (agent)
 MASK_ANGLE_FF = 0x01C7  # velocity + yaw + yaw rate

@@ -61,7 +61,7 @@ FUSE_MAX_PER_TICK = 1
 #: neighbours every 2 s it ran on ~90 % of the ticks). 3 vehicles (2 neighbours every 2 s) are not
 #: affected.
 FUSE_INTERVAL_OWN_FRESH_S = 1.0
-#: Where the renderer sends frames by default (sim_bridge.render; PX4 SITL's video port).
+#: Where the renderer sends frames by default (sim_bridge.sensors.render; PX4 SITL's video port).
 DEFAULT_FRAME_URL = "udp://127.0.0.1:5600"
 #: A detection is used as the IBVS feature while younger than this many control periods.
 DETECTION_FRESH_PERIODS = 1.5

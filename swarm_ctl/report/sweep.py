@@ -82,40 +82,40 @@ class Runner(Protocol):
     def __call__(self, spec: RunSpec) -> RunRecord: ...
 
 
-# --- target motions: the emulator's pure motions (sim_bridge.target), one implementation ----------
-# Each factory builds a ``sim_bridge.target`` motion (``state(t_s) -> (pos, vel)``). sim_bridge is
+# --- target motions: the emulator's pure motions (sim_bridge.world.target), one implementation ----------
+# Each factory builds a ``sim_bridge.world.target`` motion (``state(t_s) -> (pos, vel)``). sim_bridge is
 # imported lazily: ``swarm_ctl.cli`` imports this module, and the product never imports the emulator.
 def _paper_motion():
     """The paper's ``v_q(t) = [|t sin t|, |t cos t|, 0]`` (m/s, NED)."""
-    from sim_bridge.target import PaperMotion
+    from sim_bridge.world.target import PaperMotion
 
     return PaperMotion()
 
 
 def _line_motion():
     """Constant ``v_q = s [cos ψ, sin ψ, 0]``, s = 5 m/s, ψ = 0 (north)."""
-    from sim_bridge.target import LineMotion
+    from sim_bridge.world.target import LineMotion
 
     return LineMotion(heading_rad=0.0, speed_m_s=5.0)
 
 
 def _circle_motion():
     """Circle of radius r = 60 m at s = 5 m/s: ``v_q = s [−sin ωt, cos ωt, 0]``, ω = s / r."""
-    from sim_bridge.target import CircleMotion
+    from sim_bridge.world.target import CircleMotion
 
     return CircleMotion(radius_m=60.0, speed_m_s=5.0, phase0_rad=0.0, clockwise=True)
 
 
 def _figure_eight_motion():
     """Gerono lemniscate, a = 80 m, peak speed √2 a ω = 8 m/s: ``v_q = aω [cos ωt, cos 2ωt, 0]``."""
-    from sim_bridge.target import FigureEightMotion
+    from sim_bridge.world.target import FigureEightMotion
 
     return FigureEightMotion(half_length_m=80.0, speed_m_s=8.0, heading_rad=0.0)
 
 
 def _still_motion():
     """A target at rest (a line at 0 m/s)."""
-    from sim_bridge.target import LineMotion
+    from sim_bridge.world.target import LineMotion
 
     return LineMotion(speed_m_s=0.0)
 

@@ -107,7 +107,7 @@ def parse_url(url: str) -> UdpUrl:
 
 
 #: How an endpoint turns a message into bytes: pymavlink's own ``msg.pack(mav)`` unless the owner
-#: passes another packer (the emulator passes its byte-identical faster framer, sim_bridge.framing).
+#: passes another packer (the emulator passes its byte-identical faster framer, sim_bridge.mavlink.framing).
 Packer = Callable[[mavlink2.MAVLink_message, mavlink2.MAVLink], bytes]
 
 

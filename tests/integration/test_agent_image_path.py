@@ -2,7 +2,7 @@
 
 The emulator's own CAMERA_TRACKING_IMAGE_STATUS is dropped on the wire by the tap, so every
 detection the agent uses comes from frames: the test renders each frame with
-``sim_bridge.render.render_frame`` from the vehicle's reported pose (a static target at 35 m north,
+``sim_bridge.sensors.render.render_frame`` from the vehicle's reported pose (a static target at 35 m north,
 as in the scenario) and sends it with the renderer's ``FrameSender`` (the documented wire format).
 """
 
@@ -11,7 +11,7 @@ import asyncio
 import numpy as np
 import pytest
 
-from sim_bridge.render import render_frame
+from sim_bridge.sensors.render import render_frame
 from swarm_ctl.agent.agent import Phase
 from swarm_ctl.agent.mission import Mission
 from swarm_ctl.agent.safety import Mode

@@ -17,8 +17,8 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.bridge import CameraBridge
-from sim_bridge.camera import project_box
+from sim_bridge.bridge.camera_bridge import CameraBridge
+from sim_bridge.sensors.camera import project_box
 from sim_bridge.scenario import Scenario
 from swarm_ctl.config import validate
 from swarm_ctl.errors import LinkTimeout
@@ -233,7 +233,7 @@ def test_bridge_sends_nothing_when_target_out_of_view():
 def test_camera_subcommand_parses_and_runs_in_process():
     import argparse
 
-    from sim_bridge.bridge import add_camera_subcommand
+    from sim_bridge.bridge.camera_bridge import add_camera_subcommand
 
     parser = argparse.ArgumentParser(prog="sim-bridge")
     add_camera_subcommand(parser.add_subparsers(dest="command", required=True))
@@ -420,7 +420,7 @@ def test_bridge_against_a_second_sim_bridge_process(tmp_path):
 
 
 def test_bridge_renders_frames_for_external_autopilots():
-    from sim_bridge.render import detect_red_target
+    from sim_bridge.sensors.render import detect_red_target
     from swarm_ctl.wire.frames import FrameReceiver
 
     rx = FrameReceiver(0)

@@ -1,5 +1,5 @@
 """The emulator, as ``sim-bridge run`` starts it, behaves like real PX4 SITL: the differential probe
-(:mod:`sim_bridge.conformance`) run against it agrees with the committed PX4 reference
+(:mod:`sim_bridge.conformance.probes`) run against it agrees with the committed PX4 reference
 (``tests/data/px4_reference.json``, recorded by ``tools/px4_reference.py``) on ≥ 95 % of the items.
 
 With PX4 SITL on the machine, a bounded re-check runs two probe groups on real PX4 now and asserts
@@ -12,7 +12,7 @@ import asyncio
 
 import pytest
 
-from sim_bridge import conformance as C
+from sim_bridge.conformance import probes as C
 from sim_bridge.px4_sitl import px4_sitl_missing_reason
 
 REFERENCE = C.load_reference()

@@ -16,7 +16,7 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.bridge import CameraBridge
+from sim_bridge.bridge.camera_bridge import CameraBridge
 from sim_bridge.px4_sitl import Px4Sitl, px4_sitl_missing_reason
 from sim_bridge.scenario import resolve_scenario
 from swarm_ctl.link import codec

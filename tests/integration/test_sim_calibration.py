@@ -13,7 +13,7 @@ import json
 
 import pytest
 
-from sim_bridge import conformance as C
+from sim_bridge.conformance import probes as C
 
 #: a timing measurement (response 1 s after each step): it needs the machine to itself — in the parallel
 #: part of `make test` one step started 1 s late once (east 5 m/s: 0.0 m/s at 1 s, PX4 3.1)

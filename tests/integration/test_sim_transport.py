@@ -167,7 +167,7 @@ async def test_bind_conflict_raises_link_error():
 def test_fast_framing_is_byte_identical_to_pymavlink():
     import math
 
-    from sim_bridge.framing import pack_v2
+    from sim_bridge.mavlink.framing import pack_v2
 
     msgs = [
         mavlink2.MAVLink_attitude_message(5, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0),

@@ -17,7 +17,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from sim_bridge.cli import main as cli_main
-from sim_bridge.dynamics import Fleet
+from sim_bridge.world.dynamics import Fleet
 from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
 from sim_bridge.scenario import resolve_scenario, with_vehicle_count
 from swarm_ctl.geometry.frames import look_at_yaw_pitch
@@ -215,7 +215,7 @@ def test_cli_bad_input_is_named(capsys):
 
 
 def test_geo_cache_matches_exact_conversion_to_wire_resolution():
-    from sim_bridge.telemetry import GeoCache
+    from sim_bridge.mavlink.snapshot import GeoCache
     from swarm_ctl.geometry.frames import ned_to_geodetic
 
     home = (47.397742, 8.545594, 488.0)

@@ -18,7 +18,7 @@ import math
 import numpy as np
 import pytest
 
-from sim_bridge.target import FigureEightMotion
+from sim_bridge.world.target import FigureEightMotion
 from swarm_ctl.config import CoreConfig, SwarmConfig
 from swarm_ctl.control.ibvs import compute_command
 from swarm_ctl.control.swarm import spread_velocity

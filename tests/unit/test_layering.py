@@ -33,7 +33,7 @@ def test_pure_maths_imports_no_io_layer_and_no_emulator():
 
 def test_the_emulator_target_motions_are_pure():
     # not even the stdlib socket module (the core's config pulls it in through pydantic, not us)
-    assert loaded_after(("sim_bridge.target",), IO_LAYERS + ("socket", "_socket")) == []
+    assert loaded_after(("sim_bridge.world.target",), IO_LAYERS + ("socket", "_socket")) == []
 
 
 def test_the_product_never_imports_the_emulator():

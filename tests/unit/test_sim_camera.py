@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.camera import (
+from sim_bridge.sensors.camera import (
     SyntheticCamera,
     box_corners_ned,
     camera_information_fields,
@@ -159,9 +159,9 @@ def test_from_scenario_config():
     assert cam.occlusions == ((40.0, 45.0, ()),)
 
 
-# --- rendering and the frame transport (sim_bridge.render) -------------------------------------
+# --- rendering and the frame transport (sim_bridge.sensors.render) -------------------------------------
 def test_render_round_trip_matches_pinhole_rectangle():
-    from sim_bridge.render import detect_red_target, render_frame
+    from sim_bridge.sensors.render import detect_red_target, render_frame
     from swarm_ctl.wire.frames import FrameReceiver, FrameSender
 
     rx = FrameReceiver(0)
@@ -190,7 +190,7 @@ def test_render_round_trip_matches_pinhole_rectangle():
 
 
 def test_render_ground_texture_is_world_fixed_and_target_free():
-    from sim_bridge.render import detect_red_target, render_frame
+    from sim_bridge.sensors.render import detect_red_target, render_frame
 
     c = np.array([0.0, 0.0, -50.0])
     away = np.array([1000.0, 1000.0, 0.0])  # target far outside the view
@@ -216,10 +216,10 @@ def test_frame_reassembler_faults_and_loss():
     assert frame is not None and frame.frame_id == 10 and frame.image.shape == (480, 640, 3)
 
 
-# --- the runner-facing facade (sim_bridge.world) ----------------------------------------------
+# --- the runner-facing facade (sim_bridge.world.world) ----------------------------------------------
 def test_world_facade_and_rate_schedule():
     from sim_bridge.scenario import Scenario
-    from sim_bridge.world import RateSchedule, World
+    from sim_bridge.world.world import RateSchedule, World
 
     r = RateSchedule(20.0)
     assert sum(r.due(k * 0.02) for k in range(500)) == 200  # 20 Hz out of 50 Hz ticks over 10 s

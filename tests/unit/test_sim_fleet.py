@@ -1,11 +1,11 @@
-"""sim_bridge.dynamics.Fleet: skipping the step of a fleet at rest changes nothing (bit for bit)."""
+"""sim_bridge.world.dynamics.Fleet: skipping the step of a fleet at rest changes nothing (bit for bit)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from sim_bridge.dynamics import Fleet
+from sim_bridge.world.dynamics import Fleet
 
 
 def _fleet() -> Fleet:

@@ -7,7 +7,7 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.gimbal_device import GimbalDevice, GimbalLimits, setpoint_from_set_attitude, slew
+from sim_bridge.bridge.gimbal_device import GimbalDevice, GimbalLimits, setpoint_from_set_attitude, slew
 from swarm_ctl.geometry.frames import quat_wxyz_from_rot, rot_ned_from_body
 from swarm_ctl.link import codec
 

@@ -6,8 +6,11 @@ from __future__ import annotations
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from sim_bridge import telemetry
-from sim_bridge.framing import pack_v2
+from sim_bridge.mavlink import builders
+from sim_bridge.mavlink.fields import RawMessage
+from sim_bridge.mavlink.fleet_payloads import VECTORISED
+from sim_bridge.mavlink.msgids import GIMBAL_IDS
+from sim_bridge.mavlink.framing import pack_v2
 from sim_bridge.runner import RunnerConfig, SimRunner
 from sim_bridge.scenario import resolve_scenario
 
@@ -19,10 +22,10 @@ def vehicle():
     return sim.vehicles[0]
 
 
-@pytest.mark.parametrize("msgid", sorted(telemetry.BUILDABLE))
+@pytest.mark.parametrize("msgid", sorted(builders.BUILDABLE))
 def test_builds_encodes_and_decodes(vehicle, msgid):
-    msg = telemetry.build(msgid, vehicle, 5.0)
-    if msgid in telemetry.GIMBAL_IDS:  # px4_sitl has no gimbal, as PX4 SITL: none of these
+    msg = builders.build(msgid, vehicle, 5.0)
+    if msgid in GIMBAL_IDS:  # px4_sitl has no gimbal, as PX4 SITL: none of these
         assert msg is None
         return
     assert msg is not None
@@ -41,7 +44,7 @@ def test_builds_encodes_and_decodes(vehicle, msgid):
 
 def test_raw_frames_have_px4_crc():
     """CURRENT_MODE as PX4 sends it in HOLD (captured frame's payload + CRC extra 193)."""
-    raw = telemetry.RawMessage(436, "CURRENT_MODE", 193, bytes.fromhex("0000040300000403"))
+    raw = RawMessage(436, "CURRENT_MODE", 193, bytes.fromhex("0000040300000403"))
     mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
     frame = pack_v2(raw, mav)
     assert frame[7:10] == bytes((436 & 0xFF, 436 >> 8, 0))
@@ -59,11 +62,11 @@ def test_streamed_payloads_are_byte_identical_to_pymavlink(scenario):
     sim.snap.update(1, sim.fleet)
     checked = 0
     for v in sim.vehicles:
-        for msgid in sorted(telemetry.BUILDABLE):
+        for msgid in sorted(builders.BUILDABLE):
             v.ping_seq = 41  # PING counts its builds: the same sequence for both forms
-            msg = telemetry.build(msgid, v, 7.25)
+            msg = builders.build(msgid, v, 7.25)
             v.ping_seq = 41
-            fast = telemetry.build_payload(msgid, v, 7.25)
+            fast = builders.build_payload(msgid, v, 7.25)
             assert (msg is None) == (fast is None), msgid
             if msg is None:
                 continue
@@ -104,9 +107,9 @@ def test_fleet_wide_builders_equal_the_per_vehicle_ones():
         t = 3.0 + 17.123 * trial
         sim.fleet_streams.begin_tick(t)
         for v in sim.vehicles:
-            for msgid in sorted(telemetry.VECTORISED):
+            for msgid in sorted(VECTORISED):
                 fast = sim.fleet_streams.payload(msgid, v.i)
-                ref = telemetry.build_payload(msgid, v, t)
+                ref = builders.build_payload(msgid, v, t)
                 assert (fast.msgid, fast.crc_extra, fast.data) == (ref.msgid, ref.crc_extra, ref.data), (
                     trial, v.i, msgid)
 
@@ -119,8 +122,8 @@ def test_fleet_wide_payloads_rebuild_state_per_physics_step_and_time_per_tick():
 
     def check(t: float) -> None:
         fs.begin_tick(t)
-        for msgid in sorted(telemetry.VECTORISED):
-            assert fs.payload(msgid, v.i).data == telemetry.build_payload(msgid, v, t).data, (t, msgid)
+        for msgid in sorted(VECTORISED):
+            assert fs.payload(msgid, v.i).data == builders.build_payload(msgid, v, t).data, (t, msgid)
 
     sim.geo.update(1, sim.fleet.reported_pos_ned_m())
     sim.snap.update(1, sim.fleet)

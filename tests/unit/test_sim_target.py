@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sim_bridge.scenario import resolve_scenario
-from sim_bridge.target import (
+from sim_bridge.world.target import (
     CircleMotion,
     FigureEightMotion,
     LineMotion,

@@ -5,7 +5,7 @@ message first, then ACK; SET_POSITION_TARGET_LOCAL_NED type_mask/frame handling)
 ``Commander.cpp`` (arm, mode, takeoff/land/RTL results), ``gimbal`` module (gimbal manager v2),
 mavlink ``common.xml`` (MAV_CMD_* parameters).  MAV_RESULT choices:
 
-* ACCEPTED / TEMPORARILY_REJECTED / DENIED from the mode machine (:mod:`sim_bridge.px4`);
+* ACCEPTED / TEMPORARILY_REJECTED / DENIED from the mode machine (:mod:`sim_bridge.autopilot.commander`);
 * SET_MESSAGE_INTERVAL on HEARTBEAT (or a message this link cannot stream) -> FAILED (as PX4);
 * REQUEST_MESSAGE of a message we cannot produce -> DENIED (PX4 ``handle_request_message_command``);
 * anything unknown -> UNSUPPORTED.
@@ -17,18 +17,31 @@ command floods are refused and logged once per kind (:class:`swarm_ctl.wire.udp.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Sequence
+from typing import Protocol
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sim_bridge import px4, telemetry
-from sim_bridge.px4 import ACCEPTED, DENIED, FAILED, UNSUPPORTED, OffboardSetpoint
-from sim_bridge.telemetry import BUILDABLE
+from sim_bridge.autopilot.commander import Px4Autopilot
+from sim_bridge.autopilot.modes import (
+    ACCEPTED,
+    DENIED,
+    FAILED,
+    FORCE_MAGIC,
+    LAND,
+    RTL,
+    UNSUPPORTED,
+    OffboardSetpoint,
+)
+from sim_bridge.mavlink.build_system import available_modes
+from sim_bridge.mavlink.builders import BUILDABLE
+from sim_bridge.mavlink.link import Link
+from sim_bridge.mavlink.msgids import AVAILABLE_MODES
+from sim_bridge.mavlink.snapshot import GeoCache
+from sim_bridge.world.dynamics import Fleet
 from swarm_ctl.geometry.frames import geodetic_to_ned
-
-if TYPE_CHECKING:  # pragma: no cover
-    from sim_bridge.vehicle import Link, SimVehicle
+from swarm_ctl.wire.ratelog import RateLimitedLog
 
 M = mavlink2
 COMP_AUTOPILOT = M.MAV_COMP_ID_AUTOPILOT1
@@ -62,6 +75,36 @@ _CAMERA_COMMANDS = {
 }
 
 
+class CommandTarget(Protocol):
+    """What the handlers need of a vehicle (:class:`sim_bridge.mavlink.vehicle.CommandTarget` is one):
+    its state, its autopilot and its outputs. The handlers depend on this, not on the vehicle module."""
+
+    sysid: int
+    i: int
+    fleet: Fleet
+    geo: GeoCache
+    autopilot: Px4Autopilot
+    faults: RateLimitedLog
+    home_alt_m: float
+    origin_ned_m: np.ndarray
+    has_gimbal: bool
+    camera_enabled: bool
+    camera_tracking: bool
+    defer: Callable[[float, Callable[[], None]], None]
+
+    def send(self, link: Link, msg, compid: int = ..., addr: tuple[str, int] | None = None) -> None: ...
+    def send_many(self, link: Link, msgs: Sequence, compid: int = ...) -> None: ...
+    def statustext(self, severity: int, text: str) -> None: ...
+    def command_budget(self, t: float) -> bool: ...
+    def build(self, msgid: int, t: float): ...
+    def autopilot_version(self): ...
+    def camera_information(self, t: float): ...
+    def camera_heartbeat(self): ...
+    def set_gimbal(
+        self, pitch_rad: float, yaw_rad: float, pitch_rate: float, yaw_rate: float, flags: int
+    ) -> None: ...
+
+
 def command_params(msg) -> tuple[int, list[float]]:
     """(command, [p1..p7]) of a COMMAND_LONG or COMMAND_INT (x, y as int, z as float)."""
     if msg.get_type() == "COMMAND_INT":
@@ -81,7 +124,7 @@ def ack(msg, command: int, result: int) -> mavlink2.MAVLink_command_ack_message:
     return M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
 
 
-def handle_command(v: SimVehicle, msg, link: Link, t: float) -> None:
+def handle_command(v: CommandTarget, msg, link: Link, t: float) -> None:
     """Answer one COMMAND_LONG / COMMAND_INT addressed to vehicle ``v`` (any component of it)."""
     comp = msg.target_component
     command, p = command_params(msg)
@@ -104,79 +147,107 @@ def handle_command(v: SimVehicle, msg, link: Link, t: float) -> None:
     _autopilot_command(v, msg, link, command, p, t)
 
 
-def _autopilot_command(v: SimVehicle, msg, link: Link, command: int, p: list[float], t: float) -> None:
-    ap = v.autopilot
-    send = v.send
+def _autopilot_command(v: CommandTarget, msg, link: Link, command: int, p: list[float], t: float) -> None:
     if not all(math.isfinite(x) or math.isnan(x) for x in p):
-        send(link, ack(msg, command, DENIED))
+        v.send(link, ack(msg, command, DENIED))
         v.faults.fault("non-finite command parameter", f"command {command}: {p}")
         return
-    if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
-        arm = p[0] > 0.5
-        force = int(round(p[1])) == px4.FORCE_MAGIC if math.isfinite(p[1]) else False
-        send(link, ack(msg, command, ap.arm(t, arm, force)))
-    elif command == M.MAV_CMD_DO_SET_MODE:
-        if not all(math.isfinite(x) for x in p[:3]):
-            send(link, ack(msg, command, DENIED))
-            return
-        first, final = ap.set_mode(t, p[0], p[1], p[2])
-        # PX4 quirk: MAVLink layer ACCEPTED at once, the commander's result a few ms later
-        send(link, ack(msg, command, first))
-        to = link.reply_to
-        v.defer(ap.timing.mode_ack_delay_s, lambda: send(link, ack(msg, command, final), addr=to))
-    elif command == M.MAV_CMD_NAV_TAKEOFF:
-        send(link, ack(msg, command, ap.takeoff(t, p[6], v.home_alt_m)))
-    elif command == M.MAV_CMD_NAV_LAND:
-        result = ap.request_mode(t, px4.LAND)
-        send(link, ack(msg, command, result))
-        if result == ACCEPTED and ap.armed and not v.fleet.on_ground[v.i]:
-            v.statustext(M.MAV_SEVERITY_INFO, "Landing at current position")
-    elif command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-        send(link, ack(msg, command, ap.request_mode(t, px4.RTL)))
-    elif command == M.MAV_CMD_DO_REPOSITION:
-        # p5/p6 latitude/longitude (COMMAND_INT: degE7 integers; COMMAND_LONG: degrees), p7 AMSL, p4 yaw deg
-        scale = 1e-7 if msg.get_type() == "COMMAND_INT" else 1.0
-        lat, lon, alt = p[4] * scale, p[5] * scale, p[6]
-        if not (math.isfinite(lat) and math.isfinite(lon)) or (lat == 0.0 and lon == 0.0):
-            send(link, ack(msg, command, DENIED))
-            return
-        home = v.geo.home
-        ned = geodetic_to_ned(lat, lon, alt if math.isfinite(alt) else home[2], *home)
-        if not math.isfinite(alt):
-            ned[2] = math.nan
-        send(link, ack(msg, command, ap.reposition(t, ned, _rad(p[3]))))
-    elif command == M.MAV_CMD_DO_FLIGHTTERMINATION:
-        send(link, ack(msg, command, ap.terminate(t) if p[0] > 0.5 else ACCEPTED))
-    elif command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-        ok = math.isfinite(p[0]) and link.scheduler.set_interval(int(p[0]), p[1], t)
-        send(link, ack(msg, command, ACCEPTED if ok else FAILED))
-    elif command == M.MAV_CMD_GET_MESSAGE_INTERVAL:
-        if not math.isfinite(p[0]):
-            send(link, ack(msg, command, DENIED))
-            return
-        send(link, M.MAVLink_message_interval_message(int(p[0]), link.scheduler.interval_us(int(p[0]))))
-        send(link, ack(msg, command, ACCEPTED))
-    elif command == M.MAV_CMD_REQUEST_MESSAGE:
-        _request_message(v, msg, link, command, p, t)
-    elif command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-        send(link, v.autopilot_version())
-        send(link, ack(msg, command, ACCEPTED))
-    elif command in (M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, M.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE) \
-            and not v.has_gimbal:
-        return  # real PX4 without a gimbal (MNT_MODE_IN -1) answers neither (measured, no COMMAND_ACK)
-    elif command == M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW:
-        # params in degrees and deg/s (NaN = ignore); p5 flags, p7 gimbal device id
-        flags = int(p[4]) if math.isfinite(p[4]) else 0
-        v.set_gimbal(_rad(p[0]), _rad(p[1]), _rad(p[2]), _rad(p[3]), flags)
-        send(link, ack(msg, command, ACCEPTED))
-    elif command == M.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE:
-        send(link, ack(msg, command, ACCEPTED))
-    else:
+    handler = AUTOPILOT_COMMANDS.get(command)
+    if handler is None:
         v.faults.fault("unsupported command", str(command))
-        send(link, ack(msg, command, UNSUPPORTED))
+        v.send(link, ack(msg, command, UNSUPPORTED))
+        return
+    handler(v, msg, link, command, p, t)
 
 
-def _request_message(v: SimVehicle, msg, link: Link, command: int, p: list[float], t: float) -> None:
+def _arm_disarm(v: CommandTarget, msg, link: Link, command: int, p: list[float], t: float) -> None:
+    arm = p[0] > 0.5
+    force = int(round(p[1])) == FORCE_MAGIC if math.isfinite(p[1]) else False
+    v.send(link, ack(msg, command, v.autopilot.arm(t, arm, force)))
+
+
+def _set_mode(v: CommandTarget, msg, link: Link, command: int, p: list[float], t: float) -> None:
+    ap, send = v.autopilot, v.send
+    if not all(math.isfinite(x) for x in p[:3]):
+        send(link, ack(msg, command, DENIED))
+        return
+    first, final = ap.set_mode(t, p[0], p[1], p[2])
+    # PX4 quirk: MAVLink layer ACCEPTED at once, the commander's result a few ms later
+    send(link, ack(msg, command, first))
+    to = link.reply_to
+    v.defer(ap.timing.mode_ack_delay_s, lambda: send(link, ack(msg, command, final), addr=to))
+
+
+def _takeoff(v: CommandTarget, msg, link: Link, command: int, p: list[float], t: float) -> None:
+    v.send(link, ack(msg, command, v.autopilot.takeoff(t, p[6], v.home_alt_m)))
+
+
+def _land(v: CommandTarget, msg, link: Link, command: int, p: list[float], t: float) -> None:
+    ap = v.autopilot
+    result = ap.request_mode(t, LAND)
+    v.send(link, ack(msg, command, result))
+    if result == ACCEPTED and ap.armed and not v.fleet.on_ground[v.i]:
+        v.statustext(M.MAV_SEVERITY_INFO, "Landing at current position")
+
+
+def _return_to_launch(v: CommandTarget, msg, link: Link, command: int, p: list[float], t: float) -> None:
+    v.send(link, ack(msg, command, v.autopilot.request_mode(t, RTL)))
+
+
+def _reposition(v: CommandTarget, msg, link: Link, command: int, p: list[float], t: float) -> None:
+    # p5/p6 latitude/longitude (COMMAND_INT: degE7 integers; COMMAND_LONG: degrees), p7 AMSL, p4 yaw deg
+    scale = 1e-7 if msg.get_type() == "COMMAND_INT" else 1.0
+    lat, lon, alt = p[4] * scale, p[5] * scale, p[6]
+    if not (math.isfinite(lat) and math.isfinite(lon)) or (lat == 0.0 and lon == 0.0):
+        v.send(link, ack(msg, command, DENIED))
+        return
+    home = v.geo.home
+    ned = geodetic_to_ned(lat, lon, alt if math.isfinite(alt) else home[2], *home)
+    if not math.isfinite(alt):
+        ned[2] = math.nan
+    v.send(link, ack(msg, command, v.autopilot.reposition(t, ned, _rad(p[3]))))
+
+
+def _flight_termination(v: CommandTarget, msg, link: Link, command: int, p: list[float], t: float) -> None:
+    v.send(link, ack(msg, command, v.autopilot.terminate(t) if p[0] > 0.5 else ACCEPTED))
+
+
+def _set_message_interval(v: CommandTarget, msg, link: Link, command: int, p: list[float], t: float) -> None:
+    ok = math.isfinite(p[0]) and link.scheduler.set_interval(int(p[0]), p[1], t)
+    v.send(link, ack(msg, command, ACCEPTED if ok else FAILED))
+
+
+def _get_message_interval(v: CommandTarget, msg, link: Link, command: int, p: list[float], t: float) -> None:
+    if not math.isfinite(p[0]):
+        v.send(link, ack(msg, command, DENIED))
+        return
+    v.send(link, M.MAVLink_message_interval_message(int(p[0]), link.scheduler.interval_us(int(p[0]))))
+    v.send(link, ack(msg, command, ACCEPTED))
+
+
+def _autopilot_capabilities(
+    v: CommandTarget, msg, link: Link, command: int, p: list[float], t: float
+) -> None:
+    v.send(link, v.autopilot_version())
+    v.send(link, ack(msg, command, ACCEPTED))
+
+
+def _gimbal_pitchyaw(v: CommandTarget, msg, link: Link, command: int, p: list[float], t: float) -> None:
+    if not v.has_gimbal:
+        return  # real PX4 without a gimbal (MNT_MODE_IN -1) answers neither (measured, no COMMAND_ACK)
+    # params in degrees and deg/s (NaN = ignore); p5 flags, p7 gimbal device id
+    flags = int(p[4]) if math.isfinite(p[4]) else 0
+    v.set_gimbal(_rad(p[0]), _rad(p[1]), _rad(p[2]), _rad(p[3]), flags)
+    v.send(link, ack(msg, command, ACCEPTED))
+
+
+def _gimbal_configure(v: CommandTarget, msg, link: Link, command: int, p: list[float], t: float) -> None:
+    if not v.has_gimbal:
+        return  # as _gimbal_pitchyaw: no gimbal, no COMMAND_ACK
+    v.send(link, ack(msg, command, ACCEPTED))
+
+
+def _request_message(v: CommandTarget, msg, link: Link, command: int, p: list[float], t: float) -> None:
     send = v.send
     if not math.isfinite(p[0]):
         send(link, ack(msg, command, DENIED))
@@ -185,8 +256,8 @@ def _request_message(v: SimVehicle, msg, link: Link, command: int, p: list[float
     out = None
     if msgid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
         out = v.autopilot_version()
-    elif msgid == telemetry.AVAILABLE_MODES:
-        modes = telemetry.available_modes()
+    elif msgid == AVAILABLE_MODES:
+        modes = available_modes()
         want = int(p[1]) if math.isfinite(p[1]) else 0
         if want == 0:
             v.send_many(link, modes)
@@ -209,8 +280,28 @@ def _request_message(v: SimVehicle, msg, link: Link, command: int, p: list[float
 #: REQUEST_MESSAGE that PX4 SITL answers DENIED although it could build them (measured)
 _NOT_REQUESTABLE = frozenset({M.MAVLINK_MSG_ID_GPS_RAW_INT})
 
+CommandHandler = Callable[[CommandTarget, object, Link, int, list[float], float], None]
 
-def _camera_command(v: SimVehicle, msg, link: Link, command: int, p: list[float], t: float) -> None:
+#: MAV_CMD id -> ``handler(vehicle, msg, link, command, params, t)`` of the autopilot component;
+#: a command not in the table is answered UNSUPPORTED
+AUTOPILOT_COMMANDS: dict[int, CommandHandler] = {
+    M.MAV_CMD_COMPONENT_ARM_DISARM: _arm_disarm,
+    M.MAV_CMD_DO_SET_MODE: _set_mode,
+    M.MAV_CMD_NAV_TAKEOFF: _takeoff,
+    M.MAV_CMD_NAV_LAND: _land,
+    M.MAV_CMD_NAV_RETURN_TO_LAUNCH: _return_to_launch,
+    M.MAV_CMD_DO_REPOSITION: _reposition,
+    M.MAV_CMD_DO_FLIGHTTERMINATION: _flight_termination,
+    M.MAV_CMD_SET_MESSAGE_INTERVAL: _set_message_interval,
+    M.MAV_CMD_GET_MESSAGE_INTERVAL: _get_message_interval,
+    M.MAV_CMD_REQUEST_MESSAGE: _request_message,
+    M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _autopilot_capabilities,
+    M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW: _gimbal_pitchyaw,
+    M.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE: _gimbal_configure,
+}
+
+
+def _camera_command(v: CommandTarget, msg, link: Link, command: int, p: list[float], t: float) -> None:
     send = lambda m: v.send(link, m, COMP_CAMERA)  # noqa: E731
     if command in (M.MAV_CMD_CAMERA_TRACK_POINT, M.MAV_CMD_CAMERA_TRACK_RECTANGLE):
         v.camera_tracking = True
@@ -241,7 +332,7 @@ def _rad(deg: float) -> float:
 
 
 # ----------------------------------------------------------------------------------------------
-def parse_setpoint(v: SimVehicle, msg) -> OffboardSetpoint | None:
+def parse_setpoint(v: CommandTarget, msg) -> OffboardSetpoint | None:
     """SET_POSITION_TARGET_LOCAL_NED -> setpoint in LOCAL_NED, or None (refused, logged once per kind).
 
     Accepted (PX4 ``handle_message_set_position_target_local_ned``): frames LOCAL_NED (1),
@@ -306,7 +397,7 @@ def parse_setpoint(v: SimVehicle, msg) -> OffboardSetpoint | None:
     return sp
 
 
-def handle_gimbal_set_attitude(v: SimVehicle, msg) -> None:
+def handle_gimbal_set_attitude(v: CommandTarget, msg) -> None:
     """GIMBAL_MANAGER_SET_ATTITUDE (282): q (w, x, y, z) -> pitch, yaw (ZYX); angular velocity y/z as rates
     (NaN = ignore); flag YAW_LOCK = earth-frame yaw. A non-finite quaternion = no angle setpoint."""
     w, x, y, z = (float(c) for c in msg.q)
@@ -328,7 +419,7 @@ def _max_abs(*xs: float) -> float:
     return max((abs(x) for x in xs if math.isfinite(x)), default=0.0)
 
 
-def handle_gimbal_set_pitchyaw(v: SimVehicle, msg) -> None:
+def handle_gimbal_set_pitchyaw(v: CommandTarget, msg) -> None:
     """GIMBAL_MANAGER_SET_PITCHYAW (rad, rad/s, NaN = ignore; flag YAW_LOCK = earth-frame yaw)."""
     vals = (msg.pitch, msg.yaw, msg.pitch_rate, msg.yaw_rate)
     if any(math.isinf(x) for x in vals):

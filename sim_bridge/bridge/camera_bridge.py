@@ -1,6 +1,6 @@
 """Bridge mode (``sim-bridge camera``): the synthetic camera and target for *external* autopilots.
 
-The bridge attaches :mod:`sim_bridge.camera` and :mod:`sim_bridge.target` to autopilots it does not
+The bridge attaches :mod:`sim_bridge.sensors.camera` and :mod:`sim_bridge.world.target` to autopilots it does not
 simulate — PX4 SITL instances, or another ``sim-bridge run`` whose scenario has ``camera.enabled:
 false`` — by reading their poses from MAVLink telemetry, so agents fly real PX4 firmware with
 emulated vision.  It uses the project's one MAVLink/UDP layer (:mod:`swarm_ctl.wire.udp`).
@@ -26,7 +26,7 @@ Outputs, at ``camera.rate_hz`` for every vehicle whose pose is fresh (< ``STALE_
   PX4 forwards it (PX4 SITL's onboard payload link 14280+i <-> 14030+i has forwarding on);
 * a camera HEARTBEAT (MAV_TYPE_CAMERA) at 1 Hz on the same path; COMMAND_LONG for component 100
   that reaches the bridge (REQUEST_MESSAGE CAMERA_INFORMATION, CAMERA_TRACK_*) is answered;
-* with ``camera.render: true``, rendered frames (:mod:`sim_bridge.render`) at ``render_rate_hz`` to
+* with ``camera.render: true``, rendered frames (:mod:`sim_bridge.sensors.render`) at ``render_rate_hz`` to
   ``127.0.0.1:camera.render_port`` (rendered in a worker thread; a frame is skipped while the
   previous one is still rendering);
 * the target as its own system (``target.system_id``, MAV_TYPE_GROUND_ROVER): HEARTBEAT 1 Hz,
@@ -58,12 +58,12 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.camera import MAV_COMP_ID_CAMERA, camera_information_message, tracking_message
-from sim_bridge.gimbal_device import MAV_COMP_ID_GIMBAL, GimbalDevice, wrap_pi
+from sim_bridge.bridge.gimbal_device import MAV_COMP_ID_GIMBAL, GimbalDevice, wrap_pi
 from sim_bridge.px4_sitl import Px4Ports
 from sim_bridge.scenario import Scenario, resolve_scenario
-from sim_bridge.target import Target, TargetState
-from sim_bridge.world import World
+from sim_bridge.sensors.camera import MAV_COMP_ID_CAMERA, camera_information_message, tracking_message
+from sim_bridge.world.target import Target, TargetState
+from sim_bridge.world.world import World
 from swarm_ctl.config import validate
 from swarm_ctl.geometry.frames import (
     euler_zyx_from_rot,

@@ -8,7 +8,7 @@ Rendering (:func:`render_frame`, pure numpy + OpenCV, through the shared pinhole
 * the ground texture is fixed in the world: a 10 m grey/green checkerboard, darker lines every 50 m
   and a per-cell brightness jitter (hash of the cell index), so camera motion is visible; rays that
   miss the ground are sky (light blue);
-* the target box (same 8 corners as :mod:`sim_bridge.camera`) is drawn as the filled convex hull of
+* the target box (same 8 corners as :mod:`sim_bridge.sensors.camera`) is drawn as the filled convex hull of
   its projected corners in pure red (BGR ``(0, 0, 255)``) — the texture contains no saturated red,
   so a colour threshold finds it.  Its bounding rectangle is the synthetic camera's rectangle.
 
@@ -25,7 +25,7 @@ import logging
 import cv2
 import numpy as np
 
-from sim_bridge.camera import box_corners_ned
+from sim_bridge.sensors.camera import box_corners_ned
 from swarm_ctl.geometry.camera import MIN_DEPTH_M, PinholeCamera
 from swarm_ctl.geometry.frames import ned_to_camera, rot_ned_from_camera
 

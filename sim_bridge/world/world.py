@@ -25,9 +25,9 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.camera import Detection, SyntheticCamera, camera_information_message, tracking_message
 from sim_bridge.scenario import Scenario
-from sim_bridge.target import Target, TargetState, target_from_config
+from sim_bridge.sensors.camera import Detection, SyntheticCamera, camera_information_message, tracking_message
+from sim_bridge.world.target import Target, TargetState, target_from_config
 
 __all__ = ["World", "RateSchedule"]
 
@@ -107,8 +107,8 @@ class World:
         return self.enabled and self.scenario.camera.render and self._render_rate.due(time_s)
 
     def render(self, cam_pos_ned_m, gimbal_yaw_rad: float, gimbal_pitch_rad: float) -> np.ndarray:
-        """One BGR frame of the last target state from one camera (see :mod:`sim_bridge.render`)."""
-        from sim_bridge.render import render_frame
+        """One BGR frame of the last target state from one camera (see :mod:`sim_bridge.sensors.render`)."""
+        from sim_bridge.sensors.render import render_frame
 
         b = self.scenario.camera.box
         s = self.last_target

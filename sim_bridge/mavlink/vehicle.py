@@ -1,7 +1,7 @@
 """One emulated vehicle's MAVLink-facing state: links, message dispatch, gimbal, camera component.
 
-A :class:`SimVehicle` is index ``i`` of the shared :class:`~sim_bridge.dynamics.Fleet`; it owns its
-PX4 mode machine (:class:`~sim_bridge.px4.Px4Autopilot`), its parameters, and one
+A :class:`SimVehicle` is index ``i`` of the shared :class:`~sim_bridge.world.dynamics.Fleet`; it owns its
+PX4 mode machine (:class:`~sim_bridge.autopilot.commander.Px4Autopilot`), its parameters, and one
 :class:`Link` per UDP endpoint (offboard-API and GCS), each with its own stream scheduler.
 Replies go out on the link the request came in on; STATUSTEXT and telemetry on every link.
 
@@ -14,19 +14,23 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sim_bridge import commands, px4, telemetry
-from sim_bridge.dynamics import Fleet
-from sim_bridge.framing import frame_v2, payload
-from sim_bridge.mission import MissionStore
-from sim_bridge.params import ParamStore
-from sim_bridge.px4 import Px4Autopilot, Px4Timing
+from sim_bridge.autopilot.commander import Px4Autopilot
+from sim_bridge.autopilot.mission import MissionStore
+from sim_bridge.autopilot.modes import Px4Timing, base_mode_flags, custom_mode
+from sim_bridge.autopilot.params import ParamStore
+from sim_bridge.mavlink import builders, commands
+from sim_bridge.mavlink.fleet_payloads import VECTORISED_CRC_EXTRA, FleetStreams
+from sim_bridge.mavlink.framing import frame_v2, payload
+from sim_bridge.mavlink.link import Link
+from sim_bridge.mavlink.msgids import HEARTBEAT, HOME_POSITION
+from sim_bridge.mavlink.snapshot import GeoCache, Snapshot
+from sim_bridge.world.battery import BatteryBank
+from sim_bridge.world.dynamics import Fleet
 from swarm_ctl.wire.ratelog import RateLimitedLog
-from swarm_ctl.wire.udp import MavlinkEndpoint
 
 M = mavlink2
 COMP_AUTOPILOT = M.MAV_COMP_ID_AUTOPILOT1
@@ -49,47 +53,14 @@ CAPABILITIES = (
     | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
 )
 
-
-#: a peer that talked to a link within this many simulated seconds also receives its telemetry
-PEER_TIMEOUT_S = 5.0
-
 _CAMERA_HEARTBEAT_ARGS = (M.MAV_TYPE_CAMERA, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3)
 #: the camera component's HEARTBEAT never changes: serialised once
 _CAMERA_HEARTBEAT = payload(M.MAVLink_heartbeat_message, _CAMERA_HEARTBEAT_ARGS)
 _UNCACHED = object()
 
 
-@dataclass(slots=True)
-class Link:
-    """One UDP endpoint of a vehicle and its telemetry schedule (``name``: 'offboard' or 'gcs').
-
-    ``reply_to`` is the address of the message being handled (replies go there); ``peer`` is the
-    latest address heard, which also receives telemetry for :data:`PEER_TIMEOUT_S`.
-    """
-
-    name: str
-    endpoint: MavlinkEndpoint
-    scheduler: telemetry.StreamScheduler
-    camera_detections: bool = True
-    reply_to: tuple[str, int] | None = None
-    peer: tuple[str, int] | None = None
-    peer_t: float = -math.inf
-
-    def heard(self, addr: tuple[str, int], t: float) -> None:
-        self.peer = addr
-        self.peer_t = t
-
-    def peers(self, t: float) -> tuple[tuple[str, int], ...]:
-        """Extra telemetry destinations at ``t`` (the recent peer, if any)."""
-        if self.peer is not None and t - self.peer_t <= PEER_TIMEOUT_S:
-            return (self.peer,)
-        return ()
-
-
 class SimVehicle:
     """MAVLink face of vehicle ``i`` (system id ``sysid``)."""
-
-    px4 = px4
 
     def __init__(
         self,
@@ -97,9 +68,9 @@ class SimVehicle:
         sysid: int,
         fleet: Fleet,
         *,
-        battery: telemetry.BatteryBank,
-        geo: telemetry.GeoCache,
-        snapshot: telemetry.Snapshot | None = None,
+        battery: BatteryBank,
+        geo: GeoCache,
+        snapshot: Snapshot | None = None,
         airborne: bool,
         boot_t: float = 0.0,
         timing: Px4Timing | None = None,
@@ -115,7 +86,7 @@ class SimVehicle:
         self.fleet = fleet
         self.battery = battery
         self.geo = geo
-        self.snap = snapshot if snapshot is not None else telemetry.Snapshot()
+        self.snap = snapshot if snapshot is not None else Snapshot()
         if snapshot is None:
             self.snap.update(0, fleet)
         self.boot_t = boot_t
@@ -195,14 +166,14 @@ class SimVehicle:
         return f.pos_ned_m[self.i] + f.gps_err_ned_m[self.i] if f.gps_noise_m > 0 else f.pos_ned_m[self.i]
 
     def base_mode(self) -> int:
-        return px4.base_mode_flags(self.autopilot.nav, self.autopilot.armed)
+        return base_mode_flags(self.autopilot.nav, self.autopilot.armed)
 
     def custom_mode(self) -> int:
-        return px4.custom_mode(self.autopilot.nav)
+        return custom_mode(self.autopilot.nav)
 
     def build(self, msgid: int, t: float):
         self._refresh_home()
-        return telemetry.build(msgid, self, t)
+        return builders.build(msgid, self, t)
 
     def _refresh_home(self) -> None:
         if not np.array_equal(self._home_geo_src, self.autopilot.home_ned_m):
@@ -304,62 +275,105 @@ class SimVehicle:
             self.broadcast(M.MAVLink_statustext_message(severity, raw[k : k + 50], self._text_id, k // 50))
 
     def stream_payload(self, msgid: int, t: float):
-        """Stream ``msgid``'s payload now, built for this vehicle alone (a :class:`framing.Payload`;
-        the :data:`telemetry.VECTORISED` ones come from :class:`telemetry.FleetStreams`), or None
-        (GIMBAL_* without a gimbal)."""
-        if msgid == telemetry.HOME_POSITION:
+        """Stream ``msgid``'s payload now, built for this vehicle alone (a
+        :class:`~sim_bridge.mavlink.framing.Payload`; the :data:`~sim_bridge.mavlink.fleet_payloads.VECTORISED`
+        ones come from :class:`~sim_bridge.mavlink.fleet_payloads.FleetStreams`), or None (GIMBAL_* without
+        a gimbal)."""
+        if msgid == HOME_POSITION:
             self._refresh_home()
-        return telemetry.build_payload(msgid, self, t)
+        return builders.build_payload(msgid, self, t)
 
     # ---- input ---------------------------------------------------------------------------------
     def handle(self, msg, link: Link, t: float) -> None:
-        """Dispatch one parsed message received on ``link``."""
+        """Dispatch one parsed message received on ``link`` (:data:`MESSAGE_HANDLERS` by message type;
+        HEARTBEAT from GCS / companions and anything else: ignored)."""
         mtype = msg.get_type()
         target = getattr(msg, "target_system", None)
         if target is not None and target not in (0, self.sysid):
             return  # for another system (normal on a shared GCS port)
-        if mtype == "SET_POSITION_TARGET_LOCAL_NED":
-            if target != self.sysid:
-                return
-            sp = commands.parse_setpoint(self, msg)
-            if sp is not None:
-                self.autopilot.on_setpoint(t, sp)
-        elif mtype in ("COMMAND_LONG", "COMMAND_INT"):
-            commands.handle_command(self, msg, link, t)
-        elif mtype in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
-            if getattr(msg, "target_component", 0) not in (0, COMP_AUTOPILOT):
-                return
-            self.send_many(link, self.params.handle(msg))
-        elif mtype.startswith("MISSION_"):
-            if target != self.sysid or getattr(msg, "target_component", 1) not in (0, COMP_AUTOPILOT):
-                return
-            self.missions.handle(msg, lambda out: self.send(link, out))
-        elif mtype == "TIMESYNC":
-            reply = telemetry.timesync_reply(msg, int((t - self.boot_t) * 1e9))
-            if reply is not None:
-                self.send(link, reply)
-        elif mtype == "GIMBAL_MANAGER_SET_PITCHYAW":
-            commands.handle_gimbal_set_pitchyaw(self, msg)
-        elif mtype == "GIMBAL_MANAGER_SET_ATTITUDE":
-            commands.handle_gimbal_set_attitude(self, msg)
-        elif mtype == "SET_POSITION_TARGET_GLOBAL_INT" or mtype == "SET_ATTITUDE_TARGET":
-            self.faults.fault("unsupported setpoint message", mtype)
-        # HEARTBEAT from GCS / companions and anything else: ignored
+        handler = MESSAGE_HANDLERS.get(mtype)
+        if handler is None and mtype.startswith("MISSION_"):
+            handler = _on_mission
+        if handler is not None:
+            handler(self, msg, link, t)
+
+
+# ---- message-type -> handler table ------------------------------------------------------------
+def _on_setpoint(v: SimVehicle, msg, link: Link, t: float) -> None:
+    if getattr(msg, "target_system", None) != v.sysid:
+        return
+    sp = commands.parse_setpoint(v, msg)
+    if sp is not None:
+        v.autopilot.on_setpoint(t, sp)
+
+
+def _on_command(v: SimVehicle, msg, link: Link, t: float) -> None:
+    commands.handle_command(v, msg, link, t)
+
+
+def _on_param(v: SimVehicle, msg, link: Link, t: float) -> None:
+    if getattr(msg, "target_component", 0) not in (0, COMP_AUTOPILOT):
+        return
+    v.send_many(link, v.params.handle(msg))
+
+
+def _on_mission(v: SimVehicle, msg, link: Link, t: float) -> None:
+    if getattr(msg, "target_system", None) != v.sysid or getattr(msg, "target_component", 1) not in (
+        0,
+        COMP_AUTOPILOT,
+    ):
+        return
+    v.missions.handle(msg, lambda out: v.send(link, out))
+
+
+def _on_timesync(v: SimVehicle, msg, link: Link, t: float) -> None:
+    reply = builders.timesync_reply(msg, int((t - v.boot_t) * 1e9))
+    if reply is not None:
+        v.send(link, reply)
+
+
+def _on_gimbal_pitchyaw(v: SimVehicle, msg, link: Link, t: float) -> None:
+    commands.handle_gimbal_set_pitchyaw(v, msg)
+
+
+def _on_gimbal_attitude(v: SimVehicle, msg, link: Link, t: float) -> None:
+    commands.handle_gimbal_set_attitude(v, msg)
+
+
+def _on_unsupported_setpoint(v: SimVehicle, msg, link: Link, t: float) -> None:
+    v.faults.fault("unsupported setpoint message", msg.get_type())
+
+
+#: message type -> ``handler(vehicle, msg, link, t)`` (MISSION_* all go to the mission protocol)
+MESSAGE_HANDLERS: dict[str, Callable[[SimVehicle, object, Link, float], None]] = {
+    "SET_POSITION_TARGET_LOCAL_NED": _on_setpoint,
+    "COMMAND_LONG": _on_command,
+    "COMMAND_INT": _on_command,
+    "PARAM_REQUEST_LIST": _on_param,
+    "PARAM_REQUEST_READ": _on_param,
+    "PARAM_SET": _on_param,
+    "TIMESYNC": _on_timesync,
+    "GIMBAL_MANAGER_SET_PITCHYAW": _on_gimbal_pitchyaw,
+    "GIMBAL_MANAGER_SET_ATTITUDE": _on_gimbal_attitude,
+    "SET_POSITION_TARGET_GLOBAL_INT": _on_unsupported_setpoint,
+    "SET_ATTITUDE_TARGET": _on_unsupported_setpoint,
+}
 
 
 def emit_fleet_telemetry(
-    vehicles: Sequence[SimVehicle], fleet_streams: telemetry.FleetStreams, t: float
+    vehicles: Sequence[SimVehicle], fleet_streams: FleetStreams, t: float
 ) -> None:
     """Send every stream due at ``t`` on every link of every vehicle: one datagram per link and tick
     (more when it would exceed the endpoint's limit), as PX4 batches its UDP output.
 
-    Each payload is serialised once per tick and vehicle (the :data:`telemetry.VECTORISED` high-rate
-    streams fleet-wide, :meth:`telemetry.FleetStreams.payload_data`) and framed per link (:func:`frame_v2`)
+    Each payload is serialised once per tick and vehicle (the
+    :data:`~sim_bridge.mavlink.fleet_payloads.VECTORISED` high-rate streams fleet-wide,
+    :meth:`~sim_bridge.mavlink.fleet_payloads.FleetStreams.payload_data`) and framed per link (:func:`frame_v2`)
     with the link's autopilot sequence numbers, in the order PX4's would be: the link's due streams
     in order, the camera's HEARTBEAT right after the autopilot's. Unsigned, as PX4 SITL's links
     (PX4 ignores SETUP_SIGNING; so does the emulator).
     """
-    extras = telemetry.VECTORISED_CRC_EXTRA
+    extras = VECTORISED_CRC_EXTRA
     for v in vehicles:
         cache: dict[int, tuple[int, bytes] | None] = {}
         sysid, i = v.sysid, v.i
@@ -388,7 +402,7 @@ def emit_fleet_telemetry(
                     continue
                 frames.append(frame_v2(seq & 0xFF, sysid, COMP_AUTOPILOT, msgid, item[0], item[1]))
                 seq += 1
-                if msgid == telemetry.HEARTBEAT and v.camera_enabled:
+                if msgid == HEARTBEAT and v.camera_enabled:
                     frames.append(ep.pack(_CAMERA_HEARTBEAT, sysid, COMP_CAMERA))
             mav.seq = seq & 0xFF
             ep.send_frames(frames, link.peers(t), v.output_delay_s)

@@ -1,7 +1,7 @@
 """Differential behaviour probe: the same scripted MAVLink probes against real PX4 SITL and the emulator.
 
 Each probe *group* runs on a freshly booted vehicle (PX4 latches its first client per link for
-the rest of a boot, so groups never share an instance) through :class:`~sim_bridge.probe_client.ProbeClient`
+the rest of a boot, so groups never share an instance) through :class:`~sim_bridge.conformance.probe_client.ProbeClient`
 sockets on the vehicle's API link (14580+i) and GCS link (18570+i), and returns an observation
 record ``{item: value}`` of JSON values: ACK result lists, modes, status texts, parameter facts,
 stream-rate bands, timing bands. Values are normalised (:func:`rate_band`, :func:`time_band`, rounded
@@ -24,7 +24,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sim_bridge.probe_client import ProbeClient
+from sim_bridge.conformance.probe_client import ProbeClient
 
 M = mavlink2
 Obs = dict[str, object]
@@ -467,7 +467,7 @@ PARAM_NAMES = (
 
 
 def _param_value(msg) -> float:
-    from sim_bridge import params as P
+    from sim_bridge.autopilot import params as P
 
     if msg.param_type == M.MAV_PARAM_TYPE_REAL32:
         return round(float(msg.param_value), 3)
@@ -483,7 +483,7 @@ async def _param_read(s: Session, name: str, window_s: float = 0.25) -> list:
 
 
 async def _param_set(s: Session, name: str, value: float, ptype: int) -> list:
-    from sim_bridge import params as P
+    from sim_bridge.autopilot import params as P
 
     t0 = s.api.now()
     s.api.send(
@@ -1060,7 +1060,7 @@ async def dump_params(target: Target) -> list[tuple[str, int, float]]:
             m = await s.api.wait_type("PARAM_VALUE", s.wall(0.5), lambda m, k=k: m.param_index == k)
             if m is not None:
                 got[k] = m
-        from sim_bridge import params as P
+        from sim_bridge.autopilot import params as P
 
         def value(m):
             if m.param_type in (M.MAV_PARAM_TYPE_REAL32, M.MAV_PARAM_TYPE_REAL64):
