@@ -103,7 +103,8 @@ def _scenario(args):
 
 
 def _run(args) -> int:
-    from sim_bridge.runner import PortPlan, RunnerConfig, run_emulator
+    from sim_bridge.ports import PortPlan
+    from sim_bridge.runner import RunnerConfig, run_emulator
 
     sc = _scenario(args)
     cfg = RunnerConfig(

@@ -23,9 +23,10 @@ import signal
 import subprocess
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
+from sim_bridge.ports import MAX_INSTANCES, Px4Ports
 from swarm_ctl.errors import SwarmCtlError
 
 #: SIH quadrotor airframe (PX4 ``ROMFS/px4fmu_common/init.d-posix/airframes/10040_sihsim_quadx``).
@@ -33,52 +34,10 @@ SIH_AIRFRAME = "10040"
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 #: PX4 prints this when rcS finished (``platforms/posix/src/px4/common/main.cpp``).
 STARTED_LINE = "Startup script returned successfully"
-MAX_INSTANCES = 10  # from 10 on PX4 shares the offboard remote port 14549
 
 
 class Px4SitlError(SwarmCtlError):
     """PX4 SITL could not be found, started or stopped (says which instance and why)."""
-
-
-@dataclass(frozen=True, slots=True)
-class Px4Ports:
-    """UDP ports of PX4 SITL instance ``i`` (PX4 binds ``*_local``, sends to 127.0.0.1:``*_remote``)."""
-
-    instance: int
-
-    @property
-    def system_id(self) -> int:
-        return self.instance + 1
-
-    @property
-    def api_local(self) -> int:  # offboard / API link (onboard mode)
-        return 14580 + self.instance
-
-    @property
-    def api_remote(self) -> int:
-        return 14540 + self.instance if self.instance <= 9 else 14549
-
-    @property
-    def gcs_local(self) -> int:  # normal mode + 50 Hz position/attitude streams
-        return 18570 + self.instance
-
-    gcs_remote: int = field(default=14550, init=False)
-
-    @property
-    def payload_local(self) -> int:  # onboard payload (camera) link
-        return 14280 + self.instance
-
-    @property
-    def payload_remote(self) -> int:
-        return 14030 + self.instance
-
-    @property
-    def gimbal_local(self) -> int:  # gimbal link: PX4 talks to a MAVLink gimbal device here
-        return 13030 + self.instance
-
-    @property
-    def gimbal_remote(self) -> int:
-        return 13280 + self.instance
 
 
 def find_px4_sitl_dir(explicit: str | os.PathLike | None = None) -> Path | None:
@@ -283,5 +242,5 @@ class Px4Sitl:
         self.close()
 
 
-__all__ = ["DEFAULT_HOME", "Px4Ports", "Px4Sitl", "Px4SitlError", "find_px4_sitl_dir",
+__all__ = ["DEFAULT_HOME", "Px4Sitl", "Px4SitlError", "find_px4_sitl_dir",
            "px4_sitl_missing_reason"]

@@ -52,6 +52,7 @@ from sim_bridge.mavlink.rates import stream_rates
 from sim_bridge.mavlink.scheduler import StreamScheduler
 from sim_bridge.mavlink.snapshot import GeoCache, Snapshot
 from sim_bridge.mavlink.vehicle import COMP_CAMERA, SimVehicle, emit_fleet_telemetry
+from sim_bridge.ports import PortPlan
 from sim_bridge.scenario import Scenario
 from sim_bridge.sensors.camera import tracking_message
 from sim_bridge.world.battery import BatteryBank
@@ -66,27 +67,6 @@ M = mavlink2
 #: shortest wall-clock loop period (asyncio timers resolve ~1 ms)
 MIN_WALL_TICK_S = 0.002
 _GOLDEN = 0.6180339887498949  # low-discrepancy phase spread of the vehicles' streams and camera frames
-
-
-@dataclass(frozen=True, slots=True)
-class PortPlan:
-    """UDP layout; defaults are PX4 SITL's. A base of 0 binds ephemeral local ports."""
-
-    host: str = "127.0.0.1"
-    bind_host: str = "127.0.0.1"
-    base_port: int = 14540
-    gcs_port: int = 14550
-    local_port_base: int = 14580
-    gcs_local_port_base: int = 18570
-
-    def check(self, n: int) -> None:
-        for name in ("base_port", "gcs_port", "local_port_base", "gcs_local_port_base"):
-            v = getattr(self, name)
-            span = n - 1 if name != "gcs_port" else 0
-            if not (v == 0 or 1 <= v and v + span <= 65535):
-                raise ConfigError(f"ports.{name}", f"{v} (+{span}) is outside 1..65535")
-        if self.base_port == 0:
-            raise ConfigError("ports.base_port", "must be a real port (clients listen there)")
 
 
 @dataclass(frozen=True)
@@ -555,48 +535,6 @@ class SimRunner:
     def endpoint_addresses(self) -> list[dict[str, tuple[str, int]]]:
         """Per vehicle: the bound local address of each link (after start())."""
         return [{lk.name: lk.endpoint.local_address for lk in v.links} for v in self.vehicles]
-
-
-def free_udp_ports(n: int, host: str = "127.0.0.1") -> list[int]:
-    """``n`` distinct UDP ports that were free a moment ago (bind port 0, read, release) — for tests
-    that must tell a client where to listen. A tiny race remains; never use 14540/14550 in tests."""
-    import socket
-
-    socks, ports = [], []
-    try:
-        for _ in range(n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind((host, 0))
-            socks.append(s)
-            ports.append(s.getsockname()[1])
-    finally:
-        for s in socks:
-            s.close()
-    return ports
-
-
-def consecutive_free_udp_ports(n: int, host: str = "127.0.0.1", tries: int = 50) -> int:
-    """A base port b such that b..b+n−1 were all free (for ``base_port`` of n vehicles)."""
-    import random
-    import socket
-
-    rnd = random.Random()
-    for _ in range(tries):
-        base = rnd.randrange(20000, 32000 - n)  # below Linux's ephemeral range (32768+): no clash
-        # with the emulator's own ephemeral local ports
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind((host, base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError(f"no {n} consecutive free UDP ports found")
 
 
 async def run_emulator(

@@ -277,13 +277,8 @@ Progress = Callable[[dict[str, dict[str, Any]], float, bool], None]
 async def run_emulated(opts: DemoOptions, progress: Progress | None = None,
                        now: Callable[[], float] = time.perf_counter) -> DemoResult:
     """Emulator + agents in this event loop; returns once the results are written."""
-    from sim_bridge.runner import (
-        PortPlan,
-        RunnerConfig,
-        SimRunner,
-        consecutive_free_udp_ports,
-        free_udp_ports,
-    )
+    from sim_bridge.ports import PortPlan, consecutive_free_udp_ports, free_udp_ports
+    from sim_bridge.runner import RunnerConfig, SimRunner
     from swarm_ctl.agent.agent import Phase
     from swarm_ctl.agent.mission import Mission
     from swarm_ctl.report.runs import from_step_logs, new_run_dir, write_run

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import yaml
 
-from sim_bridge.runner import consecutive_free_udp_ports
+from sim_bridge.ports import consecutive_free_udp_ports
 from swarm_ctl.report.emulated import _stop, _tail
 from swarm_ctl.report.judge import (
     CameraMount,

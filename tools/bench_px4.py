@@ -24,8 +24,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from sim_bridge.ports import consecutive_free_udp_ports  # noqa: E402
 from sim_bridge.px4_sitl import Px4Sitl, px4_sitl_missing_reason  # noqa: E402
-from sim_bridge.runner import consecutive_free_udp_ports  # noqa: E402
 
 _TICK = os.sysconf("SC_CLK_TCK")
 

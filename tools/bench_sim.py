@@ -31,7 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 _CHILD = textwrap.dedent(
     """
     import asyncio, json, math, resource, sys, time
-    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+    from sim_bridge.runner import RunnerConfig, SimRunner
+    from sim_bridge.ports import PortPlan, consecutive_free_udp_ports
     from sim_bridge.scenario import resolve_scenario, with_vehicle_count
 
     n, speed, duration, streams = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]), sys.argv[4]

@@ -104,7 +104,7 @@ class Sinks:
 
 
 async def emulator(n: int, window_s: float, streams: str) -> tuple[float, float, float]:
-    from sim_bridge.runner import consecutive_free_udp_ports
+    from sim_bridge.ports import consecutive_free_udp_ports
 
     # one block: offboard remotes (n), the shared GCS remote (1), offboard locals (n), GCS locals (n)
     r = consecutive_free_udp_ports(3 * n + 1)

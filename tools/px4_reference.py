@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         m = re.search(r"commit `([0-9a-f]{40})`", readme.read_text())
         commit = m.group(1) if m else ""
     doc = {
-        "what": "PX4 SITL (SIH quadrotor, default parameters) as seen by sim_bridge.conformance.probes probes",
+        "what": "PX4 SITL (SIH quadrotor, default parameters) as seen by sim_bridge.conformance probes",
         "command": "python tools/px4_reference.py",
         "px4_commit": commit,
         "recorded_utc": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%MZ"),

@@ -148,7 +148,8 @@ async def on_px4() -> dict:
 
 
 async def on_emulator() -> dict:
-    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+    from sim_bridge.ports import PortPlan, consecutive_free_udp_ports
+    from sim_bridge.runner import RunnerConfig, SimRunner
     from sim_bridge.scenario import resolve_scenario, with_vehicle_count
 
     cfg = RunnerConfig(scenario=with_vehicle_count(resolve_scenario("px4_sitl"), 1), speed=1.0,

@@ -1,7 +1,7 @@
 """Bridge mode (``sim-bridge camera``): the synthetic camera and target for *external* autopilots.
 
-The bridge attaches :mod:`sim_bridge.sensors.camera` and :mod:`sim_bridge.world.target` to autopilots it does not
-simulate — PX4 SITL instances, or another ``sim-bridge run`` whose scenario has ``camera.enabled:
+The bridge attaches :mod:`sim_bridge.sensors.camera` and :mod:`sim_bridge.world.target` to autopilots it
+does not simulate — PX4 SITL instances, or another ``sim-bridge run`` whose scenario has ``camera.enabled:
 false`` — by reading their poses from MAVLink telemetry, so agents fly real PX4 firmware with
 emulated vision.  It uses the project's one MAVLink/UDP layer (:mod:`swarm_ctl.wire.udp`).
 
@@ -59,7 +59,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.bridge.gimbal_device import MAV_COMP_ID_GIMBAL, GimbalDevice, wrap_pi
-from sim_bridge.px4_sitl import Px4Ports
+from sim_bridge.ports import Px4Ports
 from sim_bridge.scenario import Scenario, resolve_scenario
 from sim_bridge.sensors.camera import MAV_COMP_ID_CAMERA, camera_information_message, tracking_message
 from sim_bridge.world.target import Target, TargetState

@@ -819,7 +819,7 @@ async def observe_emulator(
     import subprocess
     import sys
 
-    from sim_bridge.runner import consecutive_free_udp_ports
+    from sim_bridge.ports import consecutive_free_udp_ports
 
     names = list(groups or GROUPS)
     n = len(names)
@@ -1014,7 +1014,8 @@ async def record_steps(target: Target) -> dict:
 
 async def record_steps_on_emulator(speed: float = 1.0) -> dict:
     """:func:`record_steps` on one freshly started emulated vehicle (PX4 SITL's default scenario)."""
-    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+    from sim_bridge.ports import PortPlan, consecutive_free_udp_ports
+    from sim_bridge.runner import RunnerConfig, SimRunner
     from sim_bridge.scenario import resolve_scenario, with_vehicle_count
 
     cfg = RunnerConfig(

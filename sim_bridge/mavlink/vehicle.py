@@ -276,9 +276,9 @@ class SimVehicle:
 
     def stream_payload(self, msgid: int, t: float):
         """Stream ``msgid``'s payload now, built for this vehicle alone (a
-        :class:`~sim_bridge.mavlink.framing.Payload`; the :data:`~sim_bridge.mavlink.fleet_payloads.VECTORISED`
-        ones come from :class:`~sim_bridge.mavlink.fleet_payloads.FleetStreams`), or None (GIMBAL_* without
-        a gimbal)."""
+        :class:`~sim_bridge.mavlink.framing.Payload`; the
+        :data:`~sim_bridge.mavlink.fleet_payloads.VECTORISED` ones come from
+        :class:`~sim_bridge.mavlink.fleet_payloads.FleetStreams`), or None (GIMBAL_* without a gimbal)."""
         if msgid == HOME_POSITION:
             self._refresh_home()
         return builders.build_payload(msgid, self, t)
@@ -368,8 +368,8 @@ def emit_fleet_telemetry(
 
     Each payload is serialised once per tick and vehicle (the
     :data:`~sim_bridge.mavlink.fleet_payloads.VECTORISED` high-rate streams fleet-wide,
-    :meth:`~sim_bridge.mavlink.fleet_payloads.FleetStreams.payload_data`) and framed per link (:func:`frame_v2`)
-    with the link's autopilot sequence numbers, in the order PX4's would be: the link's due streams
+    :meth:`~sim_bridge.mavlink.fleet_payloads.FleetStreams.payload_data`) and framed per link
+    (:func:`frame_v2`) with the link's autopilot sequence numbers, in the order PX4's would be: the link's due streams
     in order, the camera's HEARTBEAT right after the autopilot's. Unsigned, as PX4 SITL's links
     (PX4 ignores SETUP_SIGNING; so does the emulator).
     """

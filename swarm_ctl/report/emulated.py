@@ -46,7 +46,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from sim_bridge.runner import consecutive_free_udp_ports
+from sim_bridge.ports import consecutive_free_udp_ports
 from swarm_ctl.report.runs import RunRecord, RunRecordError, from_step_logs
 
 log = logging.getLogger(__name__)

@@ -29,7 +29,8 @@ import yaml
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.px4_sitl import DEFAULT_HOME, Px4Ports, Px4Sitl
+from sim_bridge.ports import Px4Ports
+from sim_bridge.px4_sitl import DEFAULT_HOME, Px4Sitl
 from swarm_ctl.geometry.frames import ned_to_geodetic
 from swarm_ctl.report.recorder import GcsRecorder
 from swarm_ctl.wire.px4_modes import decode_custom_mode
@@ -251,7 +252,7 @@ class Px4Flight:
 
     def _start_emulator(self) -> Px4Flight:
         """The same mission on the emulator: its GCS link (and the target on it) goes to the recorder."""
-        from sim_bridge.runner import consecutive_free_udp_ports
+        from sim_bridge.ports import consecutive_free_udp_ports
 
         self._emu_base = consecutive_free_udp_ports(3)
         self.ports = [Px4Ports(k) for k in range(3)]  # system ids 1..3 (no PX4 ports are used)

@@ -18,8 +18,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.bridge.camera_bridge import CameraBridge
-from sim_bridge.sensors.camera import project_box
 from sim_bridge.scenario import Scenario
+from sim_bridge.sensors.camera import project_box
 from swarm_ctl.config import validate
 from swarm_ctl.errors import LinkTimeout
 from swarm_ctl.geometry.frames import (
@@ -281,7 +281,8 @@ def _nocam_scenario() -> Scenario:
 
 
 def test_bridge_against_sim_runner_with_camera_disabled():
-    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+    from sim_bridge.ports import PortPlan, consecutive_free_udp_ports
+    from sim_bridge.runner import RunnerConfig, SimRunner
 
     async def main():
         sc = _nocam_scenario()
@@ -354,7 +355,7 @@ def test_bridge_against_a_second_sim_bridge_process(tmp_path):
 
     import yaml
 
-    from sim_bridge.runner import consecutive_free_udp_ports
+    from sim_bridge.ports import consecutive_free_udp_ports
 
     sc = _nocam_scenario()
     path = tmp_path / "nocam.yaml"

@@ -96,7 +96,8 @@ def test_the_paper_reproduction_flies_the_paper_case_estimator_and_px4_limits_th
 
 def test_truth_sampler_writes_the_fleet_and_target(tmp_path):
     """The ground-truth sampler reads the (not yet started) emulator's fleet and resting target."""
-    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner
+    from sim_bridge.ports import PortPlan
+    from sim_bridge.runner import RunnerConfig, SimRunner
     from sim_bridge.scenario import resolve_scenario
     from swarm_ctl.demo import TruthSampler
 

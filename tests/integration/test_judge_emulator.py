@@ -9,7 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+from sim_bridge.ports import PortPlan, consecutive_free_udp_ports
+from sim_bridge.runner import RunnerConfig, SimRunner
 from sim_bridge.scenario import resolve_scenario
 from swarm_ctl.geometry.camera import PinholeCamera
 from swarm_ctl.geometry.frames import ned_to_camera, rot_ned_from_camera

@@ -17,7 +17,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 pytest.importorskip("sim_bridge.runner", reason="SIM's emulator runner not available")
 
-from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner  # noqa: E402
+from sim_bridge.ports import PortPlan  # noqa: E402
+from sim_bridge.runner import RunnerConfig, SimRunner  # noqa: E402
 from sim_bridge.scenario import Scenario, VehiclesConfig, VehicleSpec  # noqa: E402
 from swarm_ctl.errors import CommandError, LinkTimeout
 from swarm_ctl.link.vehicle_link import (

@@ -90,13 +90,14 @@ async def test_mavsdk_backend_refuses_port_zero():
 @run_async(30.0)
 async def test_mavsdk_backend_flies_the_emulator():
     runner_mod = pytest.importorskip("sim_bridge.runner", reason="SIM's emulator runner not available")
+    from sim_bridge.ports import PortPlan
     from sim_bridge.scenario import Scenario, VehiclesConfig, VehicleSpec
 
     port = _free_udp_port()
     scenario = Scenario(vehicles=VehiclesConfig(items=(VehicleSpec(system_id=1, start_state="ground"),)))
     # 8x real time: the lean stream set (PX4's full set would be ~6400 msg/s here, a rate no real-time
     # PX4 sends; at it the MAVSDK backend's Python callbacks fell behind and a COMMAND_ACK came late)
-    cfg = runner_mod.RunnerConfig(scenario=scenario, speed=8.0, streams="lean", ports=runner_mod.PortPlan(
+    cfg = runner_mod.RunnerConfig(scenario=scenario, speed=8.0, streams="lean", ports=PortPlan(
         base_port=port, gcs_port=0, local_port_base=0, gcs_local_port_base=0))
     cmd_vel = [np.zeros(3)]
 

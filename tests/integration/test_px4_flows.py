@@ -14,8 +14,9 @@ import contextlib
 import pytest
 from mavsdk.asyncio.plugins.telemetry import FlightMode
 
+from sim_bridge.ports import PortPlan, consecutive_free_udp_ports
 from sim_bridge.px4_sitl import Px4Sitl, px4_sitl_missing_reason
-from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+from sim_bridge.runner import RunnerConfig, SimRunner
 from sim_bridge.scenario import resolve_scenario
 from tests.integration import flows
 

@@ -11,7 +11,8 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from sim_bridge.conformance.probe_client import ProbeClient
-from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+from sim_bridge.ports import PortPlan, consecutive_free_udp_ports
+from sim_bridge.runner import RunnerConfig, SimRunner
 from sim_bridge.scenario import resolve_scenario
 from swarm_ctl.geometry.frames import geodetic_to_ned
 from tests.support import run_async

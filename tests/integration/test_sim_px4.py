@@ -18,7 +18,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
 from sim_bridge.autopilot import params as P
-from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+from sim_bridge.ports import PortPlan, consecutive_free_udp_ports
+from sim_bridge.runner import RunnerConfig, SimRunner
 from sim_bridge.scenario import Scenario, resolve_scenario, with_vehicle_count
 from swarm_ctl.config import validate
 from swarm_ctl.errors import ConfigError

@@ -243,7 +243,8 @@ def test_rate_limited_log(caplog):
 
 
 async def _emulator_wire_body(scenario_name: str, n: int) -> None:
-    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+    from sim_bridge.ports import PortPlan, consecutive_free_udp_ports
+    from sim_bridge.runner import RunnerConfig, SimRunner
     from sim_bridge.scenario import resolve_scenario, with_vehicle_count
 
     base = consecutive_free_udp_ports(n + 1)

@@ -17,9 +17,10 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from sim_bridge.cli import main as cli_main
-from sim_bridge.world.dynamics import Fleet
-from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+from sim_bridge.ports import PortPlan, consecutive_free_udp_ports
+from sim_bridge.runner import RunnerConfig, SimRunner
 from sim_bridge.scenario import resolve_scenario, with_vehicle_count
+from sim_bridge.world.dynamics import Fleet
 from swarm_ctl.geometry.frames import look_at_yaw_pitch
 from swarm_ctl.wire.udp import MavlinkEndpoint
 from tests.support import run_async

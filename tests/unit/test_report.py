@@ -375,7 +375,7 @@ def test_from_step_logs_without_truth(tmp_path):
 
 # --- sweep ---------------------------------------------------------------------------------------
 def test_emulated_runner_helpers():
-    from sim_bridge.runner import consecutive_free_udp_ports
+    from sim_bridge.ports import consecutive_free_udp_ports
     from swarm_ctl.report.emulated import DemoRunner, EmulatedRunner, _head
 
     base = consecutive_free_udp_ports(4)  # the block EmulatedRunner takes its ports from

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from sim_bridge.scenario import resolve_scenario
 from sim_bridge.sensors.camera import (
     SyntheticCamera,
     box_corners_ned,
@@ -16,7 +17,6 @@ from sim_bridge.sensors.camera import (
     project_box,
     tracking_message,
 )
-from sim_bridge.scenario import resolve_scenario
 from swarm_ctl.geometry.camera import PinholeCamera
 from swarm_ctl.geometry.frames import look_at_yaw_pitch, ned_to_camera, rot_ned_from_camera
 

@@ -9,8 +9,8 @@ from pymavlink.dialects.v20 import common as M
 from sim_bridge.mavlink import builders
 from sim_bridge.mavlink.fields import RawMessage
 from sim_bridge.mavlink.fleet_payloads import VECTORISED
-from sim_bridge.mavlink.msgids import GIMBAL_IDS
 from sim_bridge.mavlink.framing import pack_v2
+from sim_bridge.mavlink.msgids import GIMBAL_IDS
 from sim_bridge.runner import RunnerConfig, SimRunner
 from sim_bridge.scenario import resolve_scenario
 
