@@ -1,4 +1,6 @@
-"""``sim-bridge`` command line: ``sim-bridge run [--scenario NAME|PATH] [--vehicles N] [--speed F] ...``."""
+"""``sim-bridge`` command line: ``sim-bridge run [--scenario NAME|PATH] [--vehicles N] [--speed F] ...``,
+``sim-bridge camera ...`` (the camera bridge, :mod:`sim_bridge.bridge.camera_bridge`) and
+``sim-bridge px4 ...`` (real PX4 SITL, :mod:`sim_bridge.px4_sitl`)."""
 
 from __future__ import annotations
 
@@ -7,8 +9,12 @@ import asyncio
 import logging
 import math
 import sys
+from typing import TYPE_CHECKING
 
 from swarm_ctl.errors import SwarmCtlError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from sim_bridge.bridge.camera_bridge import CameraBridge
 
 
 def _positive(text: str) -> float:
@@ -58,11 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--no-status", action="store_true", help="no live status line")
     run.add_argument("-v", "--verbose", action="count", default=0)
-    from sim_bridge.bridge.camera_bridge import (
-        add_camera_subcommand,  # WORLD's bridge mode: ``sim-bridge camera ...``
-    )
-
-    add_camera_subcommand(sub)
+    add_camera_subcommand(sub)  # WORLD's bridge mode: ``sim-bridge camera ...``
     px4 = sub.add_parser("px4", help="run real PX4 SITL instances (SIH) in the foreground until Ctrl-C")
     px4.add_argument("instances", type=int, nargs="*", help="instance numbers (default: the first free)")
     px4.add_argument("-n", "--count", type=int, default=3, help="how many, when no numbers are given")
@@ -171,6 +173,129 @@ def _px4(args) -> int:
             return 1
         except KeyboardInterrupt:
             return 0
+
+
+def add_camera_subcommand(subparsers) -> argparse.ArgumentParser:
+    """Add ``camera`` to an argparse sub-parser set; ``run_bridge(args)`` runs it."""
+    p = subparsers.add_parser(
+        "camera", help="synthetic camera + target for external autopilots (bridge mode)"
+    )
+    p.add_argument(
+        "--scenario", default=None, help="scenario name in configs/ or a YAML path (default: paper)"
+    )
+    p.add_argument(
+        "--telemetry",
+        action="append",
+        default=[],
+        metavar="URL",
+        help="MAVLink telemetry source, e.g. udpin://127.0.0.1:14550 (repeatable)",
+    )
+    p.add_argument(
+        "--telemetry-base-port",
+        type=int,
+        default=None,
+        help="listen on udpin://127.0.0.1:PORT+i for i < --vehicles (PX4 SITL onboard link: 14030)",
+    )
+    p.add_argument("--vehicles", type=int, default=None, help="number of vehicles (default: the scenario's)")
+    p.add_argument(
+        "--px4-instance",
+        action="append",
+        default=[],
+        metavar="I[,J…]",
+        help="PX4 SITL instance(s) to attach to: telemetry and camera out on the payload link "
+        "(udpout://127.0.0.1:14280+i, PX4 forwards the camera to its API link), the gimbal device on the "
+        "gimbal link (13030+i), system id i+1; repeatable or comma-separated",
+    )
+    p.add_argument(
+        "--gimbal-device",
+        action="store_true",
+        help="be each vehicle's MAVLink gimbal device (PX4 with MNT_MODE_IN=4 MNT_MODE_OUT=2) and look "
+        "through it; without it the camera is a levelled fixed mount at vehicles.gimbal_pitch_deg",
+    )
+    p.add_argument("--agent-host", default="127.0.0.1")
+    p.add_argument(
+        "--agent-base-port",
+        type=int,
+        default=14540,
+        help="camera messages of system id s go to agent-base-port + s - 1 (with --camera-out agent)",
+    )
+    p.add_argument("--camera-out", choices=("agent", "autopilot"), default=None,
+                   help="default: autopilot with --px4-instance, else agent")
+    p.add_argument("--target-out", default="udpout://127.0.0.1:14550", help="where the target system is sent")
+    p.add_argument("--pose", choices=("auto", "local"), default="auto")
+    p.add_argument("--speed", type=float, default=1.0, help="bridge clock factor (match the autopilots')")
+    p.add_argument("--duration", type=float, default=None, help="stop after S seconds of bridge time")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("-v", "--verbose", action="count", default=0)
+    p.set_defaults(func=run_bridge)
+    return p
+
+
+def _bridge_from_args(args) -> CameraBridge:
+    from sim_bridge.bridge.camera_bridge import CameraBridge
+    from sim_bridge.ports import Px4Ports
+    from sim_bridge.scenario import Scenario, resolve_scenario
+    from swarm_ctl.config import validate
+
+    sc = resolve_scenario(args.scenario)
+    if args.seed is not None:
+        sc = validate(Scenario, {**sc.model_dump(), "seed": args.seed}, source="--seed")
+    urls = list(args.telemetry)
+    n = args.vehicles if args.vehicles is not None else sc.vehicles.n
+    if args.telemetry_base_port is not None:
+        urls += [f"udpin://127.0.0.1:{args.telemetry_base_port + i}" for i in range(n)]
+    instances = [int(x) for arg in args.px4_instance for x in str(arg).split(",") if x.strip()]
+    greet = list(range(1, len(urls) + 1))
+    gimbal_urls: dict[int, str] = {}
+    for i in instances:  # telemetry + camera out on the payload link, the gimbal device on the gimbal link
+        urls.append(f"udpout://127.0.0.1:{Px4Ports(i).payload_local}")
+        greet.append(Px4Ports(i).system_id)
+        if args.gimbal_device:
+            gimbal_urls[Px4Ports(i).system_id] = f"udpout://127.0.0.1:{Px4Ports(i).gimbal_local}"
+    if not urls:
+        urls = ["udpin://127.0.0.1:14030"]
+        greet = [1]
+    camera_out = args.camera_out or ("autopilot" if instances else "agent")
+    return CameraBridge(
+        sc,
+        telemetry_urls=urls,
+        greet_system_ids=greet,
+        gimbal_device=args.gimbal_device,
+        gimbal_urls=gimbal_urls,
+        agent_host=args.agent_host,
+        agent_base_port=args.agent_base_port,
+        camera_out=camera_out,
+        target_url=args.target_out or None,
+        pose=args.pose,
+        speed=args.speed,
+    )
+
+
+def run_bridge(args) -> int:
+    """Entry point of ``sim-bridge camera`` (owns the event loop; SIGINT/SIGTERM stop cleanly)."""
+    import contextlib
+    import signal
+    import time
+
+    bridge = _bridge_from_args(args)
+
+    async def main() -> None:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, stop.set)
+        await bridge.start()
+        t0 = time.monotonic()
+        await bridge.run(args.duration, stop)
+        logging.getLogger("sim_bridge.bridge.camera_bridge").info(
+            "camera bridge: %.1f s, detections sent %s",
+            time.monotonic() - t0,
+            {s: v.sent for s, v in bridge.vehicles.items()},
+        )
+
+    asyncio.run(main())
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -43,13 +43,10 @@ factor as the autopilots' simulation).  PX4 SITL: telemetry from the onboard pay
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import contextlib
 import logging
 import math
-import signal
-import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -59,12 +56,10 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.bridge.gimbal_device import MAV_COMP_ID_GIMBAL, GimbalDevice, wrap_pi
-from sim_bridge.ports import Px4Ports
-from sim_bridge.scenario import Scenario, resolve_scenario
+from sim_bridge.scenario import Scenario
 from sim_bridge.sensors.camera import MAV_COMP_ID_CAMERA, camera_information_message, tracking_message
 from sim_bridge.world.target import Target, TargetState
 from sim_bridge.world.world import World
-from swarm_ctl.config import validate
 from swarm_ctl.geometry.frames import (
     euler_zyx_from_rot,
     global_position_int_to_ned,
@@ -74,7 +69,7 @@ from swarm_ctl.geometry.frames import (
 from swarm_ctl.wire.px4_modes import decode_custom_mode
 from swarm_ctl.wire.udp import Address, MavlinkEndpoint, parse_url
 
-__all__ = ["CameraBridge", "ExternalVehicle", "target_messages", "add_camera_subcommand", "run_bridge"]
+__all__ = ["CameraBridge", "ExternalVehicle", "target_messages"]
 
 log = logging.getLogger(__name__)
 
@@ -616,118 +611,3 @@ def _camera_heartbeat() -> mavlink.MAVLink_heartbeat_message:
 def _gimbal_heartbeat() -> mavlink.MAVLink_heartbeat_message:
     return mavlink.MAVLink_heartbeat_message(
         mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3)
-
-
-# ---- command line (wired by sim_bridge/cli.py) ---------------------------------------------------
-def add_camera_subcommand(subparsers) -> argparse.ArgumentParser:
-    """Add ``camera`` to an argparse sub-parser set; ``run_bridge(args)`` runs it."""
-    p = subparsers.add_parser(
-        "camera", help="synthetic camera + target for external autopilots (bridge mode)"
-    )
-    p.add_argument(
-        "--scenario", default=None, help="scenario name in configs/ or a YAML path (default: paper)"
-    )
-    p.add_argument(
-        "--telemetry",
-        action="append",
-        default=[],
-        metavar="URL",
-        help="MAVLink telemetry source, e.g. udpin://127.0.0.1:14550 (repeatable)",
-    )
-    p.add_argument(
-        "--telemetry-base-port",
-        type=int,
-        default=None,
-        help="listen on udpin://127.0.0.1:PORT+i for i < --vehicles (PX4 SITL onboard link: 14030)",
-    )
-    p.add_argument("--vehicles", type=int, default=None, help="number of vehicles (default: the scenario's)")
-    p.add_argument(
-        "--px4-instance",
-        action="append",
-        default=[],
-        metavar="I[,J…]",
-        help="PX4 SITL instance(s) to attach to: telemetry and camera out on the payload link "
-        "(udpout://127.0.0.1:14280+i, PX4 forwards the camera to its API link), the gimbal device on the "
-        "gimbal link (13030+i), system id i+1; repeatable or comma-separated",
-    )
-    p.add_argument(
-        "--gimbal-device",
-        action="store_true",
-        help="be each vehicle's MAVLink gimbal device (PX4 with MNT_MODE_IN=4 MNT_MODE_OUT=2) and look "
-        "through it; without it the camera is a levelled fixed mount at vehicles.gimbal_pitch_deg",
-    )
-    p.add_argument("--agent-host", default="127.0.0.1")
-    p.add_argument(
-        "--agent-base-port",
-        type=int,
-        default=14540,
-        help="camera messages of system id s go to agent-base-port + s - 1 (with --camera-out agent)",
-    )
-    p.add_argument("--camera-out", choices=("agent", "autopilot"), default=None,
-                   help="default: autopilot with --px4-instance, else agent")
-    p.add_argument("--target-out", default="udpout://127.0.0.1:14550", help="where the target system is sent")
-    p.add_argument("--pose", choices=("auto", "local"), default="auto")
-    p.add_argument("--speed", type=float, default=1.0, help="bridge clock factor (match the autopilots')")
-    p.add_argument("--duration", type=float, default=None, help="stop after S seconds of bridge time")
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("-v", "--verbose", action="count", default=0)
-    p.set_defaults(func=run_bridge)
-    return p
-
-
-def _bridge_from_args(args) -> CameraBridge:
-    sc = resolve_scenario(args.scenario)
-    if args.seed is not None:
-        sc = validate(Scenario, {**sc.model_dump(), "seed": args.seed}, source="--seed")
-    urls = list(args.telemetry)
-    n = args.vehicles if args.vehicles is not None else sc.vehicles.n
-    if args.telemetry_base_port is not None:
-        urls += [f"udpin://127.0.0.1:{args.telemetry_base_port + i}" for i in range(n)]
-    instances = [int(x) for arg in args.px4_instance for x in str(arg).split(",") if x.strip()]
-    greet = list(range(1, len(urls) + 1))
-    gimbal_urls: dict[int, str] = {}
-    for i in instances:  # telemetry + camera out on the payload link, the gimbal device on the gimbal link
-        urls.append(f"udpout://127.0.0.1:{Px4Ports(i).payload_local}")
-        greet.append(Px4Ports(i).system_id)
-        if args.gimbal_device:
-            gimbal_urls[Px4Ports(i).system_id] = f"udpout://127.0.0.1:{Px4Ports(i).gimbal_local}"
-    if not urls:
-        urls = ["udpin://127.0.0.1:14030"]
-        greet = [1]
-    camera_out = args.camera_out or ("autopilot" if instances else "agent")
-    return CameraBridge(
-        sc,
-        telemetry_urls=urls,
-        greet_system_ids=greet,
-        gimbal_device=args.gimbal_device,
-        gimbal_urls=gimbal_urls,
-        agent_host=args.agent_host,
-        agent_base_port=args.agent_base_port,
-        camera_out=camera_out,
-        target_url=args.target_out or None,
-        pose=args.pose,
-        speed=args.speed,
-    )
-
-
-def run_bridge(args) -> int:
-    """Entry point of ``sim-bridge camera`` (owns the event loop; SIGINT/SIGTERM stop cleanly)."""
-    bridge = _bridge_from_args(args)
-
-    async def main() -> None:
-        stop = asyncio.Event()
-        loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(NotImplementedError, RuntimeError):
-                loop.add_signal_handler(sig, stop.set)
-        await bridge.start()
-        t0 = time.monotonic()
-        await bridge.run(args.duration, stop)
-        log.info(
-            "camera bridge: %.1f s, detections sent %s",
-            time.monotonic() - t0,
-            {s: v.sent for s, v in bridge.vehicles.items()},
-        )
-
-    asyncio.run(main())
-    return 0

@@ -233,7 +233,7 @@ def test_bridge_sends_nothing_when_target_out_of_view():
 def test_camera_subcommand_parses_and_runs_in_process():
     import argparse
 
-    from sim_bridge.bridge.camera_bridge import add_camera_subcommand
+    from sim_bridge.cli import add_camera_subcommand
 
     parser = argparse.ArgumentParser(prog="sim-bridge")
     add_camera_subcommand(parser.add_subparsers(dest="command", required=True))
