@@ -31,7 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sim_bridge.conformance.probes import Target, _open_session  # noqa: E402
+from sim_bridge.conformance.session import Target, open_session  # noqa: E402
 
 TICK = os.sysconf("SC_CLK_TCK")
 
@@ -59,7 +59,7 @@ async def px4(window_s: float) -> tuple[float, float]:
 
     with Px4Sitl() as sitl:
         p = (await asyncio.to_thread(sitl.start, 1))[0]
-        s = await _open_session(Target(("127.0.0.1", p.api_local), ("127.0.0.1", p.gcs_local), p.system_id))
+        s = await open_session(Target(("127.0.0.1", p.api_local), ("127.0.0.1", p.gcs_local), p.system_id))
         try:
             await s.wait_ready()
             return await measure(sitl.running[p.instance].proc.pid, window_s)

@@ -4,11 +4,12 @@ One scripted offboard flight (take-off, then velocity-NED + yaw setpoints at 20 
 stop, east 5 m/s, stop, climb 1.5 m/s, stop, descend 1 m/s, stop, yaw +90°, yaw back, land. The
 vehicle's own LOCAL_POSITION_NED / ATTITUDE (time_boot_ms) are recorded at 10 Hz per step.
 
-    .venv/bin/python tools/px4_calibrate.py --record   # PX4 SITL -> tests/data/px4_step_responses.json
+    # PX4 SITL -> sim_bridge/conformance/data/px4_step_responses.json
+    .venv/bin/python tools/px4_calibrate.py --record
     .venv/bin/python tools/px4_calibrate.py            # the emulator vs that file: a metric table
 
 ``tests/integration/test_sim_calibration.py`` flies the same steps on the emulator (4× real time)
-and asserts the metrics against the recorded PX4 values (:func:`sim_bridge.conformance.probes.step_metrics`).
+and asserts the metrics against the recorded PX4 values (:func:`sim_bridge.conformance.steps.step_metrics`).
 """
 
 from __future__ import annotations
@@ -23,8 +24,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sim_bridge.conformance.probes import STEP_DATA_PATH as DATA  # noqa: E402
-from sim_bridge.conformance.probes import Target, record_steps, record_steps_on_emulator, step_metrics  # noqa: E402
+from sim_bridge.conformance.reference import STEP_DATA_PATH as DATA  # noqa: E402
+from sim_bridge.conformance.session import Target  # noqa: E402
+from sim_bridge.conformance.steps import record_steps, record_steps_on_emulator, step_metrics  # noqa: E402
 
 
 async def on_px4() -> dict:

@@ -1,6 +1,7 @@
 """Compare the emulator (``sim-bridge run``) with the recorded PX4 SITL reference, item by item.
 
-    .venv/bin/python tools/px4_diff.py [--all] [--json OUT] [--reference tests/data/px4_reference.json]
+    .venv/bin/python tools/px4_diff.py [--all] [--json OUT]
+        [--reference sim_bridge/conformance/data/px4_reference.json]
     .venv/bin/python tools/px4_diff.py --live   # against a live PX4 SITL run instead of the file
 
 Prints "agreement: n / N items" and every item that differs with both values (``--all``: also the
@@ -18,24 +19,25 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sim_bridge.conformance import probes as C  # noqa: E402
+from sim_bridge.conformance.groups import observe_emulator, observe_px4  # noqa: E402
+from sim_bridge.conformance.reference import REFERENCE_PATH, compare, load_reference, report  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--reference", type=Path, default=C.REFERENCE_PATH)
+    ap.add_argument("--reference", type=Path, default=REFERENCE_PATH)
     ap.add_argument(
         "--live", action="store_true", help="observe PX4 SITL now instead of reading the reference"
     )
     ap.add_argument("--all", action="store_true", help="list agreeing items too")
     ap.add_argument("--json", type=Path, default=None, help="write the rows as JSON")
     args = ap.parse_args(argv)
-    ref = C.load_reference(args.reference)
+    ref = load_reference(args.reference)
     unstable = set(ref.get("unstable", ()))
-    px4 = asyncio.run(C.observe_px4(ref["groups"])) if args.live else ref["observations"]
-    emu = asyncio.run(C.observe_emulator(ref["groups"]))
-    rows = C.compare(px4, emu, unstable)
-    print(C.report(rows))
+    px4 = asyncio.run(observe_px4(ref["groups"])) if args.live else ref["observations"]
+    emu = asyncio.run(observe_emulator(ref["groups"]))
+    rows = compare(px4, emu, unstable)
+    print(report(rows))
     if args.all:
         for r in rows:
             if r["agree"]:

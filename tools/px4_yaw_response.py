@@ -29,7 +29,7 @@ from pymavlink.dialects.v20 import common as M
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sim_bridge.conformance.probes import Session, Target, _open_session  # noqa: E402
+from sim_bridge.conformance.session import Session, Target, open_session  # noqa: E402
 
 MASK_RATE = 0x05C7    # velocity + yaw rate (agent)
 MASK_ANGLE_FF = 0x01C7  # velocity + yaw + yaw rate
@@ -140,7 +140,7 @@ async def on_px4() -> dict:
 
     with Px4Sitl() as sitl:
         p = (await asyncio.to_thread(sitl.start, 1))[0]
-        s = await _open_session(Target(("127.0.0.1", p.api_local), None, p.system_id))
+        s = await open_session(Target(("127.0.0.1", p.api_local), None, p.system_id))
         try:
             return await fly(s)
         finally:
@@ -156,7 +156,7 @@ async def on_emulator() -> dict:
                        ports=PortPlan(base_port=consecutive_free_udp_ports(1), gcs_port=0, local_port_base=0,
                                       gcs_local_port_base=0))
     async with SimRunner(cfg) as sim:
-        s = await _open_session(Target(sim.endpoint_addresses()[0]["offboard"], None, 1, 1.0))
+        s = await open_session(Target(sim.endpoint_addresses()[0]["offboard"], None, 1, 1.0))
         try:
             return await fly(s)
         finally:

@@ -1,9 +1,9 @@
 """The MAVLink mission protocol (missions, geofence, rally points) as PX4 answers it — stored, not flown.
 
-Measured on PX4 SITL (``tests/data/px4_reference.json``, group ``mission``): MISSION_REQUEST_LIST
-is answered with MISSION_COUNT for every mission type (QGroundControl downloads all three at
-connect); an upload (MISSION_COUNT n) is pulled item by item with MISSION_REQUEST_INT and ends with
-MISSION_ACK ACCEPTED; an empty upload (n = 0) and MISSION_CLEAR_ALL are ACKed ACCEPTED; a download
+Measured on PX4 SITL (``sim_bridge/conformance/data/px4_reference.json``, group ``mission``):
+MISSION_REQUEST_LIST is answered with MISSION_COUNT for every mission type (QGroundControl downloads
+all three at connect); an upload (MISSION_COUNT n) is pulled item by item with MISSION_REQUEST_INT and
+ends with MISSION_ACK ACCEPTED; an empty upload (n = 0) and MISSION_CLEAR_ALL are ACKed ACCEPTED; a download
 serves MISSION_ITEM_INT for MISSION_REQUEST_INT / MISSION_REQUEST. Replies go to the requester.
 
 The emulator stores the items (MAVSDK ``mission_raw`` upload/download round-trips) but does not

@@ -9,7 +9,7 @@ fresh PX4 SITL (SIH quadrotor) lists, with PX4's type and default (``data/px4_pa
 parameters, dumped from real PX4 by ``tools/px4_reference.py --params``); those are stored and
 echoed, and change nothing here.
 
-Protocol as measured on PX4 SITL (``tests/data/px4_reference.json``, group ``params``):
+Protocol as measured on PX4 SITL (``sim_bridge/conformance/data/px4_reference.json``, group ``params``):
 
 * PARAM_REQUEST_LIST -> every parameter as PARAM_VALUE (``param_index`` 0..count−1, by name);
 * PARAM_REQUEST_READ by name (``param_index = −1``) or by index -> one PARAM_VALUE; unknown: silence;

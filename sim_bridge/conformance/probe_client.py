@@ -1,5 +1,5 @@
 """A small scripted MAVLink client for behaviour probes: the same code talks to real PX4 SITL and
-to the emulator, so what it records can be compared item by item (:mod:`sim_bridge.conformance.probes`).
+to the emulator, so what it records can be compared item by item (:mod:`sim_bridge.conformance`).
 
 It sends from an ephemeral UDP port to the autopilot's *bound* port (PX4: 14580+i / 18570+i; the
 emulator: its bound address) — PX4 answers whoever sent last, so no fixed port is ever bound here.

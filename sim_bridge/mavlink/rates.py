@@ -56,7 +56,7 @@ from sim_bridge.mavlink.msgids import (
     VIBRATION,
 )
 
-#: PX4 SITL's default streams, measured on real PX4 (``tests/data/px4_reference.json``, group
+#: PX4 SITL's default streams, measured on real PX4 (``sim_bridge/conformance/data/px4_reference.json``, group
 #: ``streams``; "rare" there = 0.5 Hz here). Offboard-API link ("onboard" mode):
 OFFBOARD_RATES_HZ: dict[int, float] = {
     HEARTBEAT: 1.0,

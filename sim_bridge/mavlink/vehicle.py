@@ -369,9 +369,9 @@ def emit_fleet_telemetry(
     Each payload is serialised once per tick and vehicle (the
     :data:`~sim_bridge.mavlink.fleet_payloads.VECTORISED` high-rate streams fleet-wide,
     :meth:`~sim_bridge.mavlink.fleet_payloads.FleetStreams.payload_data`) and framed per link
-    (:func:`frame_v2`) with the link's autopilot sequence numbers, in the order PX4's would be: the link's due streams
-    in order, the camera's HEARTBEAT right after the autopilot's. Unsigned, as PX4 SITL's links
-    (PX4 ignores SETUP_SIGNING; so does the emulator).
+    (:func:`frame_v2`) with the link's autopilot sequence numbers, in the order PX4's would be: the
+    link's due streams in order, the camera's HEARTBEAT right after the autopilot's. Unsigned, as PX4
+    SITL's links (PX4 ignores SETUP_SIGNING; so does the emulator).
     """
     extras = VECTORISED_CRC_EXTRA
     for v in vehicles:

@@ -1,6 +1,7 @@
 """The emulator, as ``sim-bridge run`` starts it, behaves like real PX4 SITL: the differential probe
-(:mod:`sim_bridge.conformance.probes`) run against it agrees with the committed PX4 reference
-(``tests/data/px4_reference.json``, recorded by ``tools/px4_reference.py``) on ≥ 95 % of the items.
+(:mod:`sim_bridge.conformance`) run against it agrees with the committed PX4 reference
+(``sim_bridge/conformance/data/px4_reference.json``, recorded by ``tools/px4_reference.py``) on ≥ 95 %
+of the items.
 
 With PX4 SITL on the machine, a bounded re-check runs two probe groups on real PX4 now and asserts
 the reference still describes it (a PX4 upgrade or a probe change must re-record the reference).
@@ -12,10 +13,11 @@ import asyncio
 
 import pytest
 
-from sim_bridge.conformance import probes as C
+from sim_bridge.conformance.groups import observe_emulator, observe_px4
+from sim_bridge.conformance.reference import compare, load_reference, report
 from sim_bridge.px4_sitl import px4_sitl_missing_reason
 
-REFERENCE = C.load_reference()
+REFERENCE = load_reference()
 UNSTABLE = set(REFERENCE["unstable"])
 #: agreement the emulator must reach (issue 9: ≥ 95 %)
 MIN_AGREEMENT = 0.95
@@ -23,12 +25,12 @@ MIN_AGREEMENT = 0.95
 
 @pytest.mark.timeout(150)
 def test_emulator_agrees_with_the_px4_reference():
-    observed = asyncio.run(asyncio.wait_for(C.observe_emulator(REFERENCE["groups"]), 120))
-    rows = C.compare(REFERENCE["observations"], observed, UNSTABLE)
+    observed = asyncio.run(asyncio.wait_for(observe_emulator(REFERENCE["groups"]), 120))
+    rows = compare(REFERENCE["observations"], observed, UNSTABLE)
     ok = sum(r["agree"] for r in rows)
-    print(C.report(rows))
+    print(report(rows))
     assert len(rows) >= 300, "the probe lost items: re-record the reference"
-    assert ok / len(rows) >= MIN_AGREEMENT, C.report(rows)
+    assert ok / len(rows) >= MIN_AGREEMENT, report(rows)
     # the headline behaviours of issue 9 must agree whatever the percentage
     must = [
         "flight.offboard_one_setpoint.ack",
@@ -48,8 +50,8 @@ def test_emulator_agrees_with_the_px4_reference():
 @pytest.mark.timeout(180)
 def test_px4_reference_is_still_true():
     groups = ["identity", "commands"]  # the quick ones (≈ 60 s on two instances)
-    observed = asyncio.run(asyncio.wait_for(C.observe_px4(groups), 150))
+    observed = asyncio.run(asyncio.wait_for(observe_px4(groups), 150))
     ref = {k: v for k, v in REFERENCE["observations"].items() if k.split(".", 1)[0] in groups}
-    rows = C.compare(ref, observed, UNSTABLE)
+    rows = compare(ref, observed, UNSTABLE)
     ok = sum(r["agree"] for r in rows)
-    assert ok / len(rows) >= 0.97, C.report(rows)
+    assert ok / len(rows) >= 0.97, report(rows)

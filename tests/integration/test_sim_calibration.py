@@ -1,6 +1,6 @@
 """The emulator's velocity, climb and yaw step responses match real PX4 SITL's recorded ones.
 
-``tests/data/px4_step_responses.json`` was recorded on PX4 SITL by ``tools/px4_calibrate.py
+``sim_bridge/conformance/data/px4_step_responses.json`` was recorded on PX4 SITL by ``tools/px4_calibrate.py
 --record`` (one offboard flight: north 2 m/s, stop, east 5 m/s, stop, climb 1.5 m/s, stop, descend
 1 m/s, stop, yaw +90°, yaw back); here the same flight runs on the emulator at 2× real time
 (metrics in the vehicle's own time) and every metric must be within tolerance of PX4's.
@@ -13,12 +13,13 @@ import json
 
 import pytest
 
-from sim_bridge.conformance import probes as C
+from sim_bridge.conformance.reference import STEP_DATA_PATH
+from sim_bridge.conformance.steps import record_steps_on_emulator, step_metrics
 
 #: a timing measurement (response 1 s after each step): it needs the machine to itself — in the parallel
 #: part of `make test` one step started 1 s late once (east 5 m/s: 0.0 m/s at 1 s, PX4 3.1)
 pytestmark = pytest.mark.realtime
-PX4 = json.loads(C.STEP_DATA_PATH.read_text())
+PX4 = json.loads(STEP_DATA_PATH.read_text())
 #: not modelled (docs/SIM.md): PX4's slow braking tail (0.2–0.6 m/s for seconds after a stop) and its
 #: hover drift (≈ 0.1 m/s); the emulator stops within ≈ 2 s and hovers still
 KNOWN_DIFFERENT = (
@@ -50,7 +51,7 @@ def tolerance(name: str, px4: float) -> float:
 
 @pytest.mark.timeout(120)
 def test_step_responses_match_px4():
-    emu = C.step_metrics(asyncio.run(asyncio.wait_for(C.record_steps_on_emulator(2.0), 100)))
+    emu = step_metrics(asyncio.run(asyncio.wait_for(record_steps_on_emulator(2.0), 100)))
     bad = {
         k: (v, emu.get(k))
         for k, v in PX4["metrics"].items()

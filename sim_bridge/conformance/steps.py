@@ -1,0 +1,147 @@
+"""Calibration: velocity / yaw step responses (``tools/px4_calibrate.py`` records PX4's into
+``sim_bridge/conformance/data/px4_step_responses.json``; tests compare the emulator's)."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from sim_bridge.conformance.session import Session, Target, open_session
+
+M = mavlink2
+
+#: (name, duration s, (vn, ve, vd), yaw offset from the start heading, rad)
+STEPS = (
+    ("hover", 2.0, (0.0, 0.0, 0.0), 0.0),
+    ("north_2", 5.0, (2.0, 0.0, 0.0), 0.0),
+    ("stop_north", 4.0, (0.0, 0.0, 0.0), 0.0),
+    ("east_5", 5.0, (0.0, 5.0, 0.0), 0.0),
+    ("stop_east", 5.0, (0.0, 0.0, 0.0), 0.0),
+    ("climb_1_5", 3.0, (0.0, 0.0, -1.5), 0.0),
+    ("stop_climb", 2.0, (0.0, 0.0, 0.0), 0.0),
+    ("descend_1", 3.0, (0.0, 0.0, 1.0), 0.0),
+    ("stop_descend", 2.0, (0.0, 0.0, 0.0), 0.0),
+    ("yaw_plus_90", 4.0, (0.0, 0.0, 0.0), math.pi / 2),
+    ("yaw_back", 4.0, (0.0, 0.0, 0.0), 0.0),
+)
+
+
+async def fly_steps(s: Session) -> dict:
+    """The calibration flight (:data:`STEPS`) on one vehicle; 10 Hz samples of each step in vehicle time."""
+    api = s.api
+    await s.take_off_to_hold()
+    yaw0 = api.last("ATTITUDE").yaw
+    sp = {"v": (0.0, 0.0, 0.0), "yaw": yaw0}
+
+    async def stream():
+        while True:
+            api.setpoint_velocity(*sp["v"], sp["yaw"])
+            await s.sleep(0.05)
+
+    task = asyncio.get_running_loop().create_task(stream())
+    out: dict = {"yaw0_rad": yaw0, "steps": []}
+    try:
+        await asyncio.sleep(0.2)
+        for _ in range(5):  # confirm from HEARTBEAT, retry (a loaded machine can lose a command)
+            await s.set_mode(6, 0)
+            if await api.wait_mode(6, 0, s.wall(2.0)) is not None:
+                break
+        else:
+            raise TimeoutError("OFFBOARD never confirmed")
+        for name, dur, v, dyaw in STEPS:
+            sp["v"], sp["yaw"] = v, yaw0 + dyaw
+            lp0 = api.last("LOCAL_POSITION_NED")
+            rows = []
+            t_end = lp0.time_boot_ms + dur * 1000
+            next_ms = lp0.time_boot_ms
+            while True:
+                lp = await api.wait_type("LOCAL_POSITION_NED", s.wall(1.0))
+                if lp is None or lp.time_boot_ms > t_end:
+                    break
+                if lp.time_boot_ms >= next_ms:
+                    att = api.last("ATTITUDE")
+                    rows.append(
+                        [
+                            round((lp.time_boot_ms - lp0.time_boot_ms) / 1000, 2),
+                            round(lp.x - lp0.x, 3),
+                            round(lp.y - lp0.y, 3),
+                            round(lp.z - lp0.z, 3),
+                            round(lp.vx, 3),
+                            round(lp.vy, 3),
+                            round(lp.vz, 3),
+                            round(math.remainder(att.yaw - yaw0, 2 * math.pi), 4),
+                        ]
+                    )
+                    next_ms += 100
+            out["steps"].append(
+                {"name": name, "duration_s": dur, "sp_vel_ned_m_s": v, "sp_dyaw_rad": dyaw, "rows": rows}
+            )
+    finally:
+        task.cancel()
+    await s.set_mode(4, 3)
+    await s.command(M.MAV_CMD_NAV_LAND, [0, 0, 0, math.nan, math.nan, math.nan, math.nan])
+    await api.wait(
+        lambda m: (
+            m.get_type() == "HEARTBEAT"
+            and m.get_srcComponent() == 1
+            and not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+        ),
+        s.wall(30.0),
+    )
+    return out
+
+
+def step_metrics(rec: dict) -> dict[str, float]:
+    """Per step: speed along the setpoint at 1/2/3 s and at the end, distance at the end; yaw error."""
+    out: dict[str, float] = {}
+    for st in rec["steps"]:
+        rows, name, v = st["rows"], st["name"], st["sp_vel_ned_m_s"]
+        if not rows:
+            continue
+
+        def at(t: float, rows=rows):
+            return min(rows, key=lambda row: abs(row[0] - t))
+
+        mag = math.hypot(*v)
+        u = [c / mag for c in v] if mag > 0 else None
+        for t in (1.0, 2.0, 3.0, st["duration_s"]):
+            r = at(t)
+            if u is not None:
+                out[f"{name}.speed_{t:g}s"] = round(u[0] * r[4] + u[1] * r[5] + u[2] * r[6], 2)
+            else:
+                out[f"{name}.speed_{t:g}s"] = round(math.hypot(r[4], r[5], r[6]), 2)
+            if st["sp_dyaw_rad"] or name == "yaw_back":
+                out[f"{name}.yaw_err_{t:g}s_deg"] = round(
+                    math.degrees(abs(math.remainder(r[7] - st["sp_dyaw_rad"], 2 * math.pi))), 1
+                )
+        r = rows[-1]
+        out[f"{name}.dist_m"] = round(math.hypot(r[1], r[2], r[3]), 2)
+    return out
+
+
+async def record_steps(target: Target) -> dict:
+    s = await open_session(target)
+    try:
+        return await fly_steps(s)
+    finally:
+        s.api.close()
+        if s.gcs is not None:
+            s.gcs.close()
+
+
+async def record_steps_on_emulator(speed: float = 1.0) -> dict:
+    """:func:`record_steps` on one freshly started emulated vehicle (PX4 SITL's default scenario)."""
+    from sim_bridge.ports import PortPlan, consecutive_free_udp_ports
+    from sim_bridge.runner import RunnerConfig, SimRunner
+    from sim_bridge.scenario import resolve_scenario, with_vehicle_count
+
+    cfg = RunnerConfig(
+        scenario=with_vehicle_count(resolve_scenario("px4_sitl"), 1),
+        speed=speed,
+        ports=PortPlan(base_port=consecutive_free_udp_ports(1), gcs_port=0, local_port_base=0,
+                       gcs_local_port_base=0),
+    )
+    async with SimRunner(cfg) as sim:
+        return await record_steps(Target(sim.endpoint_addresses()[0]["offboard"], None, 1, speed))
