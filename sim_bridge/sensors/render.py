@@ -25,7 +25,7 @@ import logging
 import cv2
 import numpy as np
 
-from sim_bridge.sensors.camera import box_corners_ned
+from swarm_ctl.geometry.box import box_corners_ned
 from swarm_ctl.geometry.camera import MIN_DEPTH_M, PinholeCamera
 from swarm_ctl.geometry.frames import ned_to_camera, rot_ned_from_camera
 

@@ -486,7 +486,7 @@ def project_target(camera: PinholeCamera, uav_pos_ned_m, cam_yaw_rad, cam_pitch_
 
 
 def heading_from_velocity(vel_ned_m_s, initial_rad: float = 0.0, min_speed_m_s: float = 1e-6) -> np.ndarray:
-    """Target heading (T,) as the emulator keeps it (:meth:`sim_bridge.world.target.Target.update`):
+    """Target heading (T,) as the emulator keeps it (:meth:`sim_bridge.target.Target.update`):
     ``ψ_k = atan2(v_E, v_N)`` while ``‖v_NE‖ > min_speed_m_s``, else the previous heading
     (``initial_rad`` before the first move)."""
     v = np.asarray(vel_ned_m_s, dtype=float).reshape(-1, 3)
@@ -505,12 +505,12 @@ def project_target_box(camera: PinholeCamera, uav_pos_ned_m, cam_yaw_rad, cam_pi
     the emulated camera would not see it.
 
     The paper's (u, v) is the bounding-box centre; this is the emulator's noise-free measurement
-    (:func:`sim_bridge.sensors.camera.project_box`: a ``length × width × height`` box on the ground point,
+    (:func:`sim_bridge.camera.project_box`: a ``length × width × height`` box on the ground point,
     length along the heading, the rectangle around its 8 projected corners, clipped to the image).
     For a zero-size box it equals :func:`project_target`. Shapes: positions (T, N, 3) / (T, 3),
     angles (T, N), heading (T,) -> (T, N, 2).
     """
-    from sim_bridge.sensors.camera import project_box
+    from swarm_ctl.geometry.box import project_box
 
     pos = np.asarray(uav_pos_ned_m, float)
     tp = np.asarray(target_pos_ned_m, float)

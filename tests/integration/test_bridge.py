@@ -19,9 +19,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.bridge.camera_bridge import CameraBridge
 from sim_bridge.scenario import Scenario
-from sim_bridge.sensors.camera import project_box
 from swarm_ctl.config import validate
 from swarm_ctl.errors import LinkTimeout
+from swarm_ctl.geometry.box import project_box
 from swarm_ctl.geometry.frames import (
     look_at_yaw_pitch,
     ned_to_global_position_int,

@@ -268,8 +268,8 @@ def test_from_step_logs_with_truth_matches_the_source(tmp_path):
 
 
 def test_from_step_logs_measures_the_box_centre_like_the_emulated_camera(tmp_path):
-    from sim_bridge.sensors.camera import project_box
     from swarm_ctl.agent.steplog import StepLogger
+    from swarm_ctl.geometry.box import project_box
     from swarm_ctl.report.runs import heading_from_velocity, project_target_box
 
     rec = synthetic_record(T=8, N=2)

@@ -11,12 +11,11 @@ from pymavlink.dialects.v20 import common as mavlink
 from sim_bridge.scenario import resolve_scenario
 from sim_bridge.sensors.camera import (
     SyntheticCamera,
-    box_corners_ned,
     camera_information_fields,
     camera_information_message,
-    project_box,
     tracking_message,
 )
+from swarm_ctl.geometry.box import box_corners_ned, project_box
 from swarm_ctl.geometry.camera import PinholeCamera
 from swarm_ctl.geometry.frames import look_at_yaw_pitch, ned_to_camera, rot_ned_from_camera
 
