@@ -51,6 +51,7 @@ from sim_bridge.mavlink.link import Link
 from sim_bridge.mavlink.rates import stream_rates
 from sim_bridge.mavlink.scheduler import StreamScheduler
 from sim_bridge.mavlink.snapshot import GeoCache, Snapshot
+from sim_bridge.mavlink.target_system import TargetSystem
 from sim_bridge.mavlink.vehicle import COMP_CAMERA, SimVehicle, emit_fleet_telemetry
 from sim_bridge.ports import PortPlan
 from sim_bridge.scenario import Scenario
@@ -198,9 +199,7 @@ class SimRunner:
         self._next_camera = [g / (n_groups * sc.camera.rate_hz) for g in range(n_groups)]
         self._system_ids_arr = np.asarray(ids, int)
         self._next_target = 0.0
-        self._next_target_hb = 0.0
-        self._target_geo = GeoCache(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m)
-        self._target_fixes = 0
+        self._target_system = TargetSystem(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m)
         self._started = False
 
     # ---- time -------------------------------------------------------------------------------
@@ -454,51 +453,8 @@ class SimRunner:
                         link.endpoint.flush(link.peers(t), v.output_delay_s)
         if need_target:
             self._next_target = max(self._next_target + 1.0 / self.config.target_rate_hz, t)
-            self._send_target(st, t)
+            self._target_system.send(self._target_ep, self.target.system_id, st, t)
 
-    def _send_target(self, st, t: float) -> None:
-        ep = self._target_ep
-        sid = self.target.system_id
-        comp = M.MAV_COMP_ID_AUTOPILOT1
-        if t >= self._next_target_hb:
-            self._next_target_hb = max(self._next_target_hb + 1.0, t)
-            ep.send(
-                M.MAVLink_heartbeat_message(
-                    M.MAV_TYPE_GROUND_ROVER, M.MAV_AUTOPILOT_GENERIC, 0, 0, M.MAV_STATE_ACTIVE, 3
-                ),
-                sid,
-                comp,
-            )
-        p, vel = st.pos_ned_m, st.vel_ned_m_s
-        tb = int(t * 1000) & 0xFFFFFFFF
-        ep.send(
-            M.MAVLink_local_position_ned_message(
-                tb, float(p[0]), float(p[1]), float(p[2]), float(vel[0]), float(vel[1]), float(vel[2])
-            ),
-            sid,
-            comp,
-        )
-        self._target_fixes += 1
-        tg = self._target_geo  # linearised between exact anchors, like the vehicles' positions
-        tg.update(self._target_fixes, p)
-        hdg = int(round(math.degrees(st.heading_rad) * 100)) % 36000
-        ep.send(
-            M.MAVLink_global_position_int_message(
-                tb,
-                tg.lat_e7[0],
-                tg.lon_e7[0],
-                tg.alt_mm[0],
-                int(round(-p[2] * 1000)),
-                int(vel[0] * 100),
-                int(vel[1] * 100),
-                int(vel[2] * 100),
-                hdg,
-            ),
-            sid,
-            comp,
-        )
-
-    # ---- reporting ----------------------------------------------------------------------------
     def _collect_stats(self) -> None:
         s = self.stats
         s.on_time = s.late = s.skipped = s.messages_out = s.messages_in = 0

@@ -49,31 +49,26 @@ import logging
 import math
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.bridge.gimbal_device import MAV_COMP_ID_GIMBAL, GimbalDevice, wrap_pi
+from sim_bridge.bridge.external_vehicle import STALE_S, ExternalVehicle
+from sim_bridge.bridge.gimbal_device import MAV_COMP_ID_GIMBAL, GimbalDevice
+from sim_bridge.bridge.messages import camera_heartbeat, gimbal_heartbeat, target_messages
 from sim_bridge.scenario import Scenario
 from sim_bridge.sensors.camera import MAV_COMP_ID_CAMERA, camera_information_message, tracking_message
 from sim_bridge.world.target import Target, TargetState
 from sim_bridge.world.world import World
-from swarm_ctl.geometry.frames import (
-    euler_zyx_from_rot,
-    global_position_int_to_ned,
-    ned_to_global_position_int,
-    rot_from_quat_wxyz,
-)
+from swarm_ctl.geometry.frames import global_position_int_to_ned
 from swarm_ctl.wire.px4_modes import decode_custom_mode
 from swarm_ctl.wire.udp import Address, MavlinkEndpoint, parse_url
 
-__all__ = ["CameraBridge", "ExternalVehicle", "target_messages"]
+__all__ = ["CameraBridge"]
 
 log = logging.getLogger(__name__)
 
-STALE_S = 0.5
 TARGET_RATE_HZ = 10.0
 #: Streams the bridge asks for on a link it opens towards the autopilot (udpout).  PX4 SITL's payload
 #: link (14280+i) has a 4 kB/s budget: by default GLOBAL_POSITION_INT arrives at ≈ 5 Hz; with the
@@ -95,93 +90,7 @@ _AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1
 _OFFBOARD = mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD
 
 
-@dataclass
-class ExternalVehicle:
-    """What the bridge knows of one external autopilot (times on the bridge clock, seconds)."""
 
-    system_id: int
-    endpoint: MavlinkEndpoint
-    address: Address
-    pos_ned_m: np.ndarray | None = None
-    pos_time_s: float = -math.inf
-    pos_from_global: bool = False
-    yaw_rad: float = 0.0
-    att_time_s: float = -math.inf
-    gimbal_q_wxyz: np.ndarray | None = None
-    gimbal_earth_yaw: bool = True
-    gimbal_time_s: float = -math.inf
-    offboard: bool = False
-    sent: int = 0
-    stats: dict[str, int] = field(default_factory=dict)
-    gimbal: GimbalDevice | None = None
-    stream_acks: int = 0
-    next_stream_request_s: float = 0.0
-    gimbal_endpoint: MavlinkEndpoint | None = None
-    gimbal_address: Address | None = None
-
-    def camera_attitude(self, now_s: float, default_pitch_rad: float) -> tuple[float, float]:
-        """Earth-frame (yaw, pitch) of the camera.
-
-        With the bridge's own gimbal device: that device's (slew-limited) state.  Else a reported
-        gimbal (GIMBAL_DEVICE_ATTITUDE_STATUS) if fresh, else a levelled fixed mount looking along
-        the vehicle heading at ``default_pitch_rad``.
-        """
-        if self.gimbal is not None:
-            if now_s - self.att_time_s < STALE_S:  # the freshest heading: ATTITUDE, not the device's copy
-                return wrap_pi(self.yaw_rad + self.gimbal.yaw_rel_rad), self.gimbal.pitch_rad
-            return self.gimbal.camera_attitude()
-        if self.gimbal_q_wxyz is not None and now_s - self.gimbal_time_s < STALE_S:
-            yaw, pitch, _ = euler_zyx_from_rot(rot_from_quat_wxyz(self.gimbal_q_wxyz))
-            if not self.gimbal_earth_yaw:
-                yaw = yaw + self.yaw_rad
-            return float(yaw), float(pitch)
-        return self.yaw_rad, default_pitch_rad
-
-
-def target_messages(
-    state: TargetState, scenario: Scenario, time_boot_ms: int, heartbeat: bool
-) -> list[mavlink.MAVLink_message]:
-    """The target's own telemetry: [HEARTBEAT], LOCAL_POSITION_NED, GLOBAL_POSITION_INT (NED about home).
-
-    Send them as (``scenario.target.system_id``, component 1).  GLOBAL_POSITION_INT ``hdg`` is the
-    heading in cdeg (0..35999), ``relative_alt`` mm above home.
-    """
-    h = scenario.home
-    home_e7 = (int(round(h.lat_deg * 1e7)), int(round(h.lon_deg * 1e7)), int(round(h.alt_m * 1000)))
-    p, v = state.pos_ned_m, state.vel_ned_m_s
-    lat, lon, alt_mm = ned_to_global_position_int(p, *home_e7)
-    hdg = int(round(math.degrees(state.heading_rad) * 100)) % 36000
-    out: list[mavlink.MAVLink_message] = []
-    if heartbeat:
-        out.append(
-            mavlink.MAVLink_heartbeat_message(
-                mavlink.MAV_TYPE_GROUND_ROVER,
-                mavlink.MAV_AUTOPILOT_GENERIC,
-                0,
-                0,
-                mavlink.MAV_STATE_ACTIVE,
-                3,
-            )
-        )
-    out.append(
-        mavlink.MAVLink_local_position_ned_message(
-            time_boot_ms, float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]), float(v[2])
-        )
-    )
-    out.append(
-        mavlink.MAVLink_global_position_int_message(
-            time_boot_ms,
-            lat,
-            lon,
-            alt_mm,
-            int(round(-p[2] * 1000)),
-            int(round(v[0] * 100)),
-            int(round(v[1] * 100)),
-            int(round(v[2] * 100)),
-            hdg,
-        )
-    )
-    return out
 
 
 class CameraBridge:
@@ -320,10 +229,10 @@ class CameraBridge:
         heard_g = {v.gimbal_endpoint for v in self.vehicles.values()}
         for ep, sid in self._greet:
             if ep not in heard:
-                ep.send(_camera_heartbeat(), sid, MAV_COMP_ID_CAMERA)
+                ep.send(camera_heartbeat(), sid, MAV_COMP_ID_CAMERA)
         for ep, sid in self._greet_gimbal:
             if ep not in heard_g:
-                ep.send(_gimbal_heartbeat(), sid, MAV_COMP_ID_GIMBAL)
+                ep.send(gimbal_heartbeat(), sid, MAV_COMP_ID_GIMBAL)
 
     def _request_streams(self, now_s: float) -> None:
         """SET_MESSAGE_INTERVAL (REQUESTED_STREAMS_HZ on, SILENCED_STREAMS off) on the links we opened.
@@ -541,7 +450,7 @@ class CameraBridge:
 
     def _camera_heartbeats(self) -> None:
         for v in self.vehicles.values():
-            self._send_camera(v, _camera_heartbeat())
+            self._send_camera(v, camera_heartbeat())
 
     def publish_target(self, now_s: float, heartbeat: bool) -> TargetState:
         state = self.world.update_target(now_s)
@@ -601,13 +510,3 @@ class CameraBridge:
                 v.sent += 1
                 n += 1
         return n
-
-
-def _camera_heartbeat() -> mavlink.MAVLink_heartbeat_message:
-    return mavlink.MAVLink_heartbeat_message(
-        mavlink.MAV_TYPE_CAMERA, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3)
-
-
-def _gimbal_heartbeat() -> mavlink.MAVLink_heartbeat_message:
-    return mavlink.MAVLink_heartbeat_message(
-        mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3)
