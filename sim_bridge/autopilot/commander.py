@@ -26,7 +26,11 @@ SITL (SIH) recorded in ``/work/shared/PX4_NOTES.md``.  Quirks reproduced on purp
   COM_OBL_RC_ACT; Position/Altitude/Manual with no RC descend at 0.65 m/s and land; when the stream
   resumes, the vehicle returns to OFFBOARD by itself (non-terminal actions).
 
-Mode numbers come from pymavlink (``mavutil.PX4_CUSTOM_MAIN_MODE_*`` / ``PX4_CUSTOM_SUB_MODE_*``).
+Mode numbers, results and timings: :mod:`sim_bridge.autopilot.modes`.
+
+Longer than 500 lines on purpose: it is one class, the mode machine, whose commands (arm, mode,
+take-off, reposition, terminate) and per-tick rules (landed, offboard loss, geofence, mode
+progress) share the same private state and read best together.
 """
 
 from __future__ import annotations
