@@ -1,6 +1,13 @@
 """Fleet-wide builders of the high-rate streams (:class:`FleetStreams`).
 
-
+At PX4's rates (ATTITUDE 100 Hz, the position streams 30–50 Hz on two links) most of the
+emulator's time went into building the same few messages vehicle by vehicle. These build one
+message type for every vehicle in one numpy pass per tick, from exactly the sources and with
+exactly the arithmetic of the per-vehicle builders (:mod:`~sim_bridge.mavlink.build_position`;
+snapshot / live fleet arrays, truncating ``int()``, half-even ``round``), into pymavlink's wire
+layout of the class; ``tests/unit/test_sim_messages.py`` checks the bytes are identical (the
+quaternions use numpy's cos/sin, equal to libm's here; where a SIMD build differs by an ulp of
+float64, the float32 on the wire almost never does).
 """
 
 from __future__ import annotations
@@ -240,8 +247,8 @@ class FleetStreams:
         c = _Tick()
         c.t, c.fleet, c.snap, c.geo = t, self.fleet, self.snap, self.geo
         c.since_boot = since_boot = t - self._boot_t
-        c.tb_ms = (since_boot * 1000).astype(np.int64) & 0xFFFFFFFF  # _tb_ms
-        c.tu = (since_boot * 1e6).astype(np.int64)  # _tu
+        c.tb_ms = (since_boot * 1000).astype(np.int64) & 0xFFFFFFFF  # fields.tb_ms
+        c.tu = (since_boot * 1e6).astype(np.int64)  # fields.tu
         c.origin, c.home_down_m, c.home_alt_m = self._origin, self._home_down_m, self._home_alt_m
         self._tick = c
         self._rows.clear()
