@@ -44,14 +44,21 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sim_bridge import px4, telemetry
-from sim_bridge.camera import tracking_message
-from sim_bridge.dynamics import Fleet
-from sim_bridge.framing import pack_v2
-from sim_bridge.px4 import Px4Timing
+from sim_bridge.autopilot.modes import OFFBOARD, Px4Timing
+from sim_bridge.mavlink.fleet_payloads import FleetStreams
+from sim_bridge.mavlink.framing import pack_v2
+from sim_bridge.mavlink.link import Link
+from sim_bridge.mavlink.rates import stream_rates
+from sim_bridge.mavlink.scheduler import StreamScheduler
+from sim_bridge.mavlink.snapshot import GeoCache, Snapshot
+from sim_bridge.mavlink.target_system import TargetSystem
+from sim_bridge.mavlink.vehicle import COMP_CAMERA, SimVehicle, emit_fleet_telemetry
+from sim_bridge.ports import PortPlan
 from sim_bridge.scenario import Scenario
-from sim_bridge.vehicle import COMP_CAMERA, Link, SimVehicle, emit_fleet_telemetry
-from sim_bridge.world import World
+from sim_bridge.sensors.camera import tracking_message
+from sim_bridge.world.battery import BatteryBank
+from sim_bridge.world.dynamics import Fleet
+from sim_bridge.world.world import World
 from swarm_ctl.errors import ConfigError
 from swarm_ctl.wire.udp import MavlinkEndpoint
 
@@ -61,27 +68,6 @@ M = mavlink2
 #: shortest wall-clock loop period (asyncio timers resolve ~1 ms)
 MIN_WALL_TICK_S = 0.002
 _GOLDEN = 0.6180339887498949  # low-discrepancy phase spread of the vehicles' streams and camera frames
-
-
-@dataclass(frozen=True, slots=True)
-class PortPlan:
-    """UDP layout; defaults are PX4 SITL's. A base of 0 binds ephemeral local ports."""
-
-    host: str = "127.0.0.1"
-    bind_host: str = "127.0.0.1"
-    base_port: int = 14540
-    gcs_port: int = 14550
-    local_port_base: int = 14580
-    gcs_local_port_base: int = 18570
-
-    def check(self, n: int) -> None:
-        for name in ("base_port", "gcs_port", "local_port_base", "gcs_local_port_base"):
-            v = getattr(self, name)
-            span = n - 1 if name != "gcs_port" else 0
-            if not (v == 0 or 1 <= v and v + span <= 65535):
-                raise ConfigError(f"ports.{name}", f"{v} (+{span}) is outside 1..65535")
-        if self.base_port == 0:
-            raise ConfigError("ports.base_port", "must be a real port (clients listen there)")
 
 
 @dataclass(frozen=True)
@@ -165,9 +151,9 @@ class SimRunner:
             gps_noise_m=phys.gps_noise_m,
         )
         self.fleet.camera_fixed[:] = not sc.vehicles.gimbal
-        self.battery = telemetry.BatteryBank(self.n)
-        self.geo = telemetry.GeoCache(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m)
-        self.snap = telemetry.Snapshot()
+        self.battery = BatteryBank(self.n)
+        self.geo = GeoCache(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m)
+        self.snap = Snapshot()
         self.snap.update(0, self.fleet)
         # WORLD's facade: target, synthetic camera, optional renderer (generators from the scenario seed)
         self.world = World(sc)
@@ -193,7 +179,7 @@ class SimRunner:
             )
             for i, s in enumerate(starts)
         ]
-        self.fleet_streams = telemetry.FleetStreams(self.vehicles, self.fleet, self.snap, self.geo)
+        self.fleet_streams = FleetStreams(self.vehicles, self.fleet, self.snap, self.geo)
         # physics.latency_s: telemetry and camera output leave that much (simulated) time after sampling
         latency = sc.physics.latency_s
         for v in self.vehicles:
@@ -213,9 +199,7 @@ class SimRunner:
         self._next_camera = [g / (n_groups * sc.camera.rate_hz) for g in range(n_groups)]
         self._system_ids_arr = np.asarray(ids, int)
         self._next_target = 0.0
-        self._next_target_hb = 0.0
-        self._target_geo = telemetry.GeoCache(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m)
-        self._target_fixes = 0
+        self._target_system = TargetSystem(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m)
         self._started = False
 
     # ---- time -------------------------------------------------------------------------------
@@ -257,7 +241,7 @@ class SimRunner:
                     packer=pack_v2,
                 )
                 self._endpoints.append(ep)
-                rates = telemetry.stream_rates(self.config.streams, "offboard", v.has_gimbal)
+                rates = stream_rates(self.config.streams, "offboard", v.has_gimbal)
                 v.links.append(Link("offboard", ep, self._scheduler(rates, i)))
                 if p.gcs_port:
                     gp = p.gcs_local_port_base + i if p.gcs_local_port_base else 0
@@ -275,7 +259,7 @@ class SimRunner:
                         Link(
                             "gcs",
                             gep,
-                            self._scheduler(telemetry.stream_rates(self.config.streams, "gcs", v.has_gimbal),
+                            self._scheduler(stream_rates(self.config.streams, "gcs", v.has_gimbal),
                                             i),
                             camera_detections=self.config.camera_on_gcs,
                         )
@@ -309,9 +293,9 @@ class SimRunner:
         base = 1.0 / self.config.tick_hz
         return base if self.free_running else max(base, self.config.speed * MIN_WALL_TICK_S)
 
-    def _scheduler(self, rates: dict[int, float], i: int) -> telemetry.StreamScheduler:
+    def _scheduler(self, rates: dict[int, float], i: int) -> StreamScheduler:
         tm = self.config.timing
-        return telemetry.StreamScheduler(
+        return StreamScheduler(
             rates,
             data_start_s=tm.first_local_position_s,
             heartbeat_start_s=tm.first_heartbeat_s,
@@ -426,7 +410,7 @@ class SimRunner:
         started = self.target.started
         for v in self.vehicles:
             v.autopilot.tick(t)
-            if not started and v.autopilot.nav == px4.OFFBOARD:
+            if not started and v.autopilot.nav == OFFBOARD:
                 self.target.start(t)
                 started = True
 
@@ -469,51 +453,8 @@ class SimRunner:
                         link.endpoint.flush(link.peers(t), v.output_delay_s)
         if need_target:
             self._next_target = max(self._next_target + 1.0 / self.config.target_rate_hz, t)
-            self._send_target(st, t)
+            self._target_system.send(self._target_ep, self.target.system_id, st, t)
 
-    def _send_target(self, st, t: float) -> None:
-        ep = self._target_ep
-        sid = self.target.system_id
-        comp = M.MAV_COMP_ID_AUTOPILOT1
-        if t >= self._next_target_hb:
-            self._next_target_hb = max(self._next_target_hb + 1.0, t)
-            ep.send(
-                M.MAVLink_heartbeat_message(
-                    M.MAV_TYPE_GROUND_ROVER, M.MAV_AUTOPILOT_GENERIC, 0, 0, M.MAV_STATE_ACTIVE, 3
-                ),
-                sid,
-                comp,
-            )
-        p, vel = st.pos_ned_m, st.vel_ned_m_s
-        tb = int(t * 1000) & 0xFFFFFFFF
-        ep.send(
-            M.MAVLink_local_position_ned_message(
-                tb, float(p[0]), float(p[1]), float(p[2]), float(vel[0]), float(vel[1]), float(vel[2])
-            ),
-            sid,
-            comp,
-        )
-        self._target_fixes += 1
-        tg = self._target_geo  # linearised between exact anchors, like the vehicles' positions
-        tg.update(self._target_fixes, p)
-        hdg = int(round(math.degrees(st.heading_rad) * 100)) % 36000
-        ep.send(
-            M.MAVLink_global_position_int_message(
-                tb,
-                tg.lat_e7[0],
-                tg.lon_e7[0],
-                tg.alt_mm[0],
-                int(round(-p[2] * 1000)),
-                int(vel[0] * 100),
-                int(vel[1] * 100),
-                int(vel[2] * 100),
-                hdg,
-            ),
-            sid,
-            comp,
-        )
-
-    # ---- reporting ----------------------------------------------------------------------------
     def _collect_stats(self) -> None:
         s = self.stats
         s.on_time = s.late = s.skipped = s.messages_out = s.messages_in = 0
@@ -550,48 +491,6 @@ class SimRunner:
     def endpoint_addresses(self) -> list[dict[str, tuple[str, int]]]:
         """Per vehicle: the bound local address of each link (after start())."""
         return [{lk.name: lk.endpoint.local_address for lk in v.links} for v in self.vehicles]
-
-
-def free_udp_ports(n: int, host: str = "127.0.0.1") -> list[int]:
-    """``n`` distinct UDP ports that were free a moment ago (bind port 0, read, release) — for tests
-    that must tell a client where to listen. A tiny race remains; never use 14540/14550 in tests."""
-    import socket
-
-    socks, ports = [], []
-    try:
-        for _ in range(n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind((host, 0))
-            socks.append(s)
-            ports.append(s.getsockname()[1])
-    finally:
-        for s in socks:
-            s.close()
-    return ports
-
-
-def consecutive_free_udp_ports(n: int, host: str = "127.0.0.1", tries: int = 50) -> int:
-    """A base port b such that b..b+n−1 were all free (for ``base_port`` of n vehicles)."""
-    import random
-    import socket
-
-    rnd = random.Random()
-    for _ in range(tries):
-        base = rnd.randrange(20000, 32000 - n)  # below Linux's ephemeral range (32768+): no clash
-        # with the emulator's own ephemeral local ports
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind((host, base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError(f"no {n} consecutive free UDP ports found")
 
 
 async def run_emulator(

@@ -510,7 +510,7 @@ def project_target_box(camera: PinholeCamera, uav_pos_ned_m, cam_yaw_rad, cam_pi
     For a zero-size box it equals :func:`project_target`. Shapes: positions (T, N, 3) / (T, 3),
     angles (T, N), heading (T,) -> (T, N, 2).
     """
-    from sim_bridge.camera import project_box
+    from swarm_ctl.geometry.box import project_box
 
     pos = np.asarray(uav_pos_ned_m, float)
     tp = np.asarray(target_pos_ned_m, float)

@@ -17,11 +17,11 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.bridge import CameraBridge
-from sim_bridge.camera import project_box
+from sim_bridge.bridge.camera_bridge import CameraBridge
 from sim_bridge.scenario import Scenario
 from swarm_ctl.config import validate
 from swarm_ctl.errors import LinkTimeout
+from swarm_ctl.geometry.box import project_box
 from swarm_ctl.geometry.frames import (
     look_at_yaw_pitch,
     ned_to_global_position_int,
@@ -233,7 +233,7 @@ def test_bridge_sends_nothing_when_target_out_of_view():
 def test_camera_subcommand_parses_and_runs_in_process():
     import argparse
 
-    from sim_bridge.bridge import add_camera_subcommand
+    from sim_bridge.cli import add_camera_subcommand
 
     parser = argparse.ArgumentParser(prog="sim-bridge")
     add_camera_subcommand(parser.add_subparsers(dest="command", required=True))
@@ -281,7 +281,8 @@ def _nocam_scenario() -> Scenario:
 
 
 def test_bridge_against_sim_runner_with_camera_disabled():
-    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+    from sim_bridge.ports import PortPlan, consecutive_free_udp_ports
+    from sim_bridge.runner import RunnerConfig, SimRunner
 
     async def main():
         sc = _nocam_scenario()
@@ -354,7 +355,7 @@ def test_bridge_against_a_second_sim_bridge_process(tmp_path):
 
     import yaml
 
-    from sim_bridge.runner import consecutive_free_udp_ports
+    from sim_bridge.ports import consecutive_free_udp_ports
 
     sc = _nocam_scenario()
     path = tmp_path / "nocam.yaml"
@@ -420,7 +421,7 @@ def test_bridge_against_a_second_sim_bridge_process(tmp_path):
 
 
 def test_bridge_renders_frames_for_external_autopilots():
-    from sim_bridge.render import detect_red_target
+    from sim_bridge.sensors.render import detect_red_target
     from swarm_ctl.wire.frames import FrameReceiver
 
     rx = FrameReceiver(0)

@@ -156,7 +156,7 @@ async def test_bind_conflict_raises_link_error():
 def test_fast_framing_is_byte_identical_to_pymavlink():
     import math
 
-    from sim_bridge.framing import pack_v2
+    from sim_bridge.mavlink.framing import pack_v2
 
     msgs = [
         mavlink2.MAVLink_attitude_message(5, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0),
@@ -232,7 +232,8 @@ def test_rate_limited_log(caplog):
 
 
 async def _emulator_wire_body(scenario_name: str, n: int) -> None:
-    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+    from sim_bridge.ports import PortPlan, consecutive_free_udp_ports
+    from sim_bridge.runner import RunnerConfig, SimRunner
     from sim_bridge.scenario import resolve_scenario, with_vehicle_count
 
     base = consecutive_free_udp_ports(n + 1)

@@ -1,7 +1,7 @@
 """Bridge mode (``sim-bridge camera``): the synthetic camera and target for *external* autopilots.
 
-The bridge attaches :mod:`sim_bridge.camera` and :mod:`sim_bridge.target` to autopilots it does not
-simulate — PX4 SITL instances, or another ``sim-bridge run`` whose scenario has ``camera.enabled:
+The bridge attaches :mod:`sim_bridge.sensors.camera` and :mod:`sim_bridge.world.target` to autopilots it
+does not simulate — PX4 SITL instances, or another ``sim-bridge run`` whose scenario has ``camera.enabled:
 false`` — by reading their poses from MAVLink telemetry, so agents fly real PX4 firmware with
 emulated vision.  It uses the project's one MAVLink/UDP layer (:mod:`swarm_ctl.wire.udp`).
 
@@ -26,7 +26,7 @@ Outputs, at ``camera.rate_hz`` for every vehicle whose pose is fresh (< ``STALE_
   PX4 forwards it (PX4 SITL's onboard payload link 14280+i <-> 14030+i has forwarding on);
 * a camera HEARTBEAT (MAV_TYPE_CAMERA) at 1 Hz on the same path; COMMAND_LONG for component 100
   that reaches the bridge (REQUEST_MESSAGE CAMERA_INFORMATION, CAMERA_TRACK_*) is answered;
-* with ``camera.render: true``, rendered frames (:mod:`sim_bridge.render`) at ``render_rate_hz`` to
+* with ``camera.render: true``, rendered frames (:mod:`sim_bridge.sensors.render`) at ``render_rate_hz`` to
   ``127.0.0.1:camera.render_port`` (rendered in a worker thread; a frame is skipped while the
   previous one is still rendering);
 * the target as its own system (``target.system_id``, MAV_TYPE_GROUND_ROVER): HEARTBEAT 1 Hz,
@@ -43,42 +43,32 @@ factor as the autopilots' simulation).  PX4 SITL: telemetry from the onboard pay
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import contextlib
 import logging
 import math
-import signal
-import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.camera import MAV_COMP_ID_CAMERA, camera_information_message, tracking_message
-from sim_bridge.gimbal_device import MAV_COMP_ID_GIMBAL, GimbalDevice, wrap_pi
-from sim_bridge.px4_sitl import Px4Ports
-from sim_bridge.scenario import Scenario, resolve_scenario
-from sim_bridge.target import Target, TargetState
-from sim_bridge.world import World
-from swarm_ctl.config import validate
-from swarm_ctl.geometry.frames import (
-    euler_zyx_from_rot,
-    global_position_int_to_ned,
-    ned_to_global_position_int,
-    rot_from_quat_wxyz,
-)
+from sim_bridge.bridge.external_vehicle import STALE_S, ExternalVehicle
+from sim_bridge.bridge.gimbal_device import MAV_COMP_ID_GIMBAL, GimbalDevice
+from sim_bridge.bridge.messages import camera_heartbeat, gimbal_heartbeat, target_messages
+from sim_bridge.scenario import Scenario
+from sim_bridge.sensors.camera import MAV_COMP_ID_CAMERA, camera_information_message, tracking_message
+from sim_bridge.world.target import Target, TargetState
+from sim_bridge.world.world import World
+from swarm_ctl.geometry.frames import global_position_int_to_ned
 from swarm_ctl.wire.px4_modes import decode_custom_mode
 from swarm_ctl.wire.udp import Address, MavlinkEndpoint, parse_url
 
-__all__ = ["CameraBridge", "ExternalVehicle", "target_messages", "add_camera_subcommand", "run_bridge"]
+__all__ = ["CameraBridge"]
 
 log = logging.getLogger(__name__)
 
-STALE_S = 0.5
 TARGET_RATE_HZ = 10.0
 #: Streams the bridge asks for on a link it opens towards the autopilot (udpout).  PX4 SITL's payload
 #: link (14280+i) has a 4 kB/s budget: by default GLOBAL_POSITION_INT arrives at ≈ 5 Hz; with the
@@ -100,93 +90,7 @@ _AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1
 _OFFBOARD = mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD
 
 
-@dataclass
-class ExternalVehicle:
-    """What the bridge knows of one external autopilot (times on the bridge clock, seconds)."""
 
-    system_id: int
-    endpoint: MavlinkEndpoint
-    address: Address
-    pos_ned_m: np.ndarray | None = None
-    pos_time_s: float = -math.inf
-    pos_from_global: bool = False
-    yaw_rad: float = 0.0
-    att_time_s: float = -math.inf
-    gimbal_q_wxyz: np.ndarray | None = None
-    gimbal_earth_yaw: bool = True
-    gimbal_time_s: float = -math.inf
-    offboard: bool = False
-    sent: int = 0
-    stats: dict[str, int] = field(default_factory=dict)
-    gimbal: GimbalDevice | None = None
-    stream_acks: int = 0
-    next_stream_request_s: float = 0.0
-    gimbal_endpoint: MavlinkEndpoint | None = None
-    gimbal_address: Address | None = None
-
-    def camera_attitude(self, now_s: float, default_pitch_rad: float) -> tuple[float, float]:
-        """Earth-frame (yaw, pitch) of the camera.
-
-        With the bridge's own gimbal device: that device's (slew-limited) state.  Else a reported
-        gimbal (GIMBAL_DEVICE_ATTITUDE_STATUS) if fresh, else a levelled fixed mount looking along
-        the vehicle heading at ``default_pitch_rad``.
-        """
-        if self.gimbal is not None:
-            if now_s - self.att_time_s < STALE_S:  # the freshest heading: ATTITUDE, not the device's copy
-                return wrap_pi(self.yaw_rad + self.gimbal.yaw_rel_rad), self.gimbal.pitch_rad
-            return self.gimbal.camera_attitude()
-        if self.gimbal_q_wxyz is not None and now_s - self.gimbal_time_s < STALE_S:
-            yaw, pitch, _ = euler_zyx_from_rot(rot_from_quat_wxyz(self.gimbal_q_wxyz))
-            if not self.gimbal_earth_yaw:
-                yaw = yaw + self.yaw_rad
-            return float(yaw), float(pitch)
-        return self.yaw_rad, default_pitch_rad
-
-
-def target_messages(
-    state: TargetState, scenario: Scenario, time_boot_ms: int, heartbeat: bool
-) -> list[mavlink.MAVLink_message]:
-    """The target's own telemetry: [HEARTBEAT], LOCAL_POSITION_NED, GLOBAL_POSITION_INT (NED about home).
-
-    Send them as (``scenario.target.system_id``, component 1).  GLOBAL_POSITION_INT ``hdg`` is the
-    heading in cdeg (0..35999), ``relative_alt`` mm above home.
-    """
-    h = scenario.home
-    home_e7 = (int(round(h.lat_deg * 1e7)), int(round(h.lon_deg * 1e7)), int(round(h.alt_m * 1000)))
-    p, v = state.pos_ned_m, state.vel_ned_m_s
-    lat, lon, alt_mm = ned_to_global_position_int(p, *home_e7)
-    hdg = int(round(math.degrees(state.heading_rad) * 100)) % 36000
-    out: list[mavlink.MAVLink_message] = []
-    if heartbeat:
-        out.append(
-            mavlink.MAVLink_heartbeat_message(
-                mavlink.MAV_TYPE_GROUND_ROVER,
-                mavlink.MAV_AUTOPILOT_GENERIC,
-                0,
-                0,
-                mavlink.MAV_STATE_ACTIVE,
-                3,
-            )
-        )
-    out.append(
-        mavlink.MAVLink_local_position_ned_message(
-            time_boot_ms, float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]), float(v[2])
-        )
-    )
-    out.append(
-        mavlink.MAVLink_global_position_int_message(
-            time_boot_ms,
-            lat,
-            lon,
-            alt_mm,
-            int(round(-p[2] * 1000)),
-            int(round(v[0] * 100)),
-            int(round(v[1] * 100)),
-            int(round(v[2] * 100)),
-            hdg,
-        )
-    )
-    return out
 
 
 class CameraBridge:
@@ -325,10 +229,10 @@ class CameraBridge:
         heard_g = {v.gimbal_endpoint for v in self.vehicles.values()}
         for ep, sid in self._greet:
             if ep not in heard:
-                ep.send(_camera_heartbeat(), sid, MAV_COMP_ID_CAMERA)
+                ep.send(camera_heartbeat(), sid, MAV_COMP_ID_CAMERA)
         for ep, sid in self._greet_gimbal:
             if ep not in heard_g:
-                ep.send(_gimbal_heartbeat(), sid, MAV_COMP_ID_GIMBAL)
+                ep.send(gimbal_heartbeat(), sid, MAV_COMP_ID_GIMBAL)
 
     def _request_streams(self, now_s: float) -> None:
         """SET_MESSAGE_INTERVAL (REQUESTED_STREAMS_HZ on, SILENCED_STREAMS off) on the links we opened.
@@ -546,7 +450,7 @@ class CameraBridge:
 
     def _camera_heartbeats(self) -> None:
         for v in self.vehicles.values():
-            self._send_camera(v, _camera_heartbeat())
+            self._send_camera(v, camera_heartbeat())
 
     def publish_target(self, now_s: float, heartbeat: bool) -> TargetState:
         state = self.world.update_target(now_s)
@@ -606,128 +510,3 @@ class CameraBridge:
                 v.sent += 1
                 n += 1
         return n
-
-
-def _camera_heartbeat() -> mavlink.MAVLink_heartbeat_message:
-    return mavlink.MAVLink_heartbeat_message(
-        mavlink.MAV_TYPE_CAMERA, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3)
-
-
-def _gimbal_heartbeat() -> mavlink.MAVLink_heartbeat_message:
-    return mavlink.MAVLink_heartbeat_message(
-        mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3)
-
-
-# ---- command line (wired by sim_bridge/cli.py) ---------------------------------------------------
-def add_camera_subcommand(subparsers) -> argparse.ArgumentParser:
-    """Add ``camera`` to an argparse sub-parser set; ``run_bridge(args)`` runs it."""
-    p = subparsers.add_parser(
-        "camera", help="synthetic camera + target for external autopilots (bridge mode)"
-    )
-    p.add_argument(
-        "--scenario", default=None, help="scenario name in configs/ or a YAML path (default: paper)"
-    )
-    p.add_argument(
-        "--telemetry",
-        action="append",
-        default=[],
-        metavar="URL",
-        help="MAVLink telemetry source, e.g. udpin://127.0.0.1:14550 (repeatable)",
-    )
-    p.add_argument(
-        "--telemetry-base-port",
-        type=int,
-        default=None,
-        help="listen on udpin://127.0.0.1:PORT+i for i < --vehicles (PX4 SITL onboard link: 14030)",
-    )
-    p.add_argument("--vehicles", type=int, default=None, help="number of vehicles (default: the scenario's)")
-    p.add_argument(
-        "--px4-instance",
-        action="append",
-        default=[],
-        metavar="I[,J…]",
-        help="PX4 SITL instance(s) to attach to: telemetry and camera out on the payload link "
-        "(udpout://127.0.0.1:14280+i, PX4 forwards the camera to its API link), the gimbal device on the "
-        "gimbal link (13030+i), system id i+1; repeatable or comma-separated",
-    )
-    p.add_argument(
-        "--gimbal-device",
-        action="store_true",
-        help="be each vehicle's MAVLink gimbal device (PX4 with MNT_MODE_IN=4 MNT_MODE_OUT=2) and look "
-        "through it; without it the camera is a levelled fixed mount at vehicles.gimbal_pitch_deg",
-    )
-    p.add_argument("--agent-host", default="127.0.0.1")
-    p.add_argument(
-        "--agent-base-port",
-        type=int,
-        default=14540,
-        help="camera messages of system id s go to agent-base-port + s - 1 (with --camera-out agent)",
-    )
-    p.add_argument("--camera-out", choices=("agent", "autopilot"), default=None,
-                   help="default: autopilot with --px4-instance, else agent")
-    p.add_argument("--target-out", default="udpout://127.0.0.1:14550", help="where the target system is sent")
-    p.add_argument("--pose", choices=("auto", "local"), default="auto")
-    p.add_argument("--speed", type=float, default=1.0, help="bridge clock factor (match the autopilots')")
-    p.add_argument("--duration", type=float, default=None, help="stop after S seconds of bridge time")
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("-v", "--verbose", action="count", default=0)
-    p.set_defaults(func=run_bridge)
-    return p
-
-
-def _bridge_from_args(args) -> CameraBridge:
-    sc = resolve_scenario(args.scenario)
-    if args.seed is not None:
-        sc = validate(Scenario, {**sc.model_dump(), "seed": args.seed}, source="--seed")
-    urls = list(args.telemetry)
-    n = args.vehicles if args.vehicles is not None else sc.vehicles.n
-    if args.telemetry_base_port is not None:
-        urls += [f"udpin://127.0.0.1:{args.telemetry_base_port + i}" for i in range(n)]
-    instances = [int(x) for arg in args.px4_instance for x in str(arg).split(",") if x.strip()]
-    greet = list(range(1, len(urls) + 1))
-    gimbal_urls: dict[int, str] = {}
-    for i in instances:  # telemetry + camera out on the payload link, the gimbal device on the gimbal link
-        urls.append(f"udpout://127.0.0.1:{Px4Ports(i).payload_local}")
-        greet.append(Px4Ports(i).system_id)
-        if args.gimbal_device:
-            gimbal_urls[Px4Ports(i).system_id] = f"udpout://127.0.0.1:{Px4Ports(i).gimbal_local}"
-    if not urls:
-        urls = ["udpin://127.0.0.1:14030"]
-        greet = [1]
-    camera_out = args.camera_out or ("autopilot" if instances else "agent")
-    return CameraBridge(
-        sc,
-        telemetry_urls=urls,
-        greet_system_ids=greet,
-        gimbal_device=args.gimbal_device,
-        gimbal_urls=gimbal_urls,
-        agent_host=args.agent_host,
-        agent_base_port=args.agent_base_port,
-        camera_out=camera_out,
-        target_url=args.target_out or None,
-        pose=args.pose,
-        speed=args.speed,
-    )
-
-
-def run_bridge(args) -> int:
-    """Entry point of ``sim-bridge camera`` (owns the event loop; SIGINT/SIGTERM stop cleanly)."""
-    bridge = _bridge_from_args(args)
-
-    async def main() -> None:
-        stop = asyncio.Event()
-        loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(NotImplementedError, RuntimeError):
-                loop.add_signal_handler(sig, stop.set)
-        await bridge.start()
-        t0 = time.monotonic()
-        await bridge.run(args.duration, stop)
-        log.info(
-            "camera bridge: %.1f s, detections sent %s",
-            time.monotonic() - t0,
-            {s: v.sent for s, v in bridge.vehicles.items()},
-        )
-
-    asyncio.run(main())
-    return 0
