@@ -62,6 +62,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="px4",
         help="default telemetry: px4 = PX4 SITL's stream set, lean = half the messages (100+ vehicles)",
     )
+    run.add_argument("--api-link", choices=("udp", "tcp", "serial"), default="udp",
+                     help="how each vehicle's offboard-API link is reached: udp (PX4 SITL's ports), tcp "
+                          "(vehicle i listens on --tcp-base-port + i), serial (a pty per vehicle, "
+                          "as a flight controller's UART; the device names are printed)")
+    run.add_argument("--tcp-base-port", type=int, default=5760, help="TCP port of vehicle 0 (--api-link tcp)")
+    run.add_argument("--serial-dir", default=None,
+                     help="directory for stable links DIR/vehicle<sysid> to the ptys (--api-link serial)")
     run.add_argument("--no-status", action="store_true", help="no live status line")
     run.add_argument("-v", "--verbose", action="count", default=0)
     add_camera_subcommand(sub)  # WORLD's bridge mode: ``sim-bridge camera ...``
@@ -120,6 +127,9 @@ def _run(args) -> int:
             gcs_port=args.gcs_port,
             local_port_base=args.local_port_base,
             gcs_local_port_base=args.gcs_local_port_base,
+            api_link=args.api_link,
+            tcp_base_port=args.tcp_base_port,
+            serial_dir=args.serial_dir,
         ),
         camera_on_gcs=args.camera_on_gcs,
         streams=args.streams,
@@ -130,7 +140,12 @@ def _run(args) -> int:
         sys.stderr.write("\r" + line[:200] + "\x1b[K")
         sys.stderr.flush()
 
-    stats = asyncio.run(run_emulator(cfg, status=status if tty else None))
+    def started(runner) -> None:
+        if args.api_link != "udp":  # the UDP layout is PX4 SITL's; others must be told where to connect
+            for sysid, url in zip(runner.system_ids, runner.api_urls, strict=True):
+                print(f"sim-bridge: vehicle {sysid}: {url}", flush=True)
+
+    stats = asyncio.run(run_emulator(cfg, status=status if tty else None, on_started=started))
     if tty:
         sys.stderr.write("\n")
     rate = stats.sim_time_s / stats.wall_time_s if stats.wall_time_s > 0 else math.nan

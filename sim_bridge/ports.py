@@ -30,6 +30,9 @@ PAYLOAD_REMOTE_BASE = 14030
 GIMBAL_LOCAL_BASE = 13030
 GIMBAL_REMOTE_BASE = 13280
 MAX_INSTANCES = 10  # from 10 on PX4 shares the offboard remote port 14549
+#: TCP server port of vehicle 0 when the emulator's API links are TCP (mavlink-router's and
+#: MAVProxy's conventional 5760; vehicle i: 5760 + i)
+TCP_BASE = 5760
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,14 +87,26 @@ class PortPlan:
     gcs_port: int = GCS_REMOTE
     local_port_base: int = API_LOCAL_BASE
     gcs_local_port_base: int = GCS_LOCAL_BASE
+    #: how each vehicle's offboard-API link is reached: "udp" (PX4 SITL's layout above), "tcp"
+    #: (vehicle i listens on ``bind_host:tcp_base_port + i``, as a MAVLink router's TCP server), or
+    #: "serial" (vehicle i is the device end of a pty it creates, like a flight controller's TELEM
+    #: port on a UART; ``serial_dir`` gets a stable link ``vehicle<sysid>`` to each device)
+    api_link: str = "udp"
+    tcp_base_port: int = TCP_BASE
+    serial_dir: str | None = None
+    serial_baud: int = 921600
 
     def check(self, n: int) -> None:
+        if self.api_link not in ("udp", "tcp", "serial"):
+            raise ConfigError("ports.api_link", f"must be udp, tcp or serial, got {self.api_link!r}")
+        if self.api_link == "tcp" and not (self.tcp_base_port == 0 or 1 <= self.tcp_base_port <= 65535 - n):
+            raise ConfigError("ports.tcp_base_port", f"{self.tcp_base_port} (+{n - 1}) is outside 1..65535")
         for name in ("base_port", "gcs_port", "local_port_base", "gcs_local_port_base"):
             v = getattr(self, name)
             span = n - 1 if name != "gcs_port" else 0
             if not (v == 0 or 1 <= v and v + span <= 65535):
                 raise ConfigError(f"ports.{name}", f"{v} (+{span}) is outside 1..65535")
-        if self.base_port == 0:
+        if self.base_port == 0 and self.api_link == "udp":
             raise ConfigError("ports.base_port", "must be a real port (clients listen there)")
 
 

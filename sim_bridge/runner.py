@@ -40,6 +40,7 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
@@ -60,7 +61,9 @@ from sim_bridge.world.battery import BatteryBank
 from sim_bridge.world.dynamics import Fleet
 from sim_bridge.world.world import World
 from swarm_ctl.errors import ConfigError
+from swarm_ctl.wire.stream import StreamEndpoint
 from swarm_ctl.wire.udp import MavlinkEndpoint
+from swarm_ctl.wire.url import TcpUrl
 
 log = logging.getLogger(__name__)
 M = mavlink2
@@ -188,7 +191,9 @@ class SimRunner:
         self._stop: asyncio.Event | None = None  # created in start() (needs a running loop)
         self._task: asyncio.Task | None = None
         self._target_ep: MavlinkEndpoint | None = None
-        self._endpoints: list[MavlinkEndpoint] = []
+        self._endpoints: list[MavlinkEndpoint | StreamEndpoint] = []
+        #: the URL a client opens to reach vehicle i's offboard-API link (in vehicle order)
+        self.api_urls: list[str] = []
         self._wall0 = 0.0
         self._t_free = 0.0
         self._t_phys = 0.0
@@ -230,16 +235,7 @@ class SimRunner:
         try:
             for v in self.vehicles:
                 i = v.i
-                lp = p.local_port_base + i if p.local_port_base else 0
-                ep = await MavlinkEndpoint.open(
-                    (p.bind_host, lp),
-                    remote=(p.host, p.base_port + i),
-                    learn_remote="never",
-                    name=f"sys{v.sysid}.offboard",
-                    on_message=self._handler(v, "offboard"),
-                    log_interval_s=self.config.log_interval_s,
-                    packer=pack_v2,
-                )
+                ep = await self._open_api_endpoint(v)
                 self._endpoints.append(ep)
                 rates = stream_rates(self.config.streams, "offboard", v.has_gimbal)
                 v.links.append(Link("offboard", ep, self._scheduler(rates, i)))
@@ -276,15 +272,31 @@ class SimRunner:
         self._wall0 = self._clock()
         self._started = True
         self._task = asyncio.get_running_loop().create_task(self._run(), name="sim-bridge")
-        log.info(
-            "sim-bridge: %d vehicles (sysid %s), offboard %s:%d.., gcs %s, speed %s",
-            self.n,
-            self.system_ids,
-            p.host,
-            p.base_port,
-            p.gcs_port or "off",
-            self.config.speed,
-        )
+        log.info("sim-bridge: %d vehicles (sysid %s), gcs %s, speed %s", self.n, self.system_ids,
+                 p.gcs_port or "off", self.config.speed)
+        for sysid, url in zip(self.system_ids, self.api_urls, strict=True):
+            log.info("sim-bridge: vehicle %d offboard-API link: connect with %s", sysid, url)
+
+    async def _open_api_endpoint(self, v: SimVehicle):
+        """Vehicle ``v``'s offboard-API endpoint on the configured transport (see :class:`PortPlan`)."""
+        p, i = self.config.ports, v.i
+        common = dict(name=f"sys{v.sysid}.offboard", on_message=self._handler(v, "offboard"),
+                      log_interval_s=self.config.log_interval_s, packer=pack_v2)
+        if p.api_link == "tcp":
+            port = p.tcp_base_port + i if p.tcp_base_port else 0
+            ep = await StreamEndpoint.from_url(TcpUrl("tcpin", p.bind_host, port), **common)
+            self.api_urls.append(f"tcpout://{p.bind_host}:{ep.local_address[1]}")
+            return ep
+        if p.api_link == "serial":
+            link = str(Path(p.serial_dir) / f"vehicle{v.sysid}") if p.serial_dir else None
+            ep = await StreamEndpoint.open_pty(baud=p.serial_baud, link_path=link, **common)
+            self.api_urls.append(f"serial://{link or ep.device}:{p.serial_baud}")
+            return ep
+        lp = p.local_port_base + i if p.local_port_base else 0
+        ep = await MavlinkEndpoint.open((p.bind_host, lp), remote=(p.host, p.base_port + i),
+                                        learn_remote="never", **common)
+        self.api_urls.append(f"udpin://{p.host}:{p.base_port + i}")
+        return ep
 
     @property
     def tick_s(self) -> float:
@@ -494,11 +506,15 @@ class SimRunner:
 
 
 async def run_emulator(
-    config: RunnerConfig, *, status: Callable[[str], None] | None = None, signals: bool = True
+    config: RunnerConfig, *, status: Callable[[str], None] | None = None, signals: bool = True,
+    on_started: Callable[[SimRunner], None] | None = None,
 ) -> RunnerStats:
-    """Run until SIGINT/SIGTERM or ``duration_s``; the CLI's entry point."""
+    """Run until SIGINT/SIGTERM or ``duration_s``; the CLI's entry point (``on_started`` is called
+    once every socket and device is open, e.g. to print where each vehicle is reached)."""
     runner = SimRunner(config, status=status)
     await runner.start()
+    if on_started is not None:
+        on_started(runner)
     if signals:
         runner.install_signal_handlers()
     return await runner.wait()
