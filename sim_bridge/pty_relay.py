@@ -93,3 +93,30 @@ class PtyRelay:
         for fd in (self._ma, self._sa, self._mb, self._sb):
             with contextlib.suppress(OSError):
                 os.close(fd)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m sim_bridge.pty_relay [--rate BYTES_S]``: print the two devices, relay until SIGTERM."""
+    import argparse
+    import signal
+
+    ap = argparse.ArgumentParser(prog="python -m sim_bridge.pty_relay", description=main.__doc__)
+    ap.add_argument("--rate", type=float, default=math.inf, help="pace each direction to BYTES_S")
+    args = ap.parse_args(argv)
+
+    async def run() -> None:
+        relay = await PtyRelay.start(args.rate)
+        print(relay.device_a, relay.device_b, flush=True)
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        await stop.wait()
+        relay.close()
+
+    asyncio.run(run())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -226,6 +226,28 @@ class Px4Sitl:
                 r.proc.wait(5.0)
             os.close(r.lock_fd)
 
+    def command(self, instance: int, *argv: str, timeout_s: float = 20.0) -> str:
+        """Run a PX4 shell command (``param``, ``mavlink``, …) against a running instance; its output.
+
+        Raises :class:`Px4SitlError` with PX4's output when it fails."""
+        r = self.running[instance]
+        env = dict(os.environ, PATH=f"{self._bin}:{os.environ.get('PATH', '/usr/bin:/bin')}")
+        res = subprocess.run([f"px4-{argv[0]}", "--instance", str(instance), *argv[1:]], cwd=r.work_dir,
+                             env=env, capture_output=True, text=True, timeout=timeout_s, check=False)
+        if res.returncode != 0:
+            raise Px4SitlError(f"PX4 instance {instance}: `{' '.join(argv)}` failed ({res.returncode}): "
+                               f"{(res.stdout + res.stderr)[-400:]}")
+        return res.stdout
+
+    def start_serial_mavlink(self, instance: int, device: str, baud: int = 921600,
+                             rate_bytes_s: int = 80_000, mode: str = "onboard") -> None:
+        """A MAVLink instance of PX4 on a serial device, as on a flight controller's TELEM port
+        (``mavlink start -d DEVICE -b BAUD -m MODE -r RATE -f``: forwarding on, so what other links
+        carry — the camera's messages — reaches it too). PX4 scales its streams down to ``rate_bytes_s``
+        (``-b 57600 -r 5760`` is a telemetry radio's budget)."""
+        self.command(instance, "mavlink", "start", "-d", device, "-b", str(baud), "-m", mode,
+                     "-r", str(rate_bytes_s), "-f")
+
     def log_path(self, instance: int) -> Path:
         return self.running[instance].log_path
 

@@ -6,7 +6,8 @@ The mission of ``tests/integration/test_px4_sitl.py`` (3 vehicles, figure-eight 
 ``sim-bridge camera``; ``--backend emulator`` flies ``sim-bridge run`` (same vehicle start points,
 same target, same occlusion; ``vehicles.gimbal`` false for the fixed mount).  One JSON line per run.
 
-Usage: ``python tools/fly_px4.py --backend px4 emulator --mount fixed gimbal [--out DIR]``
+Usage: ``python tools/fly_px4.py --backend px4 emulator --mount fixed gimbal [--links serial,radio,udp]
+[--out DIR]``
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--backend", nargs="+", default=["px4", "emulator"], choices=("px4", "emulator"))
     ap.add_argument("--mount", nargs="+", default=["fixed", "gimbal"], choices=("fixed", "gimbal"))
+    ap.add_argument("--links", default="", help="per vehicle udp|serial|radio, comma-separated (PX4 only): "
+                    "serial = PX4's mavlink on a pty at 921600, radio = at a 57600-baud radio's budget")
     ap.add_argument("--out", default=None, help="keep recordings and logs here (default: a temp dir)")
     args = ap.parse_args(argv)
     out = Path(args.out or tempfile.mkdtemp(prefix="fly-px4-"))
@@ -34,7 +37,8 @@ def main(argv: list[str] | None = None) -> int:
         for mount in args.mount:
             work = out / f"{backend}-{mount}"
             work.mkdir(parents=True, exist_ok=True)
-            f = Px4Flight(FlightPlan(mount=mount, backend=backend), work)
+            links = tuple(x for x in args.links.split(",") if x)
+            f = Px4Flight(FlightPlan(mount=mount, backend=backend, links=links), work)
             try:
                 f.start().fly()
                 f.close()

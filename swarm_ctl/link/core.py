@@ -321,7 +321,8 @@ class LinkCore:
             if mtype == "COMMAND_ACK":
                 self.commands.on_ack(msg)
             elif mtype == "TIMESYNC":
-                if msg.tc1 == 0 and self._answer_timesync:  # a request: answer with our ns, ts1 echoed
+                # a request: answer with our ns, ts1 echoed (a stream may deliver before start() returns)
+                if msg.tc1 == 0 and self._answer_timesync and self._endpoint is not None:
                     self._send(mavlink.MAVLink_timesync_message(int(self.now_s() * 1e9), msg.ts1))
             else:
                 self.telemetry.on_autopilot_message(msg, now)

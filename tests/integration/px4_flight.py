@@ -136,6 +136,14 @@ class FlightPlan:
     fast_profile: bool = True
     #: mission overrides ("dotted.key", value), applied last (tools/bench_follow.py --set)
     mission_set: tuple[tuple[str, object], ...] = ()
+    #: per vehicle, how its agent reaches PX4: "udp" (the API link 14580+i), "serial" (PX4's mavlink
+    #: on a pty at 921600 baud, as a TELEM port wired to the companion computer) or "radio" (the same
+    #: at a 57600-baud telemetry radio's budget: -b 57600 -r 5760, the line paced to 5760 B/s)
+    links: tuple[str, ...] = ()
+
+
+#: (baud, PX4's data rate in B/s, the relay's pacing in B/s) per serial link kind
+SERIAL_LINKS = {"serial": (921600, 80_000, None), "radio": (57600, 5760, 5760)}
 
 
 #: Issue 10's Follow-Me protocol on real PX4 (configs/follow_bench.yaml): 3 vehicles on the ground 20 m
@@ -163,6 +171,7 @@ class Px4Flight:
         self.events: dict[str, float] = {}
         self.stop_result: subprocess.CompletedProcess | None = None
         self.mission_rc: int | None = None
+        self.serial_urls: dict[int, str] = {}
         homes = np.array(plan.homes_ne_m)
         # default: the homes' centroid, ≈ 26 m from every vehicle
         self.target_start_ne_m = (homes.mean(axis=0) if plan.target_center_ne_m is None
@@ -222,7 +231,28 @@ class Px4Flight:
     def _vehicle_urls(self) -> list[dict]:
         if self.plan.backend == "emulator":
             return [{"url": f"udpin://127.0.0.1:{self._emu_base + k}", "system_id": k + 1} for k in range(3)]
-        return [{"url": f"udpout://127.0.0.1:{s.api_local}", "system_id": s.system_id} for s in self.ports]
+        return [{"url": self.serial_urls.get(s.system_id, f"udpout://127.0.0.1:{s.api_local}"),
+                 "system_id": s.system_id} for s in self.ports]
+
+    def _start_serial_links(self, env: dict) -> None:
+        """For each vehicle on a serial link: a pty cable (``sim_bridge.pty_relay``), PX4's mavlink on
+        one end, the agent's ``serial://`` URL on the other."""
+        assert self.sitl is not None
+        for s, kind in zip(self.ports, self.plan.links, strict=False):
+            if kind == "udp":
+                continue
+            baud, rate, pace = SERIAL_LINKS[kind]
+            argv = [sys.executable, "-m", "sim_bridge.pty_relay"] + (["--rate", str(pace)] if pace else [])
+            relay = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
+                                     start_new_session=True)
+            self.procs[f"relay{s.system_id}"] = relay
+            line = relay.stdout.readline().split()  # type: ignore[union-attr]
+            if len(line) != 2:
+                raise AssertionError(f"pty relay for vehicle {s.system_id} did not start: {line}")
+            px4_end, agent_end = line
+            self.sitl.start_serial_mavlink(s.instance, px4_end, baud=baud, rate_bytes_s=rate)
+            self.serial_urls[s.system_id] = f"serial://{agent_end}:{baud}"
 
     # ---- lifecycle --------------------------------------------------------------------------
     def start(self) -> Px4Flight:
@@ -238,6 +268,7 @@ class Px4Flight:
         self.recorder.start()
         self.state = RecordingState(self.recording)
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        self._start_serial_links(env)
         inst = ",".join(str(s.instance) for s in self.ports)
         bridge = [sys.executable, "-m", "sim_bridge.cli", "camera", "--scenario", str(self._scenario()),
                   "--px4-instance", inst, "--target-out", f"udpout://127.0.0.1:{self.recorder.port}"]
