@@ -15,7 +15,8 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from swarm_ctl.agent.peers import Home, LocalGeodetic, OwnState, encode_own_state, encode_status
+from swarm_ctl.bus.codec import OwnState, encode_own_state, encode_status
+from swarm_ctl.geometry.frames import Home, LocalGeodetic
 from swarm_ctl.wire.signing import SignatureCheck, enable_signing, refresh_timestamp
 
 KEY = bytes(range(32))

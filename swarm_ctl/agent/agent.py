@@ -54,14 +54,15 @@ from swarm_ctl.agent.clock import VehicleClock
 from swarm_ctl.agent.control_step import ControlStep, StepInputs
 from swarm_ctl.agent.detector import FrameHub
 from swarm_ctl.agent.mount import CameraMount
-from swarm_ctl.agent.peers import BusHub, Home, OwnState, SwarmBus, origin_from_home
 from swarm_ctl.agent.perception import Perception
 from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafeCommand, SafetyInputs
 from swarm_ctl.agent.stats import RECENT_WINDOW_S, AgentStats, LoopTiming
 from swarm_ctl.agent.steplog import StepLogger, paper_errors
+from swarm_ctl.bus import BusHub, OwnState, SwarmBus
 from swarm_ctl.config import MissionConfig, VehicleEndpointConfig
 from swarm_ctl.control.yaw import IntegratedYaw
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout, SwarmCtlError
+from swarm_ctl.geometry.frames import Home, origin_from_home
 from swarm_ctl.link.mavsdk_link import open_vehicle_link
 from swarm_ctl.link.vehicle_link import LinkConfig, SetpointStreamError
 from swarm_ctl.wire.signing import vehicle_link_key

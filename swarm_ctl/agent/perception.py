@@ -32,8 +32,8 @@ from swarm_ctl.agent.detector import (
     detection_from_tracking_status,
     load_detector,
 )
-from swarm_ctl.agent.peers import SwarmBus
 from swarm_ctl.agent.stats import AgentStats
+from swarm_ctl.bus import SwarmBus
 from swarm_ctl.config import EstimatorConfig, MissionConfig
 from swarm_ctl.errors import SwarmCtlError
 from swarm_ctl.estimation.target_ukf import (

@@ -1,4 +1,4 @@
-"""Frames, rotations and geodetic <-> local NED conversion.
+"""Frames, rotations and geodetic <-> local NED conversion (exact, and the fast local tangent plane).
 
 Frames (all right-handed):
 
@@ -14,11 +14,17 @@ Frames (all right-handed):
 Rotation matrices are named ``R_AB``: they map vectors expressed in B into A (``v_A = R_AB v_B``).
 Quaternions are ``[w, x, y, z]`` (MAVLink / MAVSDK order), active, body -> world.
 Every function accepts a leading batch dimension where it says so.
+
+Geodetic <-> local NED: exact WGS-84 (pymap3d) in :func:`geodetic_to_ned` / :func:`ned_to_geodetic`
+and the GLOBAL_POSITION_INT helpers; :class:`LocalGeodetic` is the fast first-order tangent plane
+about a :class:`Home` that the swarm bus (:mod:`swarm_ctl.bus.codec`) encodes with, and
+:func:`origin_from_home` the local frame's geodetic origin from HOME_POSITION.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pymap3d
@@ -171,3 +177,63 @@ def ned_to_global_position_int(
         pos_ned_m, home_lat_e7 / _DEG_E7, home_lon_e7 / _DEG_E7, home_alt_mm / 1000.0
     )
     return int(round(float(lat) * _DEG_E7)), int(round(float(lon) * _DEG_E7)), int(round(float(alt) * 1000.0))
+
+
+# --------------------------------------------------------------------------------------------
+# the fast local-tangent-plane conversion (the swarm bus's)
+# --------------------------------------------------------------------------------------------
+_WGS84_A_M = 6378137.0
+_WGS84_E2 = 6.69437999014e-3
+
+
+@dataclass(frozen=True, slots=True)
+class Home:
+    """Geodetic origin of a vehicle's local NED frame (degrees, metres AMSL)."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class LocalGeodetic:
+    """Local-tangent-plane conversion about a home point (fast, for the bus's 10 Hz × N traffic).
+
+    ``φ = φ₀ + n/(M + h₀)``, ``λ = λ₀ + e/((N + h₀) cos φ₀)``, ``alt = h₀ − d`` with the WGS-84 radii
+    of curvature ``M = a(1−e²)/(1−e² sin²φ₀)^{3/2}``, ``N = a/(1−e² sin²φ₀)^{1/2}``. The error is
+    second order in the distance from home (≈ d²/R: 0.04 m at 500 m, 0.35 m at 1.5 km — well under
+    the separation distances); exact :mod:`pymap3d` conversions (:func:`ned_to_geodetic`,
+    :func:`geodetic_to_ned`) would cost ~0.5 ms per message. The swarm bus's wire integers are
+    this conversion's: the exact one differs by up to ≈ 20 mm of altitude at 500 m.
+    """
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    m_per_rad_lat: float
+    m_per_rad_lon: float
+
+    @classmethod
+    def about(cls, home: Home) -> LocalGeodetic:
+        phi = math.radians(home.lat_deg)
+        w = 1.0 - _WGS84_E2 * math.sin(phi) ** 2
+        M = _WGS84_A_M * (1.0 - _WGS84_E2) / w ** 1.5
+        N = _WGS84_A_M / math.sqrt(w)
+        return cls(home.lat_deg, home.lon_deg, home.alt_m, M + home.alt_m,
+                   (N + home.alt_m) * max(math.cos(phi), 1e-9))
+
+    def to_geodetic(self, pos_ned_m) -> tuple[float, float, float]:
+        n, e, d = (float(x) for x in pos_ned_m)
+        return (self.lat_deg + math.degrees(n / self.m_per_rad_lat),
+                self.lon_deg + math.degrees(e / self.m_per_rad_lon), self.alt_m - d)
+
+    def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
+        return np.array([math.radians(lat_deg - self.lat_deg) * self.m_per_rad_lat,
+                         math.radians(lon_deg - self.lon_deg) * self.m_per_rad_lon, self.alt_m - alt_m])
+
+
+def origin_from_home(home: Home, home_pos_ned_m) -> Home:
+    """Geodetic point of the local frame's origin (PX4: the EKF origin, GPS_GLOBAL_ORIGIN) from
+    HOME_POSITION: its geodetic ``home`` and its position ``(x, y, z)`` in the local frame, which need
+    not be 0 (a vehicle armed away from where its EKF started). ``origin = home ⊕ (−p_home)``."""
+    return Home(*LocalGeodetic.about(home).to_geodetic(-np.asarray(home_pos_ned_m, float)))

@@ -19,9 +19,9 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.agent.agent import UNUSED_STREAMS, Phase
 from swarm_ctl.agent.mission import Mission
-from swarm_ctl.agent.peers import LocalGeodetic
 from swarm_ctl.agent.safety import Mode
 from swarm_ctl.config import MissionConfig, load_yaml
+from swarm_ctl.geometry.frames import LocalGeodetic
 from swarm_ctl.link.codec import VELOCITY_YAW_RATE_TYPE_MASK
 from tests.integration.test_agent_harness import (
     ROOT,

@@ -27,9 +27,9 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.agent.agent import Phase
 from swarm_ctl.agent.mission import Mission
-from swarm_ctl.agent.peers import Home, LocalGeodetic
 from swarm_ctl.agent.safety import Mode
 from swarm_ctl.config import MissionConfig, load_yaml
+from swarm_ctl.geometry.frames import Home, LocalGeodetic
 from swarm_ctl.wire.signing import read_key_file, write_key_file
 from tests.integration.bus_adversary import BusAdversary
 from tests.integration.test_agent_harness import (

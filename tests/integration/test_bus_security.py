@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from swarm_ctl.agent.clock import MonotonicClock
-from swarm_ctl.agent.peers import BusHub, Home, OwnState, SwarmBus
+from swarm_ctl.bus import BusHub, OwnState, SwarmBus
 from swarm_ctl.config import SwarmBusConfig
+from swarm_ctl.geometry.frames import Home
 from tests.integration.bus_adversary import BusAdversary
 
 HOME = Home(47.397742, 8.545594, 488.0)
@@ -62,7 +63,7 @@ async def _exchange_under_attack(signed: bool):
 
 
 def test_signed_bus_rejects_every_injected_frame_by_reason(caplog):
-    caplog.set_level(logging.WARNING, logger="swarm_ctl.agent.peers")
+    caplog.set_level(logging.WARNING, logger="swarm_ctl.bus.hub")
     hubs, a, b, adv, seen_fake = asyncio.run(_exchange_under_attack(signed=True))
     assert adv.sent["unsigned"] > 20 and adv.sent["replay"] > 10 and adv.sent["garbage"] > 20
     assert not seen_fake and a.table.get(9) is None and b.table.get(9) is None

@@ -8,9 +8,9 @@ import math
 import numpy as np
 
 from swarm_ctl.agent.detector import Detection
-from swarm_ctl.agent.peers import SwarmBus
 from swarm_ctl.agent.perception import Perception
 from swarm_ctl.agent.stats import AgentStats
+from swarm_ctl.bus import SwarmBus
 from swarm_ctl.config import MissionConfig
 from swarm_ctl.geometry.frames import ned_to_camera, rot_ned_from_camera
 

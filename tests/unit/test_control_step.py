@@ -79,3 +79,20 @@ def test_a_non_finite_measured_velocity_falls_back_to_the_command():
         plain = _step(0.0, [5.0, 0.0, 0.0], prev_cmd=[5.0, 0.0, 0.0])
         assert np.all(np.isfinite(nan.vel_ned_m_s)) and np.isfinite(nan.yaw_rate_rad_s)
         assert np.allclose(nan.vel_ned_m_s, plain.vel_ned_m_s, atol=1e-9)
+
+
+def test_geofence_is_about_home_not_the_local_origin():
+    """PX4's local origin (EKF origin) need not be home: the fence cylinder is centred on home."""
+    from swarm_ctl.agent.control_step import ControlStep, StepInputs
+    from swarm_ctl.agent.safety import Mode
+    from swarm_ctl.config import MissionConfig
+
+    cfg = MissionConfig.model_validate({"vehicles": [{"url": "udpin://127.0.0.1:1", "system_id": 1}],
+                                        "geofence": {"radius_m": 500.0}})
+    home = np.array([800.0, 0.0, 0.0])  # home 800 m north of the origin
+    x = StepInputs(0.0, np.array([0.0, 0.0, -50.0]), np.zeros(3), 0.0, -0.5, None, None, None,
+                   np.zeros((0, 3)), np.zeros((0, 3)))
+    v = ControlStep(cfg, cfg.core(), 0.1, home_ned_m=home).compute(Mode.TARGET_LOST_HOLD, x).vel_ned_m_s
+    assert v[0] > 0.4  # 800 m from home, outside the 500 m fence: back towards home (north)
+    v0 = ControlStep(cfg, cfg.core(), 0.1).compute(Mode.TARGET_LOST_HOLD, x).vel_ned_m_s
+    assert abs(v0[0]) < 1e-6  # the same position with home at the origin: inside, nothing to do

@@ -11,6 +11,8 @@ from scipy.spatial.transform import Rotation
 from swarm_ctl.errors import GeometryError
 from swarm_ctl.geometry.frames import (
     R_GC,
+    Home,
+    LocalGeodetic,
     camera_to_ned,
     euler_zyx_from_rot,
     geodetic_to_ned,
@@ -19,6 +21,7 @@ from swarm_ctl.geometry.frames import (
     ned_to_camera,
     ned_to_geodetic,
     ned_to_global_position_int,
+    origin_from_home,
     quat_wxyz_from_rot,
     rot_from_quat_wxyz,
     rot_ned_from_body,
@@ -194,3 +197,31 @@ def test_global_position_int_integer_conversions():
     # one LSB of latitude is about 1.1 cm north
     d = global_position_int_to_ned(home[0] + 1, home[1], home[2], *home)
     assert d[0] == pytest.approx(0.0111, abs=0.0003)
+
+
+def test_local_geodetic_matches_pymap3d_within_bound():
+    home = Home(47.397742, 8.545594, 488.0)
+    geo = LocalGeodetic.about(home)
+    for ned in ([100.0, 0.0, -50.0], [0.0, 500.0, -20.0], [-1000.0, 1000.0, -100.0]):
+        lat, lon, alt = geo.to_geodetic(ned)
+        exact = geodetic_to_ned(lat, lon, alt, home.lat_deg, home.lon_deg, home.alt_m)
+        d = math.hypot(ned[0], ned[1])
+        bound = d * d / 6.37e6 + 0.02  # second order in the distance from home
+        assert np.linalg.norm(exact - np.array(ned)) < bound
+        lat2, lon2, alt2 = ned_to_geodetic(np.array(ned), home.lat_deg, home.lon_deg, home.alt_m)
+        assert np.linalg.norm(geo.to_ned(float(lat2), float(lon2), float(alt2)) - np.array(ned)) < bound
+
+
+def test_origin_from_home_position_matches_pymap3d():
+    """HOME_POSITION (geodetic home + its local x, y, z) -> the local origin's geodetic point."""
+    import pymap3d
+
+    home, p_home = Home(47.397742, 8.545594, 488.0), np.array([120.0, -80.0, 3.0])
+    o = origin_from_home(home, p_home)
+    lat, lon, alt = pymap3d.ned2geodetic(*(-p_home), home.lat_deg, home.lon_deg, home.alt_m)
+    assert (o.lat_deg, o.lon_deg) == pytest.approx((lat, lon), abs=1e-7)
+    assert o.alt_m == pytest.approx(alt, abs=0.01)
+    # the home, expressed about that origin, is where HOME_POSITION says it is
+    back = np.asarray(pymap3d.geodetic2ned(home.lat_deg, home.lon_deg, home.alt_m,
+                                           o.lat_deg, o.lon_deg, o.alt_m))
+    assert back == pytest.approx(p_home, abs=0.02)

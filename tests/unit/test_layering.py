@@ -16,7 +16,8 @@ PURE_CORE = ("swarm_ctl.geometry.frames", "swarm_ctl.geometry.camera", "swarm_ct
              "swarm_ctl.control.swarm", "swarm_ctl.control.saturation", "swarm_ctl.estimation.target_ukf",
              "swarm_ctl.metrics", "swarm_ctl.sim")
 PRODUCT = ("swarm_ctl.cli", "swarm_ctl.agent.agent", "swarm_ctl.agent.mission", "swarm_ctl.agent.cli_mission",
-           "swarm_ctl.link.vehicle_link", "swarm_ctl.link.mavsdk_link", "swarm_ctl.agent.detector")
+           "swarm_ctl.link.vehicle_link", "swarm_ctl.link.mavsdk_link", "swarm_ctl.agent.detector",
+           "swarm_ctl.bus")
 
 
 def loaded_after(modules: tuple[str, ...], roots: tuple[str, ...]) -> list[str]:

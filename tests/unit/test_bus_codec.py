@@ -1,24 +1,12 @@
-"""Swarm bus: pure neighbour table and encoding round trips; a real loopback multicast exchange."""
-
-import asyncio
-import socket
+"""Swarm bus codec (swarm_ctl.bus.codec): encoding round trips between vehicles with different origins."""
 
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from swarm_ctl.agent.clock import MonotonicClock
-from swarm_ctl.agent.peers import (
-    Home,
-    OwnState,
-    PeerTable,
-    SwarmBus,
-    conservative_diagonal,
-    decode_into,
-    encode_own_state,
-    encode_status,
-)
-from swarm_ctl.config import SwarmBusConfig
+from swarm_ctl.bus.codec import OwnState, conservative_diagonal, decode_into, encode_own_state, encode_status
+from swarm_ctl.bus.table import PeerTable
+from swarm_ctl.geometry.frames import Home
 
 HOME = Home(42.30, -83.23, 180.0)
 
@@ -29,19 +17,6 @@ def _roundtrip(msgs, table, home=HOME, t=0.0, sysid=2):
     for m in msgs:
         for back in parser.parse_buffer(m.pack(codec)) or []:
             decode_into(table, back, home, t)
-
-
-def test_table_staleness_range_and_own_id():
-    t = PeerTable(own_system_id=1, stale_after_s=2.0)
-    t.update_position(1, 0.0, [0, 0, 0], [0, 0, 0])  # own id ignored
-    t.update_position(2, 0.0, [100, 0, -50], [0, 0, 0])
-    t.update_position(3, 1.5, [2000, 0, -50], [0, 0, 0])
-    assert len(t) == 2
-    assert [p.system_id for p in t.neighbours([0, 0, -50], range_m=1000.0)] == [2]
-    assert [p.system_id for p in t.neighbours([0, 0, -50], 1000.0, now_s=2.5)] == []  # 2 is stale
-    assert t.prune(2.5) == [2]
-    assert t.prune(2.6) == []  # dropped once
-    assert [p.system_id for p in t.all()] == [3]
 
 
 def test_encoding_roundtrip_between_different_homes():
@@ -72,73 +47,6 @@ def test_conservative_diagonal_dominates_full_covariance():
     assert np.all(conservative_diagonal(np.full((6, 6), np.nan)) == 1e4)
 
 
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
-@pytest.mark.parametrize("mode", ["multicast", "broadcast"])
-def test_bus_exchange_on_loopback_ignores_own_messages(mode):
-    async def main():
-        cfg = SwarmBusConfig(mode=mode, port=_free_udp_port(), group="239.255.145.77")
-        clock = MonotonicClock()
-        a = await SwarmBus(cfg, 1, 2.0, clock).open()
-        b = await SwarmBus(cfg, 2, 2.0, clock).open()
-        a.home = b.home = HOME
-        try:
-            async with asyncio.timeout(3.0):
-                while b.table.get(1) is None or a.table.get(2) is None:
-                    a.publish(OwnState(np.array([1.0, 2.0, -30.0]), np.zeros(3)), 0)
-                    b.publish(OwnState(np.array([5.0, 2.0, -30.0]), np.zeros(3)), 0)
-                    await asyncio.sleep(0.02)
-            assert a.table.get(1) is None and a.stats.own_echo > 0 and a.duplicate_sysid == 0
-            assert b.table.get(1).pos_ned_m == pytest.approx([1.0, 2.0, -30.0], abs=0.05)
-        finally:
-            a.close()
-            b.close()
-
-    asyncio.run(main())
-
-
-def test_bus_detects_duplicate_system_id():
-    async def main():
-        cfg = SwarmBusConfig(port=_free_udp_port(), group="239.255.145.78")
-        clock = MonotonicClock()
-        a = await SwarmBus(cfg, 4, 2.0, clock).open()
-        b = await SwarmBus(cfg, 4, 2.0, clock).open()
-        a.home = b.home = HOME
-        try:
-            async with asyncio.timeout(3.0):
-                while a.duplicate_sysid == 0:
-                    b.publish(OwnState(np.zeros(3), np.zeros(3)), 0)
-                    await asyncio.sleep(0.02)
-        finally:
-            a.close()
-            b.close()
-
-    asyncio.run(main())
-
-
-def test_origin_from_home_position_matches_pymap3d():
-    """HOME_POSITION (geodetic home + its local x, y, z) -> the local origin's geodetic point."""
-    import pymap3d
-
-    from swarm_ctl.agent.peers import origin_from_home
-
-    home, p_home = Home(47.397742, 8.545594, 488.0), np.array([120.0, -80.0, 3.0])
-    o = origin_from_home(home, p_home)
-    lat, lon, alt = pymap3d.ned2geodetic(*(-p_home), home.lat_deg, home.lon_deg, home.alt_m)
-    assert (o.lat_deg, o.lon_deg) == pytest.approx((lat, lon), abs=1e-7)
-    assert o.alt_m == pytest.approx(alt, abs=0.01)
-    # the home, expressed about that origin, is where HOME_POSITION says it is
-    back = np.asarray(pymap3d.geodetic2ned(home.lat_deg, home.lon_deg, home.alt_m,
-                                           o.lat_deg, o.lon_deg, o.alt_m))
-    assert back == pytest.approx(p_home, abs=0.02)
-
-
 def test_two_vehicles_with_different_ekf_origins_agree_on_positions_and_the_target():
     """Vehicles A and B with their own EKF origins (~300 m apart, 12 m of altitude): one physical point
     (B's position, the target) decoded by A lands where A's own frame has it (pymap3d reference)."""
@@ -158,23 +66,6 @@ def test_two_vehicles_with_different_ekf_origins_agree_on_positions_and_the_targ
     assert p.target.pos_ned_m == pytest.approx(want_tgt, abs=0.1)
     # a shared-local-frame assumption would be off by the origins' offset (hundreds of metres)
     assert np.linalg.norm(b_pos - np.asarray(want_pos)) > 100.0
-
-
-def test_geofence_is_about_home_not_the_local_origin():
-    """PX4's local origin (EKF origin) need not be home: the fence cylinder is centred on home."""
-    from swarm_ctl.agent.control_step import ControlStep, StepInputs
-    from swarm_ctl.agent.safety import Mode
-    from swarm_ctl.config import MissionConfig
-
-    cfg = MissionConfig.model_validate({"vehicles": [{"url": "udpin://127.0.0.1:1", "system_id": 1}],
-                                        "geofence": {"radius_m": 500.0}})
-    home = np.array([800.0, 0.0, 0.0])  # home 800 m north of the origin
-    x = StepInputs(0.0, np.array([0.0, 0.0, -50.0]), np.zeros(3), 0.0, -0.5, None, None, None,
-                   np.zeros((0, 3)), np.zeros((0, 3)))
-    v = ControlStep(cfg, cfg.core(), 0.1, home_ned_m=home).compute(Mode.TARGET_LOST_HOLD, x).vel_ned_m_s
-    assert v[0] > 0.4  # 800 m from home, outside the 500 m fence: back towards home (north)
-    v0 = ControlStep(cfg, cfg.core(), 0.1).compute(Mode.TARGET_LOST_HOLD, x).vel_ned_m_s
-    assert abs(v0[0]) < 1e-6  # the same position with home at the origin: inside, nothing to do
 
 
 def test_detection_ray_roundtrip_between_different_homes():

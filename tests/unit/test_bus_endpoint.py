@@ -1,0 +1,64 @@
+"""Swarm bus endpoint (swarm_ctl.bus): a real loopback multicast / broadcast exchange."""
+
+import asyncio
+import socket
+
+import numpy as np
+import pytest
+
+from swarm_ctl.agent.clock import MonotonicClock
+from swarm_ctl.bus import OwnState, SwarmBus
+from swarm_ctl.config import SwarmBusConfig
+from swarm_ctl.geometry.frames import Home
+
+HOME = Home(42.30, -83.23, 180.0)
+
+
+def _free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+@pytest.mark.parametrize("mode", ["multicast", "broadcast"])
+def test_bus_exchange_on_loopback_ignores_own_messages(mode):
+    async def main():
+        cfg = SwarmBusConfig(mode=mode, port=_free_udp_port(), group="239.255.145.77")
+        clock = MonotonicClock()
+        a = await SwarmBus(cfg, 1, 2.0, clock).open()
+        b = await SwarmBus(cfg, 2, 2.0, clock).open()
+        a.home = b.home = HOME
+        try:
+            async with asyncio.timeout(3.0):
+                while b.table.get(1) is None or a.table.get(2) is None:
+                    a.publish(OwnState(np.array([1.0, 2.0, -30.0]), np.zeros(3)), 0)
+                    b.publish(OwnState(np.array([5.0, 2.0, -30.0]), np.zeros(3)), 0)
+                    await asyncio.sleep(0.02)
+            assert a.table.get(1) is None and a.stats.own_echo > 0 and a.duplicate_sysid == 0
+            assert b.table.get(1).pos_ned_m == pytest.approx([1.0, 2.0, -30.0], abs=0.05)
+        finally:
+            a.close()
+            b.close()
+
+    asyncio.run(main())
+
+
+def test_bus_detects_duplicate_system_id():
+    async def main():
+        cfg = SwarmBusConfig(port=_free_udp_port(), group="239.255.145.78")
+        clock = MonotonicClock()
+        a = await SwarmBus(cfg, 4, 2.0, clock).open()
+        b = await SwarmBus(cfg, 4, 2.0, clock).open()
+        a.home = b.home = HOME
+        try:
+            async with asyncio.timeout(3.0):
+                while a.duplicate_sysid == 0:
+                    b.publish(OwnState(np.zeros(3), np.zeros(3)), 0)
+                    await asyncio.sleep(0.02)
+        finally:
+            a.close()
+            b.close()
+
+    asyncio.run(main())
