@@ -284,7 +284,7 @@ async def run_emulated(opts: DemoOptions, progress: Progress | None = None,
         consecutive_free_udp_ports,
         free_udp_ports,
     )
-    from swarm_ctl.agent.agent import Phase
+    from swarm_ctl.agent.lifecycle import Phase
     from swarm_ctl.agent.mission import Mission
     from swarm_ctl.report.runs import from_step_logs, new_run_dir, write_run
 

@@ -1,16 +1,9 @@
 """One vehicle's agent: lifecycle, detections → estimate → command → setpoints, swarm bus, failsafes.
 
 Lifecycle (:meth:`VehicleAgent.run`, one ``asyncio.TaskGroup`` per vehicle — a failing task
-cancels its siblings, and :meth:`run` raises the first error)::
-
-    connect (link up, HEARTBEAT + local position + home; deadline deadlines.connect_s + position_s)
-      → takeoff_mode offboard (default): stream setpoints → arm → OFFBOARD on the ground (retried
-        with backoff, confirmed from HEARTBEAT by the link) → straight climb to takeoff_handover_m
-      → takeoff_mode navigator: arm → NAV_TAKEOFF → at takeoff_handover_m stream setpoints for
-        deadlines.offboard_prestream_s (already streaming with takeoff_prestream) → OFFBOARD
-      (or accept an already-airborne vehicle: stream, OFFBOARD) → track
-      → on stop / failsafe END: stop streaming and leave OFFBOARD with the end action
-        (land | rtl | hold) → wait for landed + disarmed (or HOLD) → done.
+cancels its siblings, and :meth:`run` raises the first error): connect here, then the flight
+procedure of :mod:`swarm_ctl.agent.lifecycle` (arm → take off → OFFBOARD → track → end action),
+which owns the phases.
 
 Control tick (1/Δt of *vehicle* time, :func:`~swarm_ctl.agent.clock.rate_loop`; a new detection
 triggers the tick at once when at least ``0.8·Δt`` has passed since the last one, so the
@@ -32,15 +25,15 @@ that tick, keeping the rate at ≈ 1/Δt and never drifting):
 5. one step-log line, one swarm-bus publication (at ``bus.rate_hz``).
 
 Step 1 is :class:`~swarm_ctl.agent.perception.Perception`, 3–4 (before the wire)
-:class:`~swarm_ctl.agent.control_step.ControlStep`, the timing :mod:`~swarm_ctl.agent.stats`; this
-module keeps the lifecycle, the tick's orchestration, the wire output and the bus publication.
+:class:`~swarm_ctl.agent.control_step.ControlStep`, the timing :mod:`~swarm_ctl.agent.stats`, the
+phases :mod:`~swarm_ctl.agent.lifecycle`; this module keeps the connect step, the control loop and
+the tick's orchestration, the wire output, the bus publication and the status snapshot.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import enum
 import logging
 import math
 import time
@@ -53,6 +46,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from swarm_ctl.agent.clock import VehicleClock
 from swarm_ctl.agent.control_step import ControlStep, StepInputs
 from swarm_ctl.agent.detector import FrameHub
+from swarm_ctl.agent.lifecycle import PHASE_CODES, AgentError, Flight, Phase, until_stopped
 from swarm_ctl.agent.mount import CameraMount
 from swarm_ctl.agent.perception import Perception
 from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafeCommand, SafetyInputs
@@ -64,7 +58,7 @@ from swarm_ctl.control.yaw import IntegratedYaw
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout, SwarmCtlError
 from swarm_ctl.geometry.frames import Home, origin_from_home
 from swarm_ctl.link.mavsdk_link import open_vehicle_link
-from swarm_ctl.link.vehicle_link import LinkConfig, SetpointStreamError
+from swarm_ctl.link.vehicle_link import LinkConfig
 from swarm_ctl.wire.signing import vehicle_link_key
 
 log = logging.getLogger(__name__)
@@ -76,29 +70,6 @@ log = logging.getLogger(__name__)
 UNUSED_STREAMS = ("ATTITUDE_QUATERNION", "ALTITUDE", "GPS_RAW_INT", "GIMBAL_MANAGER_STATUS",
                   "HIGHRES_IMU", "ODOMETRY", "DISTANCE_SENSOR", "SERVO_OUTPUT_RAW", "ATTITUDE_TARGET",
                   "VFR_HUD")
-
-
-class AgentError(SwarmCtlError):
-    """The agent could not fly its vehicle (names the vehicle, the phase and why)."""
-
-
-class Phase(enum.Enum):
-    INIT = "init"
-    CONNECTING = "connecting"
-    ARMING = "arming"
-    TAKEOFF = "takeoff"
-    PRESTREAM = "prestream"
-    OFFBOARD = "offboard"
-    TRACKING = "tracking"
-    STOPPING = "stopping"
-    LANDED = "landed"
-    HOLDING = "holding"
-    RTL = "rtl"
-    FAILED = "failed"
-
-
-#: HEARTBEAT.custom_mode on the swarm bus = index of the phase.
-PHASE_CODES = {p: i for i, p in enumerate(Phase)}
 
 
 class VehicleAgent:
@@ -121,9 +92,7 @@ class VehicleAgent:
                                       config=link_cfg)
         self.bus = SwarmBus(cfg.bus, vehicle.system_id, cfg.bus_stale_after_s, self.clock, hub=bus_hub)
         self.failsafe = FailsafeMachine(cfg.failsafe, cfg.end_action, self.name)
-        self.phase = Phase.INIT
         self.error: str | None = None
-        self.end_result: str | None = None
         self.decision = Decision(Mode.SEARCH)
         self.timing = LoopTiming()
         self.loop_stats = self.timing.loop
@@ -138,8 +107,6 @@ class VehicleAgent:
         self._stop = asyncio.Event()
         # control.yaw_setpoint 'angle': the integrated heading
         self._yaw_sp = IntegratedYaw(math.radians(cfg.control.yaw_setpoint_max_lead_deg))
-        #: OFFBOARD take-off: straight up until this height above home (None = the law flies)
-        self._climb_out_m: float | None = None
         self._stopped = asyncio.Event()
         self._trigger = asyncio.Event()
         self._last_tick_t: float | None = None
@@ -153,6 +120,8 @@ class VehicleAgent:
         self._last_tick_error_t = -math.inf
         self.tick_phase = min(max(float(tick_phase), 0.0), 1.0)
         self.frame_hub = frame_hub
+        self.flight = Flight(cfg, self.link, self.clock, self.name, self._stop, self._control_loop,
+                             lambda: self.decision)
 
     # ---- public API --------------------------------------------------------------------------
     def request_stop(self, reason: str = "mission stop") -> None:
@@ -164,6 +133,24 @@ class VehicleAgent:
 
     def _trigger_tick(self) -> None:
         self._trigger.set()
+
+    @property
+    def phase(self) -> Phase:
+        """The lifecycle phase (:attr:`Flight.phase <swarm_ctl.agent.lifecycle.Flight.phase>`)."""
+        return self.flight.phase
+
+    @phase.setter
+    def phase(self, phase: Phase) -> None:
+        self.flight.phase = phase
+
+    @property
+    def end_result(self) -> str | None:
+        """``landed`` / ``holding`` once the end action completed, else None."""
+        return self.flight.end_result
+
+    @end_result.setter
+    def end_result(self, result: str | None) -> None:
+        self.flight.end_result = result
 
     @property
     def finished(self) -> bool:
@@ -222,7 +209,7 @@ class VehicleAgent:
                 text if text.startswith(self.name) else f"{self.name}: {text}")
             self.error = str(err)
             if flying:
-                await self._failure_end_action()
+                await self.flight.failure_end_action()
             self.phase = Phase.FAILED
             raise err from None
         finally:
@@ -237,17 +224,6 @@ class VehicleAgent:
                 await self.link.close()
             self._stopped.set()
 
-    async def _failure_end_action(self) -> None:
-        """After a failure in flight: best effort to leave OFFBOARD with the end action (bounded)."""
-        try:
-            if self.link.fault is None and self.link.link_alive and self.link.state.armed:
-                log.warning("%s: failure in flight: trying the end action (%s)", self.name,
-                            self.cfg.end_action)
-                async with asyncio.timeout(min(self.cfg.deadlines.stop_s, 30.0)):
-                    await self._end()
-        except (SwarmCtlError, TimeoutError, OSError) as exc:
-            log.error("%s: end action after the failure did not complete: %s", self.name, exc)
-
     async def _run(self) -> None:
         d = self.cfg.deadlines
         self.phase = Phase.CONNECTING
@@ -258,7 +234,7 @@ class VehicleAgent:
         self._remove_cbs.append(self.link.add_message_callback("LOCAL_POSITION_NED", self._on_time))
         self.mount.attach()
         try:
-            st = await self._until_stopped(self.link.wait_ready(d.connect_s + d.position_s))
+            st = await until_stopped(self._stop, self.link.wait_ready(d.connect_s + d.position_s))
         except LinkTimeout as exc:
             raise AgentError(f"{self.name}: no usable vehicle on {self.vehicle.url} (system id "
                              f"{self.vehicle.system_id}) within {d.connect_s + d.position_s:.0f} s: "
@@ -292,22 +268,7 @@ class VehicleAgent:
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self._request_streams(), name=f"{self.name}-streams")
             tg.create_task(self.mount.detect(), name=f"{self.name}-mount")
-            tg.create_task(self._flight(tg), name=f"{self.name}-flight")
-
-    async def _until_stopped(self, coro):
-        """Run ``coro`` unless a stop comes first (then None)."""
-        task = asyncio.ensure_future(coro)
-        stop = asyncio.ensure_future(self._stop.wait())
-        try:
-            done, _ = await asyncio.wait({task, stop}, return_when=asyncio.FIRST_COMPLETED)
-        finally:
-            stop.cancel()
-        if task in done:
-            return task.result()
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError, SwarmCtlError):
-            await task
-        return None
+            tg.create_task(self.flight.fly(tg), name=f"{self.name}-flight")
 
     async def _request_streams(self) -> None:
         """Best effort: ask for the telemetry rates the control loop wants (PX4 may refuse some)."""
@@ -322,143 +283,6 @@ class VehicleAgent:
                 await self.link.set_message_interval(msg, hz)
             except (CommandError, LinkTimeout) as exc:
                 log.debug("%s: %s at %g Hz not set: %s", self.name, msg, hz, exc)
-
-    async def _flight(self, tg: asyncio.TaskGroup) -> None:
-        d = self.cfg.deadlines
-        alt = self.cfg.mission_altitude_m
-        st = self.link.state
-        control: asyncio.Task | None = None
-        stream_t0 = time.monotonic()
-        in_offboard = False  # already in OFFBOARD after the take-off
-        airborne = bool(st.armed) and st.on_ground is False and (st.altitude_above_home_m or 0.0) > 1.0
-        if airborne and self.cfg.accept_airborne:
-            log.info("%s: already airborne at %.1f m: skipping arm / take-off", self.name,
-                     st.altitude_above_home_m)
-        elif not self._stop.is_set():
-            handover = min(0.9 * alt, self.cfg.takeoff_handover_m)
-            in_offboard = self.cfg.takeoff_mode == "offboard"
-            if in_offboard:  # the stream is current by the time the vehicle is armed
-                self._climb_out_m = handover
-                control = tg.create_task(self._control_loop(), name=f"{self.name}-control")
-                stream_t0 = time.monotonic()
-            self.phase = Phase.ARMING
-            try:
-                await self._until_stopped(self.link.arm(timeout_s=d.arm_s))
-                if self._stop.is_set():
-                    return await self._end()
-                if in_offboard:
-                    # PX4 takes off in OFFBOARD when armed with a climb setpoint (≈ 1 s spool-up);
-                    # refused: the vehicle stays on the ground and PX4 disarms it (COM_DISARM_PRFLT)
-                    self.phase = Phase.PRESTREAM
-                    await self._prestream(stream_t0)
-                    if not self._stop.is_set():
-                        self.phase = Phase.OFFBOARD
-                        await self._enter_offboard()
-                    if self._stop.is_set():
-                        return await self._end()
-                    self.phase = Phase.TAKEOFF
-                else:
-                    self.phase = Phase.TAKEOFF
-                    await self._until_stopped(self.link.takeoff(alt, timeout_s=d.arm_s))
-                    if self._stop.is_set():
-                        return await self._end()
-                    if self.cfg.takeoff_prestream:  # the setpoint stream runs during the climb
-                        control = tg.create_task(self._control_loop(), name=f"{self.name}-control")
-                        stream_t0 = time.monotonic()
-                # navigator: PX4's take-off climbs slowly (MPC_TKO_SPEED); OFFBOARD takes over low
-                # and climbs at MPC_Z_VEL_MAX_UP while flying out to the ring (the take-off target
-                # stays the mission altitude: if OFFBOARD is refused, PX4 finishes the climb and holds)
-                reached = await self._until_stopped(self.link.wait_for(
-                    lambda s: (s.altitude_above_home_m or 0.0) >= handover, d.takeoff_s,
-                    f"altitude {handover:.1f} m"))
-            except CommandError as exc:
-                raise AgentError(f"{self.name}: {self.phase.value} failed: {exc}") from None
-            except LinkTimeout as exc:
-                raise AgentError(f"{self.name}: {self.phase.value} did not complete: {exc}") from None
-            finally:
-                self._climb_out_m = None
-            if reached is None:
-                return await self._end()
-        if self._stop.is_set():
-            return await self._end()
-        if not in_offboard:
-            # stream setpoints before asking for OFFBOARD (PX4 refuses otherwise)
-            self.phase = Phase.PRESTREAM
-            if control is None:
-                control = tg.create_task(self._control_loop(), name=f"{self.name}-control")
-                stream_t0 = time.monotonic()
-            await self._prestream(stream_t0)
-            if not self._stop.is_set():
-                self.phase = Phase.OFFBOARD
-                await self._enter_offboard()
-        if not self._stop.is_set():
-            self.phase = Phase.TRACKING
-            log.info("%s: OFFBOARD, tracking", self.name)
-            await self._stop.wait()
-        await control
-        await self._end()
-
-    async def _prestream(self, stream_t0: float) -> None:
-        """Let the setpoint stream begun at ``stream_t0`` (monotonic) run long enough for OFFBOARD:
-        ``deadlines.offboard_prestream_s`` of vehicle time, at least the link's own (wall-clock)
-        stream check."""
-        d = self.cfg.deadlines
-        prestream_wall_s = max(d.offboard_prestream_s / max(self.clock.speed, 1e-3),
-                               1.2 * self.link.config.offboard_min_stream_s)
-        remaining_s = prestream_wall_s - (time.monotonic() - stream_t0)
-        if remaining_s > 0:
-            await self._until_stopped(asyncio.sleep(remaining_s))
-
-    async def _enter_offboard(self) -> None:
-        d = self.cfg.deadlines
-        deadline = time.monotonic() + d.offboard_s
-        delay = 0.25
-        while True:
-            try:
-                await self._until_stopped(self.link.start_offboard(
-                    timeout_s=max(0.5, deadline - time.monotonic())))
-                return
-            except (CommandError, LinkTimeout, SetpointStreamError) as exc:
-                if time.monotonic() + delay >= deadline:
-                    raise AgentError(f"{self.name}: OFFBOARD refused within {d.offboard_s:.0f} s: "
-                                     f"{exc}") from None
-                log.warning("%s: OFFBOARD attempt failed (%s); retrying in %.2f s", self.name, exc, delay)
-                await asyncio.sleep(delay)
-                delay = min(delay * 2, 2.0)
-
-    async def _end(self) -> None:
-        """Leave OFFBOARD with the end action and wait until landed + disarmed (or holding)."""
-        decision = self.decision
-        action = self.cfg.end_action
-        if decision.mode is Mode.END and decision.end_action:
-            action = decision.end_action
-        self.phase = Phase.STOPPING
-        st = self.link.state
-        if not st.armed:
-            self.phase = Phase.LANDED
-            self.end_result = "landed"
-            log.info("%s: not armed: nothing to do", self.name)
-            return
-        timeout = self.cfg.deadlines.stop_s
-        log.info("%s: leaving OFFBOARD: %s", self.name, action)
-        try:
-            if action == "hold":
-                await self.link.hold()
-                self.phase = Phase.HOLDING
-                self.end_result = "holding"
-                return
-            if action == "rtl":
-                self.phase = Phase.RTL
-                await self.link.return_to_launch()
-            else:
-                await self.link.land()
-            await self.link.wait_for(lambda s: s.armed is False and s.on_ground is not False, timeout,
-                                     "landed and disarmed")
-        except (CommandError, LinkTimeout) as exc:
-            raise AgentError(f"{self.name}: end action {action} did not complete: {exc}") from None
-        self.phase = Phase.LANDED
-        self.end_result = "landed"
-        log.info("%s: landed and disarmed", self.name)
 
     # ---- inputs --------------------------------------------------------------------------------
     def _setup_estimator(self) -> None:
@@ -545,7 +369,7 @@ class VehicleAgent:
                 self._send_hover()
             self.stats.compute_s_total += time.thread_time() - t0
             next_t += period
-        # the end action follows in _flight; stop streaming here
+        # the end action follows in Flight.fly; stop streaming here
 
     def _send_hover(self) -> None:
         with contextlib.suppress(LinkError, ValueError):
@@ -629,7 +453,8 @@ class VehicleAgent:
 
     def _climbing_out(self, safe: SafeCommand, pos_ned_m: np.ndarray) -> SafeCommand:
         """An OFFBOARD take-off below its handover height climbs straight up (ControlStep.climb_out)."""
-        if self._climb_out_m is None or -(pos_ned_m[2] - self._home_d_m) >= self._climb_out_m:
+        climb_out_m = self.flight.climb_out_m
+        if climb_out_m is None or -(pos_ned_m[2] - self._home_d_m) >= climb_out_m:
             return safe
         return self.control.climb_out(safe)
 
@@ -688,4 +513,4 @@ def _r(a, nd: int = 2) -> list[float]:
     return [round(float(x), nd) for x in np.asarray(a, float)]
 
 
-__all__ = ["AgentError", "Phase", "VehicleAgent"]
+__all__ = ["VehicleAgent"]

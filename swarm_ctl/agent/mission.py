@@ -23,9 +23,10 @@ import os
 import signal
 from typing import Any
 
-from swarm_ctl.agent.agent import AgentError, Phase, VehicleAgent
+from swarm_ctl.agent.agent import VehicleAgent
 from swarm_ctl.agent.control_socket import ControlServer, MissionLock, MissionPaths, runtime_dir
 from swarm_ctl.agent.detector import FrameHub
+from swarm_ctl.agent.lifecycle import AgentError, Phase
 from swarm_ctl.agent.perception import DEFAULT_FRAME_URL
 from swarm_ctl.bus import BusHub
 from swarm_ctl.config import MissionConfig

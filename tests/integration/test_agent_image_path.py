@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from sim_bridge.render import render_frame
-from swarm_ctl.agent.agent import Phase
+from swarm_ctl.agent.lifecycle import Phase
 from swarm_ctl.agent.mission import Mission
 from swarm_ctl.agent.safety import Mode
 from swarm_ctl.config import MissionConfig, load_yaml
