@@ -11,10 +11,11 @@ from pydantic import Field, field_validator, model_validator
 
 from swarm_ctl.config.base import Section
 from swarm_ctl.config.core import CameraConfig, ControlConfig, CoreConfig, EstimatorConfig, SwarmConfig
-from swarm_ctl.errors import ConfigError
+from swarm_ctl.errors import ConfigError, LinkError
+from swarm_ctl.wire.url import parse_url
 
 #: Endpoint URL schemes understood by the link layer (MAVSDK style).
-ENDPOINT_SCHEMES = ("udpin", "udpout", "udp", "tcpin", "tcpout", "tcp", "serial")
+ENDPOINT_SCHEMES = ("udpin", "udpout", "udp", "tcpin", "tcpout", "tcp", "serial")  # swarm_ctl.wire.url
 
 
 class VehicleEndpointConfig(Section):
@@ -24,17 +25,18 @@ class VehicleEndpointConfig(Section):
     system_id: int = Field(ge=1, le=255, description="MAVLink system id of the autopilot")
     name: str | None = Field(None, description="label in logs and status (default vehicle<sysid>)")
 
-    @model_validator(mode="after")
-    def _check_url(self) -> VehicleEndpointConfig:
-        scheme, sep, rest = self.url.partition("://")
-        if not sep or scheme not in ENDPOINT_SCHEMES or not rest:
-            raise ValueError(f"url must look like <scheme>://<address> with scheme in {ENDPOINT_SCHEMES}, "
-                             f"got {self.url!r}")
-        if scheme != "serial":
-            host, colon, port = rest.rpartition(":")
-            if not colon or not port.isdigit() or not 0 < int(port) < 65536:
-                raise ValueError(f"url must end with :<port 1..65535>, got {self.url!r}")
-        return self
+    @field_validator("url")
+    @classmethod
+    def _check_url(cls, url: str) -> str:
+        """Any endpoint a transport opens (:mod:`swarm_ctl.wire.url`: udpin, udpout, tcpin, tcpout,
+        serial), with a concrete port: a mission must say where each vehicle is."""
+        try:
+            u = parse_url(url)
+        except LinkError as exc:
+            raise ValueError(str(exc)) from None
+        if getattr(u, "port", 1) == 0:
+            raise ValueError(f"{url!r}: a vehicle's port must be 1..65535, not 0")
+        return url
 
     @property
     def label(self) -> str:

@@ -56,7 +56,7 @@ def test_mission_defaults_survive_a_section_given_in_part():
 @pytest.mark.parametrize("data, field", [
     ({}, "vehicles"),
     ({"vehicles": []}, "vehicles"),
-    ({"vehicles": [{"url": "tcp:/x", "system_id": 1}]}, "vehicles.0"),
+    ({"vehicles": [{"url": "tcp:/x", "system_id": 1}]}, "vehicles.0.url"),
     ({"vehicles": [{"url": "udpin://0.0.0.0:14540", "system_id": 0}]}, "vehicles.0.system_id"),
     ({"vehicles": ONE + [{"url": "udpin://0.0.0.0:24541", "system_id": 1}]}, "vehicles"),
     ({"vehicles": ONE, "end_action": "explode"}, "end_action"),
@@ -94,3 +94,24 @@ def test_shipped_mission_configs_validate():
     assert files
     for f in files:
         assert isinstance(load_yaml(f, MissionConfig), MissionConfig)
+
+
+def test_vehicle_urls_of_every_transport_validate_and_a_bad_one_names_its_field():
+    from swarm_ctl.config import MissionConfig, validate
+    from swarm_ctl.errors import ConfigError
+
+    ok = validate(MissionConfig, {"vehicles": [
+        {"url": "serial:///dev/ttyUSB0:921600", "system_id": 1},
+        {"url": "tcp://127.0.0.1:5760", "system_id": 2},
+        {"url": "tcpin://0.0.0.0:5761", "system_id": 3},
+        {"url": "udpout://127.0.0.1:14581", "system_id": 4}]})
+    assert [v.url for v in ok.vehicles][0] == "serial:///dev/ttyUSB0:921600"
+    for bad, why in [("serial://ttyUSB0", "absolute device path"), ("usb:///dev/x", "scheme must be"),
+                     ("tcp://127.0.0.1:0", "server's port"), ("udpin://127.0.0.1:0", "not 0")]:
+        try:
+            validate(MissionConfig, {"vehicles": [{"url": "udpin://127.0.0.1:14540", "system_id": 1},
+                                                  {"url": bad, "system_id": 2}]}, source="m.yaml")
+        except ConfigError as exc:
+            assert "vehicles.1.url" in str(exc) and why in str(exc), str(exc)
+        else:
+            raise AssertionError(f"{bad} accepted")
