@@ -30,6 +30,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from swarm_ctl.errors import LinkError, LinkTimeout
 from swarm_ctl.link.command import Commands
 from swarm_ctl.link.config import LinkConfig
+from swarm_ctl.link.health import LinkHealth
 from swarm_ctl.link.signing import LinkSigning, SigningError
 from swarm_ctl.link.subscriptions import Subscriptions
 from swarm_ctl.link.telemetry import Telemetry, VehicleState
@@ -95,6 +96,7 @@ class LinkCore:
         self._alive_logged: bool | None = None
         self._batching = False
         # the receive-side parts
+        self.health = LinkHealth()
         self.commands = Commands(name=self.name, config=cfg, target_system=self.target_system,
                                  own_system_id=self.own_system_id, own_component_id=self.own_component_id,
                                  send=self._send, loop=self._require_loop, check_fault=self._check_fault)
@@ -164,6 +166,20 @@ class LinkCore:
         if self._endpoint is None:
             raise LinkError(f"{self.name}: link not started (await link.start())")
         return self._endpoint
+
+    def health_summary(self) -> dict:
+        """Bytes/s each way, the needed streams' rates and which arrive too slowly, the transport's
+        connection history (TCP, serial) and fault counts: the link part of ``mission status``."""
+        ep = self._endpoint
+        st = getattr(ep, "stats", None)
+        out = self.health.summary(self.now_s(), getattr(st, "bytes_in", 0), getattr(st, "bytes_out", 0))
+        out["transport"] = self.url.mode
+        conn = getattr(ep, "link", None)
+        if conn is not None:
+            out["connection"] = conn.summary()
+        faults = getattr(ep, "faults", None)
+        out["faults"] = dict(faults) if faults else {}
+        return out
 
     def now_s(self) -> float:
         """The link's clock (event loop time, s)."""
@@ -306,6 +322,7 @@ class LinkCore:
         now = self.now_s()
         mtype = msg.get_type()
         comp = msg.get_srcComponent()
+        self.health.on_message(mtype, now)
         if mtype == "GIMBAL_DEVICE_ATTITUDE_STATUS":  # from the gimbal device or the autopilot
             self.telemetry.on_gimbal_attitude(msg, now)
         elif comp == self.autopilot_component_id:

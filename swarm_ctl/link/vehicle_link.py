@@ -90,7 +90,10 @@ class VehicleLink(LinkCore):
         return await self.telemetry.wait_for(predicate, timeout_s, what)
 
     async def set_message_interval(self, message: int | str, rate_hz: float | None) -> None:
-        """Stream rate: 0 stops, None = default (:meth:`.telemetry.Telemetry.set_message_interval`)."""
+        """Stream rate: 0 stops, None = default (:meth:`.telemetry.Telemetry.set_message_interval`);
+        a rate asked for is watched by :attr:`health` (``health_summary()["starved"]``)."""
+        if isinstance(message, str):
+            self.health.want(message, rate_hz or 0.0)
         await self.telemetry.set_message_interval(message, rate_hz)
 
     async def request_message(self, message: int | str) -> None:
