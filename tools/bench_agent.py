@@ -42,10 +42,10 @@ sys.path.insert(0, str(ROOT))
 from tests.integration.test_agent_harness import (  # noqa: E402  (shared emulator/tap helpers)
     Tap,
     emulator,
-    free_udp_ports,
     mission_yaml,
     write_scenario,
 )
+from tests.ports import free_udp_ports  # noqa: E402
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 

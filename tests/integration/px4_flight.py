@@ -17,7 +17,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -33,6 +32,7 @@ from sim_bridge.px4_sitl import DEFAULT_HOME, Px4Ports, Px4Sitl
 from swarm_ctl.geometry.frames import ned_to_geodetic
 from swarm_ctl.report.recorder import GcsRecorder
 from swarm_ctl.wire.px4_modes import decode_custom_mode
+from tests.ports import free_udp_ports
 from tests.support import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -49,12 +49,6 @@ HOME_OFFSETS_NE_M = ((0.0, 0.0), (45.0, 0.0), (22.5, 39.0))
 TARGET_ID = 200
 OFFBOARD = mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD
 LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def homes_geodetic(offsets=HOME_OFFSETS_NE_M) -> list[tuple[float, float, float]]:
@@ -205,7 +199,7 @@ class Px4Flight:
             "swarm": {"min_separation_m": p.min_separation_m},
             # the estimator's box-centre height above the ground point: 0 for a point target
             **({"estimator": {"detection_height_m": 0.0}} if p.point_target else {}),
-            "bus": {"port": free_udp_port()},
+            "bus": {"port": free_udp_ports(1)[0]},
             "log_dir": str(self.work / "logs"),
         }
         for dotted, value in p.mission_set:
@@ -251,9 +245,7 @@ class Px4Flight:
 
     def _start_emulator(self) -> Px4Flight:
         """The same mission on the emulator: its GCS link (and the target on it) goes to the recorder."""
-        from sim_bridge.runner import consecutive_free_udp_ports
-
-        self._emu_base = consecutive_free_udp_ports(3)
+        self._emu_base = free_udp_ports(3)[0]
         self.ports = [Px4Ports(k) for k in range(3)]  # system ids 1..3 (no PX4 ports are used)
         self.recorder = GcsRecorder(self.recording)
         self.recorder.start()

@@ -12,7 +12,6 @@ import asyncio
 import contextlib
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -26,30 +25,6 @@ SIM_SPEED = 6.0
 #: gimbal setpoints the agent may send (it sends GIMBAL_MANAGER_SET_ATTITUDE: PX4 ignores SET_PITCHYAW)
 GIMBAL_SETPOINT_IDS = frozenset({mavlink2.MAVLINK_MSG_ID_GIMBAL_MANAGER_SET_ATTITUDE,
                                  mavlink2.MAVLINK_MSG_ID_GIMBAL_MANAGER_SET_PITCHYAW})
-
-
-def free_udp_ports(n: int) -> list[int]:
-    """n distinct free UDP ports, consecutive when possible (vehicle i at base + i)."""
-    for _ in range(50):
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind(("127.0.0.1", 0))
-        base = s.getsockname()[1]
-        s.close()
-        if base + n >= 65535:
-            continue
-        socks = []
-        try:
-            for i in range(n):
-                t = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(t)
-                t.bind(("127.0.0.1", base + i))
-            return [base + i for i in range(n)]
-        except OSError:
-            continue
-        finally:
-            for t in socks:
-                t.close()
-    raise RuntimeError("no free consecutive UDP ports")
 
 
 def write_scenario(path: Path, *, n: int, start_state: str = "ground", altitude_m: float = 10.0,

@@ -21,11 +21,11 @@ from swarm_ctl.wire.frames import FrameSender
 from tests.integration.test_agent_harness import (
     Tap,
     emulator,
-    free_udp_ports,
     mission_yaml,
     wait_until,
     write_scenario,
 )
+from tests.ports import free_udp_ports
 
 pytestmark = pytest.mark.timeout(60)
 TARGET_NED = np.array([35.0, 0.0, 0.0])

@@ -27,11 +27,11 @@ from tests.integration.test_agent_harness import (
     ROOT,
     Tap,
     emulator,
-    free_udp_ports,
     mission_yaml,
     wait_until,
     write_scenario,
 )
+from tests.ports import free_udp_ports
 
 pytestmark = pytest.mark.timeout(90)
 

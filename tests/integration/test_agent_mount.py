@@ -15,11 +15,11 @@ from swarm_ctl.config import MissionConfig, load_yaml
 from tests.integration.test_agent_harness import (
     Tap,
     emulator,
-    free_udp_ports,
     mission_yaml,
     wait_until,
     write_scenario,
 )
+from tests.ports import free_udp_ports
 
 pytestmark = pytest.mark.timeout(90)
 

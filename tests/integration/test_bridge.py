@@ -281,11 +281,12 @@ def _nocam_scenario() -> Scenario:
 
 
 def test_bridge_against_sim_runner_with_camera_disabled():
-    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner
+    from tests.ports import free_udp_ports
 
     async def main():
         sc = _nocam_scenario()
-        base = consecutive_free_udp_ports(3)
+        base = free_udp_ports(3)[0]
         agents = {sid: await MavlinkEndpoint.open(("127.0.0.1", base + sid - 1)) for sid in (1, 2, 3)}
         bridge = CameraBridge(
             sc, telemetry_urls=["udpin://127.0.0.1:0"], agent_base_port=base, target_url=None
@@ -354,14 +355,14 @@ def test_bridge_against_a_second_sim_bridge_process(tmp_path):
 
     import yaml
 
-    from sim_bridge.runner import consecutive_free_udp_ports
+    from tests.ports import free_udp_ports
 
     sc = _nocam_scenario()
     path = tmp_path / "nocam.yaml"
     path.write_text(yaml.safe_dump(sc.model_dump(mode="json")))
 
     async def main():
-        base = consecutive_free_udp_ports(3)
+        base = free_udp_ports(3)[0]
         agent = await MavlinkEndpoint.open(("127.0.0.1", base))
         bridge = CameraBridge(
             sc, telemetry_urls=["udpin://127.0.0.1:0"], agent_base_port=base, target_url=None

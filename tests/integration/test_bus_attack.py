@@ -34,11 +34,11 @@ from swarm_ctl.wire.signing import read_key_file, write_key_file
 from tests.integration.bus_adversary import BusAdversary
 from tests.integration.test_agent_harness import (
     emulator,
-    free_udp_ports,
     mission_yaml,
     wait_until,
     write_scenario,
 )
+from tests.ports import free_udp_ports
 
 pytestmark = pytest.mark.timeout(180)
 

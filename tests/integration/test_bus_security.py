@@ -5,7 +5,6 @@ injected frame is counted as rejected, by reason. Unsigned: the same attack gets
 
 import asyncio
 import logging
-import socket
 
 import numpy as np
 import pytest
@@ -14,21 +13,16 @@ from swarm_ctl.agent.clock import MonotonicClock
 from swarm_ctl.agent.peers import BusHub, Home, OwnState, SwarmBus
 from swarm_ctl.config import SwarmBusConfig
 from tests.integration.bus_adversary import BusAdversary
+from tests.ports import free_udp_ports
 
 HOME = Home(47.397742, 8.545594, 488.0)
 KEY = bytes(range(1, 33))
 
 
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 async def _exchange_under_attack(signed: bool):
-    port = _free_port()
+    port = free_udp_ports(1)[0]
     group = f"239.255.147.{port % 250 + 1}"
     cfg = SwarmBusConfig(port=port, group=group)
     clock = MonotonicClock()

@@ -9,7 +9,8 @@ import sys
 import pytest
 
 from swarm_ctl.agent.control_socket import MissionError, MissionPaths, request
-from tests.integration.test_agent_harness import ROOT, emulator, free_udp_ports, mission_yaml, write_scenario
+from tests.integration.test_agent_harness import ROOT, emulator, mission_yaml, write_scenario
+from tests.ports import free_udp_ports
 from tests.support import wait_until
 
 pytestmark = pytest.mark.timeout(90)

@@ -1,19 +1,11 @@
 """`swarm-ctl mission` error paths (no emulator needed): bad config, unreachable endpoint, clash."""
 
-import socket
 
 import pytest
 
 from swarm_ctl.agent.control_socket import MissionLock, MissionPaths, runtime_dir
 from swarm_ctl.cli import main
-
-
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+from tests.ports import free_udp_ports
 
 
 @pytest.fixture
@@ -37,11 +29,11 @@ def test_missing_config_file(tmp_path, rt, capsys):
 
 
 def test_unreachable_endpoint_clear_error_after_deadline(tmp_path, rt, capsys):
-    port = _free_port()
+    port, bus_port = free_udp_ports(2)
     p = tmp_path / "m.yaml"
     p.write_text(f"vehicles:\n  - {{url: 'udpin://127.0.0.1:{port}', system_id: 7}}\n"
                  f"deadlines: {{connect_s: 0.5, position_s: 0.5}}\nlog_dir: {tmp_path / 'logs'}\n"
-                 f"bus: {{port: {_free_port()}}}\n")
+                 f"bus: {{port: {bus_port}}}\n")
     assert main(["mission", "start", "--config", str(p)]) == 1
     err = capsys.readouterr().err
     assert f"no usable vehicle on udpin://127.0.0.1:{port}" in err and "missing: heartbeat" in err
@@ -49,7 +41,7 @@ def test_unreachable_endpoint_clear_error_after_deadline(tmp_path, rt, capsys):
 
 
 def test_second_mission_on_same_endpoints_is_refused(tmp_path, rt, capsys):
-    port = _free_port()
+    port = free_udp_ports(2)[0]  # port + 1 too
     url = f"udpin://0.0.0.0:{port}"
     held = MissionLock(MissionPaths(runtime_dir(), "other"), [url]).acquire()
     try:

@@ -12,8 +12,9 @@ from pathlib import Path
 import pytest
 
 from swarm_ctl.agent.control_socket import MissionPaths
-from tests.integration.test_agent_harness import emulator, free_udp_ports, mission_yaml, write_scenario
+from tests.integration.test_agent_harness import emulator, mission_yaml, write_scenario
 from tests.integration.test_cli_mission_e2e import _cli, _tracking, _wait_status
+from tests.ports import free_udp_ports
 from tests.support import wait_until
 
 pytestmark = pytest.mark.timeout(60)

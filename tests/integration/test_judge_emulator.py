@@ -9,12 +9,13 @@ import sys
 import numpy as np
 import pytest
 
-from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner
 from sim_bridge.scenario import resolve_scenario
 from swarm_ctl.geometry.camera import PinholeCamera
 from swarm_ctl.geometry.frames import ned_to_camera, rot_ned_from_camera
 from swarm_ctl.report.judge import CameraMount, centring_error, judge_track, track_from_recording
 from swarm_ctl.report.recorder import GcsRecorder
+from tests.ports import free_udp_ports
 from tests.support import run_async
 
 
@@ -34,7 +35,7 @@ async def test_recorded_truth_matches_the_emulator_and_scores_its_cameras(tmp_pa
     rec = GcsRecorder(tmp_path / "rec.jsonl", time_scale=4.0)
     rec.start()
     ports = PortPlan(
-        base_port=consecutive_free_udp_ports(3), gcs_port=rec.port, local_port_base=0, gcs_local_port_base=0
+        base_port=free_udp_ports(3)[0], gcs_port=rec.port, local_port_base=0, gcs_local_port_base=0
     )
     try:
         async with SimRunner(RunnerConfig(scenario=sc, speed=4.0, ports=ports)) as sim:

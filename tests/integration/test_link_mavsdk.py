@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import socket
 
 import numpy as np
 import pytest
@@ -25,14 +24,11 @@ from swarm_ctl.link.mavsdk_link import (
 from swarm_ctl.link.vehicle_link import VehicleLink
 from swarm_ctl.wire.px4_modes import FlightMode
 from tests.integration.test_link_scripted import FAST, SYSID, ScriptedPX4, _stream, _until, run_async
+from tests.ports import free_udp_ports
 
 pytest.importorskip("mavsdk.asyncio")
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_json_round_trip_keeps_nan_and_ids():
@@ -48,7 +44,7 @@ def test_json_round_trip_keeps_nan_and_ids():
 
 @run_async(20.0)
 async def test_mavsdk_backend_flies_the_scripted_peer():
-    port = _free_udp_port()
+    port = free_udp_ports(1)[0]
     link = await MavsdkVehicleLink(f"udpin://127.0.0.1:{port}", SYSID, config=FAST).start()
     peer = await ScriptedPX4(mode=FlightMode.LAND).start(("127.0.0.1", port))
     stream = None
@@ -92,7 +88,7 @@ async def test_mavsdk_backend_flies_the_emulator():
     runner_mod = pytest.importorskip("sim_bridge.runner", reason="SIM's emulator runner not available")
     from sim_bridge.scenario import Scenario, VehiclesConfig, VehicleSpec
 
-    port = _free_udp_port()
+    port = free_udp_ports(1)[0]
     scenario = Scenario(vehicles=VehiclesConfig(items=(VehicleSpec(system_id=1, start_state="ground"),)))
     # 8x real time: the lean stream set (PX4's full set would be ~6400 msg/s here, a rate no real-time
     # PX4 sends; at it the MAVSDK backend's Python callbacks fell behind and a COMMAND_ACK came late)

@@ -15,9 +15,10 @@ import pytest
 from mavsdk.asyncio.plugins.telemetry import FlightMode
 
 from sim_bridge.px4_sitl import Px4Sitl, px4_sitl_missing_reason
-from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner
 from sim_bridge.scenario import resolve_scenario
 from tests.integration import flows
+from tests.ports import free_udp_ports
 
 EMU_SPEED = 2.0
 NO_PX4 = px4_sitl_missing_reason()
@@ -34,7 +35,7 @@ async def vehicle(kind: str):
             p = (await asyncio.to_thread(sitl.start, 1))[0]
             yield flows.Vehicle("px4", p.api_local, p.system_id, 1.0)
         return
-    base = consecutive_free_udp_ports(1)
+    base = free_udp_ports(1)[0]
     cfg = RunnerConfig(
         scenario=resolve_scenario("px4_sitl"),
         speed=EMU_SPEED,

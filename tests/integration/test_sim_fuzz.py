@@ -17,8 +17,9 @@ from mavsdk.asyncio.plugins.action import ActionAsync, ActionError, ActionResult
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from pymavlink.dialects.v20 import common as M
 
-from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner
 from sim_bridge.scenario import resolve_scenario, with_vehicle_count
+from tests.ports import free_udp_ports
 from tests.support import run_async
 
 FUZZ_WALL_S = 1.5
@@ -114,8 +115,8 @@ def frames(rng: np.random.Generator, n: int) -> list[bytes]:
 async def test_fuzz_every_port_then_mavsdk_still_served(caplog):
     caplog.set_level(logging.WARNING)
     n = 2
-    base = consecutive_free_udp_ports(n)
-    gcs = consecutive_free_udp_ports(1)
+    base = free_udp_ports(n)[0]
+    gcs = free_udp_ports(1)[0]
     sc = with_vehicle_count(resolve_scenario("ground_start"), n)
     cfg = RunnerConfig(
         scenario=sc,

@@ -16,8 +16,9 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
-from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner
 from sim_bridge.scenario import resolve_scenario, with_vehicle_count
+from tests.ports import free_udp_ports
 from tests.support import run_async
 
 SPEED = 4.0
@@ -112,7 +113,7 @@ def _check(obs: dict) -> None:
 @pytest.mark.timeout(60)
 @run_async(50.0)
 async def test_mavsdk_flies_vehicle_0():
-    base = consecutive_free_udp_ports(3)
+    base = free_udp_ports(3)[0]
     cfg = RunnerConfig(
         scenario=ground_scenario(3),
         speed=SPEED,
@@ -129,8 +130,8 @@ async def test_mavsdk_flies_vehicle_0():
 @pytest.mark.timeout(90)
 @run_async(80.0)
 async def test_mavsdk_flies_three_vehicles_at_once():
-    base = consecutive_free_udp_ports(3)
-    gcs = consecutive_free_udp_ports(1)
+    base = free_udp_ports(3)[0]
+    gcs = free_udp_ports(1)[0]
     cfg = RunnerConfig(
         scenario=ground_scenario(3),
         speed=SPEED,

@@ -11,9 +11,10 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from sim_bridge.probe_client import ProbeClient
-from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner
 from sim_bridge.scenario import resolve_scenario
 from swarm_ctl.geometry.frames import geodetic_to_ned
+from tests.ports import free_udp_ports
 from tests.support import run_async
 
 
@@ -62,7 +63,7 @@ async def _state(sim: SimRunner, i: int) -> dict:
 @pytest.mark.timeout(30)
 @run_async(25.0)
 async def test_each_vehicle_reports_about_its_own_origin():
-    base = consecutive_free_udp_ports(3)
+    base = free_udp_ports(3)[0]
     cfg = RunnerConfig(
         scenario=resolve_scenario("px4_sitl"),
         speed=2.0,

@@ -18,11 +18,12 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
 from sim_bridge import params as P
-from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner
 from sim_bridge.scenario import Scenario, resolve_scenario, with_vehicle_count
 from swarm_ctl.config import validate
 from swarm_ctl.errors import ConfigError
 from swarm_ctl.wire.udp import MavlinkEndpoint
+from tests.ports import free_udp_ports
 from tests.support import run_async
 
 SPEED = 5.0
@@ -153,7 +154,7 @@ class Client:
 @contextlib.asynccontextmanager
 async def emulator(scenario: Scenario, n_clients: int = 1, speed: float = SPEED, **cfg):
     """Clients bound first (udpin), then the emulator on their ports; both torn down afterwards."""
-    base = consecutive_free_udp_ports(scenario.vehicles.n)
+    base = free_udp_ports(scenario.vehicles.n)[0]
     clients = [await Client().open(base + k) for k in range(n_clients)]
     rc = RunnerConfig(
         scenario=scenario,
@@ -553,7 +554,7 @@ def test_sigterm_stops_the_cli_cleanly():
     import subprocess
     import sys
 
-    base = consecutive_free_udp_ports(3)
+    base = free_udp_ports(3)[0]
     proc = subprocess.Popen(
         [
             sys.executable,

@@ -243,10 +243,11 @@ def test_rate_limited_log(caplog):
 
 
 async def _emulator_wire_body(scenario_name: str, n: int) -> None:
-    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+    from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner
     from sim_bridge.scenario import resolve_scenario, with_vehicle_count
+    from tests.ports import free_udp_ports
 
-    base = consecutive_free_udp_ports(n + 1)
+    base = free_udp_ports(n + 1)[0]
     sinks = []
     for port in range(base, base + n + 1):  # offboard remotes base..base+n-1, GCS base+n
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

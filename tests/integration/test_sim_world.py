@@ -18,10 +18,11 @@ from pymavlink.dialects.v20 import common as M
 
 from sim_bridge.cli import main as cli_main
 from sim_bridge.dynamics import Fleet
-from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_free_udp_ports
+from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner
 from sim_bridge.scenario import resolve_scenario, with_vehicle_count
 from swarm_ctl.geometry.frames import look_at_yaw_pitch
 from swarm_ctl.wire.udp import MavlinkEndpoint
+from tests.ports import free_udp_ports
 from tests.support import run_async
 
 
@@ -33,8 +34,8 @@ async def recv_match(ep: MavlinkEndpoint, pred, timeout_s: float = 5.0):
 @run_async(25.0)
 async def test_target_system_and_camera_detections_on_the_wire():
     sc = with_vehicle_count(resolve_scenario("paper"), 2)
-    base = consecutive_free_udp_ports(2)
-    gcs_port = consecutive_free_udp_ports(1)
+    base = free_udp_ports(2)[0]
+    gcs_port = free_udp_ports(1)[0]
     offb = await MavlinkEndpoint.open(("127.0.0.1", base))
     gcs = await MavlinkEndpoint.open(("127.0.0.1", gcs_port))
     ports = PortPlan(base_port=base, gcs_port=gcs_port, local_port_base=0, gcs_local_port_base=0)
@@ -184,7 +185,7 @@ def test_gps_noise_and_wind_are_seeded():
 
 
 def test_cli_runs_and_stops_by_itself(capsys):
-    base = consecutive_free_udp_ports(3)
+    base = free_udp_ports(3)[0]
     rc = cli_main(
         [
             "run",
@@ -241,7 +242,7 @@ async def test_physics_latency_delays_telemetry():
     data = sc0.model_dump()
     data["physics"]["latency_s"] = 0.3
     sc = validate(type(sc0), data)
-    base = consecutive_free_udp_ports(1)
+    base = free_udp_ports(1)[0]
     ep = await MavlinkEndpoint.open(("127.0.0.1", base))
     ports = PortPlan(base_port=base, gcs_port=0, local_port_base=0, gcs_local_port_base=0)
     try:
@@ -261,7 +262,7 @@ async def test_every_instance_keeps_its_own_port_beyond_ten():
     """Unlike PX4 SITL (instances ≥ 10 share 14549), vehicle i always sends to base_port + i."""
     n = 12
     sc = with_vehicle_count(resolve_scenario("paper"), n)
-    base = consecutive_free_udp_ports(n)
+    base = free_udp_ports(n)[0]
     eps = [await MavlinkEndpoint.open(("127.0.0.1", base + k)) for k in (9, 10, 11)]
     ports = PortPlan(base_port=base, gcs_port=0, local_port_base=0, gcs_local_port_base=0)
     try:

@@ -1,7 +1,6 @@
 """Swarm bus: pure neighbour table and encoding round trips; a real loopback multicast exchange."""
 
 import asyncio
-import socket
 
 import numpy as np
 import pytest
@@ -19,6 +18,7 @@ from swarm_ctl.agent.peers import (
     encode_status,
 )
 from swarm_ctl.config import SwarmBusConfig
+from tests.ports import free_udp_ports
 
 HOME = Home(42.30, -83.23, 180.0)
 
@@ -72,18 +72,12 @@ def test_conservative_diagonal_dominates_full_covariance():
     assert np.all(conservative_diagonal(np.full((6, 6), np.nan)) == 1e4)
 
 
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 @pytest.mark.parametrize("mode", ["multicast", "broadcast"])
 def test_bus_exchange_on_loopback_ignores_own_messages(mode):
     async def main():
-        cfg = SwarmBusConfig(mode=mode, port=_free_udp_port(), group="239.255.145.77")
+        cfg = SwarmBusConfig(mode=mode, port=free_udp_ports(1)[0], group="239.255.145.77")
         clock = MonotonicClock()
         a = await SwarmBus(cfg, 1, 2.0, clock).open()
         b = await SwarmBus(cfg, 2, 2.0, clock).open()
@@ -105,7 +99,7 @@ def test_bus_exchange_on_loopback_ignores_own_messages(mode):
 
 def test_bus_detects_duplicate_system_id():
     async def main():
-        cfg = SwarmBusConfig(port=_free_udp_port(), group="239.255.145.78")
+        cfg = SwarmBusConfig(port=free_udp_ports(1)[0], group="239.255.145.78")
         clock = MonotonicClock()
         a = await SwarmBus(cfg, 4, 2.0, clock).open()
         b = await SwarmBus(cfg, 4, 2.0, clock).open()
