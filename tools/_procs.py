@@ -97,8 +97,12 @@ def _leads_group(proc: subprocess.Popen) -> bool:
 
 def stop_process(proc: subprocess.Popen, grace_s: float = 10.0, *, group: bool | None = None) -> None:
     """SIGINT, SIGTERM, SIGKILL ``grace_s`` apart until ``proc`` exits; for the leader of its own
-    process group (``group`` None: found out now) the whole group, stragglers included (a group's
-    id stays reserved while any member lives, so signalling it after the leader was reaped is safe)."""
+    process group (``group`` None: found out now) the whole group, and then what the leader left in
+    it. A process that had exited before is left alone, its group too: once a group is empty its id
+    may belong to someone else (while any member lives the id stays reserved, so the sweep right
+    after the leader's exit is safe)."""
+    if proc.poll() is not None:
+        return
     if group is None:
         group = _leads_group(proc)
     pgid = proc.pid
@@ -111,8 +115,6 @@ def stop_process(proc: subprocess.Popen, grace_s: float = 10.0, *, group: bool |
                 proc.send_signal(sig)
 
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        if proc.poll() is not None:
-            break
         send(sig)
         try:
             proc.wait(grace_s if sig != signal.SIGKILL else 5.0)

@@ -2,6 +2,7 @@
 
 Benchmarks measure; they never fail on a number (these machines are shared and noisy).
 Usage: ``python tools/bench.py [name ...]`` where a name is e.g. ``core`` for ``bench_core.py``.
+With ``SWARM_CTL_BENCH_LOCK=FILE`` set, that lock is held over all of them (``tools/_procs.py``).
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ import importlib.util
 import sys
 import time
 from pathlib import Path
+
+from _procs import tool_run
 
 HERE = Path(__file__).resolve().parent
 
@@ -24,6 +27,11 @@ def _load(path: Path):
 
 def main(argv: list[str] | None = None) -> int:
     wanted = set(argv if argv is not None else sys.argv[1:])
+    with tool_run(bench=True):  # one lock over every benchmark; SIGTERM stops them as Ctrl-C does
+        return _run_all(wanted)
+
+
+def _run_all(wanted: set[str]) -> int:
     paths = sorted(HERE.glob("bench_*.py"))
     failed = 0
     for path in paths:

@@ -19,7 +19,8 @@ Runs the emulator (``sim-bridge run``, real time, 50 Hz telemetry) and the produ
 Telemetry: the agent asks for LOCAL_POSITION_NED and ATTITUDE at ``telemetry_rate_hz`` (50 Hz) and
 stops the streams it does not read; the emulator's other streams stay at PX4's defaults.
 
-Usage: ``python tools/bench_agent.py [--window S] [--agents N]`` (from the repository root).
+Usage: ``python tools/bench_agent.py [--window S] [--agents N]`` (from the repository root). Holds
+``$SWARM_CTL_BENCH_LOCK`` when set; interrupted, it stops the emulator and the mission (``tools/_procs.py``).
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from _procs import Children, tool_run  # noqa: E402
 
 from tests.integration.test_agent_harness import (  # noqa: E402  (shared emulator/tap helpers)
     Tap,
@@ -136,7 +139,7 @@ class LatencyTap(Tap):
         return self
 
 
-def bench_one(window_s: float, tmp: Path) -> dict:
+def bench_one(window_s: float, tmp: Path, procs: Children) -> dict:
     agent_port, tap_port, bus_port = free_udp_ports(3)
     rt = tmp / "rt1"
     scen = write_scenario(tmp / "scen1.yaml", n=1, start_state="airborne_hold", target_speed_m_s=1.0,
@@ -162,11 +165,12 @@ def bench_one(window_s: float, tmp: Path) -> dict:
         finally:
             tap.close()
 
-    with emulator(scen, tap_port, 1, speed=1.0):
-        proc = subprocess.Popen([sys.executable, "-m", "swarm_ctl.cli", "mission", "start",
-                                 "--config", str(cfg),
-                                 "--runtime-dir", str(rt)], cwd=ROOT, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL)
+    with emulator(scen, tap_port, 1, speed=1.0) as emu:
+        procs.adopt(emu)
+        proc = procs.popen([sys.executable, "-m", "swarm_ctl.cli", "mission", "start",
+                            "--config", str(cfg),
+                            "--runtime-dir", str(rt)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL)
         try:
             asyncio.run(run_tap(proc))
             _cli("stop", rt=rt, timeout=60)
@@ -207,11 +211,12 @@ run_event_loop(main(int(sys.argv[1]), float(sys.argv[2])))
 """
 
 
-def bench_bare_link(window_s: float, tmp: Path) -> dict:
+def bench_bare_link(window_s: float, tmp: Path, procs: Children) -> dict:
     """CPU of a process holding only a VehicleLink on the emulator's stream (no agent)."""
     port = free_udp_ports(1)[0]
     scen = write_scenario(tmp / "scen0.yaml", n=1, start_state="airborne_hold", camera_rate_hz=10.0)
-    with emulator(scen, port, 1, speed=1.0):
+    with emulator(scen, port, 1, speed=1.0) as emu:
+        procs.adopt(emu)
         r = subprocess.run([sys.executable, "-c", BARE_LINK, str(port), str(window_s)], cwd=ROOT,
                            capture_output=True, text=True, timeout=window_s + 60)
     if r.returncode != 0:
@@ -245,7 +250,7 @@ def _loop_window(before: dict | None, after: dict | None) -> dict:
     return out
 
 
-def bench_many(n: int, window_s: float, tmp: Path) -> dict:
+def bench_many(n: int, window_s: float, tmp: Path, procs: Children) -> dict:
     ports = free_udp_ports(n)
     bus_port = free_udp_ports(1)[0]
     rt = tmp / "rtn"
@@ -253,10 +258,11 @@ def bench_many(n: int, window_s: float, tmp: Path) -> dict:
                           target_speed_m_s=1.0, camera_rate_hz=10.0)
     cfg = mission_yaml(tmp / "mn.yaml", ports, log_dir=tmp / "logsn", bus_port=bus_port, end_action="hold")
     with emulator(scen, ports[0], n, speed=1.0) as emu:
-        proc = subprocess.Popen([sys.executable, "-m", "swarm_ctl.cli", "mission", "start",
-                                 "--config", str(cfg),
-                                 "--runtime-dir", str(rt)], cwd=ROOT, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL)
+        procs.adopt(emu)
+        proc = procs.popen([sys.executable, "-m", "swarm_ctl.cli", "mission", "start",
+                            "--config", str(cfg),
+                            "--runtime-dir", str(rt)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL)
         try:
             _wait_tracking(rt, 120)
             time.sleep(2.0)  # let the start-up transient pass
@@ -298,18 +304,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--agents", type=int, default=20, help="agents in the one-process part")
     # tools/bench.py calls main() with its own argv in sys.argv: only parse it when run directly
     args = ap.parse_args(argv if argv is not None else (sys.argv[1:] if __name__ == "__main__" else []))
-    with tempfile.TemporaryDirectory(prefix="bench_agent_") as d:
+    with tempfile.TemporaryDirectory(prefix="bench_agent_") as d, tool_run(bench=True) as procs:
         tmp = Path(d)
-        bare = bench_bare_link(args.window, tmp)
+        bare = bench_bare_link(args.window, tmp, procs)
         print(f"link: bare VehicleLink CPU {bare['cpu_pct']:.2f} % of one core at "
               f"{bare['msgs_per_s']:.0f} messages/s received")
-        one = bench_one(args.window, tmp)
+        one = bench_one(args.window, tmp, procs)
         print(f"agent: detection->setpoint latency median {one['latency_ms_median']:.2f} ms, "
               f"p99 {one['latency_ms_p99']:.2f} ms (n={one['latency_samples']})")
         print(f"agent: CPU one agent (10 Hz control, 50 Hz telemetry) {one['cpu_pct_one_agent']:.2f} % "
               "of one core")
         print(f"agent: RSS one-agent process {one['rss_mb_one_agent']:.1f} MB")
-        many = bench_many(args.agents, args.window, tmp)
+        many = bench_many(args.agents, args.window, tmp, procs)
         print(f"agent: {many['agents']} agents in one process: CPU {many['cpu_pct_per_agent']:.2f} % "
               "per agent "
               f"({many['cpu_pct_process']:.1f} % total), RSS {many['rss_mb_process']:.1f} MB")

@@ -3,7 +3,8 @@
 One control step = UKF update with this step's detection (``TargetUKF.update``) + ``compute_command``
 (IBVS task stack, swarm term over 10 neighbours, saturation).  Target: median ≤ 300 µs.
 Prints medians and 90th percentiles (``time.perf_counter_ns`` over many repetitions); never fails
-on a number.  Run: ``python tools/bench_core.py`` or ``python tools/bench.py core``.
+on a number.  Run: ``python tools/bench_core.py`` or ``python tools/bench.py core`` (either holds
+``$SWARM_CTL_BENCH_LOCK`` when set, see ``tools/_procs.py``).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import math
 import time
 
 import numpy as np
+from _procs import bench_lock
 
 from swarm_ctl.control.ibvs import compute_command
 from swarm_ctl.estimation.target_ukf import CameraObservation, TargetUKF
@@ -92,4 +94,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with bench_lock():
+        main()

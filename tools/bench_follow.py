@@ -20,6 +20,9 @@ PX4's own GCS telemetry. Real time only (≈ 3.5 min per run); form-up counts fr
 (PX4 accepts arming once its estimator is ready, ≈ 10 s after boot — PX4's boot, not the controller's).
 
     PX4_SITL_DIR=../shared/px4-sitl .venv/bin/python tools/bench_follow.py --backend px4 [--camera fixed]
+
+Interrupted (Ctrl-C, SIGTERM) or failing, it stops the emulator, the mission, PX4 and the bridge it
+started (``tools/_procs.py``); with ``SWARM_CTL_BENCH_LOCK=FILE`` set it holds that lock for its run.
 """
 
 from __future__ import annotations
@@ -33,9 +36,10 @@ import time
 from pathlib import Path
 
 import yaml
+from _procs import tool_run
 
 from sim_bridge.runner import consecutive_free_udp_ports
-from swarm_ctl.report.emulated import _stop, _tail
+from swarm_ctl.report.emulated import _tail
 from swarm_ctl.report.judge import (
     CameraMount,
     JudgeError,
@@ -122,46 +126,40 @@ def run_once(
         str(work / "rt"),
     ]
     t_wall = time.monotonic()
-    with (work / "sim.log").open("w") as so, (work / "mission.log").open("w") as mo:
-        sim = subprocess.Popen(sim_cmd, stdout=so, stderr=subprocess.STDOUT)
-        agents = None
-        try:
-            ids = list(range(1, n + 1)) + [200]
-            if not rec.wait_for(lambda c: all(c.get((s, "GLOBAL_POSITION_INT"), 0) > 2 for s in ids), 30.0):
-                raise RuntimeError(f"no telemetry from the emulator\n{_tail(work / 'sim.log')}")
-            rec.mark("mission_command")
-            agents = subprocess.Popen(mission_cmd, stdout=mo, stderr=subprocess.STDOUT)
-            # mission start = the mission process is up (its control socket exists): Python's start-up
-            # (imports) took up to 22 s on this shared machine, which is not the controller's time
-            deadline = time.monotonic() + 90.0
-            while not list((work / "rt").glob("*.sock")):
-                if agents.poll() is not None or time.monotonic() > deadline:
-                    raise RuntimeError(f"the mission did not start\n{_tail(work / 'mission.log')}")
-                time.sleep(0.05)
-            rec.mark("mission_start")
-            t_end = None
-            while True:
-                time.sleep(2.0)
-                sim_t = rec.now_s() * speed
-                if sim.poll() is not None or agents.poll() is not None:
-                    raise RuntimeError(
-                        f"{'emulator' if sim.poll() is not None else 'mission'} exited\n"
-                        f"{_tail(work / 'sim.log')}\n{_tail(work / 'mission.log')}"
-                    )
-                if t_end is None and sim_t > 20.0:
-                    try:
-                        r = judge_recording(rec_path, mount=mount, lap_s=lap_s)
-                        if r.formup_s is not None:
-                            t_end = r.formup_s + lap_s + 2.0
-                    except JudgeError:
-                        pass
-                if sim_t >= max_s or (t_end is not None and sim_t >= t_end + 2.0):
-                    break
-        finally:
-            if agents is not None:
-                _stop(agents, 10.0)
-            _stop(sim, 10.0)
-            rec.stop()
+    with (work / "sim.log").open("w") as so, (work / "mission.log").open("w") as mo, tool_run() as procs:
+        procs.own(rec, rec.stop)  # stopped last: after the mission, then the emulator
+        sim = procs.popen(sim_cmd, stdout=so, stderr=subprocess.STDOUT)
+        ids = list(range(1, n + 1)) + [200]
+        if not rec.wait_for(lambda c: all(c.get((s, "GLOBAL_POSITION_INT"), 0) > 2 for s in ids), 30.0):
+            raise RuntimeError(f"no telemetry from the emulator\n{_tail(work / 'sim.log')}")
+        rec.mark("mission_command")
+        agents = procs.popen(mission_cmd, stdout=mo, stderr=subprocess.STDOUT)
+        # mission start = the mission process is up (its control socket exists): Python's start-up
+        # (imports) took up to 22 s on this shared machine, which is not the controller's time
+        deadline = time.monotonic() + 90.0
+        while not list((work / "rt").glob("*.sock")):
+            if agents.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"the mission did not start\n{_tail(work / 'mission.log')}")
+            time.sleep(0.05)
+        rec.mark("mission_start")
+        t_end = None
+        while True:
+            time.sleep(2.0)
+            sim_t = rec.now_s() * speed
+            if sim.poll() is not None or agents.poll() is not None:
+                raise RuntimeError(
+                    f"{'emulator' if sim.poll() is not None else 'mission'} exited\n"
+                    f"{_tail(work / 'sim.log')}\n{_tail(work / 'mission.log')}"
+                )
+            if t_end is None and sim_t > 20.0:
+                try:
+                    r = judge_recording(rec_path, mount=mount, lap_s=lap_s)
+                    if r.formup_s is not None:
+                        t_end = r.formup_s + lap_s + 2.0
+                except JudgeError:
+                    pass
+            if sim_t >= max_s or (t_end is not None and sim_t >= t_end + 2.0):
+                break
     res = judge_recording(rec_path, mount=mount, lap_s=lap_s)
     res.info["wall_s"] = round(time.monotonic() - t_wall, 1)
     res.info["seed"] = seed
@@ -179,13 +177,15 @@ def run_once_px4(work: Path, mount: CameraMount, lap_s: float, overrides: list[s
     sets = tuple((k, yaml.safe_load(v)) for k, _, v in (item.partition("=") for item in overrides))
     f = Px4Flight(dataclasses.replace(FOLLOW_BENCH_PLAN, mount=mount.kind, mission_set=sets), work)
     t_wall = time.monotonic()
-    try:
-        f.start().fly()
-    except AssertionError as exc:
-        raise RuntimeError(str(exc)[:2000]) from None
-    finally:
-        f.close()
-        f.dump()
+    with tool_run() as procs:
+        procs.own(f)  # PX4, the bridge, the mission: also when interrupted while closing below
+        try:
+            f.start().fly()
+        except AssertionError as exc:
+            raise RuntimeError(str(exc)[:2000]) from None
+        finally:
+            f.close()
+            f.dump()
     res = judge_recording(f.recording, mount=mount, lap_s=lap_s)
     stop_s = f.events["stop_t_s"] - f.events["mission_start_t_s"]
     if res.formup_s is None or res.lap_end_s > stop_s:
@@ -224,6 +224,12 @@ def main(argv: list[str] | None = None) -> int:
         sc["vehicles"].update(gimbal=False, gimbal_pitch_deg=args.pitch_deg)
         args.scenario = str(out / "scenario_fixed.yaml")
         Path(args.scenario).write_text(yaml.safe_dump(sc, sort_keys=False))
+    with tool_run(bench=True):  # $SWARM_CTL_BENCH_LOCK over all the runs
+        return _runs(args, out, mount)
+
+
+def _runs(args: argparse.Namespace, out: Path, mount: CameraMount) -> int:
+    """Up to ``--runs`` valid runs (see main), their table and median, written to ``out``."""
     results, starved = [], []
     k = 0
     # a run whose agents lost telemetry (the shared machine starved the emulator) measures the machine,

@@ -8,6 +8,7 @@ links streaming to UDP ports this script binds and drains).  CPU = utime + stime
 on a number.  Without PX4 SITL it says why and measures the emulator alone.
 
 Usage: ``python tools/bench_px4.py [--vehicles N] [--window S]`` (also run by ``make bench``).
+Holds ``$SWARM_CTL_BENCH_LOCK`` when set; stops PX4 and the emulator when interrupted (``tools/_procs.py``).
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from _procs import tool_run  # noqa: E402
 
 from sim_bridge.px4_sitl import Px4Sitl, px4_sitl_missing_reason  # noqa: E402
 from sim_bridge.runner import consecutive_free_udp_ports  # noqa: E402
@@ -81,26 +84,23 @@ class _Sink:
 def measure(n: int, window_s: float, warmup_s: float = 8.0) -> dict:
     out: dict = {"vehicles": n, "window_s": window_s}
     reason = px4_sitl_missing_reason()
-    sitl = None
-    sinks = []
-    emu = None
-    try:
+    with tool_run(bench=True) as procs:
         px4_pids = []
         if reason is None:
-            sitl = Px4Sitl()
+            sitl = procs.own(Px4Sitl())
             ports = sitl.start(n)
             px4_pids = [sitl.running[p.instance].proc.pid for p in ports]
-            sinks.append(_Sink([0], [p.gcs_local for p in ports]))
+            procs.own(_Sink([0], [p.gcs_local for p in ports]))
         else:
             out["px4"] = f"skipped: {reason}"
         # the emulator's offboard remotes base+i and its GCS remote base+n: bound and drained here
         base = consecutive_free_udp_ports(n + 1)
-        sinks.append(_Sink([base + k for k in range(n + 1)]))
-        emu = subprocess.Popen([sys.executable, "-m", "sim_bridge.cli", "run", "--scenario", "ground_start",
-                                "--vehicles", str(n), "--base-port", str(base), "--gcs-port", str(base + n),
-                                "--local-port-base", "0", "--gcs-local-port-base", "0",
-                                "--no-status"], cwd=ROOT, stdin=subprocess.DEVNULL,
-                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        procs.own(_Sink([base + k for k in range(n + 1)]))
+        emu = procs.popen([sys.executable, "-m", "sim_bridge.cli", "run", "--scenario", "ground_start",
+                           "--vehicles", str(n), "--base-port", str(base), "--gcs-port", str(base + n),
+                           "--local-port-base", "0", "--gcs-local-port-base", "0",
+                           "--no-status"], cwd=ROOT, stdin=subprocess.DEVNULL,
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         time.sleep(warmup_s)
         if emu.poll() is not None:
             raise RuntimeError(f"sim-bridge run exited: {emu.stderr.read().decode(errors='replace')[-500:]}")
@@ -113,17 +113,6 @@ def measure(n: int, window_s: float, warmup_s: float = 8.0) -> dict:
         for k in c0:
             out[f"{k}_cpu_pct_per_vehicle"] = 100.0 * (c1[k] - c0[k]) / dt / n
         out["load_avg_1min"] = os.getloadavg()[0]
-    finally:
-        if emu is not None:
-            emu.terminate()
-            try:
-                emu.wait(10)
-            except subprocess.TimeoutExpired:
-                emu.kill()
-        for s in sinks:
-            s.close()
-        if sitl is not None:
-            sitl.close()
     return out
 
 

@@ -3,7 +3,8 @@
 Measures one agent's publication as the bus sends it (GLOBAL_POSITION_INT + FOLLOW_TARGET +
 HEARTBEAT packed by ``SwarmBus._send_many``'s codec) unsigned vs signed, and the receive side
 (pymavlink parse + :class:`swarm_ctl.wire.signing.SignatureCheck`) unsigned vs signed, on the same
-frames. ``python tools/bench_signing.py [--n 20000]``.
+frames. ``python tools/bench_signing.py [--n 20000]`` (holds ``$SWARM_CTL_BENCH_LOCK`` when set, see
+``tools/_procs.py``).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import statistics
 import time
 
 import numpy as np
+from _procs import bench_lock
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.agent.peers import Home, LocalGeodetic, OwnState, encode_own_state, encode_status
@@ -116,4 +118,5 @@ def main(argv: list[str] | None = None) -> None:
 if __name__ == "__main__":
     import sys
 
-    main(sys.argv[1:])
+    with bench_lock():
+        main(sys.argv[1:])

@@ -13,6 +13,7 @@ Each measurement runs in a fresh subprocess (clean RSS, no cross-talk) with the 
 Medians over ``--repeats`` runs are printed. Numbers are measurements, never pass/fail (the
 machine is shared). Usage: ``python tools/bench_sim.py [--repeats 3] [--duration 6] [--streams px4|lean]``
 (``--streams``: the default telemetry set, ``px4`` = PX4 SITL's ≈ 800 messages/s per vehicle).
+Holds ``$SWARM_CTL_BENCH_LOCK`` when set; interrupted, its measurement child stops (``tools/_procs.py``).
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ import subprocess
 import sys
 import textwrap
 from pathlib import Path
+
+from _procs import tool_run
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -85,6 +88,11 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--counts", default="10,50,100", help="vehicle counts held in real time")
     ap.add_argument("--streams", default="px4", choices=("px4", "lean"), help="default telemetry set")
     args = ap.parse_args(argv if argv is not None else [])
+    with tool_run(bench=True):  # subprocess.run kills its child on the KeyboardInterrupt
+        return _measure(args)
+
+
+def _measure(args: argparse.Namespace) -> dict:
     results: dict = {"real_time": {}, "free_run": {}, "rss": {}}
     load0 = os.getloadavg()[0]
     print(

@@ -5,8 +5,8 @@ full default set to them); ``sim-bridge run --vehicles N`` (default ``px4_sitl``
 stream set on both links) with a client socket on each of its remote ports (drained by a thread).
 CPU = utime + stime of the process (all threads) over the window, from ``/proc/<pid>/stat``; RSS
 from ``/proc/<pid>/status``; the emulator's telemetry on-time fraction from its exit summary.
-Medians of ``--repeats`` runs (PX4 measured that often too). Run under
-``flock /work/wt/heavy.lock``:
+Medians of ``--repeats`` runs (PX4 measured that often too). With ``SWARM_CTL_BENCH_LOCK=FILE`` it
+holds that benchmark lock for the run; interrupted, it stops PX4 and the emulator (``tools/_procs.py``):
 
     .venv/bin/python tools/bench_vs_px4.py [--vehicles 20,50,100] [--streams px4,lean] \
         [--repeats 3] [--window 20]
@@ -31,6 +31,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from _procs import Children, tool_run  # noqa: E402
+
 from sim_bridge.conformance import Target, _open_session  # noqa: E402
 
 TICK = os.sysconf("SC_CLK_TCK")
@@ -54,10 +56,10 @@ async def measure(pid: int, window_s: float) -> tuple[float, float]:
     return 100 * (cpu_s(pid) - c0) / (time.monotonic() - t0), rss_mb(pid)
 
 
-async def px4(window_s: float) -> tuple[float, float]:
+async def px4(window_s: float, procs: Children) -> tuple[float, float]:
     from sim_bridge.px4_sitl import Px4Sitl
 
-    with Px4Sitl() as sitl:
+    with procs.own(Px4Sitl()) as sitl:
         p = (await asyncio.to_thread(sitl.start, 1))[0]
         s = await _open_session(Target(("127.0.0.1", p.api_local), ("127.0.0.1", p.gcs_local), p.system_id))
         try:
@@ -103,7 +105,7 @@ class Sinks:
             s.close()
 
 
-async def emulator(n: int, window_s: float, streams: str) -> tuple[float, float, float]:
+async def emulator(n: int, window_s: float, streams: str, procs: Children) -> tuple[float, float, float]:
     from sim_bridge.runner import consecutive_free_udp_ports
 
     # one block: offboard remotes (n), the shared GCS remote (1), offboard locals (n), GCS locals (n)
@@ -129,7 +131,7 @@ async def emulator(n: int, window_s: float, streams: str) -> tuple[float, float,
         str(gr),
         "--no-status",
     ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    proc = procs.popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         await asyncio.sleep(6.0)  # start-up (imports, bind), then a steady state
         cpu, rss = await measure(proc.pid, window_s)
@@ -153,15 +155,20 @@ def main(argv: list[str] | None = None) -> int:
     profiles = args.streams.split(",")
     if not set(profiles) <= {"px4", "lean"}:
         ap.error("--streams: px4 and/or lean")
+    with tool_run(bench=True) as procs:
+        return _measure(args, counts, profiles, procs)
+
+
+def _measure(args: argparse.Namespace, counts: list[int], profiles: list[str], procs: Children) -> int:
     print(f"load average at start: {os.getloadavg()[0]:.2f}")
-    px = [asyncio.run(px4(args.window)) for _ in range(args.repeats)]
+    px = [asyncio.run(px4(args.window, procs)) for _ in range(args.repeats)]
     p_cpu, p_rss = statistics.median(c for c, _ in px), statistics.median(r for _, r in px)
     print(f"PX4 SITL, 1 instance: runs {', '.join(f'{c:.1f}' for c, _ in px)} % of a core "
           f"-> median {p_cpu:.1f} %, {p_rss:.1f} MB")
     rows = []
     for streams in profiles:
         for n in counts:
-            runs = [asyncio.run(emulator(n, args.window, streams)) for _ in range(args.repeats)]
+            runs = [asyncio.run(emulator(n, args.window, streams, procs)) for _ in range(args.repeats)]
             cpu = statistics.median(r[0] for r in runs)
             rss = statistics.median(r[1] for r in runs)
             on_time = statistics.median(r[2] for r in runs)

@@ -7,6 +7,8 @@ The mission of ``tests/integration/test_px4_sitl.py`` (3 vehicles, figure-eight 
 same target, same occlusion; ``vehicles.gimbal`` false for the fixed mount).  One JSON line per run.
 
 Usage: ``python tools/fly_px4.py --backend px4 emulator --mount fixed gimbal [--out DIR]``
+(real time: holds ``$SWARM_CTL_BENCH_LOCK`` when set; interrupted, it stops PX4, the emulator, the bridge
+and the mission it started, ``tools/_procs.py``).
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _procs import Children, tool_run  # noqa: E402
+
 from tests.integration.px4_flight import FlightPlan, Px4Flight, summary  # noqa: E402
 
 
@@ -30,11 +34,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=None, help="keep recordings and logs here (default: a temp dir)")
     args = ap.parse_args(argv)
     out = Path(args.out or tempfile.mkdtemp(prefix="fly-px4-"))
+    with tool_run(bench=True) as procs:
+        _fly_all(args, out, procs)
+    print(f"recordings in {out}")
+    return 0
+
+
+def _fly_all(args: argparse.Namespace, out: Path, procs: Children) -> None:
     for backend in args.backend:
         for mount in args.mount:
             work = out / f"{backend}-{mount}"
             work.mkdir(parents=True, exist_ok=True)
-            f = Px4Flight(FlightPlan(mount=mount, backend=backend), work)
+            f = procs.own(Px4Flight(FlightPlan(mount=mount, backend=backend), work))
             try:
                 f.start().fly()
                 f.close()
@@ -46,8 +57,6 @@ def main(argv: list[str] | None = None) -> int:
                 f.dump()
             print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}),
                   flush=True)
-    print(f"recordings in {out}")
-    return 0
 
 
 if __name__ == "__main__":

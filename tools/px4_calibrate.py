@@ -9,6 +9,7 @@ vehicle's own LOCAL_POSITION_NED / ATTITUDE (time_boot_ms) are recorded at 10 Hz
 
 ``tests/integration/test_sim_calibration.py`` flies the same steps on the emulator (4× real time)
 and asserts the metrics against the recorded PX4 values (:func:`sim_bridge.conformance.step_metrics`).
+Real time: holds ``$SWARM_CTL_BENCH_LOCK`` when set; interrupted, it stops PX4 (``tools/_procs.py``).
 """
 
 from __future__ import annotations
@@ -23,14 +24,16 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from _procs import Children, tool_run  # noqa: E402
+
 from sim_bridge.conformance import STEP_DATA_PATH as DATA  # noqa: E402
 from sim_bridge.conformance import Target, record_steps, record_steps_on_emulator, step_metrics  # noqa: E402
 
 
-async def on_px4() -> dict:
+async def on_px4(procs: Children) -> dict:
     from sim_bridge.px4_sitl import Px4Sitl
 
-    with Px4Sitl() as sitl:
+    with procs.own(Px4Sitl()) as sitl:
         p = (await asyncio.to_thread(sitl.start, 1))[0]
         return await record_steps(Target(("127.0.0.1", p.api_local), None, p.system_id))
 
@@ -40,8 +43,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--record", action="store_true", help="fly PX4 SITL and write the data file")
     ap.add_argument("--speed", type=float, default=2.0, help="emulator speed for the comparison")
     args = ap.parse_args(argv)
+    with tool_run(bench=True) as procs:
+        return _run(args, procs)
+
+
+def _run(args: argparse.Namespace, procs: Children) -> int:
     if args.record:
-        rec = asyncio.run(on_px4())
+        rec = asyncio.run(on_px4(procs))
         rec["command"] = "python tools/px4_calibrate.py --record"
         rec["metrics"] = step_metrics(rec)
         DATA.write_text(json.dumps(rec, separators=(",", ":")) + "\n")

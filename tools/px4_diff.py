@@ -5,6 +5,7 @@
 
 Prints "agreement: n / N items" and every item that differs with both values (``--all``: also the
 agreeing ones). Items the reference marks unstable (two PX4 runs disagreed) are not compared.
+Holds ``$SWARM_CTL_BENCH_LOCK`` when set; SIGTERM stops it as Ctrl-C does, PX4 included (``tools/_procs.py``).
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+
+from _procs import tool_run  # noqa: E402
 
 from sim_bridge import conformance as C  # noqa: E402
 
@@ -32,8 +35,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     ref = C.load_reference(args.reference)
     unstable = set(ref.get("unstable", ()))
-    px4 = asyncio.run(C.observe_px4(ref["groups"])) if args.live else ref["observations"]
-    emu = asyncio.run(C.observe_emulator(ref["groups"]))
+    with tool_run(bench=True):  # observe_px4 stops its PX4 on the way out (a `with Px4Sitl()`)
+        px4 = asyncio.run(C.observe_px4(ref["groups"])) if args.live else ref["observations"]
+        emu = asyncio.run(C.observe_emulator(ref["groups"]))
     rows = C.compare(px4, emu, unstable)
     print(C.report(rows))
     if args.all:

@@ -6,6 +6,8 @@ Runs every probe group of :mod:`sim_bridge.conformance` on freshly booted PX4 SI
 (PX4's listed parameters with types and defaults). About 5 minutes on a 2-core machine.
 
     .venv/bin/python tools/px4_reference.py [--runs 2] [--params] [--out tests/data/px4_reference.json]
+
+Holds ``$SWARM_CTL_BENCH_LOCK`` when set; interrupted (SIGTERM as Ctrl-C), it stops PX4 (``tools/_procs.py``).
 """
 
 from __future__ import annotations
@@ -20,12 +22,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from _procs import Children, tool_run  # noqa: E402
+
 from sim_bridge import conformance as C  # noqa: E402
 from sim_bridge.px4_sitl import Px4Sitl, find_px4_sitl_dir, px4_sitl_missing_reason  # noqa: E402
 
 
-async def _params() -> list:
-    with Px4Sitl() as sitl:
+async def _params(procs: Children) -> list:
+    with procs.own(Px4Sitl()) as sitl:
         p = (await asyncio.to_thread(sitl.start, 1))[0]
         return await C.dump_params(C.Target(("127.0.0.1", p.api_local), None, p.system_id))
 
@@ -41,6 +45,11 @@ def main(argv: list[str] | None = None) -> int:
     if reason:
         print(f"px4_reference: {reason}", file=sys.stderr)
         return 2
+    with tool_run(bench=True) as procs:
+        return _record(args, procs)
+
+
+def _record(args: argparse.Namespace, procs: Children) -> int:
     groups = args.groups.split(",")
     runs = [asyncio.run(C.observe_px4(groups)) for _ in range(args.runs)]
     obs = runs[0]
@@ -69,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     args.out.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"{len(obs)} items, {len(unstable)} unstable between runs -> {args.out}")
     if args.params:
-        rows = asyncio.run(_params())
+        rows = asyncio.run(_params(procs))
         path = ROOT / "sim_bridge" / "data" / "px4_params.json"
         path.write_text(json.dumps(rows, separators=(",", ":")) + "\n")
         print(f"{len(rows)} parameters -> {path}")

@@ -11,7 +11,10 @@ One offboard flight, hovering with zero velocity, ATTITUDE (yaw, yawspeed at 50 
 Per segment it prints the measured yaw-rate gain and lag (fit of ψ̇ to a delayed, scaled ψ̇_sp by
 least squares over 0–0.5 s delays) and the RMS yaw error against the integrated setpoint.
 
-    flock /work/wt/heavy.lock .venv/bin/python tools/px4_yaw_response.py [--emulator] [--out FILE]
+    SWARM_CTL_BENCH_LOCK=/path/to/lock .venv/bin/python tools/px4_yaw_response.py [--emulator] [--out FILE]
+
+Real time: with ``SWARM_CTL_BENCH_LOCK`` set it holds that benchmark lock for the flight; interrupted,
+it stops PX4 (``tools/_procs.py``).
 """
 
 from __future__ import annotations
@@ -28,6 +31,8 @@ from pymavlink.dialects.v20 import common as M
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+
+from _procs import Children, tool_run  # noqa: E402
 
 from sim_bridge.conformance import Session, Target, _open_session  # noqa: E402
 
@@ -135,10 +140,10 @@ def analyse(rec: dict) -> list[dict]:
     return res
 
 
-async def on_px4() -> dict:
+async def on_px4(procs: Children) -> dict:
     from sim_bridge.px4_sitl import Px4Sitl
 
-    with Px4Sitl() as sitl:
+    with procs.own(Px4Sitl()) as sitl:
         p = (await asyncio.to_thread(sitl.start, 1))[0]
         s = await _open_session(Target(("127.0.0.1", p.api_local), None, p.system_id))
         try:
@@ -171,7 +176,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.analyse:
         rec = json.loads(args.analyse.read_text())
     else:
-        rec = asyncio.run(on_emulator() if args.emulator else on_px4())
+        with tool_run(bench=True) as procs:
+            rec = asyncio.run(on_emulator() if args.emulator else on_px4(procs))
         if args.out:
             args.out.write_text(json.dumps(rec, separators=(",", ":")) + "\n")
     for row in analyse(rec):

@@ -8,7 +8,9 @@
         --steps 300 --save-runs                            # emulator + agents over MAVLink, real time
 
 Writes runs.csv (one row per run), table.csv / table.md (mean ± std over seeds per N) and
-errors_vs_n_*.png / coverage_vs_n_*.png into --out (default runs/sweep-<UTC stamp>).
+errors_vs_n_*.png / coverage_vs_n_*.png into --out (default runs/sweep-<UTC stamp>). SIGTERM stops a
+sweep as Ctrl-C does (the emulated runners stop their emulator and agents); a sweep through an emulated
+runner (real time) holds ``$SWARM_CTL_BENCH_LOCK`` when set (``tools/_procs.py``).
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+
+from _procs import tool_run
 
 from swarm_ctl.cli import run_sweep
 from swarm_ctl.report.sweep import add_arguments
@@ -29,7 +33,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    return run_sweep(args)
+    with tool_run(bench=args.runner != "sim"):
+        return run_sweep(args)
 
 
 if __name__ == "__main__":
