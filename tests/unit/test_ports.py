@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import socket
 
 import pytest
@@ -72,6 +73,10 @@ def test_no_consecutive_run_across_a_gap(monkeypatch):
 def test_free_udp_ports_can_be_bound_and_differ_between_calls():
     a, b = free_udp_ports(2), free_udp_ports(1)
     assert not set(a) & set(b)
+    # from this worker's own slice (the whole window outside xdist)
+    env = os.environ
+    mine = worker_slice(env.get("PYTEST_XDIST_WORKER"), int(env.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+    assert set(a + b) <= set(mine)
     for p in a + b:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", p))
