@@ -192,9 +192,11 @@ def tool_run(*, bench: bool = False, grace_s: float = 10.0) -> Iterator[Children
     main = threading.current_thread() is threading.main_thread()
     with bench_lock() if bench else contextlib.nullcontext():
         saved = {s: signal.getsignal(s) for s in (signal.SIGINT, *_FORWARDED)} if main else {}
+        saved = {s: h for s, h in saved.items() if h is not None}  # None: set outside Python, left alone
         if main:
             for s in _FORWARDED:
-                signal.signal(s, _as_sigint)
+                if s in saved:
+                    signal.signal(s, _as_sigint)
         procs = Children(grace_s)
         try:
             yield procs
