@@ -9,6 +9,8 @@ About 5 minutes on a 2-core machine.
 
     .venv/bin/python tools/px4_reference.py [--runs 2] [--params]
         [--out sim_bridge/conformance/data/px4_reference.json]
+
+Holds ``$SWARM_CTL_BENCH_LOCK`` when set; interrupted (SIGTERM as Ctrl-C), it stops PX4 (``tools/_procs.py``).
 """
 
 from __future__ import annotations
@@ -23,14 +25,16 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from _procs import Children, tool_run  # noqa: E402
+
 from sim_bridge.conformance.groups import GROUPS, dump_params, observe_px4  # noqa: E402
 from sim_bridge.conformance.reference import REFERENCE_PATH  # noqa: E402
 from sim_bridge.conformance.session import Target  # noqa: E402
 from sim_bridge.px4_sitl import Px4Sitl, find_px4_sitl_dir, px4_sitl_missing_reason  # noqa: E402
 
 
-async def _params() -> list:
-    with Px4Sitl() as sitl:
+async def _params(procs: Children) -> list:
+    with procs.own(Px4Sitl()) as sitl:
         p = (await asyncio.to_thread(sitl.start, 1))[0]
         return await dump_params(Target(("127.0.0.1", p.api_local), None, p.system_id))
 
@@ -47,6 +51,11 @@ def main(argv: list[str] | None = None) -> int:
     if reason:
         print(f"px4_reference: {reason}", file=sys.stderr)
         return 2
+    with tool_run(bench=True) as procs:
+        return _record(args, procs)
+
+
+def _record(args: argparse.Namespace, procs: Children) -> int:
     groups = args.groups.split(",")
     runs = [asyncio.run(observe_px4(groups)) for _ in range(args.runs)]
     obs = runs[0]
@@ -75,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     args.out.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"{len(obs)} items, {len(unstable)} unstable between runs -> {args.out}")
     if args.params:
-        rows = asyncio.run(_params())
+        rows = asyncio.run(_params(procs))
         path = ROOT / "sim_bridge" / "autopilot" / "data" / "px4_params.json"
         path.write_text(json.dumps(rows, separators=(",", ":")) + "\n")
         print(f"{len(rows)} parameters -> {path}")

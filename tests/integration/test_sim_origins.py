@@ -11,10 +11,11 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from sim_bridge.conformance.probe_client import ProbeClient
-from sim_bridge.ports import PortPlan, consecutive_free_udp_ports
+from sim_bridge.ports import PortPlan
 from sim_bridge.runner import RunnerConfig, SimRunner
 from sim_bridge.scenario import resolve_scenario
 from swarm_ctl.geometry.frames import geodetic_to_ned
+from tests.ports import free_udp_ports
 from tests.support import run_async
 
 
@@ -63,7 +64,7 @@ async def _state(sim: SimRunner, i: int) -> dict:
 @pytest.mark.timeout(30)
 @run_async(25.0)
 async def test_each_vehicle_reports_about_its_own_origin():
-    base = consecutive_free_udp_ports(3)
+    base = free_udp_ports(3)[0]
     cfg = RunnerConfig(
         scenario=resolve_scenario("px4_sitl"),
         speed=2.0,
