@@ -183,8 +183,15 @@ class VehicleAgent:
             "neighbours": list(self._neighbour_ids), "target": est,
             "failsafe_events": self.failsafe.history[-5:], "error": self.error, "end_result": self.end_result,
             "setpoints": self.stats.setpoints, "detections": self.stats.detections,
-            "loop": self.loop_summary(),
+            "loop": self.loop_summary(), "wire": self._wire_summary(),
         }
+
+    def _wire_summary(self) -> dict[str, Any] | None:
+        """The link's bytes/s, needed streams' rates (and which the link cannot carry), connection."""
+        try:
+            return self.link.health_summary()
+        except (LinkError, AttributeError):  # not started, or a backend without the counters
+            return None
 
     def loop_summary(self, recent_s: float = RECENT_WINDOW_S) -> dict[str, Any]:
         """Control-loop timing (:meth:`LoopTiming.summary`)."""

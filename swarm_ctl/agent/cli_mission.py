@@ -229,9 +229,32 @@ def _fmt_vehicle(v: dict) -> str:
     if sig:
         rej = sum((sig.get("rejected_by_reason") or {}).values())
         line += f" link signing {'verified' if sig.get('verified') else 'NOT verified'} (rejected {rej})"
+    wire = _fmt_wire(v.get("wire"))
+    if wire:
+        line += f"\n{'':<12} {wire}"
     if v.get("error"):
         line += f"\n{'':<12} error: {v['error']}"
     return line
+
+
+def _fmt_wire(w: dict | None) -> str:
+    """``link tcpout 5.7/0.4 kB/s in/out, LOCAL_POSITION_NED 29.8 Hz ATTITUDE 30.1 Hz; connected (…)``,
+    and what the link cannot carry, said plainly."""
+    if not w:
+        return ""
+    rates = " ".join(f"{k} {hz:g} Hz" for k, hz in (w.get("streams_hz") or {}).items())
+    out = (f"link {w.get('transport', '?')} {w.get('bytes_in_s', 0) / 1000:.1f}/"
+           f"{w.get('bytes_out_s', 0) / 1000:.1f} kB/s in/out" + (f", {rates}" if rates else ""))
+    conn = w.get("connection")
+    if conn:
+        state = "connected" if conn.get("connected") else "NOT connected"
+        out += (f"; {state} ({conn.get('connects', 0)} connect(s), {conn.get('disconnects', 0)} drop(s)"
+                + (f", last: {conn['last_error']}" if conn.get("last_error") else "") + ")")
+    starved = w.get("starved") or {}
+    if starved:
+        what = ", ".join(f"{k} {got:g} of {want:g} Hz" for k, (got, want) in starved.items())
+        out += f"; THE LINK CANNOT CARRY WHAT THE AGENT NEEDS: {what}"
+    return out
 
 
 def _fmt_bus(b: dict) -> str:
