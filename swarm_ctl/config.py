@@ -202,7 +202,7 @@ class EstimatorConfig(_Section):
         "cv", description="'cv' = constant velocity [p, v] driven by white acceleration (accel_noise_m_s2); "
         "'ca' = constant acceleration [p, v, a] driven by white jerk (jerk_noise_m_s3), which follows a "
         "smoothly curving target without the CV model's lag and passes less detection noise into the "
-        "velocity (swarm_ctl.estimation.target_ukf)")
+        "velocity (swarm_ctl.estimation.motion)")
     pixel_noise_px: float = Field(2.0, gt=0, description="1-σ detection noise")
     accel_noise_m_s2: float = Field(
         3.0, gt=0, description="'cv': white-acceleration process noise density (also propagates the "

@@ -209,7 +209,8 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
 
     ukfs = []
     if estimator == "ukf":
-        from swarm_ctl.estimation.target_ukf import CameraObservation, TargetUKF
+        from swarm_ctl.estimation.observation import CameraObservation
+        from swarm_ctl.estimation.target_ukf import TargetUKF
 
         v0 = np.asarray(sc.target_velocity(0.0), dtype=float) if st0 is None else st0[1]
         for _ in range(N):

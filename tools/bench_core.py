@@ -14,7 +14,8 @@ import time
 import numpy as np
 
 from swarm_ctl.control.ibvs import compute_command
-from swarm_ctl.estimation.target_ukf import CameraObservation, TargetUKF
+from swarm_ctl.estimation.observation import CameraObservation
+from swarm_ctl.estimation.target_ukf import TargetUKF
 from swarm_ctl.geometry.frames import ned_to_camera, rot_ned_from_camera
 from swarm_ctl.sim import paper_core_config, run_paper_case
 

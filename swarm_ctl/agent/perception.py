@@ -36,14 +36,14 @@ from swarm_ctl.agent.peers import SwarmBus
 from swarm_ctl.agent.stats import AgentStats
 from swarm_ctl.config import EstimatorConfig, MissionConfig
 from swarm_ctl.errors import SwarmCtlError
-from swarm_ctl.estimation.target_ukf import (
+from swarm_ctl.estimation.observation import (
     CameraObservation,
-    TargetEstimate,
-    TargetUKF,
     ground_point_pixel,
     observation_ray_ned,
     ray_observation,
 )
+from swarm_ctl.estimation.results import TargetEstimate
+from swarm_ctl.estimation.target_ukf import TargetUKF
 from swarm_ctl.geometry.camera import PinholeCamera
 from swarm_ctl.geometry.frames import rot_ned_from_camera
 

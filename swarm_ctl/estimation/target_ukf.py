@@ -1,53 +1,15 @@
-"""Target estimator: an unscented Kalman filter (filterpy) on pixel detections from known-pose cameras.
+"""The target filter: an unscented Kalman filter (filterpy) on pixel detections from known-pose cameras.
 
-State (NED, m, m/s and m/s²)::
+:class:`TargetUKF` is what the agent holds: it predicts with a motion model
+(:mod:`swarm_ctl.estimation.motion`), screens and groups the detections
+(:mod:`swarm_ctl.estimation.observation`), applies each group as one stacked update with per-camera
+gating and fuses neighbours' estimates (:mod:`swarm_ctl.estimation.fusion`), and reports what it did
+(:mod:`swarm_ctl.estimation.results`).
 
-    x = [n, e, d, v_n, v_e, v_d]                      motion_model 'cv' (6)
-    x = [n, e, d, v_n, v_e, v_d, a_n, a_e, a_d]       motion_model 'ca' (9)
-
-Process model 'cv' — constant velocity driven by continuous white acceleration of power spectral
-density ``q = σ_a²`` per axis (``σ_a = EstimatorConfig.accel_noise_m_s2``)::
-
-    x(t+Δt) = F x(t),   F = [[I, Δt·I], [0, I]]
-    Q(Δt)   = q · [[Δt³/3 · I, Δt²/2 · I], [Δt²/2 · I, Δt · I]]
-
-Process model 'ca' — constant acceleration driven by continuous white jerk, ``q = σ_j²``
-(``σ_j = jerk_noise_m_s3``)::
-
-    F = [[I, Δt·I, Δt²/2·I], [0, I, Δt·I], [0, 0, I]]
-    Q = q · [[Δt⁵/20, Δt⁴/8, Δt³/6], [Δt⁴/8, Δt³/3, Δt²/2], [Δt³/6, Δt²/2, Δt]] ⊗ I
-
-A car on a curving road changes its acceleration slowly: the CA model follows it without the CV
-model's lag, and its velocity — an integral of the estimated acceleration — carries much less
-detection noise (a figure-eight at 3.5–7.4 m/s, 3 cameras at 10 Hz: velocity jitter at
-0.25–0.9 Hz ≈ 3× lower than CV with σ_a = 3, docs/EST.md).  What neighbours share stays
-``[p, v]`` (FOLLOW_TARGET); a 9-state filter fuses it on its ``[p, v]`` block
-(:func:`partial_covariance_intersection`).
-
-Why constant velocity: a ground vehicle's acceleration is unknown and bounded; the CV model with
-white-acceleration noise is the standard minimal model that still estimates the velocity the
-controller feeds forward (the paper's ``V_q``), and its continuous-time Q stays consistent for the
-variable Δt of a dropout.  Caveat: the paper's test target *accelerates* hard
-(``v_q = [|t sin t|, |t cos t|, 0]``: speed = t, ‖a‖ up to ≈ t m/s²), which no CV tuning follows
-well — with 2 px noise at 10 Hz and 100 m range the velocity error over t = 6…20 s is ≈ 4 m/s RMS
-for any ``σ_a`` in 3…30 m/s² (small σ_a lags, large σ_a passes noise), while position stays < 1 m
-RMS (docs/EST.md); expect the velocity feed-forward to be noisy/lagging there.  When the target
-moves as the model assumes, the filter is consistent (NEES test in tests/unit/test_ukf.py).
-
-Measurement — the detection's pixel centre in each camera ``k`` with known pose
-(``c_k`` = camera position NED, ``R_NC,k`` from :func:`swarm_ctl.geometry.frames.rot_ned_from_camera`)::
-
-    p_C = R_NCᵀ (p − c)                       (frames.ned_to_camera)
-    z_k = [u, v] = π(p_C)                     (geometry.camera.PinholeCamera.project_many)
-    R_k = σ_px² I₂
-
-where ``p`` is the *detected* point ``p = [n, e, d] − [0, 0, h]``, ``h = detection_height_m`` above the
-target's ground point (a detector reports a box's centre, ≈ half its height up; the ground prior
-stays on the state's ``d``, so the state is the ground point a GPS on the target would report).
-
-Several cameras in one update are stacked: ``z = [z_1, …, z_K, (d_ground)]``, ``R = blkdiag(R_k, σ_g²)``.
-The optional ground prior is the pseudo-measurement ``d = ground_down_m`` with ``σ_g = ground_sigma_m``
-(the target is on the ground plane); it gives a single camera its range.
+State ``x = [p, v]`` (6, motion_model 'cv') or ``[p, v, a]`` (9, 'ca'), NED, m, m/s, m/s².  The
+sigma points are filterpy's Merwe scaled points, generated and propagated in one matrix product each
+(the motion models are linear); the measurement update is done here rather than by filterpy's
+``update`` so that cameras can be gated one by one inside a stacked update.
 
 Per-camera Mahalanobis gating uses the 2×2 diagonal block ``S_k`` of the joint innovation
 covariance (which equals the single-camera innovation covariance because R is block diagonal)::
@@ -59,8 +21,6 @@ image, predictions behind the camera (``behind_camera``; ``depth_uncertain`` whe
 sigma-point spread is behind it, i.e. the uncertainty is of the order of the range) and gated
 outliers are rejected and listed with a reason in the :class:`UpdateResult`.  Caller bugs (wrong
 shapes, time running backwards) raise :class:`~swarm_ctl.errors.EstimatorError`.
-
-Decentralised fusion of neighbours' estimates: :func:`covariance_intersection`.
 """
 
 from __future__ import annotations
@@ -68,37 +28,43 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from functools import partial
 
 import numpy as np
-from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter, unscented_transform
-from scipy.linalg import eigh
-from scipy.linalg.lapack import dposv, dpotrf
-from scipy.optimize import minimize_scalar
+from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+from scipy.linalg.lapack import dpotrf
 
 from swarm_ctl.config import EstimatorConfig
 from swarm_ctl.errors import DegenerateGeometry, EstimatorError
-from swarm_ctl.geometry.camera import MIN_DEPTH_M, PinholeCamera
-from swarm_ctl.geometry.frames import ned_to_camera
+from swarm_ctl.estimation.checks import check_cov, check_vec
+from swarm_ctl.estimation.fusion import (
+    camera_mahalanobis2,
+    covariance_intersection,
+    innovation,
+    kalman_update,
+    partial_covariance_intersection,
+)
+from swarm_ctl.estimation.motion import DIM_X, DIM_X_CA, cv_transition, kinematic_model, kinematic_predict
+from swarm_ctl.estimation.observation import (
+    CameraObservation,
+    position_from_observations,
+    project_sigma_points,
+)
+from swarm_ctl.estimation.results import (
+    REASON_BEHIND_CAMERA,
+    REASON_DEPTH_UNCERTAIN,
+    REASON_FUTURE,
+    REASON_GATED,
+    REASON_NONFINITE,
+    REASON_NOT_INITIALISED,
+    REASON_OUTSIDE_IMAGE,
+    REASON_STALE,
+    Rejection,
+    TargetEstimate,
+    UpdateResult,
+)
+from swarm_ctl.geometry.camera import PinholeCamera
 
 log = logging.getLogger(__name__)
-
-DIM_X = 6      # [p, v]: the CV state and what neighbours share
-DIM_X_CA = 9   # [p, v, a]
-
-#: Rejection reasons (machine-readable tags in :class:`Rejection`).
-REASON_NONFINITE = "nonfinite"
-REASON_STALE = "stale"
-REASON_FUTURE = "future"
-REASON_OUTSIDE_IMAGE = "outside_image"
-REASON_BEHIND_CAMERA = "behind_camera"
-REASON_DEPTH_UNCERTAIN = "depth_uncertain"
-REASON_GATED = "gated"
-REASON_NOT_INITIALISED = "not_initialised"
-
-#: Initial horizontal position sigma at most this fraction of the distance to the nearest camera.
-INIT_SIGMA_RANGE_FRACTION = 0.25
 
 #: Observations whose time stamps differ by less than this are processed as one stacked update.
 _SAME_TIME_S = 1e-6
@@ -140,332 +106,11 @@ class _VectorisedSigmaPoints(MerweScaledSigmaPoints):
         return np.concatenate([x[None, :], x + U, x - U])
 
 
-@dataclass(frozen=True, slots=True, eq=False)
-class CameraObservation:
-    """One detection: pixel centre ``uv_px`` (2,) seen by a camera at ``cam_pos_ned_m`` (3,) with
-    attitude ``R_NC`` (3, 3) (camera -> NED) at time ``t_s``; ``sigma_px`` overrides the configured
-    pixel noise (1-σ, px).
-
-    Shapes are checked here (:class:`EstimatorError`); non-finite *values* are accepted and later
-    rejected by the filter with reason ``"nonfinite"``.
-    """
-
-    uv_px: np.ndarray
-    cam_pos_ned_m: np.ndarray
-    R_NC: np.ndarray
-    t_s: float
-    sigma_px: float | None = None
-    _finite: bool = field(init=False, repr=False, default=False)
-
-    def __post_init__(self) -> None:
-        for name, shape in (("uv_px", (2,)), ("cam_pos_ned_m", (3,)), ("R_NC", (3, 3))):
-            try:
-                arr = np.array(getattr(self, name), dtype=float)  # a private copy: frozen means frozen
-            except (TypeError, ValueError) as exc:
-                raise EstimatorError(f"CameraObservation.{name} is not numeric: {exc}") from None
-            if arr.shape != shape:
-                raise EstimatorError(f"CameraObservation.{name} must have shape {shape}, got {arr.shape}")
-            arr.flags.writeable = False
-            object.__setattr__(self, name, arr)
-        try:
-            object.__setattr__(self, "t_s", float(self.t_s))
-        except (TypeError, ValueError):
-            raise EstimatorError(f"CameraObservation.t_s must be a number, got {self.t_s!r}") from None
-        if self.sigma_px is not None:
-            s = float(self.sigma_px)
-            if not s > 0:  # also catches NaN
-                raise EstimatorError(f"CameraObservation.sigma_px must be > 0, got {self.sigma_px!r}")
-            object.__setattr__(self, "sigma_px", s)
-
-        # a sum of floats is finite iff every term is (inf − inf = nan); huge values count as non-finite
-        total = float(self.uv_px.sum() + self.cam_pos_ned_m.sum() + self.R_NC.sum()) + self.t_s
-        object.__setattr__(self, "_finite", math.isfinite(total))
-
-    def finite(self) -> bool:
-        """True if every value (pixels, pose, time) is finite."""
-        return self._finite
-
-
-@dataclass(frozen=True, slots=True)
-class Rejection:
-    """Observation ``index`` (position in the sequence given to :meth:`TargetUKF.update`) was not used."""
-
-    index: int
-    reason: str
-    detail: str = ""
-
-
-@dataclass(frozen=True, slots=True)
-class UpdateResult:
-    """Outcome of :meth:`TargetUKF.update`.
-
-    ``accepted``: indices used; ``rejected``: the others, with reasons; ``mahalanobis2``: the gate
-    statistic d² per index where it was computed (accepted and gated observations);
-    ``initialised_now``: the filter was initialised from these observations (they were consumed
-    by the initialisation, not applied as a measurement update); ``ground_prior``: the ground
-    pseudo-measurement was applied.
-    """
-
-    t_s: float
-    accepted: tuple[int, ...] = ()
-    rejected: tuple[Rejection, ...] = ()
-    mahalanobis2: dict[int, float] = field(default_factory=dict)
-    initialised_now: bool = False
-    ground_prior: bool = False
-
-    @property
-    def reasons(self) -> dict[int, str]:
-        """``{index: reason}`` of the rejected observations."""
-        return {r.index: r.reason for r in self.rejected}
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class TargetEstimate:
-    """Snapshot of the estimate at ``t_s``: ``mean`` (6,) = [p_ned_m, v_ned_m_s] or (9,) with the
-    acceleration, ``cov`` (n, n)."""
-
-    t_s: float
-    mean: np.ndarray
-    cov: np.ndarray
-
-    @property
-    def pos_ned_m(self) -> np.ndarray:
-        return self.mean[:3]
-
-    @property
-    def vel_ned_m_s(self) -> np.ndarray:
-        return self.mean[3:6]
-
-
-# --- pure model functions -------------------------------------------------------------------------
-def cv_transition(dt_s: float) -> np.ndarray:
-    """``F(Δt) = [[I, Δt I], [0, I]]`` (6, 6)."""
-    F = np.eye(DIM_X)
-    F[0, 3] = F[1, 4] = F[2, 5] = dt_s
-    return F
-
-
-def _kron_i3(block: list[list[float]]) -> np.ndarray:
-    """``B ⊗ I₃`` (9, 9) of a 3 × 3 ``block``: three strided writes (``np.kron`` costs ≈ 10× more,
-    and CA prediction builds two of these per predict)."""
-    b = np.asarray(block, float)
-    out = np.zeros((9, 9))
-    for k in range(3):
-        out[k::3, k::3] = b
-    return out
-
-
-def ca_transition(dt_s: float) -> np.ndarray:
-    """``F(Δt) = [[I, Δt I, Δt²/2 I], [0, I, Δt I], [0, 0, I]]`` (9, 9)."""
-    return _kron_i3([[1.0, dt_s, 0.5 * dt_s**2], [0.0, 1.0, dt_s], [0.0, 0.0, 1.0]])
-
-
-def ca_process_noise(dt_s: float, jerk_noise_m_s3: float) -> np.ndarray:
-    """``Q = σ_j² [[Δt⁵/20, Δt⁴/8, Δt³/6], [Δt⁴/8, Δt³/3, Δt²/2], [Δt³/6, Δt²/2, Δt]] ⊗ I`` (9, 9),
-    continuous white jerk."""
-    t, q = dt_s, jerk_noise_m_s3**2
-    return _kron_i3([[q * t**5 / 20, q * t**4 / 8, q * t**3 / 6], [q * t**4 / 8, q * t**3 / 3, q * t**2 / 2],
-                     [q * t**3 / 6, q * t**2 / 2, q * t]])
-
-
-_Q_PP = np.kron(np.array([[1.0, 0.0], [0.0, 0.0]]), np.eye(3))
-_Q_PV = np.kron(np.array([[0.0, 1.0], [1.0, 0.0]]), np.eye(3))
-_Q_VV = np.kron(np.array([[0.0, 0.0], [0.0, 1.0]]), np.eye(3))
-
-
-def cv_process_noise(dt_s: float, accel_noise_m_s2: float) -> np.ndarray:
-    """``Q = σ_a² [[Δt³/3 I, Δt²/2 I], [Δt²/2 I, Δt I]]`` (6, 6), continuous white acceleration."""
-    q = accel_noise_m_s2**2
-    return (q * dt_s**3 / 3.0) * _Q_PP + (q * dt_s**2 / 2.0) * _Q_PV + (q * dt_s) * _Q_VV
-
-
-def _linear_predict(mean, cov, dt_s: float, transition, process_noise) -> tuple[np.ndarray, np.ndarray]:
-    """``(F x, F P Fᵀ + Q)`` with ``F = transition(Δt)``, ``Q = process_noise(Δt)`` (n from F)."""
-    if not (math.isfinite(dt_s) and dt_s >= 0):
-        raise EstimatorError(f"dt_s must be finite and >= 0, got {dt_s!r}")
-    F = transition(dt_s)
-    x = _check_vec("mean", mean, F.shape[0])
-    P = _check_cov("cov", cov, F.shape[0])
-    return F @ x, F @ P @ F.T + process_noise(dt_s)
-
-
-def cv_predict(mean, cov, dt_s: float, accel_noise_m_s2: float) -> tuple[np.ndarray, np.ndarray]:
-    """Linear CV prediction ``(F x, F P Fᵀ + Q)`` — e.g. to bring a neighbour's shared estimate to
-    the local time before :func:`covariance_intersection`."""
-    return _linear_predict(mean, cov, dt_s, cv_transition,
-                           partial(cv_process_noise, accel_noise_m_s2=accel_noise_m_s2))
-
-
-def kinematic_model(n: int, cfg: EstimatorConfig):
-    """``(transition(Δt), process_noise(Δt))`` of an n-state estimate: 6 = [p, v] with the CV model
-    (σ_a = ``accel_noise_m_s2``), 9 = [p, v, a] with the CA model (σ_j = ``jerk_noise_m_s3``)."""
-    if n == DIM_X_CA:
-        return ca_transition, partial(ca_process_noise, jerk_noise_m_s3=cfg.jerk_noise_m_s3)
-    if n == DIM_X:
-        return cv_transition, partial(cv_process_noise, accel_noise_m_s2=cfg.accel_noise_m_s2)
-    raise EstimatorError(f"a kinematic estimate has 6 or 9 states, got {n}")
-
-
-def kinematic_predict(mean, cov, dt_s: float, cfg: EstimatorConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Linear prediction ``(F x, F P Fᵀ + Q)`` of a [p, v] (6) estimate with the CV model
-    (:func:`cv_predict`) or of a [p, v, a] (9) one with the CA model (:func:`kinematic_model`)."""
-    return _linear_predict(mean, cov, dt_s, *kinematic_model(int(np.size(mean)), cfg))
-
-
-def observation_ray_ned(obs: CameraObservation, camera: PinholeCamera) -> np.ndarray:
-    """Unit ray direction in NED through the detection: ``R_NC [x1, x2, 1] / ‖·‖``."""
-    d = obs.R_NC @ np.append(camera.normalized(obs.uv_px), 1.0)
-    return d / np.linalg.norm(d)
-
-
-def ray_observation(origin_ned_m, point_ned_m, t_s: float, camera: PinholeCamera) -> CameraObservation:
-    """A detection ray (another camera's, shared over the bus) as an observation of a virtual camera
-    at ``origin_ned_m`` looking along it, the target at its principal point::
-
-        z_C = (p − o)/‖p − o‖,   y_C = unit(e_D − (e_D·z_C) z_C) (north if z_C ∥ e_D),   x_C = y_C × z_C
-        R_NC = [x_C y_C z_C],   uv = (c_u, c_v)
-
-    The virtual camera has ``camera``'s intrinsics, so its pixel noise is the sender's angular noise
-    (the senders' cameras are configured alike). ``origin`` and ``point`` at least 1e-6 m apart.
-    """
-    o = np.asarray(origin_ned_m, float)
-    # scalar arithmetic: one observation per neighbour ray and tick (np.cross / norm cost ≈ 10× more)
-    zn, ze, zd = (float(a) for a in np.asarray(point_ned_m, float) - o)
-    n = math.sqrt(zn * zn + ze * ze + zd * zd)
-    if not n > 1e-6:
-        raise EstimatorError(f"ray_observation: origin and point coincide ({n:.3g} m apart)")
-    zn, ze, zd = zn / n, ze / n, zd / n
-    yn, ye, yd = -zd * zn, -zd * ze, 1.0 - zd * zd
-    ny = math.sqrt(yn * yn + ye * ye + yd * yd)
-    yn, ye, yd = (yn / ny, ye / ny, yd / ny) if ny > 1e-9 else (1.0, 0.0, 0.0)
-    xn, xe, xd = ye * zd - yd * ze, yd * zn - yn * zd, yn * ze - ye * zn  # x = y × z
-    R_NC = np.array([[xn, yn, zn], [xe, ye, ze], [xd, yd, zd]])
-    return CameraObservation(np.array([camera.cu_px, camera.cv_px]), o, R_NC, float(t_s))
-
-
-def ground_point_pixel(uv_px, target_pos_ned_m, cam_pos_ned_m, R_NC, camera: PinholeCamera,
-                       detection_height_m: float) -> np.ndarray:
-    """The detection moved from the detected point to the target's ground point, by the estimate's geometry::
-
-        uv_g = uv + π(R_NCᵀ (p̂ − c)) − π(R_NCᵀ (p̂ − [0, 0, h] − c))
-
-    (``p̂`` = estimated ground point, ``h`` = ``detection_height_m``). Returns ``uv_px`` unchanged
-    when ``h = 0`` or either projection is behind the camera.
-    """
-    uv = np.asarray(uv_px, float)
-    if detection_height_m <= 0.0:
-        return uv
-    p = np.asarray(target_pos_ned_m, float)
-    pts = np.stack([p, p - np.array([0.0, 0.0, detection_height_m])])
-    proj, valid = camera.project_many(ned_to_camera(pts, np.asarray(cam_pos_ned_m, float), R_NC))
-    if not valid.all():
-        return uv
-    return uv + proj[0] - proj[1]
-
-
-def _check_vec(name: str, value, n: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (n,):
-        raise EstimatorError(f"{name} must have shape ({n},), got {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise EstimatorError(f"{name} must be finite, got {arr!r}")
-    return arr
-
-
-def _check_cov(name: str, value, n: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (n, n):
-        raise EstimatorError(f"{name} must have shape ({n}, {n}), got {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise EstimatorError(f"{name} must be finite")
-    if np.abs(arr - arr.T).max() > 1e-9 + 1e-6 * np.abs(arr).max():
-        raise EstimatorError(f"{name} must be symmetric")
-    if dpotrf(arr, lower=0, clean=0)[1] != 0:
-        raise EstimatorError(f"{name} must be positive definite")
-    return arr
-
-
-def covariance_intersection(mean_a, cov_a, mean_b, cov_b) -> tuple[np.ndarray, np.ndarray, float]:
-    """Fuse two Gaussian estimates of the same state whose cross-correlation is unknown.
-
-    Covariance intersection (Julier & Uhlmann 1997)::
-
-        P⁻¹ = ω P_a⁻¹ + (1 − ω) P_b⁻¹
-        x   = P (ω P_a⁻¹ x_a + (1 − ω) P_b⁻¹ x_b),      ω = argmin_{ω∈[0,1]} tr P(ω)
-
-    Why it is safe: for *any* cross-covariance P_ab consistent with P_a and P_b, the CI result is
-    consistent (P ⪰ the true error covariance), because the ellipsoid of P contains the
-    intersection of the ellipsoids of P_a and P_b.  A plain Kalman/information sum assumes the two
-    errors are independent; neighbours that exchange estimates repeatedly share the same detections
-    (data incest), so that sum would double-count information and become over-confident.  CI never
-    returns a covariance smaller than the better input's along every direction.
-
-    Shapes: means (n,), covariances (n, n) symmetric positive definite. Returns ``(x, P, ω)``.
-    """
-    xa = np.asarray(mean_a, dtype=float)
-    n = xa.shape[0] if xa.ndim == 1 else -1
-    if n < 1:
-        raise EstimatorError(f"mean_a must be a vector, got shape {xa.shape}")
-    xa = _check_vec("mean_a", xa, n)
-    xb = _check_vec("mean_b", mean_b, n)
-    Pa = _check_cov("cov_a", cov_a, n)
-    Pb = _check_cov("cov_b", cov_b, n)
-    Ia = np.linalg.inv(Pa)
-    Ib = np.linalg.inv(Pb)
-    # Simultaneous diagonalisation (generalised eigenproblem P_a⁻¹ v = λ P_b⁻¹ v, Vᵀ P_b⁻¹ V = I) makes
-    # tr P(ω) = Σ_i ‖v_i‖² / (ω λ_i + 1 − ω) a cheap scalar function for the 1-D search.
-    lam, V = eigh(Ia, Ib)
-    col2 = (V * V).sum(axis=0)
-
-    def trace_of(w: float) -> float:
-        # tr P(ω),  P(ω) = (ω P_a⁻¹ + (1 − ω) P_b⁻¹)⁻¹
-        return float((col2 / (w * lam + (1.0 - w))).sum())
-
-    res = minimize_scalar(trace_of, bounds=(0.0, 1.0), method="bounded", options={"xatol": 1e-6})
-    w = float(res.x)
-    # the end points are exact choices (one estimate dominates): prefer them if they are no worse
-    for end in (0.0, 1.0):
-        if trace_of(end) <= trace_of(w):
-            w = end
-    info = w * Ia + (1.0 - w) * Ib
-    P = np.linalg.inv(info)
-    P = 0.5 * (P + P.T)
-    x = P @ (w * Ia @ xa + (1.0 - w) * Ib @ xb)
-    return x, P, w
-
-
-def partial_covariance_intersection(mean_a, cov_a, mean_b, cov_b) -> tuple[np.ndarray, np.ndarray, float]:
-    """Fuse an estimate ``b`` (m,) of the first m components of a state ``a`` (n,) — a neighbour's
-    [p, v] share into a [p, v, a] filter: covariance intersection on the shared block, the rest
-    carried by its regression on that block (b says nothing about it)::
-
-        (x₁', P₁₁', ω) = CI(x_a,1, P_a,11; x_b, P_b)                   (covariance_intersection)
-        G = P_a,21 P_a,11⁻¹
-        x₂' = x_a,2 + G (x₁' − x_a,1)
-        P₂₁' = G P₁₁',   P₂₂' = P_a,22 − G P_a,12 + G P₁₁' Gᵀ
-
-    Defined for every ω ∈ [0, 1] (ω = 0: b replaces the block). Returns ``(x, P, ω)``."""
-    xa = np.asarray(mean_a, dtype=float)
-    xb = np.asarray(mean_b, dtype=float)
-    if xa.ndim != 1 or xb.ndim != 1 or not 1 <= xb.shape[0] <= xa.shape[0]:
-        raise EstimatorError(f"mean_b must be a vector no longer than mean_a, got {xb.shape} and {xa.shape}")
-    n, m = xa.shape[0], xb.shape[0]
-    xa = _check_vec("mean_a", xa, n)
-    Pa = _check_cov("cov_a", cov_a, n)
-    x1, P11, w = covariance_intersection(xa[:m], Pa[:m, :m], xb, cov_b)
-    G = np.linalg.solve(Pa[:m, :m], Pa[:m, m:]).T
-    x = np.concatenate([x1, xa[m:] + G @ (x1 - xa[:m])])
-    P = np.empty((n, n))
-    P[:m, :m] = P11
-    P[m:, :m] = G @ P11
-    P[:m, m:] = P[m:, :m].T
-    P[m:, m:] = Pa[m:, m:] - G @ Pa[:m, m:] + G @ P11 @ G.T
-    return x, 0.5 * (P + P.T), w
-
 
 class _VectorisedUKF(UnscentedKalmanFilter):
     """filterpy's UKF with the process sigma points propagated in one matrix product (a linear
-    kinematic model: ``transition`` = :func:`cv_transition` or :func:`ca_transition`)."""
+    kinematic model: ``transition`` = :func:`~swarm_ctl.estimation.motion.cv_transition` or
+    :func:`~swarm_ctl.estimation.motion.ca_transition`)."""
 
     transition = staticmethod(cv_transition)  # TargetUKF sets its model's
 
@@ -591,8 +236,8 @@ class TargetUKF:
     def initialise(self, pos_ned_m, vel_ned_m_s, t_s: float, pos_sigma_m=None, vel_sigma_m_s=None) -> None:
         """Start from a prior: mean (p, v), diagonal covariance from the sigmas (scalars or (3,);
         defaults ``init_pos_sigma_m`` / ``init_vel_sigma_m_s``)."""
-        p = _check_vec("pos_ned_m", pos_ned_m, 3)
-        v = _check_vec("vel_ned_m_s", vel_ned_m_s, 3)
+        p = check_vec("pos_ned_m", pos_ned_m, 3)
+        v = check_vec("vel_ned_m_s", vel_ned_m_s, 3)
         cfg = self.cfg
         ps = self._sigma3("pos_sigma_m", cfg.init_pos_sigma_m if pos_sigma_m is None else pos_sigma_m)
         vs = self._sigma3("vel_sigma_m_s", cfg.init_vel_sigma_m_s if vel_sigma_m_s is None else vel_sigma_m_s)
@@ -607,13 +252,13 @@ class TargetUKF:
         n = self.dim_x
         if n == DIM_X_CA and np.shape(mean) == (DIM_X,):
             x = np.zeros(n)
-            x[:DIM_X] = _check_vec("mean", mean, DIM_X)
+            x[:DIM_X] = check_vec("mean", mean, DIM_X)
             P = np.eye(n) * self.cfg.init_accel_sigma_m_s2**2
-            P[:DIM_X, :DIM_X] = _check_cov("cov", cov, DIM_X)
+            P[:DIM_X, :DIM_X] = check_cov("cov", cov, DIM_X)
             self._ukf.x, self._ukf.P = x, P
         else:
-            self._ukf.x = _check_vec("mean", mean, n).copy()
-            self._ukf.P = _check_cov("cov", cov, n).copy()
+            self._ukf.x = check_vec("mean", mean, n).copy()
+            self._ukf.P = check_cov("cov", cov, n).copy()
         self._t_s = float(t_s)
         self._initialised = True
         self._sigmas_fresh = False
@@ -627,8 +272,9 @@ class TargetUKF:
         return arr
 
     def initialise_from_observation(self, obs: CameraObservation | Sequence[CameraObservation]) -> None:
-        """Initialise from detections: one -> intersection of its ray with the plane of the detected
-        point ``d = ground_down_m − detection_height_m``; several -> least-squares intersection of their rays
+        """Initialise from detections (:func:`~swarm_ctl.estimation.observation.position_from_observations`):
+        one -> intersection of its ray with the plane of the detected point
+        ``d = ground_down_m − detection_height_m``; several -> least-squares intersection of their rays
         (``p = (Σ A_k)⁻¹ Σ A_k c_k``, ``A_k = I − r_k r_kᵀ``), falling back to the ground plane when
         the rays are nearly parallel.  Velocity starts at 0 with ``init_vel_sigma_m_s``.
 
@@ -641,38 +287,9 @@ class TargetUKF:
         if not all(o.finite() for o in seq):
             raise DegenerateGeometry(REASON_NONFINITE, "observation has non-finite values")
         t_s = max(o.t_s for o in seq)
-        rays = [observation_ray_ned(o, self.camera) for o in seq]
-        sig_p = self.cfg.init_pos_sigma_m
-        p = None
-        sigmas = np.array([sig_p, sig_p, sig_p])
-        if len(seq) >= 2:
-            A = np.zeros((3, 3))
-            b = np.zeros(3)
-            for o, r in zip(seq, rays, strict=True):
-                Ak = np.eye(3) - np.outer(r, r)
-                A += Ak
-                b += Ak @ o.cam_pos_ned_m
-            if np.linalg.eigvalsh(A)[0] > 1e-3 * len(seq):
-                p = np.linalg.solve(A, b) - self._det_offset_ned
-                depths = [float((p + self._det_offset_ned - o.cam_pos_ned_m) @ r)
-                          for o, r in zip(seq, rays, strict=True)]
-                if min(depths) < MIN_DEPTH_M:
-                    p = None
-        if p is None:
-            o, r = seq[0], rays[0]
-            # c + s r with c_d + s r_d = ground_down_m
-            if abs(r[2]) < 1e-9:
-                raise DegenerateGeometry("ray_misses_ground", "detection ray is horizontal")
-            s = (self.cfg.ground_down_m + self._det_offset_ned[2] - o.cam_pos_ned_m[2]) / r[2]
-            if s < MIN_DEPTH_M:
-                raise DegenerateGeometry("ray_misses_ground", "detection ray points away from the ground")
-            p = o.cam_pos_ned_m + s * r - self._det_offset_ned
-            sigmas[2] = self.cfg.ground_sigma_m
-        # a close target: an init spread of init_pos_sigma_m would put sigma points behind the camera
-        # (every later detection then 'depth_uncertain' and the filter never updates): cap the
-        # horizontal sigma at INIT_SIGMA_RANGE_FRACTION of the nearest camera's distance
-        dist = min(float(np.linalg.norm(p + self._det_offset_ned - o.cam_pos_ned_m)) for o in seq)
-        sigmas[:2] = np.minimum(sigmas[:2], max(INIT_SIGMA_RANGE_FRACTION * dist, 0.5))
+        cfg = self.cfg
+        p, sigmas = position_from_observations(seq, self.camera, self._det_offset_ned, cfg.ground_down_m,
+                                               cfg.ground_sigma_m, cfg.init_pos_sigma_m)
         vs = self.cfg.init_vel_sigma_m_s
         self.set_state(np.concatenate([p, np.zeros(3)]),
                        np.diag(np.concatenate([sigmas, [vs, vs, vs]]) ** 2), t_s)
@@ -819,16 +436,8 @@ class TargetUKF:
         rejected: list[Rejection] = []
         d2: dict[int, float] = {}
         if n_cam:
-            if n_cam == 1:
-                cam_pos, R_NC = group[0].cam_pos_ned_m[None], group[0].R_NC[None]
-            else:
-                cam_pos = np.stack([o.cam_pos_ned_m for o in group])  # (K, 3)
-                R_NC = np.stack([o.R_NC for o in group])  # (K, 3, 3)
-            # p_C = R_NCᵀ (p − c) for every camera k and sigma point j: (K, 13, 3)
-            # the camera detects the point detection_height_m above the target's (ground) position
-            p_det = sigmas[None, :, :3] + self._det_offset_ned
-            p_cam = ned_to_camera(p_det, cam_pos[:, None, :], R_NC[:, None, :, :])
-            uv, valid = self.camera.project_many(p_cam)  # (K, 13, 2), (K, 13)
+            # pixels (K, 13, 2) and in-front flags (K, 13) of every camera k and sigma point j
+            uv, valid = project_sigma_points(sigmas, group, self._det_offset_ned, self.camera)
             ok = valid.all(axis=1)
         else:
             ok = np.zeros(0, dtype=bool)
@@ -854,22 +463,12 @@ class TargetUKF:
             r_diag.append(np.array([self.cfg.ground_sigma_m**2]))
         Z = np.concatenate(cols, axis=1)
         z = np.concatenate(z_parts)
-        # ẑ = Σ W_m Z_j,  S = Σ W_c (Z_j − ẑ)(Z_j − ẑ)ᵀ + R,  R = diag(σ²)   (filterpy's unscented_transform)
-        zp, S = unscented_transform(Z, self._wm, self._wc)
-        m = S.shape[0]
-        S.flat[:: m + 1] += np.concatenate(r_diag)
-        # P_xz = Σ W_c (X_j − x)(Z_j − ẑ)ᵀ
-        Pxz = ((sigmas - x).T * self._wc) @ (Z - zp)
-        y = z - zp
+        y, S, Pxz = innovation(sigmas, x, Z, z, np.concatenate(r_diag), self._wm, self._wc)
 
         keep_rows: list[int] = []
         accepted: list[int] = []
         for slot, k in enumerate(cams):
-            rows = slice(2 * slot, 2 * slot + 2)
-            (a, b), (c, d) = S[rows, rows].tolist()
-            y0, y1 = y[rows].tolist()
-            # d² = yᵀ S_k⁻¹ y for the 2×2 block, in closed form
-            dk = (d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / (a * d - b * c)
+            dk = camera_mahalanobis2(S, y, slot)  # d² = y_kᵀ S_k⁻¹ y_k
             d2[indices[k]] = dk
             if dk > self.cfg.gate_chi2:
                 rejected.append(Rejection(indices[k], REASON_GATED, f"d2={dk:.1f} > {self.cfg.gate_chi2}"))
@@ -884,16 +483,11 @@ class TargetUKF:
             S = S[np.ix_(keep_rows, keep_rows)]
             Pxz = Pxz[:, keep_rows]
             y = y[keep_rows]
-        # K = P_xz S⁻¹ (S Kᵀ = P_xzᵀ solved by Cholesky, LAPACK dposv);  x⁺ = x + K y;  P⁺ = P − K S Kᵀ
-        _, Kt, info = dposv(S, Pxz.T)
-        if info != 0:  # S not positive definite (cannot happen with R > 0 unless round-off): skip
+        posterior = kalman_update(x, P, y, S, Pxz)  # K = P_xz S⁻¹;  x⁺ = x + K y;  P⁺ = P − K S Kᵀ
+        if posterior is None:  # S not positive definite (cannot happen with R > 0 unless round-off): skip
             log.warning("innovation covariance not positive definite; update skipped")
             return [], rejected + [Rejection(i, REASON_GATED, "singular S") for i in accepted], d2
-        K = Kt.T
-        x_new = x + K @ y
-        P_new = P - K @ S @ K.T
-        ukf.x = x_new
-        ukf.P = 0.5 * (P_new + P_new.T)
+        ukf.x, ukf.P = posterior
         self._sigmas_fresh = False
         return accepted, rejected, d2
 

@@ -1,6 +1,6 @@
-"""Target UKF (swarm_ctl.estimation.target_ukf): convergence, dropouts, gating, rejection reasons,
-linear oracles (exact CV prediction, linear ground update, EKF limit), NEES consistency and
-covariance-intersection fusion."""
+"""Target UKF (swarm_ctl.estimation: target_ukf, motion, observation, fusion): convergence, dropouts,
+gating, rejection reasons, linear oracles (exact CV prediction, linear ground update, EKF limit), NEES
+consistency and covariance-intersection fusion."""
 
 from __future__ import annotations
 
@@ -11,19 +11,18 @@ import pytest
 
 from swarm_ctl.config import CameraConfig, EstimatorConfig
 from swarm_ctl.errors import DegenerateGeometry, EstimatorError
-from swarm_ctl.estimation.target_ukf import (
-    CameraObservation,
-    TargetEstimate,
-    TargetUKF,
+from swarm_ctl.estimation.fusion import covariance_intersection, partial_covariance_intersection
+from swarm_ctl.estimation.motion import (
     ca_process_noise,
     ca_transition,
-    covariance_intersection,
     cv_predict,
     cv_process_noise,
     cv_transition,
     kinematic_predict,
-    partial_covariance_intersection,
 )
+from swarm_ctl.estimation.observation import CameraObservation
+from swarm_ctl.estimation.results import TargetEstimate
+from swarm_ctl.estimation.target_ukf import TargetUKF
 from swarm_ctl.geometry.frames import look_at_yaw_pitch, ned_to_camera, rot_ned_from_camera
 
 CAM = CameraConfig().model()
@@ -565,7 +564,7 @@ def test_detection_height_puts_the_estimate_on_the_ground_point():
 
 
 def test_ground_point_pixel_moves_the_detection_to_the_ground_point():
-    from swarm_ctl.estimation.target_ukf import ground_point_pixel
+    from swarm_ctl.estimation.observation import ground_point_pixel
 
     p = np.array([3.0, -2.0, 0.0])
     c = p + camera_offsets(1)[0]
@@ -613,7 +612,7 @@ def test_a_shared_ray_is_the_senders_detection_seen_by_a_virtual_camera():
     """``ray_observation``: the ray's points project to the principal point of a camera at its origin
     looking along it; with the neighbours' rays (three cameras 120° apart, each seeing the target
     noisy) the filter's error along one camera's line of sight is far below that camera's own."""
-    from swarm_ctl.estimation.target_ukf import observation_ray_ned, ray_observation
+    from swarm_ctl.estimation.observation import observation_ray_ned, ray_observation
 
     o, pt = np.array([-80.0, 30.0, -50.0]), np.array([5.0, -2.0, 0.0])
     obs = ray_observation(o, pt, 1.0, CAM)
