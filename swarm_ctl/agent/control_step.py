@@ -15,7 +15,8 @@ import numpy as np
 
 from swarm_ctl.agent.safety import Mode, SafeCommand, orbit_velocity, safe_velocity
 from swarm_ctl.config import CoreConfig, MissionConfig
-from swarm_ctl.control.ibvs import acquisition_rates, altitude_hold_velocity, compute_command
+from swarm_ctl.control.composition import altitude_hold_velocity
+from swarm_ctl.control.ibvs import acquisition_rates, compute_command
 from swarm_ctl.control.saturation import lag_compensated_velocity, smoothed_velocity
 
 #: Yaw rate of the search pattern (slow sweep) and the gimbal pitch while searching.
