@@ -10,7 +10,7 @@ from swarm_ctl.agent.cli_mission import add_mission_subcommands
 from swarm_ctl.agent.cli_mission import run as run_mission
 from swarm_ctl.demo_cli import add_demo_arguments, run_demo
 from swarm_ctl.report.judge_cli import add_judge_subcommands, run_judge
-from swarm_ctl.report.sweep import add_arguments as add_sweep_arguments
+from swarm_ctl.report.sweep_cli import add_arguments as add_sweep_arguments
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -49,7 +49,7 @@ def run_keygen(args: argparse.Namespace) -> int:
 
 
 def run_sweep(args: argparse.Namespace) -> int:
-    from swarm_ctl.report.sweep import run_from_args
+    from swarm_ctl.report.sweep_cli import run_from_args
 
     paths, _ = run_from_args(args)
     print(paths.table_md.read_text())

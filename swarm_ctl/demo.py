@@ -109,10 +109,10 @@ class DemoResult:
 
     run_dir: Path
     summary: dict[str, Any]
-    paths: Any  # swarm_ctl.report.runs.RunPaths
+    paths: Any  # swarm_ctl.report.results_dir.RunPaths
     wall_time_s: float
     facts: dict[str, Any] = field(default_factory=dict)
-    record: Any = None  # the swarm_ctl.report.runs.RunRecord written (trimmed to duration / Δt)
+    record: Any = None  # the swarm_ctl.report.record.RunRecord written (trimmed to duration / Δt)
 
 
 # ---- command line --------------------------------------------------------------------------------
@@ -286,7 +286,8 @@ async def run_emulated(opts: DemoOptions, progress: Progress | None = None,
     )
     from swarm_ctl.agent.agent import Phase
     from swarm_ctl.agent.mission import Mission
-    from swarm_ctl.report.runs import from_step_logs, new_run_dir, write_run
+    from swarm_ctl.report.converters import from_step_logs
+    from swarm_ctl.report.results_dir import new_run_dir, write_run
 
     wall0 = now()
     sc = load_demo_scenario(opts)
@@ -434,7 +435,7 @@ def _mission_reason(mission) -> str:
 
 def trim_record(record, steps: int):
     """The first ``steps`` iterations of ``record`` (all of it if shorter)."""
-    from swarm_ctl.report.runs import RunRecord
+    from swarm_ctl.report.record import RunRecord
 
     if record.steps <= steps:
         return record
@@ -454,7 +455,8 @@ def run_pure(opts: DemoOptions, now: Callable[[], float] = time.perf_counter) ->
     """The pure closed-loop simulation of the scenario's start (paper motion), same writer."""
     from swarm_ctl import sim
     from swarm_ctl.config import CoreConfig, validate
-    from swarm_ctl.report.runs import from_sim_result, new_run_dir, write_run
+    from swarm_ctl.report.converters import from_sim_result
+    from swarm_ctl.report.results_dir import new_run_dir, write_run
 
     wall0 = now()
     sc = load_demo_scenario(opts)

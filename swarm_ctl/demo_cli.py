@@ -105,7 +105,7 @@ def run_demo(args: argparse.Namespace) -> int:
 
 
 def _print_result(result: DemoResult, opts: DemoOptions) -> None:
-    from swarm_ctl.report.runs import demo_summary_table, demo_summary_text
+    from swarm_ctl.report.terminal import demo_summary_table, demo_summary_text
 
     if _use_rich(opts):
         from rich.console import Console
@@ -136,7 +136,7 @@ def _progress_printer(opts: DemoOptions) -> Progress:
     if _use_rich(opts):
         from rich.live import Live
 
-        from swarm_ctl.report.runs import live_table
+        from swarm_ctl.report.terminal import live_table
 
         state: dict[str, Any] = {"live": None}
 

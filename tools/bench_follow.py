@@ -5,7 +5,7 @@ target, figure-eight A = 50 m, 60 s lap, 2 px noise, 10 % misses) with its GCS l
 :class:`~swarm_ctl.report.recorder.GcsRecorder`; then ``swarm-ctl mission start`` on those vehicles
 (the default mission, only the ports and the log directory set, plus any ``--set`` overrides); the
 run ends once a full lap after form-up is recorded (or at ``--max-s`` simulated seconds). The
-recording is scored by :func:`swarm_ctl.report.judge.judge_recording` and the table printed against
+recording is scored by :func:`swarm_ctl.report.judge_recording.judge_recording` and the table printed against
 the Follow-Me column, per run and as the median over runs.
 
     .venv/bin/python tools/bench_follow.py --runs 3 --speed 2                  # gimbal camera
@@ -36,14 +36,9 @@ import yaml
 
 from sim_bridge.runner import consecutive_free_udp_ports
 from swarm_ctl.report.emulated import _stop, _tail
-from swarm_ctl.report.judge import (
-    CameraMount,
-    JudgeError,
-    format_table,
-    judge_recording,
-    median_result,
-    result_rows,
-)
+from swarm_ctl.report.judge import CameraMount, JudgeError
+from swarm_ctl.report.judge_recording import judge_recording
+from swarm_ctl.report.judge_table import format_table, median_result, result_rows
 from swarm_ctl.report.recorder import GcsRecorder
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -18,7 +18,7 @@ import logging
 import sys
 
 from swarm_ctl.cli import run_sweep
-from swarm_ctl.report.sweep import add_arguments
+from swarm_ctl.report.sweep_cli import add_arguments
 
 
 def main(argv: list[str] | None = None) -> int:

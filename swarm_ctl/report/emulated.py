@@ -9,7 +9,7 @@ public command lines, each in its own process, on free loopback ports:
    ``hold``, step logs into a temporary directory, a private swarm-bus port);
 3. wait until the first vehicle has logged ``spec.steps`` control ticks in the ``tracking`` phase
    (deadline ``timeout_s`` of wall time), then SIGINT the mission (= ``mission stop``) and the
-   emulator, and convert the step logs with :func:`~swarm_ctl.report.runs.from_step_logs`.
+   emulator, and convert the step logs with :func:`~swarm_ctl.report.converters.from_step_logs`.
 
 Ground truth: the emulator publishes the target as its own MAVLink system (id 200, a ground
 rover) on the GCS link. The runner listens there (:class:`TargetTruthListener`) and writes the
@@ -47,7 +47,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sim_bridge.runner import consecutive_free_udp_ports
-from swarm_ctl.report.runs import RunRecord, RunRecordError, from_step_logs
+from swarm_ctl.report.converters import from_step_logs
+from swarm_ctl.report.record import RunRecord, RunRecordError
 
 log = logging.getLogger(__name__)
 

@@ -25,15 +25,14 @@ depression), yaw = the vehicle's heading; ``body`` — rigidly mounted at ``pitc
 frame (the vehicle's roll and pitch tilt it); ``gimbal`` — the attitude the gimbal reports
 (GIMBAL_DEVICE_ATTITUDE_STATUS; its yaw is body-relative unless the earth-frame flag is set).
 
-Pure numpy; no I/O except :func:`track_from_recording`, which reads a file.
+Pure numpy, no I/O: the recording is read into a :class:`Track` by
+:mod:`swarm_ctl.report.judge_recording`; the result's table is :mod:`swarm_ctl.report.judge_table`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -42,7 +41,6 @@ from swarm_ctl.errors import GeometryError
 from swarm_ctl.geometry.camera import PinholeCamera
 from swarm_ctl.geometry.frames import (
     R_GC,
-    geodetic_to_ned,
     ned_to_camera,
     rot_from_quat_wxyz,
     rot_ned_from_body,
@@ -54,13 +52,9 @@ from swarm_ctl.metrics import (
     effective_view_angle_rad,
     image_errors,
 )
-from swarm_ctl.report.jsonl import read_jsonl
 
 #: centring value of a target behind the camera (larger than any in-image error, finite for percentiles)
 BEHIND = 10.0
-#: GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME (MAVLink common)
-_GIMBAL_YAW_IN_EARTH_FRAME = 64
-_MAV_MODE_FLAG_SAFETY_ARMED = 128
 
 #: PX4 Follow-Me on real PX4 SITL, the issue's reference column (GPS truth), and the goal column.
 FOLLOW_ME = {
@@ -286,221 +280,6 @@ def judge_track(
     )
 
 
-# --- recording -> track -----------------------------------------------------------------------------
-def read_recording(path: Path) -> list[dict[str, Any]]:
-    """The recorder's JSON lines (a truncated last line of a killed recorder is dropped)."""
-    return read_jsonl(path, JudgeError, truncated_tail_ok=True)
-
-
-def _interp(t_grid: np.ndarray, t: np.ndarray, v: np.ndarray) -> np.ndarray:
-    v = np.asarray(v, float).reshape(len(t), -1)
-    out = np.stack([np.interp(t_grid, t, v[:, k]) for k in range(v.shape[1])], axis=-1)
-    return out
-
-
-def _series(rows: Sequence[Mapping[str, Any]], sysid: int, msg: str) -> list[Mapping[str, Any]]:
-    return [r for r in rows if r.get("sys") == sysid and r.get("msg") == msg]
-
-
-def mission_start_s(rows: Sequence[Mapping[str, Any]], vehicle_ids: Iterable[int]) -> float:
-    """The recording's ``mission_start`` mark, else the first armed HEARTBEAT of any vehicle."""
-    marks = [r["t_s"] for r in rows if r.get("event") == "mission_start"]
-    if marks:
-        return float(marks[0])
-    ids = set(vehicle_ids)
-    armed = [
-        r["t_s"]
-        for r in rows
-        if r.get("msg") == "HEARTBEAT"
-        and r.get("sys") in ids
-        and int(r.get("base_mode", 0)) & _MAV_MODE_FLAG_SAFETY_ARMED
-    ]
-    if not armed:
-        raise JudgeError("no mission_start mark and no armed vehicle in the recording")
-    return float(min(armed))
-
-
-def track_from_recording(
-    path: str | Path,
-    vehicle_ids: Sequence[int] | None = None,
-    target_sysid: int = 200,
-    dt_s: float = 0.05,
-    time_scale: float = 1.0,
-) -> Track:
-    """Resample a recorder file onto a uniform grid (``dt_s``), NED about the target's first fix.
-
-    ``time_scale``: simulated seconds per recorded second (the emulator's ``--speed``); the recording's
-    ``time_scale`` field, when present, wins. Vehicles default to every system with GLOBAL_POSITION_INT
-    other than the target, in id order.
-    """
-    path = Path(path)
-    rows = read_recording(path)
-    for r in rows:
-        if r.get("event") == "recorder" and "time_scale" in r:
-            time_scale = float(r["time_scale"])
-    gpos_ids = sorted({int(r["sys"]) for r in rows if r.get("msg") == "GLOBAL_POSITION_INT"})
-    if target_sysid not in gpos_ids:
-        raise JudgeError(f"{path}: no GLOBAL_POSITION_INT from the target (system {target_sysid})")
-    ids = list(vehicle_ids) if vehicle_ids is not None else [s for s in gpos_ids if s != target_sysid]
-    if not ids:
-        raise JudgeError(f"{path}: no vehicle telemetry (GLOBAL_POSITION_INT) in the recording")
-    t0 = mission_start_s(rows, ids)
-    tgt = _series(rows, target_sysid, "GLOBAL_POSITION_INT")
-    home = (tgt[0]["lat"] / 1e7, tgt[0]["lon"] / 1e7, tgt[0]["alt"] / 1e3)
-
-    def geo(series) -> tuple[np.ndarray, np.ndarray]:
-        t = np.array([r["t_s"] for r in series], float)
-        lla = np.array([[r["lat"] / 1e7, r["lon"] / 1e7, r["alt"] / 1e3] for r in series])
-        return (t - t0) * time_scale, geodetic_to_ned(lla[:, 0], lla[:, 1], lla[:, 2], *home)
-
-    tt, tp = geo(tgt)
-    series = {}
-    for s in ids:
-        g, a = _series(rows, s, "GLOBAL_POSITION_INT"), _series(rows, s, "ATTITUDE")
-        if len(g) < 2 or len(a) < 2:
-            raise JudgeError(
-                f"{path}: vehicle {s} has {len(g)} GLOBAL_POSITION_INT and {len(a)} ATTITUDE messages"
-            )
-        series[s] = (geo(g), a, _series(rows, s, "GIMBAL_DEVICE_ATTITUDE_STATUS"))
-    lo = max(
-        [tt[0]]
-        + [series[s][0][0][0] for s in ids]
-        + [(series[s][1][0]["t_s"] - t0) * time_scale for s in ids]
-    )
-    hi = min(
-        [tt[-1]]
-        + [series[s][0][0][-1] for s in ids]
-        + [(series[s][1][-1]["t_s"] - t0) * time_scale for s in ids]
-    )
-    if hi - lo < 2 * dt_s:
-        raise JudgeError(
-            f"{path}: the vehicles' and the target's telemetry overlap for only {max(hi - lo, 0):.2f} s"
-        )
-    grid = np.arange(math.ceil(lo / dt_s) * dt_s, hi, dt_s)
-    pos, yaw, pitch, roll, gq, earth = [], [], [], [], [], []
-    for s in ids:
-        (gt, gp), att, gim = series[s]
-        pos.append(_interp(grid, gt, gp))
-        at = (np.array([r["t_s"] for r in att]) - t0) * time_scale
-        eul = np.array([[r["yaw"], r["pitch"], r["roll"]] for r in att], float)
-        eul = np.unwrap(eul, axis=0)
-        e = _interp(grid, at, eul)
-        yaw.append(e[:, 0])
-        pitch.append(e[:, 1])
-        roll.append(e[:, 2])
-        q = np.full((grid.size, 4), np.nan)
-        if len(gim) >= 1:
-            gt_ = (np.array([r["t_s"] for r in gim]) - t0) * time_scale
-            qs = np.array([r["q"] for r in gim], float)
-            # nearest-earlier sample (a quaternion is not linearly interpolated); NaN before the first
-            k = np.searchsorted(gt_, grid, side="right") - 1
-            q = np.where((k >= 0)[:, None], qs[np.clip(k, 0, None)], np.nan)
-        gq.append(q)
-        earth.append(bool(gim) and bool(int(gim[-1].get("flags", 0)) & _GIMBAL_YAW_IN_EARTH_FRAME))
-    return Track(
-        t_s=grid,
-        pos_ned_m=np.stack(pos, 1),
-        yaw_rad=np.stack(yaw, 1),
-        pitch_rad=np.stack(pitch, 1),
-        roll_rad=np.stack(roll, 1),
-        target_pos_ned_m=_interp(grid, tt, tp),
-        gimbal_q_wxyz=np.stack(gq, 1),
-        gimbal_earth_yaw=np.array(earth, bool),
-        system_ids=tuple(ids),
-    )
-
-
-def judge_recording(
-    path: str | Path,
-    camera: PinholeCamera | None = None,
-    mount: CameraMount = CameraMount(),
-    vehicle_ids: Sequence[int] | None = None,
-    target_sysid: int = 200,
-    time_scale: float = 1.0,
-    **kwargs,
-) -> JudgeResult:
-    """:func:`track_from_recording` then :func:`judge_track` (kwargs: d_q, lap_s, hold_s, window_start_s…)."""
-    track = track_from_recording(path, vehicle_ids, target_sysid, time_scale=time_scale)
-    res = judge_track(track, camera or PinholeCamera(), mount, **kwargs)
-    res.info["system_ids"] = list(track.system_ids)
-    res.info["recording"] = str(path)
-    return res
-
-
-# --- display ----------------------------------------------------------------------------------------
-def _f(x, fmt: str) -> str:
-    return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
-
-
-def result_rows(res: JudgeResult) -> list[tuple[str, str, str, str]]:
-    """The issue's four rows: (metric, Follow-Me, ours, goal)."""
-    fm, g = FOLLOW_ME, GOAL
-    return [
-        (
-            "centring max(e_x, e_y), median / p95 (worst UAV p95)",
-            f"{fm['centring_median']:.3f} / {fm['centring_p95']:.3f}",
-            f"{res.centring_median:.3f} / {res.centring_p95:.3f} ({res.centring_worst_p95:.3f})",
-            f"≤ {g['centring_median']:.3f} / ≤ {g['centring_p95']:.3f} (≤ {g['centring_worst_p95']:.3f})",
-        ),
-        (
-            "slant-range error to d_q, median / p95",
-            f"{fm['range_err_median_m']:.1f} / {fm['range_err_p95_m']:.1f} m",
-            f"{res.range_err_median_m:.2f} / {res.range_err_p95_m:.2f} m",
-            f"≤ {g['range_err_median_m']:.1f} / ≤ {g['range_err_p95_m']:.1f} m",
-        ),
-        (
-            "form-up (mission start → centred < 0.05, range ± 10 m, N × 80°)",
-            f"≈ {fm['formup_s']:.0f} s",
-            f"{_f(res.formup_s, '.1f')} s",
-            f"≤ {g['formup_s']:.0f} s",
-        ),
-        (
-            "coverage over the lap (fraction at ≥ 99 % of ideal, min)",
-            f"{fm['coverage_deg']:.0f}°",
-            f"{res.coverage_fraction:.3f}, min {res.coverage_min_deg:.0f}° of {res.coverage_ideal_deg:.0f}°",
-            f"{g['coverage_deg']:.0f}°, held",
-        ),
-    ]
-
-
-def format_table(res: JudgeResult | Sequence[JudgeResult], label: str = "ours") -> str:
-    """Markdown table of :func:`result_rows`; several results give one column each."""
-    results = [res] if isinstance(res, JudgeResult) else list(res)
-    head = (
-        "| | Follow-Me (GPS truth) | "
-        + " | ".join(f"{label} {k + 1}" if len(results) > 1 else label for k in range(len(results)))
-        + " | goal |"
-    )
-    lines = [head, "|---" * (3 + len(results)) + "|"]
-    rows = [result_rows(r) for r in results]
-    for k in range(4):
-        lines.append(
-            f"| {rows[0][k][0]} | {rows[0][k][1]} | "
-            + " | ".join(r[k][2] for r in rows)
-            + f" | {rows[0][k][3]} |"
-        )
-    return "\n".join(lines)
-
-
-def median_result(results: Sequence[JudgeResult]) -> dict[str, float | None]:
-    """Per-metric median over runs (form-up: None counts as +inf)."""
-    if not results:
-        raise JudgeError("no results")
-    keys = (
-        "centring_median",
-        "centring_p95",
-        "centring_worst_p95",
-        "range_err_median_m",
-        "range_err_p95_m",
-        "coverage_fraction",
-        "coverage_min_deg",
-    )
-    out: dict[str, float | None] = {k: float(np.median([getattr(r, k) for r in results])) for k in keys}
-    f = np.median([math.inf if r.formup_s is None else r.formup_s for r in results])
-    out["formup_s"] = None if not math.isfinite(f) else float(f)
-    return out
-
-
 __all__ = [
     "BEHIND",
     "FOLLOW_ME",
@@ -514,13 +293,7 @@ __all__ = [
     "centring_error",
     "coverage_deg",
     "first_time_holding",
-    "format_table",
-    "judge_recording",
     "judge_track",
-    "median_result",
-    "mission_start_s",
     "project_truth",
-    "result_rows",
     "slant_range_error_m",
-    "track_from_recording",
 ]

@@ -117,7 +117,9 @@ def _record(args) -> int:
 
 
 def _score(args) -> int:
-    from swarm_ctl.report.judge import CameraMount, JudgeError, format_table, judge_recording
+    from swarm_ctl.report.judge import CameraMount, JudgeError
+    from swarm_ctl.report.judge_recording import judge_recording
+    from swarm_ctl.report.judge_table import format_table
 
     camera, d_q = None, 100.0
     if args.mission is not None:

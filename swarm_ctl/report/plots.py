@@ -8,14 +8,14 @@ Axes follow the paper: its x axis is NED north and its y axis is NED east (TEAM_
 mapping"), so the top view plots north horizontally and east vertically; headings are NED yaw
 (from north towards east), i.e. the paper's θz, drawn as ``(cos ψ, sin ψ)`` in those axes.
 
-Run figures (one :class:`~swarm_ctl.report.runs.RunRecord`):
+Run figures (one :class:`~swarm_ctl.report.record.RunRecord`):
 
 * (a) :func:`plot_top_view`     — UAV and target trajectories, heading arrows (first 200 iterations)
 * (b) :func:`plot_camera_views` — each camera's image-plane track of the target (W×H box, centre)
 * (c) :func:`plot_error_area`   — e_a = e_x·e_y per UAV vs iteration (log y)
 * (d) :func:`plot_speeds`       — UAV speeds vs the target's speed
 
-Sweep figures (rows of :mod:`swarm_ctl.report.sweep`'s aggregated table):
+Sweep figures (rows of :mod:`swarm_ctl.report.sweep_table`'s aggregated table):
 
 * (e) :func:`plot_sweep_errors`   — e_x, e_y, e_z vs N (mean ± std over seeds)
 * (f) :func:`plot_sweep_coverage` — total and effective view angle vs N, with the ideal min(360°, fov·N)
@@ -25,15 +25,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-if TYPE_CHECKING:
-    from swarm_ctl.report.runs import RunRecord
+from swarm_ctl.report.record import RunRecord
 
 #: Floor used to draw exact zeros on a log axis (e_a = 0 when the target sits on the centre line).
 LOG_FLOOR = 1e-12

@@ -3,7 +3,7 @@
 A **runner** is any picklable callable ``runner(spec: RunSpec) -> RunRecord`` (see :class:`Runner`).
 :class:`SimRunner` runs CORE's pure closed-loop simulation (:mod:`swarm_ctl.sim`); an emulated
 runner (emulator + agents over MAVLink) plugs in the same way — it only has to return a
-:class:`~swarm_ctl.report.runs.RunRecord` (e.g. via :func:`~swarm_ctl.report.runs.from_step_logs`).
+:class:`~swarm_ctl.report.record.RunRecord` (e.g. via :func:`~swarm_ctl.report.converters.from_step_logs`).
 
 Each job (:func:`run_one`) runs one spec and reduces its record to one flat row (final errors,
 convergence, coverage, separation) inside the worker, so only small dicts cross process
@@ -15,15 +15,12 @@ boundaries. Backends (:func:`run_sweep`):
 * ``"ray"`` / ``"dask"`` — an existing cluster at ``address`` (imported lazily; optional extra
   ``swarm-ctl[cluster]``). Workers need ``swarm_ctl`` importable.
 
-:func:`aggregate` reduces rows to one line per (motion, start, N) with mean ± std over seeds;
-:func:`write_sweep` writes ``runs.csv``, ``table.csv``, ``table.md`` and, per motion, the paper's
-Figs. 7–8 (:func:`~swarm_ctl.report.plots.plot_sweep_errors`,
-:func:`~swarm_ctl.report.plots.plot_sweep_coverage`).
+The rows are aggregated and written by :mod:`swarm_ctl.report.sweep_table`; the command line
+(``tools/sweep.py``, ``swarm-ctl sweep``) is :mod:`swarm_ctl.report.sweep_cli`.
 """
 
 from __future__ import annotations
 
-import csv
 import itertools
 import logging
 import math
@@ -32,13 +29,14 @@ import time
 import traceback
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field, is_dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from swarm_ctl.report.runs import RunRecord, compute_metrics, summarize
+from swarm_ctl.report.record import RunRecord
+from swarm_ctl.report.summary import compute_metrics, summarize
 
 log = logging.getLogger(__name__)
 
@@ -223,7 +221,7 @@ class SimRunner:
         return base.model_copy(update=update)
 
     def __call__(self, spec: RunSpec) -> RunRecord:
-        from swarm_ctl.report.runs import from_sim_result
+        from swarm_ctl.report.converters import from_sim_result
         from swarm_ctl.sim import Scenario, simulate
 
         if spec.motion not in MOTIONS:
@@ -309,7 +307,7 @@ def run_one(runner: Runner, spec: RunSpec, save_dir: str | Path | None = None) -
     try:
         record = runner(spec)
         if save_dir is not None:
-            from swarm_ctl.report.runs import write_run
+            from swarm_ctl.report.results_dir import write_run
 
             _, summary = write_run(record, run_dir=Path(save_dir) / run_dir_name(spec))
         else:
@@ -383,259 +381,3 @@ def _run_dask(runner: Runner, specs: list[RunSpec], address: str,
     with Client(address) as client:
         futs = client.map(run_one, [runner] * len(specs), specs, [save_dir] * len(specs), pure=False)
         return client.gather(futs)
-
-
-# --- aggregation and output -----------------------------------------------------------------------
-_AGG_KEYS = ("e_x", "e_y", "e_z", "e_a_max", "e_a_median_second_half", "seen_fraction", "speed_ratio_mean",
-             "coverage_total_deg", "coverage_effective_deg", "angular_evenness", "min_separation_m",
-             "converged_iteration", "speed_matched_iteration", "coverage_reached_iteration")
-
-
-def aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """One row per (motion, start, N): ``<key>_mean`` / ``<key>_std`` over successful seeds, plus
-    ``runs``, ``failed``, ``converged_fraction`` / ``speed_matched_fraction`` /
-    ``coverage_reached_fraction`` (share of seeds where it happened), ``<iteration>_max``,
-    ``min_separation_m_min`` (worst seed), ``coverage_ratio_min`` (min over seeds of
-    effective / ideal) and ``full_360_fraction`` (effective ≥ 359.5°)."""
-    groups: dict[tuple, list[Mapping[str, Any]]] = {}
-    for r in rows:
-        groups.setdefault((r["motion"], r["start"], r["n_vehicles"]), []).append(r)
-    out = []
-    for (motion, start, n), rs in sorted(groups.items()):
-        ok = [r for r in rs if not r.get("error")]
-        agg: dict[str, Any] = {"motion": motion, "start": start, "n_vehicles": n, "runs": len(rs),
-                               "failed": len(rs) - len(ok)}
-        for key in _AGG_KEYS:
-            vals = np.array([np.nan if r.get(key) is None else r[key] for r in ok], dtype=float)
-            vals = vals[np.isfinite(vals)]
-            agg[f"{key}_mean"] = float(vals.mean()) if vals.size else None
-            agg[f"{key}_std"] = float(vals.std()) if vals.size else None
-            if key.endswith("_iteration"):
-                agg[f"{key}_max"] = float(vals.max()) if vals.size else None
-            if key == "min_separation_m":
-                agg[f"{key}_min"] = float(vals.min()) if vals.size else None
-        for key in ("converged_iteration", "speed_matched_iteration", "coverage_reached_iteration"):
-            frac = sum(r.get(key) is not None for r in ok) / len(ok) if ok else None
-            agg[key.replace("_iteration", "_fraction")] = frac
-        ratios = [r["coverage_effective_deg"] / r["coverage_ideal_deg"] for r in ok
-                  if r.get("coverage_effective_deg") is not None and r.get("coverage_ideal_deg")]
-        agg["coverage_ratio_min"] = min(ratios) if ratios else None
-        agg["full_360_fraction"] = (sum((r.get("coverage_effective_deg") or 0.0) >= 359.5 for r in ok)
-                                    / len(ok)) if ok else None
-        out.append(agg)
-    return out
-
-
-def _cell(v: Any, fmt: str = ".3g") -> str:
-    if v is None:
-        return "—"
-    if isinstance(v, float):
-        return format(v, fmt)
-    return str(v)
-
-
-def markdown_table(agg_rows: Sequence[Mapping[str, Any]]) -> str:
-    """The aggregated table as GitHub markdown (means ± std over seeds; "a / b" = mean / max over
-    the seeds where it happened; "—" = never)."""
-    head = ("motion", "start", "N", "runs", "converged", "conv. iter", "speed-match iter", "e_x", "e_y",
-            "e_z", "median e_a (2nd half)", "v/v_q", "total °", "effective °", "eff/ideal (min)",
-            "≥99% ideal from iter", "360° frac", "evenness", "min sep m (worst)")
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-
-    def pm(r: Mapping[str, Any], k: str, fmt: str) -> str:
-        m, s = r.get(f"{k}_mean"), r.get(f"{k}_std")
-        return "—" if m is None else f"{m:{fmt}} ± {s:{fmt}}"
-
-    def it(r: Mapping[str, Any], k: str) -> str:
-        m = r.get(f"{k}_mean")
-        return "—" if m is None else f"{m:.0f} / {r[f'{k}_max']:.0f}"
-
-    for r in agg_rows:
-        lines.append("| " + " | ".join([
-            str(r["motion"]), str(r["start"]), str(r["n_vehicles"]),
-            f"{r['runs']}" + (f" ({r['failed']} failed)" if r["failed"] else ""),
-            _cell(r.get("converged_fraction"), ".0%"), it(r, "converged_iteration"),
-            it(r, "speed_matched_iteration"), pm(r, "e_x", ".1e"), pm(r, "e_y", ".1e"), pm(r, "e_z", ".1e"),
-            _cell(r.get("e_a_median_second_half_mean"), ".1e"), pm(r, "speed_ratio_mean", ".3f"),
-            _cell(r.get("coverage_total_deg_mean"), ".0f"),
-            pm(r, "coverage_effective_deg", ".1f"), _cell(r.get("coverage_ratio_min"), ".3f"),
-            it(r, "coverage_reached_iteration"), _cell(r.get("full_360_fraction"), ".0%"),
-            pm(r, "angular_evenness", ".2f"), _cell(r.get("min_separation_m_min"), ".1f"),
-        ]) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def _write_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
-    keys: list[str] = []
-    for r in rows:
-        keys += [k for k in r if k not in keys and k != "traceback"]
-    with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in keys})
-    return path
-
-
-@dataclass(frozen=True)
-class SweepPaths:
-    """Files written by :func:`write_sweep`."""
-
-    out_dir: Path
-    runs_csv: Path
-    table_csv: Path
-    table_md: Path
-    figures: Mapping[str, Path]
-
-
-def write_sweep(rows: Sequence[Mapping[str, Any]], out_dir: str | Path, fov_deg: float = 80.0,
-                plots: bool = True, specs: Sequence[RunSpec] | None = None,
-                runner: Runner | None = None) -> SweepPaths:
-    """Write the per-run rows, the aggregated table (CSV + markdown) and Figs. 7–8 per motion/start."""
-    d = Path(out_dir)
-    d.mkdir(parents=True, exist_ok=True)
-    agg = aggregate(rows)
-    runs_csv = _write_csv(rows, d / "runs.csv")
-    table_csv = _write_csv(agg, d / "table.csv")
-    table_md = d / "table.md"
-    table_md.write_text(markdown_table(agg))
-    import json
-
-    if specs is not None:
-        (d / "specs.json").write_text(json.dumps([asdict(s) for s in specs], indent=1) + "\n")
-    if runner is not None:
-        desc = asdict(runner) if is_dataclass(runner) else {"repr": repr(runner)}
-        cls = f"{type(runner).__module__}.{type(runner).__name__}"
-        (d / "runner.json").write_text(json.dumps({"class": cls, **desc}, indent=1, default=str) + "\n")
-    figs: dict[str, Path] = {}
-    if plots:
-        from swarm_ctl.report.plots import plot_sweep_coverage, plot_sweep_errors
-
-        for motion, start in sorted({(r["motion"], r["start"]) for r in agg}):
-            sel = [r for r in agg if r["motion"] == motion and r["start"] == start
-                   and r.get("e_x_mean") is not None]
-            if not sel:
-                continue
-            tag = f"{motion}_{start}"
-            title = f"target motion '{motion}', {start} starts"
-            figs[f"errors_{tag}"] = plot_sweep_errors(sel, d / f"errors_vs_n_{tag}.png", title=title)
-            figs[f"coverage_{tag}"] = plot_sweep_coverage(sel, d / f"coverage_vs_n_{tag}.png",
-                                                          fov_deg=fov_deg, title=title)
-    return SweepPaths(d, runs_csv, table_csv, table_md, figs)
-
-
-# --- command line (shared by tools/sweep.py and a `swarm-ctl sweep` subcommand) --------------------
-def parse_int_list(text: str) -> list[int]:
-    """``"1-10"`` -> 1..10, ``"1,3,5"`` -> [1, 3, 5], mixed ``"1-3,6"`` allowed."""
-    out: list[int] = []
-    for part in text.split(","):
-        part = part.strip()
-        if not part:
-            continue
-        if "-" in part:
-            a, b = part.split("-", 1)
-            out += list(range(int(a), int(b) + 1))
-        else:
-            out.append(int(part))
-    if not out:
-        raise ValueError(f"empty integer list {text!r}")
-    return out
-
-
-def _value(text: str) -> Any:
-    low = text.lower()
-    if low in ("true", "false"):
-        return low == "true"
-    if low in ("none", "null"):
-        return None
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return text
-
-
-def parse_options(items: Iterable[str]) -> dict[str, Any]:
-    """``["mode=paper", "dropout_prob=0.2"]`` -> ``{"mode": "paper", "dropout_prob": 0.2}``."""
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, val = item.partition("=")
-        if not sep or not key.strip():
-            raise ValueError(f"runner option must be KEY=VALUE, got {item!r}")
-        out[key.strip()] = _value(val.strip())
-    return out
-
-
-def load_runner(name: str, options: Mapping[str, Any] | None = None) -> Runner:
-    """``"sim"`` -> :class:`SimRunner`; ``"emulated"`` -> :class:`swarm_ctl.report.emulated.DemoRunner`;
-    ``"emulated-cli"`` -> :class:`swarm_ctl.report.emulated.EmulatedRunner`; ``"package.module:Class"``
-    -> that class; each instantiated with ``**options``."""
-    if name == "sim":
-        return SimRunner(**dict(options or {}))
-    if name == "emulated":  # the demo's in-process stack, full ground truth
-        from swarm_ctl.report.emulated import DemoRunner
-
-        return DemoRunner(**dict(options or {}))
-    if name == "emulated-cli":  # sim-bridge + swarm-ctl mission as processes, target-only truth
-        from swarm_ctl.report.emulated import EmulatedRunner
-
-        return EmulatedRunner(**dict(options or {}))
-    if ":" not in name:
-        raise ValueError(f"runner must be 'sim' or 'package.module:Class', got {name!r}")
-    import importlib
-
-    mod, _, attr = name.partition(":")
-    cls = getattr(importlib.import_module(mod), attr)
-    return cls(**dict(options or {}))
-
-
-def add_arguments(parser) -> None:
-    """Add the sweep options to an :class:`argparse.ArgumentParser`."""
-    parser.add_argument("--vehicles", "-n", default="1-10", help="N values, e.g. 1-10 or 3,6 (default 1-10)")
-    parser.add_argument("--seeds", type=int, default=3, help="seeds 0..S-1 per N (default 3)")
-    parser.add_argument("--motions", default="paper", help="comma-separated target motions (default paper)")
-    parser.add_argument("--start", default="random", choices=("random", "paper", "ring", "scenario"),
-                        help="initial placement (sim: random | paper (N <= 3) | ring (the emulator's "
-                             "generated layout); emulated: scenario)")
-    parser.add_argument("--steps", type=int, default=200, help="steps per run (default 200, as the paper)")
-    parser.add_argument("--dt", type=float, default=0.1, help="step Δt in s (default 0.1)")
-    parser.add_argument("--runner", default="sim",
-                        help="'sim' (pure simulation), 'emulated' (emulator + agents over MAVLink in one "
-                             "process, full truth; motions = sim-bridge scenarios; use --workers 1), "
-                             "'emulated-cli' (the same as two CLI processes) or package.module:Class")
-    parser.add_argument("--opt", action="append", default=[], metavar="KEY=VALUE",
-                        help="runner option, repeatable (sim: mode=paper|nullspace, limits=paper|px4, "
-                             "estimator=truth|ukf, spread=true|false, pixel_noise_px=2, dropout_prob=0.2, "
-                             "velocity_lag_s=0.3; "
-                             "emulated: speed=1, limits=paper|px4, point_target=true, keep_dir=DIR, "
-                             "plots=true; emulated-cli: speed=1, timeout_s=180, keep_dir=DIR)")
-    parser.add_argument("--save-runs", action="store_true",
-                        help="also write every run's metrics.csv, summary.json and plots under OUT/runs/")
-    parser.add_argument("--backend", default="process", choices=BACKENDS)
-    parser.add_argument("--workers", type=int, default=None,
-                        help="process-pool size (default: os.cpu_count())")
-    parser.add_argument("--address", default=None, help="Ray / Dask scheduler address for those backends")
-    parser.add_argument("--out", default=None, help="output directory (default runs/sweep-<UTC stamp>)")
-    parser.add_argument("--no-plots", action="store_true")
-
-
-def run_from_args(args, now: Callable[[], Any] | None = None) -> tuple[SweepPaths, list[dict[str, Any]]]:
-    """Build the grid from parsed ``args``, run it and write the outputs; returns paths and the table."""
-    from datetime import UTC, datetime
-
-    from swarm_ctl.report.runs import utc_stamp
-
-    specs = grid(parse_int_list(args.vehicles), range(args.seeds),
-                 [m.strip() for m in args.motions.split(",") if m.strip()], args.start, args.steps, args.dt)
-    runner = load_runner(args.runner, parse_options(args.opt))
-    t0 = time.perf_counter()
-    stamp = utc_stamp((now or (lambda: datetime.now(UTC)))())
-    out = Path(args.out) if args.out else Path("runs") / f"sweep-{stamp}"
-    rows = run_sweep(runner, specs, backend=args.backend, max_workers=args.workers, address=args.address,
-                     progress=lambda d, t, r: log.info("%d/%d N=%s seed=%s %s", d, t, r["n_vehicles"],
-                                                       r["seed"], r.get("error") or "ok"),
-                     save_dir=(out / "runs").resolve() if args.save_runs else None)
-    log.info("%d runs in %.1f s", len(rows), time.perf_counter() - t0)
-    paths = write_sweep(rows, out, plots=not args.no_plots, specs=specs, runner=runner)
-    return paths, aggregate(rows)

@@ -1,7 +1,7 @@
 """Ground-truth log of an emulated run, the counterpart of the agents' step logs.
 
 The emulator writes one JSON line per tick (e.g. per camera frame). The schema is what
-:func:`swarm_ctl.report.runs.from_step_logs` reads through ``truth_path``::
+:func:`swarm_ctl.report.converters.from_step_logs` reads through ``truth_path``::
 
     {"t_s": 12.3,                                  simulated time (the agents' time base)
      "target_pos_ned_m": [n, e, d], "target_vel_ned_m_s": [n, e, d],

@@ -376,7 +376,7 @@ class Px4Flight:
         ≈ 1 % of the gaps on the GCS link exceed 1.5 s, on a starved one (load average 6–13 on 2
         cores) 25 % and more, with PX4 logging sensor timeouts and its position stream pausing.
         """
-        from swarm_ctl.report.judge import read_recording
+        from swarm_ctl.report.judge_recording import read_recording
 
         rows = read_recording(self.recording)
         t0 = self.events.get("mission_start_t_s", 0.0)
@@ -400,8 +400,10 @@ class Px4Flight:
 # what the judge says about a flight (the tests assert on it; tools/fly_px4.py prints it)
 # ------------------------------------------------------------------------------------------------
 def judged(f: Px4Flight):
-    """:func:`swarm_ctl.report.judge.judge_recording` over the last ``judge_s`` before the occlusion."""
-    from swarm_ctl.report.judge import CameraMount, judge_recording
+    """:func:`swarm_ctl.report.judge_recording.judge_recording` over the last ``judge_s`` before the
+    occlusion."""
+    from swarm_ctl.report.judge import CameraMount
+    from swarm_ctl.report.judge_recording import judge_recording
 
     p = f.plan
     t_target = f.events["target_start_t_s"] - f.events["mission_start_t_s"]  # judge's t = 0: mission start
@@ -411,7 +413,7 @@ def judged(f: Px4Flight):
 
 def min_separation_m(f: Px4Flight) -> float:
     """Closest approach of any two vehicles after mission start (judge's track: PX4's GLOBAL_POSITION_INT)."""
-    from swarm_ctl.report.judge import track_from_recording
+    from swarm_ctl.report.judge_recording import track_from_recording
 
     tr = track_from_recording(f.recording)
     pos = tr.pos_ned_m[tr.t_s >= 0]
@@ -422,7 +424,7 @@ def min_separation_m(f: Px4Flight) -> float:
 
 def lost_target_max_distance_m(f: Px4Flight) -> tuple[float, int]:
     """Max distance of any vehicle from the target's last seen position during the occlusion (and samples)."""
-    from swarm_ctl.report.judge import track_from_recording
+    from swarm_ctl.report.judge_recording import track_from_recording
 
     p, tr = f.plan, track_from_recording(f.recording)
     t_lost = f.events["target_start_t_s"] - f.events["mission_start_t_s"] + p.track_s

@@ -20,7 +20,7 @@ import pytest
 
 from swarm_ctl.demo import DemoOptions, run_emulated
 from swarm_ctl.errors import ConfigError
-from swarm_ctl.report.runs import from_step_logs
+from swarm_ctl.report.converters import from_step_logs
 
 ROOT = Path(__file__).resolve().parents[2]
 SWARM_CTL = Path(sys.executable).with_name("swarm-ctl")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarm_ctl.report.runs import compute_metrics
+from swarm_ctl.report.summary import compute_metrics
 from tests.integration.test_demo import _record, _run
 
 

@@ -13,7 +13,8 @@ from sim_bridge.runner import PortPlan, RunnerConfig, SimRunner, consecutive_fre
 from sim_bridge.scenario import resolve_scenario
 from swarm_ctl.geometry.camera import PinholeCamera
 from swarm_ctl.geometry.frames import ned_to_camera, rot_ned_from_camera
-from swarm_ctl.report.judge import CameraMount, centring_error, judge_track, track_from_recording
+from swarm_ctl.report.judge import CameraMount, centring_error, judge_track
+from swarm_ctl.report.judge_recording import track_from_recording
 from swarm_ctl.report.recorder import GcsRecorder
 from tests.support import run_async
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 import pytest
 
 from sim_bridge.px4_sitl import px4_sitl_missing_reason
-from swarm_ctl.report.judge import read_recording
+from swarm_ctl.report.judge_recording import read_recording
 from tests.integration.px4_flight import (
     FlightPlan,
     Px4Flight,

@@ -17,11 +17,10 @@ from swarm_ctl.report.judge import (
     Track,
     centring_error,
     first_time_holding,
-    format_table,
     judge_track,
-    median_result,
-    track_from_recording,
 )
+from swarm_ctl.report.judge_recording import track_from_recording
+from swarm_ctl.report.judge_table import format_table, median_result
 
 CAM = PinholeCamera()
 HOME = (47.397742, 8.545594, 488.0)

@@ -13,36 +13,14 @@ import pytest
 
 from swarm_ctl.geometry.camera import PinholeCamera
 from swarm_ctl.report import plots
-from swarm_ctl.report.runs import (
-    CSV_COLUMNS,
-    RunRecord,
-    RunRecordError,
-    compute_metrics,
-    demo_summary_table,
-    demo_summary_text,
-    first_iteration_holding,
-    from_sim_result,
-    from_step_logs,
-    live_table,
-    new_run_dir,
-    project_target,
-    summarize,
-    write_run,
-)
-from swarm_ctl.report.sweep import (
-    Runner,
-    RunSpec,
-    SimRunner,
-    aggregate,
-    grid,
-    load_runner,
-    markdown_table,
-    parse_int_list,
-    parse_options,
-    run_one,
-    run_sweep,
-    write_sweep,
-)
+from swarm_ctl.report.converters import from_sim_result, from_step_logs, project_target
+from swarm_ctl.report.record import RunRecord, RunRecordError
+from swarm_ctl.report.results_dir import CSV_COLUMNS, new_run_dir, write_run
+from swarm_ctl.report.summary import compute_metrics, first_iteration_holding, summarize
+from swarm_ctl.report.sweep import Runner, RunSpec, SimRunner, grid, run_one, run_sweep
+from swarm_ctl.report.sweep_cli import load_runner, parse_int_list, parse_options
+from swarm_ctl.report.sweep_table import aggregate, markdown_table, write_sweep
+from swarm_ctl.report.terminal import demo_summary_table, demo_summary_text, live_table
 from swarm_ctl.report.truth import TruthLogger
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -270,7 +248,7 @@ def test_from_step_logs_with_truth_matches_the_source(tmp_path):
 def test_from_step_logs_measures_the_box_centre_like_the_emulated_camera(tmp_path):
     from sim_bridge.camera import project_box
     from swarm_ctl.agent.steplog import StepLogger
-    from swarm_ctl.report.runs import heading_from_velocity, project_target_box
+    from swarm_ctl.report.converters import heading_from_velocity, project_target_box
 
     rec = synthetic_record(T=8, N=2)
     pitch = np.full((rec.steps, 2), -math.atan2(50.0, 87.0))
