@@ -9,7 +9,8 @@ gating and fuses neighbours' estimates (:mod:`swarm_ctl.estimation.fusion`), and
 State ``x = [p, v]`` (6, motion_model 'cv') or ``[p, v, a]`` (9, 'ca'), NED, m, m/s, m/s².  The
 sigma points are filterpy's Merwe scaled points, generated and propagated in one matrix product each
 (the motion models are linear); the measurement update is done here rather than by filterpy's
-``update`` so that cameras can be gated one by one inside a stacked update.
+``update`` so that cameras can be gated one by one inside a stacked update.  (≈ 520 lines: one class —
+screening, time grouping, the stacked update, fusion and re-initialisation share the filter's state.)
 
 Per-camera Mahalanobis gating uses the 2×2 diagonal block ``S_k`` of the joint innovation
 covariance (which equals the single-camera innovation covariance because R is block diagonal)::
