@@ -22,7 +22,7 @@ import sys
 from _procs import tool_run
 
 from swarm_ctl.cli import run_sweep
-from swarm_ctl.report.sweep import add_arguments
+from swarm_ctl.report.sweep_cli import add_arguments
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,7 +19,7 @@ system id, source component = ``bus.component_id`` (191, onboard computer):
   right after its GLOBAL_POSITION_INT in the same datagram: ``lat``/``lon``/``alt`` = a point on the
   detection's ray, ``dist`` (m) its distance from the camera, i.e. the ray runs from the position just
   sent (the camera is co-located with the vehicle) through that point. A receiver updates its own
-  filter with the ray (:func:`swarm_ctl.estimation.target_ukf.ray_observation`): the cameras see the
+  filter with the ray (:func:`swarm_ctl.estimation.observation.ray_observation`): the cameras see the
   target from different sides, so one's poorly observed range is another's well observed bearing.
   ``h_acc``/``v_acc``/``vel_*``/``hdg`` are NaN (unknown).
 * ``HEARTBEAT`` (0) at 1 Hz — MAV_TYPE_ONBOARD_CONTROLLER; ``custom_mode`` = agent phase code,

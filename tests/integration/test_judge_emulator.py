@@ -14,7 +14,8 @@ from sim_bridge.runner import RunnerConfig, SimRunner
 from sim_bridge.scenario import resolve_scenario
 from swarm_ctl.geometry.camera import PinholeCamera
 from swarm_ctl.geometry.frames import ned_to_camera, rot_ned_from_camera
-from swarm_ctl.report.judge import CameraMount, centring_error, judge_track, track_from_recording
+from swarm_ctl.report.judge import CameraMount, centring_error, judge_track
+from swarm_ctl.report.judge_recording import track_from_recording
 from swarm_ctl.report.recorder import GcsRecorder
 from tests.ports import free_udp_ports
 from tests.support import run_async

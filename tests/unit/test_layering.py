@@ -83,11 +83,9 @@ RULES: tuple[Rule, ...] = (
          unless=tuple(MAVSDK_ALLOWED)),
 )
 
-#: Violations on this branch that other refactoring branches remove; the integrator empties this set after
-#: merging them (the test fails on an entry that no longer occurs, so it cannot go stale).
-KNOWN_UNTIL_MERGE: set[str] = {
-    "cycle: swarm_ctl.report.plots, swarm_ctl.report.runs",
-}
+#: Violations accepted for now, each with its key (none today). A new one fails the suite; an entry that no
+#: longer occurs fails it too, so the set cannot go stale.
+KNOWN_VIOLATIONS: set[str] = set()
 
 
 def _under(name: str, prefixes) -> bool:
@@ -212,7 +210,7 @@ def rule_violations(graph: dict[str, set[str]], rules=RULES) -> dict[str, str]:
 
 
 def layering_violations(root: Path, rules=RULES) -> dict[str, str]:
-    """Every broken rule and every cycle under ``root``: key (as in :data:`KNOWN_UNTIL_MERGE`) -> detail."""
+    """Every broken rule and every cycle under ``root``: key (as in :data:`KNOWN_VIOLATIONS`) -> detail."""
     graph = import_graph(root)
     out = rule_violations(graph, rules)
     for scc in cycles(graph):
@@ -227,13 +225,13 @@ def _repository_violations() -> dict[str, str]:
 
 def test_the_layering_holds():
     found = _repository_violations()
-    new = {k: v for k, v in found.items() if k not in KNOWN_UNTIL_MERGE}
+    new = {k: v for k, v in found.items() if k not in KNOWN_VIOLATIONS}
     assert not new, "\n".join(f"{k}  ({v})" for k, v in sorted(new.items()))
 
 
 def test_known_violations_still_occur_else_leave_the_set():
-    gone = KNOWN_UNTIL_MERGE - _repository_violations().keys()
-    assert not gone, f"fixed, remove from KNOWN_UNTIL_MERGE: {sorted(gone)}"
+    gone = KNOWN_VIOLATIONS - _repository_violations().keys()
+    assert not gone, f"fixed, remove from KNOWN_VIOLATIONS: {sorted(gone)}"
 
 
 def test_the_checker_sees_every_module_and_lazy_and_typing_only_imports(tmp_path):
