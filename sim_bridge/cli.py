@@ -83,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="PX4 parameter set at boot (repeatable), e.g. MNT_MODE_IN=4",
     )
     px4.add_argument(
-        "--px4-dir", default=None, help="PX4 SITL build (default: $PX4_SITL_DIR, ../shared/px4-sitl)"
+        "--px4-dir", default=None, help="PX4 SITL build (default: $PX4_SITL_DIR)"
     )
     px4.add_argument("-v", "--verbose", action="count", default=0)
     px4.set_defaults(func=_px4)

@@ -38,6 +38,7 @@ class PtyRelay:
         self.bytes_b_to_a = 0
         self._tasks: list[asyncio.Task] = []
         self._closed = False
+        self._chunk = 65536 if math.isinf(rate_bytes_s) else max(16, int(rate_bytes_s * 0.01))
 
     @classmethod
     async def start(cls, rate_bytes_s: float = math.inf) -> PtyRelay:
@@ -58,15 +59,18 @@ class PtyRelay:
                 await readable.wait()
                 readable.clear()
                 try:
-                    data = os.read(src, 65536)
+                    # paced: a few ms of line time per read, so bytes flow as on a UART (a big read
+                    # followed by a long sleep would deliver them in bursts, seconds late)
+                    data = os.read(src, self._chunk)
                 except BlockingIOError:
                     continue
                 except OSError:  # EIO: no slave open on that side (cannot happen: we hold one)
                     await asyncio.sleep(0.05)
                     continue
+                await self._write_all(dst, data)
                 if not math.isinf(self.rate_bytes_s):
                     await asyncio.sleep(len(data) / self.rate_bytes_s)
-                await self._write_all(dst, data)
+                    readable.set()  # more may be waiting: the reader fired once for all of it
                 setattr(self, counter, getattr(self, counter) + len(data))
         finally:
             with contextlib.suppress(ValueError, OSError):

@@ -1,17 +1,17 @@
 """Launch real PX4 SITL (SIH physics) instances: the ground truth the emulator and the agent are held to.
 
-Finds a PX4 SITL build (``$PX4_SITL_DIR``, else ``../shared/px4-sitl`` beside the repository): a
-directory with ``bin/px4`` and ``etc/init.d-posix/rcS``, laid out as PX4's ``build/px4_sitl_default``.
-PX4 runs its shell commands (``px4-param``, ``px4-mavlink``, …) as symlinks to ``bin/px4`` found on
-PATH; a copied build may have them as plain files (``shared/px4-sitl`` does: 3-byte files holding
-"px4"), so each launch builds a private runtime directory with real symlinks instead of relying on
-the build's ``bin/``.
+Finds a PX4 SITL build (``--px4-dir`` or ``$PX4_SITL_DIR``): a directory with ``bin/px4`` and
+``etc/init.d-posix/rcS``, laid out as PX4's ``build/px4_sitl_default``. PX4 runs its shell commands
+(``px4-param``, ``px4-mavlink``, …) as symlinks to ``bin/px4`` found on PATH; a copied build may have
+them as plain files (3-byte files holding "px4"), so each launch builds a private runtime directory
+with real symlinks instead of relying on the build's ``bin/``.
 
 Instance ``i`` uses PX4's own ports (``etc/init.d-posix/px4-rc.mavlink``), see :class:`Px4Ports`.
 Ports are fixed per instance, so two runs on one machine must not use the same instance number:
 :meth:`Px4Sitl.start` takes an exclusive lock per instance (``$TMPDIR/swarm-ctl-px4-locks/<i>.lock``)
-and, with ``instances=None``, picks the first free ones. PX4 answers on each link to the address
-that last sent to it, so a client may send from any port (no need to bind 14540/14550).
+and, with ``instances=None``, picks the first free ones. PX4 latches the *first* sender on each of
+its UDP links for the instance's lifetime (docs/PX4.md): one client per link, and a fresh instance
+for a new client.
 """
 
 from __future__ import annotations
@@ -41,9 +41,8 @@ class Px4SitlError(SwarmCtlError):
 
 
 def find_px4_sitl_dir(explicit: str | os.PathLike | None = None) -> Path | None:
-    """The PX4 SITL build to use, or None: ``explicit``, ``$PX4_SITL_DIR``, ``<repo>/../shared/px4-sitl``."""
-    candidates = [explicit, os.environ.get("PX4_SITL_DIR"),
-                  Path(__file__).resolve().parent.parent.parent / "shared" / "px4-sitl"]
+    """The PX4 SITL build to use, or None: ``explicit``, else ``$PX4_SITL_DIR``."""
+    candidates = [explicit, os.environ.get("PX4_SITL_DIR")]
     for c in candidates:
         if c and (Path(c) / "bin" / "px4").is_file() and (Path(c) / "etc" / "init.d-posix" / "rcS").is_file():
             return Path(c).resolve()
@@ -54,8 +53,7 @@ def px4_sitl_missing_reason(explicit: str | os.PathLike | None = None) -> str | 
     """Why real PX4 SITL cannot run here (for a test skip), or None when it can."""
     d = find_px4_sitl_dir(explicit)
     if d is None:
-        return ("no PX4 SITL build: set PX4_SITL_DIR to a px4_sitl_default build (bin/px4, etc/) or "
-                "place it at ../shared/px4-sitl")
+        return "no PX4 SITL build: set PX4_SITL_DIR to a px4_sitl_default build (bin/px4, etc/)"
     if not os.access(d / "bin" / "px4", os.X_OK):
         return f"{d}/bin/px4 is not executable"
     return None

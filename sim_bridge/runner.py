@@ -27,6 +27,9 @@ Typical use (tests)::
     async with SimRunner(cfg) as sim:      # binds, starts the loop as a task
         ...                                # talk MAVLink to 127.0.0.1:p0 + i
     # leaving the block stops it cleanly
+
+Why ≈ 520 lines: :class:`SimRunner` is one lifecycle (open every link, tick physics, telemetry and
+the camera on one clock, close); its parts already live in ``world/``, ``mavlink/`` and ``autopilot/``.
 """
 
 from __future__ import annotations

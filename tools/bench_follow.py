@@ -13,13 +13,13 @@ the Follow-Me column, per run and as the median over runs.
     .venv/bin/python tools/bench_follow.py --runs 3 --set control.dt_s=0.05 --out runs/follow-dt05
     python tools/bench.py follow          # the same with the defaults (3 runs)
 
-``--backend px4`` flies the same protocol on real PX4 SITL (``$PX4_SITL_DIR`` or ``../shared/px4-sitl``;
+``--backend px4`` flies the same protocol on real PX4 SITL (``$PX4_SITL_DIR``;
 PX4 defaults, each vehicle its own home at the scenario's start points, ``sim-bridge camera`` with the
 scenario's noise and misses, the car box; ``tests.integration.px4_flight.FOLLOW_BENCH_PLAN``), judged from
 PX4's own GCS telemetry. Real time only (≈ 3.5 min per run); form-up counts from all vehicles armed
 (PX4 accepts arming once its estimator is ready, ≈ 10 s after boot — PX4's boot, not the controller's).
 
-    PX4_SITL_DIR=../shared/px4-sitl .venv/bin/python tools/bench_follow.py --backend px4 [--camera fixed]
+    PX4_SITL_DIR=/path/to/px4_sitl .venv/bin/python tools/bench_follow.py --backend px4 [--camera fixed]
 
 Interrupted (Ctrl-C, SIGTERM) or failing, it stops the emulator, the mission, PX4 and the bridge it
 started (``tools/_procs.py``); with ``SWARM_CTL_BENCH_LOCK=FILE`` set it holds that lock for its run.

@@ -4,7 +4,7 @@ Sources followed (PX4-Autopilot): ``src/modules/commander/px4_custom_mode.h`` (m
 ``src/modules/commander/Commander.cpp`` (arming, DO_SET_MODE, auto-disarm), ``commander_params.c``
 (COM_OF_LOSS_T, COM_OBL_RC_ACT, COM_DISARM_PRFLT, COM_DISARM_LAND), ``src/modules/navigator``
 (takeoff, land, RTL), docs.px4.io "Offboard Mode" and "Safety"; and the behaviour measured on PX4
-SITL (SIH) recorded in ``/work/shared/PX4_NOTES.md``.  Quirks reproduced on purpose:
+SITL (SIH) recorded in docs/PX4.md.  Quirks reproduced on purpose:
 
 * a mode command is ACKed twice (ACCEPTED at once by the MAVLink layer, the commander's result a
   few ms later) — :meth:`Px4Autopilot.set_mode` returns both;

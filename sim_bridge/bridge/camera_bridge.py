@@ -39,6 +39,9 @@ with ``enabled: false`` can drive both ``sim-bridge run`` and ``sim-bridge camer
 Clock: the bridge's time is the event loop's clock since start, times ``--speed`` (use the same
 factor as the autopilots' simulation).  PX4 SITL: telemetry from the onboard payload link, e.g.
 ``sim-bridge camera --vehicles 3 --telemetry-base-port 14030``.
+
+Why ≈ 510 lines: :class:`CameraBridge` is one loop over external autopilots (their poses in, the
+camera's messages and the target out); its message builders and vehicle tracking are their own modules.
 """
 
 from __future__ import annotations

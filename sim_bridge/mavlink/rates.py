@@ -1,6 +1,6 @@
 """Default stream rates per link and stream profile (Hz, simulated time), as PX4 SITL streams them.
 
-Default rates follow PX4 SITL as measured (``/work/shared/PX4_NOTES.md``) and PX4's stream tables
+Default rates follow PX4 SITL as measured (docs/PX4.md) and PX4's stream tables
 (``src/modules/mavlink/mavlink_main.cpp``, ``configure_streams_to_default``):
 
 * offboard-API link ("onboard" mode): ATTITUDE 100 Hz, LOCAL_POSITION_NED 30 Hz, SYS_STATUS 5 Hz,

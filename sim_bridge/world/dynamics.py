@@ -12,7 +12,7 @@ Per vehicle i (arrays over i; NED world frame, metres, seconds, radians):
 
 * **Horizontal velocity response**: two first-order lags in parallel, calibrated on PX4 SITL
   (SIH): "a 2 m/s north step reaches ≈ 1.6–1.75 m/s after 5 s and ≈ 1.9 m/s after 10–15 s,
-  5.9–7.6 m covered in the first 5 s" (``/work/shared/PX4_NOTES.md``). A single lag cannot match
+  5.9–7.6 m covered in the first 5 s" (docs/PX4.md). A single lag cannot match
   both the quick initial rise and the slow tail, so::
 
       v̇_f = (v_des − v_f) / τ_f,  v̇_s = (v_des − v_s) / τ_s,  v_xy = a v_f + (1 − a) v_s

@@ -28,6 +28,9 @@ Step 1 is :class:`~swarm_ctl.agent.perception.Perception`, 3–4 (before the wir
 :class:`~swarm_ctl.agent.control_step.ControlStep`, the timing :mod:`~swarm_ctl.agent.stats`, the
 phases :mod:`~swarm_ctl.agent.lifecycle`; this module keeps the connect step, the control loop and
 the tick's orchestration, the wire output, the bus publication and the status snapshot.
+
+Why ≈ 520 lines: :class:`VehicleAgent` wires one vehicle's parts together (link, bus, perception,
+control step, failsafes, status); each part is its own module, the flight procedure is ``lifecycle.py``.
 """
 
 from __future__ import annotations

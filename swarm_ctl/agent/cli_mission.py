@@ -262,8 +262,10 @@ def _fmt_bus(b: dict) -> str:
     sign = (f"signed (key id {b['key_id']}, replay window {b['replay_window_s']:g} s)" if b.get("signed")
             else "UNSIGNED")
     why = ", ".join(f"{k} {n}" for k, n in (b.get("rejected_by_reason") or {}).items())
+    rate = (f", {b.get('bytes_in_s', 0) / 1000:.1f}/{b.get('bytes_out_s', 0) / 1000:.1f} kB/s in/out"
+            if "bytes_in_s" in b else "")
     return f"swarm bus {sign}: accepted {b.get('accepted', 0)}, rejected {b.get('rejected', 0)}" + \
-        (f" ({why})" if why else "")
+        (f" ({why})" if why else "") + rate
 
 
 def _status(args: argparse.Namespace) -> int:

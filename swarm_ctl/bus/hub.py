@@ -21,6 +21,7 @@ import contextlib
 import logging
 import socket
 import struct
+import time
 from collections import Counter
 from typing import Protocol
 
@@ -98,6 +99,10 @@ class BusHub:
         self._check = None if self.key is None else SignatureCheck(
             self.key, window_s=cfg.signing.replay_window_s, expected_link_id=lambda sysid, _comp: sysid)
         self.accepted = 0
+        #: bytes through the hub's socket each way, and when counting began (``mission status``)
+        self.bytes_in = 0
+        self.bytes_out = 0
+        self._t0 = time.monotonic()
         self.rejected: Counter[str] = Counter()
         self.last_rejected: dict[str, object] | None = None
         self._rejectlog = RateLimitedLog(log, 10.0)
@@ -140,6 +145,7 @@ class BusHub:
         if self._transport is None:
             raise OSError("swarm bus closed")
         self._transport.sendto(buf, self.dest)
+        self.bytes_out += len(buf)
 
     def _reject(self, reason: str, addr, msg: mavlink2.MAVLink_message | None) -> None:
         self.rejected[reason] += 1
@@ -151,6 +157,7 @@ class BusHub:
         self._rejectlog.fault(f"swarm bus: rejected ({reason})", f"{src}{who}")
 
     def _on_datagram(self, data: bytes, addr=None) -> None:
+        self.bytes_in += len(data)
         garbage = False
         try:
             msgs = self._parser.parse_buffer(data) or []
@@ -182,7 +189,12 @@ class BusHub:
                 "replay_window_s": self.cfg.signing.replay_window_s if self.signed else None,
                 "accepted": self.accepted, "rejected": sum(self.rejected.values()),
                 "rejected_by_reason": dict(sorted(self.rejected.items())),
-                "last_rejected": self.last_rejected}
+                "last_rejected": self.last_rejected, **self.traffic()}
+
+    def traffic(self) -> dict[str, float]:
+        """Mean bytes/s in and out of this hub since it opened (every agent of the process shares it)."""
+        dt = max(time.monotonic() - self._t0, 1e-3)
+        return {"bytes_in_s": round(self.bytes_in / dt), "bytes_out_s": round(self.bytes_out / dt)}
 
     def close(self) -> None:
         if self._transport is not None:

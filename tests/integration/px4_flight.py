@@ -435,6 +435,35 @@ def judged(f: Px4Flight):
                            lap_s=p.judge_s, window_start_s=t_target + p.track_s - p.judge_s)
 
 
+def lifecycle_problems(f: Px4Flight) -> list[str]:
+    """What is wrong with the flight's lifecycle, judged from PX4's own GCS telemetry: each vehicle at
+    the mission altitude, in OFFBOARD, and after ``mission stop`` disarmed on the ground."""
+    from swarm_ctl.report.judge_recording import read_recording
+
+    p, rows, out = f.plan, read_recording(f.recording), []
+    if f.stop_result is None or f.stop_result.returncode != 0:
+        out.append("mission stop failed: " + (f.stop_result.stdout if f.stop_result else "not run"))
+    if f.mission_rc != 0:
+        out.append(f"mission exited with {f.mission_rc}")
+    stop_t = f.events.get("stop_t_s", math.inf)
+    for s in f.ports:
+        sid = s.system_id
+        hb = [r for r in rows if r.get("sys") == sid and r.get("msg") == "HEARTBEAT" and r.get("type") == 2]
+        gp = [r for r in rows if r.get("sys") == sid and r.get("msg") == "GLOBAL_POSITION_INT"]
+        top_m = max((r["relative_alt"] for r in gp), default=0) / 1000.0
+        if top_m < 0.85 * p.altitude_m:
+            out.append(f"vehicle {sid} never at the mission altitude ({top_m:.1f} m)")
+        if not any((r["custom_mode"] >> 16) & 0xFF == OFFBOARD for r in hb):
+            out.append(f"vehicle {sid} never in OFFBOARD")
+        after = [r for r in hb if r["t_s"] > stop_t]
+        if not after or after[-1]["base_mode"] & 128:
+            out.append(f"vehicle {sid} still armed after mission stop")
+        # PX4 disarms by itself only after its land detector fired; the EKF altitude then reads ±1–2 m
+        if not gp or abs(gp[-1]["relative_alt"]) / 1000.0 >= 2.0:
+            out.append(f"vehicle {sid} not on the ground: {gp[-1] if gp else None}")
+    return out
+
+
 def min_separation_m(f: Px4Flight) -> float:
     """Closest approach of any two vehicles after mission start (judge's track: PX4's GLOBAL_POSITION_INT)."""
     from swarm_ctl.report.judge_recording import track_from_recording

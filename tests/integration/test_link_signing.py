@@ -90,7 +90,7 @@ _PX4_MISSING = px4_sitl_missing_reason()
 @pytest.mark.skipif(_PX4_MISSING is not None, reason=f"real PX4 SITL not available: {_PX4_MISSING}")
 @pytest.mark.timeout(90)
 def test_real_px4_sitl_does_not_sign_after_setup_signing():
-    """Measured on PX4 SITL (shared/px4-sitl): SETUP_SIGNING is ignored, PX4 keeps sending unsigned
+    """Measured on PX4 SITL (commit a70a558): SETUP_SIGNING is ignored, PX4 keeps sending unsigned
     frames, and it ACKs our signed commands without checking them (no MAVLink signing in PX4)."""
 
     async def main(port: int, sysid: int) -> None:

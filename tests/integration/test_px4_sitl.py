@@ -18,11 +18,11 @@ from __future__ import annotations
 import pytest
 
 from sim_bridge.px4_sitl import px4_sitl_missing_reason
-from swarm_ctl.report.judge_recording import read_recording
 from tests.integration.px4_flight import (
     FlightPlan,
     Px4Flight,
     judged,
+    lifecycle_problems,
     lost_target_max_distance_m,
     min_separation_m,
 )
@@ -63,23 +63,7 @@ def flight(request, flights) -> Px4Flight:
 
 def test_lifecycle_arm_takeoff_offboard_stop_landed_disarmed(flight):
     """Every vehicle reached the altitude, flew OFFBOARD, and `mission stop` left it landed + disarmed."""
-    p = flight.plan
-    assert flight.stop_result is not None and flight.stop_result.returncode == 0, (
-        flight.stop_result.stdout + flight.stop_result.stderr)
-    assert flight.mission_rc == 0, flight.tail()
-    rows = read_recording(flight.recording)
-    stop_t = flight.events["stop_t_s"]
-    for s in flight.ports:
-        sid = s.system_id
-        hb = [r for r in rows if r.get("sys") == sid and r.get("msg") == "HEARTBEAT" and r.get("type") == 2]
-        gp = [r for r in rows if r.get("sys") == sid and r.get("msg") == "GLOBAL_POSITION_INT"]
-        top_m = max(r["relative_alt"] for r in gp) / 1000.0
-        assert top_m >= 0.85 * p.altitude_m, f"vehicle {sid} never at the mission altitude ({top_m:.1f} m)"
-        assert any((r["custom_mode"] >> 16) & 0xFF == 6 for r in hb), f"vehicle {sid} never in OFFBOARD"
-        after = [r for r in hb if r["t_s"] > stop_t]
-        assert after and not after[-1]["base_mode"] & 128, f"vehicle {sid} still armed after mission stop"
-        # PX4 disarms by itself only after its land detector fired; the EKF altitude then reads ±1–2 m
-        assert abs(gp[-1]["relative_alt"]) / 1000.0 < 2.0, f"vehicle {sid} not on the ground: {gp[-1]}"
+    assert lifecycle_problems(flight) == [], flight.tail()
 
 
 # ---- judged by swarm_ctl.report.judge from the same recording ---------------------------------------

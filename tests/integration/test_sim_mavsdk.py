@@ -3,7 +3,7 @@ offboard velocity control, land, disarm — for vehicle 0 alone and for 3 vehicl
 
 The emulator runs in-process (an asyncio task) at ``SPEED``× real time on ports picked per test.
 Waits are on telemetry with deadlines (no sleeps); offboard start follows the robust-client recipe
-from PX4_NOTES: stream setpoints, request OFFBOARD, confirm from the flight mode, retry.
+measured on PX4 (docs/PX4.md): stream setpoints, request OFFBOARD, confirm from the flight mode, retry.
 """
 
 from __future__ import annotations
