@@ -69,6 +69,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--tcp-base-port", type=int, default=5760, help="TCP port of vehicle 0 (--api-link tcp)")
     run.add_argument("--serial-dir", default=None,
                      help="directory for stable links DIR/vehicle<sysid> to the ptys (--api-link serial)")
+    run.add_argument("--radio", default=None, metavar="SPEC",
+                     help="impair every vehicle's UDP offboard-API link both ways like a radio: "
+                          "loss=0.15,delay_ms=80,jitter_ms=40,baud=57600,buffer=4096 (any subset)")
+    run.add_argument("--radio-out", default=None, metavar="SPEC", help="only what the vehicles send")
+    run.add_argument("--radio-in", default=None, metavar="SPEC", help="only what reaches the vehicles")
     run.add_argument("--no-status", action="store_true", help="no live status line")
     run.add_argument("-v", "--verbose", action="count", default=0)
     add_camera_subcommand(sub)  # WORLD's bridge mode: ``sim-bridge camera ...``
@@ -111,6 +116,12 @@ def _scenario(args):
     return sc
 
 
+def _radio(spec: str | None):
+    from sim_bridge.radio import RadioProfile
+
+    return None if spec is None else RadioProfile.parse(spec)
+
+
 def _run(args) -> int:
     from sim_bridge.ports import PortPlan
     from sim_bridge.runner import RunnerConfig, run_emulator
@@ -133,6 +144,8 @@ def _run(args) -> int:
         ),
         camera_on_gcs=args.camera_on_gcs,
         streams=args.streams,
+        radio_out=_radio(args.radio_out or args.radio),
+        radio_in=_radio(args.radio_in or args.radio),
     )
     tty = sys.stderr.isatty() and not args.no_status
 

@@ -58,6 +58,8 @@ from sim_bridge.mavlink.snapshot import GeoCache, Snapshot
 from sim_bridge.mavlink.target_system import TargetSystem
 from sim_bridge.mavlink.vehicle import COMP_CAMERA, SimVehicle, emit_fleet_telemetry
 from sim_bridge.ports import PortPlan
+from sim_bridge.radio import RadioProfile
+from sim_bridge.radio_proxy import RadioProxy
 from sim_bridge.scenario import Scenario
 from sim_bridge.sensors.camera import tracking_message
 from sim_bridge.world.battery import BatteryBank
@@ -93,6 +95,11 @@ class RunnerConfig:
     #: default telemetry: "px4" = PX4 SITL's measured stream set (≈ 750 messages/s per vehicle),
     #: "lean" = what MAVSDK and the agent need (≈ 360/s; 100+ vehicles in real time)
     streams: str = "px4"
+    #: radio impairments of each vehicle's UDP offboard-API link (:mod:`sim_bridge.radio`): ``radio_out``
+    #: what the vehicle sends (telemetry, ACKs), ``radio_in`` what reaches it (setpoints, commands);
+    #: None = a perfect link. Applied by a relay in front of the link (:mod:`sim_bridge.radio_proxy`).
+    radio_out: RadioProfile | None = None
+    radio_in: RadioProfile | None = None
 
 
 @dataclass(slots=True)
@@ -142,6 +149,9 @@ class SimRunner:
         if sc.target.system_id in ids:
             raise ConfigError("target.system_id", f"{sc.target.system_id} collides with a vehicle system id")
         config.ports.check(len(starts))
+        if (config.radio_out or config.radio_in) and config.ports.api_link != "udp":
+            raise ConfigError("radio", "radio impairments apply to UDP API links, not "
+                              f"{config.ports.api_link!r} (a serial line's rate is the pty relay's --rate)")
         self._clock = clock
         self._status = status
         self.n = len(starts)
@@ -197,6 +207,8 @@ class SimRunner:
         self._endpoints: list[MavlinkEndpoint | StreamEndpoint] = []
         #: the URL a client opens to reach vehicle i's offboard-API link (in vehicle order)
         self.api_urls: list[str] = []
+        #: the radio relays in front of the API links (RunnerConfig.radio_*), in vehicle order
+        self.radios: list[RadioProxy] = []
         self._wall0 = 0.0
         self._t_free = 0.0
         self._t_phys = 0.0
@@ -296,8 +308,15 @@ class SimRunner:
             self.api_urls.append(f"serial://{link or ep.device}:{p.serial_baud}")
             return ep
         lp = p.local_port_base + i if p.local_port_base else 0
-        ep = await MavlinkEndpoint.open((p.bind_host, lp), remote=(p.host, p.base_port + i),
-                                        learn_remote="never", **common)
+        remote = (p.host, p.base_port + i)
+        cfg = self.config
+        if cfg.radio_out is not None or cfg.radio_in is not None:  # the radio sits between vehicle and client
+            proxy = await RadioProxy.start((p.bind_host, 0), remote, up=cfg.radio_out or RadioProfile(),
+                                           down=cfg.radio_in or RadioProfile(),
+                                           rng=cfg.scenario.rng(f"radio{i}"))
+            self.radios.append(proxy)
+            remote = proxy.listen_address
+        ep = await MavlinkEndpoint.open((p.bind_host, lp), remote=remote, learn_remote="never", **common)
         self.api_urls.append(f"udpin://{p.host}:{p.base_port + i}")
         return ep
 
@@ -366,6 +385,8 @@ class SimRunner:
     def _close_all(self) -> None:
         for ep in self._endpoints:
             ep.close()
+        for radio in self.radios:
+            radio.close()
         self.world.close()
 
     # ---- main loop ----------------------------------------------------------------------------
