@@ -134,6 +134,11 @@ class FlightPlan:
     #: on a pty at 921600 baud, as a TELEM port wired to the companion computer) or "radio" (the same
     #: at a 57600-baud telemetry radio's budget: -b 57600 -r 5760, the line paced to 5760 B/s)
     links: tuple[str, ...] = ()
+    #: emulator only: a radio on every vehicle's API link (`sim-bridge run --radio SPEC`), e.g.
+    #: "loss=0.15,delay_ms=80,jitter_ms=40"
+    radio: str = ""
+    #: emulator only: `sim-bridge run --speed`
+    speed: float = 1.0
 
 
 #: (baud, PX4's data rate in B/s, the relay's pacing in B/s) per serial link kind
@@ -277,6 +282,7 @@ class Px4Flight:
 
     def _start_emulator(self) -> Px4Flight:
         """The same mission on the emulator: its GCS link (and the target on it) goes to the recorder."""
+        p = self.plan
         self._emu_base = free_udp_ports(3)[0]
         self.ports = [Px4Ports(k) for k in range(3)]  # system ids 1..3 (no PX4 ports are used)
         self.recorder = GcsRecorder(self.recording)
@@ -286,7 +292,8 @@ class Px4Flight:
         self._spawn("emulator", [sys.executable, "-m", "sim_bridge.cli", "run", "--scenario",
                                  str(self._scenario()), "--base-port", str(self._emu_base),
                                  "--gcs-port", str(self.recorder.port), "--local-port-base", "0",
-                                 "--gcs-local-port-base", "0", "--no-status"], env)
+                                 "--gcs-local-port-base", "0", "--no-status", "--speed", str(p.speed)]
+                    + (["--radio", p.radio] if p.radio else []), env)
         rt = str(self.work / "rt")
         self._spawn("mission", [sys.executable, "-m", "swarm_ctl.cli", "mission", "start", "--config",
                                 str(self._mission()), "--name", "px4", "--runtime-dir", rt], env)

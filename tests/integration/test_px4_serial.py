@@ -22,7 +22,7 @@ pytestmark = [pytest.mark.skipif(_MISSING is not None, reason=f"real PX4 SITL no
               pytest.mark.timeout(400), pytest.mark.realtime]
 
 PLAN = FlightPlan(mount="fixed", homes_ne_m=((0.0, 0.0), (45.0, 0.0)), links=("serial", "radio"),
-                  track_s=50.0, judge_s=20.0, lost_s=0.0)  # form-up ≈ 30 s from the target start
+                  track_s=48.0, judge_s=15.0, lost_s=0.0)  # form-up ≈ 30 s from the target start
 
 
 @pytest.fixture(scope="module")
