@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import math
 import signal
@@ -190,6 +191,8 @@ class SimRunner:
                 defer=self._defer,
                 camera_enabled=self.camera is not None,
                 camera_info=info,
+                video_info=(None if self.camera is None or sc.camera.video_base_port is None
+                            else functools.partial(self.world.video_stream_information, i)),
                 log_interval_s=config.log_interval_s,
                 own_origin=sc.vehicles.local_origin == "own",
             )

@@ -171,6 +171,10 @@ class SimCameraConfig(_Section):
     render_rate_hz: float = Field(5.0, gt=0, le=60)
     render_port: int = Field(5600, ge=1, le=65535, description="frames go to 127.0.0.1:render_port")
     jpeg_quality: int = Field(85, ge=10, le=100)
+    video_base_port: int | None = Field(
+        None, ge=1, le=65000,
+        description="publish each vehicle's rendered frames as a standard stream instead: H.264 in "
+                    "MPEG-TS over UDP to 127.0.0.1:video_base_port + i (ffplay, VLC, QGroundControl)")
 
 
 class PaperMotionConfig(_Section):

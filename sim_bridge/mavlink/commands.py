@@ -99,6 +99,8 @@ class CommandTarget(Protocol):
     def build(self, msgid: int, t: float): ...
     def autopilot_version(self): ...
     def camera_information(self, t: float): ...
+
+    def video_stream_information(self): ...
     def camera_heartbeat(self): ...
     def set_gimbal(
         self, pitch_rad: float, yaw_rad: float, pitch_rate: float, yaw_rate: float, flags: int
@@ -314,6 +316,13 @@ def _camera_command(v: CommandTarget, msg, link: Link, command: int, p: list[flo
     ):
         info = v.camera_information(t)
         if info is None:
+            send(ack(msg, command, DENIED))
+            return
+        send(info)
+        send(ack(msg, command, ACCEPTED))
+    elif command == M.MAV_CMD_REQUEST_MESSAGE and int(p[0]) == M.MAVLINK_MSG_ID_VIDEO_STREAM_INFORMATION:
+        info = v.video_stream_information()
+        if info is None:  # no standard stream (frames go over the frame transport, or nowhere)
             send(ack(msg, command, DENIED))
             return
         send(info)

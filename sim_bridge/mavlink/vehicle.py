@@ -78,6 +78,7 @@ class SimVehicle:
         defer: Callable[[float, Callable[[], None]], None] | None = None,
         camera_enabled: bool = True,
         camera_info: Callable[[int], object] | None = None,
+        video_info: Callable[[], object] | None = None,
         log_interval_s: float = 10.0,
         own_origin: bool = True,
     ) -> None:
@@ -129,6 +130,7 @@ class SimVehicle:
         self.camera_enabled = camera_enabled
         self.camera_tracking = True
         self._camera_info = camera_info
+        self._video_info = video_info
         self.gimbal_device_id = 1
         #: false (scenario vehicles.gimbal): no gimbal — no GIMBAL_* messages, gimbal input ignored
         self.has_gimbal = not bool(fleet.camera_fixed[i])
@@ -192,6 +194,10 @@ class SimVehicle:
         if self._camera_info is None:
             return None
         return self._camera_info(int((t - self.boot_t) * 1000))
+
+    def video_stream_information(self):
+        """VIDEO_STREAM_INFORMATION of the camera's standard stream, or None (camera protocol)."""
+        return None if self._video_info is None else self._video_info()
 
     def command_budget(self, t: float) -> bool:
         if t - self._cmd_window_t >= 1.0:

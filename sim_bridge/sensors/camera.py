@@ -172,14 +172,17 @@ def _name(text: str) -> list[int]:
 
 
 def camera_information_fields(cam: PinholeCamera, sensor_width_mm: float = 6.4,
-                              time_boot_ms: int = 0) -> dict[str, Any]:
+                              time_boot_ms: int = 0, has_video: bool = False) -> dict[str, Any]:
     """CAMERA_INFORMATION (259) fields for the pinhole intrinsics.
 
     Square pixels of pitch ``w_mm / W``: ``focal_length = f_x · w_mm / W`` (mm),
     ``sensor_size_h = w_mm``, ``sensor_size_v = H · w_mm / W``; resolution W × H.
     A receiver recovers ``f_x = focal_length · resolution_h / sensor_size_h``.
-    ``flags`` = CAMERA_CAP_FLAGS_HAS_TRACKING_RECTANGLE.
+    ``flags`` = CAMERA_CAP_FLAGS_HAS_TRACKING_RECTANGLE (| HAS_VIDEO_STREAM with a video stream).
     """
+    flags = mavlink.CAMERA_CAP_FLAGS_HAS_TRACKING_RECTANGLE
+    if has_video:
+        flags |= mavlink.CAMERA_CAP_FLAGS_HAS_VIDEO_STREAM
     pitch_mm = sensor_width_mm / cam.width_px
     return dict(
         time_boot_ms=int(time_boot_ms), vendor_name=_name("swarm-ctl"),
@@ -187,13 +190,30 @@ def camera_information_fields(cam: PinholeCamera, sensor_width_mm: float = 6.4,
         firmware_version=0, focal_length=float(cam.fx_px * pitch_mm), sensor_size_h=float(sensor_width_mm),
         sensor_size_v=float(cam.height_px * pitch_mm), resolution_h=int(cam.width_px),
         resolution_v=int(cam.height_px), lens_id=0,
-        flags=int(mavlink.CAMERA_CAP_FLAGS_HAS_TRACKING_RECTANGLE), cam_definition_version=0,
+        flags=int(flags), cam_definition_version=0,
         cam_definition_uri=b"", gimbal_device_id=0, camera_device_id=0,
     )
 
 
 def camera_information_message(cam: PinholeCamera, sensor_width_mm: float = 6.4,
-                               time_boot_ms: int = 0) -> mavlink.MAVLink_camera_information_message:
+                               time_boot_ms: int = 0,
+                               has_video: bool = False) -> mavlink.MAVLink_camera_information_message:
     """The CAMERA_INFORMATION message object (answer to MAV_CMD_REQUEST_MESSAGE param1 = 259)."""
-    fields = camera_information_fields(cam, sensor_width_mm, time_boot_ms)
+    fields = camera_information_fields(cam, sensor_width_mm, time_boot_ms, has_video)
     return mavlink.MAVLink_camera_information_message(**fields)
+
+
+def video_stream_information_message(
+    cam: PinholeCamera, uri: str, rate_hz: float, bitrate_bps: int = 2_000_000, h264: bool = True
+) -> mavlink.MAVLink_video_stream_information_message:
+    """VIDEO_STREAM_INFORMATION (269) of the camera's one stream, as camera managers announce it:
+    MPEG-TS over UDP, running, at the camera's resolution, rate and horizontal field of view; encoding
+    H.264, or UNKNOWN for the MPEG-4 Part 2 fallback (MAVLink has no value for it)."""
+    hfov_deg = math.degrees(2.0 * math.atan(cam.width_px / (2.0 * cam.fx_px)))
+    return mavlink.MAVLink_video_stream_information_message(
+        stream_id=1, count=1, type=mavlink.VIDEO_STREAM_TYPE_MPEG_TS,
+        flags=mavlink.VIDEO_STREAM_STATUS_FLAGS_RUNNING, framerate=float(rate_hz),
+        resolution_h=int(cam.width_px), resolution_v=int(cam.height_px), bitrate=int(bitrate_bps),
+        rotation=0, hfov=int(round(hfov_deg)), name=b"sim_bridge camera",
+        uri=uri.encode()[:160],
+        encoding=mavlink.VIDEO_STREAM_ENCODING_H264 if h264 else mavlink.VIDEO_STREAM_ENCODING_UNKNOWN)

@@ -26,7 +26,13 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.scenario import Scenario
-from sim_bridge.sensors.camera import Detection, SyntheticCamera, camera_information_message, tracking_message
+from sim_bridge.sensors.camera import (
+    Detection,
+    SyntheticCamera,
+    camera_information_message,
+    tracking_message,
+    video_stream_information_message,
+)
 from sim_bridge.world.target import Target, TargetState, target_from_config
 
 __all__ = ["World", "RateSchedule"]
@@ -59,6 +65,7 @@ class World:
         self._cam_rate = RateSchedule(scenario.camera.rate_hz)
         self._render_rate = RateSchedule(scenario.camera.render_rate_hz)
         self._sender = None
+        self._video: dict = {}  # sysid -> VideoPublisher (camera.video_base_port)
         self.last_target: TargetState = self.target.update(0.0)
 
     # ---- target ------------------------------------------------------------------------------
@@ -100,7 +107,18 @@ class World:
 
     def camera_information(self, time_boot_ms: int) -> mavlink.MAVLink_camera_information_message:
         """CAMERA_INFORMATION for MAV_CMD_REQUEST_MESSAGE(259) addressed to component 100."""
-        return camera_information_message(self.cam_model, self.scenario.camera.sensor_width_mm, time_boot_ms)
+        return camera_information_message(self.cam_model, self.scenario.camera.sensor_width_mm, time_boot_ms,
+                                          has_video=self.scenario.camera.video_base_port is not None)
+
+    def video_stream_information(self, index: int) -> mavlink.MAVLink_video_stream_information_message | None:
+        """VIDEO_STREAM_INFORMATION of vehicle ``index``'s stream (None without a standard stream)."""
+        url = self.video_url(index)
+        if url is None:
+            return None
+        from swarm_ctl.wire.video import h264_available
+
+        return video_stream_information_message(self.cam_model, url, self.scenario.camera.render_rate_hz,
+                                                h264=h264_available())
 
     # ---- rendering ---------------------------------------------------------------------------
     def render_due(self, time_s: float) -> bool:
@@ -125,7 +143,12 @@ class World:
     def render_and_send(
         self, system_ids, cam_pos_ned_m, gimbal_yaw_rad, gimbal_pitch_rad, time_boot_us: int
     ) -> None:
-        """Render every vehicle's frame and send it to ``127.0.0.1:camera.render_port`` (UDP)."""
+        """Render every vehicle's frame and send it to ``127.0.0.1:camera.render_port`` (the frame
+        transport: one port for all vehicles, sysid and vehicle time in each frame's header, no codec),
+        or, with ``camera.video_base_port``, as vehicle i's standard video stream (:meth:`video_url`)."""
+        if self.scenario.camera.video_base_port is not None:
+            self._publish_video(system_ids, cam_pos_ned_m, gimbal_yaw_rad, gimbal_pitch_rad, time_boot_us)
+            return
         from swarm_ctl.wire.frames import FrameSender
 
         if self._sender is None:
@@ -140,7 +163,30 @@ class World:
                 int(sid), int(time_boot_us), self.render(pos[i], float(yaw[i]), float(pitch[i]))
             )
 
+    def video_url(self, index: int) -> str | None:
+        """Where vehicle ``index`` (0-based) publishes its video, or None (no standard stream)."""
+        base = self.scenario.camera.video_base_port
+        return None if base is None else f"udp://127.0.0.1:{base + index}"
+
+    def _publish_video(self, system_ids, cam_pos_ned_m, gimbal_yaw_rad, gimbal_pitch_rad,
+                       time_boot_us: int) -> None:
+        from swarm_ctl.wire.video import VideoPublisher
+
+        cam = self.cam_model
+        pos = np.atleast_2d(np.asarray(cam_pos_ned_m, float))
+        yaw = np.broadcast_to(np.asarray(gimbal_yaw_rad, float), (pos.shape[0],))
+        pitch = np.broadcast_to(np.asarray(gimbal_pitch_rad, float), (pos.shape[0],))
+        for i, sid in enumerate(np.atleast_1d(system_ids)):
+            pub = self._video.get(int(sid))
+            if pub is None:
+                pub = self._video[int(sid)] = VideoPublisher(
+                    self.video_url(i), cam.width_px, cam.height_px, self.scenario.camera.render_rate_hz)
+            pub.send(self.render(pos[i], float(yaw[i]), float(pitch[i])), time_boot_us / 1e6)
+
     def close(self) -> None:
+        for pub in self._video.values():
+            pub.close()
+        self._video.clear()
         if self._sender is not None:
             self._sender.close()
             self._sender = None

@@ -269,7 +269,8 @@ class VehicleAgent:
                 component=self.cfg.detection.camera_component_id))
         if self.cfg.detection.source == "image":
             try:
-                await self.perception.open_frames(self.vehicle.system_id, self.frame_hub)
+                await self.perception.open_frames(self.vehicle.system_id, self.frame_hub,
+                                                  self.vehicle.video_url)
             except OSError as exc:
                 raise AgentError(f"{self.name}: {exc}") from None
         if self._step_log_enabled:

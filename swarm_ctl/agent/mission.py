@@ -124,10 +124,11 @@ class Mission:
         installed = []
         try:
             await server.start()
-            if self.cfg.detection.source == "image" and len(self.agents) > 1:
+            on_frames = [a for a in self.agents if a.vehicle.video_url is None]  # the rest have video
+            if self.cfg.detection.source == "image" and len(on_frames) > 1:
                 # one frame socket per process, shared by the agents (frames carry the system id)
                 hub = await FrameHub(self.cfg.detection.frame_url or DEFAULT_FRAME_URL).open()
-                for a in self.agents:
+                for a in on_frames:
                     a.frame_hub = hub
             if self.handle_signals:
                 for sig in (signal.SIGINT, signal.SIGTERM):

@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 
 import numpy as np
@@ -71,6 +72,37 @@ DETECTION_FRESH_PERIODS = 1.5
 RAY_MAX_AGE_S = 0.3
 RAYS_MAX_PER_TICK = 4
 
+#: a detection older than this (vehicle s) is paired with the camera pose of its own time
+POSE_LOOKUP_MIN_AGE_S = 0.03
+
+
+class PoseHistory:
+    """The last ``size`` camera poses ``(t_s, pos_ned_m, yaw_rad, pitch_rad)``, looked up by time with
+    linear interpolation (yaw and pitch along the shortest arc)::
+
+        a = (t − t₀) / (t₁ − t₀),  p(t) = p₀ + a (p₁ − p₀),  ψ(t) = ψ₀ + a · wrap(ψ₁ − ψ₀)
+
+    Outside the recorded span :meth:`at` returns None (no extrapolation: the caller keeps its own)."""
+
+    def __init__(self, size: int = 64) -> None:
+        self._items: deque = deque(maxlen=size)
+
+    def add(self, t_s: float, pos_ned_m, yaw_rad: float, pitch_rad: float) -> None:
+        if self._items and t_s <= self._items[-1][0]:
+            return
+        self._items.append((t_s, np.asarray(pos_ned_m, float), float(yaw_rad), float(pitch_rad)))
+
+    def at(self, t_s: float) -> tuple[np.ndarray, float, float] | None:
+        items = self._items
+        if len(items) < 2 or not items[0][0] <= t_s <= items[-1][0]:
+            return None
+        k = next(i for i in range(1, len(items)) if items[i][0] >= t_s)
+        (t0, p0, y0, q0), (t1, p1, y1, q1) = items[k - 1], items[k]
+        a = 0.0 if t1 == t0 else (t_s - t0) / (t1 - t0)
+        wrap = lambda d: (d + math.pi) % (2 * math.pi) - math.pi  # noqa: E731
+        return p0 + a * (p1 - p0), y0 + a * wrap(y1 - y0), q0 + a * wrap(q1 - q0)
+
+
 #: ``camera_pose()`` → (camera position NED m, earth yaw rad, earth pitch rad), or None when unknown.
 CameraPose = Callable[[], "tuple[np.ndarray, float, float] | None"]
 
@@ -101,6 +133,9 @@ class Perception:
         self._rays_t = -math.inf  # newest neighbour ray used (vehicle time)
         self._ray_sent_t = -math.inf  # own detection last shared (vehicle time)
         self._own_hub: FrameHub | None = None
+        self._video = None  # VideoSource, when the camera is a standard stream
+        #: recent camera poses (vehicle time), for detections whose frame is older than now
+        self.poses = PoseHistory()
         #: the estimate at its last confirmation (vehicle time, NED position, NED velocity)
         self.confirmed_t: float | None = None
         self.confirmed_pos_ned_m: np.ndarray | None = None
@@ -115,9 +150,13 @@ class Perception:
     def have_estimate(self) -> bool:
         return self.ukf is not None and self.ukf.initialised
 
-    async def open_frames(self, system_id: int, hub: FrameHub | None) -> None:
-        """Subscribe to rendered frames of ``system_id`` (own hub on ``detection.frame_url`` if none)."""
+    async def open_frames(self, system_id: int, hub: FrameHub | None, video_url: str | None = None) -> None:
+        """Feed the image detector: the vehicle's standard video stream (``video_url``), else rendered
+        frames of ``system_id`` on the frame transport (own hub on ``detection.frame_url`` if none)."""
         detector = load_detector(self.cfg.detection)
+        if video_url is not None:
+            self._open_video(video_url, detector)
+            return
         if hub is None:
             url = self.cfg.detection.frame_url or DEFAULT_FRAME_URL
             try:
@@ -134,7 +173,24 @@ class Perception:
 
         hub.subscribe(system_id, on_frame)
 
+    def _open_video(self, url: str, detector) -> None:
+        from swarm_ctl.wire.video import VideoSource
+
+        d, cam = self.cfg.detection, self.camera
+
+        def on_frame(image, time_s: float) -> None:
+            t_s = min(time_s, self.clock.now())
+            det = detection_from_boxes(detector.detect(image), image.shape, cam, t_s)
+            if det is not None:
+                self.on_detection(det)
+
+        self._video = VideoSource(url, on_frame, time=d.video_time, latency_s=d.video_latency_s,
+                                  clock=self.clock.now).start()
+
     def close(self) -> None:
+        if self._video is not None:
+            self._video.close()
+            self._video = None
         if self._own_hub is not None:
             self._own_hub.close()
 
@@ -145,10 +201,16 @@ class Perception:
             self.on_detection(det)
 
     def on_detection(self, det: Detection) -> None:
-        """Feed one detection (either path) with the camera's pose now; triggers a control tick."""
+        """Feed one detection (either path) with the camera's pose when its frame was taken (the pose
+        now for a fresh detection; from :attr:`poses` for a late one — a video stream arrives 0.1–0.4 s
+        after capture); triggers a control tick."""
+        now = self.clock.now()
         pose = self.camera_pose()
         if pose is None:
             return
+        self.poses.add(now, *pose)
+        if det.t_s < now - POSE_LOOKUP_MIN_AGE_S:
+            pose = self.poses.at(det.t_s) or pose
         pos, yaw, pitch = pose
         self.stats.detections += 1
         self.last_detection = det

@@ -24,6 +24,9 @@ class VehicleEndpointConfig(Section):
     url: str = Field(description="MAVSDK-style endpoint, e.g. udpin://0.0.0.0:14540")
     system_id: int = Field(ge=1, le=255, description="MAVLink system id of the autopilot")
     name: str | None = Field(None, description="label in logs and status (default vehicle<sysid>)")
+    video_url: str | None = Field(
+        None, description="this vehicle's camera as a standard video stream (udp:// MPEG-TS, rtsp://, an "
+        "SDP file, a file, /dev/videoN) for detection.source: image; else the frame transport")
 
     @field_validator("url")
     @classmethod
@@ -165,6 +168,11 @@ class DetectionConfig(Section):
     hsv_low: tuple[int, int, int] = Field((170, 120, 100), description="OpenCV HSV; low hue > high wraps")
     hsv_high: tuple[int, int, int] = (10, 255, 255)
     min_area_px: int = Field(4, ge=1)
+    video_time: Literal["pts", "arrival"] = Field(
+        "pts", description="a video frame's time: its presentation time (cameras that stamp capture time "
+        "in the vehicle's clock, as the emulator) or its arrival minus video_latency_s")
+    video_latency_s: float = Field(0.0, ge=0, le=5,
+                                   description="capture-to-arrival delay (video_time: arrival)")
 
 
 class DeadlinesConfig(Section):

@@ -56,7 +56,10 @@ class VideoPublisher:
         self.url = url
         self.codec = codec or ("libx264" if h264_available() else "mpeg4")
         target = url if "pkt_size" in url else f"{url}{'&' if '?' in url else '?'}pkt_size=1316"
-        self._out = av.open(target, mode="w", format="mpegts")
+        # flush every packet to the socket at once (the muxer would hold a frame's last partial 188-byte
+        # packets back until the next frame: one frame of latency)
+        self._out = av.open(target, mode="w", format="mpegts",
+                            container_options={"flush_packets": "1", "max_delay": "0"})
         gop = str(max(1, round(rate_hz)))  # a key frame every second: a late reader starts within 1 s
         opts = ({"preset": "ultrafast", "tune": "zerolatency", "g": gop} if self.codec == "libx264"
                 else {"g": gop})
@@ -151,7 +154,8 @@ class VideoSource:
                     self._container = container
                     self.stats.opens += 1
                     stream = container.streams.video[0]
-                    stream.thread_type = "AUTO"
+                    stream.thread_type = "SLICE"  # frame threads would hold frames back: latency
+                    stream.codec_context.flags |= av.codec.context.Flags.low_delay
                     seen_key = False  # joined mid-stream: frames before a key frame are grey guesses
                     for frame in container.decode(stream):
                         if self._stop.is_set():

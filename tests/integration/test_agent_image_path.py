@@ -11,6 +11,7 @@ import asyncio
 import numpy as np
 import pytest
 
+from sim_bridge.scenario import load_scenario, with_vehicle_count
 from sim_bridge.sensors.render import render_frame
 from swarm_ctl.agent.lifecycle import Phase
 from swarm_ctl.agent.mission import Mission
@@ -76,4 +77,59 @@ def test_image_detector_path_tracks(tmp_path):
             sender.close()
 
     with emulator(scen, tap_port, 1, speed=3.0):
+        asyncio.run(main())
+
+
+def test_the_image_path_flies_from_the_emulators_standard_video_stream(tmp_path):
+    """The emulator publishes its rendered frames as H.264 in MPEG-TS over UDP and announces the stream
+    with the MAVLink camera protocol; the agent reads it through FFmpeg (``vehicles[0].video_url``) and
+    tracks on those frames alone (the emulator's CAMERA_TRACKING_IMAGE_STATUS is dropped on the wire)."""
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    agent_port, tap_port, video_port, bus_port = free_udp_ports(4)
+    scen = write_scenario(tmp_path / "scen.yaml", n=1, start_state="airborne_hold", target_speed_m_s=0.0)
+    scen.write_text(scen.read_text().replace(
+        "camera:\n", f"camera:\n  render: true\n  render_rate_hz: 10\n  video_base_port: {video_port}\n"))
+    path = mission_yaml(tmp_path / "m.yaml", [agent_port], log_dir=tmp_path / "logs", bus_port=bus_port,
+                        end_action="hold", extra="detection: {source: image, detector: colour}")
+    video = f"udp://127.0.0.1:{video_port}"
+    text = path.read_text().replace("system_id: 1}", f"system_id: 1, video_url: '{video}'}}")
+    path.write_text(text)
+    cfg = load_yaml(path, MissionConfig)
+    assert cfg.vehicles[0].video_url == f"udp://127.0.0.1:{video_port}"
+    # the agent works in its vehicle's local frame: the target relative to where the emulator spawns it
+    start = with_vehicle_count(load_scenario(scen), 1).vehicle_starts()[0]
+    target_local_ned_m = TARGET_NED - np.array([*start.pos_ned_m[:2], 0.0])
+
+    async def main():
+        tap = await Tap(tap_port, agent_port, drop_ids={275}).open()
+        mission = Mission(cfg, name="video", runtime=str(tmp_path / "rt"), handle_signals=False)
+        agent = mission.agents[0]
+        task = asyncio.create_task(mission.run())
+        try:
+            await wait_until(lambda: agent.phase is Phase.TRACKING and agent.stats.detections > 10
+                             and agent.decision.mode is Mode.TRACK, 45, "tracking on video detections")
+            assert agent.perception.last_detection.source == "image"
+            ukf = agent.perception.ukf
+            await wait_until(lambda: ukf.initialised
+                             and np.linalg.norm(ukf.pos_ned_m[:2] - target_local_ned_m[:2]) < 3.0, 20,
+                             "estimate within 3 m of the target in the video")
+            # the camera announces its stream as camera managers do
+            with agent.link.subscribe("VIDEO_STREAM_INFORMATION", component=100) as sub:
+                await agent.link.command_long(mavlink2.MAV_CMD_REQUEST_MESSAGE,
+                                              (mavlink2.MAVLINK_MSG_ID_VIDEO_STREAM_INFORMATION,),
+                                              component=100)
+                info = await sub.get(timeout_s=5)
+            assert info.uri.rstrip("\0") == f"udp://127.0.0.1:{video_port}"
+            assert info.type == mavlink2.VIDEO_STREAM_TYPE_MPEG_TS
+            assert info.encoding == mavlink2.VIDEO_STREAM_ENCODING_H264
+            assert agent.perception._video.stats.frames > 10
+            mission.request_stop("test")
+            assert await asyncio.wait_for(task, 30) == 0
+        finally:
+            if not task.done():
+                task.cancel()
+            tap.close()
+
+    with emulator(scen, tap_port, 1, speed=2.0):
         asyncio.run(main())
