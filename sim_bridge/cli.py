@@ -238,7 +238,15 @@ def add_camera_subcommand(subparsers) -> argparse.ArgumentParser:
         "--gimbal-device",
         action="store_true",
         help="be each vehicle's MAVLink gimbal device (PX4 with MNT_MODE_IN=4 MNT_MODE_OUT=2) and look "
-        "through it; without it the camera is a levelled fixed mount at vehicles.gimbal_pitch_deg",
+        "through it; without it the camera is a levelled fixed mount at vehicles.gimbal_pitch_deg. The "
+        "device needs its own link to the autopilot: --px4-instance gives it one, --gimbal-base-port too",
+    )
+    p.add_argument(
+        "--gimbal-base-port",
+        type=int,
+        default=None,
+        help="with --gimbal-device and --telemetry/--telemetry-base-port: vehicle i's gimbal device talks "
+        "to udpout://127.0.0.1:PORT+i (PX4 SITL's gimbal link: 13030)",
     )
     p.add_argument("--agent-host", default="127.0.0.1")
     p.add_argument(
@@ -259,6 +267,33 @@ def add_camera_subcommand(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+class BridgeArgsError(ValueError):
+    """A combination of ``sim-bridge camera`` options that cannot work (the message says why)."""
+
+
+def _gimbal_links(args, n_telemetry: int) -> dict[int, str]:
+    """The gimbal device's own link of each ``--telemetry`` vehicle (system id i+1 → gimbal base + i).
+
+    A gimbal device must not share the telemetry (payload) link: PX4's payload link is budgeted at
+    4 kB/s, and the device's 50 Hz GIMBAL_DEVICE_ATTITUDE_STATUS plus the manager's set-points do not
+    fit beside the camera's messages — measured on PX4 SITL, the swarm's centring fell from
+    0.005 / 0.012 (own gimbal link) to 0.10 / 0.13 (median / p95). So that combination is refused."""
+    if args.gimbal_base_port is not None and not args.gimbal_device:
+        raise BridgeArgsError("--gimbal-base-port is the gimbal device's link: it needs --gimbal-device")
+    if not (args.gimbal_device and n_telemetry):
+        return {}
+    if args.gimbal_base_port is None:
+        raise BridgeArgsError(
+            "--gimbal-device with --telemetry/--telemetry-base-port needs the gimbal device's own link: "
+            "add --gimbal-base-port PORT (PX4 SITL: 13030, vehicle i on PORT+i) or attach with "
+            "--px4-instance, which gives the device PX4's gimbal link. Over the telemetry link (PX4's "
+            "4 kB/s payload link) the device's attitude stream does not fit and centring falls ≈ 10×")
+    if not 1 <= args.gimbal_base_port <= 65535 - n_telemetry:
+        raise BridgeArgsError(f"--gimbal-base-port {args.gimbal_base_port}: not a UDP port range for "
+                              f"{n_telemetry} vehicle(s)")
+    return {i + 1: f"udpout://127.0.0.1:{args.gimbal_base_port + i}" for i in range(n_telemetry)}
+
+
 def _bridge_from_args(args) -> CameraBridge:
     from sim_bridge.bridge.camera_bridge import CameraBridge
     from sim_bridge.ports import Px4Ports
@@ -274,7 +309,7 @@ def _bridge_from_args(args) -> CameraBridge:
         urls += [f"udpin://127.0.0.1:{args.telemetry_base_port + i}" for i in range(n)]
     instances = [int(x) for arg in args.px4_instance for x in str(arg).split(",") if x.strip()]
     greet = list(range(1, len(urls) + 1))
-    gimbal_urls: dict[int, str] = {}
+    gimbal_urls: dict[int, str] = _gimbal_links(args, len(urls))
     for i in instances:  # telemetry + camera out on the payload link, the gimbal device on the gimbal link
         urls.append(f"udpout://127.0.0.1:{Px4Ports(i).payload_local}")
         greet.append(Px4Ports(i).system_id)
@@ -305,7 +340,11 @@ def run_bridge(args) -> int:
     import signal
     import time
 
-    bridge = _bridge_from_args(args)
+    try:
+        bridge = _bridge_from_args(args)
+    except BridgeArgsError as exc:
+        print(f"sim-bridge camera: {exc}", file=sys.stderr)
+        return 2
 
     async def main() -> None:
         stop = asyncio.Event()

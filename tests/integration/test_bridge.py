@@ -465,3 +465,42 @@ def test_bridge_renders_frames_for_external_autopilots():
         asyncio.run(main())
     finally:
         rx.close()
+
+
+def test_the_gimbal_device_gets_its_own_link_or_the_combination_is_refused():
+    """``--gimbal-device`` beside ``--telemetry-base-port`` is refused with the reason (the device on PX4's
+    4 kB/s payload link starved the swarm's centring ≈ 10×); with ``--gimbal-base-port`` the device
+    talks on its own link: its HEARTBEAT (MAV_TYPE_GIMBAL) arrives there, as component 154 of vehicle 1
+    (before the vehicle's telemetry arrives it has no attitude to report)."""
+    import subprocess
+    import sys
+    import time
+
+    from tests.ports import free_udp_ports
+
+    tel_port, gimbal_port = free_udp_ports(2)
+    cmd = [sys.executable, "-m", "sim_bridge.cli", "camera", "--vehicles", "1",
+           "--telemetry-base-port", str(tel_port), "--target-out", ""]
+    refused = subprocess.run([*cmd, "--gimbal-device", "--duration", "1"], capture_output=True, text=True,
+                             timeout=60)
+    assert refused.returncode == 2
+    assert "--gimbal-base-port" in refused.stderr and "own link" in refused.stderr, refused.stderr
+    alone = subprocess.run([*cmd, "--gimbal-base-port", str(gimbal_port), "--duration", "1"],
+                           capture_output=True, text=True, timeout=60)
+    assert alone.returncode == 2 and "needs --gimbal-device" in alone.stderr, alone.stderr
+
+    gimbal = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gimbal_port}", source_system=1, source_component=1)
+    proc = subprocess.Popen([*cmd, "--gimbal-device", "--gimbal-base-port", str(gimbal_port), "--duration", "30"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        hb = None
+        t_end = time.monotonic() + 20
+        while time.monotonic() < t_end and hb is None:
+            msg = gimbal.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            if msg is not None and msg.get_srcSystem() == 1 and msg.get_srcComponent() == 154:
+                hb = msg
+        assert hb is not None and hb.type == mavlink.MAV_TYPE_GIMBAL, "no gimbal device on its own link"
+    finally:
+        proc.terminate()
+        proc.wait(10)
+        gimbal.close()
