@@ -72,6 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--radio", default=None, metavar="SPEC",
                      help="impair every vehicle's UDP offboard-API link both ways like a radio: "
                           "loss=0.15,delay_ms=80,jitter_ms=40,baud=57600,buffer=4096 (any subset)")
+    run.add_argument("--data-rate", type=float, default=None, metavar="B_S",
+                     help="bytes/s each vehicle's offboard-API link may send, as PX4's 'mavlink start -r' "
+                          "(a 57600-baud radio: 5760): its streams are scaled down to fit")
     run.add_argument("--radio-out", default=None, metavar="SPEC", help="only what the vehicles send")
     run.add_argument("--radio-in", default=None, metavar="SPEC", help="only what reaches the vehicles")
     run.add_argument("--no-status", action="store_true", help="no live status line")
@@ -116,6 +119,12 @@ def _scenario(args):
     return sc
 
 
+def _data_rate(value: float | None) -> float | None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise SystemExit(f"sim-bridge run: --data-rate must be a positive number of bytes/s, got {value!r}")
+    return value
+
+
 def _radio(spec: str | None):
     from sim_bridge.radio import RadioProfile
 
@@ -146,6 +155,7 @@ def _run(args) -> int:
         streams=args.streams,
         radio_out=_radio(args.radio_out or args.radio),
         radio_in=_radio(args.radio_in or args.radio),
+        api_data_rate_bytes_s=_data_rate(args.data_rate),
     )
     tty = sys.stderr.isatty() and not args.no_status
 
@@ -153,7 +163,10 @@ def _run(args) -> int:
         sys.stderr.write("\r" + line[:200] + "\x1b[K")
         sys.stderr.flush()
 
+    radios: list = []
+
     def started(runner) -> None:
+        radios.extend(zip(runner.system_ids, runner.radios, strict=False))
         if args.api_link != "udp":  # the UDP layout is PX4 SITL's; others must be told where to connect
             for sysid, url in zip(runner.system_ids, runner.api_urls, strict=True):
                 print(f"sim-bridge: vehicle {sysid}: {url}", flush=True)
@@ -167,6 +180,9 @@ def _run(args) -> int:
         f"{stats.messages_out} messages sent, {100 * stats.fraction_on_time:.1f}% on time, "
         f"faults {dict(stats.faults)}"
     )
+    for sysid, radio in radios:  # what each vehicle's radio carried, per direction (wall-clock rates)
+        print(f"sim-bridge: radio {sysid} out: {radio.up.stats.summary(stats.wall_time_s)}")
+        print(f"sim-bridge: radio {sysid} in: {radio.down.stats.summary(stats.wall_time_s)}")
     return 0
 
 

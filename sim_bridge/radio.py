@@ -99,6 +99,13 @@ class RadioStats:
     overflow: int = 0
     max_backlog_bytes: float = 0.0
 
+    def summary(self, duration_s: float) -> str:
+        """One line: what was offered and delivered (B/s over ``duration_s``), lost, dropped full, backlog."""
+        d = max(duration_s, 1e-9)
+        return (f"offered {self.offered} ({self.offered_bytes / d:.0f} B/s), delivered {self.delivered} "
+                f"({self.delivered_bytes / d:.0f} B/s), lost {self.lost}, overflow {self.overflow}, "
+                f"max backlog {self.max_backlog_bytes:.0f} B")
+
 
 @dataclass(slots=True)
 class RadioChannel:

@@ -101,6 +101,9 @@ class RunnerConfig:
     #: None = a perfect link. Applied by a relay in front of the link (:mod:`sim_bridge.radio_proxy`).
     radio_out: RadioProfile | None = None
     radio_in: RadioProfile | None = None
+    #: bytes/s each vehicle's offboard-API link may send (PX4's ``mavlink start -r``): its streams are
+    #: scaled down to fit (:mod:`sim_bridge.mavlink.scheduler`); None = unlimited
+    api_data_rate_bytes_s: float | None = None
 
 
 @dataclass(slots=True)
@@ -256,7 +259,8 @@ class SimRunner:
                 ep = await self._open_api_endpoint(v)
                 self._endpoints.append(ep)
                 rates = stream_rates(self.config.streams, "offboard", v.has_gimbal)
-                v.links.append(Link("offboard", ep, self._scheduler(rates, i)))
+                sched = self._scheduler(rates, i, self.config.api_data_rate_bytes_s)
+                v.links.append(Link("offboard", ep, sched))
                 if p.gcs_port:
                     gp = p.gcs_local_port_base + i if p.gcs_local_port_base else 0
                     gep = await MavlinkEndpoint.open(
@@ -330,7 +334,8 @@ class SimRunner:
         base = 1.0 / self.config.tick_hz
         return base if self.free_running else max(base, self.config.speed * MIN_WALL_TICK_S)
 
-    def _scheduler(self, rates: dict[int, float], i: int) -> StreamScheduler:
+    def _scheduler(self, rates: dict[int, float], i: int,
+                   data_rate_bytes_s: float | None = None) -> StreamScheduler:
         tm = self.config.timing
         return StreamScheduler(
             rates,
@@ -338,6 +343,7 @@ class SimRunner:
             heartbeat_start_s=tm.first_heartbeat_s,
             tick_s=self.tick_s,
             phase_frac=(i * _GOLDEN) % 1.0,
+            data_rate_bytes_s=data_rate_bytes_s,
         )
 
     def _handler(self, v: SimVehicle, link_name: str):

@@ -1,5 +1,16 @@
 """Per-link stream scheduler in simulated time: which messages are due at ``t``, and MESSAGE_INTERVAL.
 
+A link with a data rate (PX4's ``mavlink start -r B/s``, e.g. ``-b 57600 -r 5760`` for a telemetry
+radio) scales its streams down to fit, as PX4 does (mavlink_main.cpp ``update_rate_mult``): with
+``b_k`` the frame bytes of stream k and ``T_k`` its requested interval,
+
+    const    = Σ_{k fixed} b_k / T_k                      (HEARTBEAT is never scaled)
+    mult     = clamp((R − const) / Σ_{k scaled} b_k / T_k, 0.05, 1)
+    T'_k     = T_k / mult
+
+so streams never exceed the rate (no flow control: never scaled up) and something always goes out.
+MESSAGE_INTERVAL still reports the requested interval.
+
 The scheduler counts every emission as on time (sent before its next slot was due, i.e. within
 ``max(interval, tick)`` of its due time), late, or skipped (a whole slot missed);
 ``tools/bench_sim.py`` reports the fraction.
@@ -13,6 +24,19 @@ from dataclasses import dataclass
 
 from sim_bridge.mavlink.msgids import HEARTBEAT
 from sim_bridge.mavlink.rates import FIXED_STREAMS
+from swarm_ctl.wire.sizes import frame_bytes
+
+#: PX4's floor of the rate multiplier: something always goes out
+MIN_RATE_MULT = 0.05
+#: frame bytes assumed for a message outside the common dialect (PX4's development messages)
+_UNKNOWN_FRAME_B = 44
+
+
+def _stream_bytes(msgid: int) -> int:
+    try:
+        return frame_bytes(msgid)
+    except ValueError:
+        return _UNKNOWN_FRAME_B
 
 
 class _Stream:
@@ -48,8 +72,14 @@ class StreamScheduler:
         heartbeat_start_s: float = 1.3,
         tick_s: float = 0.01,
         phase_frac: float = 0.0,
+        data_rate_bytes_s: float | None = None,
     ) -> None:
         self.tick_s = tick_s
+        if data_rate_bytes_s is not None and not data_rate_bytes_s > 0:
+            raise ValueError(f"data rate must be > 0 B/s, got {data_rate_bytes_s!r}")
+        self.data_rate_bytes_s = data_rate_bytes_s
+        #: the factor every scaled stream's rate is multiplied by (1 without a data rate)
+        self.rate_mult = 1.0
         self.stats = StreamStats()
         self._streams: dict[int, _Stream] = {}
         for msgid, hz in rates_hz.items():
@@ -86,13 +116,37 @@ class StreamScheduler:
         self._rebuild()
         return True
 
+    def _update_rate_mult(self) -> None:
+        """``mult`` of the module docstring, from the requested intervals."""
+        if self.data_rate_bytes_s is None:
+            self.rate_mult = 1.0
+            return
+        fixed = scaled = 0.0
+        for msgid, s in self._streams.items():
+            if s.interval_s > 0:
+                bps = _stream_bytes(msgid) / s.interval_s
+                if msgid in FIXED_STREAMS:
+                    fixed += bps
+                else:
+                    scaled += bps
+        mult = 1.0 if scaled <= 0 else (self.data_rate_bytes_s - fixed) / scaled
+        self.rate_mult = min(1.0, max(MIN_RATE_MULT, mult))
+
+    def effective_interval_s(self, msgid: int) -> float:
+        """The interval a stream is sent at after the data-rate scaling (0 = off)."""
+        s = self._streams[msgid]
+        if s.interval_s <= 0 or msgid in FIXED_STREAMS:
+            return s.interval_s
+        return s.interval_s / self.rate_mult
+
     def _rebuild(self) -> None:
         """One heap entry per group of streams that share interval and due time (most of a link's
         streams: PX4's rates are few), so a tick costs one heap operation per group, not per message."""
+        self._update_rate_mult()
         groups: dict[tuple[float, float], list[int]] = {}
         for msgid, s in self._streams.items():
             if s.interval_s > 0:
-                groups.setdefault((s.next_due, s.interval_s), []).append(msgid)
+                groups.setdefault((s.next_due, self.effective_interval_s(msgid)), []).append(msgid)
         self._groups = [(iv, sorted(ids)) for (_, iv), ids in groups.items()]
         self._heap = [(nd, k) for k, (nd, _) in enumerate(groups)]
         heapq.heapify(self._heap)

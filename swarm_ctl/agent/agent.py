@@ -61,6 +61,7 @@ from swarm_ctl.control.yaw import IntegratedYaw
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout, SwarmCtlError
 from swarm_ctl.geometry.frames import Home, origin_from_home
 from swarm_ctl.link import LinkConfig, open_vehicle_link
+from swarm_ctl.link.budget import StreamPlan, fit_stream_rates
 from swarm_ctl.wire.signing import vehicle_link_key
 
 log = logging.getLogger(__name__)
@@ -72,6 +73,12 @@ log = logging.getLogger(__name__)
 UNUSED_STREAMS = ("ATTITUDE_QUATERNION", "ALTITUDE", "GPS_RAW_INT", "GIMBAL_MANAGER_STATUS",
                   "HIGHRES_IMU", "ODOMETRY", "DISTANCE_SENSOR", "SERVO_OUTPUT_RAW", "ATTITUDE_TARGET",
                   "VFR_HUD")
+#: also stopped on a link with a byte budget (nothing in the agent reads them either; PX4's onboard
+#: link sends POSITION_TARGET_LOCAL_NED at 10 Hz ≈ 0.6 kB/s)
+BUDGET_UNUSED_STREAMS = ("POSITION_TARGET_LOCAL_NED", "OPEN_DRONE_ID_LOCATION", "OPEN_DRONE_ID_SYSTEM",
+                         "ESTIMATOR_STATUS", "SCALED_PRESSURE", "VIBRATION", "SYSTEM_TIME")
+#: the least position / attitude rate a budget may leave the control loop (Δt = 0.1 s: two samples a tick)
+BUDGET_MIN_RATE_HZ = 20.0
 
 
 class VehicleAgent:
@@ -83,6 +90,8 @@ class VehicleAgent:
                  bus_hub: BusHub | None = None, tick_phase: float = 0.0) -> None:
         self.cfg = cfg
         self.vehicle = vehicle
+        #: the stream rates fitted to ``vehicle.link_budget_bytes_s`` (None: no budget)
+        self.stream_plan: StreamPlan | None = None
         self.name = vehicle.label
         self.core = cfg.core()
         self.camera = self.core.camera.model()
@@ -117,6 +126,8 @@ class VehicleAgent:
         self._steplog: StepLogger | None = None
         self._step_log_enabled = step_log
         self._last_publish_t = -math.inf
+        self._last_target_pub_t = -math.inf  # FOLLOW_TARGET last published (bus.target_rate_hz)
+        self._last_ray_pub_t = -math.inf  # own detection ray last published (bus.ray_rate_hz)
         self._remove_cbs: list = []
         self._last_tick_error = ""
         self._last_tick_error_t = -math.inf
@@ -192,9 +203,14 @@ class VehicleAgent:
     def _wire_summary(self) -> dict[str, Any] | None:
         """The link's bytes/s, needed streams' rates (and which the link cannot carry), connection."""
         try:
-            return self.link.health_summary()
+            out = self.link.health_summary()
         except (LinkError, AttributeError):  # not started, or a backend without the counters
             return None
+        plan = self.stream_plan
+        if plan is not None and out is not None:
+            out["budget"] = {"bytes_s": self.vehicle.link_budget_bytes_s,
+                             "planned_bytes_s": round(plan.bytes_s), "fits": plan.fits}
+        return out
 
     def loop_summary(self, recent_s: float = RECENT_WINDOW_S) -> dict[str, Any]:
         """Control-loop timing (:meth:`LoopTiming.summary`)."""
@@ -285,10 +301,20 @@ class VehicleAgent:
         rate = self.cfg.telemetry_rate_hz
         # the control loop uses local position + attitude; nothing in the agent reads
         # GLOBAL_POSITION_INT (the bus converts the local position): 1 Hz keeps the mirror's lat/lon alive
-        wanted = [("LOCAL_POSITION_NED", rate), ("ATTITUDE", rate), ("GLOBAL_POSITION_INT", 1.0)]
-        if self.link.backend == "pymavlink":
-            wanted += [(m, 0.0) for m in UNUSED_STREAMS]
-        for msg, hz in wanted:
+        wanted = {"LOCAL_POSITION_NED": rate, "ATTITUDE": rate, "GLOBAL_POSITION_INT": 1.0}
+        budget = self.vehicle.link_budget_bytes_s
+        if budget is not None:
+            floor = min(rate, BUDGET_MIN_RATE_HZ)
+            self.stream_plan = plan = fit_stream_rates(
+                budget, wanted, {"LOCAL_POSITION_NED": floor, "ATTITUDE": floor},
+                signed=self.cfg.link_signing == "required")
+            wanted = plan.rates_hz
+            if not plan.fits:
+                log.warning("%s: the link's %g B/s cannot carry LOCAL_POSITION_NED and ATTITUDE at %g Hz "
+                            "(%.0f B/s of %.0f usable)", self.name, budget, floor, plan.bytes_s,
+                            plan.usable_bytes_s)
+        stops = [(m, 0.0) for m in UNUSED_STREAMS + (BUDGET_UNUSED_STREAMS if budget is not None else ())]
+        for msg, hz in [*wanted.items(), *(stops if self.link.backend == "pymavlink" else [])]:
             try:
                 await self.link.set_message_interval(msg, hz)
             except (CommandError, LinkTimeout) as exc:
@@ -493,17 +519,30 @@ class VehicleAgent:
         })
 
     def _publish(self, t: float, pos, vel, yaw: float, sees: bool) -> None:
-        period = 1.0 / self.cfg.bus.rate_hz
+        """One bus publication: the position at ``bus.rate_hz``, a fresh own detection's ray with this
+        tick's position (its origin; at most ``bus.ray_rate_hz``), the target estimate with a position
+        (at most ``bus.target_rate_hz``) — the bus's budget per message kind."""
+        bus = self.cfg.bus
+        period = 1.0 / bus.rate_hz
         since = t - self._last_publish_t
         if since < 0.5 * period - 1e-6:
             return
-        # a fresh own detection goes out with this tick's position (the ray's origin), else at the rate
         ray = self.perception.own_ray(t, self.dt_s)
+        ray_due = bus.ray_rate_hz is None or t - self._last_ray_pub_t >= 1.0 / bus.ray_rate_hz - 1e-6
+        if not ray_due:
+            ray = None  # over the ray budget: this detection stays local (the next one goes)
         if ray is None and since < period - 1e-6:
             return
         self._last_publish_t = t
+        if ray is not None:
+            self._last_ray_pub_t = t
         ukf = self.perception.ukf
         have = self.perception.have_estimate
+        if have and bus.target_rate_hz is not None:
+            if t - self._last_target_pub_t < 1.0 / bus.target_rate_hz - 1e-6:
+                have = False  # the estimate goes out at its own rate
+            else:
+                self._last_target_pub_t = t
         status = (mavlink2.MAV_STATE_CRITICAL if self.decision.mode in (Mode.LINK_LOST, Mode.END)
                   else mavlink2.MAV_STATE_ACTIVE)
         own = OwnState(pos, vel, yaw, ukf.pos_ned_m if have else None, ukf.vel_ned_m_s if have else None,

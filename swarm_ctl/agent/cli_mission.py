@@ -245,6 +245,10 @@ def _fmt_wire(w: dict | None) -> str:
     rates = " ".join(f"{k} {hz:g} Hz" for k, hz in (w.get("streams_hz") or {}).items())
     out = (f"link {w.get('transport', '?')} {w.get('bytes_in_s', 0) / 1000:.1f}/"
            f"{w.get('bytes_out_s', 0) / 1000:.1f} kB/s in/out" + (f", {rates}" if rates else ""))
+    budget = w.get("budget")
+    if budget:
+        out += (f"; budget {budget['bytes_s'] / 1000:g} kB/s, streams planned "
+                f"{budget['planned_bytes_s'] / 1000:.1f} kB/s" + ("" if budget["fits"] else " (DO NOT FIT)"))
     conn = w.get("connection")
     if conn:
         state = "connected" if conn.get("connected") else "NOT connected"

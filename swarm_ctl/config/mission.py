@@ -27,6 +27,9 @@ class VehicleEndpointConfig(Section):
     video_url: str | None = Field(
         None, description="this vehicle's camera as a standard video stream (udp:// MPEG-TS, rtsp://, an "
         "SDP file, a file, /dev/videoN) for detection.source: image; else the frame transport")
+    link_budget_bytes_s: float | None = Field(
+        None, gt=0, description="bytes/s the link carries from the vehicle (a 57600-baud radio: 5760): the "
+        "agent asks for stream rates that fit it and says when they cannot; None = no limit")
 
     @field_validator("url")
     @classmethod
@@ -149,7 +152,13 @@ class SwarmBusConfig(Section):
     interface: str = Field("127.0.0.1", description="local interface address (loopback by default)")
     broadcast_address: str = Field("127.255.255.255", description="destination in mode broadcast")
     ttl: int = Field(1, ge=0, le=255)
-    rate_hz: float = Field(10.0, gt=0, le=100)
+    rate_hz: float = Field(10.0, gt=0, le=100, description="own position (GLOBAL_POSITION_INT) per second")
+    target_rate_hz: float | None = Field(
+        None, gt=0, le=100, description="target estimate (FOLLOW_TARGET) at most this often; default: with "
+        "every position")
+    ray_rate_hz: float | None = Field(
+        None, gt=0, le=100, description="own detection rays (CAMERA_TRACKING_GEO_STATUS) at most this often; "
+        "default: every fresh detection, which also sends a position (up to 2 × rate_hz publications)")
     share_detections: bool = Field(
         True, description="share each own detection as a ray (CAMERA_TRACKING_GEO_STATUS) and update the "
         "own estimate with the neighbours' rays: the cameras see the target from different sides")

@@ -139,6 +139,10 @@ class FlightPlan:
     radio: str = ""
     #: emulator only: `sim-bridge run --speed`
     speed: float = 1.0
+    #: every vehicle's `link_budget_bytes_s` (None: none)
+    link_budget_bytes_s: float | None = None
+    #: emulator only: `sim-bridge run --data-rate` (PX4's `mavlink -r`: streams scaled to fit)
+    data_rate_bytes_s: float | None = None
 
 
 #: (baud, PX4's data rate in B/s, the relay's pacing in B/s) per serial link kind
@@ -229,9 +233,14 @@ class Px4Flight:
 
     def _vehicle_urls(self) -> list[dict]:
         if self.plan.backend == "emulator":
-            return [{"url": f"udpin://127.0.0.1:{self._emu_base + k}", "system_id": k + 1} for k in range(3)]
-        return [{"url": self.serial_urls.get(s.system_id, f"udpout://127.0.0.1:{s.api_local}"),
-                 "system_id": s.system_id} for s in self.ports]
+            out = [{"url": f"udpin://127.0.0.1:{self._emu_base + k}", "system_id": k + 1} for k in range(3)]
+        else:
+            out = [{"url": self.serial_urls.get(s.system_id, f"udpout://127.0.0.1:{s.api_local}"),
+                    "system_id": s.system_id} for s in self.ports]
+        if self.plan.link_budget_bytes_s is not None:
+            for v in out:
+                v["link_budget_bytes_s"] = self.plan.link_budget_bytes_s
+        return out
 
     def _start_serial_links(self, env: dict) -> None:
         """For each vehicle on a serial link: a pty cable (``sim_bridge.pty_relay``), PX4's mavlink on
@@ -293,7 +302,8 @@ class Px4Flight:
                                  str(self._scenario()), "--base-port", str(self._emu_base),
                                  "--gcs-port", str(self.recorder.port), "--local-port-base", "0",
                                  "--gcs-local-port-base", "0", "--no-status", "--speed", str(p.speed)]
-                    + (["--radio", p.radio] if p.radio else []), env)
+                    + (["--radio", p.radio] if p.radio else [])
+                    + (["--data-rate", str(p.data_rate_bytes_s)] if p.data_rate_bytes_s else []), env)
         rt = str(self.work / "rt")
         self._spawn("mission", [sys.executable, "-m", "swarm_ctl.cli", "mission", "start", "--config",
                                 str(self._mission()), "--name", "px4", "--runtime-dir", rt], env)

@@ -490,8 +490,8 @@ def test_the_gimbal_device_gets_its_own_link_or_the_combination_is_refused():
     assert alone.returncode == 2 and "needs --gimbal-device" in alone.stderr, alone.stderr
 
     gimbal = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gimbal_port}", source_system=1, source_component=1)
-    proc = subprocess.Popen([*cmd, "--gimbal-device", "--gimbal-base-port", str(gimbal_port), "--duration", "30"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen([*cmd, "--gimbal-device", "--gimbal-base-port", str(gimbal_port),
+                             "--duration", "30"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         hb = None
         t_end = time.monotonic() + 20
