@@ -192,9 +192,11 @@ class BusHub:
                 "last_rejected": self.last_rejected, **self.traffic()}
 
     def traffic(self) -> dict[str, float]:
-        """Mean bytes/s in and out of this hub since it opened (every agent of the process shares it)."""
+        """Mean bytes/s in and out of this hub since it opened (every agent of the process shares it), and
+        the counters themselves (a benchmark differences them over a window)."""
         dt = max(time.monotonic() - self._t0, 1e-3)
-        return {"bytes_in_s": round(self.bytes_in / dt), "bytes_out_s": round(self.bytes_out / dt)}
+        return {"bytes_in_s": round(self.bytes_in / dt), "bytes_out_s": round(self.bytes_out / dt),
+                "bytes_in": self.bytes_in, "bytes_out": self.bytes_out}
 
     def close(self) -> None:
         if self._transport is not None:

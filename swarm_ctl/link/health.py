@@ -70,8 +70,10 @@ class LinkHealth:
         return out
 
     def bytes_per_s(self, now_s: float, bytes_in: int, bytes_out: int) -> tuple[float, float]:
-        """(in, out) bytes/s since the previous reading (the first reading returns the last rate: 0)."""
+        """(in, out) bytes/s since the previous reading (the first: since the first message arrived)."""
         last = self._bytes_last
+        if last is None and self._t_first is not None:
+            last = (self._t_first, 0, 0)
         self._bytes_last = (now_s, bytes_in, bytes_out)
         if last is not None and now_s - last[0] >= 0.2:
             dt = now_s - last[0]
