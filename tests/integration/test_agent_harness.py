@@ -71,14 +71,15 @@ deadlines: {{connect_s: 10.0, takeoff_s: 60.0, stop_s: 60.0}}
 
 
 @contextlib.contextmanager
-def emulator(scenario: Path, base_port: int, n: int, speed: float = SIM_SPEED, gcs_port: int = 0):
+def emulator(scenario: Path, base_port: int, n: int, speed: float = SIM_SPEED, gcs_port: int = 0,
+             extra_args: tuple[str, ...] = ()):
     """``sim-bridge run`` in a subprocess sending vehicle i to 127.0.0.1:base_port+i (and, with
     ``gcs_port``, every vehicle's and the target's GCS telemetry — the ground truth — to that port);
     stopped at exit."""
     cmd = [sys.executable, "-m", "sim_bridge.cli", "run", "--scenario", str(scenario), "--vehicles", str(n),
            "--speed", str(speed), "--base-port", str(base_port), "--gcs-port", str(gcs_port),
            "--local-port-base", "0",
-           "--gcs-local-port-base", "0", "--no-status"]
+           "--gcs-local-port-base", "0", "--no-status", *extra_args]
     # output to a file, never an undrained pipe (a full pipe would block the emulator)
     log_path = Path(scenario).with_suffix(".emulator.log")
     logf = open(log_path, "wb")  # noqa: SIM115 - closed below
