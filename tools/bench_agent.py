@@ -185,7 +185,7 @@ BARE_LINK = """
 import asyncio, sys, time
 from swarm_ctl.link import VehicleLink
 try:
-    from swarm_ctl.agent.agent import UNUSED_STREAMS
+    from swarm_ctl.agent.streams import UNUSED_STREAMS
     GPI_HZ = 1.0
 except ImportError:  # an agent version that did not stop any stream (and asked for 5 Hz GPI)
     UNUSED_STREAMS, GPI_HZ = (), 5.0

@@ -55,31 +55,16 @@ from swarm_ctl.agent.perception import Perception
 from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafeCommand, SafetyInputs
 from swarm_ctl.agent.stats import RECENT_WINDOW_S, AgentStats, LoopTiming
 from swarm_ctl.agent.steplog import StepLogger, paper_errors
+from swarm_ctl.agent.streams import LinkStreams, cancel
 from swarm_ctl.bus import BusHub, OwnState, SwarmBus
 from swarm_ctl.config import MissionConfig, VehicleEndpointConfig
 from swarm_ctl.control.yaw import IntegratedYaw
-from swarm_ctl.errors import CommandError, LinkError, LinkTimeout, SwarmCtlError
+from swarm_ctl.errors import LinkError, LinkTimeout, SwarmCtlError
 from swarm_ctl.geometry.frames import Home, origin_from_home
 from swarm_ctl.link import LinkConfig, open_vehicle_link
-from swarm_ctl.link.budget import StreamPlan, fit_stream_rates
 from swarm_ctl.wire.signing import vehicle_link_key
 
 log = logging.getLogger(__name__)
-
-#: Streams PX4 sends on the offboard link that nothing in the agent reads; stopped at start-up with
-#: SET_MESSAGE_INTERVAL(-1) (PX4: interval < 0 = stop, mavlink_receiver.cpp set_message_interval),
-#: pymavlink backend only (MAVSDK's own plugins may want them). PX4 SITL's onboard link streams
-#: ≈ 280 messages/s; ≈ 120 of them are the IMU, odometry and actuator streams below.
-UNUSED_STREAMS = ("ATTITUDE_QUATERNION", "ALTITUDE", "GPS_RAW_INT", "GIMBAL_MANAGER_STATUS",
-                  "HIGHRES_IMU", "ODOMETRY", "DISTANCE_SENSOR", "SERVO_OUTPUT_RAW", "ATTITUDE_TARGET",
-                  "VFR_HUD")
-#: also stopped on a link with a byte budget (nothing in the agent reads them either; PX4's onboard
-#: link sends POSITION_TARGET_LOCAL_NED at 10 Hz ≈ 0.6 kB/s)
-BUDGET_UNUSED_STREAMS = ("POSITION_TARGET_LOCAL_NED", "OPEN_DRONE_ID_LOCATION", "OPEN_DRONE_ID_SYSTEM",
-                         "ESTIMATOR_STATUS", "SCALED_PRESSURE", "VIBRATION", "SYSTEM_TIME")
-#: the least position / attitude rate a budget may leave the control loop (Δt = 0.1 s: two samples a tick)
-BUDGET_MIN_RATE_HZ = 20.0
-
 
 class VehicleAgent:
     """The agent of one vehicle. ``await run()``; ``request_stop()`` from anywhere in the loop."""
@@ -90,8 +75,7 @@ class VehicleAgent:
                  bus_hub: BusHub | None = None, tick_phase: float = 0.0) -> None:
         self.cfg = cfg
         self.vehicle = vehicle
-        #: the stream rates fitted to ``vehicle.link_budget_bytes_s`` (None: no budget)
-        self.stream_plan: StreamPlan | None = None
+        self._budget_task: asyncio.Task | None = None
         self.name = vehicle.label
         self.core = cfg.core()
         self.camera = self.core.camera.model()
@@ -101,6 +85,8 @@ class VehicleAgent:
                                              signing_key=vehicle_link_key(cfg, vehicle.system_id))
         self.link = open_vehicle_link(vehicle.url, vehicle.system_id, backend=cfg.link, name=self.name,
                                       config=link_cfg)
+        self.streams = LinkStreams(self.link, self.name, cfg.telemetry_rate_hz, vehicle.link_budget_bytes_s,
+                                   signed=cfg.link_signing == "required")
         self.bus = SwarmBus(cfg.bus, vehicle.system_id, cfg.bus_stale_after_s, self.clock, hub=bus_hub)
         self.failsafe = FailsafeMachine(cfg.failsafe, cfg.end_action, self.name)
         self.error: str | None = None
@@ -206,10 +192,9 @@ class VehicleAgent:
             out = self.link.health_summary()
         except (LinkError, AttributeError):  # not started, or a backend without the counters
             return None
-        plan = self.stream_plan
-        if plan is not None and out is not None:
-            out["budget"] = {"bytes_s": self.vehicle.link_budget_bytes_s,
-                             "planned_bytes_s": round(plan.bytes_s), "fits": plan.fits}
+        budget = self.streams.summary()
+        if budget is not None and out is not None:
+            out["budget"] = budget
         return out
 
     def loop_summary(self, recent_s: float = RECENT_WINDOW_S) -> dict[str, Any]:
@@ -238,6 +223,7 @@ class VehicleAgent:
             self.phase = Phase.FAILED
             raise err from None
         finally:
+            await cancel(self._budget_task)
             for remove in self._remove_cbs:
                 remove()
             self.bus.close()
@@ -291,34 +277,12 @@ class VehicleAgent:
                 raise AgentError(f"{self.name}: {exc}") from None
         if self._step_log_enabled:
             self._steplog = StepLogger(Path(self.cfg.log_dir) / f"{self.name}.jsonl")
+        # the budget keeper runs beside the lifecycle (cancelled when the agent ends, in run())
+        self._budget_task = asyncio.create_task(self.streams.keep_budget(), name=f"{self.name}-budget")
         async with asyncio.TaskGroup() as tg:
-            tg.create_task(self._request_streams(), name=f"{self.name}-streams")
+            tg.create_task(self.streams.request(), name=f"{self.name}-streams")
             tg.create_task(self.mount.detect(), name=f"{self.name}-mount")
             tg.create_task(self.flight.fly(tg), name=f"{self.name}-flight")
-
-    async def _request_streams(self) -> None:
-        """Best effort: ask for the telemetry rates the control loop wants (PX4 may refuse some)."""
-        rate = self.cfg.telemetry_rate_hz
-        # the control loop uses local position + attitude; nothing in the agent reads
-        # GLOBAL_POSITION_INT (the bus converts the local position): 1 Hz keeps the mirror's lat/lon alive
-        wanted = {"LOCAL_POSITION_NED": rate, "ATTITUDE": rate, "GLOBAL_POSITION_INT": 1.0}
-        budget = self.vehicle.link_budget_bytes_s
-        if budget is not None:
-            floor = min(rate, BUDGET_MIN_RATE_HZ)
-            self.stream_plan = plan = fit_stream_rates(
-                budget, wanted, {"LOCAL_POSITION_NED": floor, "ATTITUDE": floor},
-                signed=self.cfg.link_signing == "required")
-            wanted = plan.rates_hz
-            if not plan.fits:
-                log.warning("%s: the link's %g B/s cannot carry LOCAL_POSITION_NED and ATTITUDE at %g Hz "
-                            "(%.0f B/s of %.0f usable)", self.name, budget, floor, plan.bytes_s,
-                            plan.usable_bytes_s)
-        stops = [(m, 0.0) for m in UNUSED_STREAMS + (BUDGET_UNUSED_STREAMS if budget is not None else ())]
-        for msg, hz in [*wanted.items(), *(stops if self.link.backend == "pymavlink" else [])]:
-            try:
-                await self.link.set_message_interval(msg, hz)
-            except (CommandError, LinkTimeout) as exc:
-                log.debug("%s: %s at %g Hz not set: %s", self.name, msg, hz, exc)
 
     # ---- inputs --------------------------------------------------------------------------------
     def _setup_estimator(self) -> None:

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from swarm_ctl.agent.agent import UNUSED_STREAMS
 from swarm_ctl.agent.lifecycle import Phase
 from swarm_ctl.agent.mission import Mission
 from swarm_ctl.agent.safety import Mode
+from swarm_ctl.agent.streams import UNUSED_STREAMS
 from swarm_ctl.config import MissionConfig, load_yaml
 from swarm_ctl.geometry.frames import LocalGeodetic
 from swarm_ctl.link.codec import VELOCITY_YAW_RATE_TYPE_MASK
