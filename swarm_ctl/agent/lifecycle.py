@@ -27,6 +27,8 @@ import time
 from collections.abc import Callable, Coroutine
 from typing import Any
 
+from pymavlink.dialects.v20 import common as mavlink2
+
 from swarm_ctl.agent.clock import VehicleClock
 from swarm_ctl.agent.safety import Decision, Mode
 from swarm_ctl.config import MissionConfig
@@ -58,6 +60,12 @@ class Phase(enum.Enum):
 
 #: HEARTBEAT.custom_mode on the swarm bus = index of the phase.
 PHASE_CODES = {p: i for i, p in enumerate(Phase)}
+
+#: pause between end-action attempts (s); the link's own retries fill each attempt's 5 s
+END_RETRY_PAUSE_S = 0.2
+#: answers after which the end action is not sent again (the vehicle will not do it)
+END_REFUSED_RESULTS = (mavlink2.MAV_RESULT_DENIED, mavlink2.MAV_RESULT_UNSUPPORTED,
+                       mavlink2.MAV_RESULT_FAILED)
 
 
 async def until_stopped(stop_event: asyncio.Event, coro):
@@ -213,6 +221,30 @@ class Flight:
                 await asyncio.sleep(delay)
                 delay = min(delay * 2, 2.0)
 
+    async def _end_command(self, action: str, deadline_t: float) -> None:
+        """The end action's command, sent again until it is confirmed or ``deadline_t`` (vehicle time;
+        ``deadlines.stop_s``) passes, unless the vehicle refuses it or is gone: on a lossy link 4
+        attempts in 5 s all lost the command or its ACK now and then (measured at 20 % loss each way:
+        1 vehicle of 3), and a vehicle left in OFFBOARD without setpoints only falls back to PX4's
+        failsafe."""
+        send = {"hold": self.link.hold, "rtl": self.link.return_to_launch}.get(action, self.link.land)
+        if action == "rtl":
+            self.phase = Phase.RTL
+        attempt = 0
+        while True:
+            attempt += 1
+            try:
+                await send()
+                return
+            except (CommandError, LinkTimeout) as exc:
+                refused = isinstance(exc, CommandError) and exc.result in END_REFUSED_RESULTS
+                # a vehicle gone silent (no HEARTBEAT for the link timeout) will not hear it either
+                if refused or not self.link.link_alive or self.clock.now() >= deadline_t:
+                    raise
+                log.warning("%s: end action %s not confirmed (attempt %d: %s); sending it again", self.name,
+                            action, attempt, exc)
+                await asyncio.sleep(END_RETRY_PAUSE_S)
+
     async def _end(self) -> None:
         """Leave OFFBOARD with the end action and wait until landed + disarmed (or holding)."""
         decision = self._decision()
@@ -229,16 +261,11 @@ class Flight:
         timeout = self.cfg.deadlines.stop_s
         log.info("%s: leaving OFFBOARD: %s", self.name, action)
         try:
+            await self._end_command(action, self.clock.now() + timeout)
             if action == "hold":
-                await self.link.hold()
                 self.phase = Phase.HOLDING
                 self.end_result = "holding"
                 return
-            if action == "rtl":
-                self.phase = Phase.RTL
-                await self.link.return_to_launch()
-            else:
-                await self.link.land()
             await self.link.wait_for(lambda s: s.armed is False and s.on_ground is not False, timeout,
                                      "landed and disarmed")
         except (CommandError, LinkTimeout) as exc:

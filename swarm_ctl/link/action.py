@@ -149,14 +149,28 @@ class Action:
 
     async def land(self) -> None:
         """MAV_CMD_NAV_LAND here, confirmed by HEARTBEAT showing LAND."""
-        await self._commands.command_long(mavlink.MAV_CMD_NAV_LAND,
-                                          (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, 0.0))
-        await self._confirm_modes((FlightMode.LAND,), "LAND")
+        await self._mode_command(mavlink.MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, 0.0),
+                                 (FlightMode.LAND,), "LAND")
 
     async def return_to_launch(self) -> None:
         """MAV_CMD_NAV_RETURN_TO_LAUNCH, confirmed by HEARTBEAT showing RTL (or LAND near home)."""
-        await self._commands.command_long(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
-        await self._confirm_modes((FlightMode.RTL, FlightMode.LAND), "RTL")
+        await self._mode_command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, (), (FlightMode.RTL, FlightMode.LAND),
+                                 "RTL")
+
+    async def _mode_command(self, command: int, params: tuple, modes: tuple[FlightMode, ...],
+                            what: str) -> None:
+        """A command whose effect is a mode: on a lossy link the ACK may be lost although the vehicle
+        obeyed, so a HEARTBEAT showing the mode after the first send counts as the answer."""
+        t_sent = self._core.now_s()
+        try:
+            await self._commands.command_long(command, params)
+        except CommandTimeout:
+            st = self._telemetry.state
+            if st.mode not in modes or (st.heartbeat_s or -math.inf) < t_sent:
+                raise
+            log.warning("%s: no ACK for %s but HEARTBEAT shows it", self.name, what)
+            return
+        await self._confirm_modes(modes, what)
 
     async def _confirm_modes(self, modes: tuple[FlightMode, ...], what: str) -> None:
         t_ack = self._core.now_s()

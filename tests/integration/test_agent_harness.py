@@ -111,6 +111,8 @@ class Tap:
     gimbal: int = 0
     #: (monotonic s, command id) of every COMMAND_LONG the agent sent
     commands: list[tuple[float, int]] = field(default_factory=list)
+    #: command id -> how many more of the agent's COMMAND_LONGs with it to swallow (a lossy uplink)
+    drop_commands: dict[int, int] = field(default_factory=dict)
     #: set to a list to record the emulator's LOCAL_POSITION_NED (its ground truth without GPS noise):
     #: (monotonic s, time_boot_ms, (x, y, z))
     truth: list | None = None
@@ -132,6 +134,7 @@ class Tap:
                     return
                 if addr[1] == tap.agent_port:
                     now = time.monotonic()
+                    swallow = False
                     for m in parse_agent.parse_buffer(data) or []:
                         if m.get_msgId() == mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
                             tap.setpoints.append((now, m.type_mask, m.coordinate_frame, (m.vx, m.vy, m.vz)))
@@ -139,7 +142,10 @@ class Tap:
                             tap.gimbal += 1
                         elif m.get_msgId() == mavlink2.MAVLINK_MSG_ID_COMMAND_LONG:
                             tap.commands.append((now, m.command))
-                    if tap._emu is not None:
+                            if tap.drop_commands.get(m.command, 0) > 0:
+                                tap.drop_commands[m.command] -= 1
+                                swallow = True
+                    if tap._emu is not None and not swallow:
                         tap._transport.sendto(data, tap._emu)
                 else:
                     tap._emu = addr
