@@ -311,29 +311,28 @@ def _camera_command(v: CommandTarget, msg, link: Link, command: int, p: list[flo
     elif command == M.MAV_CMD_CAMERA_STOP_TRACKING:
         v.camera_tracking = False
         send(ack(msg, command, ACCEPTED))
-    elif command == M.MAV_CMD_REQUEST_CAMERA_INFORMATION or (
-        command == M.MAV_CMD_REQUEST_MESSAGE and int(p[0]) == M.MAVLINK_MSG_ID_CAMERA_INFORMATION
-    ):
-        info = v.camera_information(t)
-        if info is None:
-            send(ack(msg, command, DENIED))
-            return
-        send(info)
-        send(ack(msg, command, ACCEPTED))
-    elif command == M.MAV_CMD_REQUEST_MESSAGE and int(p[0]) == M.MAVLINK_MSG_ID_VIDEO_STREAM_INFORMATION:
-        info = v.video_stream_information()
-        if info is None:  # no standard stream (frames go over the frame transport, or nowhere)
-            send(ack(msg, command, DENIED))
-            return
-        send(info)
-        send(ack(msg, command, ACCEPTED))
-    elif command == M.MAV_CMD_REQUEST_MESSAGE and int(p[0]) == M.MAVLINK_MSG_ID_HEARTBEAT:
-        send(v.camera_heartbeat())
-        send(ack(msg, command, ACCEPTED))
+    elif command == M.MAV_CMD_REQUEST_CAMERA_INFORMATION:
+        _camera_reply(send, msg, command, v.camera_information(t))
     elif command == M.MAV_CMD_REQUEST_MESSAGE:
-        send(ack(msg, command, DENIED))
+        # what the camera answers (a NaN or unknown message id, or a message it has not: DENIED)
+        wanted = int(p[0]) if math.isfinite(p[0]) else None
+        build = {
+            M.MAVLINK_MSG_ID_CAMERA_INFORMATION: lambda: v.camera_information(t),
+            M.MAVLINK_MSG_ID_VIDEO_STREAM_INFORMATION: v.video_stream_information,  # None: no stream
+            M.MAVLINK_MSG_ID_HEARTBEAT: v.camera_heartbeat,
+        }.get(wanted)
+        _camera_reply(send, msg, command, None if build is None else build())
     else:
         send(ack(msg, command, UNSUPPORTED))
+
+
+def _camera_reply(send, msg, command: int, out) -> None:
+    """The requested message then ACCEPTED, or DENIED when there is none."""
+    if out is None:
+        send(ack(msg, command, DENIED))
+        return
+    send(out)
+    send(ack(msg, command, ACCEPTED))
 
 
 def _rad(deg: float) -> float:

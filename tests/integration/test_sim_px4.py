@@ -438,6 +438,10 @@ async def test_commands_answers_timesync_gimbal_camera():
         # camera component 100
         acks = await c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_CAMERA_INFORMATION, comp=100)
         assert acks == [M.MAV_RESULT_ACCEPTED] and c.latest["CAMERA_INFORMATION@100"].resolution_h == 640
+        assert not c.latest["CAMERA_INFORMATION@100"].flags & M.CAMERA_CAP_FLAGS_HAS_VIDEO_STREAM
+        # no standard video stream here, a NaN or an unknown message id: DENIED, never an error
+        for wanted in (M.MAVLINK_MSG_ID_VIDEO_STREAM_INFORMATION, math.nan, 9999):
+            assert await c.command(M.MAV_CMD_REQUEST_MESSAGE, wanted, comp=100) == [M.MAV_RESULT_DENIED]
         assert await c.command(M.MAV_CMD_CAMERA_STOP_TRACKING, comp=100) == [M.MAV_RESULT_ACCEPTED]
         assert sim.vehicles[0].camera_tracking is False
         assert await c.command(M.MAV_CMD_CAMERA_TRACK_RECTANGLE, 0.4, 0.4, 0.6, 0.6, comp=100) == [
