@@ -437,6 +437,17 @@ class Px4Flight:
         (self.work / "events.json").write_text(json.dumps(self.events, default=str))
 
 
+def flown(plan: FlightPlan, work: Path):
+    """Start, fly and (always) stop one flight: ``yield from flown(PLAN, dir)`` in a module fixture."""
+    f = Px4Flight(plan, work)
+    try:
+        f.start().fly()
+        yield f
+    finally:
+        f.close()
+        f.dump()
+
+
 # ------------------------------------------------------------------------------------------------
 # what the judge says about a flight (the tests assert on it; tools/fly_px4.py prints it)
 # ------------------------------------------------------------------------------------------------

@@ -15,7 +15,7 @@ from __future__ import annotations
 import pytest
 
 from sim_bridge.px4_sitl import px4_sitl_missing_reason
-from tests.integration.px4_flight import FlightPlan, Px4Flight, judged, lifecycle_problems
+from tests.integration.px4_flight import FlightPlan, flown, judged, lifecycle_problems
 
 _MISSING = px4_sitl_missing_reason()
 pytestmark = [pytest.mark.skipif(_MISSING is not None, reason=f"real PX4 SITL not available: {_MISSING}"),
@@ -27,13 +27,7 @@ PLAN = FlightPlan(mount="fixed", homes_ne_m=((0.0, 0.0), (45.0, 0.0)), links=("s
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
-    f = Px4Flight(PLAN, tmp_path_factory.mktemp("px4-serial"))
-    try:
-        f.start().fly()
-        yield f
-    finally:
-        f.close()
-        f.dump()
+    yield from flown(PLAN, tmp_path_factory.mktemp("px4-serial"))
 
 
 def test_both_serial_links_arm_take_off_offboard_and_land(flight):

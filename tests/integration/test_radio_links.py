@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.integration.px4_flight import FlightPlan, Px4Flight, judged, lifecycle_problems
+from tests.integration.px4_flight import FlightPlan, flown, judged, lifecycle_problems
 
 pytestmark = [pytest.mark.timeout(400), pytest.mark.realtime]
 
@@ -17,13 +17,7 @@ PLAN = FlightPlan(backend="emulator", mount="gimbal", radio=RADIO, track_s=45.0,
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
-    f = Px4Flight(PLAN, tmp_path_factory.mktemp("radio"))
-    try:
-        f.start().fly()
-        yield f
-    finally:
-        f.close()
-        f.dump()
+    yield from flown(PLAN, tmp_path_factory.mktemp("radio"))
 
 
 def test_a_lossy_delayed_swarm_arms_flies_offboard_and_lands_on_stop(flight):
