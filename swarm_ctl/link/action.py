@@ -92,11 +92,23 @@ class Action:
         if st.mode not in ARMABLE_MODES and not streaming_offboard:
             log.info("%s: in %s on the ground: switching to HOLD before arming", self.name, st.mode_name)
             await self.set_mode(FlightMode.HOLD, timeout_s=max(deadline - loop.time(), 0.1))
-        await self._commands.retry_temporarily_rejected(
-            lambda remaining: self._commands.command_long(
-                mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0.0),
-                timeout_s=min(remaining, self.config.command_deadline_s)),
-            deadline, "arming")
+        t_sent = loop.time()
+        while True:
+            try:
+                await self._commands.retry_temporarily_rejected(
+                    lambda remaining: self._commands.command_long(
+                        mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0.0),
+                        timeout_s=min(remaining, self.config.command_deadline_s)),
+                    deadline, "arming")
+                break
+            except CommandTimeout:
+                st = self._telemetry.state
+                if st.armed and (st.heartbeat_s or -math.inf) >= t_sent:
+                    log.warning("%s: no ACK for arming but HEARTBEAT shows armed", self.name)
+                    break
+                if loop.time() >= deadline - self.config.ack_timeout_s:
+                    raise
+                log.warning("%s: no ACK for arming (a lossy link?); sending it again", self.name)
         t_ack = loop.time()
         await self._telemetry.wait_for(lambda s: bool(s.armed) and (s.heartbeat_s or -math.inf) >= t_ack,
                                        max(deadline - loop.time(), self.config.mode_confirm_s),

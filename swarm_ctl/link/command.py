@@ -72,9 +72,9 @@ class Commands:
         """Send COMMAND_LONG and return its final ACCEPTED COMMAND_ACK.
 
         The ACK is matched on ``command`` from the target system (addressed to us or broadcast).
-        Attempt k waits ``ack_timeout_s · ack_backoff^k`` for an ACK, then resends with
-        ``confirmation = k``; at most ``retries`` resends inside ``timeout_s`` overall. IN_PROGRESS
-        stops the resending and waits for the final result until the deadline. With ``settle_s``,
+        Attempt k waits ``min(ack_timeout_s · ack_backoff^k, ack_timeout_max_s)`` for an ACK, then
+        resends with ``confirmation = k``; at most ``retries`` resends inside ``timeout_s`` overall.
+        IN_PROGRESS stops the resending and waits for the final result until the deadline. With ``settle_s``,
         later ACKs of the same command inside that window replace the first (PX4's double ACK).
 
         Raises :class:`CommandError` (``result`` = the MAV_RESULT) when refused,
@@ -116,7 +116,7 @@ class Commands:
                         raise CommandTimeout(command, timeout_s, attempt + 1)
                     if not in_progress:
                         attempt += 1
-                        wait_s *= cfg.ack_backoff
+                        wait_s = min(wait_s * cfg.ack_backoff, cfg.ack_timeout_max_s)
                         log.debug("%s: no ACK for %s, resending (attempt %d)", self.name, name, attempt + 1)
                 settle_end = loop.time() + settle_s
                 while settle_s > 0:

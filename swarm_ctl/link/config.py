@@ -28,7 +28,12 @@ class LinkConfig:
     link_timeout_s: float = 3.0
     ack_timeout_s: float = 0.4
     ack_backoff: float = 2.0
-    command_retries: int = 4
+    #: the longest wait for one attempt's ACK: on a lossy radio resends matter more than patience —
+    #: 0.4, 0.8, 1.0, 1.0 … gives 6 sends in the 5 s deadline (at 30 % loss each way 2 % of commands
+    #: lose all of them; with 4 sends 7 % did, measured with tools/radio_table.py: 2 of 3 vehicles
+    #: once failed to arm)
+    ack_timeout_max_s: float = 1.0
+    command_retries: int = 8
     command_deadline_s: float = 5.0
     ack_settle_s: float = 0.1
     mode_confirm_s: float = 3.0
@@ -61,5 +66,7 @@ class LinkConfig:
             raise ValueError("LinkConfig.signing_key must be 32 bytes")
         if self.command_retries < 0 or self.subscription_queue_size < 1:
             raise ValueError("LinkConfig.command_retries must be >= 0 and subscription_queue_size >= 1")
+        if not self.ack_timeout_max_s >= self.ack_timeout_s:
+            raise ValueError("LinkConfig.ack_timeout_max_s must be >= ack_timeout_s")
         if self.ack_backoff < 1.0:
             raise ValueError(f"LinkConfig.ack_backoff must be >= 1, got {self.ack_backoff!r}")
