@@ -14,6 +14,8 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
+from swarm_ctl.wire.px4_modes import OffboardLossAction
+
 MAIN_MANUAL = mavutil.PX4_CUSTOM_MAIN_MODE_MANUAL
 MAIN_ALTCTL = mavutil.PX4_CUSTOM_MAIN_MODE_ALTCTL
 MAIN_POSCTL = mavutil.PX4_CUSTOM_MAIN_MODE_POSCTL
@@ -72,8 +74,9 @@ FAILED = mavlink2.MAV_RESULT_FAILED
 #: MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming/disarming (Commander.cpp)
 FORCE_MAGIC = 21196
 
-# COM_OBL_RC_ACT values (commander_params.c)
-OBL_POSITION, OBL_ALTITUDE, OBL_MANUAL, OBL_RETURN, OBL_LAND, OBL_HOLD, OBL_TERMINATE, OBL_DISARM = range(8)
+# COM_OBL_RC_ACT values (commander_params.c; the agent checks them too: swarm_ctl.wire.px4_modes)
+OBL_POSITION, OBL_ALTITUDE, OBL_MANUAL, OBL_RETURN, OBL_LAND, OBL_HOLD, OBL_TERMINATE, OBL_DISARM = (
+    int(a) for a in OffboardLossAction)
 
 
 def custom_mode(mode: Mode) -> int:

@@ -27,12 +27,13 @@ from __future__ import annotations
 import functools
 import json
 import math
-import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink2
+
+from swarm_ctl.wire.params import decode_bytewise, encode_bytewise  # noqa: F401 - re-exported (probes, tests)
 
 REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32
 INT32 = mavlink2.MAV_PARAM_TYPE_INT32
@@ -94,28 +95,6 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
 )
 
 _READ_ONLY = frozenset({"SYS_HITL", "MAV_SYS_ID"})
-
-
-#: MAV_PARAM_TYPE -> struct code of the integer carried byte-wise in the float field
-_INT_CODES = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
-
-
-def encode_bytewise(value: float, ptype: int) -> float:
-    """The float that carries ``value`` on the wire: integers reinterpreted byte-wise, REAL32 as is."""
-    code = _INT_CODES.get(ptype)
-    if code is not None:
-        raw = struct.pack(code, int(value)).ljust(4, b"\x00")
-        return struct.unpack("<f", raw)[0]
-    return float(value)
-
-
-def decode_bytewise(wire: float, ptype: int) -> float:
-    """Inverse of :func:`encode_bytewise` (a REAL32 stays a float; an integer type becomes an int)."""
-    code = _INT_CODES.get(ptype)
-    if code is not None:
-        raw = struct.pack("<f", wire)[: struct.calcsize(code)]
-        return struct.unpack(code, raw)[0]
-    return float(wire)
 
 
 _DATA = Path(__file__).resolve().parent / "data" / "px4_params.json"

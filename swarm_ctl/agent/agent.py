@@ -55,6 +55,7 @@ from swarm_ctl.agent.perception import Perception
 from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafeCommand, SafetyInputs
 from swarm_ctl.agent.stats import RECENT_WINDOW_S, AgentStats, LoopTiming
 from swarm_ctl.agent.steplog import StepLogger, paper_errors
+from swarm_ctl.agent.vehicle_failsafe import check_vehicle_failsafe
 from swarm_ctl.bus import BusHub, OwnState, SwarmBus
 from swarm_ctl.config import MissionConfig, VehicleEndpointConfig
 from swarm_ctl.control.yaw import IntegratedYaw
@@ -120,6 +121,8 @@ class VehicleAgent:
         self._remove_cbs: list = []
         self._last_tick_error = ""
         self._last_tick_error_t = -math.inf
+        #: what PX4 does while no agent streams (vehicle_failsafe.check_vehicle_failsafe), once read
+        self.vehicle_failsafe: dict[str, Any] | None = None
         self.tick_phase = min(max(float(tick_phase), 0.0), 1.0)
         self.frame_hub = frame_hub
         self.flight = Flight(cfg, self.link, self.clock, self.name, self._stop, self._control_loop,
@@ -187,6 +190,7 @@ class VehicleAgent:
             "failsafe_events": self.failsafe.history[-5:], "error": self.error, "end_result": self.end_result,
             "setpoints": self.stats.setpoints, "detections": self.stats.detections,
             "loop": self.loop_summary(), "wire": self._wire_summary(),
+            "vehicle_failsafe": self.vehicle_failsafe,
         }
 
     def _wire_summary(self) -> dict[str, Any] | None:
@@ -277,6 +281,7 @@ class VehicleAgent:
             self._steplog = StepLogger(Path(self.cfg.log_dir) / f"{self.name}.jsonl")
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self._request_streams(), name=f"{self.name}-streams")
+            tg.create_task(self._check_vehicle_failsafe(), name=f"{self.name}-failsafe-params")
             tg.create_task(self.mount.detect(), name=f"{self.name}-mount")
             tg.create_task(self.flight.fly(tg), name=f"{self.name}-flight")
 
@@ -293,6 +298,14 @@ class VehicleAgent:
                 await self.link.set_message_interval(msg, hz)
             except (CommandError, LinkTimeout) as exc:
                 log.debug("%s: %s at %g Hz not set: %s", self.name, msg, hz, exc)
+
+    async def _check_vehicle_failsafe(self) -> None:
+        """Best effort: read and judge PX4's offboard-loss parameters (warnings in the log and status)."""
+        try:
+            self.vehicle_failsafe = await check_vehicle_failsafe(
+                self.link, self.name, max_speed_xy_m_s=self.core.limits.max_speed_xy_m_s)
+        except LinkError as exc:
+            log.warning("%s: vehicle failsafe parameters not read: %s", self.name, exc)
 
     # ---- inputs --------------------------------------------------------------------------------
     def _setup_estimator(self) -> None:

@@ -21,7 +21,9 @@ ENDPOINT_SCHEMES = ("udpin", "udpout", "udp", "tcpin", "tcpout", "tcp", "serial"
 class VehicleEndpointConfig(Section):
     """One vehicle: MAVLink endpoint URL (``udpin://0.0.0.0:14540``) and its autopilot system id."""
 
-    url: str = Field(description="MAVSDK-style endpoint, e.g. udpin://0.0.0.0:14540")
+    url: str = Field(description="MAVSDK-style endpoint, e.g. udpin://0.0.0.0:14540; "
+                     "udpout://HOST:PORT?bind=P sends from local port P (a restarted agent is the peer "
+                     "PX4 already answers)")
     system_id: int = Field(ge=1, le=255, description="MAVLink system id of the autopilot")
     name: str | None = Field(None, description="label in logs and status (default vehicle<sysid>)")
     video_url: str | None = Field(
@@ -270,6 +272,14 @@ class MissionConfig(CoreConfig):
         dup_u = sorted({u for u in urls if urls.count(u) > 1})
         if dup_u:
             raise ValueError(f"duplicate url {dup_u}")
+        binds: dict[int, int] = {}
+        for i, v in enumerate(vehicles):
+            port = getattr(parse_url(v.url), "bind_port", None)
+            if port is not None and port in binds:
+                raise ValueError(f"vehicles.{i}.url: bind port {port} is already "
+                                 f"vehicles.{binds[port]}.url's")
+            if port is not None:
+                binds[port] = i
         return vehicles
 
     @model_validator(mode="after")
@@ -280,6 +290,12 @@ class MissionConfig(CoreConfig):
                                  "bus.signing.key_env)")
             if self.link != "pymavlink":
                 raise ValueError("link_signing: required is supported by the pymavlink link only")
+        if self.link == "mavsdk":
+            for i, v in enumerate(self.vehicles):
+                if getattr(parse_url(v.url), "bind_port", None) is not None:
+                    raise ValueError(f"vehicles.{i}.url: MAVSDK cannot bind a udpout link's local port "
+                                     f"({v.url}); with link: mavsdk listen where PX4 sends instead "
+                                     "(udpin://127.0.0.1:14540+i: the same address after a restart)")
         alt = self.mission_altitude_m
         if self.takeoff_handover_m < min(alt, self.geofence.min_altitude_m):
             raise ValueError(f"takeoff_handover_m: {self.takeoff_handover_m} is below the geofence's "

@@ -20,6 +20,9 @@ Limits (said, not hidden):
 * MAVSDK does not expose a message's source address, so duplicate system ids are not detected on
   this backend (MAVSDK logs "New system" for each one).
 * MAVSDK needs a concrete port (``udpin://0.0.0.0:14540``; port 0 is refused).
+* MAVSDK's ``udpout`` always sends from an ephemeral port (its connection URL has no local port),
+  so ``udpout://…?bind=P`` is refused: a restarted agent would be a new peer to PX4, which answers
+  only its first one. Listen where PX4 sends instead (``udpin://127.0.0.1:14540+i``).
 * MAVSDK issues its own REQUEST_MESSAGE commands at start-up; an ACK of one of those can be taken
   for ours when we send the same command id at that moment (retries cover it).
 """
@@ -114,6 +117,9 @@ class MavsdkWire:
 
         if getattr(self._link.url, "port", None) == 0:
             raise LinkError(f"{self._link.name}: MAVSDK needs a concrete port, got {self._url}")
+        if getattr(self._link.url, "bind_port", None) is not None:
+            raise LinkError(f"{self._link.name}: MAVSDK cannot bind a udpout's local port "
+                            f"({self._link.url}); use udpin:// where the vehicle sends")
         # companion-computer type (HEARTBEAT as MAV_TYPE_ONBOARD_CONTROLLER), our ids
         cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
         cfg.system_id = self._link.own_system_id

@@ -23,6 +23,7 @@ one name each and delegate (the logic lives once, in the part):
 * :mod:`.action` — arm/disarm, takeoff, land, RTL, hold, mode changes confirmed by HEARTBEAT;
 * :mod:`.offboard` — the setpoint stream and the checked switch to OFFBOARD;
 * :mod:`.gimbal` — gimbal manager setpoints;
+* :mod:`.params` — reading the autopilot's parameters (PARAM_REQUEST_READ);
 * :mod:`.telemetry` — the state mirror, ``wait_for``, SET_MESSAGE_INTERVAL / REQUEST_MESSAGE;
 * :mod:`.subscriptions` — message subscriptions and callbacks;
 * :mod:`.signing` — required MAVLink signing on the link.
@@ -52,6 +53,7 @@ from swarm_ctl.link.config import LinkConfig
 from swarm_ctl.link.core import LinkCore
 from swarm_ctl.link.gimbal import Gimbal
 from swarm_ctl.link.offboard import Offboard
+from swarm_ctl.link.params import Params
 from swarm_ctl.link.subscriptions import MessageCallback, MessageSubscription
 from swarm_ctl.link.telemetry import VehicleState
 from swarm_ctl.wire.px4_modes import FlightMode
@@ -77,6 +79,7 @@ class VehicleLink(LinkCore):
         self.action = Action(self, stream_ok=lambda: self.offboard.setpoint_stream_ok())
         self.offboard = Offboard(self, self.action)
         self.gimbal = Gimbal(self)
+        self.params = Params(self)
 
     # ---- state (telemetry) -------------------------------------------------------------------
     @property
@@ -99,6 +102,10 @@ class VehicleLink(LinkCore):
     async def request_message(self, message: int | str) -> None:
         """MAV_CMD_REQUEST_MESSAGE for one ``message`` (:meth:`.telemetry.Telemetry.request_message`)."""
         await self.telemetry.request_message(message)
+
+    async def read_params(self, names, *, timeout_s: float = 3.0) -> dict[str, float]:
+        """PARAM_REQUEST_READ for each name; what answered (:meth:`.params.Params.read`)."""
+        return await self.params.read(names, timeout_s=timeout_s)
 
     # ---- subscriptions -----------------------------------------------------------------------
     def subscribe(self, msg_type: str | None, *, component: int | None = None,

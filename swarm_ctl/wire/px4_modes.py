@@ -117,3 +117,18 @@ def mode_name(custom_mode: int) -> str:
         return mode.name
     main, sub = decode_custom_mode(custom_mode)
     return f"main={main} sub={sub}"
+
+
+class OffboardLossAction(enum.IntEnum):
+    """PX4's COM_OBL_RC_ACT: where the commander goes when the offboard setpoints stop for COM_OF_LOSS_T
+    (``commander_params.c``; ``failsafe.cpp`` maps them). POSITION, ALTITUDE and STABILIZED are manual
+    modes: without RC, PX4 takes its manual-control-loss fallback instead (measured: descends and lands)."""
+
+    POSITION = 0
+    ALTITUDE = 1
+    STABILIZED = 2
+    RETURN = 3
+    LAND = 4
+    HOLD = 5
+    TERMINATE = 6
+    DISARM = 7

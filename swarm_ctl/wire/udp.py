@@ -161,14 +161,15 @@ class MavlinkEndpoint(EndpointCore):
     @classmethod
     async def from_url(cls, url: str | UdpUrl, **kwargs) -> MavlinkEndpoint:
         """``udpin://H:P`` binds H:P and learns the remote; ``udpout://H:P`` sends to H:P from an
-        ephemeral port on the matching interface (127.0.0.1 for loopback remotes)."""
+        ephemeral port on the matching interface (127.0.0.1 for loopback remotes), or from the
+        URL's ``?bind=`` port (the same peer again after a restart)."""
         u = parse_url(url) if isinstance(url, str) else url
         if not isinstance(u, UdpUrl):
             raise LinkError(f"{u} is not a UDP endpoint (open it with swarm_ctl.wire.open_endpoint)")
         if u.mode == "udpin":
             return await cls.open((u.host, u.port), remote=None, **kwargs)
         local_host = "127.0.0.1" if u.host.startswith("127.") or u.host == "localhost" else "0.0.0.0"
-        return await cls.open((local_host, 0), remote=u.address, **kwargs)
+        return await cls.open((local_host, u.bind_port or 0), remote=u.address, **kwargs)
 
     # ---- sending (datagrams) ------------------------------------------------------------------
     def _send_datagram(self, data: bytes, n: int, also_to: tuple[Address, ...], delay_s: float) -> None:

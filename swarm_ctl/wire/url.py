@@ -2,6 +2,9 @@
 
 * ``udpin://HOST:PORT`` — bind HOST:PORT, answer whoever talks to it (``udp://`` is the same);
 * ``udpout://HOST:PORT`` — send to HOST:PORT from an ephemeral local port;
+* ``udpout://HOST:PORT?bind=LOCAL_PORT`` — the same from a fixed local port: a restarted agent is
+  then the same peer as before, which matters to an autopilot that answers only its first sender
+  (PX4's UDP links latch it: docs/PX4.md);
 * ``tcpin://HOST:PORT`` — listen on HOST:PORT for TCP clients (a MAVLink router's or an autopilot's
   TCP server side);
 * ``tcpout://HOST:PORT`` (also ``tcp://``) — connect to a TCP server, reconnecting when it goes away;
@@ -31,25 +34,27 @@ STANDARD_BAUDS = frozenset({
     1000000, 1152000, 1500000, 2000000, 2500000, 3000000, 3500000, 4000000,
 })
 
-FORMS = ("udpin://HOST:PORT, udpout://HOST:PORT, tcpin://HOST:PORT, tcpout://HOST:PORT "
+FORMS = ("udpin://HOST:PORT, udpout://HOST:PORT[?bind=LOCAL_PORT], tcpin://HOST:PORT, tcpout://HOST:PORT "
          "or serial:///dev/ttyX[:BAUD]")
 
 
 @dataclass(frozen=True, slots=True)
 class UdpUrl:
     """``udpin``: bind ``host:port`` and answer whoever talks to it. ``udpout``: send to ``host:port``
-    from an ephemeral local port."""
+    from ``bind_port`` (None: an ephemeral local port)."""
 
     mode: Literal["udpin", "udpout"]
     host: str
     port: int
+    bind_port: int | None = None
 
     @property
     def address(self) -> Address:
         return (self.host, self.port)
 
     def __str__(self) -> str:
-        return f"{self.mode}://{self.host}:{self.port}"
+        bind = "" if self.bind_port is None else f"?bind={self.bind_port}"
+        return f"{self.mode}://{self.host}:{self.port}{bind}"
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,12 +122,26 @@ def _serial(url: str, rest: str) -> SerialUrl:
     return SerialUrl(device, baud)
 
 
+def _bind_port(url: str, query: str) -> int:
+    """The local port of ``?bind=PORT`` (the only query a URL takes)."""
+    key, eq, value = query.partition("=")
+    if key != "bind" or not eq:
+        raise LinkError(f"bad MAVLink URL {url!r}: the only option is ?bind=LOCAL_PORT, got {query!r}")
+    if not value.isdigit() or not 1 <= int(value) <= 65535:
+        raise LinkError(f"bad MAVLink URL {url!r}: bind needs a local port 1..65535, got {value!r}")
+    return int(value)
+
+
 def parse_url(url: str) -> EndpointUrl:
     """Parse any endpoint URL of the module docstring; :class:`LinkError` naming the URL if malformed."""
     scheme, sep, rest = url.partition("://")
     if not sep:
         raise LinkError(f"bad MAVLink URL {url!r}: expected {FORMS}")
     scheme = scheme.lower()
+    rest, qmark, query = rest.partition("?")
+    if qmark and scheme != "udpout":
+        raise LinkError(f"bad MAVLink URL {url!r}: ?bind= is for udpout only (udpin binds its own "
+                        "address already)")
     if scheme == "serial":
         return _serial(url, rest)
     scheme = {"udp": "udpin", "tcp": "tcpout"}.get(scheme, scheme)
@@ -135,5 +154,6 @@ def parse_url(url: str) -> EndpointUrl:
     if scheme == "tcpout" and port == 0:
         raise LinkError(f"bad MAVLink URL {url!r}: tcpout needs the server's port")
     if scheme.startswith("udp"):
-        return UdpUrl(scheme, host, port)  # type: ignore[arg-type]
+        bind = _bind_port(url, query) if qmark else None
+        return UdpUrl(scheme, host, port, bind)  # type: ignore[arg-type]
     return TcpUrl(scheme, host, port)  # type: ignore[arg-type]

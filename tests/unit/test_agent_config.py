@@ -115,3 +115,19 @@ def test_vehicle_urls_of_every_transport_validate_and_a_bad_one_names_its_field(
             assert "vehicles.1.url" in str(exc) and why in str(exc), str(exc)
         else:
             raise AssertionError(f"{bad} accepted")
+
+
+def test_a_udpout_bind_port_is_checked_per_vehicle_and_refused_with_mavsdk():
+    from swarm_ctl.config import MissionConfig, validate
+    from swarm_ctl.errors import ConfigError
+
+    two = [{"url": "udpout://127.0.0.1:14580?bind=14540", "system_id": 1},
+           {"url": "udpout://127.0.0.1:14581?bind=14541", "system_id": 2}]
+    assert validate(MissionConfig, {"vehicles": two}).vehicles[1].url.endswith("?bind=14541")
+    clash = [two[0], {"url": "udpout://127.0.0.1:14581?bind=14540", "system_id": 2}]
+    with pytest.raises(ConfigError, match=r"vehicles\.1\.url: bind port 14540 is already vehicles\.0"):
+        validate(MissionConfig, {"vehicles": clash}, source="m.yaml")
+    with pytest.raises(ConfigError, match=r"vehicles\.0\.url: MAVSDK cannot bind"):
+        validate(MissionConfig, {"vehicles": two, "link": "mavsdk"}, source="m.yaml")
+    assert validate(MissionConfig, {"vehicles": [{"url": "udpin://127.0.0.1:14540", "system_id": 1}],
+                                    "link": "mavsdk"}).link == "mavsdk"

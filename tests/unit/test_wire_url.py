@@ -23,7 +23,19 @@ def test_every_mavsdk_form_parses():
     assert str(parse_url("serial:///dev/pts/3:57600")) == "serial:///dev/pts/3:57600"
 
 
+def test_udpout_bind_is_a_fixed_local_port_and_round_trips():
+    u = parse_url("udpout://127.0.0.1:14581?bind=14541")
+    assert u == UdpUrl("udpout", "127.0.0.1", 14581, 14541) and u.address == ("127.0.0.1", 14581)
+    assert str(u) == "udpout://127.0.0.1:14581?bind=14541" and parse_url(str(u)) == u
+    assert parse_url("udpout://127.0.0.1:14581").bind_port is None
+
+
 @pytest.mark.parametrize("bad, why", [
+    ("udpout://127.0.0.1:14581?bind=0", "local port 1..65535"),
+    ("udpout://127.0.0.1:14581?bind=", "local port 1..65535"),
+    ("udpout://127.0.0.1:14581?port=14541", "only option is"),
+    ("udpin://127.0.0.1:14541?bind=14541", "udpout only"),
+    ("tcpout://127.0.0.1:5760?bind=1", "udpout only"),
     ("ftp://1.2.3.4:5", "scheme must be"),
     ("udpin://host", "port"),
     ("udpin:14540", "expected"),
