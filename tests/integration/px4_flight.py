@@ -229,7 +229,8 @@ class Px4Flight:
 
     def _vehicle_urls(self) -> list[dict]:
         if self.plan.backend == "emulator":
-            return [{"url": f"udpin://127.0.0.1:{self._emu_base + k}", "system_id": k + 1} for k in range(3)]
+            return [{"url": f"udpin://127.0.0.1:{self._emu_base + k}", "system_id": k + 1}
+                    for k in range(len(self.ports))]
         return [{"url": self.serial_urls.get(s.system_id, f"udpout://127.0.0.1:{s.api_local}"),
                  "system_id": s.system_id} for s in self.ports]
 
@@ -275,16 +276,15 @@ class Px4Flight:
             bridge.append("--gimbal-device")
         self._spawn("bridge", bridge, env)
         # PX4 is "Ready for takeoff" a few seconds after boot (EKF + home)
-        rt = str(self.work / "rt")
-        self._spawn("mission", [sys.executable, "-m", "swarm_ctl.cli", "mission", "start", "--config",
-                                str(self._mission()), "--name", "px4", "--runtime-dir", rt], env)
+        self._spawn_agents(env)
         return self
 
     def _start_emulator(self) -> Px4Flight:
         """The same mission on the emulator: its GCS link (and the target on it) goes to the recorder."""
         p = self.plan
-        self._emu_base = free_udp_ports(3)[0]
-        self.ports = [Px4Ports(k) for k in range(3)]  # system ids 1..3 (no PX4 ports are used)
+        n = len(p.homes_ne_m)
+        self._emu_base = free_udp_ports(n)[0]
+        self.ports = [Px4Ports(k) for k in range(n)]  # system ids 1..n (no PX4 ports are used)
         self.recorder = GcsRecorder(self.recording)
         self.recorder.start()
         self.state = RecordingState(self.recording)
@@ -294,10 +294,14 @@ class Px4Flight:
                                  "--gcs-port", str(self.recorder.port), "--local-port-base", "0",
                                  "--gcs-local-port-base", "0", "--no-status", "--speed", str(p.speed)]
                     + (["--radio", p.radio] if p.radio else []), env)
+        self._spawn_agents(env)
+        return self
+
+    def _spawn_agents(self, env: dict) -> None:
+        """Every vehicle's agent in one mission process (named ``mission``)."""
         rt = str(self.work / "rt")
         self._spawn("mission", [sys.executable, "-m", "swarm_ctl.cli", "mission", "start", "--config",
                                 str(self._mission()), "--name", "px4", "--runtime-dir", rt], env)
-        return self
 
     def _spawn(self, name: str, argv: list[str], env: dict) -> None:
         log = open(self.work / f"{name}.log", "wb")  # noqa: SIM115 - closed with the process
