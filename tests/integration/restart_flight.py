@@ -16,6 +16,7 @@ projected through the vehicle's own attitude), at the ring's slant range.
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import sys
@@ -38,8 +39,14 @@ from tests.ports import free_udp_ports
 REJOIN_CENTRING = 0.1
 REJOIN_RANGE_M = 15.0
 REJOIN_WINDOW_S = 2.0
-#: while no agent runs, the vehicle stays within this of where it was when its agent died
+#: while no agent runs, the vehicle stays within this of where it was when its agent died (PX4 flies the
+#: last velocity setpoint for COM_OF_LOSS_T, then brakes: 17 m measured) and climbs at most this
 NO_FLY_OFF_M = 25.0
+MAX_CLIMB_M = 5.0
+#: ... and, from SETTLE_S after its agent died, it holds or descends: horizontal speed and climb rate below
+SETTLE_S = 5.0
+SETTLED_SPEED_M_S = 1.0
+SETTLED_CLIMB_M_S = 0.3
 
 #: a short flight: 30 m with d_q = 60 m (a −30° camera centres the target at d_q·sin 30° = 30 m), a slow
 #: figure-eight (3 m/s) starting at the homes' centroid; no occlusion
@@ -57,6 +64,23 @@ class Unattended:
     max_climb_m: float
     min_rel_alt_m: float
     armed_throughout: bool
+    #: from SETTLE_S after the kill to the restart: fastest horizontal speed, fastest climb (m/s)
+    settled_speed_m_s: float
+    settled_climb_m_s: float
+
+    def problems(self) -> list[str]:
+        """Why this is not "holds or lands near where it was" (empty: it is)."""
+        out = []
+        if self.left_offboard_after_s is None:
+            out.append("never left OFFBOARD")
+        if not self.armed_throughout or self.min_rel_alt_m <= 5.0:
+            out.append(f"not airborne and armed throughout (lowest {self.min_rel_alt_m:.1f} m)")
+        if self.max_horizontal_m > NO_FLY_OFF_M or self.max_climb_m > MAX_CLIMB_M:
+            out.append(f"flew {self.max_horizontal_m:.0f} m away / climbed {self.max_climb_m:.1f} m")
+        if self.settled_speed_m_s > SETTLED_SPEED_M_S or self.settled_climb_m_s > SETTLED_CLIMB_M_S:
+            out.append(f"still moving {SETTLE_S:g} s after: {self.settled_speed_m_s:.1f} m/s horizontal, "
+                       f"{self.settled_climb_m_s:.1f} m/s up")
+        return out
 
 
 class RestartFlight(Px4Flight):
@@ -135,8 +159,10 @@ def _rows(rows, sid: int, msg: str, t0: float, t1: float) -> list[dict]:
     return [r for r in rows if r.get("sys") == sid and r.get("msg") == msg and t0 <= r["t_s"] <= t1]
 
 
-def unattended(f: RestartFlight, sid: int, t_kill_s: float, t_restart_s: float) -> Unattended:
-    """What vehicle ``sid`` did between its agent's SIGKILL and the restart (recorder times)."""
+def unattended(f: RestartFlight, sid: int, t_kill_s: float, t_restart_s: float,
+               settle_s: float = SETTLE_S) -> Unattended:
+    """What vehicle ``sid`` did between its agent's SIGKILL and the restart (recorder times;
+    ``settle_s`` in recorder seconds)."""
     rows = read_recording(f.recording)
     hb = [r for r in _rows(rows, sid, "HEARTBEAT", t_kill_s, t_restart_s) if r.get("type") == 2]
     gp = _rows(rows, sid, "GLOBAL_POSITION_INT", t_kill_s - 0.5, t_restart_s)
@@ -148,6 +174,9 @@ def unattended(f: RestartFlight, sid: int, t_kill_s: float, t_restart_s: float) 
     lla = np.array([[r["lat"] / 1e7, r["lon"] / 1e7, r["alt"] / 1e3] for r in gp])
     ned = geodetic_to_ned(lla[:, 0], lla[:, 1], lla[:, 2], *lla[0])
     rel = np.array([r["relative_alt"] / 1e3 for r in gp])
+    late = [r for r in gp if r["t_s"] >= t_kill_s + settle_s]
+    if not late:
+        raise AssertionError(f"vehicle {sid}: the agent was down less than {settle_s:g} s")
     modes = []
     for r in hb:
         m = mode_name(int(r["custom_mode"]))
@@ -156,7 +185,9 @@ def unattended(f: RestartFlight, sid: int, t_kill_s: float, t_restart_s: float) 
     return Unattended(modes=modes, left_offboard_after_s=left,
                       max_horizontal_m=float(np.hypot(ned[:, 0], ned[:, 1]).max()),
                       max_climb_m=float(rel.max() - rel[0]), min_rel_alt_m=float(rel.min()),
-                      armed_throughout=all(int(r["base_mode"]) & 128 for r in hb))
+                      armed_throughout=all(int(r["base_mode"]) & 128 for r in hb),
+                      settled_speed_m_s=max(math.hypot(r["vx"], r["vy"]) for r in late) / 100.0,
+                      settled_climb_m_s=max(-r["vz"] for r in late) / 100.0)
 
 
 def rejoin_problems(f: RestartFlight, sid: int) -> list[str]:

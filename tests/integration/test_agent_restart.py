@@ -18,8 +18,8 @@ import pytest
 
 from tests.integration.px4_flight import OFFBOARD
 from tests.integration.restart_flight import (
-    NO_FLY_OFF_M,
     RESTART_PLAN,
+    SETTLE_S,
     RestartFlight,
     first_offboard_after,
     rejoin_problems,
@@ -41,15 +41,13 @@ def test_agent_killed_in_flight_vehicle_holds_or_descends_then_the_restart_rejoi
         f._wait("vehicle 2 leaves OFFBOARD", lambda: f.state.poll().last[2].get("mode") != OFFBOARD, 5.0)
         f._wait("the agent's absence", lambda: f.recorder.now_s() >= t_kill + DOWN_S / SPEED, DOWN_S)
         t_restart = f.restart_agent(2)
-        alone = unattended(f, 2, t_kill, t_restart)
+        alone = unattended(f, 2, t_kill, t_restart, settle_s=SETTLE_S / SPEED)
         rejoin_wall_s = f.wait_rejoined(2, REJOIN_S / SPEED)
         offboard_s = first_offboard_after(f, 2, t_restart)
         log = f.agent_log(2)
         print(f"emulator: while no agent ran {alone}; OFFBOARD {offboard_s * SPEED:.1f} s and rejoined "
               f"{rejoin_wall_s * SPEED:.1f} s (vehicle time) after the restart")
-        assert alone.left_offboard_after_s is not None, alone
-        assert alone.armed_throughout and alone.min_rel_alt_m > 5.0, alone
-        assert alone.max_horizontal_m <= NO_FLY_OFF_M and alone.max_climb_m <= 1.0, alone
+        assert alone.problems() == [], alone
         assert "already airborne" in log and ": armed (" not in log, log[-2000:]
         assert "vehicle failsafe: offboard loss after COM_OF_LOSS_T = 1 s" in log, log[-2000:]
         assert rejoin_problems(f, 1) == [], "vehicle 1 stopped tracking while 2 was away"
