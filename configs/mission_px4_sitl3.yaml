@@ -1,10 +1,11 @@
-# Three real PX4 SITL instances 0-2 (sim-bridge px4 -n 3): the agents send first to PX4's API ports 14580+i
-# (PX4 answers the first sender), so nothing binds PX4's remote ports 14540+i.
+# Three real PX4 SITL instances 0-2 (sim-bridge px4 -n 3): the agents talk to PX4's API ports 14580+i from
+# the fixed local ports 14540+i (?bind=, PX4's own default remote): PX4 answers only the first sender of
+# each UDP link, and a restarted agent (kill -9, a rebooted companion computer) is that same sender again.
 # Run: swarm-ctl mission start --config configs/mission_px4_sitl3.yaml (with sim-bridge camera --px4-instance 0,1,2)
 vehicles:
-  - {url: "udpout://127.0.0.1:14580", system_id: 1}
-  - {url: "udpout://127.0.0.1:14581", system_id: 2}
-  - {url: "udpout://127.0.0.1:14582", system_id: 3}
+  - {url: "udpout://127.0.0.1:14580?bind=14540", system_id: 1}
+  - {url: "udpout://127.0.0.1:14581?bind=14541", system_id: 2}
+  - {url: "udpout://127.0.0.1:14582?bind=14542", system_id: 3}
 altitude_m: 50.0
 end_action: land          # land | rtl | hold
 control:

@@ -29,7 +29,7 @@ Step 1 is :class:`~swarm_ctl.agent.perception.Perception`, 3–4 (before the wir
 phases :mod:`~swarm_ctl.agent.lifecycle`; this module keeps the connect step, the control loop and
 the tick's orchestration, the wire output, the bus publication and the status snapshot.
 
-Why ≈ 520 lines: :class:`VehicleAgent` wires one vehicle's parts together (link, bus, perception,
+Why ≈ 540 lines: :class:`VehicleAgent` wires one vehicle's parts together (link, bus, perception,
 control step, failsafes, status); each part is its own module, the flight procedure is ``lifecycle.py``.
 """
 
@@ -55,7 +55,7 @@ from swarm_ctl.agent.perception import Perception
 from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafeCommand, SafetyInputs
 from swarm_ctl.agent.stats import RECENT_WINDOW_S, AgentStats, LoopTiming
 from swarm_ctl.agent.steplog import StepLogger, paper_errors
-from swarm_ctl.agent.vehicle_failsafe import check_vehicle_failsafe
+from swarm_ctl.agent.vehicle_failsafe import check_vehicle_failsafe, restart_hint
 from swarm_ctl.bus import BusHub, OwnState, SwarmBus
 from swarm_ctl.config import MissionConfig, VehicleEndpointConfig
 from swarm_ctl.control.yaw import IntegratedYaw
@@ -240,6 +240,8 @@ class VehicleAgent:
     async def _run(self) -> None:
         d = self.cfg.deadlines
         self.phase = Phase.CONNECTING
+        if (hint := restart_hint(self.vehicle.url)) is not None:
+            log.warning("%s: %s", self.name, hint)
         try:
             await self.link.start()
         except (LinkError, OSError) as exc:
@@ -249,9 +251,10 @@ class VehicleAgent:
         try:
             st = await until_stopped(self._stop, self.link.wait_ready(d.connect_s + d.position_s))
         except LinkTimeout as exc:
+            hint = restart_hint(self.vehicle.url)
             raise AgentError(f"{self.name}: no usable vehicle on {self.vehicle.url} (system id "
-                             f"{self.vehicle.system_id}) within {d.connect_s + d.position_s:.0f} s: "
-                             f"{exc}") from None
+                             f"{self.vehicle.system_id}) within {d.connect_s + d.position_s:.0f} s: {exc}"
+                             + (f" (if an agent talked to it before: {hint})" if hint else "")) from None
         if st is None:  # stopped while connecting
             if self.link.state.armed is False:
                 self.phase, self.end_result = Phase.LANDED, "landed"

@@ -24,6 +24,7 @@ from collections.abc import Mapping
 from typing import Any, Protocol
 
 from swarm_ctl.wire.px4_modes import OffboardLossAction
+from swarm_ctl.wire.url import UdpUrl, parse_url
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +87,17 @@ def offboard_loss_warnings(params: Mapping[str, float], *, max_speed_xy_m_s: flo
         out.append(f"COM_OBL_RC_ACT = {int(act)} ({text}): set 5 (Hold) or 4 (Land) so a vehicle whose "
                    "agent stops holds or lands")
     return out
+
+
+def restart_hint(url: str) -> str | None:
+    """Why a restarted agent on ``url`` may not be answered (None: it will be): a ``udpout`` link from an
+    ephemeral port is a new peer after every restart, and PX4 answers only the first peer of each UDP link."""
+    u = parse_url(url)
+    if isinstance(u, UdpUrl) and u.mode == "udpout" and u.bind_port is None:
+        return (f"{url} sends from an ephemeral port: PX4 answers only the first sender of each UDP link, "
+                f"so an agent restarted on it is not answered; send from a fixed port "
+                f"({url}?bind=PORT) or listen where PX4 sends (udpin://)")
+    return None
 
 
 class _ParamReader(Protocol):

@@ -47,3 +47,13 @@ def test_int32_parameters_travel_bytewise():
     wire = encode_bytewise(5, 6)  # MAV_PARAM_TYPE_INT32
     assert wire != 5.0 and decode_bytewise(wire, 6) == 5
     assert decode_bytewise(encode_bytewise(1.5, 9), 9) == 1.5  # REAL32 as is
+
+
+def test_a_restart_hint_only_for_udpout_from_an_ephemeral_port():
+    from swarm_ctl.agent.vehicle_failsafe import restart_hint
+
+    hint = restart_hint("udpout://127.0.0.1:14581")
+    assert hint and "udpout://127.0.0.1:14581?bind=PORT" in hint and "first sender" in hint
+    for stable in ("udpout://127.0.0.1:14581?bind=14541", "udpin://127.0.0.1:14541",
+                   "serial:///dev/ttyAMA0:921600", "tcpout://127.0.0.1:5760"):
+        assert restart_hint(stable) is None, stable
