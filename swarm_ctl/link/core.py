@@ -153,6 +153,8 @@ class LinkCore:
         self.subscriptions.close_all()
         if self._endpoint is not None:
             self._endpoint.close()
+            if hasattr(self._endpoint, "wait_closed"):  # UDP: the port is free again when close() returns
+                await self._endpoint.wait_closed()
 
     async def __aenter__(self) -> Self:
         return await self.start()

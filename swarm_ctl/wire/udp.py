@@ -236,3 +236,9 @@ class MavlinkEndpoint(EndpointCore):
         if self._transport is not None and not self._transport.is_closing():
             self._transport.close()
             self._wake_receivers()
+
+    async def wait_closed(self) -> None:
+        """Until the socket is really closed (asyncio closes it on a later loop turn), so its port can be
+        bound again at once — a link re-opened on the same ``?bind=`` port in the same process."""
+        if self._transport is not None:
+            await self._closed.wait()

@@ -157,3 +157,27 @@ async def test_unreachable_vehicle_gives_link_timeout_after_deadline():
             with pytest.raises(LinkTimeout) as exc:
                 await link.wait_ready(timeout_s=0.5)
             assert "heartbeat" in str(exc.value)
+
+
+@run_async(20.0)
+async def test_read_params_gets_the_failsafe_values_and_nothing_for_an_unknown_name():
+    """PARAM_REQUEST_READ by name: REAL32 and byte-wise INT32 values; an unknown name gets no answer
+    (as PX4), so it is simply missing from the result after the timeout."""
+    async with VehicleLink("udpin://127.0.0.1:0", SYSID) as link:
+        async with _runner(link):
+            await link.wait_ready(timeout_s=10.0)
+            got = await link.read_params(["COM_OF_LOSS_T", "COM_OBL_RC_ACT", "NO_SUCH_PARAM"], timeout_s=2.0)
+    assert got == {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0}
+    assert isinstance(got["COM_OBL_RC_ACT"], int)
+
+
+@run_async(20.0)
+async def test_udpout_with_bind_sends_from_that_port_and_again_after_a_restart():
+    """``udpout://…?bind=P``: the link's local port is P, and a second link on the same URL after the
+    first closed binds P again (the same peer for an autopilot that latched it)."""
+    from tests.ports import free_udp_ports
+
+    remote, bind = free_udp_ports(2)
+    for _ in range(2):
+        async with VehicleLink(f"udpout://127.0.0.1:{remote}?bind={bind}", SYSID) as link:
+            assert link.endpoint.local_address == ("127.0.0.1", bind)
