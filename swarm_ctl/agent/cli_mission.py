@@ -232,6 +232,8 @@ def _fmt_vehicle(v: dict) -> str:
     wire = _fmt_wire(v.get("wire"))
     if wire:
         line += f"\n{'':<12} {wire}"
+    for w in (v.get("vehicle_failsafe") or {}).get("warnings") or ():
+        line += f"\n{'':<12} UNSAFE VEHICLE FAILSAFE while no agent runs: {w}"
     if v.get("error"):
         line += f"\n{'':<12} error: {v['error']}"
     return line

@@ -57,3 +57,15 @@ def test_a_restart_hint_only_for_udpout_from_an_ephemeral_port():
     for stable in ("udpout://127.0.0.1:14581?bind=14541", "udpin://127.0.0.1:14541",
                    "serial:///dev/ttyAMA0:921600", "tcpout://127.0.0.1:5760"):
         assert restart_hint(stable) is None, stable
+
+
+def test_mission_status_shows_each_unsafe_value_to_the_operator():
+    from swarm_ctl.agent.cli_mission import _fmt_vehicle
+
+    v = {"name": "v2", "system_id": 2, "link": "ok", "phase": "tracking", "control_mode": "track",
+         "flight_mode": "OFFBOARD", "armed": True,
+         "vehicle_failsafe": {"warnings": offboard_loss_warnings({"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 7},
+                                                                 max_speed_xy_m_s=12.0)}}
+    text = _fmt_vehicle(v)
+    assert "UNSAFE VEHICLE FAILSAFE while no agent runs: COM_OBL_RC_ACT = 7 (Disarm" in text
+    assert "UNSAFE" not in _fmt_vehicle({**v, "vehicle_failsafe": {"warnings": []}})
