@@ -145,6 +145,7 @@ class RestartFlight(Px4Flight):
         """Wall seconds until vehicle ``sid`` is rejoined (:func:`rejoin_problems` empty)."""
         t0 = time.monotonic()
         self._wait(f"vehicle {sid} rejoined", lambda: not rejoin_problems(self, sid), timeout_s)
+        self.events["load_avg"] = os.getloadavg()[0]
         return time.monotonic() - t0
 
     def agent_log(self, sid: int) -> str:
