@@ -104,6 +104,9 @@ async def test_mavsdk_backend_flies_the_emulator():
     async with MavsdkVehicleLink(f"udpin://127.0.0.1:{port}", 1) as link:
         async with runner_mod.SimRunner(cfg):
             await link.wait_ready(timeout_s=10.0)
+            # parameters over MAVSDK's mavlink_direct too (the agent's failsafe check at start)
+            assert await link.read_params(["COM_OF_LOSS_T", "COM_OBL_RC_ACT"]) == {
+                "COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0}
             await link.arm()
             await link.takeoff(5.0)
             await link.wait_for(lambda s: (s.altitude_above_home_m or 0.0) > 4.5, 20.0, "5 m above home")
