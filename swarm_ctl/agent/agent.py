@@ -55,25 +55,17 @@ from swarm_ctl.agent.perception import Perception
 from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafeCommand, SafetyInputs
 from swarm_ctl.agent.stats import RECENT_WINDOW_S, AgentStats, LoopTiming
 from swarm_ctl.agent.steplog import StepLogger, paper_errors
+from swarm_ctl.agent.streams import LinkStreams, cancel
 from swarm_ctl.agent.vehicle_failsafe import check_vehicle_failsafe, restart_hint
 from swarm_ctl.bus import BusHub, OwnState, SwarmBus
 from swarm_ctl.config import MissionConfig, VehicleEndpointConfig
 from swarm_ctl.control.yaw import IntegratedYaw
-from swarm_ctl.errors import CommandError, LinkError, LinkTimeout, SwarmCtlError
+from swarm_ctl.errors import LinkError, LinkTimeout, SwarmCtlError
 from swarm_ctl.geometry.frames import Home, origin_from_home
 from swarm_ctl.link import LinkConfig, open_vehicle_link
 from swarm_ctl.wire.signing import vehicle_link_key
 
 log = logging.getLogger(__name__)
-
-#: Streams PX4 sends on the offboard link that nothing in the agent reads; stopped at start-up with
-#: SET_MESSAGE_INTERVAL(-1) (PX4: interval < 0 = stop, mavlink_receiver.cpp set_message_interval),
-#: pymavlink backend only (MAVSDK's own plugins may want them). PX4 SITL's onboard link streams
-#: ≈ 280 messages/s; ≈ 120 of them are the IMU, odometry and actuator streams below.
-UNUSED_STREAMS = ("ATTITUDE_QUATERNION", "ALTITUDE", "GPS_RAW_INT", "GIMBAL_MANAGER_STATUS",
-                  "HIGHRES_IMU", "ODOMETRY", "DISTANCE_SENSOR", "SERVO_OUTPUT_RAW", "ATTITUDE_TARGET",
-                  "VFR_HUD")
-
 
 class VehicleAgent:
     """The agent of one vehicle. ``await run()``; ``request_stop()`` from anywhere in the loop."""
@@ -84,6 +76,7 @@ class VehicleAgent:
                  bus_hub: BusHub | None = None, tick_phase: float = 0.0) -> None:
         self.cfg = cfg
         self.vehicle = vehicle
+        self._budget_task: asyncio.Task | None = None
         self.name = vehicle.label
         self.core = cfg.core()
         self.camera = self.core.camera.model()
@@ -93,6 +86,8 @@ class VehicleAgent:
                                              signing_key=vehicle_link_key(cfg, vehicle.system_id))
         self.link = open_vehicle_link(vehicle.url, vehicle.system_id, backend=cfg.link, name=self.name,
                                       config=link_cfg)
+        self.streams = LinkStreams(self.link, self.name, cfg.telemetry_rate_hz, vehicle.link_budget_bytes_s,
+                                   signed=cfg.link_signing == "required")
         self.bus = SwarmBus(cfg.bus, vehicle.system_id, cfg.bus_stale_after_s, self.clock, hub=bus_hub)
         self.failsafe = FailsafeMachine(cfg.failsafe, cfg.end_action, self.name)
         self.error: str | None = None
@@ -118,6 +113,8 @@ class VehicleAgent:
         self._steplog: StepLogger | None = None
         self._step_log_enabled = step_log
         self._last_publish_t = -math.inf
+        self._last_target_pub_t = -math.inf  # FOLLOW_TARGET last published (bus.target_rate_hz)
+        self._last_ray_pub_t = -math.inf  # own detection ray last published (bus.ray_rate_hz)
         self._remove_cbs: list = []
         self._last_tick_error = ""
         self._last_tick_error_t = -math.inf
@@ -196,9 +193,13 @@ class VehicleAgent:
     def _wire_summary(self) -> dict[str, Any] | None:
         """The link's bytes/s, needed streams' rates (and which the link cannot carry), connection."""
         try:
-            return self.link.health_summary()
+            out = self.link.health_summary()
         except (LinkError, AttributeError):  # not started, or a backend without the counters
             return None
+        budget = self.streams.summary()
+        if budget is not None and out is not None:
+            out["budget"] = budget
+        return out
 
     def loop_summary(self, recent_s: float = RECENT_WINDOW_S) -> dict[str, Any]:
         """Control-loop timing (:meth:`LoopTiming.summary`)."""
@@ -226,6 +227,7 @@ class VehicleAgent:
             self.phase = Phase.FAILED
             raise err from None
         finally:
+            await cancel(self._budget_task)
             for remove in self._remove_cbs:
                 remove()
             self.bus.close()
@@ -282,25 +284,13 @@ class VehicleAgent:
                 raise AgentError(f"{self.name}: {exc}") from None
         if self._step_log_enabled:
             self._steplog = StepLogger(Path(self.cfg.log_dir) / f"{self.name}.jsonl")
+        # the budget keeper runs beside the lifecycle (cancelled when the agent ends, in run())
+        self._budget_task = asyncio.create_task(self.streams.keep_budget(), name=f"{self.name}-budget")
         async with asyncio.TaskGroup() as tg:
-            tg.create_task(self._request_streams(), name=f"{self.name}-streams")
+            tg.create_task(self.streams.request(), name=f"{self.name}-streams")
             tg.create_task(self._check_vehicle_failsafe(), name=f"{self.name}-failsafe-params")
             tg.create_task(self.mount.detect(), name=f"{self.name}-mount")
             tg.create_task(self.flight.fly(tg), name=f"{self.name}-flight")
-
-    async def _request_streams(self) -> None:
-        """Best effort: ask for the telemetry rates the control loop wants (PX4 may refuse some)."""
-        rate = self.cfg.telemetry_rate_hz
-        # the control loop uses local position + attitude; nothing in the agent reads
-        # GLOBAL_POSITION_INT (the bus converts the local position): 1 Hz keeps the mirror's lat/lon alive
-        wanted = [("LOCAL_POSITION_NED", rate), ("ATTITUDE", rate), ("GLOBAL_POSITION_INT", 1.0)]
-        if self.link.backend == "pymavlink":
-            wanted += [(m, 0.0) for m in UNUSED_STREAMS]
-        for msg, hz in wanted:
-            try:
-                await self.link.set_message_interval(msg, hz)
-            except (CommandError, LinkTimeout) as exc:
-                log.debug("%s: %s at %g Hz not set: %s", self.name, msg, hz, exc)
 
     async def _check_vehicle_failsafe(self) -> None:
         """Best effort: read and judge PX4's offboard-loss parameters (warnings in the log and status)."""
@@ -509,17 +499,30 @@ class VehicleAgent:
         })
 
     def _publish(self, t: float, pos, vel, yaw: float, sees: bool) -> None:
-        period = 1.0 / self.cfg.bus.rate_hz
+        """One bus publication: the position at ``bus.rate_hz``, a fresh own detection's ray with this
+        tick's position (its origin; at most ``bus.ray_rate_hz``), the target estimate with a position
+        (at most ``bus.target_rate_hz``) — the bus's budget per message kind."""
+        bus = self.cfg.bus
+        period = 1.0 / bus.rate_hz
         since = t - self._last_publish_t
         if since < 0.5 * period - 1e-6:
             return
-        # a fresh own detection goes out with this tick's position (the ray's origin), else at the rate
         ray = self.perception.own_ray(t, self.dt_s)
+        ray_due = bus.ray_rate_hz is None or t - self._last_ray_pub_t >= 1.0 / bus.ray_rate_hz - 1e-6
+        if not ray_due:
+            ray = None  # over the ray budget: this detection stays local (the next one goes)
         if ray is None and since < period - 1e-6:
             return
         self._last_publish_t = t
+        if ray is not None:
+            self._last_ray_pub_t = t
         ukf = self.perception.ukf
         have = self.perception.have_estimate
+        if have and bus.target_rate_hz is not None:
+            if t - self._last_target_pub_t < 1.0 / bus.target_rate_hz - 1e-6:
+                have = False  # the estimate goes out at its own rate
+            else:
+                self._last_target_pub_t = t
         status = (mavlink2.MAV_STATE_CRITICAL if self.decision.mode in (Mode.LINK_LOST, Mode.END)
                   else mavlink2.MAV_STATE_ACTIVE)
         own = OwnState(pos, vel, yaw, ukf.pos_ned_m if have else None, ukf.vel_ned_m_s if have else None,
