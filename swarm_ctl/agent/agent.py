@@ -29,7 +29,7 @@ Step 1 is :class:`~swarm_ctl.agent.perception.Perception`, 3–4 (before the wir
 phases :mod:`~swarm_ctl.agent.lifecycle`; this module keeps the connect step, the control loop and
 the tick's orchestration, the wire output, the bus publication and the status snapshot.
 
-Why ≈ 520 lines: :class:`VehicleAgent` wires one vehicle's parts together (link, bus, perception,
+Why ≈ 540 lines: :class:`VehicleAgent` wires one vehicle's parts together (link, bus, perception,
 control step, failsafes, status); each part is its own module, the flight procedure is ``lifecycle.py``.
 """
 
@@ -56,6 +56,7 @@ from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafeCommand,
 from swarm_ctl.agent.stats import RECENT_WINDOW_S, AgentStats, LoopTiming
 from swarm_ctl.agent.steplog import StepLogger, paper_errors
 from swarm_ctl.agent.streams import LinkStreams, cancel
+from swarm_ctl.agent.vehicle_failsafe import check_vehicle_failsafe, restart_hint
 from swarm_ctl.bus import BusHub, OwnState, SwarmBus
 from swarm_ctl.config import MissionConfig, VehicleEndpointConfig
 from swarm_ctl.control.yaw import IntegratedYaw
@@ -117,6 +118,8 @@ class VehicleAgent:
         self._remove_cbs: list = []
         self._last_tick_error = ""
         self._last_tick_error_t = -math.inf
+        #: what PX4 does while no agent streams (vehicle_failsafe.check_vehicle_failsafe), once read
+        self.vehicle_failsafe: dict[str, Any] | None = None
         self.tick_phase = min(max(float(tick_phase), 0.0), 1.0)
         self.frame_hub = frame_hub
         self.flight = Flight(cfg, self.link, self.clock, self.name, self._stop, self._control_loop,
@@ -184,6 +187,7 @@ class VehicleAgent:
             "failsafe_events": self.failsafe.history[-5:], "error": self.error, "end_result": self.end_result,
             "setpoints": self.stats.setpoints, "detections": self.stats.detections,
             "loop": self.loop_summary(), "wire": self._wire_summary(),
+            "vehicle_failsafe": self.vehicle_failsafe,
         }
 
     def _wire_summary(self) -> dict[str, Any] | None:
@@ -238,6 +242,8 @@ class VehicleAgent:
     async def _run(self) -> None:
         d = self.cfg.deadlines
         self.phase = Phase.CONNECTING
+        if (hint := restart_hint(self.vehicle.url)) is not None:
+            log.warning("%s: %s", self.name, hint)
         try:
             await self.link.start()
         except (LinkError, OSError) as exc:
@@ -247,9 +253,10 @@ class VehicleAgent:
         try:
             st = await until_stopped(self._stop, self.link.wait_ready(d.connect_s + d.position_s))
         except LinkTimeout as exc:
+            hint = restart_hint(self.vehicle.url)
             raise AgentError(f"{self.name}: no usable vehicle on {self.vehicle.url} (system id "
-                             f"{self.vehicle.system_id}) within {d.connect_s + d.position_s:.0f} s: "
-                             f"{exc}") from None
+                             f"{self.vehicle.system_id}) within {d.connect_s + d.position_s:.0f} s: {exc}"
+                             + (f" (if an agent talked to it before: {hint})" if hint else "")) from None
         if st is None:  # stopped while connecting
             if self.link.state.armed is False:
                 self.phase, self.end_result = Phase.LANDED, "landed"
@@ -281,8 +288,17 @@ class VehicleAgent:
         self._budget_task = asyncio.create_task(self.streams.keep_budget(), name=f"{self.name}-budget")
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self.streams.request(), name=f"{self.name}-streams")
+            tg.create_task(self._check_vehicle_failsafe(), name=f"{self.name}-failsafe-params")
             tg.create_task(self.mount.detect(), name=f"{self.name}-mount")
             tg.create_task(self.flight.fly(tg), name=f"{self.name}-flight")
+
+    async def _check_vehicle_failsafe(self) -> None:
+        """Best effort: read and judge PX4's offboard-loss parameters (warnings in the log and status)."""
+        try:
+            self.vehicle_failsafe = await check_vehicle_failsafe(
+                self.link, self.name, max_speed_xy_m_s=self.core.limits.max_speed_xy_m_s)
+        except LinkError as exc:
+            log.warning("%s: vehicle failsafe parameters not read: %s", self.name, exc)
 
     # ---- inputs --------------------------------------------------------------------------------
     def _setup_estimator(self) -> None:
