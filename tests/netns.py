@@ -14,7 +14,8 @@ the command's: ``kill -9`` hits the program itself), each in its own session, ou
 :meth:`NetnsLab.close` — also on failure, and for stale labs of dead test processes
 (:func:`sweep_stale`) — kills every process still in the lab's namespaces (``ip netns pids``) and
 deletes the namespaces, which removes their links. No kernel ``netem``: impair links in userspace
-(``sim-bridge run --radio``).
+(``sim-bridge run --radio``). A started process gets ``PR_SET_PDEATHSIG`` = SIGKILL, so a test
+process that dies without cleaning up takes its processes with it.
 
     with NetnsLab() as lab:
         lan = lab.lan()                        # the bridge namespace
@@ -29,6 +30,7 @@ CAP_NET_ADMIN) — the tests' module-level skip reason.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import functools
 import ipaddress
 import itertools
@@ -45,6 +47,14 @@ LAN_NET = ipaddress.ip_network("10.231.0.0/24")
 PREFIX = "swt"
 IP = "ip"
 _labs = itertools.count()
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """preexec_fn: SIGKILL this child when the thread that started it ends (a test process killed
+    before its cleanup must not leave vehicles flying); kept across ``ip netns exec``'s exec."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
 
 
 def _ip(*args: str, check: bool = True, timeout: float = 10.0) -> subprocess.CompletedProcess:
@@ -184,10 +194,12 @@ class NetnsLab:
     # ---- processes -------------------------------------------------------------------------
     def popen(self, host: Host, argv: list[str], log: Path, env: dict | None = None,
               cwd: Path | None = None) -> subprocess.Popen:
-        """Start ``argv`` in ``host``'s namespace, its own session, stdout+stderr to ``log``."""
+        """Start ``argv`` in ``host``'s namespace, its own session, stdout+stderr to ``log``; killed if
+        the calling thread ends first (call from the test's main thread)."""
         with open(log, "ab") as fh:
             proc = subprocess.Popen(host.argv(argv), stdout=fh, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL, start_new_session=True, env=env, cwd=cwd)
+                                    stdin=subprocess.DEVNULL, start_new_session=True, env=env, cwd=cwd,
+                                    preexec_fn=_die_with_parent)  # noqa: PLW1509 - async-signal-safe prctl
         proc.log_path = log  # type: ignore[attr-defined]
         self.procs.append(proc)
         return proc
