@@ -44,7 +44,7 @@ from swarm_ctl.report.judge import (
 from swarm_ctl.report.judge_recording import mission_start_s, read_recording, track_from_recording
 from tests.integration.px4_flight import RecordingState
 from tests.integration.test_agent_harness import ROOT, write_scenario
-from tests.netns import Host, NetnsLab
+from tests.netns import Host, NetnsLab, sweep_stale
 from tests.ports import free_udp_ports
 from tests.support import wait_until
 
@@ -81,7 +81,7 @@ class FieldDeployment:
 
     # ---- the machines ----------------------------------------------------------------------
     def start(self) -> FieldDeployment:
-        self.lab.__enter__()
+        sweep_stale()
         for d in ("sky", "gcs", *(f"cc{k}" for k in self.sids)):
             (self.work / d).mkdir(parents=True, exist_ok=True)
         self.gcs = self.lab.host("gcs")

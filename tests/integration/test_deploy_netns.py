@@ -95,11 +95,11 @@ def flight(tmp_path_factory):
         ev["landed"] = dep.wait_truth("all landed and disarmed", _all(
             lambda s: s.get("armed") is False and abs(s.get("rel_alt_m", 99.0)) < 2.0), 120)
         ev["agent_rc"] = {k: p.wait(30) for k, p in dep.agents.items()}
+        back = next(t for t, m, _ in mode_series(dep, VICTIM) if t > ev["restart"] and m == OFFBOARD)
         f = formation(dep)
         print(f"field deployment: form-up {f.t_vehicle(ev['formed']):.1f} s (vehicle time from mission "
-              "start), "
-              f"restart -> OFFBOARD {(ev['back_offboard'] - ev['restart']) * f.time_scale:.1f} s, "
-              f"restart -> in formation {(ev['rejoined'] - ev['restart']) * f.time_scale:.1f} s "
+              f"start), restart -> OFFBOARD {(back - ev['restart']) * f.time_scale:.1f} s, restart -> in "
+              f"formation {(ev['rejoined'] - ev['restart']) * f.time_scale:.1f} s "
               f"(wall {ev['rejoined'] - ev['restart']:.1f} s)")
         yield dep, ev
     finally:
