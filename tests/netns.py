@@ -39,6 +39,7 @@ import re
 import shutil
 import signal
 import subprocess
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -235,8 +236,16 @@ class NetnsLab:
     def close(self) -> None:
         """Stop the lab's processes (SIGTERM, then SIGKILL), kill anything left in its namespaces,
         delete the namespaces (their veths and the bridge go with them). Safe to call twice."""
-        for proc in self.procs:
-            self.stop(proc, signal.SIGTERM, 5.0)
+        alive = [p for p in self.procs if p.poll() is None]
+        for proc in alive:  # all at once: one grace period, not one each
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGTERM)
+        deadline = time.monotonic() + 5.0
+        for proc in alive:
+            try:
+                proc.wait(max(0.01, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                self.stop(proc, signal.SIGKILL, 5.0)
         for ns in self.namespaces():
             _kill_all_in(ns)
         for ns in self.namespaces():

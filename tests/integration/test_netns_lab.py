@@ -14,6 +14,7 @@ import pytest
 from tests.integration.test_agent_harness import ROOT
 from tests.netns import LAN_NET, NetnsLab, lab_namespaces, netns_unavailable
 from tests.ports import free_udp_ports
+from tests.support import wait_until
 
 pytestmark = [pytest.mark.skipif(netns_unavailable() is not None, reason=str(netns_unavailable())),
               pytest.mark.timeout(60)]
@@ -71,14 +72,15 @@ def test_close_kills_everything_and_deletes_the_namespaces_even_on_failure(tmp_p
         names = lab.namespaces()
         # a process that ignores SIGTERM, and one the lab did not start itself (a grandchild)
         lab.popen(a, [PY, "-c", "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); "
-                      "time.sleep(600)"], log=tmp_path / "stubborn.log")
+                      "print('ready', flush=True); time.sleep(600)"], log=tmp_path / "stubborn.log")
         lab.popen(a, ["sh", "-c", "sleep 600 & wait"], log=tmp_path / "sh.log")
-        deadline = time.monotonic() + 10
-        while len(lab.pids(a)) < 3 and time.monotonic() < deadline:
-            time.sleep(0.05)
+        stubborn = tmp_path / "stubborn.log"
+        ready = wait_until(lambda: len(lab.pids(a)) >= 3 and "ready" in stubborn.read_text(), 10, 0.05)
+        assert ready, lab.pids(a)
         pids = lab.pids(a)
-        assert len(pids) >= 3
+        t_fail = time.monotonic()
         raise RuntimeError("the test failed")
+    assert time.monotonic() - t_fail >= 4.5  # the stubborn one got its SIGTERM grace, then SIGKILL
     assert len(names) == 3 and not set(names) & set(lab_namespaces())
     for pid in pids:
         assert _gone(pid), f"process {pid} survived the lab"
