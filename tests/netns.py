@@ -6,7 +6,9 @@ process and per lab), each with its loopback up, optionally joined to one virtua
 namespaces (``lan0`` in the host, ``<host>`` on the bridge) — no interface, address or route of the
 lab ever exists in the machine's own namespace, so nothing it sends can leave the machine or reach
 any host address but its own namespaces' (and their 127.0.0.0/8). Addresses come from
-:data:`LAN_NET` (10.231.0.0/24), host ``k`` of the LAN at ``10.231.0.<k>``. The bridge floods
+:data:`LAN_NET` (10.231.0.0/24), the k-th host to join the LAN at ``10.231.0.<k+1>``; a
+point-to-point cable between two hosts (:meth:`NetnsLab.link`) gets the next /30 of
+:data:`LINK_NET` (10.231.128.0/17). The bridge floods
 multicast (``mcast_snooping 0``: no IGMP querier runs on it) and broadcast, like a Wi-Fi mesh.
 
 Processes run in a namespace through ``ip netns exec NS argv`` (it execs, so the process's pid is
@@ -20,6 +22,7 @@ process that dies without cleaning up takes its processes with it.
     with NetnsLab() as lab:
         lan = lab.lan()                        # the bridge namespace
         a, b = lab.host("a", lan=True), lab.host("b", lan=True)
+        addr_a, addr_b = lab.link(a, b)        # also a point-to-point cable (10.231.128.x/30)
         p = lab.popen(a, ["python", "-m", "..."], log=path)
         r = lab.run(b, ["swarm-ctl", "mission", "status"], timeout=10)
 
@@ -43,8 +46,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-#: the lab's LAN (inside its namespaces only)
+#: the lab's LAN and its point-to-point links (/30 each), inside its namespaces only
 LAN_NET = ipaddress.ip_network("10.231.0.0/24")
+LINK_NET = ipaddress.ip_network("10.231.128.0/17")
 PREFIX = "swt"
 IP = "ip"
 _labs = itertools.count()
@@ -142,6 +146,7 @@ class NetnsLab:
     def __post_init__(self) -> None:
         self.tag = f"{self.prefix}{os.getpid()}x{next(_labs)}"
         self._next_addr = 2  # .1 stays free (a router's usual address)
+        self._links = LINK_NET.subnets(new_prefix=30)
 
     # ---- building --------------------------------------------------------------------------
     def _namespace(self, label: str) -> Host:
@@ -187,6 +192,18 @@ class NetnsLab:
             _ip("-n", host.ns, "link", "set", "dev", "lan0", "up")
             host.addr = addr
         return host
+
+    def link(self, a: Host, b: Host) -> tuple[str, str]:
+        """A point-to-point cable between ``a`` and ``b`` (a veth ``to<b>`` in a, ``to<a>`` in b, the
+        next /30 of :data:`LINK_NET`): (a's address, b's address)."""
+        net = next(self._links)
+        addr_a, addr_b = str(net[1]), str(net[2])
+        _ip("link", "add", f"to{b.label}", "netns", a.ns, "type", "veth", "peer", "name", f"to{a.label}",
+            "netns", b.ns)
+        for host, dev, addr in ((a, f"to{b.label}", addr_a), (b, f"to{a.label}", addr_b)):
+            _ip("-n", host.ns, "addr", "add", f"{addr}/30", "dev", dev)
+            _ip("-n", host.ns, "link", "set", "dev", dev, "up")
+        return addr_a, addr_b
 
     @property
     def broadcast_address(self) -> str:

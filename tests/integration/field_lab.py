@@ -8,12 +8,16 @@ namespace, addresses in the order the hosts join)::
     cc1  10.231.0.3  companion computer of vehicle 1: `swarm-ctl mission start --name v1`, a
     cc2  10.231.0.4  one-vehicle mission file, its own runtime dir, the bus on lan0 (multicast
     cc3  10.231.0.5  239.255.146.x, interface = its LAN address, signed with the mission key)
-    sky  (no LAN)    the vehicles: `sim-bridge run --api-link serial` (each vehicle's API link is a
-                     pty, the companion's serial cable to its flight controller's TELEM port) and
-                     `swarm-ctl judge record` on the sky's loopback: the emulator's GCS link, the
-                     vehicles' and the target's ground truth, which the judge reads
+    sky  (no LAN)    the vehicles: `sim-bridge run` and `swarm-ctl judge record` on the sky's
+                     loopback (the emulator's GCS link: the vehicles' and the target's ground
+                     truth, which the judge reads)
 
-Nothing but the bus crosses the LAN; the vehicle links are files (ptys), not namespaced. The
+Each agent reaches its vehicle over its own link (``DeployPlan.vehicle_link``): ``serial`` — the
+vehicle's API link is a pty (`sim-bridge run --api-link serial`), the companion's cable to its
+flight controller's TELEM port (ptys are files: they cross namespaces); ``udp`` — a point-to-point
+veth cc<k> ↔ sky (10.231.128.4(k-1)+1/30 ↔ +2), the emulator bound to the sky's addresses, the agent
+on ``udpout://<sky end>:<vehicle's port>`` (an Ethernet-wired flight controller, or mavlink-router
+on it). Nothing but the bus crosses the LAN. The
 ground truth is judged from the recording (:class:`tests.integration.px4_flight.RecordingState` for
 modes / armed / altitude, :mod:`swarm_ctl.report.judge` for per-vehicle centring and range).
 """
@@ -61,6 +65,7 @@ class DeployPlan:
     d_q_m: float = 35.0
     target_speed_m_s: float = 1.0
     bus_mode: str = "multicast"  # or "broadcast" (to the LAN's broadcast address)
+    vehicle_link: str = "serial"  # or "udp" (a point-to-point cable per companion, see above)
 
 
 class FieldDeployment:
@@ -77,6 +82,7 @@ class FieldDeployment:
         self.sky: Host | None = None
         self.cc: dict[int, Host] = {}
         self.agents: dict[int, subprocess.Popen] = {}
+        self.emulator: subprocess.Popen | None = None
         self.env = {**os.environ, "PYTHONUNBUFFERED": "1"}
 
     # ---- the machines ----------------------------------------------------------------------
@@ -87,6 +93,10 @@ class FieldDeployment:
         self.gcs = self.lab.host("gcs")
         self.cc = {k: self.lab.host(f"cc{k}") for k in self.sids}
         self.sky = self.lab.host("sky", lan=False)
+        #: udp: per vehicle, the sky's end of its companion's cable
+        self.sky_addr = {k: self.lab.link(self.cc[k], self.sky)[1] for k in self.sids
+                         } if self.plan.vehicle_link == "udp" else {}
+        self.api_port = free_udp_ports(N_VEHICLES)[0]  # udp: vehicle k binds api_port + k - 1
         self._distribute_key()
         self._boot_vehicles()
         for k in self.sids:
@@ -124,17 +134,18 @@ class FieldDeployment:
                        log=sky / "recorder.log", env=self.env, cwd=ROOT)
         if not wait_until(lambda: self.recording.exists(), 20):
             raise AssertionError(f"the recorder did not start\n{self.tail('sky/recorder')}")
+        if self.plan.vehicle_link == "serial":
+            link = ["--api-link", "serial", "--serial-dir", str(sky / "fc"), "--local-port-base", "0"]
+        else:  # every address of the sky namespace: its loopback and the companions' cables
+            link = ["--api-link", "udp", "--bind-host", "0.0.0.0", "--local-port-base", str(self.api_port),
+                    "--base-port", str(free_udp_ports(N_VEHICLES)[0])]  # (its default remote: unused)
         self.emulator = self.lab.popen(
-            self.sky, [PY, "-m", "sim_bridge.cli", "run", "--scenario", str(scen), "--speed", speed,
-                       "--api-link", "serial", "--serial-dir", str(sky / "fc"),
-                       "--gcs-port", str(self.rec_port), "--gcs-local-port-base", "0",
-                       "--local-port-base", "0", "--no-status"],
+            self.sky, [PY, "-m", "sim_bridge.cli", "run", "--scenario", str(scen), "--speed", speed, *link,
+                       "--gcs-port", str(self.rec_port), "--gcs-local-port-base", "0", "--no-status"],
             log=sky / "emulator.log", env=self.env, cwd=ROOT)
-        if not wait_until(lambda: all(self.serial_path(k).exists() for k in self.sids)
-                          or self.emulator.poll() is not None, 30):
-            raise AssertionError(f"the emulator's serial links did not appear\n{self.tail('sky/emulator')}")
-        if self.emulator.poll() is not None:
-            raise AssertionError(f"the emulator exited\n{self.tail('sky/emulator')}")
+        # up when every vehicle's HEARTBEAT is on the ground truth (its links are open by then)
+        self.wait_truth("the vehicles' HEARTBEATs",
+                        lambda last: all("mode" in last.get(k, {}) for k in self.sids), 30)
 
     def serial_path(self, k: int) -> Path:
         return self.work / "sky" / "fc" / f"vehicle{k}"
@@ -152,7 +163,9 @@ class FieldDeployment:
     def _write_mission(self, k: int) -> Path:
         """Vehicle k's one-vehicle mission file, as its companion computer would carry it."""
         d = self.work / f"cc{k}"
-        m = {"vehicles": [{"url": f"serial://{self.serial_path(k)}:921600", "system_id": k}],
+        url = (f"serial://{self.serial_path(k)}:921600" if self.plan.vehicle_link == "serial"
+               else f"udpout://{self.sky_addr[k]}:{self.api_port + k - 1}")
+        m = {"vehicles": [{"url": url, "system_id": k}],
              "altitude_m": self.plan.altitude_m, "end_action": "land",
              "control": {"desired_distance_m": self.plan.d_q_m},
              "swarm": {"spacing_m": 40.0, "min_separation_m": 8.0, "k_gain": 2.0},
@@ -188,7 +201,7 @@ class FieldDeployment:
     def died(self) -> str:
         dead = [f"agent v{k} exited with {p.returncode}" for k, p in self.agents.items()
                 if p.poll() is not None and p.returncode != 0 and p.returncode != -signal.SIGKILL]
-        if self.emulator.poll() is not None:
+        if self.emulator is not None and self.emulator.poll() is not None:
             dead.append(f"the emulator exited with {self.emulator.returncode}")
         return "; ".join(dead)
 

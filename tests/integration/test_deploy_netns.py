@@ -2,7 +2,8 @@
 the operator's laptop, each its own network namespace, the signed swarm bus on a virtual LAN between
 them (topology: tests/integration/field_lab.py).
 
-One flight, judged from the vehicles' own telemetry (the emulator's GCS link, recorded in the
+One flight per kind of vehicle link (each agent on its vehicle's serial pty, or on a UDP cable to
+it), judged from the vehicles' own telemetry (the emulator's GCS link, recorded in the
 vehicles' namespace): the operator starts the three agents → they form up around the target → their
 status → ``kill -9`` of one agent in flight: its vehicle leaves OFFBOARD and holds or descends on its
 own failsafe, never flies off, the others go on → its companion reboots the agent, which takes the
@@ -21,6 +22,7 @@ import pytest
 from swarm_ctl.geometry.frames import geodetic_to_ned
 from swarm_ctl.report.judge import first_time_holding
 from tests.integration.field_lab import (
+    DeployPlan,
     FieldDeployment,
     formation,
     mode_series,
@@ -65,9 +67,11 @@ def _all(pred):
     return lambda last: all(pred(last.get(k, {})) for k in (1, 2, 3))
 
 
-@pytest.fixture(scope="module")
-def flight(tmp_path_factory):
-    dep = FieldDeployment(tmp_path_factory.mktemp("field"))
+@pytest.fixture(scope="module", params=["serial", "udp"])
+def flight(request, tmp_path_factory):
+    """The flight, once per kind of vehicle link (field_lab: a pty per vehicle, or a UDP cable)."""
+    dep = FieldDeployment(tmp_path_factory.mktemp(f"field-{request.param}"),
+                          DeployPlan(vehicle_link=request.param))
     ev: dict = {}
     try:
         dep.start()
@@ -97,10 +101,11 @@ def flight(tmp_path_factory):
         ev["agent_rc"] = {k: p.wait(30) for k, p in dep.agents.items()}
         back = next(t for t, m, _ in mode_series(dep, VICTIM) if t > ev["restart"] and m == OFFBOARD)
         f = formation(dep)
-        print(f"field deployment: form-up {f.t_vehicle(ev['formed']):.1f} s (vehicle time from mission "
-              f"start), restart -> OFFBOARD {(back - ev['restart']) * f.time_scale:.1f} s, restart -> in "
-              f"formation {(ev['rejoined'] - ev['restart']) * f.time_scale:.1f} s "
-              f"(wall {ev['rejoined'] - ev['restart']:.1f} s)")
+        scale, t_r = f.time_scale, ev["restart"]
+        print(f"field deployment ({request.param} vehicle links): form-up {f.t_vehicle(ev['formed']):.1f} s "
+              f"(vehicle time from mission start), restart -> OFFBOARD {(back - t_r) * scale:.1f} s, "
+              f"restart -> in formation {(ev['rejoined'] - t_r) * scale:.1f} s "
+              f"(wall {ev['rejoined'] - t_r:.1f} s)")
         yield dep, ev
     finally:
         dep.close()

@@ -12,7 +12,7 @@ import time
 import pytest
 
 from tests.integration.test_agent_harness import ROOT
-from tests.netns import LAN_NET, NetnsLab, lab_namespaces, netns_unavailable
+from tests.netns import NetnsLab, lab_namespaces, netns_unavailable
 from tests.ports import free_udp_ports
 from tests.support import wait_until
 
@@ -55,12 +55,15 @@ def test_the_bus_socket_crosses_the_lan_between_namespaces(tmp_path, mode):
 
 def test_lab_addresses_exist_only_inside_its_namespaces(tmp_path):
     with NetnsLab() as lab:
-        a = lab.host("a")
+        a, b = lab.host("a"), lab.host("b", lan=False)
+        cable = lab.link(a, b)
         root = subprocess.run(["ip", "-o", "addr"], capture_output=True, text=True).stdout
         links = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True).stdout
-        assert str(LAN_NET.network_address)[:-1] not in root and "lan0" not in links
+        assert "10.231." not in root and "lan0" not in links and "tob" not in links
         inside = lab.run(a, ["ip", "-o", "addr"], timeout=10).stdout
         assert f"{a.addr}/24" in inside and "127.0.0.1/8" in inside  # the loopback is up
+        assert cable == ("10.231.128.1", "10.231.128.2") and f"{cable[0]}/30" in inside
+        assert f"{cable[1]}/30" in lab.run(b, ["ip", "-o", "addr", "show", "dev", "toa"], timeout=10).stdout
 
 
 def test_close_kills_everything_and_deletes_the_namespaces_even_on_failure(tmp_path):
