@@ -61,7 +61,7 @@ RANGE_TOL_M = 10.0   # |slant range − d_q|
 @dataclass(frozen=True)
 class DeployPlan:
     speed: float = 2.0           # sim-bridge --speed (the agents fly vehicle time)
-    altitude_m: float = 15.0
+    altitude_m: float = 20.0
     d_q_m: float = 35.0
     target_speed_m_s: float = 1.0
     bus_mode: str = "multicast"  # or "broadcast" (to the LAN's broadcast address)
