@@ -166,7 +166,8 @@ def test_the_restarted_agent_rejoins_within_30_s(flight):
     rejoin_s = (ev["rejoined"] - ev["restart"]) * dep.plan.speed
     assert rejoin_s <= REJOIN_LIMIT_S, rejoin_s
     log = (dep.work / f"cc{VICTIM}" / "agent.log").read_text(errors="replace")
-    assert "already airborne" in log, "the restarted agent armed / took off again"
+    restarted = log[log.rindex(f"mission v{VICTIM}: 1 vehicle"):]  # the second start's log
+    assert "already airborne" in restarted, f"the restarted agent armed / took off again:\n{restarted[:3000]}"
     st = ev["status_after"][VICTIM]
     assert st["flight_mode"] == "OFFBOARD" and sorted(st["neighbours"]) == [1, 3], st
 
