@@ -61,6 +61,8 @@ class Phase(enum.Enum):
 #: HEARTBEAT.custom_mode on the swarm bus = index of the phase.
 PHASE_CODES = {p: i for i, p in enumerate(Phase)}
 
+#: how long an armed vehicle's landed state is waited for before the take-off decision (s, wall)
+LANDED_STATE_WAIT_S = 3.0
 #: pause between end-action attempts (s); the link's own retries fill each attempt's 5 s
 END_RETRY_PAUSE_S = 0.2
 #: answers after which the end action is not sent again (the vehicle will not do it)
@@ -118,6 +120,21 @@ class Flight:
         except (SwarmCtlError, TimeoutError, OSError) as exc:
             log.error("%s: end action after the failure did not complete: %s", self.name, exc)
 
+    async def _landed_state_known(self, st):
+        """An armed vehicle's landed state before deciding to take off: the link is ready on
+        HEARTBEAT + position + home, and EXTENDED_SYS_STATE may come a moment later — without it an
+        agent restarted in flight took its airborne vehicle for one on the ground (seen once in four
+        restarts on the namespace test). Waits up to LANDED_STATE_WAIT_S; the state as it is then."""
+        if not st.armed or st.on_ground is not None:
+            return st
+        try:
+            return await self.link.wait_for(lambda s: s.on_ground is not None, LANDED_STATE_WAIT_S,
+                                            "the landed state (EXTENDED_SYS_STATE)")
+        except LinkTimeout:
+            log.warning("%s: armed but no landed state within %.0f s: treated as on the ground", self.name,
+                        LANDED_STATE_WAIT_S)
+            return self.link.state
+
     async def fly(self, tg: asyncio.TaskGroup) -> None:
         d = self.cfg.deadlines
         alt = self.cfg.mission_altitude_m
@@ -125,6 +142,7 @@ class Flight:
         control: asyncio.Task | None = None
         stream_t0 = time.monotonic()
         in_offboard = False  # already in OFFBOARD after the take-off
+        st = await self._landed_state_known(st)
         airborne = bool(st.armed) and st.on_ground is False and (st.altitude_above_home_m or 0.0) > 1.0
         if airborne and self.cfg.accept_airborne:
             log.info("%s: already airborne at %.1f m: skipping arm / take-off", self.name,

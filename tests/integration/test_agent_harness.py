@@ -158,7 +158,11 @@ class Tap:
                             tap.truth.extend((time.monotonic(), m.time_boot_ms, (m.x, m.y, m.z)) for m in msgs
                                              if m.get_msgId() == mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
                         if any(m.get_msgId() in tap.drop_ids for m in msgs):
-                            return  # the emulator sends one message per datagram
+                            # a datagram may carry several frames: forward the others, byte for byte
+                            data = b"".join(bytes(m.get_msgbuf()) for m in msgs
+                                            if m.get_msgId() not in tap.drop_ids)
+                            if not data:
+                                return
                     tap._transport.sendto(data, ("127.0.0.1", tap.agent_port))
 
         self._transport, _ = await asyncio.get_running_loop().create_datagram_endpoint(
