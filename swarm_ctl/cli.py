@@ -6,9 +6,13 @@ import argparse
 import logging
 import sys
 
+from swarm_ctl.agent.cli_agent import add_agent_subcommands
+from swarm_ctl.agent.cli_agent import run as run_agent
 from swarm_ctl.agent.cli_mission import add_mission_subcommands
 from swarm_ctl.agent.cli_mission import run as run_mission
 from swarm_ctl.demo_cli import add_demo_arguments, run_demo
+from swarm_ctl.ground.cli import add_ground_subcommands
+from swarm_ctl.ground.cli import run as run_ground
 from swarm_ctl.report.judge_cli import add_judge_subcommands, run_judge
 from swarm_ctl.report.sweep_cli import add_arguments as add_sweep_arguments
 
@@ -21,6 +25,8 @@ def build_parser() -> argparse.ArgumentParser:
                                        "and write runs/<stamp>/ (see docs/DEMO.md)")
     add_demo_arguments(demo)
     add_mission_subcommands(sub)
+    add_agent_subcommands(sub)
+    add_ground_subcommands(sub)
     sweep = sub.add_parser("sweep", help="N UAVs × seeds × target motions: the paper's Figs. 7–8 and a table "
                                          "(see docs/REPORT.md)")
     add_sweep_arguments(sweep)
@@ -66,6 +72,10 @@ def main(argv: list[str] | None = None) -> int:
         return run_demo(args)
     if args.command == "mission":
         return run_mission(args)
+    if args.command == "agent":
+        return run_agent(args)
+    if args.command == "ground":
+        return run_ground(args)
     if args.command == "sweep":
         return run_sweep(args)
     if args.command == "judge":

@@ -49,10 +49,11 @@ from pymavlink.dialects.v20 import common as mavlink2
 from swarm_ctl.agent.clock import VehicleClock
 from swarm_ctl.agent.control_step import ControlStep, StepInputs
 from swarm_ctl.agent.detector import FrameHub
+from swarm_ctl.agent.ground import GroundCommands, report_loop, send_report
 from swarm_ctl.agent.lifecycle import PHASE_CODES, AgentError, Flight, Phase, until_stopped
 from swarm_ctl.agent.mount import CameraMount
 from swarm_ctl.agent.perception import Perception
-from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafeCommand, SafetyInputs
+from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafeCommand, SafetyInputs, ground_lost
 from swarm_ctl.agent.stats import RECENT_WINDOW_S, AgentStats, LoopTiming
 from swarm_ctl.agent.steplog import StepLogger, paper_errors
 from swarm_ctl.bus import BusHub, OwnState, SwarmBus
@@ -124,6 +125,24 @@ class VehicleAgent:
         self.frame_hub = frame_hub
         self.flight = Flight(cfg, self.link, self.clock, self.name, self._stop, self._control_loop,
                              lambda: self.decision)
+        # the ground (swarm_ctl.bus.ground): commands over the bus, the start, the status report
+        self.flight.start = asyncio.Event() if cfg.start == "ground" else None
+        self.ground = GroundCommands(self.name, lambda: (self.phase, self._stop.is_set()), self._on_ground,
+                                     self.bus.send)
+        self.bus.on_command = self.ground.on_command
+        self.sees_target = False
+        self._report_task: asyncio.Task | None = None
+
+    def _on_ground(self, effect: str) -> None:
+        """Carry out a ground command's effect (:func:`swarm_ctl.agent.ground.respond`)."""
+        if effect == "start":
+            if self.flight.start is not None:
+                self.flight.start.set()
+        elif effect == "end":
+            self.request_stop("ground stop")
+        else:  # land / rtl / hold now
+            self.flight.redirect(effect)
+            self.request_stop(f"ground {effect}")
 
     # ---- public API --------------------------------------------------------------------------
     def request_stop(self, reason: str = "mission stop") -> None:
@@ -158,16 +177,31 @@ class VehicleAgent:
     def finished(self) -> bool:
         return self._stopped.is_set()
 
-    def status(self) -> dict[str, Any]:
-        """A JSON-ready snapshot for ``mission status``."""
-        st = self.link.state
+    @property
+    def neighbour_ids(self) -> list[int]:
+        return list(self._neighbour_ids)
+
+    def link_ok(self) -> bool:
+        """The vehicle is heard ("lost" also while the failsafe acts on it: its vehicle-time position
+        age can trip first)."""
         try:
             alive = self.link.link_alive
         except LinkError:
             alive = False
-        # "lost" also while the failsafe acts on it (its vehicle-time position age can trip first)
-        alive = alive and self.decision.mode is not Mode.LINK_LOST
-        link = "ok" if alive else ("never" if st.heartbeat_s is None else "lost")
+        return alive and self.decision.mode is not Mode.LINK_LOST
+
+    def ground_age_s(self) -> float | None:
+        """Since a ground station was last heard on the bus (wall s); None = never."""
+        heard = self.bus.ground_heard_s
+        return None if heard is None else max(0.0, time.monotonic() - heard)
+
+    def ground_lost(self) -> bool:
+        return ground_lost(self.cfg.failsafe, self.ground_age_s())
+
+    def status(self) -> dict[str, Any]:
+        """A JSON-ready snapshot for ``mission status``."""
+        st = self.link.state
+        link = "ok" if self.link_ok() else ("never" if st.heartbeat_s is None else "lost")
         est = None
         ukf = self.perception.ukf
         if self.perception.have_estimate:
@@ -187,6 +221,9 @@ class VehicleAgent:
             "failsafe_events": self.failsafe.history[-5:], "error": self.error, "end_result": self.end_result,
             "setpoints": self.stats.setpoints, "detections": self.stats.detections,
             "loop": self.loop_summary(), "wire": self._wire_summary(),
+            "ground": {"start": self.cfg.start or "immediate", "heard_s_ago": _round(self.ground_age_s()),
+                       "lost": self.ground_lost(), "commands": dict(self.ground.handled),
+                       "last_command": self.ground.last},
         }
 
     def _wire_summary(self) -> dict[str, Any] | None:
@@ -222,6 +259,11 @@ class VehicleAgent:
             self.phase = Phase.FAILED
             raise err from None
         finally:
+            if self._report_task is not None:
+                self._report_task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await self._report_task
+                send_report(self)  # the last word: landed / holding / failed
             for remove in self._remove_cbs:
                 remove()
             self.bus.close()
@@ -236,6 +278,9 @@ class VehicleAgent:
     async def _run(self) -> None:
         d = self.cfg.deadlines
         self.phase = Phase.CONNECTING
+        # on the bus from the start: the ground sees a connecting agent and can stop it
+        await self.bus.open()
+        self._report_task = asyncio.create_task(report_loop(self), name=f"{self.name}-report")
         try:
             await self.link.start()
         except (LinkError, OSError) as exc:
@@ -262,7 +307,6 @@ class VehicleAgent:
         self._home_d_m = float(home.pos_ned_m[2])
         self.bus.home = self._home
         self._setup_estimator()
-        await self.bus.open()
         if self.cfg.detection.source == "tracking_status":
             self._remove_cbs.append(self.link.add_message_callback(
                 "CAMERA_TRACKING_IMAGE_STATUS", self.perception.on_tracking_status,
@@ -420,7 +464,8 @@ class VehicleAgent:
         wall = self.link.now_s()
         link_age = st.age_s("pos_ned_m", wall) * max(self.clock.speed, 1e-6)
         decision = self.failsafe.step(SafetyInputs(t, link_age, per.detection_age_s(t), have_est,
-                                                   st.battery_remaining_pct, tuple(lost), len(nbs)))
+                                                   st.battery_remaining_pct, tuple(lost), len(nbs),
+                                                   self.ground_age_s()))
         for line in decision.events:
             log.log(logging.INFO if decision.mode is Mode.TRACK else logging.WARNING, "%s", line)
         self.decision = decision
@@ -437,6 +482,7 @@ class VehicleAgent:
             return
         pitch = pose[1]
         uv = per.fresh_uv(t, self.dt_s)
+        self.sees_target = uv is not None
         tq = ukf.pos_ned_m if have_est else None
         tv = ukf.vel_ned_m_s if have_est else None
         mode = decision.mode
@@ -508,7 +554,7 @@ class VehicleAgent:
                   else mavlink2.MAV_STATE_ACTIVE)
         own = OwnState(pos, vel, yaw, ukf.pos_ned_m if have else None, ukf.vel_ned_m_s if have else None,
                        ukf.P_pv if have else None, sees, PHASE_CODES[self.phase], status, ray)
-        self.bus.publish(own, int(t * 1000))
+        self.bus.publish(own, int(t * 1000), status_period_s=math.inf)  # status: the report loop
 
 
 def _first_error(group: BaseExceptionGroup) -> BaseException:
@@ -517,6 +563,10 @@ def _first_error(group: BaseExceptionGroup) -> BaseException:
     while isinstance(exc, BaseExceptionGroup):
         exc = exc.exceptions[0]
     return exc
+
+
+def _round(x: float | None, nd: int = 1) -> float | None:
+    return None if x is None else round(x, nd)
 
 
 def _r(a, nd: int = 2) -> list[float]:

@@ -79,6 +79,8 @@ def add_mission_subcommands(subparsers) -> argparse.ArgumentParser:
     start.add_argument("--log-dir", default=None, help="per-step logs directory (overrides log_dir)")
     start.add_argument("--bus-port", type=int, default=None, help="swarm bus UDP port (overrides bus.port)")
     start.add_argument("--bus-group", default=None, help="swarm bus multicast group (overrides bus.group)")
+    start.add_argument("--bus-interface", default=None, metavar="ADDR",
+                       help="this machine's address on the bus network (overrides bus.interface)")
     start.add_argument("--link", choices=("pymavlink", "mavsdk"), default=None,
                        help="vehicle link backend (overrides link; default pymavlink)")
     start.add_argument("--bus-key-file", default=None,
@@ -126,8 +128,11 @@ def load_mission_config(args: argparse.Namespace) -> MissionConfig:
     if getattr(args, "link_signing", None):
         data["link_signing"] = args.link_signing
     key_file, key_env = getattr(args, "bus_key_file", None), getattr(args, "bus_key_env", None)
-    if args.bus_port is not None or args.bus_group is not None or key_file or key_env:
+    iface = getattr(args, "bus_interface", None)
+    if args.bus_port is not None or args.bus_group is not None or key_file or key_env or iface:
         bus = dict(data.get("bus") or {})
+        if iface:
+            bus["interface"] = iface
         if args.bus_port is not None:
             bus["port"] = args.bus_port
         if args.bus_group is not None:
@@ -151,7 +156,8 @@ def _child_argv(args: argparse.Namespace) -> list[str]:
     else:
         argv += ["--vehicles", str(args.vehicles), "--base-port", str(args.base_port), "--host", args.host]
     for flag, val in (("--log-dir", args.log_dir), ("--bus-port", args.bus_port),
-                      ("--bus-group", args.bus_group), ("--name", args.name), ("--link", args.link),
+                      ("--bus-group", args.bus_group), ("--bus-interface", args.bus_interface),
+                      ("--name", args.name), ("--link", args.link),
                       ("--runtime-dir", args.runtime_dir), ("--bus-key-file", args.bus_key_file),
                       ("--bus-key-env", args.bus_key_env), ("--link-signing", args.link_signing)):
         if val is not None:
@@ -172,16 +178,21 @@ def _start(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     if args.detach:
         return _start_detached(args, cfg, paths)
+    return run_foreground(cfg, args.name, paths, _err)
+
+
+def run_foreground(cfg: MissionConfig, name: str, paths: MissionPaths, err) -> int:
+    """Fly ``cfg`` in this process until it ends (SIGINT / SIGTERM = stop); the exit code."""
     from swarm_ctl.agent.mission import Mission
 
-    mission = Mission(cfg, name=args.name, runtime=str(paths.dir))
+    mission = Mission(cfg, name=name, runtime=str(paths.dir))
     try:
         rc = run_event_loop(mission.run())
     except MissionRunning as exc:
-        _err(str(exc))
+        err(str(exc))
         return EXIT_RUNNING
     if rc != EXIT_OK:
-        _err(f"mission failed: {mission.result_reason}")
+        err(f"mission failed: {mission.result_reason}")
     return rc
 
 

@@ -4,6 +4,8 @@ Lifecycle (:meth:`VehicleAgent.run`, one ``asyncio.TaskGroup`` per vehicle — a
 cancels its siblings, and :meth:`run` raises the first error)::
 
     connect (link up, HEARTBEAT + local position + home; deadline deadlines.connect_s + position_s)
+      → start: ground — wait for the ground's MAV_CMD_MISSION_START (phase waiting; an armed,
+        airborne vehicle with accept_airborne is taken over at once)
       → takeoff_mode offboard (default): stream setpoints → arm → OFFBOARD on the ground (retried
         with backoff, confirmed from HEARTBEAT by the link) → straight climb to takeoff_handover_m
       → takeoff_mode navigator: arm → NAV_TAKEOFF → at takeoff_handover_m stream setpoints for
@@ -54,6 +56,7 @@ class Phase(enum.Enum):
     HOLDING = "holding"
     RTL = "rtl"
     FAILED = "failed"
+    WAITING = "waiting"  # for the ground's start (last: the codes on the bus stay those of before)
 
 
 #: HEARTBEAT.custom_mode on the swarm bus = index of the phase.
@@ -81,7 +84,9 @@ class Flight:
 
     ``control_loop`` starts the setpoint stream (the agent's control loop, run as a task of the
     agent's TaskGroup); ``decision`` gives the failsafe machine's latest decision (its end action
-    wins over ``end_action``); ``stop`` is the agent's stop event.
+    wins over ``end_action``); ``stop`` is the agent's stop event. ``start``: set = fly (None: at
+    once); the agent sets it on the ground's MISSION_START. :meth:`redirect` changes the end action
+    while it runs (a ground land / RTL / hold during the end action).
     """
 
     def __init__(self, cfg: MissionConfig, link: VehicleLink, clock: VehicleClock, name: str,
@@ -98,6 +103,22 @@ class Flight:
         self._stop = stop
         self._control_loop = control_loop
         self._decision = decision
+        self.start: asyncio.Event | None = None
+        #: the end action being flown (None before the end)
+        self.end_action: str | None = None
+        self._redirect: str | None = None
+        self._redirected = asyncio.Event()
+
+    @property
+    def waiting(self) -> bool:
+        return self.phase is Phase.WAITING
+
+    def redirect(self, action: str) -> None:
+        """End with ``action`` (land / rtl / hold): before the end it replaces the end action, during it
+        the vehicle switches to it (no-op if it is the one being flown)."""
+        if action != self.end_action:
+            self._redirect = action
+            self._redirected.set()
 
     async def failure_end_action(self) -> None:
         """After a failure in flight: best effort to leave OFFBOARD with the end action (bounded)."""
@@ -118,7 +139,18 @@ class Flight:
         stream_t0 = time.monotonic()
         in_offboard = False  # already in OFFBOARD after the take-off
         airborne = bool(st.armed) and st.on_ground is False and (st.altitude_above_home_m or 0.0) > 1.0
-        if airborne and self.cfg.accept_airborne:
+        take_over = airborne and self.cfg.accept_airborne
+        if self.start is not None and not self.start.is_set() and not take_over and not self._stop.is_set():
+            self.phase = Phase.WAITING
+            log.info("%s: ready, waiting for the ground's start (MAV_CMD_MISSION_START)", self.name)
+            await until_stopped(self._stop, self.start.wait())
+            if self._stop.is_set():
+                return await self._end()
+            log.info("%s: start from the ground", self.name)
+            st = self.link.state
+            airborne = bool(st.armed) and st.on_ground is False and (st.altitude_above_home_m or 0.0) > 1.0
+            take_over = airborne and self.cfg.accept_airborne
+        if take_over:
             log.info("%s: already airborne at %.1f m: skipping arm / take-off", self.name,
                      st.altitude_above_home_m)
         elif not self._stop.is_set():
@@ -214,7 +246,8 @@ class Flight:
                 delay = min(delay * 2, 2.0)
 
     async def _end(self) -> None:
-        """Leave OFFBOARD with the end action and wait until landed + disarmed (or holding)."""
+        """Leave OFFBOARD with the end action and wait until landed + disarmed (or holding); a
+        :meth:`redirect` meanwhile switches to the new action (inside the same ``deadlines.stop_s``)."""
         decision = self._decision()
         action = self.cfg.end_action
         if decision.mode is Mode.END and decision.end_action:
@@ -227,22 +260,33 @@ class Flight:
             log.info("%s: not armed: nothing to do", self.name)
             return
         timeout = self.cfg.deadlines.stop_s
-        log.info("%s: leaving OFFBOARD: %s", self.name, action)
-        try:
-            if action == "hold":
-                await self.link.hold()
-                self.phase = Phase.HOLDING
-                self.end_result = "holding"
-                return
-            if action == "rtl":
-                self.phase = Phase.RTL
-                await self.link.return_to_launch()
-            else:
-                await self.link.land()
-            await self.link.wait_for(lambda s: s.armed is False and s.on_ground is not False, timeout,
-                                     "landed and disarmed")
-        except (CommandError, LinkTimeout) as exc:
-            raise AgentError(f"{self.name}: end action {action} did not complete: {exc}") from None
+        deadline = time.monotonic() + timeout
+        while True:
+            if self._redirect is not None:  # a ground command chose the action
+                action, self._redirect = self._redirect, None
+            self.end_action = action
+            self._redirected.clear()
+            log.info("%s: leaving OFFBOARD: %s", self.name, action)
+            try:
+                if action == "hold":
+                    await self.link.hold()
+                    self.phase = Phase.HOLDING
+                    self.end_result = "holding"
+                    return
+                if action == "rtl":
+                    self.phase = Phase.RTL
+                    await self.link.return_to_launch()
+                else:
+                    self.phase = Phase.STOPPING
+                    await self.link.land()
+                landed = await until_stopped(self._redirected, self.link.wait_for(
+                    lambda s: s.armed is False and s.on_ground is not False,
+                    max(0.1, deadline - time.monotonic()), "landed and disarmed"))
+            except (CommandError, LinkTimeout) as exc:
+                raise AgentError(f"{self.name}: end action {action} did not complete: {exc}") from None
+            if landed is not None:
+                break
+            log.info("%s: end action changed to %s", self.name, self._redirect)
         self.phase = Phase.LANDED
         self.end_result = "landed"
         log.info("%s: landed and disarmed", self.name)

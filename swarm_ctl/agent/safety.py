@@ -193,6 +193,7 @@ class SafetyInputs:
     battery_pct: float | None = None
     lost_neighbours: tuple[int, ...] = ()
     neighbours: int = 0
+    ground_age_s: float | None = None   # since a ground station was last heard; None = never heard
 
 
 @dataclass(frozen=True, slots=True)
@@ -208,9 +209,10 @@ class FailsafeMachine:
     """Pure failsafe state machine; :meth:`step` returns the decision and the event lines.
 
     Priority: low battery (latched, END with ``low_battery_action``) > link lost > link lost for
-    ``link_lost_abort_s`` (END, ``end_action``) > neighbour lost (hold, if configured, until a
-    neighbour is heard again or ``target_lost_s`` passes) > target lost for ``target_lost_end_s``
-    (END, ``end_action``) > target lost (hold / orbit) > search > track.
+    ``link_lost_abort_s`` (END, ``end_action``) > ground lost for ``ground_lost_s`` once heard (END,
+    ``ground_lost_action`` or ``end_action``; off by default: the mission flies on) > neighbour lost
+    (hold, if configured, until a neighbour is heard again or ``target_lost_s`` passes) > target
+    lost for ``target_lost_end_s`` (END, ``end_action``) > target lost (hold / orbit) > search > track.
     """
 
     cfg: FailsafeConfig
@@ -267,6 +269,13 @@ class FailsafeMachine:
         if self._link_lost_since is not None:
             self._event(events, f"vehicle link back after {x.t_s - self._link_lost_since:.1f} s")
             self._link_lost_since = None
+        if ground_lost(self.cfg, x.ground_age_s):
+            action = self.cfg.ground_lost_action or self.end_action
+            self._event(events, f"ground lost (silent for {x.ground_age_s:.1f} s > "
+                                f"{self.cfg.ground_lost_s:g} s) -> {action}")
+            self._latched = Decision(Mode.END, action, "ground lost", tuple(events))
+            self.mode = Mode.END
+            return self._latched
         if x.t_s < self._neighbour_hold_until:
             return self._set(Mode.NEIGHBOUR_HOLD, events, "neighbour lost")
         if not x.have_estimate or x.detection_age_s is None:
@@ -296,6 +305,12 @@ class FailsafeMachine:
             elif mode is Mode.NEIGHBOUR_HOLD:
                 self._event(events, "holding after neighbour loss")
         return Decision(mode, None, reason, tuple(events))
+
+
+def ground_lost(cfg: FailsafeConfig, ground_age_s: float | None) -> bool:
+    """The ground counts as lost once heard and then silent for more than ``failsafe.ground_lost_s``
+    (never with ``ground_lost_s`` null, the default, nor before a ground was heard)."""
+    return cfg.ground_lost_s is not None and ground_age_s is not None and ground_age_s > cfg.ground_lost_s
 
 
 def orbit_velocity(pos_ned_m, centre_ned_m, radius_m: float, speed_m_s: float,

@@ -6,7 +6,9 @@ sees them, frames that are unsigned, signed with another key or altered, on the 
 outside the replay window, or not newer than the newest accepted from that sender
 (:class:`swarm_ctl.wire.signing.SignatureCheck`); each rejection is counted by reason
 (:meth:`BusHub.security_report`, shown by ``mission status``) and logged at most once per reason
-per 10 s. Garbage is counted in both modes.
+per 10 s. Garbage is counted in both modes. Rejected ground commands (COMMAND_LONG) are also counted
+on their own, and every sender whose frames were rejected is listed by system id with its reasons
+(``refused_systems``: a drone or a ground station with a foreign key shows up there).
 
 Transport: UDP multicast on the loopback interface by default (group/port configurable), or UDP
 broadcast (bound to the broadcast address, not to every interface). The hub hands every accepted
@@ -34,6 +36,8 @@ from swarm_ctl.wire.signing import SignatureCheck, key_id, load_key
 log = logging.getLogger(__name__)
 
 BUS_RCVBUF_BYTES = 1 << 20
+#: senders listed in ``refused_systems`` at most (bounded memory against forged system ids)
+MAX_REFUSED_SYSTEMS = 64
 
 
 def _open_socket(cfg: SwarmBusConfig) -> socket.socket:
@@ -104,6 +108,10 @@ class BusHub:
         self.bytes_out = 0
         self._t0 = time.monotonic()
         self.rejected: Counter[str] = Counter()
+        #: rejected COMMAND_LONG frames (ground commands) by reason
+        self.rejected_commands: Counter[str] = Counter()
+        #: system id -> rejections by reason, of every sender whose frames were rejected
+        self.refused_systems: dict[int, Counter[str]] = {}
         self.last_rejected: dict[str, object] | None = None
         self._rejectlog = RateLimitedLog(log, 10.0)
         self._parser = mavlink2.MAVLink(None)
@@ -149,6 +157,12 @@ class BusHub:
 
     def _reject(self, reason: str, addr, msg: mavlink2.MAVLink_message | None) -> None:
         self.rejected[reason] += 1
+        if msg is not None:
+            if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_COMMAND_LONG:
+                self.rejected_commands[reason] += 1
+            sid = msg.get_srcSystem()
+            if sid in self.refused_systems or len(self.refused_systems) < MAX_REFUSED_SYSTEMS:
+                self.refused_systems.setdefault(sid, Counter())[reason] += 1
         who = "" if msg is None else \
             f" {msg.get_type()} from system {msg.get_srcSystem()}/{msg.get_srcComponent()}"
         src = f"{addr[0]}:{addr[1]}" if addr else "?"
@@ -189,6 +203,10 @@ class BusHub:
                 "replay_window_s": self.cfg.signing.replay_window_s if self.signed else None,
                 "accepted": self.accepted, "rejected": sum(self.rejected.values()),
                 "rejected_by_reason": dict(sorted(self.rejected.items())),
+                "rejected_commands": sum(self.rejected_commands.values()),
+                "rejected_commands_by_reason": dict(sorted(self.rejected_commands.items())),
+                "refused_systems": {str(sid): dict(sorted(c.items()))
+                                    for sid, c in sorted(self.refused_systems.items())},
                 "last_rejected": self.last_rejected, **self.traffic()}
 
     def traffic(self) -> dict[str, float]:

@@ -5,9 +5,10 @@ plus those.
 
 from __future__ import annotations
 
+import ipaddress
 from typing import Any, Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from swarm_ctl.config.base import Section
 from swarm_ctl.config.core import CameraConfig, ControlConfig, CoreConfig, EstimatorConfig, SwarmConfig
@@ -77,6 +78,11 @@ class FailsafeConfig(Section):
         "continue", description="continue (the swarm term re-spaces the others) or hold")
     low_battery_pct: float = Field(20.0, ge=0, le=100, description="battery remaining below this -> action")
     low_battery_action: FailsafeAction = Field("rtl", description="action on low battery")
+    ground_lost_s: float | None = Field(
+        None, gt=0, description="once a ground station was heard on the bus (its HEARTBEAT or a command), "
+        "silence this long -> ground_lost_action; null (default): keep flying the mission without a ground")
+    ground_lost_action: FailsafeAction | None = Field(
+        None, description="action when the ground is lost (null: the mission's end_action)")
 
     @model_validator(mode="after")
     def _check(self) -> FailsafeConfig:
@@ -156,6 +162,34 @@ class SwarmBusConfig(Section):
     stale_after_s: float | None = Field(None, gt=0, description="default: failsafe.neighbour_lost_s")
     component_id: int = Field(191, ge=1, le=255, description="source component of bus messages")
     signing: BusSigningConfig = BusSigningConfig()
+    allow_unsigned: bool = Field(
+        False, validate_default=True,
+        description="run the bus unsigned on an interface other than loopback (refused unless true)")
+
+    @field_validator("allow_unsigned")
+    @classmethod
+    def _secure_off_loopback(cls, allow: bool, info: ValidationInfo) -> bool:
+        """Off loopback an unsigned bus lets anyone on that network steer the swarm: refused unless
+        the mission file says ``allow_unsigned: true``."""
+        d = info.data
+        signing = d.get("signing")
+        if allow or signing is None or signing.enabled:
+            return allow
+        where = d.get("interface") if d.get("mode") == "multicast" else d.get("broadcast_address")
+        if where is None or _is_loopback(where):
+            return allow
+        raise ValueError(f"the bus is on {where} (not loopback) and unsigned: anyone on that network "
+                         "could steer the swarm. Name the mission key (bus.signing.key_file or key_env; "
+                         "`swarm-ctl keygen PATH` writes one), or set bus.allow_unsigned: true")
+
+
+def _is_loopback(address: str) -> bool:
+    """A loopback address (127.0.0.0/8, ::1); anything else — a NIC's address, 0.0.0.0, a broadcast
+    address of a LAN, an unparsable string — counts as off loopback."""
+    try:
+        return ipaddress.ip_address(address).is_loopback
+    except ValueError:
+        return False
 
 
 class DetectionConfig(Section):
@@ -231,6 +265,10 @@ class MissionConfig(CoreConfig):
         "off", description="sign the vehicle links (SETUP_SIGNING with a key derived from the mission key) "
                            "and refuse a vehicle that does not sign; needs bus.signing")
     accept_airborne: bool = Field(True, description="an already-flying vehicle skips arm/take-off")
+    start: Literal["immediate", "ground"] | None = Field(
+        None, description="immediate: fly as soon as the vehicle is ready; ground: connect, report on the "
+        "bus and wait for a ground station's MAV_CMD_MISSION_START (an armed, airborne vehicle is taken "
+        "over at once). null: the command's default (`mission start` immediate, `agent run` ground)")
     takeoff_prestream: bool = Field(
         True, description="stream setpoints (run the control loop) from the take-off command on, so that "
         "OFFBOARD is requested as soon as takeoff_handover_m is reached instead of streaming "
