@@ -99,6 +99,10 @@ class GroundStation:
             return
         decode_into(self.reports, m, time.monotonic())
 
+    def acks(self, action: str) -> dict[int, int]:
+        """The latest COMMAND_ACK result of ``action``'s command per system id (what came so far)."""
+        return dict(self._acks.get(command_message(action, 0, 0).command, {}))
+
     def heard(self) -> dict[int, AgentReport]:
         """The agents heard (their HEARTBEAT), by system id."""
         return {sid: r for sid, r in self.reports.items() if r.heartbeat_t_s is not None}
