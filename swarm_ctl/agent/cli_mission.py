@@ -171,6 +171,7 @@ def _child_argv(args: argparse.Namespace) -> list[str]:
 def _start(args: argparse.Namespace) -> int:
     try:
         cfg = load_mission_config(args)
+        cfg.check_one_process()
         load_key(cfg.bus.signing.key_file, cfg.bus.signing.key_env)  # fail now (exit 2), not in flight
         paths = MissionPaths(runtime_dir(cfg.runtime_dir), args.name)
     except (ConfigError, MissionError) as exc:

@@ -41,6 +41,7 @@ class Mission:
 
     def __init__(self, cfg: MissionConfig, *, name: str = "default", runtime: str | None = None,
                  handle_signals: bool = True, agent_kwargs: dict[str, Any] | None = None) -> None:
+        cfg.check_one_process()
         self.cfg = cfg
         self.name = name
         self.paths = MissionPaths(runtime_dir(runtime or cfg.runtime_dir), name)

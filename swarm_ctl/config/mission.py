@@ -304,11 +304,18 @@ class MissionConfig(CoreConfig):
         dup = sorted({i for i in ids if ids.count(i) > 1})
         if dup:
             raise ValueError(f"duplicate system_id {dup}")
-        urls = [v.url for v in vehicles]
-        dup_u = sorted({u for u in urls if urls.count(u) > 1})
-        if dup_u:
-            raise ValueError(f"duplicate url {dup_u}")
         return vehicles
+
+    def check_one_process(self) -> None:
+        """The vehicles flown by one process need distinct endpoints (one process cannot open one
+        endpoint twice). A field mission file may give every drone the same URL (each companion
+        computer's own serial port), flown one vehicle per machine by ``swarm-ctl agent run``."""
+        urls = [v.url for v in self.vehicles]
+        dup = sorted({u for u in urls if urls.count(u) > 1})
+        if dup:
+            raise ConfigError("vehicles", f"duplicate url {dup}: one process cannot open an endpoint "
+                                          "twice (on separate companion computers run `swarm-ctl agent run "
+                                          "--vehicle N`)")
 
     @model_validator(mode="after")
     def _check_mission(self) -> MissionConfig:

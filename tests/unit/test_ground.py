@@ -202,3 +202,33 @@ def test_views_say_which_vehicle_did_not_answer_or_was_not_heard():
     assert lines[1] == "vehicle 2   NOT HEARD (no agent report on the bus)"
     assert lines[2].endswith("not in the mission file")
     assert lines[3].startswith("ground bus signed (key id abcd1234)")
+
+
+def test_one_process_refuses_one_endpoint_twice_but_a_field_file_may_repeat_it():
+    same = [{"url": "serial:///dev/ttyAMA0:921600", "system_id": i} for i in (1, 2)]
+    cfg = validate(MissionConfig, {"vehicles": same})  # a field file: one vehicle per companion computer
+    with pytest.raises(ConfigError, match=r"vehicles: duplicate url \['serial:///dev/ttyAMA0:921600'\]"):
+        cfg.check_one_process()
+    one_vehicle_config(cfg, 2, None, "m.yaml").check_one_process()
+
+
+def test_the_systemd_unit_runs_the_agent_service_and_restarts_only_on_failure():
+    import configparser
+    import shlex
+    from pathlib import Path
+
+    from swarm_ctl.cli import build_parser
+
+    unit = Path(__file__).resolve().parents[2] / "configs/systemd/swarm-ctl-agent@.service"
+    ini = configparser.ConfigParser(strict=False, interpolation=None)
+    ini.optionxform = str
+    ini.read_string(unit.read_text())
+    svc = ini["Service"]
+    assert svc["Type"] == "simple" and svc["Restart"] == "on-failure" and svc["KillSignal"] == "SIGTERM"
+    assert set(svc["RestartPreventExitStatus"].split()) == {"2", "3"}  # bad config, endpoint taken
+    assert "mission.key" in ini["Unit"]["AssertPathExists"]
+    argv = shlex.split(svc["ExecStart"].replace("%i", "2"))
+    assert argv[0].endswith("/swarm-ctl")
+    args = build_parser().parse_args(argv[1:])
+    assert (args.command, args.agent_command, args.vehicle) == ("agent", "run", 2)
+    assert int(svc["TimeoutStopSec"]) > MissionConfig.model_fields["deadlines"].default.stop_s
