@@ -148,8 +148,9 @@ async def _fly_from_the_ground(cfg, rt, procs):
     bus = mission.bus.model_copy(update={"signing": mission.bus.signing.model_copy(
         update={"key_file": str(cfg.parent / mission.bus.signing.key_file)})})
     async with _Silent(bus) as station:
-        await _until(station, lambda v: all(v[k].get("phase") == "waiting" for k in "12"), 40,
-                     "both agents waiting for the start")
+        st = await _until(station, lambda v: all(v[k].get("phase") == "waiting" and v[k]["link"] == "ok"
+                                                 for k in "12"), 40, "both waiting, their vehicles heard")
+        assert not st["vehicles"]["1"]["armed"] and st["vehicles"]["1"]["flight_mode"] != "OFFBOARD"
         rc, out, _ = await _cli("ground", "status", "--config", str(cfg))
         assert rc == 1 and "vehicle 3   NOT HEARD" in out, out  # vehicle 3 has no agent
         assert out.count("waiting for start") == 2 and "ground bus signed (key id" in out
