@@ -139,7 +139,10 @@ class VehicleAgent:
             if self.flight.start is not None:
                 self.flight.start.set()
         elif effect == "end":
-            self.request_stop("ground stop")
+            if self._stop.is_set():
+                self.flight.release()  # holding for the ground: the agent ends, PX4 holds on
+            else:
+                self.request_stop("ground stop")
         else:  # land / rtl / hold now
             self.flight.redirect(effect)
             self.request_stop(f"ground {effect}")
@@ -151,6 +154,8 @@ class VehicleAgent:
             self._stop_reason = reason
             self._stop.set()
             self._trigger.set()
+        elif not reason.startswith("ground"):
+            self.flight.release()  # a stop requested again ends a ground hold's wait
 
     def _trigger_tick(self) -> None:
         self._trigger.set()

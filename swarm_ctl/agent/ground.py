@@ -9,9 +9,12 @@ start                      waiting / connecting / init            ACCEPTED, fly 
 start                      already flying                         ACCEPTED, nothing (idempotent)
 start                      ending / ended / failed                DENIED
 stop                       any, not failed                        ACCEPTED, end with ``end_action``
-                                                                  (nothing if already ending)
+                                                                  (nothing if already ending; holding
+                                                                  for the ground: the agent ends)
 land / rtl / hold          not failed                             ACCEPTED, end with that action now — or,
-                                                                  during the end action, switch to it
+                                                                  during the end action, switch to it;
+                                                                  after a ground hold the agent stays
+                                                                  in HOLD for the next command
 rtl / hold                 landed                                 DENIED (on the ground)
 any                        failed                                 DENIED
 DO_PAUSE_CONTINUE(1), …    any                                    UNSUPPORTED
@@ -68,7 +71,9 @@ def respond(action: str | None, phase: Phase, stopping: bool) -> tuple[int, str 
             return DENIED, None
         return ACCEPTED, ("start" if phase in _BEFORE_FLIGHT else None)
     if action == "stop":
-        return ACCEPTED, (None if stopping or phase in _ENDED else "end")
+        if phase is Phase.HOLDING:  # holding for the ground: the stop ends the agent (PX4 holds on)
+            return ACCEPTED, "end"
+        return ACCEPTED, (None if stopping or phase is Phase.LANDED else "end")
     if phase is Phase.LANDED and action != "land":
         return DENIED, None
     return ACCEPTED, action

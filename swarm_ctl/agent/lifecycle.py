@@ -86,7 +86,8 @@ class Flight:
     agent's TaskGroup); ``decision`` gives the failsafe machine's latest decision (its end action
     wins over ``end_action``); ``stop`` is the agent's stop event. ``start``: set = fly (None: at
     once); the agent sets it on the ground's MISSION_START. :meth:`redirect` changes the end action
-    while it runs (a ground land / RTL / hold during the end action).
+    while it runs (a ground land / RTL / hold during the end action); after a hold the ground asked
+    for, the flight waits in HOLD for a ground land / RTL or :meth:`release` (a stop requested again).
     """
 
     def __init__(self, cfg: MissionConfig, link: VehicleLink, clock: VehicleClock, name: str,
@@ -108,6 +109,9 @@ class Flight:
         self.end_action: str | None = None
         self._redirect: str | None = None
         self._redirected = asyncio.Event()
+        #: a hold the ground asked for keeps the agent (and its ground commands) until released
+        self._hold_from_ground = False
+        self._release = asyncio.Event()
 
     @property
     def waiting(self) -> bool:
@@ -116,9 +120,15 @@ class Flight:
     def redirect(self, action: str) -> None:
         """End with ``action`` (land / rtl / hold): before the end it replaces the end action, during it
         the vehicle switches to it (no-op if it is the one being flown)."""
+        if action == "hold":
+            self._hold_from_ground = True
         if action != self.end_action:
             self._redirect = action
             self._redirected.set()
+
+    def release(self) -> None:
+        """End a ground hold's wait (a stop requested again: SIGTERM, ``mission stop``)."""
+        self._release.set()
 
     async def failure_end_action(self) -> None:
         """After a failure in flight: best effort to leave OFFBOARD with the end action (bounded)."""
@@ -131,6 +141,12 @@ class Flight:
         except (SwarmCtlError, TimeoutError, OSError) as exc:
             log.error("%s: end action after the failure did not complete: %s", self.name, exc)
 
+    def _take_over(self, st) -> bool:
+        """An armed vehicle in the air that ``accept_airborne`` takes as it is (no arm / take-off, and
+        no wait for the ground's start: a restarted agent takes its flying vehicle back at once)."""
+        airborne = bool(st.armed) and st.on_ground is False and (st.altitude_above_home_m or 0.0) > 1.0
+        return airborne and self.cfg.accept_airborne
+
     async def fly(self, tg: asyncio.TaskGroup) -> None:
         d = self.cfg.deadlines
         alt = self.cfg.mission_altitude_m
@@ -138,8 +154,7 @@ class Flight:
         control: asyncio.Task | None = None
         stream_t0 = time.monotonic()
         in_offboard = False  # already in OFFBOARD after the take-off
-        airborne = bool(st.armed) and st.on_ground is False and (st.altitude_above_home_m or 0.0) > 1.0
-        take_over = airborne and self.cfg.accept_airborne
+        take_over = self._take_over(st)
         if self.start is not None and not self.start.is_set() and not take_over and not self._stop.is_set():
             self.phase = Phase.WAITING
             log.info("%s: ready, waiting for the ground's start (MAV_CMD_MISSION_START)", self.name)
@@ -148,8 +163,7 @@ class Flight:
                 return await self._end()
             log.info("%s: start from the ground", self.name)
             st = self.link.state
-            airborne = bool(st.armed) and st.on_ground is False and (st.altitude_above_home_m or 0.0) > 1.0
-            take_over = airborne and self.cfg.accept_airborne
+            take_over = self._take_over(st)
         if take_over:
             log.info("%s: already airborne at %.1f m: skipping arm / take-off", self.name,
                      st.altitude_above_home_m)
@@ -272,7 +286,14 @@ class Flight:
                     await self.link.hold()
                     self.phase = Phase.HOLDING
                     self.end_result = "holding"
-                    return
+                    if not self._hold_from_ground:
+                        return
+                    # the ground's hold: stay, a ground land / RTL flies on, a stop request ends it
+                    log.info("%s: holding for the ground (land / rtl from the ground, or stop)", self.name)
+                    if await until_stopped(self._release, self._redirected.wait()) is None:
+                        return
+                    self.end_result = None
+                    continue
                 if action == "rtl":
                     self.phase = Phase.RTL
                     await self.link.return_to_launch()

@@ -202,8 +202,9 @@ class _Silent:
 
 
 def test_agent_service_sigterm_while_waiting_ends_cleanly_and_refuses_bad_input(tmp_path):
-    """SIGTERM (systemctl stop) on a waiting service: exit 0, nothing flown. A system id the mission
-    does not list, an unsigned bus off loopback: exit 2 naming the field."""
+    """`ground watch` (status lines, its heartbeat heard by the agent); SIGTERM (systemctl stop) on a
+    waiting service: exit 0, nothing flown. A system id the mission does not list, an unsigned bus
+    off loopback: exit 2 naming the field."""
     ports = free_udp_ports(1)
     rt = tmp_path / "rt"
     scen = write_scenario(tmp_path / "scen.yaml", n=1, start_state="ground", altitude_m=6.0)
@@ -220,6 +221,15 @@ def test_agent_service_sigterm_while_waiting_ends_cleanly_and_refuses_bad_input(
         proc = _agent(cfg, 1, rt, log)
         try:
             _wait_status(cfg, lambda s: s["vehicles"]["1"].get("phase") == "waiting", 40, "waiting")
+            # `ground watch`: the status every period, and its heartbeat reaches the agent
+            w = _swarm("ground", "watch", "--config", str(cfg), "--period-s", "1", "--duration-s", "2.5",
+                       "--json")
+            lines = [json.loads(x) for x in w.stdout.splitlines()]
+            assert w.returncode == 0 and len(lines) >= 2, w.stdout + w.stderr
+            assert lines[-1]["vehicles"]["1"]["phase"] == "waiting"
+            local = json.loads(_swarm("mission", "status", "--json", "--name", "agent1", "--runtime-dir",
+                                      str(rt)).stdout)["vehicles"][0]["ground"]
+            assert local["heard_s_ago"] is not None and local["heard_s_ago"] < 10 and not local["lost"]
             proc.send_signal(signal.SIGTERM)
             assert proc.wait(timeout=30) == 0
         finally:

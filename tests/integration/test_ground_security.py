@@ -1,7 +1,7 @@
 """Issue 21: ground commands over the signed bus against a real agent on the emulator — unsigned,
 foreign-key and replayed commands rejected and counted (visible to the ground), a drone with a
-foreign key refused and reported, the ground going silent (ground_lost_s → its action), and a ground
-command changing the end action while it runs."""
+foreign key refused and reported, the ground going silent (ground_lost_s → its action), and the
+ground's commands changing the end action while it runs (hold, then land)."""
 
 import asyncio
 import socket
@@ -9,7 +9,7 @@ import socket
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from swarm_ctl.agent.lifecycle import Phase
+from swarm_ctl.agent.lifecycle import PHASE_CODES, Phase
 from swarm_ctl.agent.mission import Mission
 from swarm_ctl.agent.safety import Mode
 from swarm_ctl.bus.ground import GROUND_COMPONENT_ID, command_message
@@ -96,14 +96,51 @@ async def test_bad_ground_commands_are_counted_then_ground_lost_lands_and_hold_o
             await wait_until(lambda: any("ground lost" in e for e in agent.failsafe.history), 10, "lost")
             assert agent.decision.end_action == "land"
             await wait_until(lambda: agent.link.state.mode_name == "LAND", 10, "PX4 landing")
-            # a ground command during the end action changes it: hold now
+            # a ground command during the end action changes it: hold now; the agent stays for the
+            # ground's next command, land
             out = await station.command("hold", [1], timeout_s=3.0)
             assert out[1].result == mavlink2.MAV_RESULT_ACCEPTED
+            await wait_until(lambda: agent.phase is Phase.HOLDING and agent.link.state.mode_name == "HOLD",
+                             10, "PX4 holding")
+            await wait_until(lambda: station.reports[1].phase_code == PHASE_CODES[Phase.HOLDING], 5,
+                             "the ground sees it holding")
+            assert not run.done() and agent.link.state.armed
+            out = await station.command("land", [1], timeout_s=3.0)
+            assert out[1].result == mavlink2.MAV_RESULT_ACCEPTED
             assert await asyncio.wait_for(run, 30) == 0
-            assert agent.end_result == "holding" and agent.link.state.mode_name == "HOLD"
+            assert agent.end_result == "landed" and agent.link.state.armed is False
         finally:
             tx.close()
             await station.close()
             if not run.done():
                 mission.request_stop("test cleanup")
                 await asyncio.wait_for(run, 60)
+
+
+@run_async(60)
+async def test_start_ground_takes_an_airborne_vehicle_over_without_waiting(tmp_path):
+    """A restarted agent (its vehicle armed and flying) does not wait for the ground's start: it takes
+    the vehicle back at once (accept_airborne); the ground sees it tracking."""
+    ports = free_udp_ports(1)
+    scen = write_scenario(tmp_path / "scen.yaml", n=1, start_state="airborne_hold", altitude_m=6.0)
+    cfg_path = mission_yaml(tmp_path / "m.yaml", ports, log_dir=tmp_path / "logs",
+                            bus_port=free_udp_ports(1)[0], altitude_m=6.0, extra="start: ground\n")
+    cfg = load_yaml(cfg_path, MissionConfig)
+    with emulator(scen, ports[0], 1):
+        mission = Mission(cfg, name="a", runtime=str(tmp_path / "rt"), handle_signals=False,
+                          agent_kwargs={"step_log": False})
+        run = asyncio.create_task(mission.run())
+        agent = mission.agents[0]
+        station = await GroundStation(cfg.bus).open(heartbeat=False)
+        try:
+            phases = []
+            await wait_until(lambda: phases.append(agent.phase) or agent.phase is Phase.TRACKING, 40,
+                             "tracking")
+            assert Phase.WAITING not in phases and Phase.ARMING not in phases
+            await wait_until(lambda: station.reports.get(1) is not None
+                             and station.reports[1].phase_code == PHASE_CODES[Phase.TRACKING], 5, "reported")
+            assert not station.acks("start") and not agent.ground.handled
+        finally:
+            await station.close()
+            mission.request_stop("test end")
+            assert await asyncio.wait_for(run, 40) == 0

@@ -109,6 +109,8 @@ def test_agent_report_unknowns_and_flags():
     ("stop", Phase.TRACKING, False, (ACCEPTED, "end")),
     ("stop", Phase.WAITING, False, (ACCEPTED, "end")),
     ("stop", Phase.STOPPING, True, (ACCEPTED, None)),
+    ("stop", Phase.HOLDING, True, (ACCEPTED, "end")),          # holding for the ground: ends the agent
+    ("land", Phase.HOLDING, True, (ACCEPTED, "land")),
     ("land", Phase.TRACKING, False, (ACCEPTED, "land")),
     ("rtl", Phase.TAKEOFF, False, (ACCEPTED, "rtl")),
     ("hold", Phase.STOPPING, True, (ACCEPTED, "hold")),         # during the end action: switch
