@@ -117,6 +117,7 @@ class BusHub:
         self._parser = mavlink2.MAVLink(None)
         self._parser.robust_parsing = True
         self._transport: asyncio.DatagramTransport | None = None
+        self._opening: asyncio.Future | None = None
 
     @property
     def signed(self) -> bool:
@@ -128,6 +129,19 @@ class BusHub:
         return self.rejected["garbage"]
 
     async def open(self) -> BusHub:
+        """Open the socket once: the agents of a process open their endpoints concurrently, and a
+        second socket on the group would hand every datagram in twice (seen as replays)."""
+        if self._transport is None:
+            if self._opening is None:
+                self._opening = asyncio.ensure_future(self._open())
+            try:
+                await asyncio.shield(self._opening)
+            finally:
+                if self._opening is not None and self._opening.done():
+                    self._opening = None
+        return self
+
+    async def _open(self) -> None:
         if self._transport is None:
             loop = asyncio.get_running_loop()
             sock = _open_socket(self.cfg)
@@ -139,7 +153,6 @@ class BusHub:
                 log.warning("swarm bus %s %s:%d open UNSIGNED: anyone who can send to it can steer the "
                             "swarm (set bus.signing.key_file; `swarm-ctl keygen PATH` writes a key)",
                             self.cfg.mode, *self.dest)
-        return self
 
     def attach(self, bus: BusListener) -> None:
         if bus not in self.buses:

@@ -54,3 +54,31 @@ def test_bus_detects_duplicate_system_id():
             b.close()
 
     asyncio.run(main())
+
+
+def test_agents_opening_one_hub_at_once_share_one_socket():
+    """The agents of a process open their endpoints concurrently: one socket, each datagram in once
+    (a second socket on the group handed every frame in twice, the copy rejected as a replay)."""
+    from swarm_ctl.bus import BusHub
+    from swarm_ctl.wire.signing import generate_key
+
+    async def main():
+        cfg = SwarmBusConfig(port=free_udp_ports(1)[0], group="239.255.145.79")
+        clock = MonotonicClock()
+        hub = BusHub(cfg, key=generate_key())
+        buses = [SwarmBus(cfg, i, 2.0, clock, hub=hub) for i in (1, 2, 3)]
+        await asyncio.gather(*(b.open() for b in buses))
+        buses[0].home = HOME
+        try:
+            buses[0].publish(OwnState(np.zeros(3), np.zeros(3)), 0, status_period_s=float("inf"))  # 1 frame
+            async with asyncio.timeout(3.0):
+                while hub.accepted == 0:
+                    await asyncio.sleep(0.01)
+            await asyncio.sleep(0.2)  # a second socket's copy would arrive meanwhile
+            assert hub.accepted == 1 and sum(hub.rejected.values()) == 0
+        finally:
+            for b in buses:
+                b.close()
+            hub.close()
+
+    asyncio.run(main())
