@@ -29,8 +29,12 @@ Step 1 is :class:`~swarm_ctl.agent.perception.Perception`, 3–4 (before the wir
 phases :mod:`~swarm_ctl.agent.lifecycle`; this module keeps the connect step, the control loop and
 the tick's orchestration, the wire output, the bus publication and the status snapshot.
 
-Why ≈ 520 lines: :class:`VehicleAgent` wires one vehicle's parts together (link, bus, perception,
-control step, failsafes, status); each part is its own module, the flight procedure is ``lifecycle.py``.
+The ground side (commands over the bus, the ground's presence, the 1 Hz status report) is
+:mod:`~swarm_ctl.agent.ground`.
+
+Why ≈ 550 lines: :class:`VehicleAgent` wires one vehicle's parts together (link, bus, perception,
+control step, failsafes, ground, status); each part is its own module, the flight procedure is
+``lifecycle.py``.
 """
 
 from __future__ import annotations
@@ -49,11 +53,11 @@ from pymavlink.dialects.v20 import common as mavlink2
 from swarm_ctl.agent.clock import VehicleClock
 from swarm_ctl.agent.control_step import ControlStep, StepInputs
 from swarm_ctl.agent.detector import FrameHub
-from swarm_ctl.agent.ground import GroundCommands, report_loop, send_report
+from swarm_ctl.agent.ground import AgentGround, report_loop, send_report
 from swarm_ctl.agent.lifecycle import PHASE_CODES, AgentError, Flight, Phase, until_stopped
 from swarm_ctl.agent.mount import CameraMount
 from swarm_ctl.agent.perception import Perception
-from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafeCommand, SafetyInputs, ground_lost
+from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafeCommand, SafetyInputs
 from swarm_ctl.agent.stats import RECENT_WINDOW_S, AgentStats, LoopTiming
 from swarm_ctl.agent.steplog import StepLogger, paper_errors
 from swarm_ctl.bus import BusHub, OwnState, SwarmBus
@@ -127,25 +131,9 @@ class VehicleAgent:
                              lambda: self.decision)
         # the ground (swarm_ctl.bus.ground): commands over the bus, the start, the status report
         self.flight.start = asyncio.Event() if cfg.start == "ground" else None
-        self.ground = GroundCommands(self.name, lambda: (self.phase, self._stop.is_set()), self._on_ground,
-                                     self.bus.send)
-        self.bus.on_command = self.ground.on_command
+        self.ground = AgentGround(self)
         self.sees_target = False
         self._report_task: asyncio.Task | None = None
-
-    def _on_ground(self, effect: str) -> None:
-        """Carry out a ground command's effect (:func:`swarm_ctl.agent.ground.respond`)."""
-        if effect == "start":
-            if self.flight.start is not None:
-                self.flight.start.set()
-        elif effect == "end":
-            if self._stop.is_set():
-                self.flight.release()  # holding for the ground: the agent ends, PX4 holds on
-            else:
-                self.request_stop("ground stop")
-        else:  # land / rtl / hold now
-            self.flight.redirect(effect)
-            self.request_stop(f"ground {effect}")
 
     # ---- public API --------------------------------------------------------------------------
     def request_stop(self, reason: str = "mission stop") -> None:
@@ -195,13 +183,10 @@ class VehicleAgent:
             alive = False
         return alive and self.decision.mode is not Mode.LINK_LOST
 
-    def ground_age_s(self) -> float | None:
-        """Since a ground station was last heard on the bus (wall s); None = never."""
-        heard = self.bus.ground_heard_s
-        return None if heard is None else max(0.0, time.monotonic() - heard)
-
-    def ground_lost(self) -> bool:
-        return ground_lost(self.cfg.failsafe, self.ground_age_s())
+    @property
+    def stopping(self) -> bool:
+        """The stop was requested (the end action follows or runs)."""
+        return self._stop.is_set()
 
     def status(self) -> dict[str, Any]:
         """A JSON-ready snapshot for ``mission status``."""
@@ -226,9 +211,7 @@ class VehicleAgent:
             "failsafe_events": self.failsafe.history[-5:], "error": self.error, "end_result": self.end_result,
             "setpoints": self.stats.setpoints, "detections": self.stats.detections,
             "loop": self.loop_summary(), "wire": self._wire_summary(),
-            "ground": {"start": self.cfg.start or "immediate", "heard_s_ago": _round(self.ground_age_s()),
-                       "lost": self.ground_lost(), "commands": dict(self.ground.handled),
-                       "last_command": self.ground.last},
+            "ground": self.ground.status(),
         }
 
     def _wire_summary(self) -> dict[str, Any] | None:
@@ -470,7 +453,7 @@ class VehicleAgent:
         link_age = st.age_s("pos_ned_m", wall) * max(self.clock.speed, 1e-6)
         decision = self.failsafe.step(SafetyInputs(t, link_age, per.detection_age_s(t), have_est,
                                                    st.battery_remaining_pct, tuple(lost), len(nbs),
-                                                   self.ground_age_s()))
+                                                   self.ground.age_s()))
         for line in decision.events:
             log.log(logging.INFO if decision.mode is Mode.TRACK else logging.WARNING, "%s", line)
         self.decision = decision
@@ -568,10 +551,6 @@ def _first_error(group: BaseExceptionGroup) -> BaseException:
     while isinstance(exc, BaseExceptionGroup):
         exc = exc.exceptions[0]
     return exc
-
-
-def _round(x: float | None, nd: int = 1) -> float | None:
-    return None if x is None else round(x, nd)
 
 
 def _r(a, nd: int = 2) -> list[float]:

@@ -32,6 +32,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import time
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
@@ -39,7 +40,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.agent.lifecycle import PHASE_CODES, Phase
-from swarm_ctl.agent.safety import Mode
+from swarm_ctl.agent.safety import Mode, ground_lost
 from swarm_ctl.bus.ground import ack_message, action_of, result_name
 from swarm_ctl.bus.status import AgentReport, encode_report, report_counters
 from swarm_ctl.errors import LinkError
@@ -108,6 +109,46 @@ class GroundCommands:
             self._apply(effect)
 
 
+class AgentGround:
+    """One agent's ground side: its commands (:class:`GroundCommands`, effects applied to the agent),
+    the ground's presence (``ground_lost_s``), the ``ground`` part of its status."""
+
+    def __init__(self, agent: Any) -> None:
+        self.agent = agent
+        self.commands = GroundCommands(agent.name, lambda: (agent.phase, agent.stopping), self.apply,
+                                       agent.bus.send)
+        agent.bus.on_command = self.commands.on_command
+
+    def apply(self, effect: str) -> None:
+        """Carry out a ground command's effect (:func:`respond`)."""
+        a = self.agent
+        if effect == "start":
+            if a.flight.start is not None:
+                a.flight.start.set()
+        elif effect == "end":
+            if a.stopping:
+                a.flight.release()  # holding for the ground: the agent ends, PX4 holds on
+            else:
+                a.request_stop("ground stop")
+        else:  # land / rtl / hold now
+            a.flight.redirect(effect)
+            a.request_stop(f"ground {effect}")
+
+    def age_s(self) -> float | None:
+        """Since a ground station was last heard on the bus (wall s); None = never."""
+        heard = self.agent.bus.ground_heard_s
+        return None if heard is None else max(0.0, time.monotonic() - heard)
+
+    def lost(self) -> bool:
+        return ground_lost(self.agent.cfg.failsafe, self.age_s())
+
+    def status(self) -> dict[str, Any]:
+        age = self.age_s()
+        return {"start": self.agent.cfg.start or "immediate",
+                "heard_s_ago": None if age is None else round(age, 1), "lost": self.lost(),
+                "commands": dict(self.commands.handled), "last_command": self.commands.last}
+
+
 def system_status(phase: Phase, control_mode: Mode) -> int:
     """The agent's HEARTBEAT ``system_status`` (MAV_STATE) for the ground."""
     if phase is Phase.FAILED:
@@ -131,7 +172,7 @@ def agent_report(agent: Any) -> AgentReport:
         phase_code=PHASE_CODES[agent.phase], control_mode_code=MODE_CODES[mode],
         vehicle_custom_mode=st.custom_mode, armed=bool(st.armed), vehicle_link_ok=agent.link_ok(),
         failed=agent.phase is Phase.FAILED, sees_target=agent.sees_target,
-        waiting_start=agent.phase is Phase.WAITING, ground_lost=agent.ground_lost(),
+        waiting_start=agent.phase is Phase.WAITING, ground_lost=agent.ground.lost(),
         neighbours=len(agent.neighbour_ids), battery_pct=st.battery_remaining_pct,
         system_status=system_status(agent.phase, mode),
         lat_deg=None if geo is None else geo[0], lon_deg=None if geo is None else geo[1],

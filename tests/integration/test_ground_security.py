@@ -60,7 +60,8 @@ async def test_bad_ground_commands_are_counted_then_ground_lost_lands_and_hold_o
             await wait_until(lambda: hub.rejected_commands["unsigned"] == 1, 5, "the unsigned start counted")
             tx.sendto(start.pack(_codec(255, GROUND_COMPONENT_ID, generate_key())), dest)
             await wait_until(lambda: hub.rejected_commands["bad signature"] == 1, 5, "foreign start counted")
-            assert agent.phase is Phase.WAITING and not agent.ground.handled and not station.acks("start")
+            assert agent.phase is Phase.WAITING and not agent.ground.commands.handled
+            assert not station.acks("start")
             # a drone with a foreign key: refused by the agent and by the ground, and reported
             foreign = _codec(7, 191, generate_key())
             gpi = mavlink2.MAVLink_global_position_int_message(0, 473977420, 85455940, 5000, 0, 0, 0, 0, 0)
@@ -76,7 +77,7 @@ async def test_bad_ground_commands_are_counted_then_ground_lost_lands_and_hold_o
             # the same bytes again: a replay, counted, not answered
             tx.sendto(genuine, dest)
             await wait_until(lambda: hub.rejected_commands["replay"] == 1, 5, "the replay counted")
-            assert dict(agent.ground.handled) == {"start ACCEPTED": 1}
+            assert dict(agent.ground.commands.handled) == {"start ACCEPTED": 1}
             assert sum(hub.rejected_commands.values()) == 3
             # the ground sees the counts in the agent's report (SYS_STATUS)
             await wait_until(lambda: station.reports.get(1) is not None
@@ -89,7 +90,7 @@ async def test_bad_ground_commands_are_counted_then_ground_lost_lands_and_hold_o
                              "tracking")
             tracking_t = asyncio.get_running_loop().time()
             await wait_until(lambda: asyncio.get_running_loop().time() - tracking_t > 3.0, 10, "3 s tracking")
-            assert agent.phase is Phase.TRACKING and not agent.ground_lost()
+            assert agent.phase is Phase.TRACKING and not agent.ground.lost()
             assert not any("ground lost" in e for e in agent.failsafe.history)
             # the ground goes silent: after ground_lost_s its action (land)
             beat.cancel()
@@ -139,7 +140,7 @@ async def test_start_ground_takes_an_airborne_vehicle_over_without_waiting(tmp_p
             assert Phase.WAITING not in phases and Phase.ARMING not in phases
             await wait_until(lambda: station.reports.get(1) is not None
                              and station.reports[1].phase_code == PHASE_CODES[Phase.TRACKING], 5, "reported")
-            assert not station.acks("start") and not agent.ground.handled
+            assert not station.acks("start") and not agent.ground.commands.handled
         finally:
             await station.close()
             mission.request_stop("test end")
