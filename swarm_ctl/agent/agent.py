@@ -29,8 +29,12 @@ Step 1 is :class:`~swarm_ctl.agent.perception.Perception`, 3–4 (before the wir
 phases :mod:`~swarm_ctl.agent.lifecycle`; this module keeps the connect step, the control loop and
 the tick's orchestration, the wire output, the bus publication and the status snapshot.
 
-Why ≈ 540 lines: :class:`VehicleAgent` wires one vehicle's parts together (link, bus, perception,
-control step, failsafes, status); each part is its own module, the flight procedure is ``lifecycle.py``.
+The ground side (commands over the bus, the ground's presence, the 1 Hz status report) is
+:mod:`~swarm_ctl.agent.ground`; the telemetry requests and the link budget :mod:`~swarm_ctl.agent.streams`.
+
+Why ≈ 570 lines: :class:`VehicleAgent` wires one vehicle's parts together (link, bus, perception,
+control step, failsafes, ground, status); each part is its own module, the flight procedure is
+``lifecycle.py``.
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from swarm_ctl.agent.clock import VehicleClock
 from swarm_ctl.agent.control_step import ControlStep, StepInputs
 from swarm_ctl.agent.detector import FrameHub
+from swarm_ctl.agent.ground import AgentGround, report_loop, send_report
 from swarm_ctl.agent.lifecycle import PHASE_CODES, AgentError, Flight, Phase, until_stopped
 from swarm_ctl.agent.mount import CameraMount
 from swarm_ctl.agent.perception import Perception
@@ -124,6 +129,11 @@ class VehicleAgent:
         self.frame_hub = frame_hub
         self.flight = Flight(cfg, self.link, self.clock, self.name, self._stop, self._control_loop,
                              lambda: self.decision)
+        # the ground (swarm_ctl.bus.ground): commands over the bus, the start, the status report
+        self.flight.start = asyncio.Event() if cfg.start == "ground" else None
+        self.ground = AgentGround(self)
+        self.sees_target = False
+        self._report_task: asyncio.Task | None = None
 
     # ---- public API --------------------------------------------------------------------------
     def request_stop(self, reason: str = "mission stop") -> None:
@@ -132,6 +142,8 @@ class VehicleAgent:
             self._stop_reason = reason
             self._stop.set()
             self._trigger.set()
+        elif not reason.startswith("ground"):
+            self.flight.release()  # a stop requested again ends a ground hold's wait
 
     def _trigger_tick(self) -> None:
         self._trigger.set()
@@ -158,16 +170,28 @@ class VehicleAgent:
     def finished(self) -> bool:
         return self._stopped.is_set()
 
-    def status(self) -> dict[str, Any]:
-        """A JSON-ready snapshot for ``mission status``."""
-        st = self.link.state
+    @property
+    def neighbour_ids(self) -> list[int]:
+        return list(self._neighbour_ids)
+
+    def link_ok(self) -> bool:
+        """The vehicle is heard ("lost" also while the failsafe acts on it: its vehicle-time position
+        age can trip first)."""
         try:
             alive = self.link.link_alive
         except LinkError:
             alive = False
-        # "lost" also while the failsafe acts on it (its vehicle-time position age can trip first)
-        alive = alive and self.decision.mode is not Mode.LINK_LOST
-        link = "ok" if alive else ("never" if st.heartbeat_s is None else "lost")
+        return alive and self.decision.mode is not Mode.LINK_LOST
+
+    @property
+    def stopping(self) -> bool:
+        """The stop was requested (the end action follows or runs)."""
+        return self._stop.is_set()
+
+    def status(self) -> dict[str, Any]:
+        """A JSON-ready snapshot for ``mission status``."""
+        st = self.link.state
+        link = "ok" if self.link_ok() else ("never" if st.heartbeat_s is None else "lost")
         est = None
         ukf = self.perception.ukf
         if self.perception.have_estimate:
@@ -188,6 +212,7 @@ class VehicleAgent:
             "setpoints": self.stats.setpoints, "detections": self.stats.detections,
             "loop": self.loop_summary(), "wire": self._wire_summary(),
             "vehicle_failsafe": self.vehicle_failsafe,
+            "ground": self.ground.status(),
         }
 
     def _wire_summary(self) -> dict[str, Any] | None:
@@ -228,6 +253,9 @@ class VehicleAgent:
             raise err from None
         finally:
             await cancel(self._budget_task)
+            if self._report_task is not None:
+                await cancel(self._report_task)
+                send_report(self)  # the last word: landed / holding / failed
             for remove in self._remove_cbs:
                 remove()
             self.bus.close()
@@ -244,6 +272,9 @@ class VehicleAgent:
         self.phase = Phase.CONNECTING
         if (hint := restart_hint(self.vehicle.url)) is not None:
             log.warning("%s: %s", self.name, hint)
+        # on the bus from the start: the ground sees a connecting agent and can stop it
+        await self.bus.open()
+        self._report_task = asyncio.create_task(report_loop(self), name=f"{self.name}-report")
         try:
             await self.link.start()
         except (LinkError, OSError) as exc:
@@ -271,7 +302,6 @@ class VehicleAgent:
         self._home_d_m = float(home.pos_ned_m[2])
         self.bus.home = self._home
         self._setup_estimator()
-        await self.bus.open()
         if self.cfg.detection.source == "tracking_status":
             self._remove_cbs.append(self.link.add_message_callback(
                 "CAMERA_TRACKING_IMAGE_STATUS", self.perception.on_tracking_status,
@@ -426,7 +456,8 @@ class VehicleAgent:
         wall = self.link.now_s()
         link_age = st.age_s("pos_ned_m", wall) * max(self.clock.speed, 1e-6)
         decision = self.failsafe.step(SafetyInputs(t, link_age, per.detection_age_s(t), have_est,
-                                                   st.battery_remaining_pct, tuple(lost), len(nbs)))
+                                                   st.battery_remaining_pct, tuple(lost), len(nbs),
+                                                   self.ground.age_s()))
         for line in decision.events:
             log.log(logging.INFO if decision.mode is Mode.TRACK else logging.WARNING, "%s", line)
         self.decision = decision
@@ -443,6 +474,7 @@ class VehicleAgent:
             return
         pitch = pose[1]
         uv = per.fresh_uv(t, self.dt_s)
+        self.sees_target = uv is not None
         tq = ukf.pos_ned_m if have_est else None
         tv = ukf.vel_ned_m_s if have_est else None
         mode = decision.mode
@@ -527,7 +559,7 @@ class VehicleAgent:
                   else mavlink2.MAV_STATE_ACTIVE)
         own = OwnState(pos, vel, yaw, ukf.pos_ned_m if have else None, ukf.vel_ned_m_s if have else None,
                        ukf.P_pv if have else None, sees, PHASE_CODES[self.phase], status, ray)
-        self.bus.publish(own, int(t * 1000))
+        self.bus.publish(own, int(t * 1000), status_period_s=math.inf)  # status: the report loop
 
 
 def _first_error(group: BaseExceptionGroup) -> BaseException:

@@ -124,9 +124,11 @@ def test_a_udpout_bind_port_is_checked_per_vehicle_and_refused_with_mavsdk():
     two = [{"url": "udpout://127.0.0.1:14580?bind=14540", "system_id": 1},
            {"url": "udpout://127.0.0.1:14581?bind=14541", "system_id": 2}]
     assert validate(MissionConfig, {"vehicles": two}).vehicles[1].url.endswith("?bind=14541")
-    clash = [two[0], {"url": "udpout://127.0.0.1:14581?bind=14540", "system_id": 2}]
+    # one process cannot bind one port twice; a field file flown one vehicle per machine may
+    clash = validate(MissionConfig, {"vehicles": [two[0], {"url": "udpout://127.0.0.1:14581?bind=14540",
+                                                           "system_id": 2}]}, source="m.yaml")
     with pytest.raises(ConfigError, match=r"vehicles\.1\.url: bind port 14540 is already vehicles\.0"):
-        validate(MissionConfig, {"vehicles": clash}, source="m.yaml")
+        clash.check_one_process()
     with pytest.raises(ConfigError, match=r"vehicles\.0\.url: MAVSDK cannot bind"):
         validate(MissionConfig, {"vehicles": two, "link": "mavsdk"}, source="m.yaml")
     assert validate(MissionConfig, {"vehicles": [{"url": "udpin://127.0.0.1:14540", "system_id": 1}],
