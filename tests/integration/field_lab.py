@@ -4,10 +4,12 @@ Topology (one :class:`tests.netns.NetnsLab`; LAN 10.231.0.0/24 on a bridge in th
 namespace, addresses in the order the hosts join)::
 
     gcs  10.231.0.2  the operator's laptop: the mission key is made here (`swarm-ctl keygen`) and
-                     copied to every companion; watches the signed bus; ground control (see OPERATOR)
-    cc1  10.231.0.3  companion computer of vehicle 1: `swarm-ctl mission start --name v1`, a
-    cc2  10.231.0.4  one-vehicle mission file, its own runtime dir, the bus on lan0 (multicast
-    cc3  10.231.0.5  239.255.146.x, interface = its LAN address, signed with the mission key)
+                     copied to every companion with the mission file; `swarm-ctl ground start |
+                     status | stop` over the signed bus (see OPERATOR); watches the bus
+    cc1  10.231.0.3  companion computer of vehicle 1: `swarm-ctl agent run --vehicle 1` (the
+    cc2  10.231.0.4  on-board service) with the one mission file every machine carries, its own
+    cc3  10.231.0.5  runtime dir, the bus on lan0 (multicast 239.255.146.x, `--bus-interface` its
+                     LAN address, signed with the mission key); it waits for the ground's start
     sky  (no LAN)    the vehicles: `sim-bridge run` and `swarm-ctl judge record` on the sky's
                      loopback (the emulator's GCS link: the vehicles' and the target's ground
                      truth, which the judge reads)
@@ -24,7 +26,6 @@ modes / armed / altitude, :mod:`swarm_ctl.report.judge` for per-vehicle centring
 
 from __future__ import annotations
 
-import concurrent.futures
 import json
 import os
 import re
@@ -99,8 +100,7 @@ class FieldDeployment:
         self.api_port = free_udp_ports(N_VEHICLES)[0]  # udp: vehicle k binds api_port + k - 1
         self._distribute_key()
         self._boot_vehicles()
-        for k in self.sids:
-            self._write_mission(k)
+        self._write_mission()
         return self
 
     @property
@@ -160,29 +160,35 @@ class FieldDeployment:
             bus["signing"] = {"key_file": str(key_file)}
         return bus
 
-    def _write_mission(self, k: int) -> Path:
-        """Vehicle k's one-vehicle mission file, as its companion computer would carry it."""
-        d = self.work / f"cc{k}"
-        url = (f"serial://{self.serial_path(k)}:921600" if self.plan.vehicle_link == "serial"
-               else f"udpout://{self.sky_addr[k]}:{self.api_port + k - 1}")
-        m = {"vehicles": [{"url": url, "system_id": k}],
-             "altitude_m": self.plan.altitude_m, "end_action": "land",
+    def _write_mission(self) -> None:
+        """The swarm's one mission file, a copy on every machine (the operator's and each companion's):
+        every vehicle with its link, the bus (each machine passes its own ``--bus-interface`` and key
+        path), ``start: ground``."""
+        def url(k: int) -> str:
+            return (f"serial://{self.serial_path(k)}:921600" if self.plan.vehicle_link == "serial"
+                    else f"udpout://{self.sky_addr[k]}:{self.api_port + k - 1}")
+
+        bus = self.bus_section(self.gcs, None)
+        bus.pop("interface", None)
+        m = {"vehicles": [{"url": url(k), "system_id": k} for k in self.sids],
+             "altitude_m": self.plan.altitude_m, "end_action": "land", "start": "ground",
              "control": {"desired_distance_m": self.plan.d_q_m},
              "swarm": {"spacing_m": 40.0, "min_separation_m": 8.0, "k_gain": 2.0},
              "geofence": {"min_altitude_m": 3.0, "max_altitude_m": 60.0},
-             "bus": self.bus_section(self.cc[k], d / "mission.key"),
-             "deadlines": {"connect_s": 10.0, "takeoff_s": 60.0, "stop_s": 60.0},
-             "log_dir": str(d / "logs"), "runtime_dir": str(d / "rt")}
-        path = d / "mission.yaml"
-        path.write_text(yaml.safe_dump(m))
-        return path
+             "bus": bus, "deadlines": {"connect_s": 10.0, "takeoff_s": 60.0, "stop_s": 60.0}}
+        for d in [self.work / "gcs", *(self.work / f"cc{k}" for k in self.sids)]:
+            (d / "mission.yaml").write_text(yaml.safe_dump(m))
 
     # ---- a companion computer's agent --------------------------------------------------------
     def companion_boot(self, k: int) -> subprocess.Popen:
-        """Vehicle k's companion starts its agent (the mission's foreground process) in cc<k>."""
+        """Vehicle k's companion boots its on-board service (``swarm-ctl agent run --vehicle k``) in
+        cc<k>: it connects, joins the bus and waits for the ground's start — or, its vehicle armed in
+        the air (a reboot in flight), takes the vehicle back at once."""
         d = self.work / f"cc{k}"
-        argv = [PY, "-m", "swarm_ctl.cli", "mission", "start", "--config", str(d / "mission.yaml"),
-                "--name", f"v{k}"]
+        argv = [PY, "-m", "swarm_ctl.cli", "agent", "run", "--config", str(d / "mission.yaml"),
+                "--vehicle", str(k), "--name", f"v{k}", "--runtime-dir", str(d / "rt"),
+                "--log-dir", str(d / "logs"), "--bus-interface", self.cc[k].addr,
+                "--bus-key-file", str(d / "mission.key")]
         self.agents[k] = self.lab.popen(self.cc[k], argv, log=d / "agent.log", env=self.env, cwd=ROOT)
         return self.agents[k]
 
@@ -191,12 +197,6 @@ class FieldDeployment:
         proc = self.agents[k]
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10)
-
-    def in_companion(self, k: int, *args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
-        """``swarm-ctl mission ARGS --name v<k>`` run on vehicle k's companion (its namespace)."""
-        return self.lab.run(self.cc[k], [PY, "-m", "swarm_ctl.cli", "mission", *args, "--name", f"v{k}",
-                                         "--runtime-dir", str(self.work / f"cc{k}" / "rt")],
-                            timeout=timeout, env=self.env, cwd=ROOT)
 
     def died(self) -> str:
         dead = [f"agent v{k} exited with {p.returncode}" for k, p in self.agents.items()
@@ -238,39 +238,53 @@ class FieldDeployment:
 
 
 # ------------------------------------------------------------------------------------------------
-# OPERATOR — the ground-control seam (issue 21 parts 1–2 swap in here, and only here)
-#
-# Today each companion starts its own one-vehicle mission and answers `mission status|stop` on its
-# local control socket, so "the operator" reaches each companion in its namespace (as over ssh).
-# With the ground CLI these become one command each, run in the operator's namespace over the
-# signed bus — e.g. `dep.lab.run(dep.gcs, [PY, "-m", "swarm_ctl.cli", <ground start|status|stop>,
-# --config <gcs bus file>])` — parsed into the same return shapes; the tests do not change.
+# OPERATOR — the ground station in its own namespace: `swarm-ctl ground …` over the signed bus, with
+# the mission file and key every machine carries (nothing reaches a companion any other way)
 # ------------------------------------------------------------------------------------------------
-def operator_start_all(dep: FieldDeployment) -> None:
-    """Start every agent (today: each companion boots its own mission)."""
-    for k in dep.sids:
-        dep.companion_boot(k)
-
-
-def operator_status(dep: FieldDeployment) -> dict[int, dict]:
-    """Per vehicle, its agent's status (``mission status --json``'s vehicle entry + ``bus``)."""
-    out = {}
-    for k in dep.sids:
-        r = dep.in_companion(k, "status", "--json")
-        if r.returncode != 0:
-            out[k] = {"error": f"exit {r.returncode}: {r.stderr.strip()}"}
-            continue
-        st = json.loads(r.stdout)
-        out[k] = {**st["vehicles"][0], "bus": st.get("bus", {})}
+def ground(dep: FieldDeployment, *args: str, timeout_s: float = 60.0) -> dict:
+    """``swarm-ctl ground ARGS --json`` run in the operator's namespace; its JSON answer."""
+    g = dep.work / "gcs"
+    r = dep.lab.run(dep.gcs, [PY, "-m", "swarm_ctl.cli", "ground", *args, "--config", str(g / "mission.yaml"),
+                              "--bus-interface", dep.gcs.addr, "--bus-key-file", str(g / "mission.key"),
+                              "--json"], timeout=timeout_s, env=dep.env, cwd=ROOT)
+    try:
+        out = json.loads(r.stdout)
+    except ValueError:
+        raise AssertionError(f"ground {args}: exit {r.returncode}\n{r.stdout}\n{r.stderr}") from None
+    out["returncode"] = r.returncode
     return out
 
 
-def operator_stop_all(dep: FieldDeployment,
-                      timeout_s: float = 120.0) -> dict[int, subprocess.CompletedProcess]:
-    """Stop every agent with its end action (land), all at once; per vehicle the command's result."""
-    with concurrent.futures.ThreadPoolExecutor(len(dep.sids)) as pool:
-        futs = {k: pool.submit(dep.in_companion, k, "stop", timeout=timeout_s) for k in dep.sids}
-        return {k: f.result() for k, f in futs.items()}
+def operator_start_all(dep: FieldDeployment) -> dict:
+    """The companions boot their services (they wait), then the operator starts the mission."""
+    for k in dep.sids:
+        dep.companion_boot(k)
+    waiting = lambda: all(v.get("heard") and v.get("phase") == "waiting"  # noqa: E731
+                          for v in ground(dep, "status")["vehicles"].values())
+    if not wait_until(waiting, 40, 0.5):
+        raise AssertionError(f"the agents never all waited for the start: {ground(dep, 'status')}\n"
+                             f"{dep.tails()}")
+    res = ground(dep, "start")
+    if res["returncode"] != 0 or not res["ok"]:
+        raise AssertionError(f"ground start: {res}\n{dep.tails()}")
+    return res
+
+
+def operator_status(dep: FieldDeployment) -> dict[int, dict]:
+    """Per vehicle, its agent's report heard by the ground (``ground status --json``), with the bus as
+    the ground sees it (signing, the key id) and the agent's own bus rejections."""
+    st = ground(dep, "status")
+    out = {}
+    for sid, v in st["vehicles"].items():
+        bus = {"signed": st["bus"].get("signed"), "key_id": st["bus"].get("key_id"),
+               "rejected": (v.get("rejected") or {}).get("bus")}
+        out[int(sid)] = {**v, "bus": bus}
+    return out
+
+
+def operator_stop_all(dep: FieldDeployment, timeout_s: float = 60.0) -> dict:
+    """``ground stop``: every agent's end action (land); per vehicle its answer."""
+    return ground(dep, "stop", timeout_s=timeout_s)
 
 
 def operator_bus_view(dep: FieldDeployment, seconds: float = 3.0) -> dict:

@@ -1,14 +1,16 @@
-"""Issue 21, part 4: the swarm deployed as in the field — three companion computers, the vehicles, and
+"""The swarm deployed as in the field — three companion computers, the vehicles, and
 the operator's laptop, each its own network namespace, the signed swarm bus on a virtual LAN between
 them (topology: tests/integration/field_lab.py).
 
-One flight per kind of vehicle link (each agent on its vehicle's serial pty, or on a UDP cable to
-it), judged from the vehicles' own telemetry (the emulator's GCS link, recorded in the
-vehicles' namespace): the operator starts the three agents → they form up around the target → their
-status → ``kill -9`` of one agent in flight: its vehicle leaves OFFBOARD and holds or descends on its
-own failsafe, never flies off, the others go on → its companion reboots the agent, which takes the
-airborne vehicle back and rejoins the formation → the operator stops all → all landed and disarmed.
-Real time (the bus signatures and the restart are wall-clock), so it runs alone (``realtime``).
+One flight per kind of vehicle link (each agent on its vehicle's serial pty, or on a UDP cable to it),
+judged from the vehicles' own telemetry (the emulator's GCS link, recorded in the vehicles' namespace):
+each companion boots its on-board service (``swarm-ctl agent run``), which waits; the operator, in its
+own namespace, starts the mission over the signed bus (``swarm-ctl ground start``) → they form up around
+the target → ``ground status`` → ``kill -9`` of one agent in flight: its vehicle leaves OFFBOARD and
+holds or descends on its own failsafe, never flies off, the others go on → its companion reboots the
+agent, which takes the airborne vehicle back at once and rejoins the formation → ``ground stop`` → all
+landed and disarmed. Real time (the bus signatures and the restart are wall-clock), so it runs alone
+(``realtime``).
 """
 
 from __future__ import annotations
@@ -114,8 +116,9 @@ def flight(request, tmp_path_factory):
 def test_the_operator_sees_three_agents_on_the_signed_bus(flight):
     dep, ev = flight
     for k, v in ev["status"].items():
-        assert v.get("flight_mode") == "OFFBOARD" and v["armed"] and v["link"] == "ok", (k, v)
-        assert sorted(v["neighbours"]) == [s for s in dep.sids if s != k], (k, v["neighbours"])
+        assert v.get("heard") and v.get("flight_mode") == "OFFBOARD", (k, v)
+        assert v["armed"] and v["link"] == "ok", (k, v)
+        assert v["neighbours"] == len(dep.sids) - 1 and v["phase"] == "tracking", (k, v)
         assert v["bus"]["signed"] and v["bus"]["key_id"] == dep.key_id and v["bus"]["rejected"] == 0, v["bus"]
     view = ev["bus_view"]  # heard in the operator's own namespace, checked with the mission key
     assert set(view["systems"]) == {"1", "2", "3"} and view["rejected_by_reason"] == {}, view
@@ -169,14 +172,15 @@ def test_the_restarted_agent_rejoins_within_30_s(flight):
     restarted = log[log.rindex(f"mission v{VICTIM}: 1 vehicle"):]  # the second start's log
     assert "already airborne" in restarted, f"the restarted agent armed / took off again:\n{restarted[:3000]}"
     st = ev["status_after"][VICTIM]
-    assert st["flight_mode"] == "OFFBOARD" and sorted(st["neighbours"]) == [1, 3], st
+    assert st["flight_mode"] == "OFFBOARD" and st["neighbours"] == 2, st
 
 
 def test_the_operator_stops_all_and_every_vehicle_lands_and_disarms(flight):
     dep, ev = flight
-    for k, r in ev["stop_results"].items():
-        assert r.returncode == 0 and "landed" in r.stdout, (k, r.stdout, r.stderr)
-    assert ev["agent_rc"] == {k: 0 for k in dep.sids}
+    res = ev["stop_results"]  # `ground stop` from the operator's namespace: every agent acknowledged
+    assert res["returncode"] == 0 and res["ok"], res
+    assert {int(k): v["result"] for k, v in res["vehicles"].items()} == {k: "ACCEPTED" for k in dep.sids}, res
+    assert ev["agent_rc"] == {k: 0 for k in dep.sids}  # each on-board service ends once its vehicle landed
     for k in dep.sids:
         after = [(m, armed) for t, m, armed in mode_series(dep, k) if t > ev["stop"]]
         assert after and not after[-1][1], f"vehicle {k} still armed"

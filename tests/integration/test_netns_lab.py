@@ -23,11 +23,12 @@ PY = sys.executable
 
 
 def _bus(mode: str, lab: NetnsLab, host, port: int) -> str:
-    """The bus section on ``host``'s LAN interface (its loopback when it is not on the LAN)."""
+    """The bus section on ``host``'s LAN interface (its loopback when it is not on the LAN); unsigned, so
+    it must say so (the product refuses an unsigned bus off loopback otherwise)."""
     if mode == "multicast":
         return json.dumps({"mode": "multicast", "group": "239.255.146.9", "port": port,
-                           "interface": host.addr or "127.0.0.1"})
-    return json.dumps({"mode": "broadcast", "port": port,
+                           "interface": host.addr or "127.0.0.1", "allow_unsigned": True})
+    return json.dumps({"mode": "broadcast", "port": port, "allow_unsigned": True,
                        "broadcast_address": lab.broadcast_address if host.addr else "127.255.255.255"})
 
 
