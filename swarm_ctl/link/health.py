@@ -74,10 +74,12 @@ class LinkHealth:
         last = self._bytes_last
         if last is None and self._t_first is not None:
             last = (self._t_first, 0, 0)
-        self._bytes_last = (now_s, bytes_in, bytes_out)
-        if last is not None and now_s - last[0] >= 0.2:
+        if last is None:
+            self._bytes_last = (now_s, bytes_in, bytes_out)
+        elif now_s - last[0] >= 0.2:  # readings closer than that keep the last rate and its baseline
             dt = now_s - last[0]
             self._bytes_rate = ((bytes_in - last[1]) / dt, (bytes_out - last[2]) / dt)
+            self._bytes_last = (now_s, bytes_in, bytes_out)
         return self._bytes_rate
 
     def summary(self, now_s: float, bytes_in: int, bytes_out: int) -> dict:

@@ -37,6 +37,10 @@ def test_bytes_per_second_from_the_first_reading_on():
     h.on_message("HEARTBEAT", 10.0)
     assert h.bytes_per_s(12.0, 11_000, 1_000) == (5_500.0, 500.0)  # since the first message
     assert h.bytes_per_s(14.0, 21_000, 1_000) == (5_000.0, 0.0)  # since the previous reading
+    # status polled faster than 0.2 s apart: the rate still follows the bytes (the baseline is kept)
+    for k in range(1, 11):
+        got = h.bytes_per_s(14.0 + 0.05 * k, 21_000 + 400 * k, 1_000)  # now 8 kB/s
+    assert got == (8_000.0, 0.0)
 
 
 def test_the_status_line_says_plainly_what_the_link_cannot_carry():
