@@ -57,12 +57,15 @@ class LinkStreams:
         self.plan: StreamPlan | None = None
         #: the measured bytes/s beside the requested streams (None until measured)
         self.other_bytes_s: float | None = None
+        self._requested = asyncio.Event()  # the start-up requests are through (PX4 streams as asked)
+        self._misfits = 0  # consecutive fits that did not fit
 
     def _fit(self, reserve_bytes_s: float) -> StreamPlan:
         assert self.budget_bytes_s is not None
         plan = fit_stream_rates(self.budget_bytes_s, self.wanted_hz, self.min_hz, signed=self.signed,
                                 reserve_bytes_s=reserve_bytes_s)
-        if not plan.fits:
+        self._misfits = 0 if plan.fits else self._misfits + 1
+        if self._misfits == 2:  # twice in a row (one window may still hold a burst): say it once
             log.warning("%s: the link's %g B/s cannot carry LOCAL_POSITION_NED and ATTITUDE at %g Hz beside "
                         "%.0f B/s of other traffic (%.0f B/s of %.0f usable)", self.name, self.budget_bytes_s,
                         self.min_hz["ATTITUDE"], reserve_bytes_s, plan.bytes_s, plan.usable_bytes_s)
@@ -84,7 +87,10 @@ class LinkStreams:
         if self.link.backend == "pymavlink":
             stops = UNUSED_STREAMS + (BUDGET_UNUSED_STREAMS if self.budget_bytes_s is not None else ())
             rates.update({m: 0.0 for m in stops})
-        await self._ask(rates)
+        try:
+            await self._ask(rates)
+        finally:
+            self._requested.set()
 
     def _bytes_in(self) -> int | None:
         try:
@@ -97,6 +103,10 @@ class LinkStreams:
         if self.budget_bytes_s is None or self._bytes_in() is None:
             return
         loop = asyncio.get_running_loop()
+        # measure from one period after the start-up requests (≈ 3 s on a 57600-baud line): before,
+        # the vehicle still sends what the agent stops
+        await self._requested.wait()
+        await asyncio.sleep(BUDGET_PERIOD_S)
         last = (loop.time(), self._bytes_in())
         while True:
             await asyncio.sleep(BUDGET_PERIOD_S)
