@@ -146,42 +146,36 @@ class World:
         """Render every vehicle's frame and send it to ``127.0.0.1:camera.render_port`` (the frame
         transport: one port for all vehicles, sysid and vehicle time in each frame's header, no codec),
         or, with ``camera.video_base_port``, as vehicle i's standard video stream (:meth:`video_url`)."""
-        if self.scenario.camera.video_base_port is not None:
-            self._publish_video(system_ids, cam_pos_ned_m, gimbal_yaw_rad, gimbal_pitch_rad, time_boot_us)
-            return
-        from swarm_ctl.wire.frames import FrameSender
-
-        if self._sender is None:
-            self._sender = FrameSender(
-                self.scenario.camera.render_port, jpeg_quality=self.scenario.camera.jpeg_quality
-            )
+        send = self._send_video if self.scenario.camera.video_base_port is not None else self._send_frame
         pos = np.atleast_2d(np.asarray(cam_pos_ned_m, float))
         yaw = np.broadcast_to(np.asarray(gimbal_yaw_rad, float), (pos.shape[0],))
         pitch = np.broadcast_to(np.asarray(gimbal_pitch_rad, float), (pos.shape[0],))
         for i, sid in enumerate(np.atleast_1d(system_ids)):
-            self._sender.send(
-                int(sid), int(time_boot_us), self.render(pos[i], float(yaw[i]), float(pitch[i]))
-            )
+            send(i, int(sid), self.render(pos[i], float(yaw[i]), float(pitch[i])), int(time_boot_us))
 
     def video_url(self, index: int) -> str | None:
         """Where vehicle ``index`` (0-based) publishes its video, or None (no standard stream)."""
         base = self.scenario.camera.video_base_port
         return None if base is None else f"udp://127.0.0.1:{base + index}"
 
-    def _publish_video(self, system_ids, cam_pos_ned_m, gimbal_yaw_rad, gimbal_pitch_rad,
-                       time_boot_us: int) -> None:
+    def _send_frame(self, index: int, sysid: int, image: np.ndarray, time_boot_us: int) -> None:
+        from swarm_ctl.wire.frames import FrameSender
+
+        if self._sender is None:
+            self._sender = FrameSender(
+                self.scenario.camera.render_port, jpeg_quality=self.scenario.camera.jpeg_quality
+            )
+        self._sender.send(sysid, time_boot_us, image)
+
+    def _send_video(self, index: int, sysid: int, image: np.ndarray, time_boot_us: int) -> None:
         from swarm_ctl.wire.video import VideoPublisher
 
-        cam = self.cam_model
-        pos = np.atleast_2d(np.asarray(cam_pos_ned_m, float))
-        yaw = np.broadcast_to(np.asarray(gimbal_yaw_rad, float), (pos.shape[0],))
-        pitch = np.broadcast_to(np.asarray(gimbal_pitch_rad, float), (pos.shape[0],))
-        for i, sid in enumerate(np.atleast_1d(system_ids)):
-            pub = self._video.get(int(sid))
-            if pub is None:
-                pub = self._video[int(sid)] = VideoPublisher(
-                    self.video_url(i), cam.width_px, cam.height_px, self.scenario.camera.render_rate_hz)
-            pub.send(self.render(pos[i], float(yaw[i]), float(pitch[i])), time_boot_us / 1e6)
+        pub = self._video.get(sysid)
+        if pub is None:
+            cam = self.cam_model
+            pub = self._video[sysid] = VideoPublisher(
+                self.video_url(index), cam.width_px, cam.height_px, self.scenario.camera.render_rate_hz)
+        pub.send(image, time_boot_us / 1e6)
 
     def close(self) -> None:
         for pub in self._video.values():

@@ -54,13 +54,13 @@ from swarm_ctl.agent.clock import VehicleClock
 from swarm_ctl.agent.control_step import ControlStep, StepInputs
 from swarm_ctl.agent.detector import FrameHub
 from swarm_ctl.agent.ground import AgentGround, report_loop, send_report
-from swarm_ctl.agent.lifecycle import PHASE_CODES, AgentError, Flight, Phase, until_stopped
+from swarm_ctl.agent.lifecycle import PHASE_CODES, AgentError, Flight, Phase, cancel, until_stopped
 from swarm_ctl.agent.mount import CameraMount
 from swarm_ctl.agent.perception import Perception
 from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafeCommand, SafetyInputs
 from swarm_ctl.agent.stats import RECENT_WINDOW_S, AgentStats, LoopTiming
 from swarm_ctl.agent.steplog import StepLogger, paper_errors
-from swarm_ctl.agent.streams import LinkStreams, cancel
+from swarm_ctl.agent.streams import LinkStreams
 from swarm_ctl.agent.vehicle_failsafe import check_vehicle_failsafe, restart_hint
 from swarm_ctl.bus import BusHub, OwnState, SwarmBus
 from swarm_ctl.config import MissionConfig, VehicleEndpointConfig

@@ -73,6 +73,15 @@ END_REFUSED_RESULTS = (mavlink2.MAV_RESULT_DENIED, mavlink2.MAV_RESULT_UNSUPPORT
                        mavlink2.MAV_RESULT_FAILED)
 
 
+async def cancel(task: asyncio.Task | None) -> None:
+    """Cancel ``task`` and wait for it (no-op for None or a finished task)."""
+    if task is None or task.done():
+        return
+    task.cancel()
+    with contextlib.suppress(asyncio.CancelledError):
+        await task
+
+
 async def until_stopped(stop_event: asyncio.Event, coro):
     """Run ``coro`` unless ``stop_event`` is set first (then None)."""
     task = asyncio.ensure_future(coro)

@@ -17,7 +17,6 @@ queue (a full SiK buffer is ≈ 0.7 s of latency, measured on the emulator's rad
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout
@@ -136,11 +135,3 @@ class LinkStreams:
                 "other_bytes_s": None if self.other_bytes_s is None else round(self.other_bytes_s),
                 "fits": self.plan.fits}
 
-
-async def cancel(task: asyncio.Task | None) -> None:
-    """Cancel ``task`` and wait for it (no-op for None or a finished task)."""
-    if task is None or task.done():
-        return
-    task.cancel()
-    with contextlib.suppress(asyncio.CancelledError):
-        await task

@@ -45,6 +45,12 @@ class Action:
         self.config = core.config
         self.name = core.name
 
+    def _heartbeat_shows(self, pred: Callable, since_s: float) -> bool:
+        """A HEARTBEAT received since ``since_s`` shows ``pred(state)``: the vehicle did what a command
+        asked although its ACK was lost."""
+        st = self._telemetry.state
+        return (st.heartbeat_s or -math.inf) >= since_s and bool(pred(st))
+
     async def set_mode(self, mode: FlightMode, *, timeout_s: float | None = None) -> None:
         """MAV_CMD_DO_SET_MODE to ``mode``, confirmed by a HEARTBEAT received after the ACK.
 
@@ -60,8 +66,7 @@ class Action:
             await self._commands.command_long(mavlink.MAV_CMD_DO_SET_MODE, do_set_mode_params(mode),
                                               timeout_s=timeout_s, settle_s=self.config.ack_settle_s)
         except CommandTimeout:
-            st = self._telemetry.state
-            if st.mode is not mode or (st.heartbeat_s or -math.inf) < t_sent:
+            if not self._heartbeat_shows(lambda s: s.mode is mode, t_sent):
                 raise
             log.warning("%s: no ACK for mode %s but HEARTBEAT shows it", self.name, mode.name)
             return
@@ -102,8 +107,7 @@ class Action:
                     deadline, "arming")
                 break
             except CommandTimeout:
-                st = self._telemetry.state
-                if st.armed and (st.heartbeat_s or -math.inf) >= t_sent:
+                if self._heartbeat_shows(lambda s: bool(s.armed), t_sent):
                     log.warning("%s: no ACK for arming but HEARTBEAT shows armed", self.name)
                     break
                 if loop.time() >= deadline - self.config.ack_timeout_s:
@@ -177,8 +181,7 @@ class Action:
         try:
             await self._commands.command_long(command, params)
         except CommandTimeout:
-            st = self._telemetry.state
-            if st.mode not in modes or (st.heartbeat_s or -math.inf) < t_sent:
+            if not self._heartbeat_shows(lambda s: s.mode in modes, t_sent):
                 raise
             log.warning("%s: no ACK for %s but HEARTBEAT shows it", self.name, what)
             return
