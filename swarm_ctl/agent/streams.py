@@ -21,6 +21,7 @@ import logging
 
 from swarm_ctl.errors import CommandError, LinkError, LinkTimeout
 from swarm_ctl.link.budget import DEFAULT_RESERVE_BYTES_S, StreamPlan, fit_stream_rates
+from swarm_ctl.link.health import CounterRate
 from swarm_ctl.wire.sizes import frame_bytes
 
 log = logging.getLogger(__name__)
@@ -106,14 +107,14 @@ class LinkStreams:
         # the vehicle still sends what the agent stops
         await self._requested.wait()
         await asyncio.sleep(BUDGET_PERIOD_S)
-        last = (loop.time(), self._bytes_in())
+        counter = CounterRate(min_dt_s=0.0)
+        counter.start(loop.time(), self._bytes_in() or 0)
         while True:
             await asyncio.sleep(BUDGET_PERIOD_S)
             now, total = loop.time(), self._bytes_in()
-            if total is None or last[1] is None:
+            if total is None:
                 return
-            measured = (total - last[1]) / max(now - last[0], 1e-3)
-            last = (now, total)
+            measured = counter.read(now, total)
             health = self.link.health
             streams = sum(health.rate_hz(k, now) * frame_bytes(k, self.signed) for k in self.wanted_hz)
             self.other_bytes_s = other = max(0.0, measured - streams)

@@ -22,6 +22,30 @@ NEEDED_STREAMS = ("LOCAL_POSITION_NED", "ATTITUDE")
 
 
 @dataclass(slots=True)
+class CounterRate:
+    """The rate of a growing counter (bytes): ``(count − count₀) / (t − t₀)`` since the baseline
+    reading, updated only for readings at least ``min_dt_s`` after it (closer ones return the last
+    rate and keep the baseline, so a reader polling fast still sees the traffic)."""
+
+    min_dt_s: float = 0.2
+    rate: float = 0.0
+    _last: tuple[float, int] | None = None
+
+    def start(self, t_s: float, count: int) -> None:
+        """The baseline, unless one is set already."""
+        if self._last is None:
+            self._last = (t_s, count)
+
+    def read(self, t_s: float, count: int) -> float:
+        if self._last is None:
+            self._last = (t_s, count)
+        elif t_s - self._last[0] >= self.min_dt_s:
+            self.rate = (count - self._last[1]) / (t_s - self._last[0])
+            self._last = (t_s, count)
+        return self.rate
+
+
+@dataclass(slots=True)
 class LinkHealth:
     """Arrival times of the needed streams (a window each) and byte-counter readings."""
 
@@ -30,8 +54,8 @@ class LinkHealth:
     wanted_hz: dict[str, float] = field(default_factory=dict)
     _arrivals: dict[str, deque] = field(default_factory=dict)
     _t_first: float | None = None
-    _bytes_last: tuple[float, int, int] | None = None
-    _bytes_rate: tuple[float, float] = (0.0, 0.0)
+    _in_rate: CounterRate = field(default_factory=CounterRate)
+    _out_rate: CounterRate = field(default_factory=CounterRate)
 
     def want(self, message: str, rate_hz: float) -> None:
         """The agent asked for ``message`` at ``rate_hz`` (0 = stopped: no longer watched)."""
@@ -71,16 +95,10 @@ class LinkHealth:
 
     def bytes_per_s(self, now_s: float, bytes_in: int, bytes_out: int) -> tuple[float, float]:
         """(in, out) bytes/s since the previous reading (the first: since the first message arrived)."""
-        last = self._bytes_last
-        if last is None and self._t_first is not None:
-            last = (self._t_first, 0, 0)
-        if last is None:
-            self._bytes_last = (now_s, bytes_in, bytes_out)
-        elif now_s - last[0] >= 0.2:  # readings closer than that keep the last rate and its baseline
-            dt = now_s - last[0]
-            self._bytes_rate = ((bytes_in - last[1]) / dt, (bytes_out - last[2]) / dt)
-            self._bytes_last = (now_s, bytes_in, bytes_out)
-        return self._bytes_rate
+        if self._t_first is not None:
+            self._in_rate.start(self._t_first, 0)
+            self._out_rate.start(self._t_first, 0)
+        return self._in_rate.read(now_s, bytes_in), self._out_rate.read(now_s, bytes_out)
 
     def summary(self, now_s: float, bytes_in: int, bytes_out: int) -> dict:
         b_in, b_out = self.bytes_per_s(now_s, bytes_in, bytes_out)
