@@ -235,7 +235,7 @@ class SimVehicle:
             f.max_speed_up_m_s[i] = value
         elif name == "MPC_Z_VEL_MAX_DN":
             f.max_speed_down_m_s[i] = value
-        elif name == "MPC_ACC_HOR":
+        elif name == "MPC_ACC_HOR_MAX":
             f.max_acc_xy_m_s2[i] = value
         elif name == "MPC_YAWRAUTO_MAX":
             f.max_yaw_rate_rad_s[i] = math.radians(value)

@@ -16,7 +16,7 @@ Per vehicle i (arrays over i; NED world frame, metres, seconds, radians):
   both the quick initial rise and the slow tail, so::
 
       v̇_f = (v_des − v_f) / τ_f,  v̇_s = (v_des − v_s) / τ_s,  v_xy = a v_f + (1 − a) v_s
-      with τ_f = 0.5 s, τ_s = 6 s, a = 0.66, and ‖Δv_xy‖ ≤ MPC_ACC_HOR · dt
+      with τ_f = 0.5 s, τ_s = 6 s, a = 0.66, and ‖Δv_xy‖ ≤ MPC_ACC_HOR_MAX · dt
 
   A 2 m/s step then gives v(5 s) = 1.66 m/s, v(10 s) = 1.85 m/s, v(15 s) = 1.94 m/s, and 6.8 m
   in 5 s.  (The slow tail is PX4's velocity-integrator catching up with drag in SIH.)  The slow
@@ -102,7 +102,7 @@ class Fleet:
     (True: the yaw setpoint is earth-frame, else relative to the heading).
 
     Limits (PX4 parameters, per vehicle): ``max_speed_xy_m_s`` (MPC_XY_VEL_MAX), ``max_speed_up_m_s``
-    (MPC_Z_VEL_MAX_UP), ``max_speed_down_m_s`` (MPC_Z_VEL_MAX_DN), ``max_acc_xy_m_s2`` (MPC_ACC_HOR),
+    (MPC_Z_VEL_MAX_UP), ``max_speed_down_m_s`` (MPC_Z_VEL_MAX_DN), ``max_acc_xy_m_s2`` (MPC_ACC_HOR_MAX),
     ``max_yaw_rate_rad_s`` (MPC_YAWRAUTO_MAX), ``gimbal_rate_rad_s``, ``gimbal_pitch_min/max_rad``.
     """
 

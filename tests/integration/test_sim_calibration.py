@@ -21,9 +21,13 @@ from sim_bridge.conformance.steps import record_steps_on_emulator, step_metrics
 pytestmark = pytest.mark.realtime
 PX4 = json.loads(STEP_DATA_PATH.read_text())
 #: not modelled (docs/SIM.md): PX4's slow braking tail (0.2–0.6 m/s for seconds after a stop) and its
-#: hover drift (≈ 0.1 m/s); the emulator stops within ≈ 2 s and hovers still
+#: hover drift (≈ 0.1 m/s); the emulator stops within ≈ 2 s and hovers still. Since the emulator brakes
+#: at PX4's 5 m/s² (MPC_ACC_HOR_MAX) the tail shows 1 s after the 5 m/s stop too (PX4 1.13 m/s, the
+#: emulator 0.71; at 3 m/s² the missing tail had been hidden by braking too softly)
 KNOWN_DIFFERENT = (
     "hover.",
+    "stop_east.speed_1",
+    "stop_east.dist",
     "stop_north.speed_2",
     "stop_north.speed_3",
     "stop_north.speed_4",
