@@ -23,10 +23,11 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from sim_bridge.world.route import route_path
 from swarm_ctl.config import CameraConfig, load_yaml, validate
-from swarm_ctl.errors import ConfigError
+from swarm_ctl.errors import ConfigError, GeometryError
 
 __all__ = [
     "Scenario", "HomeConfig", "VehicleSpec", "VehiclesConfig", "BoxConfig", "OcclusionConfig",
@@ -226,9 +227,50 @@ class StopAndGoMotionConfig(_Section):
     stop_s: float = Field(5.0, ge=0)
 
 
+class RouteMotionConfig(_Section):
+    """A car on a street route: straight legs between waypoints, corners rounded by fillets of
+    ``turn_radius_m``, from rest at the first point to rest at the end (see docs/WORLD.md)."""
+
+    kind: Literal["route"]
+    points_ne_m: tuple[tuple[float, float], ...] = Field(description="[north, east] waypoints (m), ≥ 2")
+    speed_m_s: float = Field(8.0, gt=0, description="cruise speed of every leg")
+    leg_speeds_m_s: tuple[Annotated[float, Field(gt=0)], ...] | None = Field(
+        None, description="one cruise speed per leg (a closed route's closing leg last); overrides speed_m_s")
+    turn_radius_m: float = Field(10.0, gt=0, description="radius of the fillet rounding every corner")
+    max_lat_accel_m_s2: float = Field(3.0, gt=0, description="on a fillet v ≤ √(a_lat · turn_radius_m)")
+    accel_m_s2: float = Field(2.0, gt=0, description="longitudinal acceleration and braking limit")
+    closed: bool = Field(False, description="return to the first point and drive the loop `laps` times")
+    laps: int = Field(1, ge=1)
+
+    @field_validator("points_ne_m")
+    @classmethod
+    def _points(cls, pts: tuple[tuple[float, float], ...]) -> tuple[tuple[float, float], ...]:
+        if len(pts) < 2:
+            raise ValueError(f"a route needs at least 2 points, got {len(pts)}")
+        for i in range(1, len(pts)):
+            if math.dist(pts[i - 1], pts[i]) < 1e-9:
+                raise ValueError(f"point {i} equals point {i - 1}: consecutive points must differ")
+        return pts
+
+    @model_validator(mode="after")
+    def _check(self) -> RouteMotionConfig:
+        n_legs = len(self.points_ne_m) - (0 if self.closed else 1)
+        if self.leg_speeds_m_s is not None and len(self.leg_speeds_m_s) != n_legs:
+            closing = "; a closed route's leg back to the first point counts" if self.closed else ""
+            raise ValueError(f"leg_speeds_m_s: {len(self.leg_speeds_m_s)} speeds for {n_legs} legs "
+                             f"(one per leg{closing})")
+        if self.laps > 1 and not self.closed:
+            raise ValueError(f"laps: {self.laps} laps need closed: true (an open route is driven once)")
+        try:
+            route_path(self.points_ne_m, self.turn_radius_m, closed=self.closed, laps=self.laps)
+        except GeometryError as exc:
+            raise ValueError(str(exc)) from None
+        return self
+
+
 MotionConfig = Annotated[
     PaperMotionConfig | LineMotionConfig | CircleMotionConfig | FigureEightMotionConfig
-    | RandomWalkMotionConfig | StopAndGoMotionConfig,
+    | RandomWalkMotionConfig | StopAndGoMotionConfig | RouteMotionConfig,
     Field(discriminator="kind"),
 ]
 

@@ -18,6 +18,9 @@ start point.  Motions (``kind`` in the scenario file):
   only on the seed, never on the order of the queries.
 * ``stop_and_go``  moves along a heading with a trapezoidal speed profile: accelerate at ``accel_m_s2``
   to ``speed_m_s``, cruise, decelerate, stand still for ``stop_s``; period repeats.
+* ``route``        a car on a street route (:mod:`sim_bridge.world.route`): straight legs between
+  ``points_ne_m``, corners rounded by fillets, speed from rest to rest within ``accel_m_s2`` and
+  ``max_lat_accel_m_s2``.
 
 Speed / acceleration caps are not a pure function of t for arbitrary motions; :class:`Target`
 (the runner-facing object) applies them by following the motion with a rate-limited velocity
@@ -36,11 +39,14 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from sim_bridge.world.motion_core import motion_output, motion_times, ne_to_ned, origin_ned
+from sim_bridge.world.route import RouteMotion, route_path
 from swarm_ctl.errors import ConfigError, GeometryError
 
 __all__ = [
     "TargetMotion", "TargetState", "PaperMotion", "LineMotion", "CircleMotion", "FigureEightMotion",
-    "RandomWalkMotion", "StopAndGoMotion", "Target", "motion_from_config", "target_from_config",
+    "RandomWalkMotion", "StopAndGoMotion", "RouteMotion", "route_path", "Target", "motion_from_config",
+    "target_from_config",
 ]
 
 
@@ -67,30 +73,6 @@ class TargetMotion(Protocol):
     def state(self, t_s) -> tuple[np.ndarray, np.ndarray]: ...
 
 
-def _t(t_s) -> tuple[np.ndarray, bool]:
-    t = np.asarray(t_s, dtype=float)
-    if not np.all(np.isfinite(t)):
-        raise GeometryError(f"t_s must be finite, got {t_s!r}")
-    return np.atleast_1d(t), t.ndim == 0
-
-
-def _out(p: np.ndarray, v: np.ndarray, scalar: bool) -> tuple[np.ndarray, np.ndarray]:
-    return (p[0], v[0]) if scalar else (p, v)
-
-
-def _xy(n: np.ndarray, e: np.ndarray) -> np.ndarray:
-    return np.stack([n, e, np.zeros_like(n)], axis=-1)
-
-
-def _origin(start_ned_m) -> np.ndarray:
-    p = np.asarray(start_ned_m, dtype=float).reshape(-1)
-    if p.shape == (2,):
-        p = np.array([p[0], p[1], 0.0])
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
-        raise GeometryError(f"start position must be finite (north, east[, down]), got {start_ned_m!r}")
-    return p
-
-
 @dataclass(frozen=True)
 class PaperMotion:
     """The paper's target: ``v_q(t) = [|t sin t|, |t cos t|, 0]`` m/s from ``start_ned_m`` at t = 0."""
@@ -98,7 +80,7 @@ class PaperMotion:
     start_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def state(self, t_s) -> tuple[np.ndarray, np.ndarray]:
-        t, scalar = _t(t_s)
+        t, scalar = motion_times(t_s)
         tt = np.maximum(t, 0.0)
         # p_N = π n(n+1) + (−1)^n (sin t − t cos t),  n = ⌊t/π⌋   (∫ s|sin s| ds, piecewise by sign)
         n = np.floor(tt / np.pi)
@@ -106,8 +88,8 @@ class PaperMotion:
         # p_E = π m² − 1 + (−1)^m (cos t + t sin t),  m = ⌊(t + π/2)/π⌋   (∫ s|cos s| ds)
         m = np.floor((tt + np.pi / 2) / np.pi)
         pe = np.pi * m * m - 1.0 + (-1.0) ** m * (np.cos(tt) + tt * np.sin(tt))
-        v = _xy(np.abs(tt * np.sin(tt)), np.abs(tt * np.cos(tt)))
-        return _out(_origin(self.start_ned_m) + _xy(pn, pe), v, scalar)
+        v = ne_to_ned(np.abs(tt * np.sin(tt)), np.abs(tt * np.cos(tt)))
+        return motion_output(origin_ned(self.start_ned_m) + ne_to_ned(pn, pe), v, scalar)
 
 
 @dataclass(frozen=True)
@@ -119,13 +101,13 @@ class LineMotion:
     speed_m_s: float = 5.0
 
     def state(self, t_s) -> tuple[np.ndarray, np.ndarray]:
-        t, scalar = _t(t_s)
+        t, scalar = motion_times(t_s)
         tt = np.maximum(t, 0.0)
         d = np.array([math.cos(self.heading_rad), math.sin(self.heading_rad), 0.0])
         moving = (t >= 0)[:, None]
-        p = _origin(self.start_ned_m) + self.speed_m_s * tt[:, None] * d
+        p = origin_ned(self.start_ned_m) + self.speed_m_s * tt[:, None] * d
         v = np.where(moving, self.speed_m_s * d, 0.0) * np.ones_like(p)
-        return _out(p, v, scalar)
+        return motion_output(p, v, scalar)
 
 
 @dataclass(frozen=True)
@@ -139,15 +121,15 @@ class CircleMotion:
     clockwise: bool = True
 
     def state(self, t_s) -> tuple[np.ndarray, np.ndarray]:
-        t, scalar = _t(t_s)
+        t, scalar = motion_times(t_s)
         tt = np.maximum(t, 0.0)
         w = (1.0 if self.clockwise else -1.0) * self.speed_m_s / self.radius_m
         phi = self.phase0_rad + w * tt
-        c = _origin(self.center_ned_m)
-        p = c + self.radius_m * _xy(np.cos(phi), np.sin(phi))
+        c = origin_ned(self.center_ned_m)
+        p = c + self.radius_m * ne_to_ned(np.cos(phi), np.sin(phi))
         # v = r φ̇ [−sin φ, cos φ, 0]
-        v = self.radius_m * w * _xy(-np.sin(phi), np.cos(phi)) * (t >= 0)[:, None]
-        return _out(p, v, scalar)
+        v = self.radius_m * w * ne_to_ned(-np.sin(phi), np.cos(phi)) * (t >= 0)[:, None]
+        return motion_output(p, v, scalar)
 
 
 def _eight_peak_speed_factor() -> float:
@@ -173,16 +155,16 @@ class FigureEightMotion:
         return self.speed_m_s / (_eight_peak_speed_factor() * self.half_length_m)
 
     def state(self, t_s) -> tuple[np.ndarray, np.ndarray]:
-        t, scalar = _t(t_s)
+        t, scalar = motion_times(t_s)
         tt = np.maximum(t, 0.0)
         a, w = self.half_length_m, self.omega_rad_s
         ch, sh = math.cos(self.heading_rad), math.sin(self.heading_rad)
         x, y = a * np.sin(w * tt), 0.5 * a * np.sin(2 * w * tt)
         vx, vy = a * w * np.cos(w * tt), a * w * np.cos(2 * w * tt)
         moving = t >= 0
-        p = _origin(self.center_ned_m) + _xy(ch * x - sh * y, sh * x + ch * y)
-        v = _xy(ch * vx - sh * vy, sh * vx + ch * vy) * moving[:, None]
-        return _out(p, v, scalar)
+        p = origin_ned(self.center_ned_m) + ne_to_ned(ch * x - sh * y, sh * x + ch * y)
+        v = ne_to_ned(ch * vx - sh * vy, sh * vx + ch * vy) * moving[:, None]
+        return motion_output(p, v, scalar)
 
 
 @dataclass
@@ -210,7 +192,7 @@ class RandomWalkMotion:
         if self.dt_s <= 0 or self.tau_s <= 0:
             raise GeometryError("random walk dt_s and tau_s must be > 0")
         self._v = np.zeros((1, 2))
-        self._p = _origin(self.start_ned_m)[None, :2].copy()
+        self._p = origin_ned(self.start_ned_m)[None, :2].copy()
 
     def _extend(self, k_needed: int) -> None:
         mu = np.asarray(self.mean_vel_ne_m_s, dtype=float)
@@ -231,7 +213,7 @@ class RandomWalkMotion:
             self._p = np.vstack([self._p, p])
 
     def state(self, t_s) -> tuple[np.ndarray, np.ndarray]:
-        t, scalar = _t(t_s)
+        t, scalar = motion_times(t_s)
         tt = np.maximum(t, 0.0)
         k = np.floor(tt / self.dt_s).astype(int)
         self._extend(int(k.max()) + 1)
@@ -241,10 +223,10 @@ class RandomWalkMotion:
         v = v0 + (v1 - v0) * frac
         p = self._p[k] + v0 * tau[:, None] + 0.5 * (v1 - v0) / self.dt_s * tau[:, None] ** 2
         v = v * (t >= 0)[:, None]
-        down = _origin(self.start_ned_m)[2]
+        down = origin_ned(self.start_ned_m)[2]
         pos = np.concatenate([p, np.full((p.shape[0], 1), down)], axis=1)
         vel = np.concatenate([v, np.zeros((v.shape[0], 1))], axis=1)
-        return _out(pos, vel, scalar)
+        return motion_output(pos, vel, scalar)
 
 
 @dataclass(frozen=True)
@@ -264,7 +246,7 @@ class StopAndGoMotion:
     stop_s: float = 5.0
 
     def state(self, t_s) -> tuple[np.ndarray, np.ndarray]:
-        t, scalar = _t(t_s)
+        t, scalar = motion_times(t_s)
         tt = np.maximum(t, 0.0)
         s, a = self.speed_m_s, self.accel_m_s2
         ta = s / a
@@ -282,9 +264,9 @@ class StopAndGoMotion:
         speed = np.select(phases, [a * tau, np.full_like(tau, s), a * (t3 - tau)], 0.0)
         speed = speed * (t >= 0)
         d = np.array([math.cos(self.heading_rad), math.sin(self.heading_rad), 0.0])
-        p = _origin(self.start_ned_m) + (k * per_dist + dist)[:, None] * d
+        p = origin_ned(self.start_ned_m) + (k * per_dist + dist)[:, None] * d
         v = speed[:, None] * d
-        return _out(p, v, scalar)
+        return motion_output(p, v, scalar)
 
 
 class Target:
@@ -402,6 +384,10 @@ def motion_from_config(cfg, rng: np.random.Generator | None = None) -> TargetMot
     if kind == "stop_and_go":
         return StopAndGoMotion(start, math.radians(m.heading_deg), m.speed_m_s, m.accel_m_s2, m.go_s,
                                m.stop_s)
+    if kind == "route":
+        return RouteMotion(tuple(tuple(p) for p in m.points_ne_m), m.speed_m_s,
+                           None if m.leg_speeds_m_s is None else tuple(m.leg_speeds_m_s), m.turn_radius_m,
+                           m.max_lat_accel_m_s2, m.accel_m_s2, m.closed, m.laps)
     raise ConfigError("target.motion.kind", f"unknown motion kind {kind!r}")
 
 

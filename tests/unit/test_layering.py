@@ -42,7 +42,7 @@ HARNESS = ("swarm_ctl.demo", "swarm_ctl.report", "swarm_ctl.sim")
 EMULATOR_USES = ("swarm_ctl.wire", "swarm_ctl.geometry", "swarm_ctl.errors", "swarm_ctl.config")
 MATHS = ("swarm_ctl.geometry", "swarm_ctl.control", "swarm_ctl.estimation", "swarm_ctl.metrics")
 #: the emulator's target motions: pure maths too (swarm_ctl.sim and the sweeps reuse them)
-PURE_EMULATOR = ("sim_bridge.world.target",)
+PURE_EMULATOR = ("sim_bridge.world.target", "sim_bridge.world.route", "sim_bridge.world.motion_core")
 #: event loops, sockets, processes, MAVLink, MAVSDK, the camera stack: what pure code never imports
 IO_LAYERS = ("asyncio", "socket", "selectors", "ssl", "subprocess", "multiprocessing", "concurrent", "signal",
              "threading", "http", "urllib", "uvloop", "pymavlink", "mavsdk", "grpc", "cv2")
@@ -68,7 +68,7 @@ RULES: tuple[Rule, ...] = (
     Rule("the shared wire layer stands on the exceptions only", ("swarm_ctl.wire",),
          first_party=("swarm_ctl.wire", "swarm_ctl.errors")),
     Rule("the maths is pure", MATHS + PURE_EMULATOR,
-         first_party=MATHS + ("swarm_ctl.config", "swarm_ctl.errors"),
+         first_party=MATHS + PURE_EMULATOR + ("swarm_ctl.config", "swarm_ctl.errors"),
          third_party=("numpy", "scipy", "filterpy", "pymap3d"), forbidden=IO_LAYERS + PRODUCT_LAYERS),
     Rule("the parameters are data, no I/O layer (vehicle URLs are checked by the wire's own parser)",
          ("swarm_ctl.config",),
@@ -199,7 +199,9 @@ def rule_violations(graph: dict[str, set[str]], rules=RULES) -> dict[str, str]:
                 continue
             for target in sorted(graph[name]):
                 top = target.split(".")[0]
-                bad = _under(target, rule.forbidden)
+                # a module the rule names as allowed wins over a forbidden prefix (the pure motions
+                # under the forbidden sim_bridge)
+                bad = _under(target, rule.forbidden) and not _under(target, rule.first_party or ())
                 if top in FIRST_PARTY:
                     bad = bad or (rule.first_party is not None and not _under(target, rule.first_party))
                 elif top not in stdlib:
