@@ -10,7 +10,9 @@ What it measures, the way the issue's table was measured — over one lap, poole
   vehicle has ``c < 0.05`` and ``|‖p_q − p_i‖ − d_q| ≤ 10 m`` and the effective view angle
   (:func:`swarm_ctl.metrics.effective_view_angle_rad` over the cameras that see the target) is
   ≥ 99 % of ``min(360°, N·80°)``;
-* **coverage over the lap**: the fraction of the lap with that coverage, and its minimum.
+* **coverage over the lap**: the fraction of the lap with that coverage, and its minimum;
+* **time in formation**: the fraction of the lap meeting all three form-up criteria at once;
+* **minimum separation**: the closest any two vehicles came during the lap (m).
 
 The *lap* is ``lap_s`` (60 s) from the form-up instant (from ``window_start_s`` after mission start
 if given, or when the swarm never formed up).
@@ -51,6 +53,7 @@ from swarm_ctl.metrics import (
     bearings_from_target,
     effective_view_angle_rad,
     image_errors,
+    spacing,
 )
 
 #: centring value of a target behind the camera (larger than any in-image error, finite for percentiles)
@@ -133,6 +136,8 @@ class JudgeResult:
     lap_start_s: float
     lap_end_s: float
     in_view_fraction: float
+    formed_fraction: float = math.nan
+    min_separation_m: float = math.nan
     info: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
@@ -268,6 +273,8 @@ def judge_track(
         lap_start_s=float(start),
         lap_end_s=float(min(start + lap_s, track.t_s[lap][-1])),
         in_view_fraction=float(in_view[lap].mean()),
+        formed_fraction=float(formed[lap].mean()),
+        min_separation_m=float(spacing(track.pos_ned_m[lap]).min_m.min(initial=math.inf)),
         info={
             "hold_s": hold_s,
             "centred_max": centred_max,

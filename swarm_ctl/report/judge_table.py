@@ -77,6 +77,8 @@ def median_result(results: Sequence[JudgeResult]) -> dict[str, float | None]:
         "range_err_p95_m",
         "coverage_fraction",
         "coverage_min_deg",
+        "formed_fraction",
+        "min_separation_m",
     )
     out: dict[str, float | None] = {k: float(np.median([getattr(r, k) for r in results])) for k in keys}
     f = np.median([math.inf if r.formup_s is None else r.formup_s for r in results])

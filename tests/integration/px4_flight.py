@@ -31,6 +31,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sim_bridge.ports import Px4Ports
 from sim_bridge.px4_sitl import DEFAULT_HOME, Px4Sitl
 from swarm_ctl.geometry.frames import ned_to_geodetic
+from swarm_ctl.metrics import spacing
 from swarm_ctl.report.recorder import GcsRecorder
 from swarm_ctl.wire.px4_modes import decode_custom_mode
 from tests.ports import free_udp_ports
@@ -143,6 +144,9 @@ class FlightPlan:
     link_budget_bytes_s: float | None = None
     #: emulator only: `sim-bridge run --data-rate` (PX4's `mavlink -r`: streams scaled to fit)
     data_rate_bytes_s: float | None = None
+    #: a course of the suite (configs/courses/NAME.yaml, tools/bench_courses.py): its target section
+    #: (motion, caps) and camera errors replace the figure-eight's (None: the figure-eight above)
+    course: str | None = None
 
 
 #: (baud, PX4's data rate in B/s, the relay's pacing in B/s) per serial link kind
@@ -196,6 +200,10 @@ class Px4Flight:
         }
         if p.lost_s > 0:
             sc["camera"]["occlusions"] = [{"start_s": p.track_s, "end_s": p.track_s + p.lost_s}]
+        if p.course is not None:  # the course's target and detection errors, about the same start
+            course = yaml.safe_load((ROOT / "configs" / "courses" / f"{p.course}.yaml").read_text())
+            sc["target"] = {**course["target"], "start": "on_first_offboard"}
+            sc["camera"] = {**sc["camera"], **course.get("camera", {})}
         if p.point_target:  # the camera's detection centre is then exactly the judge's projection
             sc["camera"]["box"] = {"length_m": 0.0, "width_m": 0.0, "height_m": 0.0}
         if p.backend == "emulator":  # one shared home, the vehicles where PX4's homes are, on the ground
@@ -501,10 +509,7 @@ def min_separation_m(f: Px4Flight) -> float:
     from swarm_ctl.report.judge_recording import track_from_recording
 
     tr = track_from_recording(f.recording)
-    pos = tr.pos_ned_m[tr.t_s >= 0]
-    n = tr.n_vehicles
-    pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
-    return float(min(np.linalg.norm(pos[:, i] - pos[:, j], axis=-1).min() for i, j in pairs))
+    return float(spacing(tr.pos_ned_m[tr.t_s >= 0]).min_m.min())
 
 
 def lost_target_max_distance_m(f: Px4Flight) -> tuple[float, int]:

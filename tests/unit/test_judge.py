@@ -191,3 +191,20 @@ def test_median_over_runs_counts_never_formed_as_worst():
     m = median_result([a, b, b])
     assert m["formup_s"] is None and m["centring_median"] == BEHIND
     assert median_result([a, a, b])["formup_s"] == 0.0
+
+
+def test_time_in_formation_and_the_closest_pair_over_the_lap():
+    tr = ring_track()
+    res = judge_track(tr, CAM)
+    assert res.formed_fraction == 1.0
+    assert res.min_separation_m == pytest.approx(2 * 86.6025 * math.sin(math.pi / 3), rel=1e-4)
+    # vehicle 0 is 15 m out of range for 20 s of the lap, and vehicle 1 dives onto vehicle 2 for one sample
+    pos = tr.pos_ned_m.copy()
+    out = (tr.t_s >= 20.0) & (tr.t_s < 40.0)
+    d = pos[:, 0, :2] - tr.target_pos_ned_m[:, :2]
+    pos[out, 0, :2] += 15.0 * d[out] / np.linalg.norm(d[out], axis=1, keepdims=True)
+    pos[300, 1] = pos[300, 2] + np.array([0.0, 0.0, 7.0])
+    res = judge_track(Track(tr.t_s, pos, tr.yaw_rad, tr.pitch_rad, tr.roll_rad, tr.target_pos_ned_m), CAM,
+                      window_start_s=0.0)
+    assert res.formed_fraction == pytest.approx(40.0 / 60.0, abs=0.01)
+    assert res.min_separation_m == pytest.approx(7.0)

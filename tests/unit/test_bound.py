@@ -1,0 +1,83 @@
+"""The course suite's physical bound (swarm_ctl.report.bound) and its verdict (tools/bench_courses.py)."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sim_bridge.world.route import RouteMotion
+from sim_bridge.world.target import FigureEightMotion, StopAndGoMotion
+from swarm_ctl.errors import GeometryError
+from swarm_ctl.report.bound import exceeds_limits, slot_follower_error_m, target_kinematics
+
+TOOLS = Path(__file__).resolve().parents[2] / "tools"
+
+
+def _path(motion, seconds: float, step_s: float = 0.02):
+    t = np.arange(0.0, seconds, step_s)
+    return t, motion.state(t)[0]
+
+
+def test_within_the_limits_the_slot_is_held_exactly():
+    for motion in (FigureEightMotion(half_length_m=50.0, speed_m_s=7.4),
+                   StopAndGoMotion(speed_m_s=8.0, accel_m_s2=3.0, go_s=8.0, stop_s=4.0)):
+        t, p = _path(motion, 120.0)
+        t, p = t[t > 1.0], p[t > 1.0]  # the figure-eight starts at full speed
+        over, vmax, amax = exceeds_limits(t, p)
+        assert not over and vmax < 12.0 and amax < 5.0
+        assert slot_follower_error_m(t, p).max() < 0.05
+
+
+def test_faster_than_the_vehicles_the_slot_error_is_the_lost_ground():
+    # 14 m/s for 200 m against 12 m/s: (14 − 12) m/s × 200/14 s ≈ 28.6 m lost, regained after
+    sprint = RouteMotion(((0.0, 0.0), (100.0, 0.0), (300.0, 0.0), (700.0, 0.0)),
+                         leg_speeds_m_s=(6.0, 14.0, 6.0), accel_m_s2=2.5)
+    t, p = _path(sprint, sprint.duration_s)
+    over, vmax, _ = exceeds_limits(t, p)
+    assert over and vmax == pytest.approx(14.0, abs=0.01)
+    err = slot_follower_error_m(t, p)
+    assert 20.0 < err.max() < 30.0
+    assert err[-1] < 0.5  # caught up once the target slowed down
+    # braking harder than the vehicles can: a slot error while the target outbrakes them
+    hard = StopAndGoMotion(speed_m_s=10.0, accel_m_s2=8.0, go_s=5.0, stop_s=5.0)
+    t, p = _path(hard, 30.0)
+    assert exceeds_limits(t, p)[0] and slot_follower_error_m(t, p).max() > 1.0
+
+
+def test_bad_paths_are_refused():
+    with pytest.raises(GeometryError):
+        target_kinematics([0.0, 1.0], np.zeros((2, 3)))
+    with pytest.raises(GeometryError):
+        target_kinematics([0.0, 1.0, 1.0], np.zeros((3, 3)))
+    with pytest.raises(GeometryError):
+        slot_follower_error_m(np.arange(5.0), np.zeros((5, 3)), max_speed_m_s=0.0)
+
+
+def _bench_courses():
+    sys.path.insert(0, str(TOOLS))
+    spec = importlib.util.spec_from_file_location("bench_courses", TOOLS / "bench_courses.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_every_course_builds_and_the_verdict_applies_the_issue_bar():
+    bc = _bench_courses()
+    for course in bc.COURSES:
+        b = bc.course_bound(TOOLS.parent / "configs" / "courses" / f"{course}.yaml", 10, 60.0)
+        # the courses stay within PX4's acceleration; only the sprint is faster than the vehicles
+        assert b["peak_accel_m_s2"] <= 5.0 + 1e-6, course
+        assert b["exceeds_limits"] == (course == "sprint"), course
+    good = {"centring_p95": 0.02, "centring_worst_p95": 0.04, "range_err_p95_m": 2.5,
+            "coverage_fraction": 1.0, "min_separation_m": 90.0}
+    within = {"exceeds_limits": False, "bound_p95_m": 0.0}
+    assert bc.verdict(good, within) == (True, [])
+    passed, why = bc.verdict({**good, "range_err_p95_m": 4.0, "min_separation_m": 10.0}, within)
+    assert not passed and len(why) == 2 and "range p95 4.0 m > 3.0 m" in why[0]
+    # beyond the limits the bar is 1.5 × the bound
+    assert bc.verdict({**good, "range_err_p95_m": 25.0}, {"exceeds_limits": True, "bound_p95_m": 19.0})[0]
+    assert not bc.verdict({**good, "range_err_p95_m": 30.0}, {"exceeds_limits": True, "bound_p95_m": 19.0})[0]
