@@ -181,11 +181,13 @@ class LimitsConfig(Section):
 class EstimatorConfig(Section):
     """Target UKF (NED) motion model, noise and gating parameters."""
 
-    motion_model: Literal["cv", "ca"] = Field(
+    motion_model: Literal["cv", "ca", "imm"] = Field(
         "cv", description="'cv' = constant velocity [p, v] driven by white acceleration (accel_noise_m_s2); "
         "'ca' = constant acceleration [p, v, a] driven by white jerk (jerk_noise_m_s3), which follows a "
         "smoothly curving target without the CV model's lag and passes less detection noise into the "
-        "velocity (swarm_ctl.estimation.motion)")
+        "velocity (swarm_ctl.estimation.motion); 'imm' = two CA models mixed by how well each predicts the "
+        "detections (swarm_ctl.estimation.imm): smooth (jerk_noise_m_s3) and manoeuvring "
+        "(imm_agile_jerk_noise_m_s3), for a target that brakes, turns corners or doubles back")
     pixel_noise_px: float = Field(2.0, gt=0, description="1-σ detection noise")
     accel_noise_m_s2: float = Field(
         3.0, gt=0, description="'cv': white-acceleration process noise density (also propagates the "
@@ -194,6 +196,11 @@ class EstimatorConfig(Section):
         0.2, gt=0, description="'ca': white-jerk process noise density; 0.2 suits a car (on a "
         "figure-eight or a circle at 7–8 m/s less velocity error than 0.5 with half its jitter, 10 % more "
         "in a sudden turn-in; docs/EST.md)")
+    imm_agile_jerk_noise_m_s3: float = Field(
+        3.0, gt=0, description="'imm': white-jerk noise density of the manoeuvring model (3: a car braking "
+        "at 0.3 g; tools/bench_estimator.py)")
+    imm_switch_rate_hz: float = Field(
+        0.2, gt=0, le=10, description="'imm': rate at which the target is taken to switch between the models")
     init_accel_sigma_m_s2: float = Field(
         2.0, gt=0, description="'ca': 1-σ of the acceleration at initialisation")
     gate_chi2: float = Field(13.8, gt=0, description="Mahalanobis² gate (13.8 = 99.9% for 2 dof)")

@@ -239,7 +239,9 @@ MISSION_SECTION_DEFAULTS: dict[str, dict[str, Any]] = {
     # a mission's detector reports a box centre: a car's (1.5 m high) is ≈ 0.75 m above its ground point
     "estimator": {"detection_height_m": 0.75,
                   # a car follows curves, smoothly: the CA model follows them without the CV model's lag and
-                  # feeds forward a velocity with ≈ 3× less detection noise (issue 10, docs/EST.md)
+                  # feeds forward a velocity with ≈ 3× less detection noise (issue 10, docs/EST.md). 'imm'
+                  # follows braking, corners and doubling back better (issue 18) but its velocity is less
+                  # smooth: on real PX4 the fixed camera's centring p95 went 0.041 -> 0.07 (docs/RESULTS.md)
                   "motion_model": "ca"},
     # issue 10, measured on the follow benchmark (emulator and real PX4 SITL, docs/RESULTS.md): a
     # vehicle flies real limits and lags — the pure core keeps the paper's law

@@ -6,11 +6,14 @@
 gating and fuses neighbours' estimates (:mod:`swarm_ctl.estimation.fusion`), and reports what it did
 (:mod:`swarm_ctl.estimation.results`).
 
-State ``x = [p, v]`` (6, motion_model 'cv') or ``[p, v, a]`` (9, 'ca'), NED, m, m/s, m/s².  The
+State ``x = [p, v]`` (6, motion_model 'cv') or ``[p, v, a]`` (9, 'ca' and 'imm'), NED, m, m/s, m/s².
+With 'imm' the filter runs a smooth and a manoeuvring CA model side by side
+(:mod:`swarm_ctl.estimation.imm`) and ``x, P`` are their mixture.  The
 sigma points are filterpy's Merwe scaled points, generated and propagated in one matrix product each
 (the motion models are linear); the measurement update is done here rather than by filterpy's
-``update`` so that cameras can be gated one by one inside a stacked update.  (≈ 520 lines: one class —
-screening, time grouping, the stacked update, fusion and re-initialisation share the filter's state.)
+``update`` so that cameras can be gated one by one inside a stacked update.  (≈ 600 lines: one class —
+screening, time grouping, the stacked update, the IMM's per-model update, fusion and
+re-initialisation share the filter's state.)
 
 Per-camera Mahalanobis gating uses the 2×2 diagonal block ``S_k`` of the joint innovation
 covariance (which equals the single-camera innovation covariance because R is block diagonal)::
@@ -44,7 +47,15 @@ from swarm_ctl.estimation.fusion import (
     kalman_update,
     partial_covariance_intersection,
 )
-from swarm_ctl.estimation.motion import DIM_X, DIM_X_CA, cv_transition, kinematic_model, kinematic_predict
+from swarm_ctl.estimation.imm import combine, gaussian_log_likelihood, mix, mode_probabilities, switch_matrix
+from swarm_ctl.estimation.motion import (
+    DIM_X,
+    DIM_X_CA,
+    ca_process_noise,
+    cv_transition,
+    kinematic_model,
+    kinematic_predict,
+)
 from swarm_ctl.estimation.observation import (
     CameraObservation,
     position_from_observations,
@@ -157,8 +168,8 @@ class TargetUKF:
         self.cfg = cfg
         self.camera = camera
         self._det_offset_ned = np.array([0.0, 0.0, -float(cfg.detection_height_m)])  # detected − ground point
-        #: state dimension: 6 = [p, v] ('cv'), 9 = [p, v, a] ('ca')
-        self.dim_x = DIM_X_CA if cfg.motion_model == "ca" else DIM_X
+        #: state dimension: 6 = [p, v] ('cv'), 9 = [p, v, a] ('ca', 'imm')
+        self.dim_x = DIM_X_CA if cfg.motion_model in ("ca", "imm") else DIM_X
         points = _VectorisedSigmaPoints(self.dim_x, _ALPHA, _BETA, _KAPPA)
         self._ukf = _VectorisedUKF(dim_x=self.dim_x, dim_z=2, dt=0.1, hx=_hx_unused, fx=_fx_unused,
                                    points=points, sqrt_fn=_upper_cholesky)
@@ -172,11 +183,22 @@ class TargetUKF:
             raise EstimatorError(f"reinit_after_gated must be >= 0, got {reinit_after_gated!r}")
         self._reinit_after_gated = int(reinit_after_gated)
         self._gated_streak = 0
+        # 'imm': the models' states (2, 9), (2, 9, 9), their probabilities and process noises
+        self._imm_x: np.ndarray | None = None
+        self._imm_P: np.ndarray | None = None
+        self._imm_mu = np.array([0.5, 0.5])
+        self._imm_q = (self._process_noise,
+                       lambda dt: ca_process_noise(dt, cfg.imm_agile_jerk_noise_m_s3))
 
     # --- state access -------------------------------------------------------------------------
     @property
     def initialised(self) -> bool:
         return self._initialised
+
+    @property
+    def mode_probabilities(self) -> np.ndarray | None:
+        """'imm': the probabilities of the smooth and the manoeuvring model (None otherwise)."""
+        return None if self._imm_x is None else self._imm_mu.copy()
 
     @property
     def t_s(self) -> float:
@@ -263,6 +285,9 @@ class TargetUKF:
         self._t_s = float(t_s)
         self._initialised = True
         self._sigmas_fresh = False
+        if self.cfg.motion_model == "imm":  # every model starts from the given state
+            self._imm_x = np.stack([self._ukf.x, self._ukf.x])
+            self._imm_P = np.stack([self._ukf.P, self._ukf.P])
 
     @staticmethod
     def _sigma3(name: str, value) -> np.ndarray:
@@ -308,10 +333,25 @@ class TargetUKF:
             raise EstimatorError(f"time went backwards: predict to {t_s} s, estimate at {self._t_s} s")
         if dt <= 0.0:
             return
+        if self._imm_x is not None:
+            self._imm_predict(dt)
+            self._t_s = t_s
+            return
         self._ukf.Q = self._process_noise(dt)
         self._ukf.predict(dt=dt)
         self._t_s = t_s
         self._sigmas_fresh = True  # filterpy left the sigma points of the prior in sigmas_f
+
+    def _imm_predict(self, dt: float) -> None:
+        """Mix the models (Π(Δt)), predict each with its own Q, and their mixture becomes ``x, P``."""
+        x0, P0, c = mix(self._imm_x, self._imm_P, self._imm_mu,
+                        switch_matrix(dt, self.cfg.imm_switch_rate_hz))
+        F = self._ukf.transition(dt)
+        self._imm_x = x0 @ F.T
+        self._imm_P = np.stack([F @ P0[j] @ F.T + q(dt) for j, q in enumerate(self._imm_q)])
+        self._imm_mu = c
+        self._ukf.x, self._ukf.P = combine(self._imm_x, self._imm_P, self._imm_mu)
+        self._sigmas_fresh = False
 
     def _require_initialised(self, what: str) -> None:
         if not self._initialised:
@@ -455,14 +495,12 @@ class TargetUKF:
             return [], rejected, d2
 
         # stacked measurement sigma points Z (13, m), measurement z (m,), noise R (m, m)
-        cols = [uv[k] for k in cams]
+        Z = self._measurement_sigmas([uv[k] for k in cams], sigmas)
         z_parts = [group[k].uv_px for k in cams]
         r_diag = [np.full(2, (group[k].sigma_px or self.cfg.pixel_noise_px) ** 2) for k in cams]
         if self.cfg.ground_prior:
-            cols.append(sigmas[:, 2:3])
             z_parts.append(np.array([self.cfg.ground_down_m]))
             r_diag.append(np.array([self.cfg.ground_sigma_m**2]))
-        Z = np.concatenate(cols, axis=1)
         z = np.concatenate(z_parts)
         y, S, Pxz = innovation(sigmas, x, Z, z, np.concatenate(r_diag), self._wm, self._wc)
 
@@ -480,6 +518,9 @@ class TargetUKF:
             keep_rows.append(Z.shape[1] - 1)
         if not keep_rows:
             return accepted, rejected, d2
+        if self._imm_x is not None:
+            self._imm_update([group[k] for k in cams], keep_rows, z, np.concatenate(r_diag))
+            return accepted, rejected, d2
         if len(keep_rows) != Z.shape[1]:
             S = S[np.ix_(keep_rows, keep_rows)]
             Pxz = Pxz[:, keep_rows]
@@ -491,6 +532,37 @@ class TargetUKF:
         ukf.x, ukf.P = posterior
         self._sigmas_fresh = False
         return accepted, rejected, d2
+
+    def _measurement_sigmas(self, uv_per_camera, sigmas: np.ndarray) -> np.ndarray:
+        """The stacked measurement sigma points (2n + 1, m): every camera's pixels (2n + 1, 2), then
+        the ground row (the sigma points' down coordinate) with the ground prior."""
+        cols = list(uv_per_camera)
+        if self.cfg.ground_prior:
+            cols.append(sigmas[:, 2:3])
+        return np.concatenate(cols, axis=1)
+
+    def _imm_update(self, cams: list[CameraObservation], keep_rows: list[int], z: np.ndarray,
+                    r_var: np.ndarray) -> None:
+        """Each model's own stacked update on the rows that passed the gate; μ from the likelihoods."""
+        points = self._ukf.points_fn
+        log_l = np.full(2, -math.inf)
+        for j in range(2):
+            sig = points.sigma_points(self._imm_x[j], self._imm_P[j])
+            uv = project_sigma_points(sig, cams, self._det_offset_ned, self.camera)[0] if cams else ()
+            Z = self._measurement_sigmas(uv, sig)
+            if not np.isfinite(Z).all():  # part of this model's spread behind a camera: no update
+                continue
+            y, S, Pxz = innovation(sig, self._imm_x[j], Z, z, r_var, self._wm, self._wc)
+            if len(keep_rows) != Z.shape[1]:
+                S, Pxz, y = S[np.ix_(keep_rows, keep_rows)], Pxz[:, keep_rows], y[keep_rows]
+            post = kalman_update(self._imm_x[j], self._imm_P[j], y, S, Pxz)
+            if post is None:
+                continue
+            self._imm_x[j], self._imm_P[j] = post
+            log_l[j] = gaussian_log_likelihood(y, S)
+        self._imm_mu = mode_probabilities(self._imm_mu, log_l)
+        self._ukf.x, self._ukf.P = combine(self._imm_x, self._imm_P, self._imm_mu)
+        self._sigmas_fresh = False
 
     # --- fusion -------------------------------------------------------------------------------
     def fuse(self, other: TargetEstimate) -> float:
@@ -515,6 +587,8 @@ class TargetUKF:
             x, P, w = partial_covariance_intersection(self._ukf.x, self._ukf.P, mean, cov)
         else:
             raise EstimatorError(f"fuse() needs a (6,) or ({self.dim_x},) estimate, got {np.shape(mean)}")
+        if self._imm_x is not None:  # an IMM's models all take the fused state
+            self._imm_x, self._imm_P = np.stack([x, x]), np.stack([P, P])
         self._ukf.x, self._ukf.P = x, P
         self._sigmas_fresh = False
         return w

@@ -44,7 +44,7 @@ def test_mission_defaults_survive_a_section_given_in_part():
     back = validate(MissionConfig, {"vehicles": ONE, "estimator": {"motion_model": "cv"}})
     assert back.estimator.motion_model == "cv"
     with pytest.raises(ConfigError) as exc:
-        validate(MissionConfig, {"vehicles": ONE, "estimator": {"motion_model": "imm"}})
+        validate(MissionConfig, {"vehicles": ONE, "estimator": {"motion_model": "imm2"}})
     assert exc.value.field == "estimator.motion_model"
     explicit = validate(MissionConfig, {"vehicles": ONE, "estimator": {"detection_height_m": 0.0}})
     assert explicit.estimator.detection_height_m == 0.0
