@@ -20,6 +20,10 @@ PX4's own GCS telemetry. Real time only (≈ 3.5 min per run); form-up counts fr
 (PX4 accepts arming once its estimator is ready, ≈ 10 s after boot — PX4's boot, not the controller's).
 
     PX4_SITL_DIR=/path/to/px4_sitl .venv/bin/python tools/bench_follow.py --backend px4 [--camera fixed]
+    PX4_SITL_DIR=… .venv/bin/python tools/bench_follow.py --backend px4 --course stop_and_go --lap-s 100
+
+``--course NAME`` flies a course of the suite (``configs/courses/``, :mod:`bench_courses`) instead of the
+figure-eight, on either backend.
 
 Interrupted (Ctrl-C, SIGTERM) or failing, it stops the emulator, the mission, PX4 and the bridge it
 started (``tools/_procs.py``); with ``SWARM_CTL_BENCH_LOCK=FILE`` set it holds that lock for its run.
@@ -39,6 +43,7 @@ import yaml
 from _procs import tool_run
 
 from sim_bridge.ports import consecutive_free_udp_ports
+from sim_bridge.scenario import load_scenario
 from swarm_ctl.report.emulated import _tail
 from swarm_ctl.report.judge import CameraMount, JudgeError
 from swarm_ctl.report.judge_recording import judge_recording
@@ -58,6 +63,13 @@ def _set(d: dict, dotted: str, value) -> None:
     for k in keys[:-1]:
         d = d.setdefault(k, {})
     d[keys[-1]] = value
+
+
+def detector_noise_set(scenario: Path) -> list[str]:
+    """The mission override telling the estimator the scenario's detection noise, as a user configures
+    their detector's (none for a noise-free scenario)."""
+    noise = load_scenario(scenario).camera.pixel_noise_px
+    return [f"estimator.pixel_noise_px={noise}"] if noise > 0 else []
 
 
 def run_once(
@@ -161,7 +173,8 @@ def run_once(
     return res
 
 
-def run_once_px4(work: Path, mount: CameraMount, lap_s: float, overrides: list[str] = ()):
+def run_once_px4(work: Path, mount: CameraMount, lap_s: float, overrides: list[str] = (),
+                 course: str | None = None):
     """One run of the protocol on real PX4 SITL (see the module doc), judged like the emulator's."""
     import dataclasses
 
@@ -170,7 +183,8 @@ def run_once_px4(work: Path, mount: CameraMount, lap_s: float, overrides: list[s
 
     work.mkdir(parents=True, exist_ok=True)
     sets = tuple((k, yaml.safe_load(v)) for k, _, v in (item.partition("=") for item in overrides))
-    f = Px4Flight(dataclasses.replace(FOLLOW_BENCH_PLAN, mount=mount.kind, mission_set=sets), work)
+    f = Px4Flight(dataclasses.replace(FOLLOW_BENCH_PLAN, mount=mount.kind, mission_set=sets, course=course),
+                  work)
     t_wall = time.monotonic()
     with tool_run() as procs:
         procs.own(f)  # PX4, the bridge, the mission: also when interrupted while closing below
@@ -202,6 +216,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-s", type=float, default=160.0, help="simulated seconds at most per run")
     p.add_argument("--lap-s", type=float, default=60.0)
     p.add_argument("--scenario", default=str(ROOT / "configs" / "follow_bench.yaml"))
+    p.add_argument("--course", default=None,
+                   help="fly a course of the suite (configs/courses/NAME.yaml, tools/bench_courses.py) "
+                        "instead: its target and detection errors, the mission told the detector's noise")
     p.add_argument("--camera", choices=("gimbal", "fixed"), default="gimbal",
                    help="gimbal: the scenario's gimbal, judged on its reported attitude; fixed: the scenario "
                         "without a gimbal (vehicles.gimbal false, camera levelled at --pitch-deg), judged so")
@@ -211,9 +228,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--out", type=Path, default=None, help="keep each run here (default: runs/follow-<stamp>)")
     args = p.parse_args(argv if argv is not None else (sys.argv[1:] if __name__ == "__main__" else []))
-    out = args.out or ROOT / "runs" / time.strftime("follow-%Y%m%dT%H%M%S", time.gmtime())
+    # absolute: PX4 SITL runs from its own working directory inside it
+    out = (args.out or ROOT / "runs" / time.strftime("follow-%Y%m%dT%H%M%S", time.gmtime())).resolve()
     mount = CameraMount(args.camera, args.pitch_deg)
     out.mkdir(parents=True, exist_ok=True)
+    if args.course is not None:
+        course = ROOT / "configs" / "courses" / f"{args.course}.yaml"
+        args.scenario = str(course)
+        args.set = [*detector_noise_set(course), *args.set]
     if args.camera == "fixed":  # the same scenario without a gimbal: a camera fixed at --pitch-deg
         sc = yaml.safe_load(Path(args.scenario).read_text())
         sc["vehicles"].update(gimbal=False, gimbal_pitch_deg=args.pitch_deg)
@@ -232,7 +254,7 @@ def _runs(args: argparse.Namespace, out: Path, mount: CameraMount) -> int:
     while len(results) < args.runs and k < 2 * args.runs:
         try:
             if args.backend == "px4":
-                r = run_once_px4(out / f"run{k}", mount, args.lap_s, args.set)
+                r = run_once_px4(out / f"run{k}", mount, args.lap_s, args.set, args.course)
             else:
                 r = run_once(out / f"run{k}", args.seed + k, args.speed, args.max_s, args.lap_s, args.set,
                              args.scenario, mount)

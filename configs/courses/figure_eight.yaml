@@ -1,0 +1,21 @@
+# Course "figure_eight" of the course suite (tools/bench_courses.py): the Follow-Me figure-eight, A = 50 m, 60 s lap, 3.5-7.4 m/s
+# 3 vehicles on the ground 20 m south of the target; detections with 3 px noise and 15 % misses.
+name: course_figure_eight
+description: "the Follow-Me figure-eight, A = 50 m, 60 s lap, 3.5-7.4 m/s"
+seed: 10
+vehicles:
+  start_state: ground
+  altitude_m: 50.0
+  gimbal_pitch_deg: -30.0
+  items:
+    - {system_id: 1, north_m: -20.0, east_m: 0.0, heading_deg: 0.0}
+    - {system_id: 2, north_m: -20.0, east_m: 10.0, heading_deg: 0.0}
+    - {system_id: 3, north_m: -20.0, east_m: -10.0, heading_deg: 0.0}
+camera:
+  pixel_noise_px: 3.0
+  miss_probability: 0.15
+
+target:
+  motion: {kind: figure_eight, center_ned_m: [0.0, 0.0, 0.0], half_length_m: 50.0, speed_m_s: 7.4048, heading_deg: 0.0}
+  start: on_first_offboard
+  max_speed_m_s: 8.0
