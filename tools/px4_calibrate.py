@@ -3,10 +3,12 @@
 One scripted offboard flight (take-off, then velocity-NED + yaw setpoints at 20 Hz): north 2 m/s,
 stop, east 5 m/s, stop, climb 1.5 m/s, stop, descend 1 m/s, stop, yaw +90°, yaw back, land. The
 vehicle's own LOCAL_POSITION_NED / ATTITUDE (time_boot_ms) are recorded at 10 Hz per step.
+``--cruise``: the cruise flight instead (east 8 m/s for 12 s, stop, north 4 m/s, a 90° turn to east
+4 m/s, stop): speed at a car's pace, its braking tail, a corner.
 
-    # PX4 SITL -> sim_bridge/conformance/data/px4_step_responses.json
-    .venv/bin/python tools/px4_calibrate.py --record
-    .venv/bin/python tools/px4_calibrate.py            # the emulator vs that file: a metric table
+    # PX4 SITL -> sim_bridge/conformance/data/px4_step_responses.json (--cruise: px4_cruise_steps.json)
+    .venv/bin/python tools/px4_calibrate.py --record [--cruise]
+    .venv/bin/python tools/px4_calibrate.py [--cruise]     # the emulator vs that file: a metric table
 
 ``tests/integration/test_sim_calibration.py`` flies the same steps on the emulator (4× real time)
 and asserts the metrics against the recorded PX4 values (:func:`sim_bridge.conformance.steps.step_metrics`).
@@ -27,38 +29,47 @@ sys.path.insert(0, str(ROOT))
 
 from _procs import Children, tool_run  # noqa: E402
 
-from sim_bridge.conformance.reference import STEP_DATA_PATH as DATA  # noqa: E402
+from sim_bridge.conformance.reference import CRUISE_STEP_DATA_PATH, STEP_DATA_PATH  # noqa: E402
 from sim_bridge.conformance.session import Target  # noqa: E402
-from sim_bridge.conformance.steps import record_steps, record_steps_on_emulator, step_metrics  # noqa: E402
+from sim_bridge.conformance.steps import (  # noqa: E402
+    CRUISE_STEPS,
+    STEPS,
+    record_steps,
+    record_steps_on_emulator,
+    step_metrics,
+)
 
 
-async def on_px4(procs: Children) -> dict:
+async def on_px4(procs: Children, steps) -> dict:
     from sim_bridge.px4_sitl import Px4Sitl
 
     with procs.own(Px4Sitl()) as sitl:
         p = (await asyncio.to_thread(sitl.start, 1))[0]
-        return await record_steps(Target(("127.0.0.1", p.api_local), None, p.system_id))
+        return await record_steps(Target(("127.0.0.1", p.api_local), None, p.system_id), steps)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--record", action="store_true", help="fly PX4 SITL and write the data file")
     ap.add_argument("--speed", type=float, default=2.0, help="emulator speed for the comparison")
+    ap.add_argument("--cruise", action="store_true",
+                    help="the cruise flight (8 m/s, its stop, a 90° turn at 4 m/s) -> px4_cruise_steps.json")
     args = ap.parse_args(argv)
     with tool_run(bench=True) as procs:
         return _run(args, procs)
 
 
 def _run(args: argparse.Namespace, procs: Children) -> int:
+    steps, data = (CRUISE_STEPS, CRUISE_STEP_DATA_PATH) if args.cruise else (STEPS, STEP_DATA_PATH)
     if args.record:
-        rec = asyncio.run(on_px4(procs))
-        rec["command"] = "python tools/px4_calibrate.py --record"
+        rec = asyncio.run(on_px4(procs, steps))
+        rec["command"] = "python tools/px4_calibrate.py --record" + (" --cruise" if args.cruise else "")
         rec["metrics"] = step_metrics(rec)
-        DATA.write_text(json.dumps(rec, separators=(",", ":")) + "\n")
-        print(f"{sum(len(s['rows']) for s in rec['steps'])} samples -> {DATA}")
+        data.write_text(json.dumps(rec, separators=(",", ":")) + "\n")
+        print(f"{sum(len(s['rows']) for s in rec['steps'])} samples -> {data}")
         return 0
-    px4 = json.loads(DATA.read_text())
-    emu = step_metrics(asyncio.run(record_steps_on_emulator(args.speed)))
+    px4 = json.loads(data.read_text())
+    emu = step_metrics(asyncio.run(record_steps_on_emulator(args.speed, steps)))
     print(f"{'metric':36s} {'PX4':>8s} {'emulator':>9s}")
     for k, v in px4["metrics"].items():
         print(f"{k:36s} {v:8.2f} {emu.get(k, math.nan):9.2f}")

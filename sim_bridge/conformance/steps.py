@@ -26,10 +26,20 @@ STEPS = (
     ("yaw_plus_90", 4.0, (0.0, 0.0, 0.0), math.pi / 2),
     ("yaw_back", 4.0, (0.0, 0.0, 0.0), 0.0),
 )
+#: cruise speed, its braking tail and a 90° turn (the course suite's manoeuvres at a car's speed)
+CRUISE_STEPS = (
+    ("hover", 2.0, (0.0, 0.0, 0.0), 0.0),
+    ("east_8", 12.0, (0.0, 8.0, 0.0), 0.0),
+    ("stop_east8", 8.0, (0.0, 0.0, 0.0), 0.0),
+    ("north_4", 8.0, (4.0, 0.0, 0.0), 0.0),
+    ("turn_east4", 8.0, (0.0, 4.0, 0.0), 0.0),
+    ("stop4", 6.0, (0.0, 0.0, 0.0), 0.0),
+)
 
 
-async def fly_steps(s: Session) -> dict:
-    """The calibration flight (:data:`STEPS`) on one vehicle; 10 Hz samples of each step in vehicle time."""
+async def fly_steps(s: Session, steps=STEPS) -> dict:
+    """The calibration flight (``steps``: :data:`STEPS` or :data:`CRUISE_STEPS`) on one vehicle; 10 Hz
+    samples of each step in vehicle time."""
     api = s.api
     await s.take_off_to_hold()
     yaw0 = api.last("ATTITUDE").yaw
@@ -50,7 +60,7 @@ async def fly_steps(s: Session) -> dict:
                 break
         else:
             raise TimeoutError("OFFBOARD never confirmed")
-        for name, dur, v, dyaw in STEPS:
+        for name, dur, v, dyaw in steps:
             sp["v"], sp["yaw"] = v, yaw0 + dyaw
             lp0 = api.last("LOCAL_POSITION_NED")
             rows = []
@@ -121,17 +131,17 @@ def step_metrics(rec: dict) -> dict[str, float]:
     return out
 
 
-async def record_steps(target: Target) -> dict:
+async def record_steps(target: Target, steps=STEPS) -> dict:
     s = await open_session(target)
     try:
-        return await fly_steps(s)
+        return await fly_steps(s, steps)
     finally:
         s.api.close()
         if s.gcs is not None:
             s.gcs.close()
 
 
-async def record_steps_on_emulator(speed: float = 1.0) -> dict:
+async def record_steps_on_emulator(speed: float = 1.0, steps=STEPS) -> dict:
     """:func:`record_steps` on one freshly started emulated vehicle (PX4 SITL's default scenario)."""
     from sim_bridge.ports import PortPlan, consecutive_free_udp_ports
     from sim_bridge.runner import RunnerConfig, SimRunner
@@ -144,4 +154,4 @@ async def record_steps_on_emulator(speed: float = 1.0) -> dict:
                        gcs_local_port_base=0),
     )
     async with SimRunner(cfg) as sim:
-        return await record_steps(Target(sim.endpoint_addresses()[0]["offboard"], None, 1, speed))
+        return await record_steps(Target(sim.endpoint_addresses()[0]["offboard"], None, 1, speed), steps)

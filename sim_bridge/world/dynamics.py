@@ -21,8 +21,11 @@ Per vehicle i (arrays over i; NED world frame, metres, seconds, radians):
   A 2 m/s step then gives v(5 s) = 1.66 m/s, v(10 s) = 1.85 m/s, v(15 s) = 1.94 m/s, and 6.8 m
   in 5 s.  (The slow tail is PX4's velocity-integrator catching up with drag in SIH.)  The slow
   lag applies only while gaining speed along the current motion (``v_des · v_s ≥ ‖v_s‖²``); when
-  braking or turning both parts use τ_f — drag helps there, and a symmetric slow lag would make
-  position setpoints creep past their goal.
+  braking or turning both parts use τ_f — drag helps there — and a braking tail keeps a share c
+  of what the slow part loses then (PX4's velocity integrator unwinding; c = 0.2, τ_t = 10 s:
+  after a stop from 7.5 m/s PX4 SITL flies 1.16 m/s at 3 s and 0.67 at 8 s, the model 1.14 / 0.68)::
+
+      ẇ = −w/τ_t − c v̇_s (while not gaining),   v_xy = a v_f + (1 − a) v_s + w
 * **Vertical**: one first-order lag ``v̇_z = (v_des,z − v_z)/τ_z`` (τ_z = 0.4 s), |a_z| ≤ 3 m/s².
 * **Yaw**: ``ψ̇ = clip(K_ψ wrap(ψ_sp − ψ) + ψ̇_sp, ±ψ̇_max)`` when a yaw setpoint is given (the
   rate setpoint, 0 unless sent with it, is the feed-forward, as in PX4), else
@@ -66,6 +69,10 @@ class ResponseModel:
     tau_fast_s: float = 0.5
     tau_slow_s: float = 6.0
     fast_fraction: float = 0.66
+    #: PX4's braking tail: a share of what the slow part loses while braking or turning lingers and
+    #: decays with brake_tail_tau_s (PX4 SITL: 1.16 / 0.67 m/s 3 / 8 s after a stop from 7.5 m/s)
+    brake_tail_fraction: float = 0.2
+    brake_tail_tau_s: float = 10.0
     tau_z_s: float = 0.4
     acc_z_max_m_s2: float = 3.0
     kp_xy_1_s: float = 0.95  # MPC_XY_P
@@ -78,12 +85,15 @@ class ResponseModel:
     gps_tau_s: float = 2.0
 
     def __post_init__(self) -> None:
-        for name in ("tau_fast_s", "tau_slow_s", "tau_z_s", "acc_z_max_m_s2", "gust_tau_s", "gps_tau_s"):
+        for name in ("tau_fast_s", "tau_slow_s", "brake_tail_tau_s", "tau_z_s", "acc_z_max_m_s2",
+                     "gust_tau_s", "gps_tau_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"response.{name}", f"must be a positive finite number, got {v!r}")
         if not 0.0 <= self.fast_fraction <= 1.0:
             raise ConfigError("response.fast_fraction", "must be within 0..1")
+        if not 0.0 <= self.brake_tail_fraction <= 1.0:
+            raise ConfigError("response.brake_tail_fraction", "must be within 0..1")
 
 
 class Fleet:
@@ -132,6 +142,7 @@ class Fleet:
         self.vel_ned_m_s = np.zeros((n, 3))
         self._v_fast = np.zeros((n, 2))
         self._v_slow = np.zeros((n, 2))
+        self._v_tail = np.zeros((n, 2))
         self.acc_ned_m_s2 = np.zeros((n, 3))
         self.yaw_rad = np.broadcast_to(np.asarray(yaw_rad, float), (n,)).copy()
         self.yaw_rate_rad_s = np.zeros(n)
@@ -233,13 +244,17 @@ class Fleet:
         gaining = (v_des[:, 0] * vs[:, 0] + v_des[:, 1] * vs[:, 1]) >= (vs[:, 0] ** 2 + vs[:, 1] ** 2)
         k_s = np.where(gaining, 1.0 - math.exp(-dt / r.tau_slow_s), 1.0 - math.exp(-dt / r.tau_fast_s))
         dvs = (v_des[:, :2] - vs) * k_s[:, None]
-        dv = a * dvf + (1.0 - a) * dvs
+        # braking tail: w ← w e^(−dt/τ_t) − c Δv_s while not gaining (PX4's integrator unwinding)
+        dvw = np.where(gaining[:, None], 0.0, -r.brake_tail_fraction * dvs)
+        self._v_tail *= math.exp(-dt / r.brake_tail_tau_s)
+        dv = a * dvf + (1.0 - a) * dvs + dvw
         dv_n = np.hypot(dv[:, 0], dv[:, 1])
         lim = self.max_acc_xy_m_s2 * dt
         k = np.where(dv_n > lim, lim / np.maximum(dv_n, 1e-12), 1.0)
         self._v_fast += dvf * k[:, None]
         self._v_slow += dvs * k[:, None]
-        v_xy = a * self._v_fast + (1.0 - a) * self._v_slow
+        self._v_tail += dvw * k[:, None]
+        v_xy = a * self._v_fast + (1.0 - a) * self._v_slow + self._v_tail
 
         # vertical: v̇_z = (v_des,z − v_z)/τ_z, |a_z| ≤ a_z,max
         dvz = (v_des[:, 2] - v[:, 2]) * (1.0 - math.exp(-dt / r.tau_z_s))
@@ -253,6 +268,7 @@ class Fleet:
             v_xy = np.where(off[:, None], v[:, :2] * math.exp(-dt), v_xy)
             self._v_fast[off] = v_xy[off]
             self._v_slow[off] = v_xy[off]
+            self._v_tail[off] = 0.0
 
         v_new = np.column_stack([v_xy, v_z])
         drift = np.zeros_like(v_new)
@@ -278,6 +294,7 @@ class Fleet:
         v_new[resting, :2] = 0.0
         self._v_fast[resting] = 0.0
         self._v_slow[resting] = 0.0
+        self._v_tail[resting] = 0.0
         self.on_ground = ground
         self.acc_ned_m_s2 = (v_new - v_old) / dt
         self.vel_ned_m_s = v_new
