@@ -23,7 +23,7 @@ Per vehicle i (arrays over i; NED world frame, metres, seconds, radians):
   lag applies only while gaining speed along the current motion (``v_des · v_s ≥ ‖v_s‖²``); when
   braking or turning both parts use τ_f — drag helps there — and a braking tail keeps a share c
   of what the slow part loses then (PX4's velocity integrator unwinding; c = 0.2, τ_t = 10 s:
-  after a stop from 7.5 m/s PX4 SITL flies 1.16 m/s at 3 s and 0.67 at 8 s, the model 1.14 / 0.68)::
+  after a stop from 7.5 m/s PX4 SITL flies 1.16 m/s at 3 s and 0.67 at 8 s, the model 1.13 / 0.67)::
 
       ẇ = −w/τ_t − c v̇_s (while not gaining),   v_xy = a v_f + (1 − a) v_s + w
 * **Vertical**: one first-order lag ``v̇_z = (v_des,z − v_z)/τ_z`` (τ_z = 0.4 s), |a_z| ≤ 3 m/s².
