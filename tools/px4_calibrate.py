@@ -4,11 +4,13 @@ One scripted offboard flight (take-off, then velocity-NED + yaw setpoints at 20 
 stop, east 5 m/s, stop, climb 1.5 m/s, stop, descend 1 m/s, stop, yaw +90°, yaw back, land. The
 vehicle's own LOCAL_POSITION_NED / ATTITUDE (time_boot_ms) are recorded at 10 Hz per step.
 ``--cruise``: the cruise flight instead (east 8 m/s for 12 s, stop, north 4 m/s, a 90° turn to east
-4 m/s, stop): speed at a car's pace, its braking tail, a corner.
+4 m/s, stop): speed at a car's pace, its braking tail, a corner. ``--ramp``: the ramp flight (east
+0 → 8 m/s at 3 m/s², 8 s cruise, back to rest at 3 m/s²): a setpoint that follows a braking car.
 
-    # PX4 SITL -> sim_bridge/conformance/data/px4_step_responses.json (--cruise: px4_cruise_steps.json)
-    .venv/bin/python tools/px4_calibrate.py --record [--cruise]
-    .venv/bin/python tools/px4_calibrate.py [--cruise]     # the emulator vs that file: a metric table
+    # PX4 SITL -> sim_bridge/conformance/data/px4_step_responses.json (--cruise / --ramp:
+    # px4_cruise_steps.json / px4_ramp_steps.json)
+    .venv/bin/python tools/px4_calibrate.py --record [--cruise | --ramp]
+    .venv/bin/python tools/px4_calibrate.py [--cruise | --ramp]   # the emulator vs that file: a metric table
 
 ``tests/integration/test_sim_calibration.py`` flies the same steps on the emulator (4× real time)
 and asserts the metrics against the recorded PX4 values (:func:`sim_bridge.conformance.steps.step_metrics`).
@@ -29,11 +31,17 @@ sys.path.insert(0, str(ROOT))
 
 from _procs import Children, tool_run  # noqa: E402
 
-from sim_bridge.conformance.reference import CRUISE_STEP_DATA_PATH, STEP_DATA_PATH  # noqa: E402
+from sim_bridge.conformance.reference import (  # noqa: E402
+    CRUISE_STEP_DATA_PATH,
+    RAMP_STEP_DATA_PATH,
+    STEP_DATA_PATH,
+)
 from sim_bridge.conformance.session import Target  # noqa: E402
 from sim_bridge.conformance.steps import (  # noqa: E402
     CRUISE_STEPS,
+    RAMP_STEPS,
     STEPS,
+    ramp_metrics,
     record_steps,
     record_steps_on_emulator,
     step_metrics,
@@ -52,24 +60,32 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--record", action="store_true", help="fly PX4 SITL and write the data file")
     ap.add_argument("--speed", type=float, default=2.0, help="emulator speed for the comparison")
-    ap.add_argument("--cruise", action="store_true",
-                    help="the cruise flight (8 m/s, its stop, a 90° turn at 4 m/s) -> px4_cruise_steps.json")
+    kind = ap.add_mutually_exclusive_group()
+    kind.add_argument("--cruise", action="store_true",
+                      help="the cruise flight (8 m/s, its stop, a 90° turn at 4 m/s) -> "
+                      "px4_cruise_steps.json")
+    kind.add_argument("--ramp", action="store_true",
+                      help="the ramp flight (0 -> 8 m/s -> 0 at 3 m/s²) -> px4_ramp_steps.json")
     args = ap.parse_args(argv)
     with tool_run(bench=True) as procs:
         return _run(args, procs)
 
 
 def _run(args: argparse.Namespace, procs: Children) -> int:
-    steps, data = (CRUISE_STEPS, CRUISE_STEP_DATA_PATH) if args.cruise else (STEPS, STEP_DATA_PATH)
+    steps, data, metrics, flag = (STEPS, STEP_DATA_PATH, step_metrics, "")
+    if args.cruise:
+        steps, data, flag = CRUISE_STEPS, CRUISE_STEP_DATA_PATH, " --cruise"
+    elif args.ramp:
+        steps, data, metrics, flag = RAMP_STEPS, RAMP_STEP_DATA_PATH, ramp_metrics, " --ramp"
     if args.record:
         rec = asyncio.run(on_px4(procs, steps))
-        rec["command"] = "python tools/px4_calibrate.py --record" + (" --cruise" if args.cruise else "")
-        rec["metrics"] = step_metrics(rec)
+        rec["command"] = "python tools/px4_calibrate.py --record" + flag
+        rec["metrics"] = metrics(rec)
         data.write_text(json.dumps(rec, separators=(",", ":")) + "\n")
         print(f"{sum(len(s['rows']) for s in rec['steps'])} samples -> {data}")
         return 0
     px4 = json.loads(data.read_text())
-    emu = step_metrics(asyncio.run(record_steps_on_emulator(args.speed, steps)))
+    emu = metrics(asyncio.run(record_steps_on_emulator(args.speed, steps)))
     print(f"{'metric':36s} {'PX4':>8s} {'emulator':>9s}")
     for k, v in px4["metrics"].items():
         print(f"{k:36s} {v:8.2f} {emu.get(k, math.nan):9.2f}")

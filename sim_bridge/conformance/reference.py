@@ -49,3 +49,5 @@ def load_reference(path: Path = REFERENCE_PATH) -> dict:
 STEP_DATA_PATH = REFERENCE_PATH.parent / "px4_step_responses.json"
 #: the same flight with the cruise steps (:data:`sim_bridge.conformance.steps.CRUISE_STEPS`)
 CRUISE_STEP_DATA_PATH = REFERENCE_PATH.parent / "px4_cruise_steps.json"
+#: the ramp flight (:data:`sim_bridge.conformance.steps.RAMP_STEPS`)
+RAMP_STEP_DATA_PATH = REFERENCE_PATH.parent / "px4_ramp_steps.json"

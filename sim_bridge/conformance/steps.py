@@ -37,6 +37,24 @@ CRUISE_STEPS = (
 )
 
 
+def ramp_steps(speed_m_s: float = 8.0, accel_m_s2: float = 3.0, cruise_s: float = 8.0,
+               rest_s: float = 6.0, dt_s: float = 0.1) -> tuple:
+    """East ``0 → speed_m_s`` at ``accel_m_s2`` (the setpoint raised every ``dt_s``), a cruise, the same
+    ramp back to rest, a rest: how a setpoint that follows a braking car looks (the course suite's
+    stop-and-go)."""
+    n = math.ceil(speed_m_s / (accel_m_s2 * dt_s))
+    dv = accel_m_s2 * dt_s
+    up = tuple((f"up{k}", dt_s, (0.0, round(min(speed_m_s, dv * (k + 1)), 3), 0.0), 0.0) for k in range(n))
+    down = tuple((f"down{k}", dt_s, (0.0, round(max(0.0, speed_m_s - dv * (k + 1)), 3), 0.0), 0.0)
+                 for k in range(n))
+    return (("hover", 2.0, (0.0, 0.0, 0.0), 0.0), *up, ("cruise", cruise_s, (0.0, speed_m_s, 0.0), 0.0),
+            *down, ("rest", rest_s, (0.0, 0.0, 0.0), 0.0))
+
+
+#: 0 → 8 m/s at 3 m/s², 8 s at 8 m/s, back to rest at 3 m/s², 6 s at rest
+RAMP_STEPS = ramp_steps()
+
+
 async def fly_steps(s: Session, steps=STEPS) -> dict:
     """The calibration flight (``steps``: :data:`STEPS` or :data:`CRUISE_STEPS`) on one vehicle; 10 Hz
     samples of each step in vehicle time."""
@@ -155,3 +173,23 @@ async def record_steps_on_emulator(speed: float = 1.0, steps=STEPS) -> dict:
     )
     async with SimRunner(cfg) as sim:
         return await record_steps(Target(sim.endpoint_addresses()[0]["offboard"], None, 1, speed), steps)
+
+
+RAMP_TIMES_S = (1.0, 2.0, 3.0, 5.0, 8.0, 10.5, 12.0, 13.5, 15.0, 18.0)
+
+
+def ramp_metrics(rec: dict, times_s=RAMP_TIMES_S) -> dict[str, float]:
+    """A ramp flight's horizontal speed at ``times_s`` from the first ramp step (the steps' rows joined
+    into one series)."""
+    series: list[tuple[float, float]] = []
+    t0 = 0.0
+    for st in rec["steps"]:
+        if st["name"] == "hover":
+            continue
+        series += [(t0 + row[0], math.hypot(row[4], row[5])) for row in st["rows"]]
+        t0 += st["duration_s"]
+    out: dict[str, float] = {}
+    for t in times_s:
+        if series:
+            out[f"ramp.speed_{t:g}s"] = round(min(series, key=lambda p: abs(p[0] - t))[1], 2)
+    return out

@@ -3,7 +3,8 @@
 ``sim_bridge/conformance/data/px4_step_responses.json`` was recorded on PX4 SITL by ``tools/px4_calibrate.py
 --record`` (one offboard flight: north 2 m/s, stop, east 5 m/s, stop, climb 1.5 m/s, stop, descend
 1 m/s, stop, yaw +90°, yaw back), ``px4_cruise_steps.json`` by ``--record --cruise`` (east 8 m/s
-for 12 s, stop, north 4 m/s, a 90° turn to east 4 m/s, stop); here the same flights run on the
+for 12 s, stop, north 4 m/s, a 90° turn to east 4 m/s, stop), ``px4_ramp_steps.json`` by ``--record --ramp``
+(0 → 8 m/s → 0 at 3 m/s²); here the same flights run on the
 emulator at 2× real time (metrics in the vehicle's own time) and every metric must be within
 tolerance of PX4's.
 """
@@ -15,14 +16,21 @@ import json
 
 import pytest
 
-from sim_bridge.conformance.reference import CRUISE_STEP_DATA_PATH, STEP_DATA_PATH
-from sim_bridge.conformance.steps import CRUISE_STEPS, record_steps_on_emulator, step_metrics
+from sim_bridge.conformance.reference import CRUISE_STEP_DATA_PATH, RAMP_STEP_DATA_PATH, STEP_DATA_PATH
+from sim_bridge.conformance.steps import (
+    CRUISE_STEPS,
+    RAMP_STEPS,
+    ramp_metrics,
+    record_steps_on_emulator,
+    step_metrics,
+)
 
 #: a timing measurement (response 1 s after each step): it needs the machine to itself — in the parallel
 #: part of `make test` one step started 1 s late once (east 5 m/s: 0.0 m/s at 1 s, PX4 3.1)
 pytestmark = pytest.mark.realtime
 PX4 = json.loads(STEP_DATA_PATH.read_text())
 PX4_CRUISE = json.loads(CRUISE_STEP_DATA_PATH.read_text())
+PX4_RAMP = json.loads(RAMP_STEP_DATA_PATH.read_text())
 #: not modelled (docs/SIM.md): PX4's hover drift (≈ 0.1 m/s); the emulator hovers still. PX4's distance
 #: after the 5 m/s stop (3.5 m) is less than its own reported velocity integrates to (≈ 4.3 m: its
 #: position estimate lags its velocity estimate); the emulator matches the speeds and so the 4.3 m
@@ -69,3 +77,12 @@ def test_cruise_braking_and_turn_match_px4():
     }
     assert not bad, f"metric: (PX4, emulator) {bad}"
     assert len([k for k in PX4_CRUISE["metrics"] if not k.startswith(KNOWN_DIFFERENT)]) >= 25
+
+
+@pytest.mark.timeout(120)
+def test_a_ramping_setpoint_matches_px4():
+    emu = ramp_metrics(asyncio.run(asyncio.wait_for(record_steps_on_emulator(2.0, RAMP_STEPS), 100)))
+    bad = {k: (v, emu.get(k)) for k, v in PX4_RAMP["metrics"].items()
+           if emu.get(k) is None or abs(emu[k] - v) > tolerance(k, v)}
+    assert not bad, f"metric: (PX4, emulator) {bad}"
+    assert len(PX4_RAMP["metrics"]) == 10
