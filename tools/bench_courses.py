@@ -36,9 +36,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-import yaml
 from _procs import tool_run
-from bench_follow import detector_noise_set, run_once
+from bench_follow import course_path, detector_noise_set, fixed_camera_scenario, run_once
 
 from sim_bridge.scenario import load_scenario
 from sim_bridge.world.target import target_from_config
@@ -131,14 +130,10 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _scenario_for(args: argparse.Namespace, course: str, out: Path) -> Path:
-    path = ROOT / "configs" / "courses" / f"{course}.yaml"
+    path = course_path(course)
     if args.camera != "fixed":
         return path
-    sc = yaml.safe_load(path.read_text())
-    sc["vehicles"].update(gimbal=False, gimbal_pitch_deg=args.pitch_deg)
-    fixed = out / f"{course}_fixed.yaml"
-    fixed.write_text(yaml.safe_dump(sc, sort_keys=False))
-    return fixed
+    return fixed_camera_scenario(path, args.pitch_deg, out / f"{course}_fixed.yaml")
 
 
 def _suite(args: argparse.Namespace, out: Path) -> int:

@@ -21,11 +21,11 @@ import logging
 import math
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import yaml
 from bench_courses import COURSES
+from bench_follow import course_path
 
 from sim_bridge.scenario import load_scenario
 from sim_bridge.world.target import target_from_config
@@ -36,13 +36,11 @@ from swarm_ctl.estimation.target_ukf import TargetUKF
 from swarm_ctl.geometry.camera import PinholeCamera
 from swarm_ctl.geometry.frames import look_at_yaw_pitch, ned_to_camera, rot_ned_from_camera
 
-ROOT = Path(__file__).resolve().parent.parent
-
 
 def run_course(course: str, est: dict, duration_s: float = 160.0, skip_s: float = 10.0,
                seed: int | None = None, fused: bool = True) -> dict:
     """One course (module doc): errors of three single-camera filters against the truth."""
-    sc = load_scenario(ROOT / "configs" / "courses" / f"{course}.yaml")
+    sc = load_scenario(course_path(course))
     if seed is not None:
         sc = sc.model_copy(update={"seed": seed})
     target = target_from_config(sc.target, sc.rng("target"))

@@ -65,6 +65,19 @@ def _set(d: dict, dotted: str, value) -> None:
     d[keys[-1]] = value
 
 
+def course_path(name: str) -> Path:
+    """The scenario of a course of the suite (``configs/courses/NAME.yaml``, :mod:`bench_courses`)."""
+    return ROOT / "configs" / "courses" / f"{name}.yaml"
+
+
+def fixed_camera_scenario(scenario: Path, pitch_deg: float, out: Path) -> Path:
+    """``scenario`` without a gimbal, the camera fixed at ``pitch_deg``, written to ``out``."""
+    sc = yaml.safe_load(scenario.read_text())
+    sc["vehicles"].update(gimbal=False, gimbal_pitch_deg=pitch_deg)
+    out.write_text(yaml.safe_dump(sc, sort_keys=False))
+    return out
+
+
 def detector_noise_set(scenario: Path) -> list[str]:
     """The mission override telling the estimator the scenario's detection noise, as a user configures
     their detector's (none for a noise-free scenario)."""
@@ -174,7 +187,7 @@ def run_once(
 
 
 def run_once_px4(work: Path, mount: CameraMount, lap_s: float, overrides: list[str] = (),
-                 course: str | None = None):
+                 course: Path | None = None):
     """One run of the protocol on real PX4 SITL (see the module doc), judged like the emulator's."""
     import dataclasses
 
@@ -233,14 +246,12 @@ def main(argv: list[str] | None = None) -> int:
     mount = CameraMount(args.camera, args.pitch_deg)
     out.mkdir(parents=True, exist_ok=True)
     if args.course is not None:
-        course = ROOT / "configs" / "courses" / f"{args.course}.yaml"
+        course = course_path(args.course)
         args.scenario = str(course)
         args.set = [*detector_noise_set(course), *args.set]
     if args.camera == "fixed":  # the same scenario without a gimbal: a camera fixed at --pitch-deg
-        sc = yaml.safe_load(Path(args.scenario).read_text())
-        sc["vehicles"].update(gimbal=False, gimbal_pitch_deg=args.pitch_deg)
-        args.scenario = str(out / "scenario_fixed.yaml")
-        Path(args.scenario).write_text(yaml.safe_dump(sc, sort_keys=False))
+        args.scenario = str(fixed_camera_scenario(Path(args.scenario), args.pitch_deg,
+                                                  out / "scenario_fixed.yaml"))
     with tool_run(bench=True):  # $SWARM_CTL_BENCH_LOCK over all the runs
         return _runs(args, out, mount)
 
@@ -254,7 +265,8 @@ def _runs(args: argparse.Namespace, out: Path, mount: CameraMount) -> int:
     while len(results) < args.runs and k < 2 * args.runs:
         try:
             if args.backend == "px4":
-                r = run_once_px4(out / f"run{k}", mount, args.lap_s, args.set, args.course)
+                r = run_once_px4(out / f"run{k}", mount, args.lap_s, args.set,
+                                 None if args.course is None else course_path(args.course))
             else:
                 r = run_once(out / f"run{k}", args.seed + k, args.speed, args.max_s, args.lap_s, args.set,
                              args.scenario, mount)

@@ -31,21 +31,8 @@ sys.path.insert(0, str(ROOT))
 
 from _procs import Children, tool_run  # noqa: E402
 
-from sim_bridge.conformance.reference import (  # noqa: E402
-    CRUISE_STEP_DATA_PATH,
-    RAMP_STEP_DATA_PATH,
-    STEP_DATA_PATH,
-)
 from sim_bridge.conformance.session import Target  # noqa: E402
-from sim_bridge.conformance.steps import (  # noqa: E402
-    CRUISE_STEPS,
-    RAMP_STEPS,
-    STEPS,
-    ramp_metrics,
-    record_steps,
-    record_steps_on_emulator,
-    step_metrics,
-)
+from sim_bridge.conformance.steps import FLIGHTS, record_steps, record_steps_on_emulator  # noqa: E402
 
 
 async def on_px4(procs: Children, steps) -> dict:
@@ -72,11 +59,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace, procs: Children) -> int:
-    steps, data, metrics, flag = (STEPS, STEP_DATA_PATH, step_metrics, "")
-    if args.cruise:
-        steps, data, flag = CRUISE_STEPS, CRUISE_STEP_DATA_PATH, " --cruise"
-    elif args.ramp:
-        steps, data, metrics, flag = RAMP_STEPS, RAMP_STEP_DATA_PATH, ramp_metrics, " --ramp"
+    name = "cruise" if args.cruise else "ramp" if args.ramp else "steps"
+    steps, data, metrics = FLIGHTS[name]
+    flag = "" if name == "steps" else f" --{name}"
     if args.record:
         rec = asyncio.run(on_px4(procs, steps))
         rec["command"] = "python tools/px4_calibrate.py --record" + flag

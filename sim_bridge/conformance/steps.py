@@ -1,13 +1,17 @@
 """Calibration: velocity / yaw step responses (``tools/px4_calibrate.py`` records PX4's into
-``sim_bridge/conformance/data/px4_step_responses.json``; tests compare the emulator's)."""
+``sim_bridge/conformance/data/`` — one file per flight of :data:`FLIGHTS`; tests compare the emulator's)."""
 
 from __future__ import annotations
 
 import asyncio
 import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from sim_bridge.conformance.reference import CRUISE_STEP_DATA_PATH, RAMP_STEP_DATA_PATH, STEP_DATA_PATH
 from sim_bridge.conformance.session import Session, Target, open_session
 
 M = mavlink2
@@ -56,8 +60,8 @@ RAMP_STEPS = ramp_steps()
 
 
 async def fly_steps(s: Session, steps=STEPS) -> dict:
-    """The calibration flight (``steps``: :data:`STEPS` or :data:`CRUISE_STEPS`) on one vehicle; 10 Hz
-    samples of each step in vehicle time."""
+    """A calibration flight (``steps``: one of :data:`FLIGHTS`) on one vehicle; 10 Hz samples of each
+    step in vehicle time."""
     api = s.api
     await s.take_off_to_hold()
     yaw0 = api.last("ATTITUDE").yaw
@@ -188,8 +192,22 @@ def ramp_metrics(rec: dict, times_s=RAMP_TIMES_S) -> dict[str, float]:
             continue
         series += [(t0 + row[0], math.hypot(row[4], row[5])) for row in st["rows"]]
         t0 += st["duration_s"]
-    out: dict[str, float] = {}
-    for t in times_s:
-        if series:
-            out[f"ramp.speed_{t:g}s"] = round(min(series, key=lambda p: abs(p[0] - t))[1], 2)
-    return out
+    if not series:
+        return {}
+    return {f"ramp.speed_{t:g}s": round(min(series, key=lambda p: abs(p[0] - t))[1], 2) for t in times_s}
+
+
+class Flight(NamedTuple):
+    """A calibration flight: its steps, PX4's recording of them, and the metrics compared."""
+
+    steps: tuple
+    px4_data: Path
+    metrics: Callable[[dict], dict[str, float]]
+
+
+#: the calibration flights by name (``tools/px4_calibrate.py [--cruise | --ramp]``)
+FLIGHTS = {
+    "steps": Flight(STEPS, STEP_DATA_PATH, step_metrics),
+    "cruise": Flight(CRUISE_STEPS, CRUISE_STEP_DATA_PATH, step_metrics),
+    "ramp": Flight(RAMP_STEPS, RAMP_STEP_DATA_PATH, ramp_metrics),
+}

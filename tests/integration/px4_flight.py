@@ -144,9 +144,9 @@ class FlightPlan:
     link_budget_bytes_s: float | None = None
     #: emulator only: `sim-bridge run --data-rate` (PX4's `mavlink -r`: streams scaled to fit)
     data_rate_bytes_s: float | None = None
-    #: a course of the suite (configs/courses/NAME.yaml, tools/bench_courses.py): its target section
-    #: (motion, caps) and camera errors replace the figure-eight's (None: the figure-eight above)
-    course: str | None = None
+    #: a course of the suite (its scenario, configs/courses/NAME.yaml, tools/bench_courses.py): its target
+    #: section (motion, caps) and camera errors replace the figure-eight's (None: the figure-eight above)
+    course: Path | None = None
 
 
 #: (baud, PX4's data rate in B/s, the relay's pacing in B/s) per serial link kind
@@ -201,7 +201,7 @@ class Px4Flight:
         if p.lost_s > 0:
             sc["camera"]["occlusions"] = [{"start_s": p.track_s, "end_s": p.track_s + p.lost_s}]
         if p.course is not None:  # the course's target and detection errors, about the same start
-            course = yaml.safe_load((ROOT / "configs" / "courses" / f"{p.course}.yaml").read_text())
+            course = yaml.safe_load(p.course.read_text())
             sc["target"] = {**course["target"], "start": "on_first_offboard"}
             sc["camera"] = {**sc["camera"], **course.get("camera", {})}
         if p.point_target:  # the camera's detection centre is then exactly the judge's projection

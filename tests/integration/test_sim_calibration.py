@@ -16,21 +16,14 @@ import json
 
 import pytest
 
-from sim_bridge.conformance.reference import CRUISE_STEP_DATA_PATH, RAMP_STEP_DATA_PATH, STEP_DATA_PATH
-from sim_bridge.conformance.steps import (
-    CRUISE_STEPS,
-    RAMP_STEPS,
-    ramp_metrics,
-    record_steps_on_emulator,
-    step_metrics,
-)
+from sim_bridge.conformance.steps import FLIGHTS, record_steps_on_emulator
 
 #: a timing measurement (response 1 s after each step): it needs the machine to itself — in the parallel
 #: part of `make test` one step started 1 s late once (east 5 m/s: 0.0 m/s at 1 s, PX4 3.1)
 pytestmark = pytest.mark.realtime
-PX4 = json.loads(STEP_DATA_PATH.read_text())
-PX4_CRUISE = json.loads(CRUISE_STEP_DATA_PATH.read_text())
-PX4_RAMP = json.loads(RAMP_STEP_DATA_PATH.read_text())
+PX4 = json.loads(FLIGHTS["steps"].px4_data.read_text())
+PX4_CRUISE = json.loads(FLIGHTS["cruise"].px4_data.read_text())
+PX4_RAMP = json.loads(FLIGHTS["ramp"].px4_data.read_text())
 #: not modelled (docs/SIM.md): PX4's hover drift (≈ 0.1 m/s); the emulator hovers still. PX4's distance
 #: after the 5 m/s stop (3.5 m) is less than its own reported velocity integrates to (≈ 4.3 m: its
 #: position estimate lags its velocity estimate); the emulator matches the speeds and so the 4.3 m
@@ -55,34 +48,34 @@ def tolerance(name: str, px4: float) -> float:
     return max(0.35, 0.2 * abs(px4))  # m/s
 
 
-@pytest.mark.timeout(120)
-def test_step_responses_match_px4():
-    emu = step_metrics(asyncio.run(asyncio.wait_for(record_steps_on_emulator(2.0), 100)))
-    bad = {
+def mismatches(flight: str, px4: dict) -> dict:
+    """The flight on the emulator (2× real time): each metric outside :func:`tolerance` of PX4's,
+    ``{metric: (PX4, emulator)}`` (those of :data:`KNOWN_DIFFERENT` left out)."""
+    steps, _, metrics = FLIGHTS[flight]
+    emu = metrics(asyncio.run(asyncio.wait_for(record_steps_on_emulator(2.0, steps), 100)))
+    return {
         k: (v, emu.get(k))
-        for k, v in PX4["metrics"].items()
+        for k, v in px4["metrics"].items()
         if not k.startswith(KNOWN_DIFFERENT) and (emu.get(k) is None or abs(emu[k] - v) > tolerance(k, v))
     }
+
+
+@pytest.mark.timeout(120)
+def test_step_responses_match_px4():
+    bad = mismatches("steps", PX4)
     assert not bad, f"metric: (PX4, emulator) {bad}"
     assert len([k for k in PX4["metrics"] if not k.startswith(KNOWN_DIFFERENT)]) >= 30
 
 
 @pytest.mark.timeout(120)
 def test_cruise_braking_and_turn_match_px4():
-    emu = step_metrics(asyncio.run(asyncio.wait_for(record_steps_on_emulator(2.0, CRUISE_STEPS), 100)))
-    bad = {
-        k: (v, emu.get(k))
-        for k, v in PX4_CRUISE["metrics"].items()
-        if not k.startswith(KNOWN_DIFFERENT) and (emu.get(k) is None or abs(emu[k] - v) > tolerance(k, v))
-    }
+    bad = mismatches("cruise", PX4_CRUISE)
     assert not bad, f"metric: (PX4, emulator) {bad}"
     assert len([k for k in PX4_CRUISE["metrics"] if not k.startswith(KNOWN_DIFFERENT)]) >= 25
 
 
 @pytest.mark.timeout(120)
 def test_a_ramping_setpoint_matches_px4():
-    emu = ramp_metrics(asyncio.run(asyncio.wait_for(record_steps_on_emulator(2.0, RAMP_STEPS), 100)))
-    bad = {k: (v, emu.get(k)) for k, v in PX4_RAMP["metrics"].items()
-           if emu.get(k) is None or abs(emu[k] - v) > tolerance(k, v)}
+    bad = mismatches("ramp", PX4_RAMP)
     assert not bad, f"metric: (PX4, emulator) {bad}"
     assert len(PX4_RAMP["metrics"]) == 10

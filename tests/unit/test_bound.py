@@ -68,7 +68,7 @@ def _bench_courses():
 def test_every_course_builds_and_the_verdict_applies_the_issue_bar():
     bc = _bench_courses()
     for course in bc.COURSES:
-        b = bc.course_bound(TOOLS.parent / "configs" / "courses" / f"{course}.yaml", 10, 60.0)
+        b = bc.course_bound(bc.course_path(course), 10, 60.0)
         # the courses stay within PX4's acceleration; only the sprint is faster than the vehicles
         assert b["peak_accel_m_s2"] <= 5.0 + 1e-6, course
         assert b["exceeds_limits"] == (course == "sprint"), course
