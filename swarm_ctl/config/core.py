@@ -163,11 +163,23 @@ class LimitsConfig(Section):
     max_speed_up_m_s: float = Field(3.0, gt=0, description="MPC_Z_VEL_MAX_UP")
     max_speed_down_m_s: float = Field(1.5, gt=0, description="MPC_Z_VEL_MAX_DN")
     max_accel_xy_m_s2: float = Field(
-        5.0, gt=0, description="MPC_ACC_HOR_MAX (PX4 default 5 m/s²; MPC_ACC_HOR, the auto-mode value, is 3)")
+        5.0, gt=0, description="the vehicle's horizontal acceleration limit, MPC_ACC_HOR_MAX (PX4 default "
+        "5 m/s²; MPC_ACC_HOR, the auto-mode value, is 3): the braking shapes and the no-approach radius")
+    setpoint_accel_xy_m_s2: float | None = Field(
+        None, gt=0, description="slew limit of the horizontal velocity setpoint sent (m/s²); None = "
+        "max_accel_xy_m_s2. PX4 limits the vehicle's own acceleration (MPC_ACC_HOR_MAX) and its velocity "
+        "loop lags the setpoint by ≈ 0.65 s: a setpoint slewed at that same limit is lagged twice "
+        "(missions: 20, swarm_ctl.control.saturation)")
     max_yaw_rate_deg_s: float = Field(60.0, gt=0, description="MPC_YAWRAUTO_MAX")
     max_gimbal_rate_deg_s: float = Field(90.0, gt=0)
     gimbal_pitch_min_deg: float = Field(-90.0, ge=-180, le=0)
     gimbal_pitch_max_deg: float = Field(30.0, ge=0, le=180)
+
+    @property
+    def setpoint_slew_m_s2(self) -> float:
+        """The horizontal setpoint's slew limit: ``setpoint_accel_xy_m_s2``, else ``max_accel_xy_m_s2``."""
+        s = self.setpoint_accel_xy_m_s2
+        return self.max_accel_xy_m_s2 if s is None else s
 
     @property
     def max_yaw_rate_rad_s(self) -> float:

@@ -11,7 +11,14 @@ from typing import Any, Literal
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from swarm_ctl.config.base import Section
-from swarm_ctl.config.core import CameraConfig, ControlConfig, CoreConfig, EstimatorConfig, SwarmConfig
+from swarm_ctl.config.core import (
+    CameraConfig,
+    ControlConfig,
+    CoreConfig,
+    EstimatorConfig,
+    LimitsConfig,
+    SwarmConfig,
+)
 from swarm_ctl.errors import ConfigError, LinkError
 from swarm_ctl.wire.url import parse_url
 
@@ -251,6 +258,9 @@ MISSION_SECTION_DEFAULTS: dict[str, dict[str, Any]] = {
                 "rate_compensation": "measured"},
     "camera": {"gimbal_pitch_integrate": True, "gimbal_yaw_lock": True},
     "swarm": {"spread_brake_accel_m_s2": 2.5},
+    # issue 18: PX4 caps the vehicle's acceleration (MPC_ACC_HOR_MAX) and lags the setpoint by ≈ 0.65 s;
+    # a setpoint slewed at the same 5 m/s² is lagged twice (course suite, docs/RESULTS.md)
+    "limits": {"setpoint_accel_xy_m_s2": 20.0},
 }
 
 
@@ -264,6 +274,7 @@ class MissionConfig(CoreConfig):
     control: ControlConfig = ControlConfig(**MISSION_SECTION_DEFAULTS["control"])
     camera: CameraConfig = CameraConfig(**MISSION_SECTION_DEFAULTS["camera"])
     swarm: SwarmConfig = SwarmConfig(**MISSION_SECTION_DEFAULTS["swarm"])
+    limits: LimitsConfig = LimitsConfig(**MISSION_SECTION_DEFAULTS["limits"])
     altitude_m: float | None = Field(None, gt=0, description="default control.altitude_m")
     end_action: FailsafeAction = "land"
     failsafe: FailsafeConfig = FailsafeConfig()

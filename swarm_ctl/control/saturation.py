@@ -8,9 +8,13 @@ gimbal_yaw_rate (rad/s)]`` (NED; down positive, so ``v_D < 0`` climbs).
 * yaw and gimbal rates: clipped symmetrically (sign kept);
 * gimbal pitch rate additionally limited so the pitch stays inside ``[pitch_min, pitch_max]``
   after one step ``dt``;
-* acceleration: ``Δv_xy ← Δv_xy · min(1, a_max Δt / ‖Δv_xy‖)`` against the previous command
+* acceleration: ``Δv_xy ← Δv_xy · min(1, a_sp Δt / ‖Δv_xy‖)`` against the previous command
   (a rate limiter; the vertical axis is not acceleration-limited because PX4 has no separate
-  parameter in :class:`~swarm_ctl.config.LimitsConfig`).
+  parameter in :class:`~swarm_ctl.config.LimitsConfig`).  ``a_sp`` is the setpoint's slew limit
+  (``LimitsConfig.setpoint_slew_m_s2``), not the vehicle's acceleration limit: PX4 caps the
+  vehicle at MPC_ACC_HOR_MAX itself and its velocity loop lags the setpoint by ≈ 0.65 s, so a
+  setpoint slewed at MPC_ACC_HOR_MAX arrives late twice — a mission slews at 20 m/s² (on the
+  course suite's stop-and-go, range p95 ≈ 5 → 2.5 m, docs/RESULTS.md).
 
 Every function rejects non-finite input and bad shapes with :class:`~swarm_ctl.errors.GeometryError`
 (a ``ValueError``); none ever returns NaN.
@@ -162,7 +166,7 @@ def saturate_unchecked(v: np.ndarray, yaw_rate: float, pitch_rate: float, gyaw_r
         pn, pe, _ = speed(float(prev[0]), float(prev[1]), float(prev[2]))
         dn, de = vn - pn, ve - pe
         n = math.hypot(dn, de)
-        step = limits.max_accel_xy_m_s2 * dt
+        step = limits.setpoint_slew_m_s2 * dt
         if n > step:
             vn, ve = pn + dn * step / n, pe + de * step / n
     ymax, gmax = limits.max_yaw_rate_rad_s, limits.max_gimbal_rate_rad_s

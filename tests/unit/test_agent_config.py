@@ -29,6 +29,19 @@ def test_defaults_compose_core_and_follow_mission_altitude():
     assert m.end_action == "land" and m.bus.interface == "127.0.0.1"
 
 
+def test_mission_setpoint_slews_faster_than_the_vehicle_accelerates():
+    """A mission's velocity setpoint slews at 20 m/s² (PX4 caps the vehicle at MPC_ACC_HOR_MAX itself);
+    the pure core, whose vehicles have no autopilot limit, slews at the vehicle's limit."""
+    assert CoreConfig().limits.setpoint_slew_m_s2 == CoreConfig().limits.max_accel_xy_m_s2 == 5.0
+    whole = validate(MissionConfig, {"vehicles": ONE})
+    assert whole.limits.setpoint_slew_m_s2 == whole.core().limits.setpoint_slew_m_s2 == 20.0
+    # a limits section given in part keeps it; the vehicle's own limit stays what the braking shapes use
+    part = validate(MissionConfig, {"vehicles": ONE, "limits": {"max_accel_xy_m_s2": 3.0}})
+    assert part.limits.setpoint_slew_m_s2 == 20.0 and part.limits.max_accel_xy_m_s2 == 3.0
+    with pytest.raises(ConfigError, match="setpoint_accel_xy_m_s2"):
+        validate(MissionConfig, {"vehicles": ONE, "limits": {"setpoint_accel_xy_m_s2": 0}})
+
+
 def test_mission_defaults_survive_a_section_given_in_part():
     """A mission's own defaults (MISSION_SECTION_DEFAULTS) hold for every field a section leaves out:
     ``estimator: {accel_noise_m_s2: 1}`` used to drop detection_height_m back to the core's 0."""

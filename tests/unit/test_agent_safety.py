@@ -65,6 +65,15 @@ def test_safe_velocity_acceleration_limited():
     assert c.vel_ned_m_s[0] == pytest.approx(0.2)
 
 
+def test_safe_velocity_slews_at_the_setpoint_limit_not_the_vehicles():
+    """The rate limiter uses limits.setpoint_slew_m_s2 (setpoint_accel_xy_m_s2), not the vehicle's
+    max_accel_xy_m_s2 (which the autopilot enforces)."""
+    lim = LimitsConfig(max_accel_xy_m_s2=2.0, setpoint_accel_xy_m_s2=15.0)
+    c = safe_velocity([10.0, 0.0, 0.0], 0.0, 0.0, [0, 0, -30], [], [0.0, 0.0, 0.0], swarm=SW, fence=FENCE,
+                      limits=lim, dt_s=0.1)
+    assert c.vel_ned_m_s[0] == pytest.approx(1.5)
+
+
 def test_orbit_is_tangential_on_the_circle():
     v = orbit_velocity([10.0, 0.0, -30.0], [0.0, 0.0, 0.0], 10.0, 3.0)
     assert v[0] == pytest.approx(0.0) and abs(v[1]) == pytest.approx(3.0)

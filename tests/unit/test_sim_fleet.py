@@ -64,3 +64,35 @@ def test_yaw_angle_setpoint_takes_the_rate_as_feed_forward():
     f.sp_yaw_rad[0] = f.yaw_rad[0] + 0.1
     f.step(0.01)
     assert f.yaw_rate_rad_s[0] == pytest.approx(0.2 + f.response.kp_yaw_1_s * 0.1, rel=0.05)
+
+
+def test_a_setpoint_slewed_at_the_vehicles_limit_arrives_late_twice():
+    """The emulator caps the vehicle at MPC_ACC_HOR_MAX (5 m/s², as PX4 SITL does on a velocity step) and
+    its velocity loop lags the setpoint: a setpoint that itself ramps at 5 m/s² (the agent's rate limiter
+    at the vehicle's limit) is late by the ramp *and* the lag. Slewed at 20 m/s² (a mission's
+    limits.setpoint_accel_xy_m_s2) the vehicle reaches a new 6 m/s sooner and covers more ground in the
+    first 2 s — and still never accelerates beyond its own 5 m/s²."""
+    from swarm_ctl.config import LimitsConfig
+    from swarm_ctl.control.saturation import saturate_command
+
+    def fly(slew_m_s2: float) -> tuple[float, float, float]:
+        lim = LimitsConfig(setpoint_accel_xy_m_s2=slew_m_s2)
+        f = Fleet(np.array([[0.0, 0.0, -50.0]]), np.zeros(1))
+        f.motors_on[:] = True
+        f.sp_pos_ned_m[:] = np.nan
+        cmd, peak, t_4 = np.zeros(3), 0.0, np.inf
+        for k in range(20):                            # 2 s at the control rate (10 Hz), physics at 100 Hz
+            cmd = saturate_command([6.0, 0.0, 0.0], 0.0, 0.0, 0.0, lim, dt_s=0.1, prev_vel_ned_m_s=cmd)[0]
+            f.sp_vel_ned_m_s[0] = cmd
+            for j in range(10):
+                v0 = f.vel_ned_m_s[0, 0]
+                f.step(0.01)
+                peak = max(peak, (f.vel_ned_m_s[0, 0] - v0) / 0.01)
+                if f.vel_ned_m_s[0, 0] >= 4.0:
+                    t_4 = min(t_4, 0.1 * k + 0.01 * (j + 1))
+        return t_4, float(f.pos_ned_m[0, 0]), peak
+
+    t_5, dist_5, peak_5 = fly(5.0)
+    t_20, dist_20, peak_20 = fly(20.0)
+    assert peak_5 <= 5.0 * 1.001 and peak_20 <= 5.0 * 1.001    # the vehicle's own limit holds
+    assert t_20 < t_5 - 0.3 and dist_20 > dist_5 + 1.0          # yet it flies the new speed sooner
