@@ -14,7 +14,7 @@ gimbal_yaw_rate (rad/s)]`` (NED; down positive, so ``v_D < 0`` climbs).
   (``LimitsConfig.setpoint_slew_m_s2``), not the vehicle's acceleration limit: PX4 caps the
   vehicle at MPC_ACC_HOR_MAX itself and its velocity loop lags the setpoint by ≈ 0.65 s, so a
   setpoint slewed at MPC_ACC_HOR_MAX arrives late twice — a mission slews at 20 m/s² (on the
-  course suite's stop-and-go, range p95 ≈ 5 → 2.5 m, docs/RESULTS.md).
+  course suite's stop-and-go, range p95 5.1 → 2.6 m, docs/RESULTS.md).
 
 Every function rejects non-finite input and bad shapes with :class:`~swarm_ctl.errors.GeometryError`
 (a ``ValueError``); none ever returns NaN.
