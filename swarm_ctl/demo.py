@@ -21,8 +21,8 @@ agents' step logs (``logs/``) and the ground truth (``truth.jsonl``).
 scenario through the same writer instead.
 
 Limits (``--limits``): ``paper`` (default) widens the vehicles' limits as far as the emulated PX4
-parameters allow (MPC_XY_VEL_MAX 20 m/s, MPC_ACC_HOR 15 m/s², yaw 120 °/s) — the paper's target
-speeds up as ‖v_q‖ = t m/s — and gives the agents the same limits and the adaptive IBVS gain of
+parameters allow (MPC_XY_VEL_MAX 20 m/s, MPC_ACC_HOR / MPC_ACC_HOR_MAX 15 m/s², yaw 120 °/s) — the
+paper's target speeds up as ‖v_q‖ = t m/s — and gives the agents the same limits and the adaptive IBVS gain of
 :func:`swarm_ctl.sim.paper_core_config`, and its target model (constant velocity: the paper's
 target's jerk defeats the missions' constant-acceleration default); ``px4`` keeps PX4's defaults on
 both sides and the mission defaults.
@@ -56,7 +56,8 @@ TRUTH_PERIOD_S = 0.02
 #: Wall seconds between two live-progress updates.
 PROGRESS_PERIOD_S = 1.0
 #: Emulated PX4 parameters of ``--limits paper`` (the widest the emulator's parameter ranges allow).
-PAPER_PX4_PARAMS = {"MPC_XY_VEL_MAX": 20.0, "MPC_ACC_HOR": 15.0, "MPC_YAWRAUTO_MAX": 120.0}
+PAPER_PX4_PARAMS = {"MPC_XY_VEL_MAX": 20.0, "MPC_ACC_HOR": 15.0, "MPC_ACC_HOR_MAX": 15.0,
+                    "MPC_YAWRAUTO_MAX": 120.0}
 #: Agent limits of ``--limits paper`` (match PAPER_PX4_PARAMS; the emulated gimbal turns at 90 °/s).
 PAPER_AGENT_LIMITS = {"max_speed_xy_m_s": 20.0, "max_accel_xy_m_s2": 15.0, "max_yaw_rate_deg_s": 120.0,
                       "max_gimbal_rate_deg_s": 90.0}
