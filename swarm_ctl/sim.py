@@ -7,7 +7,8 @@ The fast reference for tests and parameter sweeps.  Per step ``k`` (``t_k = k Δ
     estimator:  'truth' (p_q, v_q) or 'ukf' (one swarm_ctl.estimation.target_ukf.TargetUKF per UAV,
                 fed with its own detections, initialised with the given p_q(0), v_q(0))
     controller: q̇_i = compute_command(...)               (swarm_ctl.control.ibvs)
-    kinematics: v_i ← v_i + α (v_cmd − v_i),  α = 1 − exp(−Δt/τ)  (α = 1 without lag)
+    kinematics: v_i ← v_i + α (v_cmd − v_i),  α = 1 − exp(−Δt/τ)  (α = 1 without lag), or what a
+                ``vehicle_model`` flies (e.g. the emulator's PX4-calibrated model, tools/bench_loop.py)
                 p_i ← p_i + v_i Δt;  ψ_i ← ψ_i + ψ̇ Δt;  θ_i ← θ_i + θ̇ Δt
                 (``camera.mount: fixed``: θ_i = camera.pitch_deg throughout, θ̇ = 0)
     target:     p_q ← p_q + v_q(t_k) Δt                  (the paper's discretised system), or, with
@@ -53,6 +54,14 @@ EA_THRESHOLD = 1e-3
 SPEED_TOLERANCE = 0.05
 #: The paper's formation: predator–prey term only (k = 10, d_U = 200 m), no bearing spread.
 PAPER_SWARM = SwarmConfig(spread_gain=0.0)
+
+
+class VehicleModelLike(Protocol):
+    """Flies N vehicles' commands for one step: ``(pos_ned_m (N, 3), vel_ned_m_s (N, 3), yaw_rad (N,))``
+    after ``dt_s`` of the velocity and yaw-rate setpoints (duck typing: nothing of the emulator here)."""
+
+    def step(self, vel_cmd_ned_m_s: np.ndarray, yaw_rate_rad_s: np.ndarray,
+             dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
 
 
 def paper_target_velocity(t_s: float) -> np.ndarray:
@@ -174,11 +183,17 @@ def _camera_metrics(uv_px: np.ndarray, rel_pos_m: np.ndarray, seen: np.ndarray,
 def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
              estimator: str = "truth", pixel_noise_px: float = 0.0, dropout_prob: float = 0.0,
              velocity_lag_s: float = 0.0, share_detections: bool = False,
+             vehicle_model: VehicleModelLike | None = None, estimate_truth: str | None = None,
              rng: np.random.Generator | None = None) -> SimResult:
     """Run the closed loop; see the module docstring. ``rng`` is required for noise or dropout.
 
     ``share_detections`` (with ``estimator='ukf'``): each UAV's filter also fuses the other UAVs'
     detections of the step (as if exchanged over the swarm bus), else only its own.
+    ``vehicle_model`` flies the commands instead of the first-order lag (started at the scenario's
+    positions and headings, e.g. the emulator's PX4-calibrated vehicle model through
+    ``tools/bench_loop.py``); the controller is then told the velocity it reports.
+    ``estimate_truth`` (with ``estimator='ukf'``): ``'position'`` or ``'velocity'`` — that half of
+    every estimate is replaced by the truth (an ablation: what each half of the estimate costs).
     """
     cfg = cfg if cfg is not None else paper_core_config()
     sc = scenario if scenario is not None else Scenario()
@@ -188,6 +203,9 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
         raise ConfigError("simulate", "pixel_noise_px >= 0, 0 <= dropout_prob <= 1, velocity_lag_s >= 0")
     if (pixel_noise_px > 0 or dropout_prob > 0) and rng is None:
         raise ConfigError("rng", "an np.random.Generator is required for pixel noise or dropout")
+    if estimate_truth not in (None, "position", "velocity") or (estimate_truth and estimator != "ukf"):
+        raise ConfigError("estimate_truth", f"must be None, 'position' or 'velocity' (with estimator='ukf'), "
+                          f"got {estimate_truth!r}")
 
     dt = cfg.control.dt_s
     cam = cfg.camera.model()
@@ -203,7 +221,8 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
     if st0 is not None:
         tgt = st0[0].copy()
     alpha = 1.0 if velocity_lag_s == 0 else 1.0 - math.exp(-dt / velocity_lag_s)
-    lagged = velocity_lag_s > 0  # then the controller is told the measured velocity
+    # then the controller is told the measured velocity
+    lagged = velocity_lag_s > 0 or vehicle_model is not None
     cmd_prev = np.zeros((N, 3))
     gamma2 = cfg.swarm.range_m**2
 
@@ -261,6 +280,10 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
                     obs = [all_obs[i]] if all_obs[i] is not None else []
                 f.update(obs, t)
                 est_p[i], est_v[i] = f.pos_ned_m, f.vel_ned_m_s
+            if estimate_truth == "position":
+                est_p[:] = tgt
+            elif estimate_truth == "velocity":
+                est_v[:] = vq
         else:
             est_p = np.broadcast_to(tgt, (N, 3))
             est_v = np.broadcast_to(vq, (N, 3))
@@ -282,10 +305,14 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
 
         # v <- v + α (v_cmd − v);  p <- p + v Δt;  ψ <- ψ + ψ̇ Δt;  θ <- θ + θ̇ Δt
         cmd_prev = cmd_v
-        vel = vel + alpha * (cmd_v - vel)
-        out["vel"][k] = vel
-        pos = pos + vel * dt
-        yaw = wrap_pi(yaw + yaw_rate * dt)
+        if vehicle_model is not None:
+            pos, vel, yaw = (np.array(a, dtype=float) for a in vehicle_model.step(cmd_v, yaw_rate, dt))
+            out["vel"][k] = vel
+        else:
+            vel = vel + alpha * (cmd_v - vel)
+            out["vel"][k] = vel
+            pos = pos + vel * dt
+            yaw = wrap_pi(yaw + yaw_rate * dt)
         pitch = pitch + pitch_rate * dt
         tgt = tgt + vq * dt
 

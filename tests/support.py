@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import asyncio
 import functools
+import importlib.util
+import sys
 import time
+from pathlib import Path
+from types import ModuleType
+
+TOOLS = Path(__file__).resolve().parents[1] / "tools"
 
 
 def run_async(timeout_s: float = 30.0):
@@ -34,3 +40,14 @@ def wait_until(pred, timeout_s: float, period_s: float = 0.1):
         if time.monotonic() >= deadline:
             return None
         time.sleep(period_s)
+
+
+def load_tool(name: str) -> ModuleType:
+    """``tools/<name>.py`` as a module (``tools/`` goes on sys.path, so its sibling imports resolve)."""
+    if str(TOOLS) not in sys.path:
+        sys.path.insert(0, str(TOOLS))
+    spec = importlib.util.spec_from_file_location(name, TOOLS / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(mod)
+    return mod

@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -13,8 +9,7 @@ from sim_bridge.world.route import RouteMotion
 from sim_bridge.world.target import FigureEightMotion, StopAndGoMotion
 from swarm_ctl.errors import GeometryError
 from swarm_ctl.report.bound import exceeds_limits, slot_follower_error_m, target_kinematics
-
-TOOLS = Path(__file__).resolve().parents[2] / "tools"
+from tests.support import load_tool
 
 
 def _path(motion, seconds: float, step_s: float = 0.02):
@@ -58,11 +53,7 @@ def test_bad_paths_are_refused():
 
 
 def _bench_courses():
-    sys.path.insert(0, str(TOOLS))
-    spec = importlib.util.spec_from_file_location("bench_courses", TOOLS / "bench_courses.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_tool("bench_courses")
 
 
 def test_every_course_builds_and_the_verdict_applies_the_issue_bar():

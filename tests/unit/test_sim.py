@@ -124,7 +124,9 @@ def test_paper_target_velocity():
     assert np.allclose(paper_target_velocity(2.0), [abs(2 * math.sin(2)), abs(2 * math.cos(2)), 0])
 
 
-@pytest.mark.parametrize("kwargs", [{"estimator": "oracle"}, {"pixel_noise_px": 1.0}, {"dropout_prob": 2.0}])
+@pytest.mark.parametrize("kwargs", [{"estimator": "oracle"}, {"pixel_noise_px": 1.0}, {"dropout_prob": 2.0},
+                                    {"estimate_truth": "position"},  # needs estimator="ukf"
+                                    {"estimator": "ukf", "estimate_truth": "yaw"}])
 def test_bad_simulation_options_raise(kwargs):
     with pytest.raises(ConfigError):
         simulate(paper_core_config(), Scenario(steps=2), **kwargs)
@@ -150,3 +152,43 @@ def test_px4_default_limits_still_centre_a_target_that_outruns_the_uavs():
     r, s = run_paper_case(cfg=CoreConfig())
     assert s.converged_iteration is not None and s.converged_iteration <= 60
     assert np.all(np.linalg.norm(r.vel_ned_m_s[:, :, :2], axis=2) <= 12.0 + 1e-9)
+
+
+class _ExactVehicles:
+    """A vehicle model that flies every setpoint exactly (``velocity_lag_s = 0``), counting its calls."""
+
+    def __init__(self, pos, yaw):
+        self.pos, self.yaw, self.calls = np.array(pos, float), np.array(yaw, float), 0
+
+    def step(self, vel_cmd, yaw_rate, dt_s):
+        self.calls += 1
+        self.pos = self.pos + np.asarray(vel_cmd) * dt_s
+        self.yaw = self.yaw + np.asarray(yaw_rate) * dt_s
+        return self.pos, np.array(vel_cmd, float), self.yaw
+
+
+def test_a_vehicle_model_flies_the_commands_instead_of_the_lag():
+    """``vehicle_model``: one step() per control step from the scenario's start; one that flies the
+    setpoints exactly reproduces a run with a vanishing lag (which also tells the controller the
+    velocity flown)."""
+    sc = Scenario(steps=60)
+    model = _ExactVehicles(sc.uav_pos_ned_m, sc.uav_yaw_rad)
+    r_model = simulate(paper_core_config(), sc, vehicle_model=model)
+    r_plain = simulate(paper_core_config(), sc, velocity_lag_s=1e-9)
+    assert model.calls == 60
+    assert np.allclose(r_model.pos_ned_m, r_plain.pos_ned_m, atol=1e-6)
+    assert np.allclose(r_model.vel_ned_m_s, r_plain.vel_ned_m_s, atol=1e-6)
+    r_lag = simulate(paper_core_config(), sc, velocity_lag_s=0.5)  # and a lag is not what it flies
+    assert not np.allclose(r_model.pos_ned_m, r_lag.pos_ned_m, atol=0.1)
+
+
+@pytest.mark.parametrize("half", ["position", "velocity"])
+def test_estimate_truth_replaces_one_half_of_the_estimate(half):
+    r = simulate(paper_core_config(), Scenario(steps=40), estimator="ukf", pixel_noise_px=2.0,
+                 estimate_truth=half, rng=np.random.default_rng(3))
+    true_p = np.broadcast_to(r.target_pos_ned_m[:, None, :], r.est_pos_ned_m.shape)
+    true_v = np.broadcast_to(r.target_vel_ned_m_s[:, None, :], r.est_vel_ned_m_s.shape)
+    kept, other = (r.est_pos_ned_m, r.est_vel_ned_m_s) if half == "position" else (r.est_vel_ned_m_s,
+                                                                                  r.est_pos_ned_m)
+    assert np.allclose(kept, true_p if half == "position" else true_v)
+    assert not np.allclose(other, true_v if half == "position" else true_p)  # the other half is estimated

@@ -1,0 +1,34 @@
+"""tools/bench_loop.py: the law and the UKF flying the emulator's PX4-calibrated vehicle model on a course."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tests.support import load_tool
+
+
+def _bench_loop():
+    return load_tool("bench_loop")
+
+
+def test_the_fleet_model_flies_velocity_setpoints_within_the_acceleration_limit():
+    loop = _bench_loop()
+    v = loop.FleetVehicles(np.array([[0.0, 0.0, -50.0]]), np.zeros(1))
+    pos, vel, yaw = v.step(np.array([[8.0, 0.0, 0.0]]), np.array([0.1]), 0.1)
+    assert 0.0 < vel[0, 0] <= 5.0 * 0.1 + 1e-9           # MPC_ACC_HOR_MAX over one control step
+    assert pos[0, 2] == -50.0 and yaw[0] > 0.0           # airborne, yawing at the rate setpoint
+
+
+def test_stop_and_go_a_setpoint_slewed_at_the_vehicles_limit_trails_further():
+    """The claim behind limits.setpoint_accel_xy_m_s2 (docs/RESULTS.md section 7), in the loop: on the
+    stop-and-go course the ring holds its range better with the mission's 20 m/s² slew than with the
+    vehicle's own 5 m/s², and with the true target better than with the estimate."""
+    loop = _bench_loop()
+    slow = loop.run_course("stop_and_go", 10, ["limits.setpoint_accel_xy_m_s2=5"], duration_s=70.0,
+                           skip_s=25.0)
+    fast = loop.run_course("stop_and_go", 10, [], duration_s=70.0, skip_s=25.0)
+    truth = loop.run_course("stop_and_go", 10, [], duration_s=70.0, skip_s=25.0, estimator="truth")
+    assert fast["range_p95_m"] < 0.8 * slow["range_p95_m"]
+    assert truth["range_p95_m"] < fast["range_p95_m"]
+    assert fast["in_view"] > 0.99 and fast["centring_p95"] < 0.05
+    assert truth["vel_err_p95_m_s"] < 1e-9 < fast["vel_err_p95_m_s"]

@@ -1,0 +1,157 @@
+"""The course suite's targets in a fast closed loop: the agent's law and UKF flying the emulator's
+PX4-calibrated vehicle model — about a second per course and seed, no MAVLink, no real time.
+
+Per course (``configs/courses/*.yaml``: the emulator's own target model and seed, the scenario's pixel
+noise and misses; its occlusions are not modelled, so the occlusion course is left out) three vehicles
+start on the d_q ring (100 m slant, 50 m up, at 0°/120°/240° about the target's start, camera at −30°)
+and fly :func:`swarm_ctl.sim.simulate` with the mission's defaults (``--set`` to change them): every
+vehicle's filter fuses every camera's detections of the control step (10 Hz) (the bus's shared rays, without
+its delay), and :class:`sim_bridge.world.dynamics.Fleet` — the emulator's model of PX4's velocity
+loop, acceleration limit and braking tail — flies the setpoints. Reported per course after the first
+``--skip-s``, median over ``--seeds``: range error p95 (|slant range − d_q|), centring p95
+(max(|e_x|, |e_y|)), the estimate's velocity error p95.
+
+It is where a change to the law or the estimator is tried before the course suite
+(:mod:`bench_courses`, real processes at twice real time) measures it: on the suite's courses it
+gives the suite's range p95 within ≈ 0.5 m. ``--estimator truth`` flies ground truth instead of
+the estimate; ``--truth position|velocity`` replaces one half of the estimate by the truth.
+
+    .venv/bin/python tools/bench_loop.py
+    .venv/bin/python tools/bench_loop.py --course stop_and_go --set limits.setpoint_accel_xy_m_s2=5
+    .venv/bin/python tools/bench_loop.py --course wandering --truth velocity
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+import time
+
+import numpy as np
+import yaml
+from bench_courses import COURSES
+from bench_follow import course_path
+
+from sim_bridge.scenario import load_scenario
+from sim_bridge.world.dynamics import Fleet
+from sim_bridge.world.target import target_from_config
+from swarm_ctl.config import CoreConfig
+from swarm_ctl.config.mission import MISSION_SECTION_DEFAULTS
+from swarm_ctl.sim import Scenario, simulate
+
+#: courses whose scenario the loop models (the occlusion course's blind cameras it does not)
+LOOP_COURSES = tuple(c for c in COURSES if c != "occlusions")
+
+
+class FleetVehicles:
+    """:class:`~swarm_ctl.sim.VehicleModelLike` of the emulator's :class:`Fleet`: airborne, velocity and
+    yaw-rate setpoints only (what OFFBOARD gets from the agent), physics at ``physics_hz``."""
+
+    def __init__(self, pos_ned_m, yaw_rad, physics_hz: float = 100.0) -> None:
+        self.fleet = Fleet(np.asarray(pos_ned_m, float), np.asarray(yaw_rad, float))
+        self.fleet.on_ground[:] = False
+        self.fleet.motors_on[:] = True
+        self.fleet.sp_pos_ned_m[:] = np.nan
+        self.fleet.sp_yaw_rad[:] = np.nan
+        self.physics_hz = physics_hz
+
+    def step(self, vel_cmd_ned_m_s, yaw_rate_rad_s, dt_s: float):
+        f = self.fleet
+        f.sp_vel_ned_m_s[:] = vel_cmd_ned_m_s
+        f.sp_yaw_rate_rad_s[:] = yaw_rate_rad_s
+        n = max(1, round(dt_s * self.physics_hz))
+        for _ in range(n):
+            f.step(dt_s / n)
+        return f.pos_ned_m.copy(), f.vel_ned_m_s.copy(), f.yaw_rad.copy()
+
+
+class CourseTarget:
+    """A course's target as ``state(t_s) -> (pos, vel)`` for :class:`~swarm_ctl.sim.Scenario` (times
+    must not decrease: the emulator's capped target integrates)."""
+
+    def __init__(self, course: str, seed: int) -> None:
+        sc = load_scenario(course_path(course)).model_copy(update={"seed": seed})
+        self.target = target_from_config(sc.target, sc.rng("target"))
+        self.target.start(0.0)
+        self.camera = sc.camera
+
+    def state(self, t_s: float):
+        st = self.target.update(float(t_s))
+        return st.pos_ned_m, st.vel_ned_m_s
+
+
+def mission_core(overrides: list[str], pixel_noise_px: float) -> CoreConfig:
+    """The mission's core config (:data:`MISSION_SECTION_DEFAULTS`), told the detector's noise, with
+    the detection at the target's ground point (the loop projects the point itself), plus
+    ``SECTION.KEY=VALUE`` overrides."""
+    d = {k: dict(v) for k, v in MISSION_SECTION_DEFAULTS.items()}
+    d["estimator"]["detection_height_m"] = 0.0
+    if pixel_noise_px > 0:
+        d["estimator"]["pixel_noise_px"] = pixel_noise_px
+    for item in overrides:
+        key, _, val = item.partition("=")
+        section, _, field = key.partition(".")
+        d.setdefault(section, {})[field] = yaml.safe_load(val)
+    return CoreConfig(**d)
+
+
+def run_course(course: str, seed: int, overrides: list[str], duration_s: float = 130.0, skip_s: float = 30.0,
+               estimator: str = "ukf", truth: str | None = None) -> dict:
+    """One course and seed (module doc): range, centring and velocity-estimate p95 after ``skip_s``."""
+    motion = CourseTarget(course, seed)
+    cfg = mission_core(overrides, motion.camera.pixel_noise_px)
+    p0, v0 = motion.state(0.0)
+    heading = math.atan2(v0[1], v0[0]) if math.hypot(v0[0], v0[1]) > 0.1 else 0.0
+    ring_m = math.sqrt(cfg.control.desired_distance_m**2 - 50.0**2)
+    bearings = [heading + math.radians(b) for b in (0.0, 120.0, 240.0)]
+    pos = tuple((p0[0] + ring_m * math.cos(b), p0[1] + ring_m * math.sin(b), -50.0) for b in bearings)
+    yaw = tuple(b + math.pi for b in bearings)
+    motion = CourseTarget(course, seed)  # from t = 0 again
+    sc = Scenario(uav_pos_ned_m=pos, uav_yaw_rad=yaw, gimbal_pitch_rad=math.radians(-30.0),
+                  steps=int(duration_s / cfg.control.dt_s), target_motion=motion)
+    r = simulate(cfg, sc, estimator=estimator, pixel_noise_px=motion.camera.pixel_noise_px,
+                 dropout_prob=motion.camera.miss_probability, share_detections=True,
+                 vehicle_model=FleetVehicles(pos, yaw), estimate_truth=truth,
+                 rng=np.random.default_rng([seed, 7]))
+    w = r.t_s >= skip_s
+    rng_err = np.abs(np.linalg.norm(r.pos_ned_m - r.target_pos_ned_m[:, None, :], axis=2)
+                     - cfg.control.desired_distance_m)[w]
+    centring = np.fmax(np.abs(r.e_x), np.abs(r.e_y))[w]
+    vel_err = np.linalg.norm((r.est_vel_ned_m_s - r.target_vel_ned_m_s[:, None, :])[..., :2], axis=2)[w]
+    return {"range_p95_m": float(np.percentile(rng_err, 95)),
+            "centring_p95": float(np.nanpercentile(centring, 95)),
+            "in_view": float(np.isfinite(centring).mean()),
+            "vel_err_p95_m_s": float(np.percentile(vel_err, 95))}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--course", action="append", choices=LOOP_COURSES)
+    p.add_argument("--seeds", type=int, default=3, help="course seeds 10, 11, …")
+    p.add_argument("--set", action="append", default=[],
+                   help="SECTION.KEY=VALUE (YAML value) of the mission config")
+    p.add_argument("--estimator", choices=("ukf", "truth"), default="ukf")
+    p.add_argument("--truth", choices=("position", "velocity"), default=None,
+                   help="replace that half of the estimate by the truth")
+    p.add_argument("--duration-s", type=float, default=130.0)
+    p.add_argument("--skip-s", type=float, default=30.0)
+    args = p.parse_args(argv if argv is not None else (sys.argv[1:] if __name__ == "__main__" else []))
+    logging.disable(logging.WARNING)  # the filters' re-initialisations are not what this measures
+    print(f"estimator {args.estimator}, truth {args.truth}, overrides {args.set}, "
+          f"median of {args.seeds} seeds")
+    print("| course | range p95 | centring p95 | in view | estimate velocity error p95 | s |")
+    print("|---|---|---|---|---|---|")
+    for course in args.course or LOOP_COURSES:
+        t0 = time.perf_counter()
+        rs = [run_course(course, 10 + k, args.set, args.duration_s, args.skip_s, args.estimator, args.truth)
+              for k in range(args.seeds)]
+        med = {k: float(np.median([r[k] for r in rs])) for k in rs[0]}
+        print(f"| {course} | {med['range_p95_m']:.2f} m | {med['centring_p95']:.4f} | {med['in_view']:.3f} "
+              f"| {med['vel_err_p95_m_s']:.2f} m/s | {time.perf_counter() - t0:.1f} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
