@@ -307,12 +307,11 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
         cmd_prev = cmd_v
         if vehicle_model is not None:
             pos, vel, yaw = (np.array(a, dtype=float) for a in vehicle_model.step(cmd_v, yaw_rate, dt))
-            out["vel"][k] = vel
         else:
             vel = vel + alpha * (cmd_v - vel)
-            out["vel"][k] = vel
             pos = pos + vel * dt
             yaw = wrap_pi(yaw + yaw_rate * dt)
+        out["vel"][k] = vel
         pitch = pitch + pitch_rate * dt
         tgt = tgt + vq * dt
 

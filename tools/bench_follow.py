@@ -58,11 +58,16 @@ def _bin(tool: str) -> str:
     return str(cand) if cand.exists() else tool
 
 
-def _set(d: dict, dotted: str, value) -> None:
-    keys = dotted.split(".")
-    for k in keys[:-1]:
-        d = d.setdefault(k, {})
-    d[keys[-1]] = value
+def apply_sets(d: dict, overrides) -> dict:
+    """``d`` (a mission as a dict) with each ``DOTTED.KEY=VALUE`` of ``overrides`` set (YAML values)."""
+    for item in overrides:
+        dotted, _, val = item.partition("=")
+        keys = dotted.split(".")
+        sub = d
+        for k in keys[:-1]:
+            sub = sub.setdefault(k, {})
+        sub[keys[-1]] = yaml.safe_load(val)
+    return d
 
 
 def course_path(name: str) -> Path:
@@ -106,9 +111,7 @@ def run_once(
         "log_dir": str(work / "logs"),
         "runtime_dir": str(work / "rt"),
     }
-    for item in overrides:
-        key, _, val = item.partition("=")
-        _set(mission, key, yaml.safe_load(val))
+    apply_sets(mission, overrides)
     (work / "mission.yaml").write_text(json.dumps(mission, indent=1) + "\n")
     rec_path = work / "recording.jsonl"
     rec = GcsRecorder(rec_path, time_scale=speed)

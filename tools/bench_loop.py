@@ -30,9 +30,8 @@ import sys
 import time
 
 import numpy as np
-import yaml
 from bench_courses import COURSES
-from bench_follow import course_path
+from bench_follow import apply_sets, course_path, detector_noise_set
 
 from sim_bridge.scenario import load_scenario
 from sim_bridge.world.dynamics import Fleet
@@ -82,33 +81,26 @@ class CourseTarget:
         return st.pos_ned_m, st.vel_ned_m_s
 
 
-def mission_core(overrides: list[str], pixel_noise_px: float) -> CoreConfig:
-    """The mission's core config (:data:`MISSION_SECTION_DEFAULTS`), told the detector's noise, with
-    the detection at the target's ground point (the loop projects the point itself), plus
-    ``SECTION.KEY=VALUE`` overrides."""
+def mission_core(course: str, overrides: list[str]) -> CoreConfig:
+    """The mission's core config (:data:`MISSION_SECTION_DEFAULTS`) told the course's detection noise
+    (:func:`bench_follow.detector_noise_set`), with the detection at the target's ground point (the
+    loop projects the point itself), plus ``SECTION.KEY=VALUE`` overrides."""
     d = {k: dict(v) for k, v in MISSION_SECTION_DEFAULTS.items()}
     d["estimator"]["detection_height_m"] = 0.0
-    if pixel_noise_px > 0:
-        d["estimator"]["pixel_noise_px"] = pixel_noise_px
-    for item in overrides:
-        key, _, val = item.partition("=")
-        section, _, field = key.partition(".")
-        d.setdefault(section, {})[field] = yaml.safe_load(val)
-    return CoreConfig(**d)
+    return CoreConfig(**apply_sets(d, [*detector_noise_set(course_path(course)), *overrides]))
 
 
 def run_course(course: str, seed: int, overrides: list[str], duration_s: float = 130.0, skip_s: float = 30.0,
                estimator: str = "ukf", truth: str | None = None) -> dict:
     """One course and seed (module doc): range, centring and velocity-estimate p95 after ``skip_s``."""
     motion = CourseTarget(course, seed)
-    cfg = mission_core(overrides, motion.camera.pixel_noise_px)
-    p0, v0 = motion.state(0.0)
+    cfg = mission_core(course, overrides)
+    p0, v0 = motion.state(0.0)  # the simulation starts at t = 0 too: a second update at 0 moves nothing
     heading = math.atan2(v0[1], v0[0]) if math.hypot(v0[0], v0[1]) > 0.1 else 0.0
     ring_m = math.sqrt(cfg.control.desired_distance_m**2 - 50.0**2)
     bearings = [heading + math.radians(b) for b in (0.0, 120.0, 240.0)]
     pos = tuple((p0[0] + ring_m * math.cos(b), p0[1] + ring_m * math.sin(b), -50.0) for b in bearings)
     yaw = tuple(b + math.pi for b in bearings)
-    motion = CourseTarget(course, seed)  # from t = 0 again
     sc = Scenario(uav_pos_ned_m=pos, uav_yaw_rad=yaw, gimbal_pitch_rad=math.radians(-30.0),
                   steps=int(duration_s / cfg.control.dt_s), target_motion=motion)
     r = simulate(cfg, sc, estimator=estimator, pixel_noise_px=motion.camera.pixel_noise_px,
@@ -116,8 +108,7 @@ def run_course(course: str, seed: int, overrides: list[str], duration_s: float =
                  vehicle_model=FleetVehicles(pos, yaw), estimate_truth=truth,
                  rng=np.random.default_rng([seed, 7]))
     w = r.t_s >= skip_s
-    rng_err = np.abs(np.linalg.norm(r.pos_ned_m - r.target_pos_ned_m[:, None, :], axis=2)
-                     - cfg.control.desired_distance_m)[w]
+    rng_err = r.e_z[w] * cfg.control.desired_distance_m  # e_z = |range − d_q| / d_q
     centring = np.fmax(np.abs(r.e_x), np.abs(r.e_y))[w]
     vel_err = np.linalg.norm((r.est_vel_ned_m_s - r.target_vel_ned_m_s[:, None, :])[..., :2], axis=2)[w]
     return {"range_p95_m": float(np.percentile(rng_err, 95)),
