@@ -38,6 +38,7 @@ from sim_bridge.world.dynamics import Fleet
 from sim_bridge.world.target import target_from_config
 from swarm_ctl.config import CoreConfig
 from swarm_ctl.config.mission import MISSION_SECTION_DEFAULTS
+from swarm_ctl.report.judge import coverage_deg
 from swarm_ctl.sim import Scenario, simulate
 
 #: courses whose scenario the loop models (the occlusion course's blind cameras it does not)
@@ -75,6 +76,7 @@ class CourseTarget:
         self.target = target_from_config(sc.target, sc.rng("target"))
         self.target.start(0.0)
         self.camera = sc.camera
+        self.vehicles = sc.vehicles
 
     def state(self, t_s: float):
         st = self.target.update(float(t_s))
@@ -90,17 +92,32 @@ def mission_core(course: str, overrides: list[str]) -> CoreConfig:
     return CoreConfig(**apply_sets(d, [*detector_noise_set(course_path(course)), *overrides]))
 
 
-def run_course(course: str, seed: int, overrides: list[str], duration_s: float = 130.0, skip_s: float = 30.0,
-               estimator: str = "ukf", truth: str | None = None) -> dict:
-    """One course and seed (module doc): range, centring and velocity-estimate p95 after ``skip_s``."""
-    motion = CourseTarget(course, seed)
-    cfg = mission_core(course, overrides)
+def ring_start(motion: CourseTarget, cfg: CoreConfig) -> tuple[tuple, tuple]:
+    """Three vehicles on the d_q ring, 50 m up, at 0°/120°/240° about the target's start (0° along its
+    first heading), each facing the target: ``(pos_ned_m, yaw_rad)``."""
     p0, v0 = motion.state(0.0)  # the simulation starts at t = 0 too: a second update at 0 moves nothing
     heading = math.atan2(v0[1], v0[0]) if math.hypot(v0[0], v0[1]) > 0.1 else 0.0
     ring_m = math.sqrt(cfg.control.desired_distance_m**2 - 50.0**2)
     bearings = [heading + math.radians(b) for b in (0.0, 120.0, 240.0)]
     pos = tuple((p0[0] + ring_m * math.cos(b), p0[1] + ring_m * math.sin(b), -50.0) for b in bearings)
-    yaw = tuple(b + math.pi for b in bearings)
+    return pos, tuple(b + math.pi for b in bearings)
+
+
+def course_start(motion: CourseTarget) -> tuple[tuple, tuple]:
+    """The course's own vehicles (20 m south of the target), already at the scenario's altitude —
+    the suite's form-up without the take-off: ``(pos_ned_m, yaw_rad)``."""
+    items = motion.vehicles.items
+    pos = tuple((v.north_m, v.east_m, -motion.vehicles.altitude_m) for v in items)
+    return pos, tuple(math.radians(v.heading_deg) for v in items)
+
+
+def run_course(course: str, seed: int, overrides: list[str], duration_s: float = 130.0, skip_s: float = 30.0,
+               estimator: str = "ukf", truth: str | None = None, start: str = "ring") -> dict:
+    """One course and seed (module doc): range, centring, velocity-estimate p95 and coverage after
+    ``skip_s``; ``start`` ``ring`` (:func:`ring_start`) or ``course`` (:func:`course_start`)."""
+    motion = CourseTarget(course, seed)
+    cfg = mission_core(course, overrides)
+    pos, yaw = ring_start(motion, cfg) if start == "ring" else course_start(motion)
     sc = Scenario(uav_pos_ned_m=pos, uav_yaw_rad=yaw, gimbal_pitch_rad=math.radians(-30.0),
                   steps=int(duration_s / cfg.control.dt_s), target_motion=motion)
     r = simulate(cfg, sc, estimator=estimator, pixel_noise_px=motion.camera.pixel_noise_px,
@@ -111,10 +128,15 @@ def run_course(course: str, seed: int, overrides: list[str], duration_s: float =
     rng_err = r.e_z[w] * cfg.control.desired_distance_m  # e_z = |range − d_q| / d_q
     centring = np.fmax(np.abs(r.e_x), np.abs(r.e_y))[w]
     vel_err = np.linalg.norm((r.est_vel_ned_m_s - r.target_vel_ned_m_s[:, None, :])[..., :2], axis=2)[w]
+    in_view = np.isfinite(r.e_x)
+    cov = coverage_deg(r.pos_ned_m, r.target_pos_ned_m, in_view)[w]
+    ideal = min(360.0, 80.0 * r.n_uav)  # the judge's: N 80° cameras
     return {"range_p95_m": float(np.percentile(rng_err, 95)),
             "centring_p95": float(np.nanpercentile(centring, 95)),
-            "in_view": float(np.isfinite(centring).mean()),
-            "vel_err_p95_m_s": float(np.percentile(vel_err, 95))}
+            "in_view": float(in_view[w].mean()),
+            "vel_err_p95_m_s": float(np.percentile(vel_err, 95)),
+            "coverage_held": float((cov >= 0.99 * ideal).mean()),
+            "coverage_min_deg": float(cov.min())}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -126,21 +148,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--estimator", choices=("ukf", "truth"), default="ukf")
     p.add_argument("--truth", choices=("position", "velocity"), default=None,
                    help="replace that half of the estimate by the truth")
+    p.add_argument("--start", choices=("ring", "course"), default="ring",
+                   help="ring: on the d_q ring, evenly spread; course: the course's own start, 50 m up")
     p.add_argument("--duration-s", type=float, default=130.0)
     p.add_argument("--skip-s", type=float, default=30.0)
     args = p.parse_args(argv if argv is not None else (sys.argv[1:] if __name__ == "__main__" else []))
     logging.disable(logging.WARNING)  # the filters' re-initialisations are not what this measures
     print(f"estimator {args.estimator}, truth {args.truth}, overrides {args.set}, "
           f"median of {args.seeds} seeds")
-    print("| course | range p95 | centring p95 | in view | estimate velocity error p95 | s |")
-    print("|---|---|---|---|---|---|")
+    print("| course | range p95 | centring p95 | in view | estimate velocity error p95 "
+          "| coverage held (min) | s |")
+    print("|---|---|---|---|---|---|---|")
     for course in args.course or LOOP_COURSES:
         t0 = time.perf_counter()
-        rs = [run_course(course, 10 + k, args.set, args.duration_s, args.skip_s, args.estimator, args.truth)
+        rs = [run_course(course, 10 + k, args.set, args.duration_s, args.skip_s, args.estimator, args.truth,
+                          args.start)
               for k in range(args.seeds)]
         med = {k: float(np.median([r[k] for r in rs])) for k in rs[0]}
         print(f"| {course} | {med['range_p95_m']:.2f} m | {med['centring_p95']:.4f} | {med['in_view']:.3f} "
-              f"| {med['vel_err_p95_m_s']:.2f} m/s | {time.perf_counter() - t0:.1f} |", flush=True)
+              f"| {med['vel_err_p95_m_s']:.2f} m/s "
+              f"| {med['coverage_held']:.2f} ({med['coverage_min_deg']:.0f}°) "
+              f"| {time.perf_counter() - t0:.1f} |", flush=True)
     return 0
 
 

@@ -32,3 +32,13 @@ def test_stop_and_go_a_setpoint_slewed_at_the_vehicles_limit_trails_further():
     assert truth["range_p95_m"] < fast["range_p95_m"]
     assert fast["in_view"] > 0.99 and fast["centring_p95"] < 0.05
     assert truth["vel_err_p95_m_s"] < 1e-9 < fast["vel_err_p95_m_s"]
+
+
+def test_from_the_courses_own_start_the_ring_spreads_and_then_holds_its_coverage():
+    """``start='course'``: the three vehicles begin bunched 20 m south of the target (gaps of 27°, 27°,
+    306°), so the coverage is short at first; once the spread has put them on their slots it is held."""
+    loop = _bench_loop()
+    early = loop.run_course("figure_eight", 10, [], duration_s=60.0, skip_s=0.0, start="course")
+    late = loop.run_course("figure_eight", 10, [], duration_s=60.0, skip_s=40.0, start="course")
+    assert early["coverage_min_deg"] < 200.0 and early["coverage_held"] < 0.9
+    assert late["coverage_held"] == 1.0 and late["coverage_min_deg"] >= 0.99 * 240.0
