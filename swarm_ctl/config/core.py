@@ -92,6 +92,12 @@ class ControlConfig(Section):
         None, gt=0, le=50, description="a_d: the range correction's speed ≤ sqrt(2 a_d |range − d_q|) "
         "+ a_max Δt, the speed from which a_d stops at d_q; None = limits.max_accel_xy_m_s2 / 2 (the other "
         "half is left to the feed-forward — but a spread accelerating at the same time shares it too)")
+    depth_keeps_spread_arc: bool = Field(
+        False, description="inside the ring, the range correction's outward speed is at most "
+        "v_spread/|c| (the spread's speed over its bearing error), so the arc to the spread's slot never "
+        "grows: a vehicle that starts close to the target and on the wrong bearing spreads there, where "
+        "the arc is short, instead of on the ring (swarm_ctl.control.composition.arc_keeping_fraction). "
+        "With an altitude-hold row only (gimbal)")
     depth_reference: Literal["slant", "ring"] = Field(
         "slant", description="the range the depth row regulates to: slant = d_q at the current height; "
         "ring = the slant range that puts the vehicle on the final ring, sqrt(ρ*² + Δh²) with "

@@ -252,7 +252,9 @@ MISSION_SECTION_DEFAULTS: dict[str, dict[str, Any]] = {
                   "motion_model": "ca"},
     # issue 10, measured on the follow benchmark (emulator and real PX4 SITL, docs/RESULTS.md): a
     # vehicle flies real limits and lags — the pure core keeps the paper's law
+    # issue 18: from a bunched start the ring spreads near the target, where the arcs are short
     "control": {"altitude_decoupled": True, "depth_budget": "shared", "depth_reference": "ring",
+                "depth_keeps_spread_arc": True,
                 "gimbal_centring_gain": 3.0, "gimbal_lambda_gain": 2.0,
                 # PX4 flies ≈ 2 m/s behind its setpoint against drag: the camera turns with what it flies
                 "rate_compensation": "measured"},

@@ -7,7 +7,8 @@ the controller's hot path):
   height above the target), :func:`approach_velocity` (towards the d_q ring while acquiring);
 * the paper's plain sum (:func:`paper_qdot`) or the task-priority levels: the depth task
   (:func:`depth_task`), null-space terms (:func:`projected_qdot`, :func:`spread_in_nullspace`), the
-  braking shape (:func:`braking_fraction`) and the limit budget (:func:`add_depth_and_spread`,
+  braking shape (:func:`braking_fraction`), the spread's arc (:func:`arc_keeping_fraction`) and the
+  limit budget (:func:`add_depth_and_spread`,
   :func:`add_swarm_level`, each through :func:`max_fraction`);
 * the safety and the finish: :func:`no_approach_velocity` (never close on a neighbour),
   :func:`saturated_qdot` and :func:`lag_compensated_rates` (camera rates for the velocity the
@@ -146,6 +147,26 @@ def braking_fraction(q2: np.ndarray, range_m: float, desired_range_m: float, lim
     a_brake = 0.5 * a_max if control.depth_brake_accel_m_s2 is None else control.depth_brake_accel_m_s2
     v_brake = math.sqrt(2.0 * a_brake * abs(range_m - desired_range_m)) + a_max * control.dt_s
     return 1.0 if v2 <= v_brake else v_brake / v2
+
+
+def arc_keeping_fraction(q2: np.ndarray, range_m: float, desired_range_m: float, spread_speed_m_s: float,
+                         bearing_error_rad: float) -> float:
+    """β of the depth correction inside the ring (``control.depth_keeps_spread_arc``) so that the arc to
+    the spread's slot, ``s = ρ |c|``, never grows: moving outward at ``v_r`` lengthens it by ``|c| v_r``
+    while the spread shortens it by ``v_t``::
+
+        ṡ = |c| v_r − v_t ≤ 0   ⇒   ‖q̇_2,xy‖ β ≤ v_t / |c|,   β = min(1, v_t / (|c| ‖q̇_2,xy‖))
+
+    ``v_t`` the spread's speed ``‖u_spread‖``, ``c`` its bearing error (rad).  1 outside the ring
+    (moving inward shortens the arc), without a bearing error, or without a depth correction.  On the
+    ring the spread's own law keeps ``v_t/|c| ≥ min(ρ k_φ, sqrt(a_b ρ/|c|))`` — tens of m/s, no limit
+    — so it binds only on a large bearing error: a bunched start spreads near the target, where the
+    arcs are short (course suite, docs/RESULTS.md)."""
+    c = abs(bearing_error_rad)
+    v2 = math.hypot(float(q2[0]), float(q2[1]))
+    if range_m >= desired_range_m or c < 1e-9 or v2 <= 0.0:
+        return 1.0
+    return min(1.0, spread_speed_m_s / (c * v2))
 
 
 def vertical_whole(q: np.ndarray, q2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -47,7 +47,9 @@ Unsaturated (β = 1) every level is met exactly, so ``ė = −λ e`` — the pap
 exactly as with the one-level law ``q̇ = q̇_ff − λ (L_e J)⁺_W e + (I − (L_e J)⁺_W L_e J) q̇₂``.
 The split matters under saturation: the depth correction (often hundreds of m/s when far away,
 because ``x3 = 1/Z``) is scaled down (β₂ ≤ 1, also limited to a braking speed
-``sqrt(a_max |‖p_q/c‖ − d_q|) + a_max Δt``) without touching the centring, which keeps the target in view.
+``sqrt(a_max |‖p_q/c‖ − d_q|) + a_max Δt``, and inside the ring with
+``control.depth_keeps_spread_arc`` to ``v_spread/|c|``, composition.arc_keeping_fraction) without
+touching the centring, which keeps the target in view.
 
 Weighting: ``A⁺_W = D (A D)⁺`` with ``D = diag(v_xy,max, v_xy,max, v_z,max, ψ̇_max, θ̇_max (, ψ̇_g,max))``
 — the least-norm solution in *fractions of each actuator's limit*, which makes m/s and rad/s
@@ -94,6 +96,7 @@ from swarm_ctl.control.composition import (
     add_swarm_level,
     altitude_reference_velocity,
     approach_velocity,
+    arc_keeping_fraction,
     braking_fraction,
     depth_task,
     lag_compensated_rates,
@@ -106,7 +109,7 @@ from swarm_ctl.control.composition import (
     vertical_whole,
 )
 from swarm_ctl.control.gains import adaptive_gain, centring_lambda, depth_lambda
-from swarm_ctl.control.swarm import spread_unchecked, swarm_and_separation
+from swarm_ctl.control.swarm import spread_and_error, swarm_and_separation
 from swarm_ctl.control.task_priority import task_priority, weighted_pinv
 from swarm_ctl.errors import DegenerateGeometry, GeometryError
 from swarm_ctl.geometry.camera import MIN_DEPTH_M, PinholeCamera
@@ -491,7 +494,7 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     if tq is None:
         return _command(_hover_qdot(sep, n), REASON_NO_ESTIMATE, np.zeros(3), "none", st, cfg)
     v_ff = st.tv if st.tv is not None else np.zeros(3)
-    u_sp = spread_unchecked(p, tq, nb, cfg.swarm)
+    u_sp, c_sp = spread_and_error(p, tq, nb, cfg.swarm)
     v_alt = altitude_reference_velocity(float(p[2]), float(tq[2]), st.pitch, ctl, fixed)
 
     # the target in the camera frame, and the feature to servo on (else: look-at pointing)
@@ -544,6 +547,9 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     q += q1
     q_sp, r_depth = spread_in_nullspace(P, u_sp, q, lim, n)
     beta_brake = braking_fraction(q2, rng, d_ref, lim, ctl)
+    if ctl.depth_keeps_spread_arc and alt_row and q_sp is not None:
+        beta_brake = min(beta_brake, arc_keeping_fraction(q2, rng, d_ref, math.hypot(float(u_sp[0]),
+                                                                                      float(u_sp[1])), c_sp))
     if decouple:
         q, q2 = vertical_whole(q, q2)
     q, beta2 = add_depth_and_spread(q, q2, q_sp, beta_brake, r_depth, ctl, alt_row, lim)

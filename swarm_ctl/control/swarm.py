@@ -206,17 +206,24 @@ def spread_velocity(pos_ned_m, target_ned_m, neighbours_ned_m, cfg: SwarmConfig)
 
 def spread_unchecked(p: np.ndarray, q: np.ndarray, nb: np.ndarray, cfg: SwarmConfig) -> np.ndarray:
     """:func:`spread_velocity` without input checks (the controller's hot path)."""
+    return spread_and_error(p, q, nb, cfg)[0]
+
+
+def spread_and_error(p: np.ndarray, q: np.ndarray, nb: np.ndarray,
+                     cfg: SwarmConfig) -> tuple[np.ndarray, float]:
+    """:func:`spread_unchecked` and the bearing error ``c`` it flies (rad, own slot − own bearing; 0
+    where there is no spread term)."""
     k = cfg.spread_gain
     if k <= 0.0 or nb.shape[0] == 0:
-        return np.zeros(3)
+        return np.zeros(3), 0.0
     dn, de = float(p[0] - q[0]), float(p[1] - q[1])
     rho = math.hypot(dn, de)
     if rho < SPREAD_MIN_RANGE_M:
-        return np.zeros(3)
+        return np.zeros(3), 0.0
     jn, je = nb[:, 0] - q[0], nb[:, 1] - q[1]
     ok = jn * jn + je * je >= SPREAD_MIN_RANGE_M**2
     if not ok.any():
-        return np.zeros(3)
+        return np.zeros(3), 0.0
     phi = math.atan2(de, dn)
     # δ_(k) sorted (φ_j − φ_i) mod 2π, self first at δ_(0) = 0
     delta = np.sort(np.mod(np.arctan2(je[ok], jn[ok]) - phi, 2.0 * math.pi))
@@ -228,4 +235,4 @@ def spread_unchecked(p: np.ndarray, q: np.ndarray, nb: np.ndarray, cfg: SwarmCon
     if cfg.spread_brake_accel_m_s2 is not None:
         vmax = min(vmax, math.sqrt(cfg.spread_brake_accel_m_s2 * rho * abs(c)))
     v_t = min(max(rho * k * c, -vmax), vmax)
-    return np.array([-v_t * de / rho, v_t * dn / rho, 0.0])
+    return np.array([-v_t * de / rho, v_t * dn / rho, 0.0]), c

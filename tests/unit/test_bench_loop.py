@@ -42,3 +42,17 @@ def test_from_the_courses_own_start_the_ring_spreads_and_then_holds_its_coverage
     late = loop.run_course("figure_eight", 10, [], duration_s=60.0, skip_s=40.0, start="course")
     assert early["coverage_min_deg"] < 200.0 and early["coverage_held"] < 0.9
     assert late["coverage_held"] == 1.0 and late["coverage_min_deg"] >= 0.99 * 240.0
+
+
+def test_a_bunched_start_spreads_near_the_target_when_the_depth_keeps_the_spreads_arc():
+    """control.depth_keeps_spread_arc (the missions' default): from the sprint course's bunched start
+    (20 m behind a 6 m/s target, bearings 27° apart) the outward range correction is held to what
+    keeps the arc to each spread slot from growing, so the ring spreads while it is small: more of
+    the time from 10 s on at full coverage, and a higher minimum, than flying out to the ring first."""
+    loop = _bench_loop()
+    kw = {"duration_s": 40.0, "skip_s": 10.0, "start": "course"}
+    off = loop.run_course("sprint", 10, ["control.depth_keeps_spread_arc=false"], **kw)
+    on = loop.run_course("sprint", 10, [], **kw)
+    assert on["coverage_held"] > off["coverage_held"] + 0.03
+    assert on["coverage_min_deg"] > off["coverage_min_deg"] + 10.0
+    assert on["centring_p95"] < 0.05 and on["in_view"] > 0.99

@@ -20,8 +20,9 @@ import pytest
 
 from sim_bridge.world.target import FigureEightMotion
 from swarm_ctl.config import CoreConfig, SwarmConfig
+from swarm_ctl.control.composition import arc_keeping_fraction
 from swarm_ctl.control.ibvs import compute_command
-from swarm_ctl.control.swarm import spread_velocity
+from swarm_ctl.control.swarm import spread_and_error, spread_velocity
 from swarm_ctl.errors import GeometryError
 from swarm_ctl.sim import (
     COVERAGE_FRACTION,
@@ -211,3 +212,28 @@ def test_target_3_figure_eight_with_dropout_and_noise(n):
         assert fm.median_e_a < 1e-3
         assert fm.min_separation_m >= CFG.swarm.min_separation_m
         assert fm.effective_view_deg[-1] >= COVERAGE_FRACTION * min(360.0, 80.0 * n)
+
+
+# --- the depth keeps the spread's arc (control.depth_keeps_spread_arc) -------------------------------
+def test_arc_keeping_fraction_holds_the_outward_speed_to_the_spreads_over_its_bearing_error():
+    q2 = np.array([-16.0, 12.0, 0.0, 0.0, 0.0])  # 20 m/s outward
+    # inside the ring, 90° to go at 10 m/s: v_r ≤ 10 / (π/2) = 6.37 m/s
+    beta = arc_keeping_fraction(q2, 30.0, 100.0, 10.0, -math.pi / 2)
+    assert beta == pytest.approx(10.0 / (math.pi / 2) / 20.0)
+    assert beta * 20.0 * (math.pi / 2) == pytest.approx(10.0)  # ṡ = |c| v_r − v_t = 0
+    assert arc_keeping_fraction(q2, 120.0, 100.0, 10.0, 1.0) == 1.0   # outside: inward shortens the arc
+    assert arc_keeping_fraction(q2, 30.0, 100.0, 0.0, 0.0) == 1.0     # no bearing error
+    assert arc_keeping_fraction(np.zeros(5), 30.0, 100.0, 10.0, 1.0) == 1.0
+    # on the ring the spread's own law (v_t = ρ k_φ c) leaves tens of m/s: no limit
+    assert arc_keeping_fraction(q2, 99.0, 100.0, RHO * 1.0 * 0.05, 0.05) == 1.0
+
+
+def test_spread_and_error_returns_the_spread_and_the_bearing_error_it_flies():
+    p = ring([0.0])[0]
+    nb = ring([math.radians(30.0), math.radians(-120.0)])
+    cfg = SwarmConfig(spread_gain=0.01)
+    u, c = spread_and_error(p, np.zeros(3), nb, cfg)
+    assert c == pytest.approx(math.radians(-30.0))
+    assert np.array_equal(u, spread_velocity(p, np.zeros(3), nb, cfg))
+    assert spread_and_error(p, np.zeros(3), nb[:0], cfg)[1] == 0.0
+
