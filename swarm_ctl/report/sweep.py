@@ -150,18 +150,11 @@ def random_start(n: int, rng: np.random.Generator, min_radius_m: float = 50.0, m
                  altitude_m: float = 50.0, min_gap_m: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
     """N random start positions (NED, altitude ``altitude_m``) uniform in area in the annulus
     ``min_radius_m ≤ ‖(N, E)‖ ≤ max_radius_m`` around the origin, pairwise ≥ ``min_gap_m`` apart, and
-    headings uniform in [−π, π) — so the target usually starts outside most cameras' view."""
-    pos = np.zeros((0, 3))
-    for _ in range(10000):
-        if len(pos) == n:
-            break
-        r = math.sqrt(rng.uniform(min_radius_m**2, max_radius_m**2))
-        a = rng.uniform(-math.pi, math.pi)
-        p = np.array([r * math.cos(a), r * math.sin(a), -altitude_m])
-        if len(pos) == 0 or np.min(np.linalg.norm(pos - p, axis=1)) >= min_gap_m:
-            pos = np.vstack([pos, p])
-    else:  # pragma: no cover - only for absurd densities
-        raise ValueError(f"cannot place {n} UAVs {min_gap_m} m apart in the start annulus")
+    headings uniform in [−π, π) — so the target usually starts outside most cameras' view
+    (:func:`swarm_ctl.sim.formation.annulus_positions`; its ConfigError, a ValueError, if they do not fit)."""
+    from swarm_ctl.sim.formation import annulus_positions  # the harness above the core, imported lazily
+
+    pos = annulus_positions(n, rng, (0.0, 0.0), min_radius_m, max_radius_m, altitude_m, min_gap_m)
     return pos, rng.uniform(-math.pi, math.pi, size=n)
 
 

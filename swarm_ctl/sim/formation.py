@@ -26,6 +26,28 @@ COVERAGE_FRACTION = 0.99
 CENTRED_ERROR = 0.05
 
 
+def annulus_positions(n: int, rng: np.random.Generator, centre_ne_m=(0.0, 0.0), min_radius_m: float = 50.0,
+                      max_radius_m: float = 400.0, altitude_m: float = 50.0,
+                      min_gap_m: float = 30.0) -> np.ndarray:
+    """N positions (N, 3) NED, ``altitude_m`` up, uniform in area in the annulus ``min_radius_m ≤
+    ‖(N, E) − c‖ ≤ max_radius_m`` about ``centre_ne_m``, pairwise ≥ ``min_gap_m`` apart (rejection
+    sampling: ``r = sqrt(U(r_min², r_max²))``, bearing ``U(−π, π)``); :class:`ConfigError` if the
+    annulus cannot take them."""
+    cn, ce = float(centre_ne_m[0]), float(centre_ne_m[1])
+    pos = np.zeros((0, 3))
+    for _ in range(100000):
+        if len(pos) == n:
+            return pos
+        r = math.sqrt(rng.uniform(min_radius_m**2, max_radius_m**2))
+        a = rng.uniform(-math.pi, math.pi)
+        p = np.array([cn + r * math.cos(a), ce + r * math.sin(a), -altitude_m])
+        if len(pos) == 0 or np.min(np.linalg.norm(pos - p, axis=1)) >= min_gap_m:
+            pos = np.vstack([pos, p])
+    if len(pos) == n:
+        return pos
+    raise ConfigError("random_start", f"cannot place {n} UAVs {min_gap_m} m apart in the start annulus")
+
+
 def random_start_scenario(n: int, rng: np.random.Generator, cfg: CoreConfig | None = None, *,
                           steps: int = 300, min_radius_m: float = 50.0, max_radius_m: float = 400.0,
                           altitude_m: float = 50.0, min_gap_m: float = 30.0, target_hidden: bool = True,
@@ -41,17 +63,7 @@ def random_start_scenario(n: int, rng: np.random.Generator, cfg: CoreConfig | No
         raise ConfigError("random_start_scenario.n", f"must be >= 1, got {n}")
     cam = (cfg if cfg is not None else CoreConfig()).camera.model()
     q0 = np.zeros(3) if target_motion is None else np.asarray(target_motion.state(0.0)[0], dtype=float)
-    pos = np.zeros((0, 3))
-    for _ in range(100000):
-        if len(pos) == n:
-            break
-        r = math.sqrt(rng.uniform(min_radius_m**2, max_radius_m**2))
-        a = rng.uniform(-math.pi, math.pi)
-        p = np.array([q0[0] + r * math.cos(a), q0[1] + r * math.sin(a), -altitude_m])
-        if len(pos) == 0 or np.min(np.linalg.norm(pos - p, axis=1)) >= min_gap_m:
-            pos = np.vstack([pos, p])
-    else:
-        raise ConfigError("random_start_scenario", f"cannot place {n} UAVs {min_gap_m} m apart")
+    pos = annulus_positions(n, rng, q0[:2], min_radius_m, max_radius_m, altitude_m, min_gap_m)
     yaw = rng.uniform(-math.pi, math.pi, size=n)
     for _ in range(1000):
         p_cam = ned_to_camera(q0[None, :], pos, rot_ned_from_camera(yaw, np.zeros(n)))
