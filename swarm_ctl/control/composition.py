@@ -149,7 +149,7 @@ def braking_fraction(q2: np.ndarray, range_m: float, desired_range_m: float, lim
     return 1.0 if v2 <= v_brake else v_brake / v2
 
 
-def arc_keeping_fraction(q2: np.ndarray, range_m: float, desired_range_m: float, spread_speed_m_s: float,
+def arc_keeping_fraction(q2: np.ndarray, range_m: float, desired_range_m: float, u_spread: np.ndarray,
                          bearing_error_rad: float) -> float:
     """β of the depth correction inside the ring (``control.depth_keeps_spread_arc``) so that the arc to
     the spread's slot, ``s = ρ |c|``, never grows: moving outward at ``v_r`` lengthens it by ``|c| v_r``
@@ -157,7 +157,8 @@ def arc_keeping_fraction(q2: np.ndarray, range_m: float, desired_range_m: float,
 
         ṡ = |c| v_r − v_t ≤ 0   ⇒   ‖q̇_2,xy‖ β ≤ v_t / |c|,   β = min(1, v_t / (|c| ‖q̇_2,xy‖))
 
-    ``v_t`` the spread's speed ``‖u_spread‖``, ``c`` its bearing error (rad).  1 outside the ring
+    ``v_t = ‖u_spread,xy‖`` the spread's speed (``u_spread`` its velocity, m/s), ``c`` its bearing
+    error (rad).  1 outside the ring
     (moving inward shortens the arc), without a bearing error, or without a depth correction.  On the
     ring the spread's own law keeps ``v_t/|c| ≥ min(ρ k_φ, sqrt(a_b ρ/|c|))`` — tens of m/s, no limit
     — so it binds only on a large bearing error: a bunched start spreads near the target, where the
@@ -166,7 +167,7 @@ def arc_keeping_fraction(q2: np.ndarray, range_m: float, desired_range_m: float,
     v2 = math.hypot(float(q2[0]), float(q2[1]))
     if range_m >= desired_range_m or c < 1e-9 or v2 <= 0.0:
         return 1.0
-    return min(1.0, spread_speed_m_s / (c * v2))
+    return min(1.0, math.hypot(float(u_spread[0]), float(u_spread[1])) / (c * v2))
 
 
 def vertical_whole(q: np.ndarray, q2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

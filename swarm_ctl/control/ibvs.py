@@ -548,8 +548,7 @@ def compute_command(pos_ned_m, yaw_rad: float, gimbal_pitch_rad: float, feature_
     q_sp, r_depth = spread_in_nullspace(P, u_sp, q, lim, n)
     beta_brake = braking_fraction(q2, rng, d_ref, lim, ctl)
     if ctl.depth_keeps_spread_arc and alt_row and q_sp is not None:
-        beta_brake = min(beta_brake, arc_keeping_fraction(q2, rng, d_ref, math.hypot(float(u_sp[0]),
-                                                                                      float(u_sp[1])), c_sp))
+        beta_brake = min(beta_brake, arc_keeping_fraction(q2, rng, d_ref, u_sp, c_sp))
     if decouple:
         q, q2 = vertical_whole(q, q2)
     q, beta2 = add_depth_and_spread(q, q2, q_sp, beta_brake, r_depth, ctl, alt_row, lim)

@@ -217,15 +217,16 @@ def test_target_3_figure_eight_with_dropout_and_noise(n):
 # --- the depth keeps the spread's arc (control.depth_keeps_spread_arc) -------------------------------
 def test_arc_keeping_fraction_holds_the_outward_speed_to_the_spreads_over_its_bearing_error():
     q2 = np.array([-16.0, 12.0, 0.0, 0.0, 0.0])  # 20 m/s outward
-    # inside the ring, 90° to go at 10 m/s: v_r ≤ 10 / (π/2) = 6.37 m/s
-    beta = arc_keeping_fraction(q2, 30.0, 100.0, 10.0, -math.pi / 2)
+    # inside the ring, 90° to go at 10 m/s (‖(6, −8)‖): v_r ≤ 10 / (π/2) = 6.37 m/s
+    u_sp = np.array([6.0, -8.0, 0.0])
+    beta = arc_keeping_fraction(q2, 30.0, 100.0, u_sp, -math.pi / 2)
     assert beta == pytest.approx(10.0 / (math.pi / 2) / 20.0)
     assert beta * 20.0 * (math.pi / 2) == pytest.approx(10.0)  # ṡ = |c| v_r − v_t = 0
-    assert arc_keeping_fraction(q2, 120.0, 100.0, 10.0, 1.0) == 1.0   # outside: inward shortens the arc
-    assert arc_keeping_fraction(q2, 30.0, 100.0, 0.0, 0.0) == 1.0     # no bearing error
-    assert arc_keeping_fraction(np.zeros(5), 30.0, 100.0, 10.0, 1.0) == 1.0
+    assert arc_keeping_fraction(q2, 120.0, 100.0, u_sp, 1.0) == 1.0   # outside: inward shortens the arc
+    assert arc_keeping_fraction(q2, 30.0, 100.0, np.zeros(3), 0.0) == 1.0     # no bearing error
+    assert arc_keeping_fraction(np.zeros(5), 30.0, 100.0, u_sp, 1.0) == 1.0
     # on the ring the spread's own law (v_t = ρ k_φ c) leaves tens of m/s: no limit
-    assert arc_keeping_fraction(q2, 99.0, 100.0, RHO * 1.0 * 0.05, 0.05) == 1.0
+    assert arc_keeping_fraction(q2, 99.0, 100.0, np.array([0.0, RHO * 1.0 * 0.05, 0.0]), 0.05) == 1.0
 
 
 def test_spread_and_error_returns_the_spread_and_the_bearing_error_it_flies():
