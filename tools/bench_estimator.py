@@ -7,8 +7,11 @@ move rigidly with the target and look at where it truly is. Fused (default, the 
 ``bus.share_detections``): one :class:`~swarm_ctl.estimation.target_ukf.TargetUKF` (the mission's
 estimator settings, ``--set`` to change them) gets every camera's detections at the camera rate
 (20 Hz), without the bus's delay; ``--single``: each camera's filter only its own — the worst case.
-Reported per course, pooled over the cameras and the motion after its first ``--skip-s``: velocity
-error median / p95 (m/s), position error median / p95 (m), and the re-initialisations.
+The filter is told the scenario's pixel noise (``estimator.pixel_noise_px``, as the course suite's
+missions are). Reported per course, pooled over the cameras and the motion after its first
+``--skip-s``: velocity error median / p95 (m/s), position error median / p95 (m), the worst position
+error while every camera is blind (the prediction alone; ``-`` on a course without such a blind) and
+the re-initialisations.
 
     .venv/bin/python tools/bench_estimator.py
     .venv/bin/python tools/bench_estimator.py --set estimator.motion_model=cv --course wandering
@@ -47,13 +50,14 @@ def run_course(course: str, est: dict, duration_s: float = 160.0, skip_s: float 
     target.start(0.0)
     rng = np.random.default_rng([sc.seed, 99])
     cam = PinholeCamera()
-    cfg = EstimatorConfig(**est)
+    # the detector's noise, as a mission is told it (tools/bench_courses.py), unless a --set gives it
+    cfg = EstimatorConfig(**{"pixel_noise_px": sc.camera.pixel_noise_px, **est})
     det_h = cfg.detection_height_m
     rate_hz = sc.camera.rate_hz
     filters = [TargetUKF(cfg, cam) for _ in range(1 if fused else 3)]
     slots = [np.array([86.6 * math.cos(b), 86.6 * math.sin(b), -50.0]) for b in (0.0, 2.1, 4.2)]
     occl = sc.camera.occlusions
-    ev, ep = [], []
+    ev, ep, e_blind = [], [], [0.0]
     reinits = 0
     dt_phys = 0.02
     steps_per_frame = max(1, round(1.0 / (rate_hz * dt_phys)))
@@ -64,12 +68,14 @@ def run_course(course: str, est: dict, duration_s: float = 160.0, skip_s: float 
             continue
         p_det = st.pos_ned_m + np.array([0.0, 0.0, -det_h])
         frame = []
+        all_blind = True
         for i, slot in enumerate(slots):
             cam_pos = st.pos_ned_m + slot
             yaw, pitch = look_at_yaw_pitch(cam_pos, p_det)
             R = rot_ned_from_camera(float(yaw), float(pitch))
             sid = i + 1
             blind = any(o.start_s <= t < o.end_s and (not o.system_ids or sid in o.system_ids) for o in occl)
+            all_blind = all_blind and blind
             if not blind and rng.random() >= sc.camera.miss_probability:
                 uv = cam.project(ned_to_camera(p_det, cam_pos, R))
                 uv = uv + rng.normal(0.0, sc.camera.pixel_noise_px, 2)
@@ -83,11 +89,13 @@ def run_course(course: str, est: dict, duration_s: float = 160.0, skip_s: float 
             if t >= skip_s and f.initialised:
                 ev.append(float(np.linalg.norm(f.vel_ned_m_s[:2] - st.vel_ned_m_s[:2])))
                 ep.append(float(np.linalg.norm(f.pos_ned_m[:2] - st.pos_ned_m[:2])))
+                if all_blind and occl:
+                    e_blind.append(ep[-1])
     ev, ep = np.array(ev), np.array(ep)
     return {"course": course, "vel_err_median_m_s": float(np.median(ev)),
             "vel_err_p95_m_s": float(np.percentile(ev, 95)),
             "pos_err_median_m": float(np.median(ep)), "pos_err_p95_m": float(np.percentile(ep, 95)),
-            "reinits": reinits - len(filters)}
+            "pos_err_blind_max_m": max(e_blind), "reinits": reinits - len(filters)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -103,17 +111,19 @@ def main(argv: list[str] | None = None) -> int:
         est[key.removeprefix("estimator.")] = yaml.safe_load(val)
     logging.disable(logging.WARNING)  # the re-initialisations are counted in the table
     print(f"estimator {est}")
-    print("| course | velocity error median / p95 | position error median / p95 | re-initialisations |")
-    print("|---|---|---|---|")
+    print("| course | velocity error median / p95 | position error median / p95 | worst in a blind "
+          "| re-initialisations |")
+    print("|---|---|---|---|---|")
     for course in args.course or COURSES:
         t0 = time.perf_counter()
         try:
             r = run_course(course, est, args.duration_s, fused=not args.single)
         except Exception as exc:  # noqa: BLE001 - a course the target model cannot build yet is reported
-            print(f"| {course} | failed: {type(exc).__name__}: {exc} | | |")
+            print(f"| {course} | failed: {type(exc).__name__}: {exc} | | | |")
             continue
         print(f"| {course} | {r['vel_err_median_m_s']:.2f} / {r['vel_err_p95_m_s']:.2f} m/s "
-              f"| {r['pos_err_median_m']:.2f} / {r['pos_err_p95_m']:.2f} m | {r['reinits']} |"
+              f"| {r['pos_err_median_m']:.2f} / {r['pos_err_p95_m']:.2f} m "
+              f"| {f'{blind:.1f} m' if (blind := r['pos_err_blind_max_m']) else '-'} | {r['reinits']} |"
               f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
     return 0
 
