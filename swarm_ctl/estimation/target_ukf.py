@@ -571,7 +571,8 @@ class TargetUKF:
         The older of the two is first propagated with :func:`kinematic_predict` to the newer time
         (the local filter is advanced with :meth:`predict` if the neighbour's estimate is newer).  A
         [p, v] estimate fuses into a [p, v, a] filter on that block
-        (:func:`partial_covariance_intersection`).
+        (:func:`partial_covariance_intersection`). With 'imm' each model fuses it (their probabilities
+        unchanged) and ω is the probability-weighted mean of the models' ω.
         """
         self._require_initialised("fuse")
         if not isinstance(other, TargetEstimate):
@@ -582,13 +583,20 @@ class TargetUKF:
         elif other.t_s < self._t_s:
             mean, cov = kinematic_predict(mean, cov, self._t_s - other.t_s, self.cfg)
         if np.shape(mean) == (self.dim_x,):
-            x, P, w = covariance_intersection(self._ukf.x, self._ukf.P, mean, cov)
+            intersect = covariance_intersection
         elif np.shape(mean) == (DIM_X,):
-            x, P, w = partial_covariance_intersection(self._ukf.x, self._ukf.P, mean, cov)
+            intersect = partial_covariance_intersection
         else:
             raise EstimatorError(f"fuse() needs a (6,) or ({self.dim_x},) estimate, got {np.shape(mean)}")
-        if self._imm_x is not None:  # an IMM's models all take the fused state
-            self._imm_x, self._imm_P = np.stack([x, x]), np.stack([P, P])
-        self._ukf.x, self._ukf.P = x, P
+        if self._imm_x is None:
+            self._ukf.x, self._ukf.P, w = intersect(self._ukf.x, self._ukf.P, mean, cov)
+        else:
+            # each model takes the estimate on its own: collapsing them to the fused mixture would give
+            # the smooth model the mixture's covariance (its spread of means included) at every fusion
+            fused = [intersect(self._imm_x[j], self._imm_P[j], mean, cov) for j in range(len(self._imm_x))]
+            self._imm_x = np.stack([f[0] for f in fused])
+            self._imm_P = np.stack([f[1] for f in fused])
+            self._ukf.x, self._ukf.P = combine(self._imm_x, self._imm_P, self._imm_mu)
+            w = float(self._imm_mu @ np.array([f[2] for f in fused]))
         self._sigmas_fresh = False
         return w

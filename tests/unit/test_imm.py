@@ -19,6 +19,7 @@ from swarm_ctl.estimation.imm import (
     mode_probabilities,
     switch_matrix,
 )
+from swarm_ctl.estimation.results import TargetEstimate
 from swarm_ctl.estimation.target_ukf import TargetUKF
 from tests.unit.test_ukf import CAM, camera_offsets, observe, rms, turning_target
 
@@ -124,3 +125,36 @@ def test_imm_filter_survives_dropout_and_fusion_and_reports_probabilities():
     w = ukf.fuse(ukf.estimate())
     assert 0.0 <= w <= 1.0 and np.all(np.isfinite(ukf.x))
 
+
+
+def _fused_track(cfg: EstimatorConfig, target, seconds: float, fuse_every_s: float | None, seed: int = 4):
+    """Two vehicles' filters on the same three cameras' detections (20 Hz, 3 px: each has the others' as
+    rays), the first fusing the second's [p, v] share every ``fuse_every_s`` (None: never), as the agent
+    does; the first one's velocity errors after 10 s."""
+    rng = np.random.default_rng(seed)
+    own, neighbour = TargetUKF(cfg, CAM), TargetUKF(cfg, CAM)
+    offsets = camera_offsets(3)
+    ve, next_fuse = [], 10.0
+    for k in range(int(seconds * 20)):
+        t = k * 0.05
+        p, v = target(t)
+        obs = [observe(p, p + off, t, rng, sigma_px=3.0) for off in offsets]
+        own.update(obs, t)
+        neighbour.update(obs, t)
+        if fuse_every_s is not None and t >= next_fuse:
+            share = neighbour.estimate()
+            own.fuse(TargetEstimate(share.t_s, share.mean[:6], share.cov[:6, :6]))
+            next_fuse += fuse_every_s
+        if t >= 10.0:
+            ve.append(own.vel_ned_m_s - v)
+    return np.array(ve)
+
+
+def test_fusing_a_neighbours_share_keeps_the_imms_models_apart():
+    """A neighbour's share of the same detections adds nothing, and fusing it once a second must not
+    cost the IMM its smooth model (it did when the fusion collapsed both models onto the mixture: the
+    velocity error RMS on this turn was 15 % larger with the fusion than without)."""
+    cfg = EstimatorConfig(motion_model="imm", pixel_noise_px=3.0)
+    alone = _fused_track(cfg, turning_target, 60.0, None)
+    fused = _fused_track(cfg, turning_target, 60.0, 1.0)
+    assert rms(fused) < 1.1 * rms(alone), (rms(fused), rms(alone))
