@@ -2,6 +2,10 @@
 
 * :mod:`~swarm_ctl.estimation.target_ukf`  — :class:`TargetUKF`, the filter the agent holds (filterpy
   UKF: predict, screen / group / stack / gate the detections, fuse, initialise, re-initialise).
+* :mod:`~swarm_ctl.estimation.sigma_points` — filterpy's UKF vectorised for a linear model: sigma points
+  in one matrix product, the LAPACK Cholesky factor they need.
+* :mod:`~swarm_ctl.estimation.imm`         — the interacting-multiple-model equations (mixing, mode
+  probabilities) that :class:`TargetUKF` runs with ``motion_model: imm``.
 * :mod:`~swarm_ctl.estimation.motion`      — motion models: CV and CA ``F(Δt)``, ``Q(Δt)``, linear
   prediction (:func:`kinematic_predict`); a new motion model goes here.
 * :mod:`~swarm_ctl.estimation.observation` — :class:`CameraObservation`, the camera measurement function,

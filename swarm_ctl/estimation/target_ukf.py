@@ -10,10 +10,10 @@ State ``x = [p, v]`` (6, motion_model 'cv') or ``[p, v, a]`` (9, 'ca' and 'imm')
 With 'imm' the filter runs a smooth and a manoeuvring CA model side by side
 (:mod:`swarm_ctl.estimation.imm`) and ``x, P`` are their mixture.  The
 sigma points are filterpy's Merwe scaled points, generated and propagated in one matrix product each
-(the motion models are linear); the measurement update is done here rather than by filterpy's
-``update`` so that cameras can be gated one by one inside a stacked update.  (≈ 600 lines: one class —
-screening, time grouping, the stacked update, the IMM's per-model update, fusion and
-re-initialisation share the filter's state.)
+(the motion models are linear; :mod:`swarm_ctl.estimation.sigma_points`); the measurement update is
+done here rather than by filterpy's ``update`` so that cameras can be gated one by one inside a
+stacked update.  (≈ 550 lines: one class — screening, time grouping, the stacked update, the IMM's
+per-model update, fusion and re-initialisation share the filter's state.)
 
 Per-camera Mahalanobis gating uses the 2×2 diagonal block ``S_k`` of the joint innovation
 covariance (which equals the single-camera innovation covariance because R is block diagonal)::
@@ -34,8 +34,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
-from scipy.linalg.lapack import dpotrf
 
 from swarm_ctl.config import EstimatorConfig
 from swarm_ctl.errors import DegenerateGeometry, EstimatorError
@@ -52,7 +50,6 @@ from swarm_ctl.estimation.motion import (
     DIM_X,
     DIM_X_CA,
     ca_process_noise,
-    cv_transition,
     kinematic_model,
     kinematic_predict,
 )
@@ -74,71 +71,22 @@ from swarm_ctl.estimation.results import (
     TargetEstimate,
     UpdateResult,
 )
+from swarm_ctl.estimation.sigma_points import (
+    ALPHA,
+    BETA,
+    KAPPA,
+    VectorisedSigmaPoints,
+    VectorisedUKF,
+    fx_unused,
+    hx_unused,
+    upper_cholesky,
+)
 from swarm_ctl.geometry.camera import PinholeCamera
 
 log = logging.getLogger(__name__)
 
 #: Observations whose time stamps differ by less than this are processed as one stacked update.
 _SAME_TIME_S = 1e-6
-
-# Merwe scaled sigma points: α = 0.5 keeps the points near the mean (13 points spread ±1.22σ),
-# β = 2 is optimal for Gaussians, κ = 0.
-_ALPHA, _BETA, _KAPPA = 0.5, 2.0, 0.0
-
-
-def _upper_cholesky(a: np.ndarray) -> np.ndarray:
-    """Upper factor ``U`` with ``Uᵀ U = a`` (filterpy adds the *rows* of U), LAPACK ``dpotrf`` directly
-    (5× cheaper than numpy's wrapper for 6×6).  A matrix that lost definiteness to round-off is
-    repaired by clipping its eigenvalues at ``1e-12·tr(a)`` instead of failing."""
-    U, info = dpotrf(a, lower=0, clean=1)
-    if info == 0:
-        return U
-    w, V = np.linalg.eigh(0.5 * (a + a.T))
-    floor = 1e-12 * max(float(np.trace(a)), 1e-300)
-    log.warning("covariance not positive definite (min eigenvalue %.3g); clipped", float(w.min()))
-    U, info = dpotrf((V * np.maximum(w, floor)) @ V.T, lower=0, clean=1)
-    if info != 0:
-        raise EstimatorError("covariance is not positive definite and could not be repaired")
-    return U
-
-
-class _VectorisedSigmaPoints(MerweScaledSigmaPoints):
-    """filterpy's Merwe scaled sigma points, generated without the per-row Python loop.
-
-    ``X_0 = x,  X_{1..n} = x + U_k,  X_{n+1..2n} = x − U_k``,  ``Uᵀ U = (n + λ) P``  (same order and
-    weights as :class:`filterpy.kalman.MerweScaledSigmaPoints`).
-    """
-
-    def __init__(self, n: int, alpha: float, beta: float, kappa: float) -> None:
-        super().__init__(n, alpha, beta, kappa, sqrt_method=_upper_cholesky)
-        self._scale = alpha**2 * (n + kappa)  # n + λ
-
-    def sigma_points(self, x, P):
-        U = _upper_cholesky(self._scale * P)
-        return np.concatenate([x[None, :], x + U, x - U])
-
-
-
-class _VectorisedUKF(UnscentedKalmanFilter):
-    """filterpy's UKF with the process sigma points propagated in one matrix product (a linear
-    kinematic model: ``transition`` = :func:`~swarm_ctl.estimation.motion.cv_transition` or
-    :func:`~swarm_ctl.estimation.motion.ca_transition`)."""
-
-    transition = staticmethod(cv_transition)  # TargetUKF sets its model's
-
-    def compute_process_sigmas(self, dt, fx=None, **fx_args):  # filterpy signature; fx is linear
-        sigmas = self.points_fn.sigma_points(self.x, self.P)
-        # X_f = X Fᵀ (each row is a sigma point)
-        self.sigmas_f = sigmas @ self.transition(dt).T
-
-
-def _fx_unused(x: np.ndarray, dt: float) -> np.ndarray:  # _VectorisedUKF propagates the sigma points
-    raise AssertionError("unused")
-
-
-def _hx_unused(x: np.ndarray) -> np.ndarray:  # the update is done in TargetUKF._update_group
-    return x[:2]
-
 
 class TargetUKF:
     """UKF of a ground target's NED position and velocity from pixel detections (see module doc).
@@ -170,9 +118,9 @@ class TargetUKF:
         self._det_offset_ned = np.array([0.0, 0.0, -float(cfg.detection_height_m)])  # detected − ground point
         #: state dimension: 6 = [p, v] ('cv'), 9 = [p, v, a] ('ca', 'imm')
         self.dim_x = DIM_X_CA if cfg.motion_model in ("ca", "imm") else DIM_X
-        points = _VectorisedSigmaPoints(self.dim_x, _ALPHA, _BETA, _KAPPA)
-        self._ukf = _VectorisedUKF(dim_x=self.dim_x, dim_z=2, dt=0.1, hx=_hx_unused, fx=_fx_unused,
-                                   points=points, sqrt_fn=_upper_cholesky)
+        points = VectorisedSigmaPoints(self.dim_x, ALPHA, BETA, KAPPA)
+        self._ukf = VectorisedUKF(dim_x=self.dim_x, dim_z=2, dt=0.1, hx=hx_unused, fx=fx_unused,
+                                   points=points, sqrt_fn=upper_cholesky)
         self._ukf.transition, self._process_noise = kinematic_model(self.dim_x, cfg)
         self._wm = points.Wm
         self._wc = points.Wc
