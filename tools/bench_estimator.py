@@ -31,6 +31,7 @@ from bench_courses import COURSES
 from bench_follow import course_path
 
 from sim_bridge.scenario import load_scenario
+from sim_bridge.sensors.camera import SyntheticCamera
 from sim_bridge.world.target import target_from_config
 from swarm_ctl.config import EstimatorConfig
 from swarm_ctl.config.mission import MISSION_SECTION_DEFAULTS
@@ -56,7 +57,8 @@ def run_course(course: str, est: dict, duration_s: float = 160.0, skip_s: float 
     rate_hz = sc.camera.rate_hz
     filters = [TargetUKF(cfg, cam) for _ in range(1 if fused else 3)]
     slots = [np.array([86.6 * math.cos(b), 86.6 * math.sin(b), -50.0]) for b in (0.0, 2.1, 4.2)]
-    occl = sc.camera.occlusions
+    sensor = SyntheticCamera.from_config(sc.camera, rng)  # the emulator's occlusion windows (no draws)
+    system_ids = [i + 1 for i in range(len(slots))]
     ev, ep, e_blind = [], [], [0.0]
     reinits = 0
     dt_phys = 0.02
@@ -68,15 +70,12 @@ def run_course(course: str, est: dict, duration_s: float = 160.0, skip_s: float 
             continue
         p_det = st.pos_ned_m + np.array([0.0, 0.0, -det_h])
         frame = []
-        all_blind = True
+        blind = sensor.occluded(system_ids, t)
         for i, slot in enumerate(slots):
             cam_pos = st.pos_ned_m + slot
             yaw, pitch = look_at_yaw_pitch(cam_pos, p_det)
             R = rot_ned_from_camera(float(yaw), float(pitch))
-            sid = i + 1
-            blind = any(o.start_s <= t < o.end_s and (not o.system_ids or sid in o.system_ids) for o in occl)
-            all_blind = all_blind and blind
-            if not blind and rng.random() >= sc.camera.miss_probability:
+            if not blind[i] and rng.random() >= sc.camera.miss_probability:
                 uv = cam.project(ned_to_camera(p_det, cam_pos, R))
                 uv = uv + rng.normal(0.0, sc.camera.pixel_noise_px, 2)
                 frame.append((i, CameraObservation(uv, cam_pos, R, t)))
@@ -89,7 +88,7 @@ def run_course(course: str, est: dict, duration_s: float = 160.0, skip_s: float 
             if t >= skip_s and f.initialised:
                 ev.append(float(np.linalg.norm(f.vel_ned_m_s[:2] - st.vel_ned_m_s[:2])))
                 ep.append(float(np.linalg.norm(f.pos_ned_m[:2] - st.pos_ned_m[:2])))
-                if all_blind and occl:
+                if blind.all():
                     e_blind.append(ep[-1])
     ev, ep = np.array(ev), np.array(ep)
     return {"course": course, "vel_err_median_m_s": float(np.median(ev)),
