@@ -55,7 +55,6 @@ class VectorisedSigmaPoints(MerweScaledSigmaPoints):
         return np.concatenate([x[None, :], x + U, x - U])
 
 
-
 class VectorisedUKF(UnscentedKalmanFilter):
     """filterpy's UKF with the process sigma points propagated in one matrix product (a linear
     kinematic model: ``transition`` = :func:`~swarm_ctl.estimation.motion.cv_transition` or
