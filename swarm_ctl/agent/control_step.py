@@ -18,6 +18,7 @@ from swarm_ctl.config import CoreConfig, MissionConfig
 from swarm_ctl.control.composition import altitude_hold_velocity
 from swarm_ctl.control.ibvs import acquisition_rates, compute_command
 from swarm_ctl.control.saturation import lag_compensated_velocity, smoothed_velocity
+from swarm_ctl.control.velocity_trim import VelocityTrim
 
 #: Yaw rate of the search pattern (slow sweep) and the gimbal pitch while searching.
 SEARCH_YAW_RATE_RAD_S = math.radians(15.0)
@@ -47,13 +48,18 @@ class StepInputs:
 
 
 class ControlStep:
-    """Keeps the previous command (acceleration limits); ``compute`` is otherwise a pure function."""
+    """Keeps the previous command (acceleration limits) and the velocity trim's state
+    (:mod:`swarm_ctl.control.velocity_trim`); ``compute`` is otherwise a pure function."""
 
     def __init__(self, cfg: MissionConfig, core: CoreConfig, dt_s: float, home_ned_m=None) -> None:
         self.cfg = cfg
         self.core = core
         self.dt_s = dt_s
         self.prev_cmd = np.zeros(3)
+        self.prev_law = np.zeros(3)
+        ctl = core.control
+        self.trim = VelocityTrim(ctl.velocity_trim_gain_1_s, ctl.velocity_trim_leak_s,
+                                 ctl.velocity_trim_max_m_s)
         #: home in the vehicle's local frame: the geofence is a cylinder about *home* (PX4's local
         #: origin is its EKF origin, which need not be home)
         self.home_ned_m = np.zeros(3) if home_ned_m is None else np.asarray(home_ned_m, float).copy()
@@ -66,7 +72,8 @@ class ControlStep:
                              swarm=self.core.swarm, fence=self.cfg.geofence, limits=self.core.limits,
                              dt_s=self.dt_s, own_vel_ned_m_s=vel_ned_m_s,
                              neighbours_vel_ned_m_s=neighbours_vel_ned_m_s)
-        self.prev_cmd = safe.vel_ned_m_s
+        self.prev_cmd = self.prev_law = safe.vel_ned_m_s
+        self.trim.reset()
         return safe
 
     def climb_out(self, safe: SafeCommand) -> SafeCommand:
@@ -75,7 +82,8 @@ class ControlStep:
         horizontal setpoints from the moment it leaves the ground (measured, SITL), and the
         neighbours started beside this vehicle: nothing but up until the vehicle is clear."""
         v = np.array([0.0, 0.0, -self.core.limits.max_speed_up_m_s])
-        self.prev_cmd = v
+        self.prev_cmd = self.prev_law = v
+        self.trim.reset()
         return replace(safe, vel_ned_m_s=v, separation_active=False)
 
     def compute(self, mode: Mode, x: StepInputs) -> SafeCommand:
@@ -89,14 +97,19 @@ class ControlStep:
                         and bool(np.isfinite(x.vel_ned_m_s).all()))
             cmd = compute_command(pos, x.yaw_rad, pitch, x.uv_px, tq, x.target_vel_ned_m_s,
                                   x.neighbours_pos_ned_m, self.core, gimbal_yaw_rad=0.0,
-                                  prev_vel_ned_m_s=self.prev_cmd, fixed_camera=x.fixed_camera,
+                                  prev_vel_ned_m_s=self.prev_law, fixed_camera=x.fixed_camera,
                                   vel_meas_ned_m_s=x.vel_ned_m_s if measured else None)
             v, yr, pr = cmd.vel_ned_m_s, cmd.yaw_rate_rad_s, cmd.gimbal_pitch_rate_rad_s
             if k_v > 0 and measured:
                 v = lag_compensated_velocity(v, x.vel_ned_m_s, k_v, lim.max_speed_xy_m_s)
+            if self.trim.enabled and np.isfinite(x.vel_ned_m_s).all():
+                v = self.trim.apply(v, x.vel_ned_m_s, self.dt_s, lim.max_speed_xy_m_s)
+            else:
+                self.trim.reset()
             if ctl.setpoint_smoothing_s > 0:
                 v = smoothed_velocity(v, self.prev_cmd, self.dt_s, ctl.setpoint_smoothing_s)
         else:
+            self.trim.reset()
             v = np.zeros(3)
             v[2] = altitude_hold_velocity(pos[2], ctl.altitude_m, max(ctl.altitude_gain, 0.3))
             if mode is Mode.SEARCH or tq is None:
@@ -117,4 +130,7 @@ class ControlStep:
                              gimbal_pitch_rad=pitch,
                              own_vel_ned_m_s=x.vel_ned_m_s, neighbours_vel_ned_m_s=x.neighbours_vel_ned_m_s)
         self.prev_cmd = safe.vel_ned_m_s
+        # the law's own previous output (the trim is not the law's: its limits would count it twice)
+        self.prev_law = safe.vel_ned_m_s.copy()
+        self.prev_law[:2] -= self.trim.trim_xy_m_s  # zero unless tracking
         return safe

@@ -113,6 +113,13 @@ class ControlConfig(Section):
     velocity_error_gain: float = Field(
         0.0, ge=0, le=5, description="k_v: horizontal setpoint v + k_v (v − v_measured), against a lagging "
         "velocity loop (PX4); the camera rates then also compensate v_measured − v (agent only)")
+    velocity_trim_gain_1_s: float = Field(
+        0.0, ge=0, le=5, description="k_b, 1/s: the velocity trim (swarm_ctl.control.velocity_trim), a "
+        "bounded leaky integral of the horizontal velocity the vehicle falls short of, added to the "
+        "setpoint while tracking, against the slow tail of PX4's velocity loop (0 = off)")
+    velocity_trim_leak_s: float = Field(3.0, gt=0, le=30, description="τ_b, s: the trim's leak")
+    velocity_trim_max_m_s: float = Field(
+        1.5, ge=0, le=5, description="b_max, m/s: the most the trim adds to the horizontal setpoint")
     rate_compensation: Literal["command", "measured"] = Field(
         "command", description="the translation whose image motion the camera rates cancel, beyond the "
         "one the law solved for: 'command' = the saturated setpoint; 'measured' = the vehicle's measured "

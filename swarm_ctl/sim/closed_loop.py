@@ -37,6 +37,7 @@ import numpy as np
 from swarm_ctl import metrics
 from swarm_ctl.config import ControlConfig, CoreConfig, LimitsConfig, SwarmConfig
 from swarm_ctl.control.ibvs import compute_command
+from swarm_ctl.control.velocity_trim import VelocityTrim
 from swarm_ctl.errors import ConfigError
 from swarm_ctl.geometry.frames import ned_to_camera, rot_ned_from_camera, wrap_pi
 
@@ -224,6 +225,9 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
     # then the controller is told the measured velocity
     lagged = velocity_lag_s > 0 or vehicle_model is not None
     cmd_prev = np.zeros((N, 3))
+    ctl = cfg.control
+    trims = [VelocityTrim(ctl.velocity_trim_gain_1_s, ctl.velocity_trim_leak_s, ctl.velocity_trim_max_m_s)
+             for _ in range(N)] if lagged else []
     gamma2 = cfg.swarm.range_m**2
 
     ukfs = []
@@ -291,6 +295,7 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
 
         d2 = np.sum((pos[:, None, :] - pos[None, :, :]) ** 2, axis=2)
         cmd_v = np.zeros((N, 3))
+        law_v = np.zeros((N, 3))  # the law's own output, without the velocity trim
         yaw_rate = np.zeros(N)
         pitch_rate = np.zeros(N)
         for i in range(N):
@@ -300,11 +305,14 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
                                 pos[nb_mask], cfg, prev_vel_ned_m_s=cmd_prev[i],
                                 vel_meas_ned_m_s=vel[i] if lagged else None, fixed_camera=fixed)
             cmd_v[i], yaw_rate[i], pitch_rate[i] = c.vel_ned_m_s, c.yaw_rate_rad_s, c.gimbal_pitch_rate_rad_s
+            law_v[i] = cmd_v[i]
+            if trims:
+                cmd_v[i] = trims[i].apply(cmd_v[i], vel[i], dt, cfg.limits.max_speed_xy_m_s)
             out["e"][k, i] = c.e
             reason_h[k, i] = c.reason
 
         # v <- v + α (v_cmd − v);  p <- p + v Δt;  ψ <- ψ + ψ̇ Δt;  θ <- θ + θ̇ Δt
-        cmd_prev = cmd_v
+        cmd_prev = law_v
         if vehicle_model is not None:
             pos, vel, yaw = (np.array(a, dtype=float) for a in vehicle_model.step(cmd_v, yaw_rate, dt))
         else:

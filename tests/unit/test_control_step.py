@@ -19,7 +19,7 @@ def _step(k_v: float, vel_meas, prev_cmd=None, *, target_vel=(5.0, 0.0, 0.0), fi
     core = cfg.core()
     cs = ControlStep(cfg, core, core.control.dt_s)
     if prev_cmd is not None:
-        cs.prev_cmd = np.asarray(prev_cmd, float)
+        cs.prev_cmd = cs.prev_law = np.asarray(prev_cmd, float)  # the sent one and the law's (no trim)
     x = StepInputs(0.0, np.array([-86.6, 0.0, -50.0]), np.asarray(vel_meas, float), 0.0, np.radians(-30.0),
                    np.array([320.5, 240.5]), np.zeros(3), np.asarray(target_vel, float), np.zeros((0, 3)),
                    np.zeros((0, 3)), fixed_camera=fixed)
