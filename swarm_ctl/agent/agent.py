@@ -518,6 +518,7 @@ class VehicleAgent:
             "t_s": t, "mode": mode.value, "phase": self.phase.value, **self.last_errors,
             "uv_px": uv, "detected": uv is not None,
             "cmd_vel_ned_m_s": cmd_v, "yaw_rate_cmd_rad_s": cmd_yr, "meas_vel_ned_m_s": vel,
+            "velocity_trim_ne_m_s": self.control.trim.trim_xy_m_s,  # part of cmd_vel (0 when off)
             "pos_ned_m": pos, "yaw_rad": yaw, "gimbal_pitch_rad": pitch,
             "target_pos_ned_m": ukf.pos_ned_m if have else None,
             "target_vel_ned_m_s": ukf.vel_ned_m_s if have else None,

@@ -57,9 +57,7 @@ class ControlStep:
         self.dt_s = dt_s
         self.prev_cmd = np.zeros(3)
         self.prev_law = np.zeros(3)
-        ctl = core.control
-        self.trim = VelocityTrim(ctl.velocity_trim_gain_1_s, ctl.velocity_trim_leak_s,
-                                 ctl.velocity_trim_max_m_s)
+        self.trim = VelocityTrim.from_config(core.control, fixed_camera=False)  # re-made for a fixed mount
         #: home in the vehicle's local frame: the geofence is a cylinder about *home* (PX4's local
         #: origin is its EKF origin, which need not be home)
         self.home_ned_m = np.zeros(3) if home_ned_m is None else np.asarray(home_ned_m, float).copy()
@@ -90,6 +88,8 @@ class ControlStep:
         ctl, lim = self.core.control, self.core.limits
         pos, pitch, tq = x.pos_ned_m, x.pitch_rad, x.target_pos_ned_m
         have_est = tq is not None
+        if self.trim.fixed_camera != x.fixed_camera:  # the mount resolved ('auto') to the other kind
+            self.trim = VelocityTrim.from_config(self.core.control, fixed_camera=x.fixed_camera)
         if mode is Mode.TRACK or (mode is Mode.SEARCH and have_est):
             k_v = ctl.velocity_error_gain
             # a non-finite measured velocity (an autopilot's invalid estimate) falls back to the command

@@ -117,7 +117,13 @@ class ControlConfig(Section):
         0.0, ge=0, le=5, description="k_b, 1/s: the velocity trim (swarm_ctl.control.velocity_trim), a "
         "bounded leaky integral of the horizontal velocity the vehicle falls short of, added to the "
         "setpoint while tracking, against the slow tail of PX4's velocity loop (0 = off)")
+    velocity_trim_mounts: tuple[Literal["gimbal", "fixed"], ...] = Field(
+        ("gimbal", "fixed"), description="the camera mounts the velocity trim acts on (missions: gimbal "
+        "only — on real PX4 the fixed camera's heading wobble grows with it, docs/RESULTS.md)")
     velocity_trim_leak_s: float = Field(3.0, gt=0, le=30, description="τ_b, s: the trim's leak")
+    velocity_trim_filter_s: float = Field(
+        0.0, ge=0, le=10, description="τ_f, s: first-order low-pass of the shortfall the trim integrates "
+        "(0 = none), so the trim does not carry the setpoint's tilt-oscillation band (0.25–0.9 Hz)")
     velocity_trim_max_m_s: float = Field(
         1.5, ge=0, le=5, description="b_max, m/s: the most the trim adds to the horizontal setpoint")
     rate_compensation: Literal["command", "measured"] = Field(

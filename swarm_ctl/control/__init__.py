@@ -7,6 +7,7 @@
 * :mod:`~swarm_ctl.control.gains`         — adaptive gain and the per-row λ.
 * :mod:`~swarm_ctl.control.swarm`         — swarm term, hard separation, bearing spread, no-approach.
 * :mod:`~swarm_ctl.control.saturation`    — speed / rate / acceleration / gimbal-range limits.
+* :mod:`~swarm_ctl.control.velocity_trim` — the trim against the slow tail of PX4's velocity loop.
 * :mod:`~swarm_ctl.control.mount`, :mod:`~swarm_ctl.control.yaw` — camera mount model, yaw setpoints.
 * :mod:`~swarm_ctl.control.checks`        — input checks of the public functions.
 """

@@ -225,9 +225,7 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
     # then the controller is told the measured velocity
     lagged = velocity_lag_s > 0 or vehicle_model is not None
     cmd_prev = np.zeros((N, 3))
-    ctl = cfg.control
-    trims = [VelocityTrim(ctl.velocity_trim_gain_1_s, ctl.velocity_trim_leak_s, ctl.velocity_trim_max_m_s)
-             for _ in range(N)] if lagged else []
+    trims = [VelocityTrim.from_config(cfg.control, fixed_camera=fixed) for _ in range(N)] if lagged else []
     gamma2 = cfg.swarm.range_m**2
 
     ukfs = []
