@@ -257,7 +257,11 @@ MISSION_SECTION_DEFAULTS: dict[str, dict[str, Any]] = {
                 "depth_keeps_spread_arc": True,
                 "gimbal_centring_gain": 3.0, "gimbal_lambda_gain": 2.0,
                 # PX4 flies ≈ 2 m/s behind its setpoint against drag: the camera turns with what it flies
-                "rate_compensation": "measured"},
+                "rate_compensation": "measured",
+                # issue 18: PX4 reaches the last third of a new speed over ≈ 6 s; the trim closes that
+                # tail (real PX4 street grid 3.17 -> 2.79 m range p95). Not for the fixed camera: on real
+                # PX4 its heading wobble grew with it (centring p95 0.042 -> 0.048-0.051)
+                "velocity_trim_gain_1_s": 1.0, "velocity_trim_mounts": ("gimbal",)},
     "camera": {"gimbal_pitch_integrate": True, "gimbal_yaw_lock": True},
     "swarm": {"spread_brake_accel_m_s2": 2.5},
     # issue 18: PX4 caps the vehicle's acceleration (MPC_ACC_HOR_MAX) and lags the setpoint by ≈ 0.65 s;

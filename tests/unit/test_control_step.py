@@ -74,9 +74,10 @@ def test_measured_rate_compensation_turns_the_camera_with_the_line_of_sight_the_
 def test_a_non_finite_measured_velocity_falls_back_to_the_command():
     """An autopilot's invalid velocity (NaN in LOCAL_POSITION_NED) neither raises nor reaches the
     setpoint: the step is the one without the measured velocity."""
+    no_trim = {"velocity_trim_gain_1_s": 0.0}  # the trim acts on a finite measured velocity only
     for k_v in (0.0, 1.0):
-        nan = _step(k_v, [np.nan, 0.0, 0.0], prev_cmd=[5.0, 0.0, 0.0])
-        plain = _step(0.0, [5.0, 0.0, 0.0], prev_cmd=[5.0, 0.0, 0.0])
+        nan = _step(k_v, [np.nan, 0.0, 0.0], prev_cmd=[5.0, 0.0, 0.0], **no_trim)
+        plain = _step(0.0, [5.0, 0.0, 0.0], prev_cmd=[5.0, 0.0, 0.0], **no_trim)
         assert np.all(np.isfinite(nan.vel_ned_m_s)) and np.isfinite(nan.yaw_rate_rad_s)
         assert np.allclose(nan.vel_ned_m_s, plain.vel_ned_m_s, atol=1e-9)
 
