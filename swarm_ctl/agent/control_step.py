@@ -102,7 +102,7 @@ class ControlStep:
             v, yr, pr = cmd.vel_ned_m_s, cmd.yaw_rate_rad_s, cmd.gimbal_pitch_rate_rad_s
             if k_v > 0 and measured:
                 v = lag_compensated_velocity(v, x.vel_ned_m_s, k_v, lim.max_speed_xy_m_s)
-            if self.trim.enabled and np.isfinite(x.vel_ned_m_s).all():
+            if np.isfinite(x.vel_ned_m_s).all():  # apply is the law's v itself while the trim is off
                 v = self.trim.apply(v, x.vel_ned_m_s, self.dt_s, lim.max_speed_xy_m_s)
             else:
                 self.trim.reset()

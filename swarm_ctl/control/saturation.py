@@ -193,6 +193,16 @@ def smoothed_velocity(vel_ned_m_s, prev_vel_ned_m_s, dt_s: float, tau_s: float) 
     return v
 
 
+def with_horizontal(vel_ned_m_s: np.ndarray, xy_m_s: np.ndarray, max_speed_xy_m_s: float) -> np.ndarray:
+    """A copy of ``vel_ned_m_s`` (3,) with its horizontal part replaced by ``xy_m_s`` (2,) capped at
+    ``max_speed_xy_m_s``: ``v_xy = xy · min(1, v_max/‖xy‖)`` (direction kept); ``v_D`` unchanged.
+    Unchecked: the callers check their inputs."""
+    v = np.array(vel_ned_m_s, dtype=float)
+    n = math.hypot(float(xy_m_s[0]), float(xy_m_s[1]))
+    v[:2] = xy_m_s * min(1.0, max_speed_xy_m_s / n) if n > 0 else xy_m_s
+    return v
+
+
 def lag_compensated_velocity(vel_cmd_ned_m_s, vel_meas_ned_m_s, gain: float,
                              max_speed_xy_m_s: float) -> np.ndarray:
     """Horizontal velocity-error feedback for a lagging velocity loop (PX4's, seen from outside)::
@@ -202,11 +212,8 @@ def lag_compensated_velocity(vel_cmd_ned_m_s, vel_meas_ned_m_s, gain: float,
     A first-order loop ``v̇ = (v_sp − v)/τ`` then follows ``v`` with the time constant ``τ/(1 + k_v)``;
     the setpoint returns to ``v`` as the vehicle catches up (no integrator, nothing to wind up).
     """
-    v = _vec3("vel_cmd_ned_m_s", vel_cmd_ned_m_s).astype(float).copy()
+    v = _vec3("vel_cmd_ned_m_s", vel_cmd_ned_m_s).astype(float)
     vm = _vec3("vel_meas_ned_m_s", vel_meas_ned_m_s)
     k = _scalar("gain", gain, nonneg=True)
     vmax = _scalar("max_speed_xy_m_s", max_speed_xy_m_s, positive=True)
-    xy = v[:2] + k * (v[:2] - vm[:2])
-    n = math.hypot(float(xy[0]), float(xy[1]))
-    v[:2] = xy * min(1.0, vmax / n) if n > 0 else xy
-    return v
+    return with_horizontal(v, v[:2] + k * (v[:2] - vm[:2]), vmax)

@@ -29,6 +29,7 @@ import math
 
 import numpy as np
 
+from swarm_ctl.control.saturation import with_horizontal
 from swarm_ctl.errors import GeometryError
 
 
@@ -61,11 +62,8 @@ def velocity_trim_update(trim_xy_m_s, deficit_xy_m_s, want_vel_ned_m_s, meas_vel
 def trimmed_velocity(vel_ned_m_s, trim_xy_m_s, max_speed_xy_m_s: float) -> np.ndarray:
     """``v`` (3,) with ``b`` (2,) added to its horizontal part, capped at ``max_speed_xy_m_s``
     (direction kept); the vertical part is unchanged."""
-    v = np.asarray(vel_ned_m_s, dtype=float).copy()
-    xy = v[:2] + _xy("trim_xy_m_s", trim_xy_m_s)
-    n = math.hypot(float(xy[0]), float(xy[1]))
-    v[:2] = xy * min(1.0, max_speed_xy_m_s / n) if n > 0 else xy
-    return v
+    v = np.asarray(vel_ned_m_s, dtype=float)
+    return with_horizontal(v, v[:2] + _xy("trim_xy_m_s", trim_xy_m_s), max_speed_xy_m_s)
 
 
 class VelocityTrim:
