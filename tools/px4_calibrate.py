@@ -6,11 +6,13 @@ vehicle's own LOCAL_POSITION_NED / ATTITUDE (time_boot_ms) are recorded at 10 Hz
 ``--cruise``: the cruise flight instead (east 8 m/s for 12 s, stop, north 4 m/s, a 90° turn to east
 4 m/s, stop): speed at a car's pace, its braking tail, a corner. ``--ramp``: the ramp flight (east
 0 → 8 m/s at 3 m/s², 8 s cruise, back to rest at 3 m/s²): a setpoint that follows a braking car.
+``--cruise-ff``: the cruise flight with the drag fed forward (every setpoint carries the horizontal
+acceleration 1.0 /s · v_sp, as the agent's ``control.drag_feedforward_1_s`` sends it).
 
-    # PX4 SITL -> sim_bridge/conformance/data/px4_step_responses.json (--cruise / --ramp:
-    # px4_cruise_steps.json / px4_ramp_steps.json)
-    .venv/bin/python tools/px4_calibrate.py --record [--cruise | --ramp]
-    .venv/bin/python tools/px4_calibrate.py [--cruise | --ramp]   # the emulator vs that file: a metric table
+    # PX4 SITL -> sim_bridge/conformance/data/px4_step_responses.json (--cruise / --ramp / --cruise-ff:
+    # px4_cruise_steps.json / px4_ramp_steps.json / px4_cruise_ff_steps.json)
+    .venv/bin/python tools/px4_calibrate.py --record [--cruise | --ramp | --cruise-ff]
+    .venv/bin/python tools/px4_calibrate.py [--cruise | --ramp | --cruise-ff]   # the emulator vs that file
 
 ``tests/integration/test_sim_calibration.py`` flies the same steps on the emulator (4× real time)
 and asserts the metrics against the recorded PX4 values (:func:`sim_bridge.conformance.steps.step_metrics`).
@@ -35,12 +37,12 @@ from sim_bridge.conformance.session import Target  # noqa: E402
 from sim_bridge.conformance.steps import FLIGHTS, record_steps, record_steps_on_emulator  # noqa: E402
 
 
-async def on_px4(procs: Children, steps) -> dict:
+async def on_px4(procs: Children, steps, drag_ff_1_s: float = 0.0) -> dict:
     from sim_bridge.px4_sitl import Px4Sitl
 
     with procs.own(Px4Sitl()) as sitl:
         p = (await asyncio.to_thread(sitl.start, 1))[0]
-        return await record_steps(Target(("127.0.0.1", p.api_local), None, p.system_id), steps)
+        return await record_steps(Target(("127.0.0.1", p.api_local), None, p.system_id), steps, drag_ff_1_s)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -53,24 +55,27 @@ def main(argv: list[str] | None = None) -> int:
                       "px4_cruise_steps.json")
     kind.add_argument("--ramp", action="store_true",
                       help="the ramp flight (0 -> 8 m/s -> 0 at 3 m/s²) -> px4_ramp_steps.json")
+    kind.add_argument("--cruise-ff", action="store_true",
+                      help="the cruise flight with the drag fed forward (a_ff = 1.0 /s · v_sp) -> "
+                      "px4_cruise_ff_steps.json")
     args = ap.parse_args(argv)
     with tool_run(bench=True) as procs:
         return _run(args, procs)
 
 
 def _run(args: argparse.Namespace, procs: Children) -> int:
-    name = "cruise" if args.cruise else "ramp" if args.ramp else "steps"
-    steps, data, metrics = FLIGHTS[name]
-    flag = "" if name == "steps" else f" --{name}"
+    name = "cruise" if args.cruise else "ramp" if args.ramp else "cruise_ff" if args.cruise_ff else "steps"
+    steps, data, metrics, drag_ff = FLIGHTS[name]
+    flag = "" if name == "steps" else f" --{name.replace('_', '-')}"
     if args.record:
-        rec = asyncio.run(on_px4(procs, steps))
+        rec = asyncio.run(on_px4(procs, steps, drag_ff))
         rec["command"] = "python tools/px4_calibrate.py --record" + flag
         rec["metrics"] = metrics(rec)
         data.write_text(json.dumps(rec, separators=(",", ":")) + "\n")
         print(f"{sum(len(s['rows']) for s in rec['steps'])} samples -> {data}")
         return 0
     px4 = json.loads(data.read_text())
-    emu = metrics(asyncio.run(record_steps_on_emulator(args.speed, steps)))
+    emu = metrics(asyncio.run(record_steps_on_emulator(args.speed, steps, drag_ff)))
     print(f"{'metric':36s} {'PX4':>8s} {'emulator':>9s}")
     for k, v in px4["metrics"].items():
         print(f"{k:36s} {v:8.2f} {emu.get(k, math.nan):9.2f}")

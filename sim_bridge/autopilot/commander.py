@@ -509,6 +509,7 @@ class Px4Autopilot:
         f.sp_speed_xy_m_s[i] = np.nan
         f.sp_speed_up_m_s[i] = np.nan
         f.sp_vel_ned_m_s[i] = 0.0
+        f.sp_acc_ned_m_s2[i] = np.nan
         f.sp_yaw_rate_rad_s[i] = 0.0
         f.sp_yaw_rad[i] = self._hold_yaw
         # yaw-rate limit: MPC_YAWRAUTO_MAX in auto modes, MC_YAWRATE_MAX in OFFBOARD (measured: PX4 turns
@@ -557,6 +558,8 @@ class Px4Autopilot:
             f.sp_vel_ned_m_s[i] = np.nan_to_num(sp.vel_ned_m_s)
             if self._ob_phase == "ramp":
                 f.sp_speed_xy_m_s[i] = 0.2 * self.timing.offboard_ramp_speed_xy_m_s
+            else:  # the take-off ramp's slow horizontal speed is not pushed by a feed-forward
+                f.sp_acc_ned_m_s2[i] = sp.acc_ned_m_s2
             if math.isfinite(sp.yaw_rad):  # angle (+ rate feed-forward; PX4: an ignored rate = 0)
                 f.sp_yaw_rad[i] = sp.yaw_rad
                 f.sp_yaw_rate_rad_s[i] = sp.yaw_rate_rad_s if math.isfinite(sp.yaw_rate_rad_s) else 0.0

@@ -114,6 +114,8 @@ class OffboardSetpoint:
 
     pos_ned_m: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     vel_ned_m_s: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    #: acceleration feed-forward (PX4 adds it to its velocity loop's output), NaN = not used
+    acc_ned_m_s2: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     yaw_rad: float = math.nan
     yaw_rate_rad_s: float = math.nan
 

@@ -213,11 +213,17 @@ class ProbeClient:
         await asyncio.sleep(window_s)  # collect the second (commander) ACK, if any
         return [r.msg.result for r in self.since(t0, "COMMAND_ACK") if r.msg.command == command]
 
-    def setpoint_velocity(self, vn: float, ve: float, vd: float, yaw_rad: float = math.nan) -> None:
+    def setpoint_velocity(self, vn: float, ve: float, vd: float, yaw_rad: float = math.nan,
+                          acc_ne_m_s2: tuple[float, float] | None = None) -> None:
+        """Velocity (+ yaw), yaw rate ignored; with ``acc_ne_m_s2`` a horizontal acceleration
+        feed-forward too (the AX/AY bits cleared)."""
         mask = 0x0DC7 if math.isnan(yaw_rad) else 0x09C7  # velocity (+ yaw), ignore yaw rate
+        acc = (0.0, 0.0) if acc_ne_m_s2 is None else acc_ne_m_s2
+        if acc_ne_m_s2 is not None:
+            mask &= ~0x00C0
         self.send(
             M.MAVLink_set_position_target_local_ned_message(
-                0, self.sysid, 1, M.MAV_FRAME_LOCAL_NED, mask, 0, 0, 0, vn, ve, vd, 0, 0, 0,
+                0, self.sysid, 1, M.MAV_FRAME_LOCAL_NED, mask, 0, 0, 0, vn, ve, vd, acc[0], acc[1], 0,
                 0.0 if math.isnan(yaw_rad) else yaw_rad, 0,
             )
         )

@@ -51,3 +51,5 @@ STEP_DATA_PATH = REFERENCE_PATH.parent / "px4_step_responses.json"
 CRUISE_STEP_DATA_PATH = REFERENCE_PATH.parent / "px4_cruise_steps.json"
 #: the ramp flight (:data:`sim_bridge.conformance.steps.RAMP_STEPS`)
 RAMP_STEP_DATA_PATH = REFERENCE_PATH.parent / "px4_ramp_steps.json"
+#: the cruise flight with the drag fed forward as acceleration (a_ff = 1.0 /s · v_sp, horizontal)
+CRUISE_FF_STEP_DATA_PATH = REFERENCE_PATH.parent / "px4_cruise_ff_steps.json"

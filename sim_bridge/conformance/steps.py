@@ -11,7 +11,12 @@ from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sim_bridge.conformance.reference import CRUISE_STEP_DATA_PATH, RAMP_STEP_DATA_PATH, STEP_DATA_PATH
+from sim_bridge.conformance.reference import (
+    CRUISE_FF_STEP_DATA_PATH,
+    CRUISE_STEP_DATA_PATH,
+    RAMP_STEP_DATA_PATH,
+    STEP_DATA_PATH,
+)
 from sim_bridge.conformance.session import Session, Target, open_session
 
 M = mavlink2
@@ -59,9 +64,10 @@ def ramp_steps(speed_m_s: float = 8.0, accel_m_s2: float = 3.0, cruise_s: float 
 RAMP_STEPS = ramp_steps()
 
 
-async def fly_steps(s: Session, steps=STEPS) -> dict:
+async def fly_steps(s: Session, steps=STEPS, drag_ff_1_s: float = 0.0) -> dict:
     """A calibration flight (``steps``: one of :data:`FLIGHTS`) on one vehicle; 10 Hz samples of each
-    step in vehicle time."""
+    step in vehicle time. ``drag_ff_1_s`` > 0 sends the horizontal acceleration feed-forward
+    ``drag_ff_1_s · v_sp`` with every setpoint (the agent's drag feed-forward)."""
     api = s.api
     await s.take_off_to_hold()
     yaw0 = api.last("ATTITUDE").yaw
@@ -69,11 +75,13 @@ async def fly_steps(s: Session, steps=STEPS) -> dict:
 
     async def stream():
         while True:
-            api.setpoint_velocity(*sp["v"], sp["yaw"])
+            vn, ve, vd = sp["v"]
+            acc = (drag_ff_1_s * vn, drag_ff_1_s * ve) if drag_ff_1_s > 0 else None
+            api.setpoint_velocity(vn, ve, vd, sp["yaw"], acc)
             await s.sleep(0.05)
 
     task = asyncio.get_running_loop().create_task(stream())
-    out: dict = {"yaw0_rad": yaw0, "steps": []}
+    out: dict = {"yaw0_rad": yaw0, "drag_ff_1_s": drag_ff_1_s, "steps": []}
     try:
         await asyncio.sleep(0.2)
         for _ in range(5):  # confirm from HEARTBEAT, retry (a loaded machine can lose a command)
@@ -153,17 +161,17 @@ def step_metrics(rec: dict) -> dict[str, float]:
     return out
 
 
-async def record_steps(target: Target, steps=STEPS) -> dict:
+async def record_steps(target: Target, steps=STEPS, drag_ff_1_s: float = 0.0) -> dict:
     s = await open_session(target)
     try:
-        return await fly_steps(s, steps)
+        return await fly_steps(s, steps, drag_ff_1_s)
     finally:
         s.api.close()
         if s.gcs is not None:
             s.gcs.close()
 
 
-async def record_steps_on_emulator(speed: float = 1.0, steps=STEPS) -> dict:
+async def record_steps_on_emulator(speed: float = 1.0, steps=STEPS, drag_ff_1_s: float = 0.0) -> dict:
     """:func:`record_steps` on one freshly started emulated vehicle (PX4 SITL's default scenario)."""
     from sim_bridge.ports import PortPlan, consecutive_free_udp_ports
     from sim_bridge.runner import RunnerConfig, SimRunner
@@ -176,7 +184,8 @@ async def record_steps_on_emulator(speed: float = 1.0, steps=STEPS) -> dict:
                        gcs_local_port_base=0),
     )
     async with SimRunner(cfg) as sim:
-        return await record_steps(Target(sim.endpoint_addresses()[0]["offboard"], None, 1, speed), steps)
+        return await record_steps(Target(sim.endpoint_addresses()[0]["offboard"], None, 1, speed), steps,
+                                  drag_ff_1_s)
 
 
 RAMP_TIMES_S = (1.0, 2.0, 3.0, 5.0, 8.0, 10.5, 12.0, 13.5, 15.0, 18.0)
@@ -203,11 +212,14 @@ class Flight(NamedTuple):
     steps: tuple
     px4_data: Path
     metrics: Callable[[dict], dict[str, float]]
+    #: the acceleration feed-forward sent with every setpoint, a_ff = drag_ff_1_s · v_sp (0 = none)
+    drag_ff_1_s: float = 0.0
 
 
-#: the calibration flights by name (``tools/px4_calibrate.py [--cruise | --ramp]``)
+#: the calibration flights by name (``tools/px4_calibrate.py [--cruise | --ramp | --cruise-ff]``)
 FLIGHTS = {
     "steps": Flight(STEPS, STEP_DATA_PATH, step_metrics),
     "cruise": Flight(CRUISE_STEPS, CRUISE_STEP_DATA_PATH, step_metrics),
     "ramp": Flight(RAMP_STEPS, RAMP_STEP_DATA_PATH, ramp_metrics),
+    "cruise_ff": Flight(CRUISE_STEPS, CRUISE_FF_STEP_DATA_PATH, step_metrics, 1.0),
 }

@@ -66,6 +66,7 @@ _FRAMES = {
 }
 _MAX_ABS_POS_M = 1e6
 _MAX_ABS_VEL_M_S = 1e3
+_MAX_ABS_ACC_M_S2 = 1e3
 
 _CAMERA_COMMANDS = {
     M.MAV_CMD_CAMERA_TRACK_POINT,
@@ -345,8 +346,11 @@ def parse_setpoint(v: CommandTarget, msg) -> OffboardSetpoint | None:
 
     Accepted (PX4 ``handle_message_set_position_target_local_ned``): frames LOCAL_NED (1),
     LOCAL_OFFSET_NED (7), BODY_NED (8), BODY_OFFSET_NED (9); position and/or velocity, each all three
-    axes or none, acceleration/force ignored, any yaw / yaw-rate choice — i.e. velocity + yaw rate
-    (0x05C7), velocity + yaw (0x09C7), position (+ yaw), position + velocity (+ yaw).
+    axes or none, any yaw / yaw-rate choice — i.e. velocity + yaw rate (0x05C7), velocity + yaw
+    (0x09C7), position (+ yaw), position + velocity (+ yaw) — each with or without an acceleration
+    feed-forward on any axes (e.g. 0x0507: velocity + horizontal acceleration + yaw rate; PX4 adds it
+    to its velocity loop's output). Refused: force (bit 9), and acceleration alone (PX4 would fly an
+    acceleration-only setpoint; the emulator does not model it).
     BODY_NED rotates velocities by the current heading; positions in 7/8/9 are offsets from the
     current position (rotated by the heading in the body frames).
     """
@@ -355,17 +359,20 @@ def parse_setpoint(v: CommandTarget, msg) -> OffboardSetpoint | None:
         v.faults.fault("unsupported setpoint frame", f"frame {frame}")
         return None
     pos_bits, vel_bits = mask & _POS, mask & _VEL
-    if pos_bits not in (0, _POS) or vel_bits not in (0, _VEL) or (mask & _ACC) != _ACC or mask & _FORCE:
+    if pos_bits not in (0, _POS) or vel_bits not in (0, _VEL) or mask & _FORCE:
         v.faults.fault("unsupported setpoint type_mask", f"0x{mask:04X}")
         return None
     use_pos, use_vel = pos_bits == 0, vel_bits == 0
     if not (use_pos or use_vel):
         v.faults.fault("unsupported setpoint type_mask", f"0x{mask:04X} (neither position nor velocity)")
         return None
+    acc_axes = [not mask & (0x40 << k) for k in range(3)]
+    acc = [a if use else math.nan for a, use in zip((msg.afx, msg.afy, msg.afz), acc_axes, strict=True)]
     use_yaw, use_rate = not mask & _YAW, not mask & _YAW_RATE
     used = (
         ([msg.x, msg.y, msg.z] if use_pos else [])
         + ([msg.vx, msg.vy, msg.vz] if use_vel else [])
+        + [a for a in acc if not math.isnan(a)]
         + ([msg.yaw] if use_yaw else [])
         + ([msg.yaw_rate] if use_rate else [])
     )
@@ -380,6 +387,7 @@ def parse_setpoint(v: CommandTarget, msg) -> OffboardSetpoint | None:
         and _max_abs(msg.x, msg.y, msg.z) > _MAX_ABS_POS_M
         or use_vel
         and _max_abs(msg.vx, msg.vy, msg.vz) > _MAX_ABS_VEL_M_S
+        or _max_abs(*acc) > _MAX_ABS_ACC_M_S2
     ):
         v.faults.fault("out-of-range setpoint", f"type_mask 0x{mask:04X}: {used}")
         return None
@@ -398,6 +406,9 @@ def parse_setpoint(v: CommandTarget, msg) -> OffboardSetpoint | None:
         vx, vy = (c * msg.vx - s * msg.vy, s * msg.vx + c * msg.vy) if body else (msg.vx, msg.vy)
         sp.vel_ned_m_s = np.array([vx, vy, msg.vz], float)
     # PX4: yaw and yaw rate may come together — the angle is the setpoint, the rate its feed-forward
+    if any(acc_axes):
+        ax, ay = (c * acc[0] - s * acc[1], s * acc[0] + c * acc[1]) if body else (acc[0], acc[1])
+        sp.acc_ned_m_s2 = np.array([ax, ay, acc[2]], float)
     if use_yaw and math.isfinite(msg.yaw):
         sp.yaw_rad = float(msg.yaw)
     if use_rate and math.isfinite(msg.yaw_rate):

@@ -26,6 +26,19 @@ Per vehicle i (arrays over i; NED world frame, metres, seconds, radians):
   after a stop from 7.5 m/s PX4 SITL flies 1.16 m/s at 3 s and 0.67 at 8 s, the model 1.13 / 0.67)::
 
       ẇ = −w/τ_t − c v̇_s (while not gaining),   v_xy = a v_f + (1 − a) v_s + w
+
+  The slow part is PX4's velocity integrator supplying the thrust against drag (d = ``drag_acc_1_s``,
+  m/s² per m/s; SIH ≈ 0.98). An **acceleration feed-forward** a_ff in the setpoint (PX4 adds it to
+  its velocity PID's output) supplies that thrust at once: the fast part aims ahead by a_ff/P (P =
+  d a/(1 − a), the velocity loop's proportional share ≈ PX4's MPC_XY_VEL_P_ACC 1.8) and the slow
+  part only at what the feed-forward leaves to the integrator::
+
+      v_f → v_des + a_ff/P,   v_s → v_des − a_ff/d      (a_ff = 0: the two lags above, unchanged)
+
+  so a feed-forward of the drag, a_ff = d v_des, leaves the quick lag only (PX4 SITL, an 8 m/s east
+  step with a_ff = 1.0 v_sp: 4.57 / 7.63 / 7.89 m/s at 1 / 2 / 3 s instead of 4.20 / 5.96 / 6.26).
+  The model takes a feed-forward as thrust against drag; one of the setpoint's own acceleration
+  (inertial) is modelled for its fast part only.
 * **Vertical**: one first-order lag ``v̇_z = (v_des,z − v_z)/τ_z`` (τ_z = 0.4 s), |a_z| ≤ 3 m/s².
 * **Yaw**: ``ψ̇ = clip(K_ψ wrap(ψ_sp − ψ) + ψ̇_sp, ±ψ̇_max)`` when a yaw setpoint is given (the
   rate setpoint, 0 unless sent with it, is the feed-forward, as in PX4), else
@@ -79,6 +92,9 @@ class ResponseModel:
     kp_z_1_s: float = 1.0  # MPC_Z_P
     kp_yaw_1_s: float = 2.8  # MC_YAW_P (PX4: 2.4° short of a 90° offboard yaw step after 1 s, measured)
     drag_1_s: float = 0.1  # tilt needed per m/s of steady speed (display only)
+    #: the airframe's linear drag that PX4's velocity integrator holds against, m/s² per m/s (SIH:
+    #: tan(tilt) ≈ 0.1 per m/s at cruise, so ≈ 0.98); sets how an acceleration feed-forward acts
+    drag_acc_1_s: float = 0.98
     max_fall_m_s: float = 20.0
     wind_coupling: float = 0.05
     gust_tau_s: float = 3.0
@@ -90,6 +106,9 @@ class ResponseModel:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"response.{name}", f"must be a positive finite number, got {v!r}")
+        if not (math.isfinite(self.drag_acc_1_s) and self.drag_acc_1_s >= 0.0):
+            raise ConfigError("response.drag_acc_1_s",
+                              f"must be a finite number >= 0, got {self.drag_acc_1_s!r}")
         if not 0.0 <= self.fast_fraction <= 1.0:
             raise ConfigError("response.fast_fraction", "must be within 0..1")
         if not 0.0 <= self.brake_tail_fraction <= 1.0:
@@ -105,6 +124,7 @@ class Fleet:
 
     Setpoints (written by the PX4 mode machines, read by :meth:`step`):
     ``sp_pos_ned_m`` (N,3; NaN = no position term on that axis), ``sp_vel_ned_m_s`` (N,3, feed-forward),
+    ``sp_acc_ned_m_s2`` (N,3; the acceleration feed-forward, NaN = none; horizontal axes modelled),
     ``sp_yaw_rad`` (N,; NaN = use ``sp_yaw_rate_rad_s``), ``sp_yaw_rate_rad_s`` (N,),
     ``sp_speed_xy_m_s`` / ``sp_speed_up_m_s`` (N,; NaN = the parameter limit, used by takeoff/RTL
     profiles), ``motors_on`` (N,) bool, gimbal: ``gimbal_sp_pitch_rad``, ``gimbal_sp_yaw_rad`` (NaN =
@@ -154,6 +174,7 @@ class Fleet:
         # setpoints
         self.sp_pos_ned_m = p.copy()
         self.sp_vel_ned_m_s = np.zeros((n, 3))
+        self.sp_acc_ned_m_s2 = np.full((n, 3), np.nan)
         self.sp_yaw_rad = self.yaw_rad.copy()
         self.sp_yaw_rate_rad_s = np.zeros(n)
         self.sp_speed_xy_m_s = np.full(n, np.nan)
@@ -216,6 +237,17 @@ class Fleet:
         arrays = b"".join(a.tobytes() for a in vars(self).values() if isinstance(a, np.ndarray))
         return (dt_s, self.response, self.ground_down_m, arrays)
 
+    def _lag_targets(self, v_des_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Targets of the fast and the slow lag: ``v_des`` each, moved by the acceleration feed-forward
+        (``v_des + a_ff/P``, ``v_des − a_ff/d``; d = drag_acc_1_s, P = d·a/(1 − a))."""
+        a_ff = np.where(np.isfinite(self.sp_acc_ned_m_s2[:, :2]), self.sp_acc_ned_m_s2[:, :2], 0.0)
+        r = self.response
+        d = r.drag_acc_1_s
+        if not a_ff.any() or d <= 0.0 or r.fast_fraction >= 1.0:
+            return v_des_xy, v_des_xy
+        p_gain = d * r.fast_fraction / (1.0 - r.fast_fraction) if r.fast_fraction > 0 else math.inf
+        return v_des_xy + a_ff / p_gain, v_des_xy - a_ff / d
+
     def _step(self, dt: float) -> None:
         r = self.response
         p, v = self.pos_ned_m, self.vel_ned_m_s
@@ -235,15 +267,17 @@ class Fleet:
         lim_up = np.fmin(self.max_speed_up_m_s, self.sp_speed_up_m_s)
         v_des[:, 2] = np.clip(v_des[:, 2], -lim_up, self.max_speed_down_m_s)
 
-        # two parallel first-order lags (xy), with |Δv_xy| ≤ a_max dt
+        # two parallel first-order lags (xy), with |Δv_xy| ≤ a_max dt; an acceleration feed-forward
+        # moves their targets (module doc): v_f → v_des + a_ff/P, v_s → v_des − a_ff/d
         a = r.fast_fraction
-        dvf = (v_des[:, :2] - self._v_fast) * (1.0 - math.exp(-dt / r.tau_fast_s))
+        tgt_f, tgt_s = self._lag_targets(v_des[:, :2])
+        dvf = (tgt_f - self._v_fast) * (1.0 - math.exp(-dt / r.tau_fast_s))
         # the slow tail only while gaining speed along the current motion; braking and turning are
-        # quick (drag helps): slow lag iff v_des · v_s ≥ ‖v_s‖²
+        # quick (drag helps): slow lag iff v_s,target · v_s ≥ ‖v_s‖²
         vs = self._v_slow
-        gaining = (v_des[:, 0] * vs[:, 0] + v_des[:, 1] * vs[:, 1]) >= (vs[:, 0] ** 2 + vs[:, 1] ** 2)
+        gaining = (tgt_s[:, 0] * vs[:, 0] + tgt_s[:, 1] * vs[:, 1]) >= (vs[:, 0] ** 2 + vs[:, 1] ** 2)
         k_s = np.where(gaining, 1.0 - math.exp(-dt / r.tau_slow_s), 1.0 - math.exp(-dt / r.tau_fast_s))
-        dvs = (v_des[:, :2] - vs) * k_s[:, None]
+        dvs = (tgt_s - vs) * k_s[:, None]
         # braking tail: w ← w e^(−dt/τ_t) − c Δv_s while not gaining (PX4's integrator unwinding)
         dvw = np.where(gaining[:, None], 0.0, -r.brake_tail_fraction * dvs)
         self._v_tail *= math.exp(-dt / r.brake_tail_tau_s)

@@ -4,7 +4,8 @@
 --record`` (one offboard flight: north 2 m/s, stop, east 5 m/s, stop, climb 1.5 m/s, stop, descend
 1 m/s, stop, yaw +90°, yaw back), ``px4_cruise_steps.json`` by ``--record --cruise`` (east 8 m/s
 for 12 s, stop, north 4 m/s, a 90° turn to east 4 m/s, stop), ``px4_ramp_steps.json`` by ``--record --ramp``
-(0 → 8 m/s → 0 at 3 m/s²); here the same flights run on the
+(0 → 8 m/s → 0 at 3 m/s²), ``px4_cruise_ff_steps.json`` by ``--record --cruise-ff`` (the cruise
+flight with the drag fed forward, a_ff = 1.0 /s · v_sp); here the same flights run on the
 emulator at 2× real time (metrics in the vehicle's own time) and every metric must be within
 tolerance of PX4's.
 """
@@ -24,6 +25,7 @@ pytestmark = pytest.mark.realtime
 PX4 = json.loads(FLIGHTS["steps"].px4_data.read_text())
 PX4_CRUISE = json.loads(FLIGHTS["cruise"].px4_data.read_text())
 PX4_RAMP = json.loads(FLIGHTS["ramp"].px4_data.read_text())
+PX4_CRUISE_FF = json.loads(FLIGHTS["cruise_ff"].px4_data.read_text())
 #: not modelled (docs/SIM.md): PX4's hover drift (≈ 0.1 m/s); the emulator hovers still. PX4's distance
 #: after the 5 m/s stop (3.5 m) is less than its own reported velocity integrates to (≈ 4.3 m: its
 #: position estimate lags its velocity estimate); the emulator matches the speeds and so the 4.3 m
@@ -51,15 +53,22 @@ def tolerance(name: str, px4: float) -> float:
     return max(0.35, 0.2 * abs(px4))  # m/s
 
 
-def mismatches(flight: str, px4: dict) -> dict:
+#: with the drag fed forward PX4 brakes harder than the model's 5 m/s² cap: 1.11 m/s 1 s after the stop
+#: from 8 m/s (the emulator 3.3), 5.05 m to rest (7.4), then a 0.6 m/s residual for 2–3 s that the
+#: model has not (0.04 at 3 s) — the emulator is the slower to stop, never the quicker
+KNOWN_DIFFERENT_FF = ("stop_east8.speed_1", "stop_east8.speed_3", "stop_east8.dist", "stop4.speed_1")
+
+
+def mismatches(flight: str, px4: dict, known: tuple[str, ...] = ()) -> dict:
     """The flight on the emulator (2× real time): each metric outside :func:`tolerance` of PX4's,
-    ``{metric: (PX4, emulator)}`` (those of :data:`KNOWN_DIFFERENT` left out)."""
-    steps, _, metrics = FLIGHTS[flight]
-    emu = metrics(asyncio.run(asyncio.wait_for(record_steps_on_emulator(2.0, steps), 100)))
+    ``{metric: (PX4, emulator)}`` (those of :data:`KNOWN_DIFFERENT` and ``known`` left out)."""
+    steps, _, metrics, drag_ff = FLIGHTS[flight]
+    emu = metrics(asyncio.run(asyncio.wait_for(record_steps_on_emulator(2.0, steps, drag_ff), 100)))
     return {
         k: (v, emu.get(k))
         for k, v in px4["metrics"].items()
-        if not k.startswith(KNOWN_DIFFERENT) and (emu.get(k) is None or abs(emu[k] - v) > tolerance(k, v))
+        if not k.startswith(KNOWN_DIFFERENT + known)
+        and (emu.get(k) is None or abs(emu[k] - v) > tolerance(k, v))
     }
 
 
@@ -82,3 +91,15 @@ def test_a_ramping_setpoint_matches_px4():
     bad = mismatches("ramp", PX4_RAMP)
     assert not bad, f"metric: (PX4, emulator) {bad}"
     assert len(PX4_RAMP["metrics"]) == 10
+
+
+@pytest.mark.timeout(120)
+def test_the_drag_feed_forward_matches_px4():
+    """PX4 adds a setpoint's acceleration to its velocity loop's output; fed the drag it reaches 8 m/s
+    in ≈ 2 s instead of trailing by 0.5 m/s after 12 s — the emulator's feed-forward model must match."""
+    bad = mismatches("cruise_ff", PX4_CRUISE_FF, KNOWN_DIFFERENT_FF)
+    assert not bad, f"metric: (PX4, emulator) {bad}"
+    compared = [k for k in PX4_CRUISE_FF["metrics"] if not k.startswith(KNOWN_DIFFERENT + KNOWN_DIFFERENT_FF)]
+    assert len(compared) >= 20
+    # and the feed-forward is what made the difference: PX4 without it is ≥ 1.5 m/s slower at 2 s
+    assert PX4_CRUISE_FF["metrics"]["east_8.speed_2s"] > PX4_CRUISE["metrics"]["east_8.speed_2s"] + 1.5

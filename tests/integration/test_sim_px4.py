@@ -272,12 +272,12 @@ async def test_offboard_refused_without_setpoint_stream():
         await sim_elapsed(c, 1.3)
         assert (await c.set_mode(OFFBOARD_MODE))[-1] == M.MAV_RESULT_TEMPORARILY_REJECTED
         assert is_mode(c.latest["HEARTBEAT"], HOLD_MODE)
-        # bad setpoints do not count as a stream: inf, acceleration mask, unsupported frame
+        # bad setpoints do not count as a stream: inf, acceleration alone, unsupported frame
         # (PX4, measured: NaN in *one* axis is accepted and keeps OFFBOARD)
         c.stop_stream()
         c.start_stream(vx=math.inf)
         await sim_elapsed(c, 1.5)
-        c.start_stream(mask=0x0C38)  # acceleration setpoint
+        c.start_stream(mask=0x0C3F)  # acceleration only (not modelled: refused)
         c.setpoint(frame=M.MAV_FRAME_GLOBAL_INT)
         await sim_elapsed(c, 1.5)
         assert (await c.set_mode(OFFBOARD_MODE))[-1] == M.MAV_RESULT_TEMPORARILY_REJECTED

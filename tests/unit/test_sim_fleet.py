@@ -96,3 +96,37 @@ def test_a_setpoint_slewed_at_the_vehicles_limit_arrives_late_twice():
     t_20, dist_20, peak_20 = fly(20.0)
     assert peak_5 <= 5.0 * 1.001 and peak_20 <= 5.0 * 1.001    # the vehicle's own limit holds
     assert t_20 < t_5 - 0.3 and dist_20 > dist_5 + 1.0          # yet it flies the new speed sooner
+
+
+def _cruise(acc_ne=None, seconds: float = 3.0, v_sp=(0.0, 8.0, 0.0)) -> list[float]:
+    """East speed of one airborne vehicle flying ``v_sp`` (with ``acc_ne`` fed forward) at 1 s steps."""
+    f = Fleet(np.array([[0.0, 0.0, -50.0]]), 0.0)
+    f.on_ground[:] = False
+    f.motors_on[:] = True
+    f.sp_pos_ned_m[:] = np.nan
+    f.sp_vel_ned_m_s[0] = v_sp
+    if acc_ne is not None:
+        f.sp_acc_ned_m_s2[0, :2] = acc_ne
+    out = []
+    for k in range(int(seconds * 100)):
+        f.step(0.01)
+        if (k + 1) % 100 == 0:
+            out.append(float(f.vel_ned_m_s[0, 1]))
+    return out
+
+
+def test_a_zero_or_absent_acceleration_feed_forward_changes_nothing():
+    assert _cruise((0.0, 0.0)) == _cruise(None) == _cruise((np.nan, np.nan))
+
+
+def test_the_drag_fed_forward_removes_the_slow_tail():
+    """PX4 SITL (px4_cruise_ff_steps.json): with a_ff = 1.0 /s · v_sp an 8 m/s step is at 7.63 m/s
+    after 2 s and 7.91 after 3 s; without, 5.96 / 6.26, and 7.50 only after 12 s."""
+    d = 0.98  # the model's drag_acc_1_s
+    without, fed = _cruise(None), _cruise((0.0, d * 8.0))
+    assert without[1] < 6.2 and without[2] < 6.6
+    assert fed[1] > 7.4 and 7.8 < fed[2] < 8.2
+    half = _cruise((0.0, 0.5 * d * 8.0))
+    assert without[2] < half[2] < fed[2]
+    # a feed-forward larger than the drag overshoots (the fast part aims ahead of v_des)
+    assert _cruise((0.0, 2.0 * d * 8.0), seconds=2.0)[1] > 8.3
