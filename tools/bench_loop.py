@@ -57,9 +57,12 @@ class FleetVehicles:
         self.fleet.sp_yaw_rad[:] = np.nan
         self.physics_hz = physics_hz
 
-    def step(self, vel_cmd_ned_m_s, yaw_rate_rad_s, dt_s: float):
+    def step(self, vel_cmd_ned_m_s, yaw_rate_rad_s, dt_s: float, acc_ne_m_s2=None):
         f = self.fleet
         f.sp_vel_ned_m_s[:] = vel_cmd_ned_m_s
+        f.sp_acc_ned_m_s2[:] = np.nan
+        if acc_ne_m_s2 is not None:
+            f.sp_acc_ned_m_s2[:, :2] = acc_ne_m_s2
         f.sp_yaw_rate_rad_s[:] = yaw_rate_rad_s
         n = max(1, round(dt_s * self.physics_hz))
         for _ in range(n):

@@ -64,6 +64,7 @@ from swarm_ctl.agent.streams import LinkStreams
 from swarm_ctl.agent.vehicle_failsafe import check_vehicle_failsafe, restart_hint
 from swarm_ctl.bus import BusHub, OwnState, SwarmBus
 from swarm_ctl.config import MissionConfig, VehicleEndpointConfig
+from swarm_ctl.control.drag_feedforward import DragFeedforward
 from swarm_ctl.control.yaw import IntegratedYaw
 from swarm_ctl.errors import LinkError, LinkTimeout, SwarmCtlError
 from swarm_ctl.geometry.frames import Home, origin_from_home
@@ -110,6 +111,8 @@ class VehicleAgent:
         self._stop = asyncio.Event()
         # control.yaw_setpoint 'angle': the integrated heading
         self._yaw_sp = IntegratedYaw(math.radians(cfg.control.yaw_setpoint_max_lead_deg))
+        self._drag_ff = DragFeedforward.from_config(cfg.control)
+        self.last_drag_ff_ne_m_s2: np.ndarray | None = None
         self._stopped = asyncio.Event()
         self._trigger = asyncio.Event()
         self._last_tick_t: float | None = None
@@ -424,15 +427,20 @@ class VehicleAgent:
 
     def _send_setpoint(self, vel_ned_m_s, yaw_rate_rad_s: float) -> None:
         """Velocity + yaw rate on the wire; with ``control.yaw_setpoint: angle`` also the integrated
-        heading as the yaw angle (:mod:`swarm_ctl.control.yaw`), the rate as its feed-forward."""
+        heading as the yaw angle (:mod:`swarm_ctl.control.yaw`), the rate as its feed-forward; with
+        ``control.drag_feedforward_1_s`` the drag as acceleration
+        (:mod:`swarm_ctl.control.drag_feedforward`)."""
         ctl = self.cfg.control
         yaw = self.link.state.yaw_rad
+        if self._drag_ff.fixed_camera != self.control.fixed_camera:  # the mount resolved ('auto')
+            self._drag_ff = DragFeedforward.from_config(ctl, fixed_camera=self.control.fixed_camera)
+        acc = self.last_drag_ff_ne_m_s2 = self._drag_ff.acceleration(vel_ned_m_s, self.dt_s)
         if ctl.yaw_setpoint != "angle" or yaw is None or not math.isfinite(yaw_rate_rad_s):
             self._yaw_sp.reset()
-            self.link.send_velocity_ned(vel_ned_m_s, yaw_rate_rad_s)
+            self.link.send_velocity_ned(vel_ned_m_s, yaw_rate_rad_s, None, acc)
             return
         yaw_sent = self._yaw_sp.step(self.clock.now(), float(yaw), yaw_rate_rad_s, self.dt_s)
-        self.link.send_velocity_ned(vel_ned_m_s, yaw_rate_rad_s, yaw_sent)
+        self.link.send_velocity_ned(vel_ned_m_s, yaw_rate_rad_s, yaw_sent, acc)
 
     def _tick(self, t: float) -> None:
         """One control tick: perception → failsafe → control step → setpoints → log → bus."""
@@ -519,6 +527,7 @@ class VehicleAgent:
             "uv_px": uv, "detected": uv is not None,
             "cmd_vel_ned_m_s": cmd_v, "yaw_rate_cmd_rad_s": cmd_yr, "meas_vel_ned_m_s": vel,
             "velocity_trim_ne_m_s": self.control.trim.trim_xy_m_s,  # part of cmd_vel (0 when off)
+            "drag_ff_ne_m_s2": self.last_drag_ff_ne_m_s2,  # sent with cmd_vel (None when off)
             "pos_ned_m": pos, "yaw_rad": yaw, "gimbal_pitch_rad": pitch,
             "target_pos_ned_m": ukf.pos_ned_m if have else None,
             "target_vel_ned_m_s": ukf.vel_ned_m_s if have else None,

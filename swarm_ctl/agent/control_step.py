@@ -62,6 +62,11 @@ class ControlStep:
         #: origin is its EKF origin, which need not be home)
         self.home_ned_m = np.zeros(3) if home_ned_m is None else np.asarray(home_ned_m, float).copy()
 
+    @property
+    def fixed_camera(self) -> bool:
+        """The camera mount the last step flew with is fixed (a gimbal until one resolves otherwise)."""
+        return self.trim.fixed_camera
+
     def hover(self, pos_ned_m, vel_ned_m_s, neighbours_pos_ned_m, neighbours_vel_ned_m_s) -> SafeCommand:
         """Zero velocity through the safety layer (separation, geofence, acceleration limit): the
         command while the camera's pose is unknown."""

@@ -126,6 +126,20 @@ class ControlConfig(Section):
         "(0 = none), so the trim does not carry the setpoint's tilt-oscillation band (0.25–0.9 Hz)")
     velocity_trim_max_m_s: float = Field(
         1.5, ge=0, le=5, description="b_max, m/s: the most the trim adds to the horizontal setpoint")
+    drag_feedforward_1_s: float = Field(
+        0.0, ge=0, le=5, description="d, m/s² per m/s: the airframe's linear drag, sent with every "
+        "velocity setpoint as its horizontal acceleration feed-forward a_ff = d·v_sp (PX4 adds it to its "
+        "velocity loop's output; swarm_ctl.control.drag_feedforward). Fly level at a steady speed v and "
+        "read the tilt θ: d = g·tan θ / v (PX4 SITL's SIH airframe: 1.0). 0 = none (agent only)")
+    drag_feedforward_mounts: tuple[Literal["gimbal", "fixed"], ...] = Field(
+        ("gimbal", "fixed"), description="the camera mounts the drag feed-forward is sent for (missions: "
+        "gimbal only — on real PX4 a fixed camera's heading wobble grows with it, docs/RESULTS.md)")
+    drag_feedforward_max_m_s2: float = Field(
+        9.8, gt=0, le=20, description="a_max, m/s²: the most feed-forward sent (PX4's tilt limit "
+        "MPC_TILTMAX_AIR 45° gives g·tan 45° ≈ 9.8)")
+    drag_feedforward_filter_s: float = Field(
+        0.0, ge=0, le=10, description="τ, s: first-order low-pass of the setpoint the feed-forward is "
+        "made from (0 = none), to keep the setpoint's fast jitter out of the thrust")
     rate_compensation: Literal["command", "measured"] = Field(
         "command", description="the translation whose image motion the camera rates cancel, beyond the "
         "one the law solved for: 'command' = the saturated setpoint; 'measured' = the vehicle's measured "

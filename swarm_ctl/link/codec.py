@@ -3,7 +3,8 @@
 * :func:`velocity_ned_setpoint` builds SET_POSITION_TARGET_LOCAL_NED (84) for a NED velocity + yaw
   rate, with :data:`VELOCITY_YAW_RATE_TYPE_MASK` (= 0x05C7 = 1479: ignore position, acceleration
   and yaw; use vx, vy, vz, yaw_rate), or — given ``yaw_rad`` — velocity + yaw + yaw rate with
-  :data:`VELOCITY_YAW_TYPE_MASK` (= 0x01C7; PX4 holds the yaw angle, the rate is its feed-forward).
+  :data:`VELOCITY_YAW_TYPE_MASK` (= 0x01C7; PX4 holds the yaw angle, the rate is its feed-forward);
+  with ``accel_ne_m_s2`` also a horizontal acceleration feed-forward (:data:`ACCEL_XY_BITS` cleared).
 * :func:`gimbal_pitch_yaw_message` builds GIMBAL_MANAGER_SET_PITCHYAW (287) (radians, rad/s; NaN =
   "ignore this field", allowed there by the MAVLink spec).
 * :func:`gimbal_earth_yaw_pitch` turns GIMBAL_DEVICE_ATTITUDE_STATUS (285) into earth-frame
@@ -38,6 +39,10 @@ VELOCITY_YAW_RATE_TYPE_MASK: int = (
 #: controls the yaw angle with the rate as feed-forward: ψ̇_sp = MC_YAW_P·(ψ_sp − ψ) + ψ̇_ff.
 VELOCITY_YAW_TYPE_MASK: int = VELOCITY_YAW_RATE_TYPE_MASK & ~mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
 
+#: the AX and AY "ignore" bits: cleared, the setpoint carries a horizontal acceleration feed-forward
+#: (PX4 adds it to its velocity loop's output; AZ stays ignored), e.g. 0x0507 = velocity + yaw rate
+ACCEL_XY_BITS: int = mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+
 #: GIMBAL_MANAGER_SET_PITCHYAW flags: yaw is absolute in the earth frame (new flag + legacy lock).
 GIMBAL_EARTH_FRAME_FLAGS: int = (mavlink.GIMBAL_MANAGER_FLAGS_YAW_LOCK
                                  | mavlink.GIMBAL_MANAGER_FLAGS_YAW_IN_EARTH_FRAME)
@@ -60,25 +65,33 @@ def require_finite(name: str, value) -> np.ndarray:
 
 def velocity_ned_setpoint(vel_ned_m_s, yaw_rate_rad_s: float, *, target_system: int,
                           target_component: int, time_boot_ms: int, yaw_rad: float | None = None,
-                          ) -> mavlink.MAVLink_set_position_target_local_ned_message:
+                          accel_ne_m_s2=None) -> mavlink.MAVLink_set_position_target_local_ned_message:
     """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED using (vx, vy, vz, yaw_rate) — and the
-    yaw angle too when ``yaw_rad`` is given (:data:`VELOCITY_YAW_TYPE_MASK`).
+    yaw angle too when ``yaw_rad`` is given (:data:`VELOCITY_YAW_TYPE_MASK`), and a horizontal
+    acceleration feed-forward (afx, afy; :data:`ACCEL_XY_BITS` cleared) when ``accel_ne_m_s2`` is.
 
     ``vel_ned_m_s`` is (north, east, down) in m/s; ``yaw_rate_rad_s`` positive turns clockwise
-    seen from above; ``yaw_rad`` from north. Ignored fields are sent as 0, never NaN. Raises
-    ``ValueError`` on a non-finite or mis-shaped input.
+    seen from above; ``yaw_rad`` from north; ``accel_ne_m_s2`` (north, east) m/s². Ignored fields
+    are sent as 0, never NaN. Raises ``ValueError`` on a non-finite or mis-shaped input.
     """
     v = require_finite("vel_ned_m_s", vel_ned_m_s)
     if v.shape != (3,):
         raise ValueError(f"vel_ned_m_s must have shape (3,), got {v.shape}")
     r = float(require_finite("yaw_rate_rad_s", yaw_rate_rad_s))
     yaw = 0.0 if yaw_rad is None else _wrap_pi(float(require_finite("yaw_rad", yaw_rad)))
+    mask = VELOCITY_YAW_RATE_TYPE_MASK if yaw_rad is None else VELOCITY_YAW_TYPE_MASK
+    a = (0.0, 0.0)
+    if accel_ne_m_s2 is not None:
+        a = require_finite("accel_ne_m_s2", accel_ne_m_s2)
+        if a.shape != (2,):
+            raise ValueError(f"accel_ne_m_s2 must have shape (2,), got {a.shape}")
+        mask &= ~ACCEL_XY_BITS
     return mavlink.MAVLink_set_position_target_local_ned_message(
         int(time_boot_ms) % _UINT32, target_system, target_component, mavlink.MAV_FRAME_LOCAL_NED,
-        VELOCITY_YAW_RATE_TYPE_MASK if yaw_rad is None else VELOCITY_YAW_TYPE_MASK,
+        mask,
         0.0, 0.0, 0.0,
         float(v[0]), float(v[1]), float(v[2]),
-        0.0, 0.0, 0.0,
+        float(a[0]), float(a[1]), 0.0,
         yaw, r)
 
 

@@ -42,9 +42,11 @@ class Offboard:
         self._sp_times: collections.deque[float] = collections.deque(maxlen=256)
         self._sp_run_start: float | None = None
 
-    def send_velocity_ned(self, vel_ned_m_s, yaw_rate_rad_s: float, yaw_rad: float | None = None) -> None:
+    def send_velocity_ned(self, vel_ned_m_s, yaw_rate_rad_s: float, yaw_rad: float | None = None,
+                          accel_ne_m_s2=None) -> None:
         """Send one SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED, type_mask 0x05C7; with
-        ``yaw_rad`` 0x01C7: the yaw angle is the setpoint and the rate its feed-forward).
+        ``yaw_rad`` 0x01C7: the yaw angle is the setpoint and the rate its feed-forward; with
+        ``accel_ne_m_s2`` (north, east m/s²) the AX/AY bits cleared: PX4's acceleration feed-forward).
 
         ``vel_ned_m_s`` (north, east, down) m/s, ``yaw_rate_rad_s`` rad/s, ``yaw_rad`` rad from north.
         NaN/inf raise ``ValueError`` before anything is sent. Stream at > 2 Hz (10–20 Hz typical) while
@@ -54,7 +56,8 @@ class Offboard:
         core._check_fault()
         msg = codec.velocity_ned_setpoint(vel_ned_m_s, yaw_rate_rad_s, target_system=core.target_system,
                                           target_component=core.autopilot_component_id,
-                                          time_boot_ms=core._own_time_ms(), yaw_rad=yaw_rad)
+                                          time_boot_ms=core._own_time_ms(), yaw_rad=yaw_rad,
+                                          accel_ne_m_s2=accel_ne_m_s2)
         core._send(msg)
         now = core.now_s()
         if self._sp_times and now - self._sp_times[-1] > 1.0 / self.config.offboard_min_rate_hz:

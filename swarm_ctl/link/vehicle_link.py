@@ -161,9 +161,11 @@ class VehicleLink(LinkCore):
         """OFFBOARD, only over a live setpoint stream (:meth:`.offboard.Offboard.start`)."""
         await self.offboard.start(timeout_s=timeout_s)
 
-    def send_velocity_ned(self, vel_ned_m_s, yaw_rate_rad_s: float, yaw_rad: float | None = None) -> None:
-        """One velocity setpoint, NaN/inf refused (:meth:`.offboard.Offboard.send_velocity_ned`)."""
-        self.offboard.send_velocity_ned(vel_ned_m_s, yaw_rate_rad_s, yaw_rad)
+    def send_velocity_ned(self, vel_ned_m_s, yaw_rate_rad_s: float, yaw_rad: float | None = None,
+                          accel_ne_m_s2=None) -> None:
+        """One velocity setpoint (+ an acceleration feed-forward), NaN/inf refused
+        (:meth:`.offboard.Offboard.send_velocity_ned`)."""
+        self.offboard.send_velocity_ned(vel_ned_m_s, yaw_rate_rad_s, yaw_rad, accel_ne_m_s2)
 
     def setpoint_stream_ok(self) -> bool:
         """The setpoint stream would satisfy PX4 (:meth:`.offboard.Offboard.setpoint_stream_ok`)."""

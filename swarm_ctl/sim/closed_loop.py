@@ -36,6 +36,7 @@ import numpy as np
 
 from swarm_ctl import metrics
 from swarm_ctl.config import ControlConfig, CoreConfig, LimitsConfig, SwarmConfig
+from swarm_ctl.control.drag_feedforward import DragFeedforward
 from swarm_ctl.control.ibvs import compute_command
 from swarm_ctl.control.velocity_trim import VelocityTrim
 from swarm_ctl.errors import ConfigError
@@ -59,10 +60,11 @@ PAPER_SWARM = SwarmConfig(spread_gain=0.0)
 
 class VehicleModelLike(Protocol):
     """Flies N vehicles' commands for one step: ``(pos_ned_m (N, 3), vel_ned_m_s (N, 3), yaw_rad (N,))``
-    after ``dt_s`` of the velocity and yaw-rate setpoints (duck typing: nothing of the emulator here)."""
+    after ``dt_s`` of the velocity and yaw-rate setpoints, with ``acc_ne_m_s2`` (N, 2) their horizontal
+    acceleration feed-forward when one is sent (duck typing: nothing of the emulator here)."""
 
-    def step(self, vel_cmd_ned_m_s: np.ndarray, yaw_rate_rad_s: np.ndarray,
-             dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+    def step(self, vel_cmd_ned_m_s: np.ndarray, yaw_rate_rad_s: np.ndarray, dt_s: float,
+             acc_ne_m_s2: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
 
 
 def paper_target_velocity(t_s: float) -> np.ndarray:
@@ -226,6 +228,9 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
     lagged = velocity_lag_s > 0 or vehicle_model is not None
     cmd_prev = np.zeros((N, 3))
     trims = [VelocityTrim.from_config(cfg.control, fixed_camera=fixed) for _ in range(N)] if lagged else []
+    # the drag fed forward with each setpoint, as the agent sends it (only a vehicle model uses it)
+    drag_ffs = [DragFeedforward.from_config(cfg.control, fixed_camera=fixed) for _ in range(N)]
+    send_ff = vehicle_model is not None and drag_ffs[0].enabled
     gamma2 = cfg.swarm.range_m**2
 
     ukfs = []
@@ -312,7 +317,9 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
         # v <- v + α (v_cmd − v);  p <- p + v Δt;  ψ <- ψ + ψ̇ Δt;  θ <- θ + θ̇ Δt
         cmd_prev = law_v
         if vehicle_model is not None:
-            pos, vel, yaw = (np.array(a, dtype=float) for a in vehicle_model.step(cmd_v, yaw_rate, dt))
+            ff = () if not send_ff else (np.array([f.acceleration(v, dt)
+                                                   for f, v in zip(drag_ffs, cmd_v, strict=True)]),)
+            pos, vel, yaw = (np.array(a, dtype=float) for a in vehicle_model.step(cmd_v, yaw_rate, dt, *ff))
         else:
             vel = vel + alpha * (cmd_v - vel)
             pos = pos + vel * dt

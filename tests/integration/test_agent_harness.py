@@ -52,14 +52,14 @@ target:
 
 
 def mission_yaml(path: Path, ports: list[int], *, log_dir: Path, bus_port: int, altitude_m: float = 10.0,
-                 end_action: str = "land", extra: str = "") -> Path:
+                 end_action: str = "land", extra: str = "", control: str = "") -> Path:
     vehicles = "\n".join(f"  - {{url: 'udpin://127.0.0.1:{p}', system_id: {i + 1}}}"
                          for i, p in enumerate(ports))
     path.write_text(f"""vehicles:
 {vehicles}
 altitude_m: {altitude_m}
 end_action: {end_action}
-control: {{desired_distance_m: 35.0}}
+control: {{desired_distance_m: 35.0{", " + control if control else ""}}}
 swarm: {{spacing_m: 40.0, min_separation_m: 8.0, k_gain: 2.0}}
 geofence: {{min_altitude_m: 3.0, max_altitude_m: 60.0}}
 log_dir: {log_dir}
@@ -108,6 +108,8 @@ class Tap:
     cut: bool = False
     drop_ids: set[int] = field(default_factory=set)
     setpoints: list[tuple[float, int, int, tuple[float, float, float]]] = field(default_factory=list)
+    #: the horizontal acceleration feed-forward of each setpoint: (afx, afy), (0, 0) when ignored
+    setpoint_accels: list[tuple[float, float]] = field(default_factory=list)
     gimbal: int = 0
     #: (monotonic s, command id) of every COMMAND_LONG the agent sent
     commands: list[tuple[float, int]] = field(default_factory=list)
@@ -138,6 +140,7 @@ class Tap:
                     for m in parse_agent.parse_buffer(data) or []:
                         if m.get_msgId() == mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
                             tap.setpoints.append((now, m.type_mask, m.coordinate_frame, (m.vx, m.vy, m.vz)))
+                            tap.setpoint_accels.append((m.afx, m.afy))
                         elif m.get_msgId() in GIMBAL_SETPOINT_IDS:
                             tap.gimbal += 1
                         elif m.get_msgId() == mavlink2.MAVLINK_MSG_ID_COMMAND_LONG:

@@ -23,7 +23,7 @@ from swarm_ctl.agent.safety import Mode
 from swarm_ctl.agent.streams import UNUSED_STREAMS
 from swarm_ctl.config import MissionConfig, load_yaml
 from swarm_ctl.geometry.frames import LocalGeodetic
-from swarm_ctl.link.codec import VELOCITY_YAW_RATE_TYPE_MASK
+from swarm_ctl.link.codec import ACCEL_XY_BITS, VELOCITY_YAW_RATE_TYPE_MASK
 from tests.integration.test_agent_harness import (
     ROOT,
     Tap,
@@ -105,6 +105,39 @@ def test_one_vehicle_start_offboard_track_stop_landed_with_wire_checks(tmp_path)
     tracked = [r for r in rows if r["mode"] == "track" and r["e_a"] is not None]
     assert tracked and {"e_x", "e_y", "e_z", "cmd_vel_ned_m_s", "meas_vel_ned_m_s", "target_cov_trace",
                         "neighbours"} <= set(tracked[-1])
+
+
+def test_the_drag_feed_forward_goes_out_with_every_setpoint(tmp_path):
+    """control.drag_feedforward_1_s: each SET_POSITION_TARGET_LOCAL_NED carries a_ff = d·v_xy with AX/AY
+    used (0x0507), and the emulator (which models it, as PX4 adds it to its velocity loop) flies it."""
+    agent_port, tap_port = free_udp_ports(2)
+    scen = write_scenario(tmp_path / "scen.yaml", n=1)
+    d = 0.8
+
+    async def main():
+        tap = await Tap(tap_port, agent_port).open()
+        mission = _mission(tmp_path, [agent_port], control=f"drag_feedforward_1_s: {d}")
+        agent = mission.agents[0]
+        task = asyncio.create_task(mission.run())
+        try:
+            await wait_until(lambda: _tracking(agent), 40, "vehicle1 tracking in OFFBOARD")
+            n0 = len(tap.setpoints)
+            await wait_until(lambda: len(tap.setpoints) > n0 + 20, 10, "20 tracking setpoints")
+            sent = list(zip(tap.setpoints[n0:], tap.setpoint_accels[n0:], strict=True))
+            assert {m for (_, m, _, _), _ in sent} == {VELOCITY_YAW_RATE_TYPE_MASK & ~ACCEL_XY_BITS}
+            for (*_, v), a in sent:
+                assert a == pytest.approx((d * v[0], d * v[1]), abs=1e-4)
+            assert agent.link.state.mode_name == "OFFBOARD"
+            mission.request_stop("test")
+            rc = await asyncio.wait_for(task, 40)
+        finally:
+            if not task.done():
+                task.cancel()
+            tap.close()
+        assert rc == 0 and agent.phase is Phase.LANDED
+
+    with emulator(scen, tap_port, 1):
+        asyncio.run(main())
 
 
 def test_offboard_takeoff_arms_enters_offboard_on_the_ground_and_climbs_straight_to_the_handover(tmp_path):

@@ -49,6 +49,22 @@ def test_velocity_yaw_setpoint_carries_angle_and_rate():
                                     yaw_rad=math.nan)
 
 
+def test_velocity_setpoint_with_the_horizontal_acceleration_feed_forward():
+    """accel_ne_m_s2 clears AX/AY (0x0507 with a yaw rate, 0x0107 with a yaw angle); AZ stays ignored."""
+    msg = _roundtrip(codec.velocity_ned_setpoint([8.0, 0.0, 0.0], 0.1, target_system=1, target_component=1,
+                                                 time_boot_ms=0, accel_ne_m_s2=[7.84, -0.5]))
+    assert msg.type_mask == 0x0507 == codec.VELOCITY_YAW_RATE_TYPE_MASK & ~codec.ACCEL_XY_BITS
+    assert (msg.afx, msg.afy, msg.afz) == pytest.approx((7.84, -0.5, 0.0))
+    assert msg.type_mask & mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    msg = _roundtrip(codec.velocity_ned_setpoint([1.0, 0.0, 0.0], 0.0, target_system=1, target_component=1,
+                                                 time_boot_ms=0, yaw_rad=0.5, accel_ne_m_s2=(1.0, 0.0)))
+    assert msg.type_mask == 0x0107
+    for bad in ([math.nan, 0.0], [0.0, math.inf], [1.0, 2.0, 3.0]):
+        with pytest.raises(ValueError, match="accel_ne_m_s2"):
+            codec.velocity_ned_setpoint([0, 0, 0], 0.0, target_system=1, target_component=1, time_boot_ms=0,
+                                        accel_ne_m_s2=bad)
+
+
 @pytest.mark.parametrize("vel,rate", [([math.nan, 0, 0], 0.0), ([0, 0, math.inf], 0.0), ([0, 0, 0], math.nan),
                                       ([0, 0], 0.0), ([[0, 0, 0]], 0.0)])
 def test_velocity_setpoint_rejects_bad_values(vel, rate):
