@@ -158,7 +158,8 @@ def _suite(args: argparse.Namespace, out: Path) -> int:
                   f"{r.centring_median:.3f}/{r.centring_p95:.3f} ({r.centring_worst_p95:.3f}), range "
                   f"{r.range_err_median_m:.1f}/{r.range_err_p95_m:.1f} m, "
                   f"in formation {r.formed_fraction:.2f}, "
-                  f"form-up {r.formup_s}, closest {r.min_separation_m:.0f} m, link lost {lost}×", flush=True)
+                  f"form-up {'—' if r.formup_s is None else f'{r.formup_s:.1f} s'}, "
+                  f"closest {r.min_separation_m:.0f} m, link lost {lost}×", flush=True)
             results.append(r)
         if not results:
             rows.append({"course": course, "runs": 0})
