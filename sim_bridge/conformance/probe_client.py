@@ -220,7 +220,7 @@ class ProbeClient:
         mask = 0x0DC7 if math.isnan(yaw_rad) else 0x09C7  # velocity (+ yaw), ignore yaw rate
         acc = (0.0, 0.0) if acc_ne_m_s2 is None else acc_ne_m_s2
         if acc_ne_m_s2 is not None:
-            mask &= ~0x00C0
+            mask &= ~(M.POSITION_TARGET_TYPEMASK_AX_IGNORE | M.POSITION_TARGET_TYPEMASK_AY_IGNORE)
         self.send(
             M.MAVLink_set_position_target_local_ned_message(
                 0, self.sysid, 1, M.MAV_FRAME_LOCAL_NED, mask, 0, 0, 0, vn, ve, vd, acc[0], acc[1], 0,

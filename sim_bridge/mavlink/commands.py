@@ -54,7 +54,8 @@ COMMAND_BUDGET_PER_S = 200
 # type_mask bits (POSITION_TARGET_TYPEMASK)
 _POS = 0x7
 _VEL = 0x38
-_ACC = 0x1C0
+_ACC_AXES = (M.POSITION_TARGET_TYPEMASK_AX_IGNORE, M.POSITION_TARGET_TYPEMASK_AY_IGNORE,
+             M.POSITION_TARGET_TYPEMASK_AZ_IGNORE)
 _FORCE = 0x200
 _YAW = 0x400
 _YAW_RATE = 0x800
@@ -366,7 +367,7 @@ def parse_setpoint(v: CommandTarget, msg) -> OffboardSetpoint | None:
     if not (use_pos or use_vel):
         v.faults.fault("unsupported setpoint type_mask", f"0x{mask:04X} (neither position nor velocity)")
         return None
-    acc_axes = [not mask & (0x40 << k) for k in range(3)]
+    acc_axes = [not mask & bit for bit in _ACC_AXES]
     acc = [a if use else math.nan for a, use in zip((msg.afx, msg.afy, msg.afz), acc_axes, strict=True)]
     use_yaw, use_rate = not mask & _YAW, not mask & _YAW_RATE
     used = (

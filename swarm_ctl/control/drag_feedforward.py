@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 
+from swarm_ctl.control.mount import acts_on_mount
 from swarm_ctl.errors import GeometryError
 
 
@@ -58,7 +59,7 @@ class DragFeedforward:
     def from_config(cls, control, *, fixed_camera: bool = False) -> DragFeedforward:
         """From a core config's ``control`` section (``drag_feedforward_*``), for a vehicle whose camera
         is fixed (else a gimbal): off where ``drag_feedforward_mounts`` leaves the mount out."""
-        on = ("fixed" if fixed_camera else "gimbal") in control.drag_feedforward_mounts
+        on = acts_on_mount(control.drag_feedforward_mounts, fixed_camera)
         return cls(control.drag_feedforward_1_s if on else 0.0, control.drag_feedforward_max_m_s2,
                    control.drag_feedforward_filter_s, fixed_camera=fixed_camera)
 

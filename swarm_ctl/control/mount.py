@@ -52,6 +52,13 @@ class MountModel:
         return None if yaw is None else (float(yaw), float(gimbal_pitch_rad))
 
 
+def acts_on_mount(mounts, fixed_camera: bool) -> bool:
+    """Whether a feature configured for ``mounts`` (e.g. ``("gimbal",)``) acts on a vehicle whose
+    resolved camera is fixed (``fixed_camera``) or a gimbal."""
+    kind: MountKind = "fixed" if fixed_camera else "gimbal"
+    return kind in mounts
+
+
 def resolve_auto(gimbal_heard: bool, waited_s: float, detect_s: float) -> MountKind | None:
     """``auto``: ``gimbal`` as soon as the vehicle announced one, ``fixed`` after ``detect_s`` without,
     None while still waiting."""

@@ -29,6 +29,7 @@ import math
 
 import numpy as np
 
+from swarm_ctl.control.mount import acts_on_mount
 from swarm_ctl.control.saturation import with_horizontal
 from swarm_ctl.errors import GeometryError
 
@@ -81,7 +82,7 @@ class VelocityTrim:
     def from_config(cls, control, *, fixed_camera: bool) -> VelocityTrim:
         """From a :class:`~swarm_ctl.config.ControlConfig`'s ``velocity_trim_*`` fields, for a vehicle
         whose camera is fixed (else a gimbal): off where ``velocity_trim_mounts`` leaves the mount out."""
-        on = ("fixed" if fixed_camera else "gimbal") in control.velocity_trim_mounts
+        on = acts_on_mount(control.velocity_trim_mounts, fixed_camera)
         return cls(control.velocity_trim_gain_1_s if on else 0.0, control.velocity_trim_leak_s,
                    control.velocity_trim_max_m_s, control.velocity_trim_filter_s, fixed_camera=fixed_camera)
 
