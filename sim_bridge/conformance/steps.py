@@ -96,9 +96,15 @@ async def fly_steps(s: Session, steps=STEPS, drag_ff_1_s: float = 0.0) -> dict:
             rows = []
             t_end = lp0.time_boot_ms + dur * 1000
             next_ms = lp0.time_boot_ms
-            while True:
+            # a gap in the stream (a loaded machine stalls a process for a wall second or two) must not
+            # end the step early: wait on to the step's end in vehicle time, for at most 5 s more than
+            # the step lasts, and refuse a recording that still stops short
+            deadline = api.now() + s.wall(dur) + 5.0
+            while api.now() < deadline:
                 lp = await api.wait_type("LOCAL_POSITION_NED", s.wall(1.0))
-                if lp is None or lp.time_boot_ms > t_end:
+                if lp is None:
+                    continue
+                if lp.time_boot_ms > t_end:
                     break
                 if lp.time_boot_ms >= next_ms:
                     att = api.last("ATTITUDE")
@@ -115,6 +121,9 @@ async def fly_steps(s: Session, steps=STEPS, drag_ff_1_s: float = 0.0) -> dict:
                         ]
                     )
                     next_ms += 100
+            if not rows or rows[-1][0] < dur - 0.3:
+                raise TimeoutError(f"step {name!r}: LOCAL_POSITION_NED recorded only to "
+                                   f"{rows[-1][0] if rows else 0.0:.1f} s of {dur:g} s")
             out["steps"].append(
                 {"name": name, "duration_s": dur, "sp_vel_ned_m_s": v, "sp_dyaw_rad": dyaw, "rows": rows}
             )
