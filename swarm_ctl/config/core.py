@@ -121,8 +121,8 @@ class ControlConfig(Section):
         "bounded leaky integral of the horizontal velocity the vehicle falls short of, added to the "
         "setpoint while tracking, against the slow tail of PX4's velocity loop (0 = off)")
     velocity_trim_mounts: Mounts = Field(
-        ("gimbal", "fixed"), description="the camera mounts the velocity trim acts on (missions: gimbal "
-        "only — on real PX4 the fixed camera's heading wobble grows with it, docs/RESULTS.md)")
+        ("gimbal", "fixed"), description="the camera mounts the velocity trim acts on (on real PX4 the "
+        "fixed camera's heading wobble grows with it, docs/RESULTS.md)")
     velocity_trim_leak_s: float = Field(3.0, gt=0, le=30, description="τ_b, s: the trim's leak")
     velocity_trim_filter_s: float = Field(
         0.0, ge=0, le=10, description="τ_f, s: first-order low-pass of the shortfall the trim integrates "
@@ -135,8 +135,8 @@ class ControlConfig(Section):
         "velocity loop's output; swarm_ctl.control.drag_feedforward). Fly level at a steady speed v and "
         "read the tilt θ: d = g·tan θ / v (PX4 SITL's SIH airframe: 1.0). 0 = none (agent only)")
     drag_feedforward_mounts: Mounts = Field(
-        ("gimbal", "fixed"), description="the camera mounts the drag feed-forward is sent for (on real "
-        "PX4 a fixed camera's heading wobble grows with it, docs/RESULTS.md)")
+        ("gimbal", "fixed"), description="the camera mounts the drag feed-forward is sent for (missions: "
+        "gimbal only — on real PX4 a fixed camera's heading wobble grows with it, docs/RESULTS.md)")
     drag_feedforward_max_m_s2: float = Field(
         9.8, gt=0, le=20, description="a_max, m/s²: the most feed-forward sent (PX4's tilt limit "
         "MPC_TILTMAX_AIR 45° gives g·tan 45° ≈ 9.8)")

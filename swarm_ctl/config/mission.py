@@ -258,10 +258,15 @@ MISSION_SECTION_DEFAULTS: dict[str, dict[str, Any]] = {
                 "gimbal_centring_gain": 3.0, "gimbal_lambda_gain": 2.0,
                 # PX4 flies ≈ 2 m/s behind its setpoint against drag: the camera turns with what it flies
                 "rate_compensation": "measured",
-                # issue 18: PX4 reaches the last third of a new speed over ≈ 6 s; the trim closes that
-                # tail (real PX4 street grid 3.17 -> 2.79 m range p95). Not for the fixed camera: on real
-                # PX4 its heading wobble grew with it (centring p95 0.042 -> 0.048-0.051)
-                "velocity_trim_gain_1_s": 1.0, "velocity_trim_mounts": ("gimbal",)},
+                # issue 18: PX4 reaches the last third of a new speed only over ≈ 6 s, while its velocity
+                # integrator builds the thrust against SIH's drag; the drag fed forward as the setpoint's
+                # acceleration removes that tail (real PX4: street grid range p95 2.79 m with the velocity
+                # trim that closed it from outside -> 2.38 m, follow benchmark 1.44 -> 1.10 m; centring
+                # p95 0.022 -> 0.024 and 0.0124 -> 0.0131). Low-passed 0.5 s: the vehicle follows the
+                # setpoint's noise as faithfully as its trend. Not for the fixed camera: on real PX4 its
+                # heading wobble doubles with it (centring p95 0.042 -> 0.058-0.071, docs/RESULTS.md)
+                "drag_feedforward_1_s": 0.5, "drag_feedforward_filter_s": 0.5,
+                "drag_feedforward_mounts": ("gimbal",)},
     "camera": {"gimbal_pitch_integrate": True, "gimbal_yaw_lock": True},
     "swarm": {"spread_brake_accel_m_s2": 2.5},
     # issue 18: PX4 caps the vehicle's acceleration (MPC_ACC_HOR_MAX) and lags the setpoint by ≈ 0.65 s;

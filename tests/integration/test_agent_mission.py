@@ -83,8 +83,10 @@ def test_one_vehicle_start_offboard_track_stop_landed_with_wire_checks(tmp_path)
             for name in UNUSED_STREAMS:
                 assert got[getattr(mavlink2, f"MAVLINK_MSG_ID_{name}")] == 0, (name, got)
             masks = {(m, f) for _, m, f, _ in tap.setpoints}
-            assert masks == {(VELOCITY_YAW_RATE_TYPE_MASK, 1)}  # 0x05C7, MAV_FRAME_LOCAL_NED
+            # velocity + yaw rate + the drag feed-forward (missions: with a gimbal) = 0x0507, LOCAL_NED
+            assert masks == {(VELOCITY_YAW_RATE_TYPE_MASK & ~ACCEL_XY_BITS, 1)}
             assert all(np.all(np.isfinite(v)) for *_, v in tap.setpoints)
+            assert all(np.all(np.isfinite(a)) for a in tap.setpoint_accels)
             assert tap.gimbal > 0
             mission.request_stop("test")
             rc = await asyncio.wait_for(task, 40)
@@ -108,15 +110,17 @@ def test_one_vehicle_start_offboard_track_stop_landed_with_wire_checks(tmp_path)
 
 
 def test_the_drag_feed_forward_goes_out_with_every_setpoint(tmp_path):
-    """control.drag_feedforward_1_s: each SET_POSITION_TARGET_LOCAL_NED carries a_ff = d·v_xy with AX/AY
-    used (0x0507), and the emulator (which models it, as PX4 adds it to its velocity loop) flies it."""
+    """control.drag_feedforward_1_s (without its low-pass): each SET_POSITION_TARGET_LOCAL_NED carries
+    a_ff = d·v_xy with AX/AY used (0x0507), and the emulator (which models it, as PX4 adds it to its
+    velocity loop) flies it."""
     agent_port, tap_port = free_udp_ports(2)
     scen = write_scenario(tmp_path / "scen.yaml", n=1)
     d = 0.8
 
     async def main():
         tap = await Tap(tap_port, agent_port).open()
-        mission = _mission(tmp_path, [agent_port], control=f"drag_feedforward_1_s: {d}")
+        mission = _mission(tmp_path, [agent_port],
+                           control=f"drag_feedforward_1_s: {d}, drag_feedforward_filter_s: 0")
         agent = mission.agents[0]
         task = asyncio.create_task(mission.run())
         try:

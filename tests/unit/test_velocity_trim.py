@@ -119,17 +119,20 @@ def test_the_agents_step_adds_the_trim_while_tracking_and_drops_it_otherwise():
 
 
 def test_on_the_course_loop_the_trim_holds_the_range_better_and_centres_as_well():
-    """tools/bench_loop.py, the street grid with the IMM (seed 10), the missions' defaults: the range
-    p95 with the trim is below the one without (2.2 → 1.6 m over 130 s, 3 seeds), the centring
-    unchanged."""
+    """tools/bench_loop.py, the street grid with the IMM (seed 10), neither the trim nor the drag
+    feed-forward → the trim (k_b = 1): the range p95 falls (2.2 → 1.6 m over 130 s, 3 seeds), the
+    centring unchanged; the missions' drag feed-forward instead holds it as well."""
     loop = load_tool("bench_loop")
     kw = {"duration_s": 80.0, "skip_s": 25.0}
-    base = ["estimator.motion_model=imm"]
-    plain = loop.run_course("street_grid", 10, [*base, "control.velocity_trim_gain_1_s=0"], **kw)
-    trim = loop.run_course("street_grid", 10, base, **kw)  # the missions' default: k_b = 1 with a gimbal
+    base = ["estimator.motion_model=imm", "control.drag_feedforward_1_s=0"]
+    plain = loop.run_course("street_grid", 10, base, **kw)
+    trim = loop.run_course("street_grid", 10, [*base, "control.velocity_trim_gain_1_s=1"], **kw)
     assert trim["range_p95_m"] < 0.85 * plain["range_p95_m"]
     assert trim["centring_p95"] < 1.1 * plain["centring_p95"]
     assert trim["in_view"] > 0.99
+    ff = loop.run_course("street_grid", 10, ["estimator.motion_model=imm"], **kw)  # the missions' default
+    assert ff["range_p95_m"] < 0.85 * plain["range_p95_m"]
+    assert ff["centring_p95"] < 1.1 * plain["centring_p95"]
 
 
 def test_the_trim_acts_only_on_the_mounts_it_is_configured_for():
@@ -148,7 +151,7 @@ def test_the_trim_acts_only_on_the_mounts_it_is_configured_for():
 
 
 def test_an_invalid_measured_velocity_drops_the_trim_and_the_command_stays_finite():
-    cfg = MissionConfig(vehicles=sitl_vehicles(1, host="127.0.0.1"))  # the missions' trim (gimbal)
+    cfg = MissionConfig(vehicles=sitl_vehicles(1, host="127.0.0.1"), control={"velocity_trim_gain_1_s": 1.0})
     core = cfg.core()
     cs = ControlStep(cfg, core, core.control.dt_s)
     for _ in range(10):
