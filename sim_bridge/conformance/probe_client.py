@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -60,6 +61,10 @@ def _unknown(m) -> Unknown | None:
     return None
 
 
+#: how many received messages a :class:`ProbeClient` keeps (≈ 20 s of a vehicle's full telemetry)
+LOG_MAX = 5000
+
+
 class _Proto(asyncio.DatagramProtocol):
     def __init__(self, client: ProbeClient) -> None:
         self.client = client
@@ -74,7 +79,9 @@ class ProbeClient:
 
     target: Address
     sysid: int
-    log: list[Received] = field(default_factory=list)
+    #: the newest messages (``since``/``last`` look back seconds, not a whole flight): an unbounded log
+    #: of a long flight made the garbage collector's full passes stall the process for 0.2 s and more
+    log: deque[Received] = field(default_factory=lambda: deque(maxlen=LOG_MAX))
     _waiters: list[tuple[Pred, asyncio.Future]] = field(default_factory=list)
     _hb_task: asyncio.Task | None = None
     _transport: asyncio.DatagramTransport | None = None

@@ -96,17 +96,19 @@ async def fly_steps(s: Session, steps=STEPS, drag_ff_1_s: float = 0.0) -> dict:
             rows = []
             t_end = lp0.time_boot_ms + dur * 1000
             next_ms = lp0.time_boot_ms
-            # a gap in the stream (a loaded machine stalls a process for a wall second or two) must not
+            # a gap in the stream (a stalled process: a loaded machine, a garbage-collector pass) must not
             # end the step early: wait on to the step's end in vehicle time, for at most 5 s more than
-            # the step lasts, and refuse a recording that still stops short
+            # the step lasts; a gap across the end is closed by the first sample after it (the setpoint
+            # is still this step's until the loop moves on); a recording that still stops short is refused
             deadline = api.now() + s.wall(dur) + 5.0
             while api.now() < deadline:
                 lp = await api.wait_type("LOCAL_POSITION_NED", s.wall(1.0))
                 if lp is None:
                     continue
-                if lp.time_boot_ms > t_end:
+                over = lp.time_boot_ms > t_end
+                if over and rows and rows[-1][0] >= dur - 0.15:
                     break
-                if lp.time_boot_ms >= next_ms:
+                if lp.time_boot_ms >= next_ms or over:
                     att = api.last("ATTITUDE")
                     rows.append(
                         [
@@ -121,12 +123,16 @@ async def fly_steps(s: Session, steps=STEPS, drag_ff_1_s: float = 0.0) -> dict:
                         ]
                     )
                     next_ms += 100
+                if over:
+                    break
             if not rows or rows[-1][0] < dur - 0.3:
                 raise TimeoutError(f"step {name!r}: LOCAL_POSITION_NED recorded only to "
                                    f"{rows[-1][0] if rows else 0.0:.1f} s of {dur:g} s")
             out["steps"].append(
                 {"name": name, "duration_s": dur, "sp_vel_ned_m_s": v, "sp_dyaw_rad": dyaw, "rows": rows}
             )
+            gaps = [b[0] - a[0] for a, b in zip(rows, rows[1:], strict=False)]
+            out["max_gap_s"] = max([out.get("max_gap_s", 0.0), *gaps])
     finally:
         task.cancel()
     await s.set_mode(4, 3)

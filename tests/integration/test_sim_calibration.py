@@ -59,11 +59,23 @@ def tolerance(name: str, px4: float) -> float:
 KNOWN_DIFFERENT_FF = ("stop_east8.speed_1", "stop_east8.speed_3", "stop_east8.dist", "stop4.speed_1")
 
 
+#: a recording with a hole longer than this (vehicle s; samples every 0.1 s) measured the machine, not
+#: the emulator: in `make test` a stalled test process left 0.7–2.7 s holes twice (CI)
+MAX_GAP_S = 0.35
+
+
 def mismatches(flight: str, px4: dict, known: tuple[str, ...] = ()) -> dict:
     """The flight on the emulator (2× real time): each metric outside :func:`tolerance` of PX4's,
-    ``{metric: (PX4, emulator)}`` (those of :data:`KNOWN_DIFFERENT` and ``known`` left out)."""
+    ``{metric: (PX4, emulator)}`` (those of :data:`KNOWN_DIFFERENT` and ``known`` left out). A
+    recording with a hole (:data:`MAX_GAP_S`) is flown once more; a second one fails the test."""
     steps, _, metrics, drag_ff = FLIGHTS[flight]
-    emu = metrics(asyncio.run(asyncio.wait_for(record_steps_on_emulator(2.0, steps, drag_ff), 100)))
+    for _ in range(2):
+        rec = asyncio.run(asyncio.wait_for(record_steps_on_emulator(2.0, steps, drag_ff), 100))
+        if rec["max_gap_s"] <= MAX_GAP_S:
+            break
+        print(f"{flight}: the recording has a {rec['max_gap_s']:.2f} s hole (a stalled machine): again")
+    assert rec["max_gap_s"] <= MAX_GAP_S, f"{flight}: a {rec['max_gap_s']:.2f} s hole in the recording"
+    emu = metrics(rec)
     return {
         k: (v, emu.get(k))
         for k, v in px4["metrics"].items()
@@ -72,28 +84,28 @@ def mismatches(flight: str, px4: dict, known: tuple[str, ...] = ()) -> dict:
     }
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(240)
 def test_step_responses_match_px4():
     bad = mismatches("steps", PX4)
     assert not bad, f"metric: (PX4, emulator) {bad}"
     assert len([k for k in PX4["metrics"] if not k.startswith(KNOWN_DIFFERENT)]) >= 30
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(240)
 def test_cruise_braking_and_turn_match_px4():
     bad = mismatches("cruise", PX4_CRUISE)
     assert not bad, f"metric: (PX4, emulator) {bad}"
     assert len([k for k in PX4_CRUISE["metrics"] if not k.startswith(KNOWN_DIFFERENT)]) >= 24
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(240)
 def test_a_ramping_setpoint_matches_px4():
     bad = mismatches("ramp", PX4_RAMP)
     assert not bad, f"metric: (PX4, emulator) {bad}"
     assert len(PX4_RAMP["metrics"]) == 10
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(240)
 def test_the_drag_feed_forward_matches_px4():
     """PX4 adds a setpoint's acceleration to its velocity loop's output; fed the drag it reaches 8 m/s
     in ≈ 2 s instead of trailing by 0.5 m/s after 12 s — the emulator's feed-forward model must match."""
