@@ -7,12 +7,13 @@ vehicle's own LOCAL_POSITION_NED / ATTITUDE (time_boot_ms) are recorded at 10 Hz
 4 m/s, stop): speed at a car's pace, its braking tail, a corner. ``--ramp``: the ramp flight (east
 0 → 8 m/s at 3 m/s², 8 s cruise, back to rest at 3 m/s²): a setpoint that follows a braking car.
 ``--cruise-ff``: the cruise flight with the drag fed forward (every setpoint carries the horizontal
-acceleration 1.0 /s · v_sp, as the agent's ``control.drag_feedforward_1_s`` sends it).
+acceleration 1.0 /s · v_sp, as the agent's ``control.drag_feedforward_1_s`` sends it). ``--top-speed``:
+east 12 m/s (MPC_XY_VEL_MAX) held 15 s, then a stop — SIH's airframe tops out at ≈ 10 m/s level.
 
     # PX4 SITL -> sim_bridge/conformance/data/px4_step_responses.json (--cruise / --ramp / --cruise-ff:
-    # px4_cruise_steps.json / px4_ramp_steps.json / px4_cruise_ff_steps.json)
-    .venv/bin/python tools/px4_calibrate.py --record [--cruise | --ramp | --cruise-ff]
-    .venv/bin/python tools/px4_calibrate.py [--cruise | --ramp | --cruise-ff]   # the emulator vs that file
+    # px4_cruise_steps.json / px4_ramp_steps.json / px4_cruise_ff_steps.json / px4_top_speed_steps.json)
+    .venv/bin/python tools/px4_calibrate.py --record [--cruise | --ramp | --cruise-ff | --top-speed]
+    .venv/bin/python tools/px4_calibrate.py [--cruise | --ramp | --cruise-ff | --top-speed]  # vs the emulator
 
 ``tests/integration/test_sim_calibration.py`` flies the same steps on the emulator (4× real time)
 and asserts the metrics against the recorded PX4 values (:func:`sim_bridge.conformance.steps.step_metrics`).
@@ -58,13 +59,17 @@ def main(argv: list[str] | None = None) -> int:
     kind.add_argument("--cruise-ff", action="store_true",
                       help="the cruise flight with the drag fed forward (a_ff = 1.0 /s · v_sp) -> "
                       "px4_cruise_ff_steps.json")
+    kind.add_argument("--top-speed", action="store_true",
+                      help="east 12 m/s (MPC_XY_VEL_MAX) held 15 s, then a stop: the airframe's level top "
+                      "speed -> px4_top_speed_steps.json")
     args = ap.parse_args(argv)
     with tool_run(bench=True) as procs:
         return _run(args, procs)
 
 
 def _run(args: argparse.Namespace, procs: Children) -> int:
-    name = "cruise" if args.cruise else "ramp" if args.ramp else "cruise_ff" if args.cruise_ff else "steps"
+    name = ("cruise" if args.cruise else "ramp" if args.ramp else "cruise_ff" if args.cruise_ff
+            else "top_speed" if args.top_speed else "steps")
     steps, data, metrics, drag_ff = FLIGHTS[name]
     flag = "" if name == "steps" else f" --{name.replace('_', '-')}"
     if args.record:

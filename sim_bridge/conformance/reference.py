@@ -53,3 +53,5 @@ CRUISE_STEP_DATA_PATH = REFERENCE_PATH.parent / "px4_cruise_steps.json"
 RAMP_STEP_DATA_PATH = REFERENCE_PATH.parent / "px4_ramp_steps.json"
 #: the cruise flight with the drag fed forward as acceleration (a_ff = 1.0 /s · v_sp, horizontal)
 CRUISE_FF_STEP_DATA_PATH = REFERENCE_PATH.parent / "px4_cruise_ff_steps.json"
+#: east 12 m/s held 15 s (:data:`sim_bridge.conformance.steps.TOP_SPEED_STEPS`): the level top speed
+TOP_SPEED_STEP_DATA_PATH = REFERENCE_PATH.parent / "px4_top_speed_steps.json"

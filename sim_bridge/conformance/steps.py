@@ -16,6 +16,7 @@ from sim_bridge.conformance.reference import (
     CRUISE_STEP_DATA_PATH,
     RAMP_STEP_DATA_PATH,
     STEP_DATA_PATH,
+    TOP_SPEED_STEP_DATA_PATH,
 )
 from sim_bridge.conformance.session import Session, Target, open_session
 
@@ -43,6 +44,14 @@ CRUISE_STEPS = (
     ("north_4", 8.0, (4.0, 0.0, 0.0), 0.0),
     ("turn_east4", 8.0, (0.0, 4.0, 0.0), 0.0),
     ("stop4", 6.0, (0.0, 0.0, 0.0), 0.0),
+)
+
+
+#: MPC_XY_VEL_MAX's 12 m/s held 15 s, then a stop: the airframe's level top speed (SIH's ≈ 10 m/s)
+TOP_SPEED_STEPS = (
+    ("hover", 2.0, (0.0, 0.0, 0.0), 0.0),
+    ("east_12", 15.0, (0.0, 12.0, 0.0), 0.0),
+    ("stop12", 8.0, (0.0, 0.0, 0.0), 0.0),
 )
 
 
@@ -231,10 +240,12 @@ class Flight(NamedTuple):
     drag_ff_1_s: float = 0.0
 
 
-#: the calibration flights by name (``tools/px4_calibrate.py [--cruise | --ramp | --cruise-ff]``)
+#: the calibration flights by name (``tools/px4_calibrate.py [--cruise | --ramp | --cruise-ff |
+#: --top-speed]``; the top-speed flight records a known difference, not a test: docs/SIM.md)
 FLIGHTS = {
     "steps": Flight(STEPS, STEP_DATA_PATH, step_metrics),
     "cruise": Flight(CRUISE_STEPS, CRUISE_STEP_DATA_PATH, step_metrics),
     "ramp": Flight(RAMP_STEPS, RAMP_STEP_DATA_PATH, ramp_metrics),
     "cruise_ff": Flight(CRUISE_STEPS, CRUISE_FF_STEP_DATA_PATH, step_metrics, 1.0),
+    "top_speed": Flight(TOP_SPEED_STEPS, TOP_SPEED_STEP_DATA_PATH, step_metrics),
 }
