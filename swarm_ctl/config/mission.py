@@ -269,8 +269,8 @@ MISSION_SECTION_DEFAULTS: dict[str, dict[str, Any]] = {
                 "drag_feedforward_mounts": ("gimbal",)},
     "camera": {"gimbal_pitch_integrate": True, "gimbal_yaw_lock": True},
     "swarm": {"spread_brake_accel_m_s2": 2.5},
-    # issue 18: PX4 caps the vehicle's acceleration (MPC_ACC_HOR_MAX) and lags the setpoint by ≈ 0.65 s;
-    # a setpoint slewed at the same 5 m/s² is lagged twice (course suite, docs/RESULTS.md)
+    # issue 18: PX4 limits the vehicle's acceleration itself (5–8 m/s² measured, docs/PX4.md) and lags the
+    # setpoint by ≈ 0.65 s; a setpoint slewed at 5 m/s² is lagged twice (course suite, docs/RESULTS.md)
     "limits": {"setpoint_accel_xy_m_s2": 20.0},
 }
 

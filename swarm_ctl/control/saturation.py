@@ -11,10 +11,10 @@ gimbal_yaw_rate (rad/s)]`` (NED; down positive, so ``v_D < 0`` climbs).
 * acceleration: ``Δv_xy ← Δv_xy · min(1, a_sp Δt / ‖Δv_xy‖)`` against the previous command
   (a rate limiter; the vertical axis is not acceleration-limited because PX4 has no separate
   parameter in :class:`~swarm_ctl.config.LimitsConfig`).  ``a_sp`` is the setpoint's slew limit
-  (``LimitsConfig.setpoint_slew_m_s2``), not the vehicle's acceleration limit: PX4 caps the
-  vehicle at MPC_ACC_HOR_MAX itself and its velocity loop lags the setpoint by ≈ 0.65 s, so a
-  setpoint slewed at MPC_ACC_HOR_MAX arrives late twice — a mission slews at 20 m/s² (on the
-  course suite's stop-and-go, range p95 5.1 → 2.6 m, docs/RESULTS.md).
+  (``LimitsConfig.setpoint_slew_m_s2``), not the vehicle's acceleration limit: PX4 limits the
+  vehicle's acceleration itself (5–8 m/s² measured, docs/PX4.md) and its velocity loop lags the
+  setpoint by ≈ 0.65 s, so a setpoint slewed at MPC_ACC_HOR_MAX arrives late twice — a mission
+  slews at 20 m/s² (on the course suite's stop-and-go, range p95 5.1 → 2.6 m, docs/RESULTS.md).
 
 Every function rejects non-finite input and bad shapes with :class:`~swarm_ctl.errors.GeometryError`
 (a ``ValueError``); none ever returns NaN.

@@ -59,8 +59,9 @@ def tolerance(name: str, px4: float) -> float:
 KNOWN_DIFFERENT_FF = ("stop_east8.speed_1", "stop_east8.speed_3", "stop_east8.dist", "stop4.speed_1")
 
 
-#: a recording with a hole longer than this (vehicle s; samples every 0.1 s) measured the machine, not
-#: the emulator: in `make test` a stalled test process left 0.7–2.7 s holes twice (CI)
+#: a recording with a hole longer than this (vehicle s; samples every 0.1 s) measured a stalled test
+#: process, not the emulator (in CI, 0.7–2.7 s holes twice, from GC passes over the probe client's
+#: then unbounded log: probe_client.LOG_MAX)
 MAX_GAP_S = 0.35
 
 
