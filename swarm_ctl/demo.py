@@ -56,8 +56,9 @@ TRUTH_PERIOD_S = 0.02
 #: Wall seconds between two live-progress updates.
 PROGRESS_PERIOD_S = 1.0
 #: Emulated PX4 parameters of ``--limits paper`` (the widest the emulator's parameter ranges allow).
+#: MPC_TILTMAX_AIR 70°: the airframe's level top speed g·tan 70° / (1.0 /s of drag) = 27 m/s, above the 20
 PAPER_PX4_PARAMS = {"MPC_XY_VEL_MAX": 20.0, "MPC_ACC_HOR": 15.0, "MPC_ACC_HOR_MAX": 15.0,
-                    "MPC_YAWRAUTO_MAX": 120.0}
+                    "MPC_YAWRAUTO_MAX": 120.0, "MPC_TILTMAX_AIR": 70.0}
 #: Agent limits of ``--limits paper`` (match PAPER_PX4_PARAMS; the emulated gimbal turns at 90 °/s).
 PAPER_AGENT_LIMITS = {"max_speed_xy_m_s": 20.0, "max_accel_xy_m_s2": 15.0, "max_yaw_rate_deg_s": 120.0,
                       "max_gimbal_rate_deg_s": 90.0}

@@ -7,9 +7,9 @@ start on the d_q ring (100 m slant, 50 m up, at 0°/120°/240° about the target
 and fly :func:`swarm_ctl.sim.simulate` with the mission's defaults (``--set`` to change them): every
 vehicle's filter fuses every camera's detections of the control step (10 Hz) (the bus's shared rays, without
 its delay), and :class:`sim_bridge.world.dynamics.Fleet` — the emulator's model of PX4's velocity
-loop, acceleration limit and braking tail — flies the setpoints. Reported per course after the first
-``--skip-s``, median over ``--seeds``: range error p95 (|slant range − d_q|), centring p95
-(max(|e_x|, |e_y|)), the estimate's velocity error p95.
+controller on SIH's airframe (:mod:`sim_bridge.world.multicopter`) — flies the setpoints. Reported per
+course after the first ``--skip-s``, median over ``--seeds``: range error p95 (|slant range − d_q|),
+centring p95 (max(|e_x|, |e_y|)), the estimate's velocity error p95.
 
 It is where a change to the law or the estimator is tried before the course suite
 (:mod:`bench_courses`, real processes at twice real time) measures it: on the suite's courses it
@@ -55,6 +55,7 @@ class FleetVehicles:
         self.fleet.motors_on[:] = True
         self.fleet.sp_pos_ned_m[:] = np.nan
         self.fleet.sp_yaw_rad[:] = np.nan
+        self.fleet.sp_shaped_xy[:] = False  # OFFBOARD: the setpoints fly as they come
         self.physics_hz = physics_hz
 
     def step(self, vel_cmd_ned_m_s, yaw_rate_rad_s, dt_s: float, acc_ne_m_s2=None):

@@ -510,6 +510,8 @@ class Px4Autopilot:
         f.sp_speed_up_m_s[i] = np.nan
         f.sp_vel_ned_m_s[i] = 0.0
         f.sp_acc_ned_m_s2[i] = np.nan
+        # PX4's auto modes and HOLD shape the velocity setpoint (trajectory generator); OFFBOARD does not
+        f.sp_shaped_xy[i] = self.nav != OFFBOARD
         f.sp_yaw_rate_rad_s[i] = 0.0
         f.sp_yaw_rad[i] = self._hold_yaw
         # yaw-rate limit: MPC_YAWRAUTO_MAX in auto modes, MC_YAWRATE_MAX in OFFBOARD (measured: PX4 turns

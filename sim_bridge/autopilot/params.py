@@ -71,8 +71,12 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_Z_VEL_MAX_DN", REAL32, 1.5, 0.5, 4.0, "maximum descent rate (m/s)"),
     ParamSpec("MPC_ACC_HOR", REAL32, 3.0, 2.0, 15.0, "horizontal acceleration of auto modes (m/s²)"),
     ParamSpec("MPC_ACC_HOR_MAX", REAL32, 5.0, 2.0, 15.0,
-              "maximum horizontal acceleration (m/s²): what an offboard velocity setpoint gets (measured on "
-              "PX4 SITL: ≈ 4.4 m/s² pulling away to 5 m/s, ≈ 5.2 m/s² braking from it)"),
+              "maximum horizontal acceleration (m/s²) of the velocity setpoint in HOLD and the auto "
+              "modes; an offboard velocity setpoint gets none (PX4 SITL: 6.0 m/s² pulling away to 8 m/s, "
+              "8.0 braking)"),
+    ParamSpec("MPC_TILTMAX_AIR", REAL32, 45.0, 20.0, 89.0,
+              "maximum tilt in the air (deg): the horizontal thrust g·tan(tilt), SIH's level top speed "
+              "g·tan(tilt)/1.0 /s of drag (45°: 9.8 m/s)"),
     ParamSpec("MPC_TKO_SPEED", REAL32, 1.5, 1.0, 5.0, "takeoff climb rate (m/s)"),
     ParamSpec("MPC_TKO_RAMP_T", REAL32, 3.0, 0.1, 5.0, "takeoff: climb-rate ramp-up time (s)"),
     ParamSpec("MPC_LAND_SPEED", REAL32, 0.7, 0.6, 4.0, "landing descent rate (m/s)"),

@@ -237,6 +237,8 @@ class SimVehicle:
             f.max_speed_down_m_s[i] = value
         elif name == "MPC_ACC_HOR_MAX":
             f.max_acc_xy_m_s2[i] = value
+        elif name == "MPC_TILTMAX_AIR":
+            f.max_tilt_rad[i] = math.radians(value)
         elif name == "MPC_YAWRAUTO_MAX":
             f.max_yaw_rate_rad_s[i] = math.radians(value)
         elif name == "MNT_RATE_PITCH":

@@ -10,41 +10,26 @@ Per vehicle i (arrays over i; NED world frame, metres, seconds, radians):
       v_des = v_ff + K_p ⊙ (p_sp − p)      (position terms only where p_sp is finite)
       ‖v_des,xy‖ ≤ v_xy,max,  −v_up,max ≤ v_des,z ≤ v_dn,max
 
-* **Horizontal velocity response**: two first-order lags in parallel, calibrated on PX4 SITL
-  (SIH): "a 2 m/s north step reaches ≈ 1.6–1.75 m/s after 5 s and ≈ 1.9 m/s after 10–15 s,
-  5.9–7.6 m covered in the first 5 s" (docs/PX4.md). A single lag cannot match
-  both the quick initial rise and the slow tail, so::
+* **Horizontal flight** (:mod:`sim_bridge.world.multicopter`): PX4's velocity PID with its tilt
+  limit and anti-windup, a latency, PX4's attitude loop (P + rate limit + rate-loop lag), and
+  thrust along the tilt against SIH's linear drag::
 
-      v̇_f = (v_des − v_f) / τ_f,  v̇_s = (v_des − v_s) / τ_s,  v_xy = a v_f + (1 − a) v_s
-      with τ_f = 0.5 s, τ_s = 6 s, a = 0.66, and ‖Δv_xy‖ ≤ MPC_ACC_HOR_MAX · dt
+      a_sp = a_ff + P (v_sp − v) + I − D v̇,  ‖a_sp‖ ≤ g·tan(tilt_max)    (P 1.8, I 0.4, D 0.2, 45°)
+      θ_sp = atan(‖a_sp(t − τ_lat)‖/g),  ω = K (θ_sp − θ) ≤ ω_max, lagged τ_ω   (K 4, 220 °/s)
+      v̇ = g·tan θ − d v                                           (d = SIH_KDV/SIH_MASS = 1.0 /s)
 
-  A 2 m/s step then gives v(5 s) = 1.66 m/s, v(10 s) = 1.85 m/s, v(15 s) = 1.94 m/s, and 6.8 m
-  in 5 s.  (The slow tail is PX4's velocity-integrator catching up with drag in SIH.)  The slow
-  lag applies only while gaining speed along the current motion (``v_des · v_s ≥ ‖v_s‖²``); when
-  braking or turning both parts use τ_f — drag helps there — and a braking tail keeps a share c
-  of what the slow part loses then (PX4's velocity integrator unwinding; c = 0.2, τ_t = 10 s:
-  after a stop from 7.5 m/s PX4 SITL flies 1.16 m/s at 3 s and 0.67 at 8 s, the model 1.13 / 0.67)::
-
-      ẇ = −w/τ_t − c v̇_s (while not gaining),   v_xy = a v_f + (1 − a) v_s + w
-
-  The slow part is PX4's velocity integrator supplying the thrust against drag (d = ``drag_acc_1_s``,
-  m/s² per m/s; SIH ≈ 0.98). An **acceleration feed-forward** a_ff in the setpoint (PX4 adds it to
-  its velocity PID's output) supplies that thrust at once: the fast part aims ahead by a_ff/P (P =
-  d a/(1 − a), the velocity loop's proportional share ≈ PX4's MPC_XY_VEL_P_ACC 1.8) and the slow
-  part only at what the feed-forward leaves to the integrator::
-
-      v_f → v_des + a_ff/P,   v_s → v_des − a_ff/d      (a_ff = 0: the two lags above, unchanged)
-
-  so a feed-forward of the drag, a_ff = d v_des, leaves the quick lag only (PX4 SITL, an 8 m/s east
-  step with a_ff = 1.0 v_sp: 4.57 / 7.63 / 7.89 m/s at 1 / 2 / 3 s instead of 4.20 / 5.96 / 6.26).
-  The model takes a feed-forward as thrust against drag; one of the setpoint's own acceleration
-  (inertial) is modelled for its fast part only.
+  No acceleration cap: PX4's offboard velocity setpoints get none (measured: braking from 8 m/s
+  at 8 m/s², 10.7 with the drag fed forward); the level top speed is g·tan(45°)/d ≈ 9.8 m/s (PX4
+  SITL: 9.96). Modes with a speed profile (PX4's auto modes: RTL, take-off) and HOLD shape their
+  velocity setpoint at ``max_acc_xy_m_s2`` (MPC_ACC_HOR_MAX), as PX4's trajectory generator does;
+  OFFBOARD passes it through. An acceleration feed-forward ``a_ff`` is PX4's: added to the PID's
+  output (``sp_acc_ned_m_s2``, horizontal axes).
 * **Vertical**: one first-order lag ``v̇_z = (v_des,z − v_z)/τ_z`` (τ_z = 0.4 s), |a_z| ≤ 3 m/s².
 * **Yaw**: ``ψ̇ = clip(K_ψ wrap(ψ_sp − ψ) + ψ̇_sp, ±ψ̇_max)`` when a yaw setpoint is given (the
   rate setpoint, 0 unless sent with it, is the feed-forward, as in PX4), else
   ``ψ̇ = clip(ψ̇_sp, ±ψ̇_max)``.
-* **Tilt** (for ATTITUDE only): roll/pitch that produce the horizontal acceleration plus a linear
-  drag term, ``θ = −atan((a_fwd + c_d v_fwd)/g)``, ``φ = atan((a_right + c_d v_right)/g)``.
+* **Tilt**: ATTITUDE's roll/pitch are the model's tilt vector θ in the body axes,
+  ``pitch = −θ_fwd``, ``roll = θ_right``.
 * **Ground contact** at ``down = 0`` (home ground): no penetration, no sliding; motors off in the
   air means a fall (``v̇_z = g``, capped).
 * **Gimbal** (earth-frame pitch/yaw, stabilised, roll 0): rate-limited tracking of an angle
@@ -64,9 +49,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_bridge.world import multicopter as mc
 from swarm_ctl.errors import ConfigError
 
-G_M_S2 = 9.80665
+G_M_S2 = mc.G_M_S2
 
 
 def _nan_to_zero(x: np.ndarray) -> np.ndarray:
@@ -79,40 +65,39 @@ def _nan_to_zero(x: np.ndarray) -> np.ndarray:
 class ResponseModel:
     """Time constants and gains of the kinematic model (defaults calibrated as in the module doc)."""
 
-    tau_fast_s: float = 0.5
-    tau_slow_s: float = 6.0
-    fast_fraction: float = 0.66
-    #: PX4's braking tail: a share of what the slow part loses while braking or turning lingers and
-    #: decays with brake_tail_tau_s (PX4 SITL: 1.16 / 0.67 m/s 3 / 8 s after a stop from 7.5 m/s)
-    brake_tail_fraction: float = 0.2
-    brake_tail_tau_s: float = 10.0
+    #: PX4's horizontal velocity PID (MPC_XY_VEL_P_ACC, _I_ACC, _D_ACC; its tilt limit MPC_TILTMAX_AIR is
+    #: the fleet's per-vehicle ``max_tilt_rad``)
+    vel_p_1_s: float = 1.8
+    vel_i_1_s2: float = 0.4
+    vel_d: float = 0.2
+    #: PX4's attitude loop: MC_ROLL_P (= MC_PITCH_P), MC_ROLLRATE_MAX; the rate loop and motors as one
+    #: lag, and the latency from setpoint to thrust (both fitted to PX4 SITL's calibration flights)
+    att_p_1_s: float = 4.0
+    att_rate_max_deg_s: float = 220.0
+    rate_tau_s: float = 0.045
+    latency_s: float = 0.08
+    #: the airframe's linear drag, m/s² per m/s (SIH: SIH_KDV / SIH_MASS = 1.0 / 1.0)
+    drag_1_s: float = 1.0
     tau_z_s: float = 0.4
     acc_z_max_m_s2: float = 3.0
     kp_xy_1_s: float = 0.95  # MPC_XY_P
     kp_z_1_s: float = 1.0  # MPC_Z_P
     kp_yaw_1_s: float = 2.8  # MC_YAW_P (PX4: 2.4° short of a 90° offboard yaw step after 1 s, measured)
-    drag_1_s: float = 0.1  # tilt needed per m/s of steady speed (display only)
-    #: the airframe's linear drag that PX4's velocity integrator holds against, m/s² per m/s (SIH:
-    #: tan(tilt) ≈ 0.1 per m/s at cruise, so ≈ 0.98); sets how an acceleration feed-forward acts
-    drag_acc_1_s: float = 0.98
     max_fall_m_s: float = 20.0
     wind_coupling: float = 0.05
     gust_tau_s: float = 3.0
     gps_tau_s: float = 2.0
 
     def __post_init__(self) -> None:
-        for name in ("tau_fast_s", "tau_slow_s", "brake_tail_tau_s", "tau_z_s", "acc_z_max_m_s2",
-                     "gust_tau_s", "gps_tau_s"):
+        for name in ("vel_p_1_s", "att_p_1_s", "att_rate_max_deg_s", "rate_tau_s", "tau_z_s",
+                     "acc_z_max_m_s2", "gust_tau_s", "gps_tau_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"response.{name}", f"must be a positive finite number, got {v!r}")
-        if not (math.isfinite(self.drag_acc_1_s) and self.drag_acc_1_s >= 0.0):
-            raise ConfigError("response.drag_acc_1_s",
-                              f"must be a finite number >= 0, got {self.drag_acc_1_s!r}")
-        if not 0.0 <= self.fast_fraction <= 1.0:
-            raise ConfigError("response.fast_fraction", "must be within 0..1")
-        if not 0.0 <= self.brake_tail_fraction <= 1.0:
-            raise ConfigError("response.brake_tail_fraction", "must be within 0..1")
+        for name in ("vel_i_1_s2", "vel_d", "latency_s", "drag_1_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"response.{name}", f"must be a finite number >= 0, got {v!r}")
 
 
 class Fleet:
@@ -132,8 +117,9 @@ class Fleet:
     (True: the yaw setpoint is earth-frame, else relative to the heading).
 
     Limits (PX4 parameters, per vehicle): ``max_speed_xy_m_s`` (MPC_XY_VEL_MAX), ``max_speed_up_m_s``
-    (MPC_Z_VEL_MAX_UP), ``max_speed_down_m_s`` (MPC_Z_VEL_MAX_DN), ``max_acc_xy_m_s2`` (MPC_ACC_HOR_MAX),
-    ``max_yaw_rate_rad_s`` (MPC_YAWRAUTO_MAX), ``gimbal_rate_rad_s``, ``gimbal_pitch_min/max_rad``.
+    (MPC_Z_VEL_MAX_UP), ``max_speed_down_m_s`` (MPC_Z_VEL_MAX_DN), ``max_acc_xy_m_s2`` (MPC_ACC_HOR_MAX: the
+    shaped modes' setpoint slew), ``max_tilt_rad`` (MPC_TILTMAX_AIR), ``max_yaw_rate_rad_s``
+    (MPC_YAWRAUTO_MAX), ``gimbal_rate_rad_s``, ``gimbal_pitch_min/max_rad``.
     """
 
     def __init__(
@@ -160,9 +146,15 @@ class Fleet:
         p[:, 2] = np.minimum(p[:, 2], self.ground_down_m)
         self.pos_ned_m = p
         self.vel_ned_m_s = np.zeros((n, 3))
-        self._v_fast = np.zeros((n, 2))
-        self._v_slow = np.zeros((n, 2))
-        self._v_tail = np.zeros((n, 2))
+        # horizontal flight (sim_bridge.world.multicopter): the shaped velocity setpoint, PX4's velocity
+        # integrator, the velocity derivative its D term reads, the setpoint delay line, tilt and its rate
+        self._vel_sp_xy = np.zeros((n, 2))
+        self._vel_int_xy = np.zeros((n, 2))
+        self._vel_dot_xy = np.zeros((n, 2))
+        self._acc_delay = np.zeros((0, n, 2))
+        self._acc_delay_i = 0
+        self._tilt_xy_rad = np.zeros((n, 2))
+        self._tilt_rate_xy_rad_s = np.zeros((n, 2))
         self.acc_ned_m_s2 = np.zeros((n, 3))
         self.yaw_rad = np.broadcast_to(np.asarray(yaw_rad, float), (n,)).copy()
         self.yaw_rate_rad_s = np.zeros(n)
@@ -179,6 +171,9 @@ class Fleet:
         self.sp_yaw_rate_rad_s = np.zeros(n)
         self.sp_speed_xy_m_s = np.full(n, np.nan)
         self.sp_speed_up_m_s = np.full(n, np.nan)
+        #: True: the mode shapes its horizontal velocity setpoint at max_acc_xy_m_s2 (PX4's auto modes and
+        #: HOLD, through its trajectory generator); False: passed through as it comes (OFFBOARD)
+        self.sp_shaped_xy = np.ones(n, bool)
         self.motors_on = ~self.on_ground
         self.gimbal_sp_pitch_rad = self.gimbal_pitch_rad.copy()
         self.gimbal_sp_yaw_rad = np.zeros(n)
@@ -190,6 +185,7 @@ class Fleet:
         self.max_speed_up_m_s = np.full(n, 3.0)
         self.max_speed_down_m_s = np.full(n, 1.5)
         self.max_acc_xy_m_s2 = np.full(n, 5.0)
+        self.max_tilt_rad = np.full(n, math.radians(45.0))
         self.max_yaw_rate_rad_s = np.full(n, math.radians(60.0))
         self.gimbal_rate_rad_s = np.full(n, math.radians(90.0))
         self.gimbal_pitch_min_rad = np.full(n, math.radians(-90.0))
@@ -237,16 +233,45 @@ class Fleet:
         arrays = b"".join(a.tobytes() for a in vars(self).values() if isinstance(a, np.ndarray))
         return (dt_s, self.response, self.ground_down_m, arrays)
 
-    def _lag_targets(self, v_des_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Targets of the fast and the slow lag: ``v_des`` each, moved by the acceleration feed-forward
-        (``v_des + a_ff/P``, ``v_des − a_ff/d``; d = drag_acc_1_s, P = d·a/(1 − a))."""
-        a_ff = np.where(np.isfinite(self.sp_acc_ned_m_s2[:, :2]), self.sp_acc_ned_m_s2[:, :2], 0.0)
+    def _delayed(self, acc_xy: np.ndarray, dt: float) -> np.ndarray:
+        """``acc_xy`` as it was ``latency_s`` ago (a ring of round(latency/dt) steps; rebuilt, holding the
+        current value, when ``dt`` changes)."""
+        n_steps = int(round(self.response.latency_s / dt))
+        if n_steps == 0:
+            return acc_xy
+        if self._acc_delay.shape[0] != n_steps:
+            self._acc_delay = np.repeat(acc_xy[None], n_steps, axis=0)
+            self._acc_delay_i = 0
+        out = self._acc_delay[self._acc_delay_i].copy()
+        self._acc_delay[self._acc_delay_i] = acc_xy
+        self._acc_delay_i = (self._acc_delay_i + 1) % n_steps
+        return out
+
+    def _step_horizontal(self, v_des_xy: np.ndarray, v_xy: np.ndarray, dt: float) -> np.ndarray:
+        """One step of :mod:`~sim_bridge.world.multicopter` (module doc); returns the new velocity."""
         r = self.response
-        d = r.drag_acc_1_s
-        if not a_ff.any() or d <= 0.0 or r.fast_fraction >= 1.0:
-            return v_des_xy, v_des_xy
-        p_gain = d * r.fast_fraction / (1.0 - r.fast_fraction) if r.fast_fraction > 0 else math.inf
-        return v_des_xy + a_ff / p_gain, v_des_xy - a_ff / d
+        shaped = mc.slew(self._vel_sp_xy, v_des_xy, self.max_acc_xy_m_s2 * dt)
+        vel_sp = np.where(self.sp_shaped_xy[:, None], shaped, v_des_xy)
+        self._vel_sp_xy = vel_sp
+        a_ff = np.where(np.isfinite(self.sp_acc_ned_m_s2[:, :2]), self.sp_acc_ned_m_s2[:, :2], 0.0)
+        acc_sp, self._vel_int_xy = mc.velocity_control(
+            vel_sp, v_xy, self._vel_int_xy, self._vel_dot_xy, a_ff, p_1_s=r.vel_p_1_s, i_1_s2=r.vel_i_1_s2,
+            d=r.vel_d, acc_max_m_s2=G_M_S2 * np.tan(self.max_tilt_rad), dt_s=dt)
+        self._tilt_xy_rad, self._tilt_rate_xy_rad_s = mc.attitude_step(
+            self._tilt_xy_rad, self._tilt_rate_xy_rad_s, mc.tilt_of_acc(self._delayed(acc_sp, dt)),
+            att_p_1_s=r.att_p_1_s, rate_max_rad_s=math.radians(r.att_rate_max_deg_s), rate_tau_s=r.rate_tau_s,
+            dt_s=dt)
+        v_new = mc.airframe_step(v_xy, mc.acc_of_tilt(self._tilt_xy_rad), drag_1_s=r.drag_1_s, dt_s=dt)
+        self._vel_dot_xy = (v_new - v_xy) / dt
+        return v_new
+
+    def _reset_horizontal(self, mask: np.ndarray, v_xy: np.ndarray) -> None:
+        """Vehicles in ``mask`` (motors off, or resting on the ground) keep no controller state."""
+        self._vel_sp_xy[mask] = v_xy[mask]
+        for a in (self._vel_int_xy, self._vel_dot_xy, self._tilt_xy_rad, self._tilt_rate_xy_rad_s):
+            a[mask] = 0.0
+        if self._acc_delay.shape[0]:
+            self._acc_delay[:, mask] = 0.0
 
     def _step(self, dt: float) -> None:
         r = self.response
@@ -267,28 +292,8 @@ class Fleet:
         lim_up = np.fmin(self.max_speed_up_m_s, self.sp_speed_up_m_s)
         v_des[:, 2] = np.clip(v_des[:, 2], -lim_up, self.max_speed_down_m_s)
 
-        # two parallel first-order lags (xy), with |Δv_xy| ≤ a_max dt; an acceleration feed-forward
-        # moves their targets (module doc): v_f → v_des + a_ff/P, v_s → v_des − a_ff/d
-        a = r.fast_fraction
-        tgt_f, tgt_s = self._lag_targets(v_des[:, :2])
-        dvf = (tgt_f - self._v_fast) * (1.0 - math.exp(-dt / r.tau_fast_s))
-        # the slow tail only while gaining speed along the current motion; braking and turning are
-        # quick (drag helps): slow lag iff v_s,target · v_s ≥ ‖v_s‖²
-        vs = self._v_slow
-        gaining = (tgt_s[:, 0] * vs[:, 0] + tgt_s[:, 1] * vs[:, 1]) >= (vs[:, 0] ** 2 + vs[:, 1] ** 2)
-        k_s = np.where(gaining, 1.0 - math.exp(-dt / r.tau_slow_s), 1.0 - math.exp(-dt / r.tau_fast_s))
-        dvs = (tgt_s - vs) * k_s[:, None]
-        # braking tail: w ← w e^(−dt/τ_t) − c Δv_s while not gaining (PX4's integrator unwinding)
-        dvw = np.where(gaining[:, None], 0.0, -r.brake_tail_fraction * dvs)
-        self._v_tail *= math.exp(-dt / r.brake_tail_tau_s)
-        dv = a * dvf + (1.0 - a) * dvs + dvw
-        dv_n = np.hypot(dv[:, 0], dv[:, 1])
-        lim = self.max_acc_xy_m_s2 * dt
-        k = np.where(dv_n > lim, lim / np.maximum(dv_n, 1e-12), 1.0)
-        self._v_fast += dvf * k[:, None]
-        self._v_slow += dvs * k[:, None]
-        self._v_tail += dvw * k[:, None]
-        v_xy = a * self._v_fast + (1.0 - a) * self._v_slow + self._v_tail
+        # horizontal: PX4's velocity controller on the airframe (sim_bridge.world.multicopter)
+        v_xy = self._step_horizontal(v_des[:, :2], v[:, :2], dt)
 
         # vertical: v̇_z = (v_des,z − v_z)/τ_z, |a_z| ≤ a_z,max
         dvz = (v_des[:, 2] - v[:, 2]) * (1.0 - math.exp(-dt / r.tau_z_s))
@@ -300,9 +305,7 @@ class Fleet:
         if np.any(off):
             v_z = np.where(off, np.minimum(v[:, 2] + G_M_S2 * dt, r.max_fall_m_s), v_z)
             v_xy = np.where(off[:, None], v[:, :2] * math.exp(-dt), v_xy)
-            self._v_fast[off] = v_xy[off]
-            self._v_slow[off] = v_xy[off]
-            self._v_tail[off] = 0.0
+            self._reset_horizontal(off, v_xy)
 
         v_new = np.column_stack([v_xy, v_z])
         drift = np.zeros_like(v_new)
@@ -326,9 +329,8 @@ class Fleet:
         v_new[ground, 2] = np.minimum(v_new[ground, 2], 0.0)
         resting = ground & (v_des[:, 2] >= -1e-3)
         v_new[resting, :2] = 0.0
-        self._v_fast[resting] = 0.0
-        self._v_slow[resting] = 0.0
-        self._v_tail[resting] = 0.0
+        if resting.any():
+            self._reset_horizontal(resting, v_new[:, :2])
         self.on_ground = ground
         self.acc_ned_m_s2 = (v_new - v_old) / dt
         self.vel_ned_m_s = v_new
@@ -346,13 +348,11 @@ class Fleet:
         self.yaw_rate_rad_s = rate
         self.yaw_rad = (self.yaw_rad + rate * dt + np.pi) % (2 * np.pi) - np.pi
 
-        # tilt: θ = −atan((a_fwd + c_d v_fwd)/g), φ = atan((a_right + c_d v_right)/g)
+        # tilt: the model's tilt vector in the body axes, pitch = −θ_fwd, roll = θ_right
         c, s = np.cos(self.yaw_rad), np.sin(self.yaw_rad)
-        ax = self.acc_ned_m_s2[:, 0] + r.drag_1_s * v_new[:, 0]
-        ay = self.acc_ned_m_s2[:, 1] + r.drag_1_s * v_new[:, 1]
-        a_fwd, a_right = c * ax + s * ay, -s * ax + c * ay
-        self.pitch_rad = np.where(ground, 0.0, -np.arctan(a_fwd / G_M_S2))
-        self.roll_rad = np.where(ground, 0.0, np.arctan(a_right / G_M_S2))
+        tn, te = self._tilt_xy_rad[:, 0], self._tilt_xy_rad[:, 1]
+        self.pitch_rad = np.where(ground, 0.0, -(c * tn + s * te))
+        self.roll_rad = np.where(ground, 0.0, -s * tn + c * te)
 
         self._step_gimbal(dt)
         if self.gps_noise_m > 0:

@@ -135,6 +135,22 @@ async def mavsdk_offboard_flow(v: Vehicle) -> dict:
     return obs
 
 
+async def _download_mission(mission, obs: dict, tries: int = 3) -> list:
+    """``download_mission()`` retried on TIMEOUT as a ground station does (real PX4 SITL under a full
+    `make test` on 2 cores once timed out a download; MAVSDK's own item retries had run out). The
+    retries are counted in ``obs["download_timeouts"]``; any other error, or a third timeout, raises."""
+    from mavsdk.asyncio.plugins.mission_raw import MissionRawError, MissionRawResult
+
+    for attempt in range(tries):
+        try:
+            return await mission.download_mission()
+        except MissionRawError as exc:
+            if exc.result != MissionRawResult.TIMEOUT or attempt == tries - 1:
+                raise
+            obs["download_timeouts"] = obs.get("download_timeouts", 0) + 1
+    raise AssertionError("unreachable")
+
+
 async def mavsdk_mission_param_telemetry_flow(v: Vehicle) -> dict:
     """MAVSDK telemetry subscriptions, param get/set, mission_raw upload/download (3 items, then
     empty), and RTL after a take-off."""
@@ -172,14 +188,14 @@ async def mavsdk_mission_param_telemetry_flow(v: Vehicle) -> dict:
             for seq, (cmd, alt) in enumerate(((22, 10.0), (16, 15.0), (21, 0.0)))
         ]
         await mission.upload_mission(items)
-        down = await mission.download_mission()
+        down = await _download_mission(mission, obs)
         obs["mission_down"] = [(it.seq, it.command, it.x, it.y) for it in down]
         obs["mission_up"] = [(it.seq, it.command, it.x, it.y) for it in items]
         await mission.clear_mission()
         # real PX4 under `make test` load once still returned the 3 items on the first download after an
         # acknowledged clear: the clear must show within a few downloads (each a MAVLink round trip)
         for _ in range(5):
-            obs["mission_after_clear"] = len(await mission.download_mission())
+            obs["mission_after_clear"] = len(await _download_mission(mission, obs))
             if obs["mission_after_clear"] == 0:
                 break
         try:  # MAVSDK refuses an empty upload itself (NO_MISSION_AVAILABLE) before sending anything
@@ -187,7 +203,7 @@ async def mavsdk_mission_param_telemetry_flow(v: Vehicle) -> dict:
             obs["mission_empty_upload"] = "ok"
         except MissionRawError as exc:
             obs["mission_empty_upload"] = getattr(exc.result, "name", str(exc.result))
-        obs["mission_empty_down"] = len(await mission.download_mission())
+        obs["mission_empty_down"] = len(await _download_mission(mission, obs))
         # RTL after a take-off: RTL mode, lands, disarms (return altitude 5 m: bounded test time)
         await param.set_param_float("RTL_RETURN_ALT", 5.0)
         obs.update(await takeoff(v, tel, action))

@@ -5,7 +5,8 @@
 1 m/s, stop, yaw +90°, yaw back), ``px4_cruise_steps.json`` by ``--record --cruise`` (east 8 m/s
 for 12 s, stop, north 4 m/s, a 90° turn to east 4 m/s, stop), ``px4_ramp_steps.json`` by ``--record --ramp``
 (0 → 8 m/s → 0 at 3 m/s²), ``px4_cruise_ff_steps.json`` by ``--record --cruise-ff`` (the cruise
-flight with the drag fed forward, a_ff = 1.0 /s · v_sp); here the same flights run on the
+flight with the drag fed forward, a_ff = 1.0 /s · v_sp), ``px4_top_speed_steps.json`` by ``--record
+--top-speed`` (east 12 m/s held 15 s, stop); here the same flights run on the
 emulator at 2× real time (metrics in the vehicle's own time) and every metric must be within
 tolerance of PX4's.
 """
@@ -26,15 +27,13 @@ PX4 = json.loads(FLIGHTS["steps"].px4_data.read_text())
 PX4_CRUISE = json.loads(FLIGHTS["cruise"].px4_data.read_text())
 PX4_RAMP = json.loads(FLIGHTS["ramp"].px4_data.read_text())
 PX4_CRUISE_FF = json.loads(FLIGHTS["cruise_ff"].px4_data.read_text())
+PX4_TOP_SPEED = json.loads(FLIGHTS["top_speed"].px4_data.read_text())
 #: not modelled (docs/SIM.md): PX4's hover drift (≈ 0.1 m/s); the emulator hovers still. PX4's distance
 #: after the 5 m/s stop (3.5 m) is less than its own reported velocity integrates to (≈ 4.3 m: its
 #: position estimate lags its velocity estimate); the emulator matches the speeds and so the 4.3 m
 KNOWN_DIFFERENT = (
     "hover.",
     "stop_east.dist",
-    # braking from 7.5 m/s, 1 s after the stop: PX4 2.46 m/s, the emulator 2.8–3.0 (its quick lag
-    # leaves the 5 m/s² cap before rest; within the 0.49 m/s tolerance only on most runs)
-    "stop_east8.speed_1",
     "stop_climb.speed_2",
     "stop_climb.speed_3",
     "stop_descend.dist",
@@ -53,10 +52,11 @@ def tolerance(name: str, px4: float) -> float:
     return max(0.35, 0.2 * abs(px4))  # m/s
 
 
-#: with the drag fed forward PX4 brakes harder than the model's 5 m/s² cap: 1.11 m/s 1 s after the stop
-#: from 8 m/s (the emulator 3.3), 5.05 m to rest (7.4), then a 0.6 m/s residual for 2–3 s that the
-#: model has not (0.04 at 3 s) — the emulator is the slower to stop, never the quicker
-KNOWN_DIFFERENT_FF = ("stop_east8.speed_1", "stop_east8.speed_3", "stop_east8.dist", "stop4.speed_1")
+#: with the drag fed forward, PX4's reported position does not follow its own velocity after the stop from
+#: 8 m/s: it flies back at 0.3–0.6 m/s for 5 s yet its position stays within 0.6 m (5.05 m at the end),
+#: where the emulator's position integrates its velocity (2.4 m); and 1 s after that stop PX4 is at
+#: 1.11 m/s, the emulator 0.6–0.7 (its tilt swings back a few hundredths of a second sooner)
+KNOWN_DIFFERENT_FF = ("stop_east8.speed_1", "stop_east8.dist", "stop4.dist")
 
 
 #: a recording with a hole longer than this (vehicle s; samples every 0.1 s) measured a stalled test
@@ -116,3 +116,13 @@ def test_the_drag_feed_forward_matches_px4():
     assert len(compared) >= 20
     # and the feed-forward is what made the difference: PX4 without it is ≥ 1.5 m/s slower at 2 s
     assert PX4_CRUISE_FF["metrics"]["east_8.speed_2s"] > PX4_CRUISE["metrics"]["east_8.speed_2s"] + 1.5
+
+
+@pytest.mark.timeout(240)
+def test_the_level_top_speed_and_the_stop_from_it_match_px4():
+    """An east 12 m/s setpoint (MPC_XY_VEL_MAX) held 15 s: SIH's quadx levels off at ≈ 10 m/s, its 45°
+    tilt against its drag (PX4: 9.96 m/s), then stops from there."""
+    bad = mismatches("top_speed", PX4_TOP_SPEED)
+    assert not bad, f"metric: (PX4, emulator) {bad}"
+    assert len([k for k in PX4_TOP_SPEED["metrics"] if not k.startswith(KNOWN_DIFFERENT)]) >= 10
+    assert PX4_TOP_SPEED["metrics"]["east_12.speed_15s"] < 10.5

@@ -11,11 +11,14 @@ def _bench_loop():
     return load_tool("bench_loop")
 
 
-def test_the_fleet_model_flies_velocity_setpoints_within_the_acceleration_limit():
+def test_the_fleet_model_flies_velocity_setpoints_within_the_tilt_limit():
     loop = _bench_loop()
     v = loop.FleetVehicles(np.array([[0.0, 0.0, -50.0]]), np.zeros(1))
     pos, vel, yaw = v.step(np.array([[8.0, 0.0, 0.0]]), np.array([0.1]), 0.1)
-    assert 0.0 < vel[0, 0] <= 5.0 * 0.1 + 1e-9           # MPC_ACC_HOR_MAX over one control step
+    assert 0.0 < vel[0, 0] <= 9.81 * 0.1                 # g·tan(MPC_TILTMAX_AIR 45°) over one control step
+    for _ in range(9):
+        pos, vel, yaw = v.step(np.array([[8.0, 0.0, 0.0]]), np.array([0.1]), 0.1)
+    assert 3.5 < vel[0, 0] < 5.5                          # PX4 SITL: 4.20 m/s 1 s into an 8 m/s step
     assert pos[0, 2] == -50.0 and yaw[0] > 0.0           # airborne, yawing at the rate setpoint
 
 

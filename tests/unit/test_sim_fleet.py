@@ -66,12 +66,12 @@ def test_yaw_angle_setpoint_takes_the_rate_as_feed_forward():
     assert f.yaw_rate_rad_s[0] == pytest.approx(0.2 + f.response.kp_yaw_1_s * 0.1, rel=0.05)
 
 
-def test_a_setpoint_slewed_at_the_vehicles_limit_arrives_late_twice():
-    """The emulator caps the vehicle at MPC_ACC_HOR_MAX (5 m/s², as PX4 SITL does on a velocity step) and
-    its velocity loop lags the setpoint: a setpoint that itself ramps at 5 m/s² (the agent's rate limiter
-    at the vehicle's limit) is late by the ramp *and* the lag. Slewed at 20 m/s² (a mission's
-    limits.setpoint_accel_xy_m_s2) the vehicle reaches a new 6 m/s sooner and covers more ground in the
-    first 2 s — and still never accelerates beyond its own 5 m/s²."""
+def test_a_setpoint_slewed_at_5_m_s2_arrives_late_twice():
+    """PX4 puts no acceleration cap on an offboard velocity setpoint (its tilt limit only: measured 6-8
+    m/s², docs/PX4.md) and its velocity loop lags the setpoint: a setpoint that itself ramps at 5 m/s²
+    (the agent's rate limiter at MPC_ACC_HOR_MAX) is late by the ramp *and* the lag. Slewed at 20 m/s² (a
+    mission's limits.setpoint_accel_xy_m_s2) the vehicle reaches a new 6 m/s sooner and covers more
+    ground in the first 2 s, accelerating beyond 5 m/s² and within its 45° tilt (g·tan 45°)."""
     from swarm_ctl.config import LimitsConfig
     from swarm_ctl.control.saturation import saturate_command
 
@@ -79,6 +79,7 @@ def test_a_setpoint_slewed_at_the_vehicles_limit_arrives_late_twice():
         lim = LimitsConfig(setpoint_accel_xy_m_s2=slew_m_s2)
         f = Fleet(np.array([[0.0, 0.0, -50.0]]), np.zeros(1))
         f.motors_on[:] = True
+        f.sp_shaped_xy[:] = False  # OFFBOARD
         f.sp_pos_ned_m[:] = np.nan
         cmd, peak, t_4 = np.zeros(3), 0.0, np.inf
         for k in range(20):                            # 2 s at the control rate (10 Hz), physics at 100 Hz
@@ -94,8 +95,41 @@ def test_a_setpoint_slewed_at_the_vehicles_limit_arrives_late_twice():
 
     t_5, dist_5, peak_5 = fly(5.0)
     t_20, dist_20, peak_20 = fly(20.0)
-    assert peak_5 <= 5.0 * 1.001 and peak_20 <= 5.0 * 1.001    # the vehicle's own limit holds
-    assert t_20 < t_5 - 0.3 and dist_20 > dist_5 + 1.0          # yet it flies the new speed sooner
+    assert 5.0 < peak_20 <= 9.81 and peak_5 < peak_20
+    assert t_20 < t_5 - 0.3 and dist_20 > dist_5 + 1.0          # it flies the new speed sooner
+
+
+def test_hold_shapes_its_velocity_setpoint_at_mpc_acc_hor_max():
+    """PX4's auto modes and HOLD fly a trajectory limited at MPC_ACC_HOR_MAX; OFFBOARD's setpoint is
+    flown as it comes: from 8 m/s east, a position hold at the current point brakes at ≤ 5 m/s² when
+    shaped, and harder (drag and up to 45° of tilt) when not."""
+    def brake(shaped: bool) -> float:
+        f = Fleet(np.array([[0.0, 0.0, -50.0]]), np.zeros(1))
+        f.motors_on[:] = True
+        f.on_ground[:] = False
+        f.sp_pos_ned_m[:] = np.nan
+        f.sp_shaped_xy[:] = False
+        f.sp_vel_ned_m_s[0] = (0.0, 8.0, 0.0)
+        for _ in range(1500):
+            f.step(0.01)
+        f.sp_shaped_xy[:] = shaped
+        f.sp_vel_ned_m_s[0] = 0.0
+        f.sp_pos_ned_m[0] = f.pos_ned_m[0]
+        peak = 0.0
+        for _ in range(300):
+            v0 = f.vel_ned_m_s[0, 1]
+            f.step(0.01)
+            peak = max(peak, (v0 - f.vel_ned_m_s[0, 1]) / 0.01)
+        return peak
+
+    shaped, free = brake(True), brake(False)
+    assert shaped <= 5.0 * 1.05 + 1.0 * 1.0 and free > shaped + 2.0
+
+
+def test_level_top_speed_is_the_tilt_limit_against_the_drag():
+    """SIH's quadx (drag 1.0 /s, MPC_TILTMAX_AIR 45°) tops out at g·tan 45° / d = 9.8 m/s level (PX4
+    SITL, an east 12 m/s setpoint held 15 s: 9.96 m/s; docs/PX4.md "Top speed")."""
+    assert 9.5 < _cruise(v_sp=(0.0, 12.0, 0.0), seconds=15.0)[-1] < 9.81
 
 
 def _cruise(acc_ne=None, seconds: float = 3.0, v_sp=(0.0, 8.0, 0.0)) -> list[float]:
@@ -104,6 +138,7 @@ def _cruise(acc_ne=None, seconds: float = 3.0, v_sp=(0.0, 8.0, 0.0)) -> list[flo
     f.on_ground[:] = False
     f.motors_on[:] = True
     f.sp_pos_ned_m[:] = np.nan
+    f.sp_shaped_xy[:] = False  # OFFBOARD
     f.sp_vel_ned_m_s[0] = v_sp
     if acc_ne is not None:
         f.sp_acc_ned_m_s2[0, :2] = acc_ne
@@ -121,12 +156,13 @@ def test_a_zero_or_absent_acceleration_feed_forward_changes_nothing():
 
 def test_the_drag_fed_forward_removes_the_slow_tail():
     """PX4 SITL (px4_cruise_ff_steps.json): with a_ff = 1.0 /s · v_sp an 8 m/s step is at 7.63 m/s
-    after 2 s and 7.91 after 3 s; without, 5.96 / 6.26, and 7.50 only after 12 s."""
-    d = 0.98  # the model's drag_acc_1_s
+    after 2 s and 7.89 after 3 s (the model 7.71 / 7.87); without, 5.96 / 6.26 (5.96 / 6.23), and 7.50 only
+    after 12 s."""
+    d = 1.0  # the model's drag_1_s (SIH_KDV / SIH_MASS)
     without, fed = _cruise(None), _cruise((0.0, d * 8.0))
     assert without[1] < 6.2 and without[2] < 6.6
     assert fed[1] > 7.4 and 7.8 < fed[2] < 8.2
     half = _cruise((0.0, 0.5 * d * 8.0))
     assert without[2] < half[2] < fed[2]
-    # a feed-forward larger than the drag overshoots (the fast part aims ahead of v_des)
-    assert _cruise((0.0, 2.0 * d * 8.0), seconds=2.0)[1] > 8.3
+    # a feed-forward larger than the drag overshoots (the integrator must take the excess back)
+    assert _cruise((0.0, 2.0 * d * 8.0), seconds=3.0)[2] > 8.3

@@ -119,18 +119,18 @@ def test_the_agents_step_adds_the_trim_while_tracking_and_drops_it_otherwise():
 
 
 def test_on_the_course_loop_the_trim_holds_the_range_better_and_centres_as_well():
-    """tools/bench_loop.py, the street grid with the IMM (seed 10), neither the trim nor the drag
-    feed-forward → the trim (k_b = 1): the range p95 falls (2.2 → 1.6 m over 130 s, 3 seeds), the
-    centring unchanged; the missions' drag feed-forward instead holds it as well."""
+    """tools/bench_loop.py, the double back with the IMM (seed 10, 80 s), neither the trim nor the drag
+    feed-forward → the trim (k_b = 1): the range p95 falls (3.06 → 2.34 m), the centring unchanged;
+    the missions' drag feed-forward instead holds it as well (2.39 m)."""
     loop = load_tool("bench_loop")
     kw = {"duration_s": 80.0, "skip_s": 25.0}
     base = ["estimator.motion_model=imm", "control.drag_feedforward_1_s=0"]
-    plain = loop.run_course("street_grid", 10, base, **kw)
-    trim = loop.run_course("street_grid", 10, [*base, "control.velocity_trim_gain_1_s=1"], **kw)
+    plain = loop.run_course("double_back", 10, base, **kw)
+    trim = loop.run_course("double_back", 10, [*base, "control.velocity_trim_gain_1_s=1"], **kw)
     assert trim["range_p95_m"] < 0.85 * plain["range_p95_m"]
     assert trim["centring_p95"] < 1.1 * plain["centring_p95"]
     assert trim["in_view"] > 0.99
-    ff = loop.run_course("street_grid", 10, ["estimator.motion_model=imm"], **kw)  # the missions' default
+    ff = loop.run_course("double_back", 10, ["estimator.motion_model=imm"], **kw)  # the missions' default
     assert ff["range_p95_m"] < 0.85 * plain["range_p95_m"]
     assert ff["centring_p95"] < 1.1 * plain["centring_p95"]
 

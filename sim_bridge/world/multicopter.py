@@ -1,0 +1,115 @@
+"""Horizontal flight of a PX4 multicopter: PX4's velocity controller on a SIH-like airframe.
+
+Pure numpy functions over N vehicles (arrays ``(N, 2)`` in the NED horizontal plane, metres,
+seconds, radians); :class:`~sim_bridge.world.dynamics.Fleet` holds the state and calls them in
+order each physics step:
+
+1. :func:`velocity_control` — PX4's ``PositionControl`` velocity PID, its tilt limit and its
+   tracking anti-windup (MPC_XY_VEL_P/I/D_ACC, MPC_TILTMAX_AIR);
+2. a transport delay of the acceleration setpoint (the vehicle's latency; held by the fleet);
+3. :func:`attitude_step` — the tilt follows the setpoint's tilt through PX4's attitude P loop
+   (MC_ROLL_P) with its rate limit (MC_ROLLRATE_MAX) and a first-order rate loop / motor lag;
+4. :func:`airframe_step` — the airframe: thrust along the tilt against linear drag (SIH:
+   SIH_KDV / SIH_MASS = 1.0 /s), so the level top speed is ``g·tan(tilt_max)/d`` (≈ 10 m/s).
+
+Calibrated on PX4 SITL (SIH quadx, PX4 defaults) by replaying the recorded calibration flights
+(``sim_bridge/conformance/data/``): only the latency and the rate-loop lag are fitted, every other
+number is PX4's or SIH's parameter (docs/SIM.md "Vehicle model").
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+G_M_S2 = 9.80665
+
+
+def _norm(x: np.ndarray) -> np.ndarray:
+    return np.hypot(x[:, 0], x[:, 1])
+
+
+def velocity_control(
+    vel_sp_m_s: np.ndarray,
+    vel_m_s: np.ndarray,
+    vel_int_m_s2: np.ndarray,
+    vel_dot_m_s2: np.ndarray,
+    acc_ff_m_s2: np.ndarray,
+    *,
+    p_1_s: float,
+    i_1_s2: float,
+    d: float,
+    acc_max_m_s2,
+    dt_s: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """PX4's horizontal velocity PID with its tilt limit and tracking anti-windup.
+
+    ``a_sp = a_ff + P (v_sp − v) + I − D v̇``, limited to ``‖a_sp‖ ≤ a_max = g·tan(tilt_max)``
+    (a_lim); the integrator ``I ← I + K_i (e − (2/P)(a_sp − a_lim)) dt`` (PX4's anti-reset windup,
+    gain 2/P). ``acc_max_m_s2`` a number or one per vehicle (N,). Returns ``(a_lim, I_new)``.
+    """
+    err = vel_sp_m_s - vel_m_s
+    acc = acc_ff_m_s2 + p_1_s * err + vel_int_m_s2 - d * vel_dot_m_s2
+    n = _norm(acc)
+    scale = np.where(n > acc_max_m_s2, acc_max_m_s2 / np.maximum(n, 1e-12), 1.0)
+    lim = acc * scale[:, None]
+    err_i = err - (2.0 / p_1_s) * (acc - lim) if p_1_s > 0 else err
+    return lim, vel_int_m_s2 + i_1_s2 * err_i * dt_s
+
+
+def tilt_of_acc(acc_m_s2: np.ndarray) -> np.ndarray:
+    """The tilt vector (rad, pointing along the horizontal thrust) that makes ``acc`` level:
+    ``θ = atan(‖a‖/g) · a/‖a‖``."""
+    n = _norm(acc_m_s2)
+    k = np.where(n > 1e-12, np.arctan(n / G_M_S2) / np.maximum(n, 1e-12), 1.0 / G_M_S2)
+    return acc_m_s2 * k[:, None]
+
+
+def acc_of_tilt(tilt_rad: np.ndarray) -> np.ndarray:
+    """The horizontal thrust acceleration of a level-holding tilt: ``a = g·tan‖θ‖ · θ/‖θ‖``."""
+    n = np.minimum(_norm(tilt_rad), math.radians(89.0))
+    k = np.where(n > 1e-12, G_M_S2 * np.tan(n) / np.maximum(n, 1e-12), G_M_S2)
+    return tilt_rad * k[:, None]
+
+
+def attitude_step(
+    tilt_rad: np.ndarray,
+    tilt_rate_rad_s: np.ndarray,
+    tilt_sp_rad: np.ndarray,
+    *,
+    att_p_1_s: float,
+    rate_max_rad_s: float,
+    rate_tau_s: float,
+    dt_s: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The tilt's response to a tilt setpoint: PX4's attitude P loop with its rate limit, then a
+    first-order rate loop / motor lag.
+
+    ``ω_sp = K (θ_sp − θ)`` (K taken exactly over the step: ``(1 − e^(−K dt))/dt``), ``‖ω_sp‖ ≤
+    ω_max``; ``ω̇ = (ω_sp − ω)/τ_ω``; ``θ ← θ + ω dt``. Returns ``(θ_new, ω_new)``.
+    """
+    k = (1.0 - math.exp(-att_p_1_s * dt_s)) / dt_s
+    w_sp = k * (tilt_sp_rad - tilt_rad)
+    n = _norm(w_sp)
+    w_sp = w_sp * np.where(n > rate_max_rad_s, rate_max_rad_s / np.maximum(n, 1e-12), 1.0)[:, None]
+    w = tilt_rate_rad_s + (w_sp - tilt_rate_rad_s) * (1.0 - math.exp(-dt_s / rate_tau_s))
+    return tilt_rad + w * dt_s, w
+
+
+def airframe_step(vel_m_s: np.ndarray, acc_thrust_m_s2: np.ndarray, *, drag_1_s: float,
+                  dt_s: float) -> np.ndarray:
+    """Level flight against linear drag, exact over the step with the thrust held:
+    ``v̇ = a − d v`` → ``v ← v e^(−d dt) + (a/d)(1 − e^(−d dt))`` (``d = 0``: ``v + a dt``)."""
+    if drag_1_s <= 0.0:
+        return vel_m_s + acc_thrust_m_s2 * dt_s
+    e = math.exp(-drag_1_s * dt_s)
+    return vel_m_s * e + acc_thrust_m_s2 * ((1.0 - e) / drag_1_s)
+
+
+def slew(prev: np.ndarray, target: np.ndarray, max_step: np.ndarray) -> np.ndarray:
+    """``prev`` moved towards ``target`` by at most ``max_step`` (per row, Euclidean)."""
+    dv = target - prev
+    n = _norm(dv)
+    k = np.where(n > max_step, max_step / np.maximum(n, 1e-12), 1.0)
+    return prev + dv * k[:, None]
