@@ -14,6 +14,11 @@ east 12 m/s (MPC_XY_VEL_MAX) held 15 s, then a stop — SIH's airframe tops out 
     # px4_cruise_steps.json / px4_ramp_steps.json / px4_cruise_ff_steps.json / px4_top_speed_steps.json)
     .venv/bin/python tools/px4_calibrate.py --record [--cruise | --ramp | --cruise-ff | --top-speed]
     .venv/bin/python tools/px4_calibrate.py [--cruise | --ramp | --cruise-ff | --top-speed]  # vs the emulator
+    .venv/bin/python tools/px4_calibrate.py --replay   # every recording through the model, offline
+
+``--replay`` flies every recorded flight's setpoints through the emulator's vehicle model alone (no
+MAVLink, no real time; :mod:`sim_bridge.conformance.replay`) and prints the RMS of the horizontal
+velocity error against PX4's recording — the number the model's two fitted constants were chosen by.
 
 ``tests/integration/test_sim_calibration.py`` flies the same steps on the emulator (4× real time)
 and asserts the metrics against the recorded PX4 values (:func:`sim_bridge.conformance.steps.step_metrics`).
@@ -62,7 +67,15 @@ def main(argv: list[str] | None = None) -> int:
     kind.add_argument("--top-speed", action="store_true",
                       help="east 12 m/s (MPC_XY_VEL_MAX) held 15 s, then a stop: the airframe's level top "
                       "speed -> px4_top_speed_steps.json")
+    ap.add_argument("--replay", action="store_true",
+                    help="every recorded flight through the vehicle model alone: velocity RMS error")
     args = ap.parse_args(argv)
+    if args.replay:
+        from sim_bridge.conformance.replay import replay_all
+
+        for name, rms in replay_all().items():
+            print(f"{name:12s} horizontal velocity RMS error {rms:.3f} m/s")
+        return 0
     with tool_run(bench=True) as procs:
         return _run(args, procs)
 

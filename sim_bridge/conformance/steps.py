@@ -241,7 +241,7 @@ class Flight(NamedTuple):
 
 
 #: the calibration flights by name (``tools/px4_calibrate.py [--cruise | --ramp | --cruise-ff |
-#: --top-speed]``; the top-speed flight records a known difference, not a test: docs/SIM.md)
+#: --top-speed]``; each is a test of tests/integration/test_sim_calibration.py)
 FLIGHTS = {
     "steps": Flight(STEPS, STEP_DATA_PATH, step_metrics),
     "cruise": Flight(CRUISE_STEPS, CRUISE_STEP_DATA_PATH, step_metrics),
