@@ -24,7 +24,8 @@ Modules:
 * :mod:`~sim_bridge.conformance.probes_flight` — group ``flight``;
 * :mod:`~sim_bridge.conformance.groups` — running the groups on the emulator or on PX4 SITL;
 * :mod:`~sim_bridge.conformance.reference` — the recorded reference (``data/``) and the comparison;
-* :mod:`~sim_bridge.conformance.steps` — step-response calibration (``data/px4_step_responses.json``).
+* :mod:`~sim_bridge.conformance.steps` — step-response calibration (``data/px4_step_responses.json``);
+* :mod:`~sim_bridge.conformance.replay` — the recorded calibration flights through the vehicle model, offline.
 
 Only tools and tests use this package; the emulator core does not import it.
 """
