@@ -203,8 +203,9 @@ class LimitsConfig(Section):
         "5 m/s²; MPC_ACC_HOR, the auto-mode value, is 3): the braking shapes and the no-approach radius")
     setpoint_accel_xy_m_s2: float | None = Field(
         None, gt=0, description="slew limit of the horizontal velocity setpoint sent (m/s²); None = "
-        "max_accel_xy_m_s2. PX4 limits the vehicle's own acceleration (MPC_ACC_HOR_MAX) and its velocity "
-        "loop lags the setpoint by ≈ 0.65 s: a setpoint slewed at that same limit is lagged twice "
+        "max_accel_xy_m_s2. PX4 limits the vehicle's own acceleration (its tilt against the drag: 6-8 "
+        "m/s² measured) and its velocity loop lags the setpoint by ≈ 0.65 s: a setpoint slewed at 5 m/s² "
+        "is lagged twice "
         "(missions: 20, swarm_ctl.control.saturation)")
     max_yaw_rate_deg_s: float = Field(60.0, gt=0, description="MPC_YAWRAUTO_MAX")
     max_gimbal_rate_deg_s: float = Field(90.0, gt=0)
