@@ -147,10 +147,9 @@ class Fleet:
         self.pos_ned_m = p
         self.vel_ned_m_s = np.zeros((n, 3))
         # horizontal flight (sim_bridge.world.multicopter): the shaped velocity setpoint, PX4's velocity
-        # integrator, the velocity derivative its D term reads, the setpoint delay line, tilt and its rate
+        # integrator, the setpoint delay line, tilt and its rate (its D term reads acc_ned_m_s2)
         self._vel_sp_xy = np.zeros((n, 2))
         self._vel_int_xy = np.zeros((n, 2))
-        self._vel_dot_xy = np.zeros((n, 2))
         self._acc_delay = np.zeros((0, n, 2))
         self._acc_delay_i = 0
         self._tilt_xy_rad = np.zeros((n, 2))
@@ -255,20 +254,18 @@ class Fleet:
         self._vel_sp_xy = vel_sp
         a_ff = np.where(np.isfinite(self.sp_acc_ned_m_s2[:, :2]), self.sp_acc_ned_m_s2[:, :2], 0.0)
         acc_sp, self._vel_int_xy = mc.velocity_control(
-            vel_sp, v_xy, self._vel_int_xy, self._vel_dot_xy, a_ff, p_1_s=r.vel_p_1_s, i_1_s2=r.vel_i_1_s2,
-            d=r.vel_d, acc_max_m_s2=G_M_S2 * np.tan(self.max_tilt_rad), dt_s=dt)
+            vel_sp, v_xy, self._vel_int_xy, self.acc_ned_m_s2[:, :2], a_ff, p_1_s=r.vel_p_1_s,
+            i_1_s2=r.vel_i_1_s2, d=r.vel_d, acc_max_m_s2=G_M_S2 * np.tan(self.max_tilt_rad), dt_s=dt)
         self._tilt_xy_rad, self._tilt_rate_xy_rad_s = mc.attitude_step(
             self._tilt_xy_rad, self._tilt_rate_xy_rad_s, mc.tilt_of_acc(self._delayed(acc_sp, dt)),
             att_p_1_s=r.att_p_1_s, rate_max_rad_s=math.radians(r.att_rate_max_deg_s), rate_tau_s=r.rate_tau_s,
             dt_s=dt)
-        v_new = mc.airframe_step(v_xy, mc.acc_of_tilt(self._tilt_xy_rad), drag_1_s=r.drag_1_s, dt_s=dt)
-        self._vel_dot_xy = (v_new - v_xy) / dt
-        return v_new
+        return mc.airframe_step(v_xy, mc.acc_of_tilt(self._tilt_xy_rad), drag_1_s=r.drag_1_s, dt_s=dt)
 
     def _reset_horizontal(self, mask: np.ndarray, v_xy: np.ndarray) -> None:
         """Vehicles in ``mask`` (motors off, or resting on the ground) keep no controller state."""
         self._vel_sp_xy[mask] = v_xy[mask]
-        for a in (self._vel_int_xy, self._vel_dot_xy, self._tilt_xy_rad, self._tilt_rate_xy_rad_s):
+        for a in (self._vel_int_xy, self._tilt_xy_rad, self._tilt_rate_xy_rad_s):
             a[mask] = 0.0
         if self._acc_delay.shape[0]:
             self._acc_delay[:, mask] = 0.0
@@ -285,10 +282,7 @@ class Fleet:
         v_des = np.where(np.isfinite(self.sp_vel_ned_m_s), self.sp_vel_ned_m_s, 0.0) + pos_term
 
         # ‖v_des,xy‖ ≤ min(v_xy,max, profile limit);  −v_up ≤ v_des,z ≤ v_dn
-        lim_xy = np.fmin(self.max_speed_xy_m_s, self.sp_speed_xy_m_s)
-        sp_xy = np.hypot(v_des[:, 0], v_des[:, 1])
-        scale = np.where(sp_xy > lim_xy, lim_xy / np.maximum(sp_xy, 1e-12), 1.0)
-        v_des[:, :2] *= scale[:, None]
+        v_des[:, :2] = mc.cap_norm(v_des[:, :2], np.fmin(self.max_speed_xy_m_s, self.sp_speed_xy_m_s))
         lim_up = np.fmin(self.max_speed_up_m_s, self.sp_speed_up_m_s)
         v_des[:, 2] = np.clip(v_des[:, 2], -lim_up, self.max_speed_down_m_s)
 

@@ -30,6 +30,12 @@ def _norm(x: np.ndarray) -> np.ndarray:
     return np.hypot(x[:, 0], x[:, 1])
 
 
+def cap_norm(x: np.ndarray, limit) -> np.ndarray:
+    """Each row of ``x`` (N, 2) scaled down to ``‖x_i‖ ≤ limit`` (a number or (N,)), direction kept."""
+    n = _norm(x)
+    return x * np.where(n > limit, limit / np.maximum(n, 1e-12), 1.0)[:, None]
+
+
 def velocity_control(
     vel_sp_m_s: np.ndarray,
     vel_m_s: np.ndarray,
@@ -51,9 +57,7 @@ def velocity_control(
     """
     err = vel_sp_m_s - vel_m_s
     acc = acc_ff_m_s2 + p_1_s * err + vel_int_m_s2 - d * vel_dot_m_s2
-    n = _norm(acc)
-    scale = np.where(n > acc_max_m_s2, acc_max_m_s2 / np.maximum(n, 1e-12), 1.0)
-    lim = acc * scale[:, None]
+    lim = cap_norm(acc, acc_max_m_s2)
     err_i = err - (2.0 / p_1_s) * (acc - lim) if p_1_s > 0 else err
     return lim, vel_int_m_s2 + i_1_s2 * err_i * dt_s
 
@@ -90,9 +94,7 @@ def attitude_step(
     ω_max``; ``ω̇ = (ω_sp − ω)/τ_ω``; ``θ ← θ + ω dt``. Returns ``(θ_new, ω_new)``.
     """
     k = (1.0 - math.exp(-att_p_1_s * dt_s)) / dt_s
-    w_sp = k * (tilt_sp_rad - tilt_rad)
-    n = _norm(w_sp)
-    w_sp = w_sp * np.where(n > rate_max_rad_s, rate_max_rad_s / np.maximum(n, 1e-12), 1.0)[:, None]
+    w_sp = cap_norm(k * (tilt_sp_rad - tilt_rad), rate_max_rad_s)
     w = tilt_rate_rad_s + (w_sp - tilt_rate_rad_s) * (1.0 - math.exp(-dt_s / rate_tau_s))
     return tilt_rad + w * dt_s, w
 
@@ -109,7 +111,4 @@ def airframe_step(vel_m_s: np.ndarray, acc_thrust_m_s2: np.ndarray, *, drag_1_s:
 
 def slew(prev: np.ndarray, target: np.ndarray, max_step: np.ndarray) -> np.ndarray:
     """``prev`` moved towards ``target`` by at most ``max_step`` (per row, Euclidean)."""
-    dv = target - prev
-    n = _norm(dv)
-    k = np.where(n > max_step, max_step / np.maximum(n, 1e-12), 1.0)
-    return prev + dv * k[:, None]
+    return prev + cap_norm(target - prev, max_step)
