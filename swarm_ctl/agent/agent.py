@@ -64,7 +64,7 @@ from swarm_ctl.agent.streams import LinkStreams
 from swarm_ctl.agent.vehicle_failsafe import check_vehicle_failsafe, restart_hint
 from swarm_ctl.bus import BusHub, OwnState, SwarmBus
 from swarm_ctl.config import MissionConfig, VehicleEndpointConfig
-from swarm_ctl.control.drag_feedforward import DragFeedforward
+from swarm_ctl.control.accel_feedforward import AccelFeedforward
 from swarm_ctl.control.yaw import IntegratedYaw
 from swarm_ctl.errors import LinkError, LinkTimeout, SwarmCtlError
 from swarm_ctl.geometry.frames import Home, origin_from_home
@@ -72,6 +72,7 @@ from swarm_ctl.link import LinkConfig, open_vehicle_link
 from swarm_ctl.wire.signing import vehicle_link_key
 
 log = logging.getLogger(__name__)
+
 
 class VehicleAgent:
     """The agent of one vehicle. ``await run()``; ``request_stop()`` from anywhere in the loop."""
@@ -111,8 +112,9 @@ class VehicleAgent:
         self._stop = asyncio.Event()
         # control.yaw_setpoint 'angle': the integrated heading
         self._yaw_sp = IntegratedYaw(math.radians(cfg.control.yaw_setpoint_max_lead_deg))
-        self._drag_ff = DragFeedforward.from_config(cfg.control)
-        self.last_drag_ff_ne_m_s2: np.ndarray | None = None
+        self._accel_ff = AccelFeedforward.from_config(cfg.control)
+        self.last_accel_ff_ne_m_s2: np.ndarray | None = None
+        self._setpoint_t: float | None = None  # vehicle time of the last setpoint sent
         self._stopped = asyncio.Event()
         self._trigger = asyncio.Event()
         self._last_tick_t: float | None = None
@@ -428,18 +430,21 @@ class VehicleAgent:
     def _send_setpoint(self, vel_ned_m_s, yaw_rate_rad_s: float) -> None:
         """Velocity + yaw rate on the wire; with ``control.yaw_setpoint: angle`` also the integrated
         heading as the yaw angle (:mod:`swarm_ctl.control.yaw`), the rate as its feed-forward; with
-        ``control.drag_feedforward_1_s`` the drag as acceleration
-        (:mod:`swarm_ctl.control.drag_feedforward`)."""
+        ``control.drag_feedforward_1_s`` / ``lead_feedforward_gain`` the drag and the setpoint's rate of
+        change as acceleration (:mod:`swarm_ctl.control.accel_feedforward`)."""
         ctl = self.cfg.control
         yaw = self.link.state.yaw_rad
-        if self._drag_ff.fixed_camera != self.control.fixed_camera:  # the mount resolved ('auto')
-            self._drag_ff = DragFeedforward.from_config(ctl, fixed_camera=self.control.fixed_camera)
-        acc = self.last_drag_ff_ne_m_s2 = self._drag_ff.acceleration(vel_ned_m_s, self.dt_s)
+        now = self.clock.now()
+        if self._accel_ff.fixed_camera != self.control.fixed_camera:  # the mount resolved ('auto')
+            self._accel_ff = AccelFeedforward.from_config(ctl, fixed_camera=self.control.fixed_camera)
+        dt = math.inf if self._setpoint_t is None else now - self._setpoint_t  # inf: a new stream
+        self._setpoint_t = now
+        acc = self.last_accel_ff_ne_m_s2 = self._accel_ff.acceleration(vel_ned_m_s, dt)
         if ctl.yaw_setpoint != "angle" or yaw is None or not math.isfinite(yaw_rate_rad_s):
             self._yaw_sp.reset()
             self.link.send_velocity_ned(vel_ned_m_s, yaw_rate_rad_s, None, acc)
             return
-        yaw_sent = self._yaw_sp.step(self.clock.now(), float(yaw), yaw_rate_rad_s, self.dt_s)
+        yaw_sent = self._yaw_sp.step(now, float(yaw), yaw_rate_rad_s, self.dt_s)
         self.link.send_velocity_ned(vel_ned_m_s, yaw_rate_rad_s, yaw_sent, acc)
 
     def _tick(self, t: float) -> None:
@@ -527,7 +532,7 @@ class VehicleAgent:
             "uv_px": uv, "detected": uv is not None,
             "cmd_vel_ned_m_s": cmd_v, "yaw_rate_cmd_rad_s": cmd_yr, "meas_vel_ned_m_s": vel,
             "velocity_trim_ne_m_s": self.control.trim.trim_xy_m_s,  # part of cmd_vel (0 when off)
-            "drag_ff_ne_m_s2": self.last_drag_ff_ne_m_s2,  # sent with cmd_vel (None when off)
+            "accel_ff_ne_m_s2": self.last_accel_ff_ne_m_s2,  # sent with cmd_vel (None when off)
             "pos_ned_m": pos, "yaw_rad": yaw, "gimbal_pitch_rad": pitch,
             "target_pos_ned_m": ukf.pos_ned_m if have else None,
             "target_vel_ned_m_s": ukf.vel_ned_m_s if have else None,

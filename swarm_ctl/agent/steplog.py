@@ -3,8 +3,8 @@
 Keys (units in the names): ``t_s`` (vehicle time), ``mode``, ``e_x``, ``e_y``, ``e_z``, ``e_a``
 (the paper's normalised errors, ``null`` when the target is not predicted in view),
 ``cmd_vel_ned_m_s``, ``meas_vel_ned_m_s``, ``velocity_trim_ne_m_s`` (the part of the horizontal
-command that is the velocity trim, swarm_ctl.control.velocity_trim), ``drag_ff_ne_m_s2`` (the
-acceleration feed-forward sent with it, swarm_ctl.control.drag_feedforward; ``null`` when off),
+command that is the velocity trim, swarm_ctl.control.velocity_trim), ``accel_ff_ne_m_s2`` (the
+acceleration feed-forward sent with it, swarm_ctl.control.accel_feedforward; ``null`` when off),
 ``pos_ned_m``, ``yaw_rate_cmd_rad_s``,
 ``gimbal_pitch_rad``, ``target_pos_ned_m``, ``target_vel_ned_m_s``, ``target_cov_trace``,
 ``detected`` (own detection this tick), ``neighbours`` (system ids within γ).

@@ -132,17 +132,26 @@ class ControlConfig(Section):
     drag_feedforward_1_s: float = Field(
         0.0, ge=0, le=5, description="d, m/s² per m/s: the airframe's linear drag, sent with every "
         "velocity setpoint as its horizontal acceleration feed-forward a_ff = d·v_sp (PX4 adds it to its "
-        "velocity loop's output; swarm_ctl.control.drag_feedforward). Fly level at a steady speed v and "
+        "velocity loop's output; swarm_ctl.control.accel_feedforward). Fly level at a steady speed v and "
         "read the tilt θ: d = g·tan θ / v (PX4 SITL's SIH airframe: 1.0). 0 = none (agent only)")
     drag_feedforward_mounts: Mounts = Field(
-        ("gimbal", "fixed"), description="the camera mounts the drag feed-forward is sent for (missions: "
-        "gimbal only — on real PX4 a fixed camera's heading wobble grows with it, docs/RESULTS.md)")
+        ("gimbal", "fixed"), description="the camera mounts the acceleration feed-forward (drag and lead) "
+        "is sent for (missions: gimbal only — on real PX4 a fixed camera's heading wobble grows with it, "
+        "docs/RESULTS.md)")
     drag_feedforward_max_m_s2: float = Field(
         9.8, gt=0, le=20, description="a_max, m/s²: the most feed-forward sent (PX4's tilt limit "
         "MPC_TILTMAX_AIR 45° gives g·tan 45° ≈ 9.8)")
     drag_feedforward_filter_s: float = Field(
         0.0, ge=0, le=10, description="τ, s: first-order low-pass of the setpoint the feed-forward is "
         "made from (0 = none), to keep the setpoint's fast jitter out of the thrust")
+    lead_feedforward_gain: float = Field(
+        0.0, ge=0, le=2, description="κ: the velocity setpoint's own rate of change, κ·dv_sp/dt, added to "
+        "the acceleration feed-forward (swarm_ctl.control.accel_feedforward), so PX4's velocity loop "
+        "does not trail a manoeuvre by its ≈ 0.6 s lag; for the mounts in drag_feedforward_mounts, within "
+        "drag_feedforward_max_m_s2 with the drag. 0 = none (agent only)")
+    lead_feedforward_filter_s: float = Field(
+        0.3, ge=0, le=5, description="τ_a, s: first-order low-pass of the setpoint the lead is the "
+        "derivative of (0 = none), against the step-to-step jitter of the target's velocity estimate")
     rate_compensation: Literal["command", "measured"] = Field(
         "command", description="the translation whose image motion the camera rates cancel, beyond the "
         "one the law solved for: 'command' = the saturated setpoint; 'measured' = the vehicle's measured "

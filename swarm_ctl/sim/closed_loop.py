@@ -36,7 +36,7 @@ import numpy as np
 
 from swarm_ctl import metrics
 from swarm_ctl.config import ControlConfig, CoreConfig, LimitsConfig, SwarmConfig
-from swarm_ctl.control.drag_feedforward import DragFeedforward
+from swarm_ctl.control.accel_feedforward import AccelFeedforward
 from swarm_ctl.control.ibvs import compute_command
 from swarm_ctl.control.velocity_trim import VelocityTrim
 from swarm_ctl.errors import ConfigError
@@ -229,8 +229,8 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
     cmd_prev = np.zeros((N, 3))
     trims = [VelocityTrim.from_config(cfg.control, fixed_camera=fixed) for _ in range(N)] if lagged else []
     # the drag fed forward with each setpoint, as the agent sends it (only a vehicle model uses it)
-    drag_ffs = [DragFeedforward.from_config(cfg.control, fixed_camera=fixed) for _ in range(N)]
-    send_ff = vehicle_model is not None and drag_ffs[0].enabled
+    accel_ffs = [AccelFeedforward.from_config(cfg.control, fixed_camera=fixed) for _ in range(N)]
+    send_ff = vehicle_model is not None and accel_ffs[0].enabled
     gamma2 = cfg.swarm.range_m**2
 
     ukfs = []
@@ -318,7 +318,7 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
         cmd_prev = law_v
         if vehicle_model is not None:
             ff = () if not send_ff else (np.array([f.acceleration(v, dt)
-                                                   for f, v in zip(drag_ffs, cmd_v, strict=True)]),)
+                                                   for f, v in zip(accel_ffs, cmd_v, strict=True)]),)
             pos, vel, yaw = (np.array(a, dtype=float) for a in vehicle_model.step(cmd_v, yaw_rate, dt, *ff))
         else:
             vel = vel + alpha * (cmd_v - vel)

@@ -109,28 +109,42 @@ def test_one_vehicle_start_offboard_track_stop_landed_with_wire_checks(tmp_path)
                         "neighbours"} <= set(tracked[-1])
 
 
-def test_the_drag_feed_forward_goes_out_with_every_setpoint(tmp_path):
-    """control.drag_feedforward_1_s (without its low-pass): each SET_POSITION_TARGET_LOCAL_NED carries
-    a_ff = d·v_xy with AX/AY used (0x0507), and the emulator (which models it, as PX4 adds it to its
-    velocity loop) flies it."""
+@pytest.mark.parametrize("part", ["drag", "lead"])
+def test_the_acceleration_feed_forward_goes_out_with_every_setpoint(tmp_path, part):
+    """Each SET_POSITION_TARGET_LOCAL_NED carries its acceleration feed-forward with AX/AY used
+    (0x0507), and the emulator (which models it, as PX4 adds it to its velocity loop) flies it.
+    drag: ``control.drag_feedforward_1_s`` d (without its low-pass) sends a_ff = d·v_xy; lead:
+    ``control.lead_feedforward_gain`` κ = 1 (without its low-pass) the setpoint's rate of change
+    (v_k − v_{k−1})/Δt, Δt the agent's interval between setpoints (≈ the 0.1 s control period)."""
     agent_port, tap_port = free_udp_ports(2)
     scen = write_scenario(tmp_path / "scen.yaml", n=1)
-    d = 0.8
+    d, kappa = (0.8, 0.0) if part == "drag" else (0.0, 1.0)
 
     async def main():
         tap = await Tap(tap_port, agent_port).open()
         mission = _mission(tmp_path, [agent_port],
-                           control=f"drag_feedforward_1_s: {d}, drag_feedforward_filter_s: 0")
+                           control=f"drag_feedforward_1_s: {d}, drag_feedforward_filter_s: 0, "
+                                   f"lead_feedforward_gain: {kappa}, lead_feedforward_filter_s: 0")
         agent = mission.agents[0]
         task = asyncio.create_task(mission.run())
         try:
             await wait_until(lambda: _tracking(agent), 40, "vehicle1 tracking in OFFBOARD")
             n0 = len(tap.setpoints)
-            await wait_until(lambda: len(tap.setpoints) > n0 + 20, 10, "20 tracking setpoints")
+            await wait_until(lambda: len(tap.setpoints) > n0 + 30, 10, "30 tracking setpoints")
             sent = list(zip(tap.setpoints[n0:], tap.setpoint_accels[n0:], strict=True))
             assert {m for (_, m, _, _), _ in sent} == {VELOCITY_YAW_RATE_TYPE_MASK & ~ACCEL_XY_BITS}
-            for (*_, v), a in sent:
-                assert a == pytest.approx((d * v[0], d * v[1]), abs=1e-4)
+            if part == "drag":
+                for (*_, v), a in sent:
+                    assert a == pytest.approx((d * v[0], d * v[1]), abs=1e-4)
+            else:
+                leads = []
+                for ((*_, v0), _), ((*_, v1), a) in zip(sent[:-1], sent[1:], strict=True):
+                    dv = np.subtract(v1[:2], v0[:2])
+                    if np.linalg.norm(dv) > 0.02:  # a changing setpoint: a_ff ∥ Δv, |a_ff| = |Δv|/Δt
+                        dt = float(np.linalg.norm(dv) / max(np.linalg.norm(a), 1e-9))
+                        assert np.dot(a, dv) > 0.99 * np.linalg.norm(a) * np.linalg.norm(dv)
+                        leads.append(dt)
+                assert len(leads) > 10 and 0.07 < float(np.median(leads)) < 0.13
             assert agent.link.state.mode_name == "OFFBOARD"
             mission.request_stop("test")
             rc = await asyncio.wait_for(task, 40)

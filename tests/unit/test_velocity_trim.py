@@ -119,12 +119,12 @@ def test_the_agents_step_adds_the_trim_while_tracking_and_drops_it_otherwise():
 
 
 def test_on_the_course_loop_the_trim_holds_the_range_better_and_centres_as_well():
-    """tools/bench_loop.py, the double back with the IMM (seed 10, 80 s), neither the trim nor the drag
-    feed-forward → the trim (k_b = 1): the range p95 falls (3.06 → 2.34 m), the centring unchanged;
-    the missions' drag feed-forward instead holds it as well (2.39 m)."""
+    """tools/bench_loop.py, the double back with the IMM (seed 10, 80 s), neither the trim nor the
+    acceleration feed-forward → the trim (k_b = 1): the range p95 falls (3.06 → 2.34 m), the centring
+    unchanged; the missions' feed-forward (drag and lead) instead holds it better (2.24 m)."""
     loop = load_tool("bench_loop")
     kw = {"duration_s": 80.0, "skip_s": 25.0}
-    base = ["estimator.motion_model=imm", "control.drag_feedforward_1_s=0"]
+    base = ["estimator.motion_model=imm", "control.drag_feedforward_1_s=0", "control.lead_feedforward_gain=0"]
     plain = loop.run_course("double_back", 10, base, **kw)
     trim = loop.run_course("double_back", 10, [*base, "control.velocity_trim_gain_1_s=1"], **kw)
     assert trim["range_p95_m"] < 0.85 * plain["range_p95_m"]
