@@ -58,14 +58,14 @@ from swarm_ctl.agent.lifecycle import PHASE_CODES, AgentError, Flight, Phase, ca
 from swarm_ctl.agent.mount import CameraMount
 from swarm_ctl.agent.perception import Perception
 from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafeCommand, SafetyInputs
+from swarm_ctl.agent.setpoint_stream import SetpointStream
 from swarm_ctl.agent.stats import RECENT_WINDOW_S, AgentStats, LoopTiming
+from swarm_ctl.agent.status import agent_status, wire_summary
 from swarm_ctl.agent.steplog import StepLogger, paper_errors
 from swarm_ctl.agent.streams import LinkStreams
 from swarm_ctl.agent.vehicle_failsafe import check_vehicle_failsafe, restart_hint
 from swarm_ctl.bus import BusHub, OwnState, SwarmBus
 from swarm_ctl.config import MissionConfig, VehicleEndpointConfig
-from swarm_ctl.control.accel_feedforward import AccelFeedforward
-from swarm_ctl.control.yaw import IntegratedYaw
 from swarm_ctl.errors import LinkError, LinkTimeout, SwarmCtlError
 from swarm_ctl.geometry.frames import Home, origin_from_home
 from swarm_ctl.link import LinkConfig, open_vehicle_link
@@ -110,11 +110,7 @@ class VehicleAgent:
         self._home_d_m = 0.0
         self._home_ned_m = np.zeros(3)  # home in the local frame (the geofence is about home)
         self._stop = asyncio.Event()
-        # control.yaw_setpoint 'angle': the integrated heading
-        self._yaw_sp = IntegratedYaw(math.radians(cfg.control.yaw_setpoint_max_lead_deg))
-        self._accel_ff = AccelFeedforward.from_config(cfg.control)
-        self.last_accel_ff_ne_m_s2: np.ndarray | None = None
-        self._setpoint_t: float | None = None  # vehicle time of the last setpoint sent
+        self.setpoints = SetpointStream(cfg.control, self.link, self.dt_s)
         self._stopped = asyncio.Event()
         self._trigger = asyncio.Event()
         self._last_tick_t: float | None = None
@@ -194,42 +190,11 @@ class VehicleAgent:
         return self._stop.is_set()
 
     def status(self) -> dict[str, Any]:
-        """A JSON-ready snapshot for ``mission status``."""
-        st = self.link.state
-        link = "ok" if self.link_ok() else ("never" if st.heartbeat_s is None else "lost")
-        est = None
-        ukf = self.perception.ukf
-        if self.perception.have_estimate:
-            est = {"pos_ned_m": _r(ukf.pos_ned_m), "vel_ned_m_s": _r(ukf.vel_ned_m_s),
-                   "cov_trace": round(float(ukf.trace_P), 3), "frozen": self.perception.frozen,
-                   "confirmed_pos_ned_m": None if self.perception.confirmed_pos_ned_m is None
-                   else _r(self.perception.confirmed_pos_ned_m)}
-        return {
-            "name": self.name, "system_id": self.vehicle.system_id, "url": self.vehicle.url,
-            "phase": self.phase.value, "control_mode": self.decision.mode.value, "link": link,
-            "camera_mount": self.mount.kind,
-            "flight_mode": st.mode_name, "armed": st.armed, "landed_state": st.landed_state,
-            "pos_ned_m": None if st.pos_ned_m is None else _r(st.pos_ned_m),
-            "altitude_m": None if st.altitude_above_home_m is None else round(st.altitude_above_home_m, 2),
-            "battery_pct": st.battery_remaining_pct, "e_a": self.last_errors["e_a"],
-            "neighbours": list(self._neighbour_ids), "target": est,
-            "failsafe_events": self.failsafe.history[-5:], "error": self.error, "end_result": self.end_result,
-            "setpoints": self.stats.setpoints, "detections": self.stats.detections,
-            "loop": self.loop_summary(), "wire": self._wire_summary(),
-            "vehicle_failsafe": self.vehicle_failsafe,
-            "ground": self.ground.status(),
-        }
+        """A JSON-ready snapshot for ``mission status`` (:func:`swarm_ctl.agent.status.agent_status`)."""
+        return agent_status(self)
 
     def _wire_summary(self) -> dict[str, Any] | None:
-        """The link's bytes/s, needed streams' rates (and which the link cannot carry), connection."""
-        try:
-            out = self.link.health_summary()
-        except (LinkError, AttributeError):  # not started, or a backend without the counters
-            return None
-        budget = self.streams.summary()
-        if budget is not None and out is not None:
-            out["budget"] = budget
-        return out
+        return wire_summary(self.link, self.streams)
 
     def loop_summary(self, recent_s: float = RECENT_WINDOW_S) -> dict[str, Any]:
         """Control-loop timing (:meth:`LoopTiming.summary`)."""
@@ -428,24 +393,9 @@ class VehicleAgent:
             self.stats.setpoints += 1
 
     def _send_setpoint(self, vel_ned_m_s, yaw_rate_rad_s: float) -> None:
-        """Velocity + yaw rate on the wire; with ``control.yaw_setpoint: angle`` also the integrated
-        heading as the yaw angle (:mod:`swarm_ctl.control.yaw`), the rate as its feed-forward; with
-        ``control.drag_feedforward_1_s`` / ``lead_feedforward_gain`` the drag and the setpoint's rate of
-        change as acceleration (:mod:`swarm_ctl.control.accel_feedforward`)."""
-        ctl = self.cfg.control
-        yaw = self.link.state.yaw_rad
-        now = self.clock.now()
-        if self._accel_ff.fixed_camera != self.control.fixed_camera:  # the mount resolved ('auto')
-            self._accel_ff = AccelFeedforward.from_config(ctl, fixed_camera=self.control.fixed_camera)
-        dt = math.inf if self._setpoint_t is None else now - self._setpoint_t  # inf: a new stream
-        self._setpoint_t = now
-        acc = self.last_accel_ff_ne_m_s2 = self._accel_ff.acceleration(vel_ned_m_s, dt)
-        if ctl.yaw_setpoint != "angle" or yaw is None or not math.isfinite(yaw_rate_rad_s):
-            self._yaw_sp.reset()
-            self.link.send_velocity_ned(vel_ned_m_s, yaw_rate_rad_s, None, acc)
-            return
-        yaw_sent = self._yaw_sp.step(now, float(yaw), yaw_rate_rad_s, self.dt_s)
-        self.link.send_velocity_ned(vel_ned_m_s, yaw_rate_rad_s, yaw_sent, acc)
+        """Velocity + yaw rate on the wire, with what goes with them (:mod:`.setpoint_stream`)."""
+        self.setpoints.send(self.clock.now(), vel_ned_m_s, yaw_rate_rad_s,
+                            fixed_camera=self.control.fixed_camera)
 
     def _tick(self, t: float) -> None:
         """One control tick: perception → failsafe → control step → setpoints → log → bus."""
@@ -532,7 +482,7 @@ class VehicleAgent:
             "uv_px": uv, "detected": uv is not None,
             "cmd_vel_ned_m_s": cmd_v, "yaw_rate_cmd_rad_s": cmd_yr, "meas_vel_ned_m_s": vel,
             "velocity_trim_ne_m_s": self.control.trim.trim_xy_m_s,  # part of cmd_vel (0 when off)
-            "accel_ff_ne_m_s2": self.last_accel_ff_ne_m_s2,  # sent with cmd_vel (None when off)
+            "accel_ff_ne_m_s2": self.setpoints.last_accel_ff_ne_m_s2,  # sent with cmd_vel (None when off)
             "pos_ned_m": pos, "yaw_rad": yaw, "gimbal_pitch_rad": pitch,
             "target_pos_ned_m": ukf.pos_ned_m if have else None,
             "target_vel_ned_m_s": ukf.vel_ned_m_s if have else None,
@@ -583,10 +533,6 @@ def _first_error(group: BaseExceptionGroup) -> BaseException:
     while isinstance(exc, BaseExceptionGroup):
         exc = exc.exceptions[0]
     return exc
-
-
-def _r(a, nd: int = 2) -> list[float]:
-    return [round(float(x), nd) for x in np.asarray(a, float)]
 
 
 __all__ = ["VehicleAgent"]

@@ -152,6 +152,10 @@ class ControlConfig(Section):
     lead_feedforward_filter_s: float = Field(
         0.3, ge=0, le=5, description="τ_a, s: first-order low-pass of the setpoint the lead is the "
         "derivative of (0 = none), against the step-to-step jitter of the target's velocity estimate")
+    lead_feedforward_max_m_s2: float = Field(
+        3.0, gt=0, le=20, description="a_lead, m/s²: the most lead sent (what a tracked car does); the "
+        "autopilot holds the last setpoint's acceleration until the next, so a stalled stream must not "
+        "leave a large one behind")
     rate_compensation: Literal["command", "measured"] = Field(
         "command", description="the translation whose image motion the camera rates cancel, beyond the "
         "one the law solved for: 'command' = the saturated setpoint; 'measured' = the vehicle's measured "

@@ -17,15 +17,20 @@ a_ff + P e + I − D v̇``, mc_pos_control). Two parts are sent:
 
     v_f ← v_f + (1 − e^{−Δt/τ}) (v_sp,xy − v_f)           (τ = 0: v_f = v_sp,xy)
     v_a ← v_a + (1 − e^{−Δt/τ_a}) (v_sp,xy − v_a)         (τ_a = 0: v_a = v_sp,xy)
-    a_ff,xy = d · v_f + κ · (v_a − v_a,prev)/Δt,   ‖a_ff,xy‖ ≤ a_max      (direction kept; a_ff,z not sent)
+    a_lead  = sat_{a_lead}( κ · (v_a − v_a,prev)/Δt )
+    a_ff,xy = sat_{a_max}( d · v_f + a_lead )        (sat: the norm capped, direction kept; a_ff,z not sent)
 
 ``d`` (m/s² per m/s) is the airframe's linear drag: fly level at a steady speed ``v`` and read
 the tilt ``θ``: ``d = g tan θ / v`` (SIH: 38° at 7.5 m/s, d ≈ 1.0). Too large a ``d`` makes the
 vehicle overshoot each new speed until PX4's integrator takes the excess back; 0 sends no drag.
 ``κ`` (0 = none, 1 = the whole derivative) scales the lead; its low-pass ``τ_a`` keeps the
 setpoint's step-to-step jitter (detection noise through the target's velocity estimate) out of the
-derivative, the drag's low-pass ``τ`` out of the thrust (the drag is a slow thing). ``a_max`` keeps
-the request within what the tilt limit can give (PX4's MPC_TILTMAX_AIR 45°: g tan 45° ≈ 9.8 m/s²).
+derivative, the drag's low-pass ``τ`` out of the thrust (the drag is a slow thing). ``a_lead``
+bounds the lead to what a tracked target does (a car: ≤ 3 m/s²): an autopilot keeps applying the
+last setpoint's acceleration until the next, so a stream that stalls (a busy companion computer)
+must not leave a large one behind — PX4's velocity loop settles a held feed-forward ``a`` at
+``a / MPC_XY_VEL_P_ACC`` (1.8 /s) beyond the setpoint. ``a_max`` keeps the whole request within
+what the tilt limit can give (PX4's MPC_TILTMAX_AIR 45°: g tan 45° ≈ 9.8 m/s²).
 A stream that pauses for longer than ``max_gap_s`` (or whose time goes back) restarts: no
 derivative is taken across the gap. Pure numpy; the caller keeps one :class:`AccelFeedforward` per
 setpoint stream.
@@ -73,13 +78,15 @@ class AccelFeedforward:
     :meth:`reset` when the stream restarts (``None`` from :meth:`acceleration` when off)."""
 
     def __init__(self, drag_1_s: float, max_m_s2: float, filter_s: float = 0.0, *,
-                 lead_gain: float = 0.0, lead_filter_s: float = 0.0, max_gap_s: float = math.inf,
-                 fixed_camera: bool = False) -> None:
+                 lead_gain: float = 0.0, lead_filter_s: float = 0.0, lead_max_m_s2: float = math.inf,
+                 max_gap_s: float = math.inf, fixed_camera: bool = False) -> None:
         if not (all(math.isfinite(x) and x >= 0 for x in (drag_1_s, max_m_s2, filter_s, lead_gain,
-                                                          lead_filter_s)) and max_gap_s > 0):
+                                                          lead_filter_s)) and lead_max_m_s2 >= 0
+                and max_gap_s > 0):
             raise GeometryError("acceleration feed-forward: drag, bound, gain and filters must be >= 0")
         self.drag_1_s, self.max_m_s2, self.filter_s = drag_1_s, max_m_s2, filter_s
-        self.lead_gain, self.lead_filter_s, self.max_gap_s = lead_gain, lead_filter_s, max_gap_s
+        self.lead_gain, self.lead_filter_s, self.lead_max_m_s2 = lead_gain, lead_filter_s, lead_max_m_s2
+        self.max_gap_s = max_gap_s
         self.fixed_camera = fixed_camera  # the mount it was made for (AccelFeedforward.from_config)
         self._v_f: np.ndarray | None = None
         self._v_a: np.ndarray | None = None
@@ -93,7 +100,8 @@ class AccelFeedforward:
         return cls(control.drag_feedforward_1_s if on else 0.0, control.drag_feedforward_max_m_s2,
                    control.drag_feedforward_filter_s,
                    lead_gain=control.lead_feedforward_gain if on else 0.0,
-                   lead_filter_s=control.lead_feedforward_filter_s, max_gap_s=3.0 * control.dt_s,
+                   lead_filter_s=control.lead_feedforward_filter_s,
+                   lead_max_m_s2=control.lead_feedforward_max_m_s2, max_gap_s=3.0 * control.dt_s,
                    fixed_camera=fixed_camera)
 
     @property
@@ -119,5 +127,5 @@ class AccelFeedforward:
             prev = self._v_a
             self._v_a = _low_pass(prev, v, dt_s, self.lead_filter_s)
             if prev is not None:
-                a = a + self.lead_gain * (self._v_a - prev) / dt_s
+                a = a + _capped(self.lead_gain * (self._v_a - prev) / dt_s, self.lead_max_m_s2)
         return _capped(a, self.max_m_s2)

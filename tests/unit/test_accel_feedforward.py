@@ -129,3 +129,17 @@ def test_on_the_course_loop_the_lead_holds_the_range_through_stop_and_go():
     assert lead["range_p95_m"] < 0.85 * plain["range_p95_m"]
     assert lead["centring_p95"] < 1.05 * plain["centring_p95"]
     assert lead["in_view"] > 0.99
+
+
+def test_the_lead_is_bounded_on_its_own_so_a_stalled_stream_leaves_little_behind():
+    # a 2 m/s jump in one period asks 20 m/s² of lead: it is capped at a_lead, then the drag is added
+    ff = AccelFeedforward(0.5, 9.8, lead_gain=1.0, lead_max_m_s2=3.0)
+    ff.acceleration([0.0, 4.0, 0.0], 0.1)
+    a = ff.acceleration([0.0, 6.0, 0.0], 0.1)
+    assert a == pytest.approx([0.0, 0.5 * 6.0 + 3.0])
+    a = ff.acceleration([0.0, 0.0, 0.0], 0.1)  # braking: the lead's cap holds in every direction
+    assert a == pytest.approx([0.0, -3.0])
+    c = CoreConfig(control={"lead_feedforward_gain": 0.7})
+    assert AccelFeedforward.from_config(c.control).lead_max_m_s2 == 3.0
+    with pytest.raises(ValueError, match="lead_feedforward_max_m_s2"):
+        CoreConfig(control={"lead_feedforward_max_m_s2": 0.0})

@@ -25,11 +25,13 @@ def test_the_fleet_model_flies_velocity_setpoints_within_the_tilt_limit():
 def test_stop_and_go_a_setpoint_slewed_at_the_vehicles_limit_trails_further():
     """The claim behind limits.setpoint_accel_xy_m_s2 (docs/RESULTS.md section 7), in the loop: on the
     stop-and-go course the ring holds its range better with the mission's 20 m/s² slew than with the
-    vehicle's own 5 m/s², and with the true target better than with the estimate."""
+    vehicle's own 5 m/s², and with the true target better than with the estimate (without the lead
+    feed-forward, which takes back part of a slewed setpoint's lag)."""
     loop = _bench_loop()
-    slow = loop.run_course("stop_and_go", 10, ["limits.setpoint_accel_xy_m_s2=5"], duration_s=70.0,
+    no_lead = "control.lead_feedforward_gain=0"
+    slow = loop.run_course("stop_and_go", 10, ["limits.setpoint_accel_xy_m_s2=5", no_lead], duration_s=70.0,
                            skip_s=25.0)
-    fast = loop.run_course("stop_and_go", 10, [], duration_s=70.0, skip_s=25.0)
+    fast = loop.run_course("stop_and_go", 10, [no_lead], duration_s=70.0, skip_s=25.0)
     truth = loop.run_course("stop_and_go", 10, [], duration_s=70.0, skip_s=25.0, estimator="truth")
     assert fast["range_p95_m"] < 0.8 * slow["range_p95_m"]
     assert truth["range_p95_m"] < fast["range_p95_m"]
