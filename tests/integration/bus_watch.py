@@ -2,9 +2,10 @@
 
 ``python -m tests.integration.bus_watch listen BUS_JSON --seconds S`` opens the product's own bus
 socket (:class:`swarm_ctl.bus.hub.BusHub`: the same multicast / broadcast socket and signature checks
-as an agent) with the ``bus`` section given as JSON, listens ``S`` seconds and prints one JSON line:
-``{"accepted", "rejected_by_reason", "systems": {sysid: frames}, "senders": [address, ...]}`` — what
-an operator's machine on the LAN hears of the swarm. ``beacon BUS_JSON --system-id N --count K``
+as an agent) with the ``bus`` section given as JSON, prints ``{"listening": true}`` once the socket
+is open, listens ``S`` seconds and prints one JSON line: ``{"accepted", "rejected_by_reason",
+"systems": {sysid: frames}, "senders": [address, ...]}`` — what an operator's machine on the LAN
+hears of the swarm. ``beacon BUS_JSON --system-id N --count K``
 sends K unsigned HEARTBEATs from system N through the same socket (the namespace lab's own test).
 """
 
@@ -44,6 +45,7 @@ async def listen(cfg: SwarmBusConfig, seconds: float) -> dict:
     count = _Count()
     hub.attach(count)
     await hub.open()
+    print(json.dumps({"listening": True}), flush=True)  # the test starts the beacon on this line
     try:
         await asyncio.sleep(seconds)
     finally:

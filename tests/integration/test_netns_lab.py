@@ -41,7 +41,8 @@ def test_the_bus_socket_crosses_the_lan_between_namespaces(tmp_path, mode):
                                             _bus(mode, lab, h, port),
                                             "--seconds", "3"], log=tmp_path / f"{h.label}.log", cwd=ROOT)
                      for h in (b, c)}
-        time.sleep(0.8)  # the listeners' interpreters start (they print nothing before the end)
+        for h in (b, c):  # each listener says when its socket is open
+            assert wait_until(lambda h=h: '"listening"' in (tmp_path / f"{h.label}.log").read_text(), 20), h
         sent = lab.run(a, [PY, "-m", "tests.integration.bus_watch", "beacon", _bus(mode, lab, a, port),
                            "--system-id", "42", "--count", "10", "--period", "0.05"], timeout=20, cwd=ROOT)
         assert sent.returncode == 0, sent.stderr
