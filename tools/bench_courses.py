@@ -15,6 +15,9 @@ where they exceed PX4's limits (12 m/s, 5 m/s²) the slot error p95 of an ideal 
 those limits (:mod:`swarm_ctl.report.bound`). ``pass`` applies the issue's bar: centring p95
 ≤ 0.025 and worst-UAV p95 ≤ 0.05, range p95 ≤ 3 m (≤ 1.5 × the bound where the target exceeds the
 limits), coverage held (≥ 95 % of the window), no pair closer than ``swarm.min_separation_m``.
+Each run's line also gives its late ticks (:func:`late_tick_fraction`): a run whose agents stalled
+(a loaded machine, a VM's host stealing CPU) on more than 1 % of their control ticks is flagged, as
+it measures the machine rather than the law.
 
     .venv/bin/python tools/bench_courses.py                          # every course, 3 seeds, speed 2
     .venv/bin/python tools/bench_courses.py --course wandering --runs 1
@@ -41,6 +44,7 @@ from bench_follow import course_path, detector_noise_set, fixed_camera_scenario,
 
 from sim_bridge.scenario import load_scenario
 from sim_bridge.world.target import target_from_config
+from swarm_ctl.agent.steplog import read_steps
 from swarm_ctl.report.bound import exceeds_limits, slot_follower_error_m
 from swarm_ctl.report.judge import CameraMount, JudgeError
 from swarm_ctl.report.judge_table import median_result
@@ -50,6 +54,8 @@ COURSES = ("figure_eight", "wandering", "stop_and_go", "street_grid", "double_ba
 #: the issue's bar
 CENTRING_P95, CENTRING_WORST_P95, RANGE_P95_M, BOUND_FACTOR, COVERAGE_HELD = 0.025, 0.05, 3.0, 1.5, 0.95
 MIN_SEPARATION_M = 15.0  # swarm.min_separation_m's default
+#: a run whose agents were late on more than this fraction of their ticks is flagged
+LATE_TICKS_WARN = 0.01
 
 
 def course_bound(scenario_path: Path, seed: int, duration_s: float, step_s: float = 0.02,
@@ -85,6 +91,19 @@ def verdict(med: dict, bound: dict) -> tuple[bool, list[str]]:
     if med["min_separation_m"] < MIN_SEPARATION_M:
         why.append(f"closest pair {med['min_separation_m']:.1f} m < {MIN_SEPARATION_M}")
     return not why, why
+
+
+def late_tick_fraction(log_dir: Path, period_s: float = 0.1, late_factor: float = 1.5) -> float:
+    """The worst vehicle's fraction of tracking ticks that came more than ``late_factor`` control
+    periods after the previous one (vehicle time, from the agents' step logs): an agent that stalls
+    (a busy machine, a host stealing CPU) flies a slower loop, and its run measures that, not the law.
+    0 when no step log has tracking ticks."""
+    worst = 0.0
+    for path in sorted(log_dir.glob("*.jsonl")):
+        t = [row["t_s"] for row in read_steps(path) if row.get("mode") == "track"]
+        if len(t) > 1:
+            worst = max(worst, float(np.mean(np.diff(t) > late_factor * period_s)))
+    return worst
 
 
 def _f(x, fmt: str) -> str:
@@ -154,12 +173,15 @@ def _suite(args: argparse.Namespace, out: Path) -> int:
                 continue
             lost = (work / "mission.log").read_text(errors="replace").count("vehicle link lost")
             r.info["link_lost_events"] = lost
+            late = r.info["late_tick_fraction"] = late_tick_fraction(work / "logs")
             print(f"{course} run {k} (seed {seed}, {r.info['wall_s']} s wall): centring "
                   f"{r.centring_median:.3f}/{r.centring_p95:.3f} ({r.centring_worst_p95:.3f}), range "
                   f"{r.range_err_median_m:.1f}/{r.range_err_p95_m:.1f} m, "
                   f"in formation {r.formed_fraction:.2f}, "
                   f"form-up {'—' if r.formup_s is None else f'{r.formup_s:.1f} s'}, "
-                  f"closest {r.min_separation_m:.0f} m, link lost {lost}×", flush=True)
+                  f"closest {r.min_separation_m:.0f} m, link lost {lost}×, late ticks {100 * late:.1f} %"
+                  + (" — the agents stalled: this run measures the machine, not the law"
+                     if late > LATE_TICKS_WARN else ""), flush=True)
             results.append(r)
         if not results:
             rows.append({"course": course, "runs": 0})

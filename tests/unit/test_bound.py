@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -85,3 +87,16 @@ def test_every_course_builds_and_the_verdict_applies_the_issue_bar():
     # beyond the limits the bar is 1.5 × the bound
     assert bc.verdict({**good, "range_err_p95_m": 25.0}, {"exceeds_limits": True, "bound_p95_m": 19.0})[0]
     assert not bc.verdict({**good, "range_err_p95_m": 30.0}, {"exceeds_limits": True, "bound_p95_m": 19.0})[0]
+
+
+def test_late_ticks_are_the_worst_vehicles_fraction_of_stalled_control_periods(tmp_path):
+    bc = _bench_courses()
+    assert bc.late_tick_fraction(tmp_path) == 0.0  # no logs
+    steady = [{"t_s": 0.1 * k, "mode": "track"} for k in range(101)]
+    stalled = [{"t_s": 0.1 * k, "mode": "track"} for k in range(50)]
+    stalled += [{"t_s": 5.5, "mode": "search"}, {"t_s": 6.0, "mode": "track"}]  # 4.9 -> 6.0: one late tick
+    stalled += [{"t_s": 6.0 + 0.1 * k, "mode": "track"} for k in range(1, 49)]  # 98 intervals in all
+    for name, rows in (("vehicle1", steady), ("vehicle2", stalled)):
+        (tmp_path / f"{name}.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert bc.late_tick_fraction(tmp_path) == pytest.approx(1 / 98)
+    assert bc.late_tick_fraction(tmp_path, late_factor=20.0) == 0.0
