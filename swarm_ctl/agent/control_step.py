@@ -16,7 +16,8 @@ import numpy as np
 from swarm_ctl.agent.safety import Mode, SafeCommand, orbit_velocity, safe_velocity
 from swarm_ctl.config import CoreConfig, MissionConfig
 from swarm_ctl.control.composition import altitude_hold_velocity
-from swarm_ctl.control.ibvs import acquisition_rates, compute_command
+from swarm_ctl.control.ibvs import compute_command
+from swarm_ctl.control.ibvs_model import acquisition_rates
 from swarm_ctl.control.saturation import lag_compensated_velocity, smoothed_velocity
 from swarm_ctl.control.velocity_trim import VelocityTrim
 

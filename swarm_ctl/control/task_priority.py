@@ -1,6 +1,6 @@
 """Weighted pseudo-inverses and the task-priority resolution of the IBVS levels (Siciliano–Slotine).
 
-``A⁺_W = D (A D)⁺`` with ``D`` = each actuator's limit (:func:`swarm_ctl.control.ibvs.actuator_scale`):
+``A⁺_W = D (A D)⁺`` with ``D`` = each actuator's limit (:func:`swarm_ctl.control.ibvs_model.actuator_scale`):
 the least-norm solution in fractions of each actuator's limit, which makes m/s and rad/s commensurable.
 """
 

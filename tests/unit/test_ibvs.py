@@ -11,22 +11,20 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from swarm_ctl.config import ControlConfig, CoreConfig, LimitsConfig
-from swarm_ctl.control import ibvs
-from swarm_ctl.control.ibvs import (
-    REASONS,
+from swarm_ctl.control import ibvs, ibvs_model
+from swarm_ctl.control.composition import ring_range_m
+from swarm_ctl.control.gains import adaptive_gain, centring_lambda, depth_lambda
+from swarm_ctl.control.ibvs import REASONS, compute_command
+from swarm_ctl.control.ibvs_model import (
     acquisition_rates,
     actuator_scale,
-    adaptive_gain,
-    compute_command,
     desired_feature,
     feature_from_pixel,
     feature_from_point,
     interaction_matrix,
-    ring_range_m,
     robot_jacobian,
-    task_priority,
-    weighted_pinv,
 )
+from swarm_ctl.control.task_priority import task_priority, weighted_pinv
 from swarm_ctl.errors import DegenerateGeometry, GeometryError
 from swarm_ctl.geometry.frames import ned_to_camera, rot_ned_from_camera
 
@@ -137,7 +135,8 @@ def test_robot_jacobian_matches_finite_differences(yaw, pitch, gyaw, gimbal_yaw,
 @settings(max_examples=50, deadline=None)
 @given(yaw=angle, pitch=pitch_st)
 def test_closed_form_rotation_equals_frames(yaw, pitch):
-    assert np.allclose(ibvs._rot_ned_from_camera(yaw, pitch), rot_ned_from_camera(yaw, pitch), atol=1e-12)
+    closed = ibvs_model._rot_ned_from_camera(yaw, pitch)
+    assert np.allclose(closed, rot_ned_from_camera(yaw, pitch), atol=1e-12)
 
 
 def test_robot_jacobian_rejects_nan():
@@ -245,7 +244,7 @@ def test_centring_gain_sets_only_the_centring_rows(mode, fixed):
     edot = interaction_matrix(s) @ robot_jacobian(yaw, pitch, fixed_camera=fixed) @ q
     # None (the default) is lambda_gain for all three rows
     base = CoreConfig(limits=WIDE, control=ControlConfig(lambda_gain=0.8, mode=mode, altitude_gain=0.0))
-    assert ibvs.centring_lambda(base.control) == 0.8 and ibvs.centring_lambda(cfg.control) == 2.5
+    assert centring_lambda(base.control) == 0.8 and centring_lambda(cfg.control) == 2.5
     if mode == "nullspace":
         assert np.allclose(edot, [-2.5 * e[0], -2.5 * e[1], -0.8 * e[2]], rtol=1e-6, atol=1e-12)
         return
@@ -422,11 +421,11 @@ def test_one_level_primary_task():
     s = np.array([0.1, -0.05, 0.011])
     e = s - desired_feature(100.0)
     L, J = interaction_matrix(s), robot_jacobian(0.3, -0.4)
-    q, P = ibvs.primary_task(e, L, J, 0.7, actuator_scale(LimitsConfig()))
+    q, P = ibvs_model.primary_task(e, L, J, 0.7, actuator_scale(LimitsConfig()))
     assert np.allclose(L @ J @ q, -0.7 * e)
     assert np.allclose(L @ J @ P, 0, atol=1e-12)
     with pytest.raises(GeometryError):
-        ibvs.primary_task(e, L, J, -1.0, actuator_scale(LimitsConfig()))
+        ibvs_model.primary_task(e, L, J, -1.0, actuator_scale(LimitsConfig()))
 
 
 # --- issue 10: the depth level under saturation (climb, spread) -------------------------------------
@@ -572,7 +571,7 @@ def test_gimbal_gains_apply_only_to_a_gimbal_camera(fixed):
                         altitude_gain=0.0)
     cfg = CoreConfig(limits=WIDE, control=ctl)
     lam1, lam2 = (1.5, 0.8) if fixed else (3.0, 2.0)
-    assert ibvs.centring_lambda(ctl, fixed) == lam1 and ibvs.depth_lambda(ctl, fixed) == lam2
+    assert centring_lambda(ctl, fixed) == lam1 and depth_lambda(ctl, fixed) == lam2
     target, v_t = np.array([5.0, -3.0, 0.0]), np.array([2.0, 1.0, 0.0])
     p = np.array([-90.0, 20.0, -45.0])
     yaw, pitch = _pose_seeing(target, p)

@@ -12,9 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarm_ctl.config import CameraConfig, ControlConfig, CoreConfig, LimitsConfig, validate
-from swarm_ctl.control.ibvs import (
-    REASONS,
-    compute_command,
+from swarm_ctl.control.ibvs import REASONS, compute_command
+from swarm_ctl.control.ibvs_model import (
     desired_feature,
     feature_from_point,
     interaction_matrix,
