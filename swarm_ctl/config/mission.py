@@ -266,10 +266,10 @@ MISSION_SECTION_DEFAULTS: dict[str, dict[str, Any]] = {
                 # setpoint's noise as faithfully as its trend. Not for the fixed camera: on real PX4 its
                 # heading wobble doubles with it (centring p95 0.042 -> 0.058-0.071, docs/RESULTS.md)
                 "drag_feedforward_1_s": 0.5, "drag_feedforward_filter_s": 0.5,
-                # issue 18: the setpoint's rate of change fed forward too (κ 0.7, low-passed 0.3 s), so PX4's
-                # ≈ 0.6 s velocity lag does not trail each manoeuvre: course suite stop-and-go range p95
-                # 4.6 -> 3.4 m, wandering 6.1 -> 5.9, figure-eight 1.3 -> 1.1 (docs/RESULTS.md)
-                "lead_feedforward_gain": 0.7, "lead_feedforward_filter_s": 0.3,
+                # no lead (control.lead_feedforward_gain 0): it holds the emulator's range through
+                # manoeuvres (course suite stop-and-go 4.6 -> 3.6 m at κ 0.35) but widens real PX4's
+                # heading wobble (follow benchmark, gimbal: centring p95 0.013 -> 0.016, range unchanged;
+                # docs/RESULTS.md section 7)
                 "drag_feedforward_mounts": ("gimbal",)},
     "camera": {"gimbal_pitch_integrate": True, "gimbal_yaw_lock": True},
     "swarm": {"spread_brake_accel_m_s2": 2.5},

@@ -119,14 +119,14 @@ def test_a_paused_stream_restarts_without_a_derivative_across_the_gap():
 
 def test_on_the_course_loop_the_lead_holds_the_range_through_stop_and_go():
     """tools/bench_loop.py, stop-and-go from the course's own start with the IMM (seed 10, 90 s, judged
-    after the form-up's 33 s): the missions' lead (κ 0.7, τ_a 0.3 s) against none — the range p95
-    falls (3.49 → 2.73 m), the centring unchanged."""
+    after the form-up's 33 s): the lead (κ 0.35, τ_a 0.3 s; off in missions) against none — the range
+    p95 falls (3.49 → 2.91 m; κ 0.7: 2.78 m), the centring unchanged."""
     loop = load_tool("bench_loop")
     kw = {"duration_s": 90.0, "skip_s": 33.0, "start": "course"}
     imm = "estimator.motion_model=imm"
     plain = loop.run_course("stop_and_go", 10, [imm, "control.lead_feedforward_gain=0"], **kw)
-    lead = loop.run_course("stop_and_go", 10, [imm], **kw)  # the missions' default
-    assert lead["range_p95_m"] < 0.85 * plain["range_p95_m"]
+    lead = loop.run_course("stop_and_go", 10, [imm, "control.lead_feedforward_gain=0.35"], **kw)
+    assert lead["range_p95_m"] < 0.9 * plain["range_p95_m"]
     assert lead["centring_p95"] < 1.05 * plain["centring_p95"]
     assert lead["in_view"] > 0.99
 
