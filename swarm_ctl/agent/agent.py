@@ -60,7 +60,7 @@ from swarm_ctl.agent.perception import Perception
 from swarm_ctl.agent.safety import Decision, FailsafeMachine, Mode, SafeCommand, SafetyInputs
 from swarm_ctl.agent.setpoint_stream import SetpointStream
 from swarm_ctl.agent.stats import RECENT_WINDOW_S, AgentStats, LoopTiming
-from swarm_ctl.agent.status import agent_status, wire_summary
+from swarm_ctl.agent.status import agent_status
 from swarm_ctl.agent.steplog import StepLogger, paper_errors
 from swarm_ctl.agent.streams import LinkStreams
 from swarm_ctl.agent.vehicle_failsafe import check_vehicle_failsafe, restart_hint
@@ -192,9 +192,6 @@ class VehicleAgent:
     def status(self) -> dict[str, Any]:
         """A JSON-ready snapshot for ``mission status`` (:func:`swarm_ctl.agent.status.agent_status`)."""
         return agent_status(self)
-
-    def _wire_summary(self) -> dict[str, Any] | None:
-        return wire_summary(self.link, self.streams)
 
     def loop_summary(self, recent_s: float = RECENT_WINDOW_S) -> dict[str, Any]:
         """Control-loop timing (:meth:`LoopTiming.summary`)."""

@@ -48,7 +48,7 @@ def agent_status(agent) -> dict[str, Any]:
         "pos_ned_m": None if st.pos_ned_m is None else _r(st.pos_ned_m),
         "altitude_m": None if st.altitude_above_home_m is None else round(st.altitude_above_home_m, 2),
         "battery_pct": st.battery_remaining_pct, "e_a": agent.last_errors["e_a"],
-        "neighbours": list(agent.neighbour_ids), "target": est,
+        "neighbours": agent.neighbour_ids, "target": est,
         "failsafe_events": agent.failsafe.history[-5:], "error": agent.error, "end_result": agent.end_result,
         "setpoints": agent.stats.setpoints, "detections": agent.stats.detections,
         "loop": agent.loop_summary(), "wire": wire_summary(agent.link, agent.streams),

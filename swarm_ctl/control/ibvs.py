@@ -74,10 +74,9 @@ feed-forward (and, with ``control.acquire_approach``,
 
 Layout: this module states the whole law and holds :func:`compute_command`, whose steps run top to
 bottom through the small helpers below it; the IBVS maths it is stated in (features, ``L_s``, ``J``,
-actuator scale, acquisition pointing) is :mod:`swarm_ctl.control.ibvs_model` (its public names are
-importable from here too), the terms it composes under the limits are in
-:mod:`swarm_ctl.control.composition`, the weighted pseudo-inverse and task priority in
-:mod:`swarm_ctl.control.task_priority`, the gains in :mod:`swarm_ctl.control.gains`.
+actuator scale, acquisition pointing) is :mod:`swarm_ctl.control.ibvs_model`, the terms it
+composes under the limits are in :mod:`swarm_ctl.control.composition`, the weighted pseudo-inverse
+and task priority in :mod:`swarm_ctl.control.task_priority`, the gains in :mod:`swarm_ctl.control.gains`.
 """
 
 from __future__ import annotations

@@ -13,6 +13,7 @@ import pytest
 from swarm_ctl.agent.cli_mission import _fmt_wire
 from swarm_ctl.agent.lifecycle import Phase
 from swarm_ctl.agent.mission import Mission
+from swarm_ctl.agent.status import wire_summary
 from swarm_ctl.config import MissionConfig, load_yaml
 from tests.integration.test_agent_harness import emulator, mission_yaml, wait_until, write_scenario
 from tests.ports import free_udp_ports
@@ -38,7 +39,7 @@ def _fly(tmp_path, data_rate: int, budget: float | None):
         try:
             await wait_until(lambda: agent.phase is Phase.TRACKING, 40, "tracking")
             await asyncio.sleep(4.0)  # the health window (2 s) fills after the stream requests landed
-            out["wire"] = agent._wire_summary()
+            out["wire"] = wire_summary(agent.link, agent.streams)
             mission.request_stop("test")
             assert await asyncio.wait_for(task, 30) == 0
         finally:
