@@ -36,6 +36,7 @@ from bench_follow import apply_sets, course_path, detector_noise_set
 from sim_bridge.scenario import load_scenario
 from sim_bridge.world.dynamics import Fleet
 from sim_bridge.world.target import target_from_config
+from swarm_ctl.agent.mount import GIMBAL_YAW_FOLLOW_GAIN_1_S
 from swarm_ctl.config import CoreConfig
 from swarm_ctl.config.mission import MISSION_SECTION_DEFAULTS
 from swarm_ctl.report.judge import coverage_deg
@@ -47,15 +48,25 @@ LOOP_COURSES = tuple(c for c in COURSES if c != "occlusions")
 
 class FleetVehicles:
     """:class:`~swarm_ctl.sim.VehicleModelLike` of the emulator's :class:`Fleet`: airborne, velocity and
-    yaw-rate setpoints only (what OFFBOARD gets from the agent), physics at ``physics_hz``."""
+    yaw-rate setpoints only (what OFFBOARD gets from the agent), physics at ``physics_hz``.
 
-    def __init__(self, pos_ned_m, yaw_rad, physics_hz: float = 100.0) -> None:
+    ``gimbal_yaw_lock``: the camera's yaw is a gimbal's held in the earth frame, as the agent flies a
+    gimbal with ``camera.gimbal_yaw_lock`` (:class:`swarm_ctl.agent.mount.CameraMount`): each step the
+    gimbal is set to the camera's yaw advanced by the law's yaw rate, and the vehicle turns after it
+    (the rate plus ``GIMBAL_YAW_FOLLOW_GAIN_1_S`` × the gimbal's offset) through PX4's slow yaw loop.
+    Without it the camera looks along the heading (a fixed camera)."""
+
+    def __init__(self, pos_ned_m, yaw_rad, physics_hz: float = 100.0, gimbal_yaw_lock: bool = False) -> None:
         self.fleet = Fleet(np.asarray(pos_ned_m, float), np.asarray(yaw_rad, float))
         self.fleet.on_ground[:] = False
         self.fleet.motors_on[:] = True
         self.fleet.sp_pos_ned_m[:] = np.nan
         self.fleet.sp_yaw_rad[:] = np.nan
         self.fleet.sp_shaped_xy[:] = False  # OFFBOARD: the setpoints fly as they come
+        self.fleet.camera_fixed[:] = not gimbal_yaw_lock
+        self.fleet.gimbal_yaw_lock[:] = gimbal_yaw_lock
+        self.fleet.gimbal_sp_yaw_rad[:] = self.fleet.yaw_rad
+        self.gimbal_yaw_lock = gimbal_yaw_lock
         self.physics_hz = physics_hz
 
     def step(self, vel_cmd_ned_m_s, yaw_rate_rad_s, dt_s: float, acc_ne_m_s2=None):
@@ -64,11 +75,17 @@ class FleetVehicles:
         f.sp_acc_ned_m_s2[:] = np.nan
         if acc_ne_m_s2 is not None:
             f.sp_acc_ned_m_s2[:, :2] = acc_ne_m_s2
-        f.sp_yaw_rate_rad_s[:] = yaw_rate_rad_s
+        rate = np.asarray(yaw_rate_rad_s, float)
+        if self.gimbal_yaw_lock:
+            cam = f.gimbal_yaw_rad.copy()
+            f.gimbal_sp_yaw_rad[:] = cam + rate * dt_s
+            offset = np.remainder(cam - f.yaw_rad + np.pi, 2 * np.pi) - np.pi
+            rate = rate + GIMBAL_YAW_FOLLOW_GAIN_1_S * offset
+        f.sp_yaw_rate_rad_s[:] = rate
         n = max(1, round(dt_s * self.physics_hz))
         for _ in range(n):
             f.step(dt_s / n)
-        return f.pos_ned_m.copy(), f.vel_ned_m_s.copy(), f.yaw_rad.copy()
+        return f.pos_ned_m.copy(), f.vel_ned_m_s.copy(), f.gimbal_yaw_rad.copy()
 
 
 class CourseTarget:
@@ -126,7 +143,9 @@ def run_course(course: str, seed: int, overrides: list[str], duration_s: float =
                   steps=int(duration_s / cfg.control.dt_s), target_motion=motion)
     r = simulate(cfg, sc, estimator=estimator, pixel_noise_px=motion.camera.pixel_noise_px,
                  dropout_prob=motion.camera.miss_probability, share_detections=True,
-                 vehicle_model=FleetVehicles(pos, yaw), estimate_truth=truth,
+                 vehicle_model=FleetVehicles(pos, yaw, gimbal_yaw_lock=cfg.camera.mount != "fixed"
+                                             and cfg.camera.gimbal_yaw_lock),
+                 estimate_truth=truth,
                  rng=np.random.default_rng([seed, 7]))
     w = r.t_s >= skip_s
     rng_err = r.e_z[w] * cfg.control.desired_distance_m  # e_z = |range − d_q| / d_q

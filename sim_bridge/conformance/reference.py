@@ -55,3 +55,6 @@ RAMP_STEP_DATA_PATH = REFERENCE_PATH.parent / "px4_ramp_steps.json"
 CRUISE_FF_STEP_DATA_PATH = REFERENCE_PATH.parent / "px4_cruise_ff_steps.json"
 #: east 12 m/s held 15 s (:data:`sim_bridge.conformance.steps.TOP_SPEED_STEPS`): the level top speed
 TOP_SPEED_STEP_DATA_PATH = REFERENCE_PATH.parent / "px4_top_speed_steps.json"
+#: PX4's yaw response hovering in OFFBOARD (``tools/px4_yaw_response.py``: yaw-rate steps and sines, the yaw
+#: angle with and without the rate as feed-forward; ATTITUDE yaw and yawspeed)
+YAW_RESPONSE_DATA_PATH = REFERENCE_PATH.parent / "px4_yaw_response.json"

@@ -8,6 +8,10 @@ metrics apply. :func:`horizontal_rms_m_s` compares it with PX4's recording sampl
 RMS of the horizontal velocity error over every sample of every step, the number the model's two
 fitted constants (``latency_s``, ``rate_tau_s``) were chosen by (docs/SIM.md "Kinematic model").
 Vertical steps and yaw are replayed (their setpoints are sent) but not compared here.
+
+:func:`replay_yaw_response` does the same for PX4's recorded yaw response (``tools/px4_yaw_response.py``):
+its yaw-rate and yaw-angle setpoints through the model's yaw loop, compared by
+:func:`yaw_rate_rms_rad_s` — the number the yaw loop's constants were fitted by.
 """
 
 from __future__ import annotations
@@ -49,6 +53,45 @@ def replay_flight(flight: str, response: ResponseModel | None = None, physics_hz
         rec["steps"].append({"name": name, "duration_s": dur, "sp_vel_ned_m_s": list(v), "sp_dyaw_rad": dyaw,
                              "rows": rows})
     return rec
+
+
+#: type masks of the yaw-response flight that carry a yaw angle / a yaw rate (tools/px4_yaw_response.py)
+_YAW_ANGLE_MASKS = (0x01C7, 0x09C7)
+_YAW_RATE_MASKS = (0x05C7, 0x01C7)
+
+
+def replay_yaw_response(px4: dict, response: ResponseModel | None = None,
+                        physics_hz: float = 50.0) -> list[np.ndarray]:
+    """Per segment of PX4's yaw-response recording, the model's yaw rate (rad/s) at the recording's
+    samples, one hovering vehicle in OFFBOARD fed the segment's setpoints as they were at each sample."""
+    out = []
+    dt = 1.0 / physics_hz
+    for seg in px4["segments"]:
+        rows = seg["rows"]
+        t_s = (np.array([r[1] for r in rows], float) - rows[0][1]) / 1000.0
+        f = Fleet(np.array([[0.0, 0.0, -10.0]]), np.zeros(1), response=response)
+        f.on_ground[:] = False
+        f.motors_on[:] = True
+        f.sp_shaped_xy[:] = False
+        f.sp_pos_ned_m[:] = np.nan
+        angle, rate = seg["mask"] in _YAW_ANGLE_MASKS, seg["mask"] in _YAW_RATE_MASKS
+        n = int(t_s[-1] / dt) + 1
+        flown = np.empty(n)
+        for k in range(n):
+            j = min(int(np.searchsorted(t_s, k * dt)), len(rows) - 1)
+            f.sp_yaw_rad[0] = rows[j][4] if angle else math.nan
+            f.sp_yaw_rate_rad_s[0] = rows[j][5] if rate else 0.0
+            f.step(dt)
+            flown[k] = f.yaw_rate_rad_s[0]
+        out.append(np.interp(t_s, np.arange(n) * dt, flown))
+    return out
+
+
+def yaw_rate_rms_rad_s(px4: dict, model: list[np.ndarray]) -> float:
+    """RMS of ``ψ̇_PX4 − ψ̇_model`` over every sample of every segment."""
+    err = np.concatenate([m - np.array([r[3] for r in seg["rows"]], float)
+                          for seg, m in zip(px4["segments"], model, strict=True)])
+    return float(np.sqrt(np.mean(np.square(err))))
 
 
 def horizontal_rms_m_s(px4: dict, model: dict) -> float:

@@ -25,9 +25,19 @@ Per vehicle i (arrays over i; NED world frame, metres, seconds, radians):
   OFFBOARD passes it through. An acceleration feed-forward ``a_ff`` is PX4's: added to the PID's
   output (``sp_acc_ned_m_s2``, horizontal axes).
 * **Vertical**: one first-order lag ``v̇_z = (v_des,z − v_z)/τ_z`` (τ_z = 0.4 s), |a_z| ≤ 3 m/s².
-* **Yaw**: ``ψ̇ = clip(K_ψ wrap(ψ_sp − ψ) + ψ̇_sp, ±ψ̇_max)`` when a yaw setpoint is given (the
-  rate setpoint, 0 unless sent with it, is the feed-forward, as in PX4), else
-  ``ψ̇ = clip(ψ̇_sp, ±ψ̇_max)``.
+* **Yaw** (PX4's attitude loop on a slow yaw-rate loop, fitted to PX4 SITL's yaw response)::
+
+      r_cmd = clip(K_ψ (e_ψ − δ_rem) + ψ̇_sp, ±ψ̇_max),   ψ̇_r = r_cmd(t − τ_ψ,lat) lagged τ_ψ
+      ψ ← ψ + ψ̇_r dt + δ_tilt
+
+  ``e_ψ = wrap(ψ_sp − ψ)`` when a yaw angle is given (the rate setpoint, 0 unless sent with it, is
+  the feed-forward, as in PX4); with the rate alone PX4 sets its yaw setpoint to the heading it
+  last estimated, ``e_ψ = −τ_h ψ̇_r`` (why it flies ≈ 0.87 of a commanded rate). ``δ_tilt`` is the
+  heading change of the step's tilt change along the shortest arc, ``δ_rem`` that of the arc still
+  to go to the tilt setpoint (PX4's reduced attitude: its yaw error, corrected through the slow
+  yaw loop; :func:`~sim_bridge.world.multicopter.heading_change_of_tilt`). A rolled vehicle that
+  pitches turns its heading (``ψ̇ = q sin φ / cos θ``): the heading wobble of PX4 SITL at SIH's
+  20–40° drag tilt.
 * **Tilt**: ATTITUDE's roll/pitch are the model's tilt vector θ in the body axes,
   ``pitch = −θ_fwd``, ``roll = θ_right``.
 * **Ground contact** at ``down = 0`` (home ground): no penetration, no sliding; motors off in the
@@ -82,7 +92,13 @@ class ResponseModel:
     acc_z_max_m_s2: float = 3.0
     kp_xy_1_s: float = 0.95  # MPC_XY_P
     kp_z_1_s: float = 1.0  # MPC_Z_P
-    kp_yaw_1_s: float = 2.8  # MC_YAW_P (PX4: 2.4° short of a 90° offboard yaw step after 1 s, measured)
+    #: the yaw loop (fitted to PX4 SITL's yaw response, ``tools/px4_yaw_response.py``; MC_YAW_P is 2.8):
+    #: the angle gain, the yaw-rate loop's lag and latency, and the age of the heading PX4 holds as its
+    #: yaw setpoint when only a rate is sent
+    kp_yaw_1_s: float = 2.5
+    yaw_rate_tau_s: float = 0.26
+    yaw_latency_s: float = 0.15
+    yaw_heading_lag_s: float = 0.05
     max_fall_m_s: float = 20.0
     wind_coupling: float = 0.05
     gust_tau_s: float = 3.0
@@ -94,10 +110,48 @@ class ResponseModel:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"response.{name}", f"must be a positive finite number, got {v!r}")
-        for name in ("vel_i_1_s2", "vel_d", "latency_s", "drag_1_s"):
+        for name in ("vel_i_1_s2", "vel_d", "latency_s", "drag_1_s", "kp_yaw_1_s", "yaw_rate_tau_s",
+                     "yaw_latency_s", "yaw_heading_lag_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"response.{name}", f"must be a finite number >= 0, got {v!r}")
+
+
+class DelayLine:
+    """A transport delay of ``n_steps`` physics steps for an array of a fixed shape (a ring, zeros
+    before the first input; rebuilt, holding the newest input, when the step count changes, e.g. with
+    ``dt``)."""
+
+    __slots__ = ("_ring", "_i", "_newest")
+
+    def __init__(self, shape: tuple[int, ...]) -> None:
+        self._ring = np.zeros((0, *shape))
+        self._newest = np.zeros(shape)
+        self._i = 0
+
+    def __call__(self, x: np.ndarray, n_steps: int) -> np.ndarray:
+        """``x`` as it was ``n_steps`` calls ago (``x`` itself for 0)."""
+        if n_steps <= 0:
+            self._newest = np.array(x, float)
+            return x
+        if self._ring.shape[0] != n_steps:
+            self._ring = np.repeat(self._newest[None], n_steps, axis=0)
+            self._i = 0
+        self._newest = np.array(x, float)
+        out = self._ring[self._i].copy()
+        self._ring[self._i] = x
+        self._i = (self._i + 1) % n_steps
+        return out
+
+    def reset(self, mask: np.ndarray) -> None:
+        """Entries in ``mask`` (first axis) forget their history (zeros)."""
+        if self._ring.shape[0]:
+            self._ring[:, mask] = 0.0
+        self._newest[mask] = 0.0
+
+    def state_bytes(self) -> bytes:
+        """The history in order, oldest first (what the next calls return, whatever the ring's phase)."""
+        return np.roll(self._ring, -self._i, axis=0).tobytes() + self._newest.tobytes()
 
 
 class Fleet:
@@ -150,10 +204,13 @@ class Fleet:
         # integrator, the setpoint delay line, tilt and its rate (its D term reads acc_ned_m_s2)
         self._vel_sp_xy = np.zeros((n, 2))
         self._vel_int_xy = np.zeros((n, 2))
-        self._acc_delay = np.zeros((0, n, 2))
-        self._acc_delay_i = 0
+        self._acc_delay = DelayLine((n, 2))
         self._tilt_xy_rad = np.zeros((n, 2))
         self._tilt_rate_xy_rad_s = np.zeros((n, 2))
+        self._tilt_sp_xy_rad = np.zeros((n, 2))
+        # yaw: the rate loop's command delay line and its output (the body yaw rate it flies)
+        self._yaw_cmd_delay = DelayLine((n,))
+        self._yaw_rate_loop_rad_s = np.zeros(n)
         self.acc_ned_m_s2 = np.zeros((n, 3))
         self.yaw_rad = np.broadcast_to(np.asarray(yaw_rad, float), (n,)).copy()
         self.yaw_rate_rad_s = np.zeros(n)
@@ -229,22 +286,9 @@ class Fleet:
 
     def _fingerprint(self, dt_s: float) -> tuple:
         """Everything :meth:`_step` reads or writes: ``dt``, the model, and every array's bytes."""
-        arrays = b"".join(a.tobytes() for a in vars(self).values() if isinstance(a, np.ndarray))
+        arrays = b"".join(a.tobytes() if isinstance(a, np.ndarray) else a.state_bytes()
+                          for a in vars(self).values() if isinstance(a, np.ndarray | DelayLine))
         return (dt_s, self.response, self.ground_down_m, arrays)
-
-    def _delayed(self, acc_xy: np.ndarray, dt: float) -> np.ndarray:
-        """``acc_xy`` as it was ``latency_s`` ago (a ring of round(latency/dt) steps; rebuilt, holding the
-        current value, when ``dt`` changes)."""
-        n_steps = int(round(self.response.latency_s / dt))
-        if n_steps == 0:
-            return acc_xy
-        if self._acc_delay.shape[0] != n_steps:
-            self._acc_delay = np.repeat(acc_xy[None], n_steps, axis=0)
-            self._acc_delay_i = 0
-        out = self._acc_delay[self._acc_delay_i].copy()
-        self._acc_delay[self._acc_delay_i] = acc_xy
-        self._acc_delay_i = (self._acc_delay_i + 1) % n_steps
-        return out
 
     def _step_horizontal(self, v_des_xy: np.ndarray, v_xy: np.ndarray, dt: float) -> np.ndarray:
         """One step of :mod:`~sim_bridge.world.multicopter` (module doc); returns the new velocity."""
@@ -256,8 +300,9 @@ class Fleet:
         acc_sp, self._vel_int_xy = mc.velocity_control(
             vel_sp, v_xy, self._vel_int_xy, self.acc_ned_m_s2[:, :2], a_ff, p_1_s=r.vel_p_1_s,
             i_1_s2=r.vel_i_1_s2, d=r.vel_d, acc_max_m_s2=G_M_S2 * np.tan(self.max_tilt_rad), dt_s=dt)
+        self._tilt_sp_xy_rad = mc.tilt_of_acc(self._acc_delay(acc_sp, int(round(r.latency_s / dt))))
         self._tilt_xy_rad, self._tilt_rate_xy_rad_s = mc.attitude_step(
-            self._tilt_xy_rad, self._tilt_rate_xy_rad_s, mc.tilt_of_acc(self._delayed(acc_sp, dt)),
+            self._tilt_xy_rad, self._tilt_rate_xy_rad_s, self._tilt_sp_xy_rad,
             att_p_1_s=r.att_p_1_s, rate_max_rad_s=math.radians(r.att_rate_max_deg_s), rate_tau_s=r.rate_tau_s,
             dt_s=dt)
         return mc.airframe_step(v_xy, mc.acc_of_tilt(self._tilt_xy_rad), drag_1_s=r.drag_1_s, dt_s=dt)
@@ -265,10 +310,11 @@ class Fleet:
     def _reset_horizontal(self, mask: np.ndarray, v_xy: np.ndarray) -> None:
         """Vehicles in ``mask`` (motors off, or resting on the ground) keep no controller state."""
         self._vel_sp_xy[mask] = v_xy[mask]
-        for a in (self._vel_int_xy, self._tilt_xy_rad, self._tilt_rate_xy_rad_s):
+        for a in (self._vel_int_xy, self._tilt_xy_rad, self._tilt_rate_xy_rad_s, self._tilt_sp_xy_rad,
+                  self._yaw_rate_loop_rad_s):
             a[mask] = 0.0
-        if self._acc_delay.shape[0]:
-            self._acc_delay[:, mask] = 0.0
+        self._acc_delay.reset(mask)
+        self._yaw_cmd_delay.reset(mask)
 
     def _step(self, dt: float) -> None:
         r = self.response
@@ -287,6 +333,7 @@ class Fleet:
         v_des[:, 2] = np.clip(v_des[:, 2], -lim_up, self.max_speed_down_m_s)
 
         # horizontal: PX4's velocity controller on the airframe (sim_bridge.world.multicopter)
+        tilt_before = self._tilt_xy_rad.copy()
         v_xy = self._step_horizontal(v_des[:, :2], v[:, :2], dt)
 
         # vertical: v̇_z = (v_des,z − v_z)/τ_z, |a_z| ≤ a_z,max
@@ -329,18 +376,7 @@ class Fleet:
         self.acc_ned_m_s2 = (v_new - v_old) / dt
         self.vel_ned_m_s = v_new
 
-        # yaw: ψ̇ = clip(K wrap(ψ_sp − ψ) + ψ̇_sp, ±max) (PX4: the rate is the angle's feed-forward)
-        # or clip(ψ̇_sp, ±max)
-        yaw_err = (self.sp_yaw_rad - self.yaw_rad + np.pi) % (2 * np.pi) - np.pi
-        rate = np.where(
-            np.isfinite(self.sp_yaw_rad),
-            r.kp_yaw_1_s * _nan_to_zero(yaw_err),
-            0.0,
-        ) + _nan_to_zero(self.sp_yaw_rate_rad_s)
-        rate = np.clip(rate, -self.max_yaw_rate_rad_s, self.max_yaw_rate_rad_s)
-        rate[off | resting] = 0.0
-        self.yaw_rate_rad_s = rate
-        self.yaw_rad = (self.yaw_rad + rate * dt + np.pi) % (2 * np.pi) - np.pi
+        self._step_yaw(tilt_before, off | resting, dt)
 
         # tilt: the model's tilt vector in the body axes, pitch = −θ_fwd, roll = θ_right
         c, s = np.cos(self.yaw_rad), np.sin(self.yaw_rad)
@@ -354,6 +390,26 @@ class Fleet:
             self.gps_err_ned_m += -self.gps_err_ned_m * dt / r.gps_tau_s + self.gps_noise_m * math.sqrt(
                 2 * dt / r.gps_tau_s
             ) * self.rng.standard_normal((self.n, 3))
+
+    def _step_yaw(self, tilt_before: np.ndarray, idle: np.ndarray, dt: float) -> None:
+        """The yaw loop of the module doc: ``ψ̇_r`` from the lagged command, plus the tilt's heading change."""
+        r = self.response
+        psi = self.yaw_rad
+        angle = np.isfinite(self.sp_yaw_rad)
+        e_psi = np.where(angle, (_nan_to_zero(self.sp_yaw_rad) - psi + np.pi) % (2 * np.pi) - np.pi,
+                         -r.yaw_heading_lag_s * self._yaw_rate_loop_rad_s)
+        d_tilt = mc.heading_change_of_tilt(psi, tilt_before, self._tilt_xy_rad)
+        d_rem = mc.heading_change_of_tilt(psi, self._tilt_xy_rad, self._tilt_sp_xy_rad)
+        cmd = np.clip(r.kp_yaw_1_s * (e_psi - d_rem) + _nan_to_zero(self.sp_yaw_rate_rad_s),
+                      -self.max_yaw_rate_rad_s, self.max_yaw_rate_rad_s)
+        cmd = self._yaw_cmd_delay(cmd, int(round(r.yaw_latency_s / dt)))
+        w = self._yaw_rate_loop_rad_s
+        w = w + (cmd - w) * (1.0 - math.exp(-dt / r.yaw_rate_tau_s))
+        w[idle] = 0.0
+        d_tilt[idle] = 0.0
+        self._yaw_rate_loop_rad_s = w
+        self.yaw_rate_rad_s = w + d_tilt / dt
+        self.yaw_rad = (psi + w * dt + d_tilt + np.pi) % (2 * np.pi) - np.pi
 
     def _step_gimbal(self, dt: float) -> None:
         lim = self.gimbal_rate_rad_s * dt

@@ -10,7 +10,10 @@ order each physics step:
 3. :func:`attitude_step` — the tilt follows the setpoint's tilt through PX4's attitude P loop
    (MC_ROLL_P) with its rate limit (MC_ROLLRATE_MAX) and a first-order rate loop / motor lag;
 4. :func:`airframe_step` — the airframe: thrust along the tilt against linear drag (SIH:
-   SIH_KDV / SIH_MASS = 1.0 /s), so the level top speed is ``g·tan(tilt_max)/d`` (≈ 10 m/s).
+   SIH_KDV / SIH_MASS = 1.0 /s), so the level top speed is ``g·tan(tilt_max)/d`` (≈ 10 m/s);
+5. :func:`heading_change_of_tilt` — what a tilt change does to the heading: PX4's attitude loop
+   tilts along the shortest arc (roll and pitch first), which at 20–40° of tilt turns the heading;
+   the yaw loop (``sim_bridge.world.dynamics``) corrects it only slowly.
 
 Calibrated on PX4 SITL (SIH quadx, PX4 defaults) by replaying the recorded calibration flights
 (``sim_bridge/conformance/data/``): only the latency and the rate-loop lag are fitted, every other
@@ -107,6 +110,39 @@ def airframe_step(vel_m_s: np.ndarray, acc_thrust_m_s2: np.ndarray, *, drag_1_s:
         return vel_m_s + acc_thrust_m_s2 * dt_s
     e = math.exp(-drag_1_s * dt_s)
     return vel_m_s * e + acc_thrust_m_s2 * ((1.0 - e) / drag_1_s)
+
+
+def thrust_axis_ned(tilt_rad: np.ndarray) -> np.ndarray:
+    """The unit thrust axis (N, 3, NED; pointing up and along the tilt) of a tilt vector (N, 2):
+    ``u = (sin‖θ‖ · θ/‖θ‖, −cos‖θ‖)``."""
+    n = _norm(tilt_rad)
+    k = np.where(n > 1e-12, np.sin(n) / np.maximum(n, 1e-12), 1.0)
+    return np.column_stack([tilt_rad * k[:, None], -np.cos(n)])
+
+
+def heading_change_of_tilt(yaw_rad: np.ndarray, tilt_from_rad: np.ndarray,
+                           tilt_to_rad: np.ndarray) -> np.ndarray:
+    """The heading change (rad, (N,)) when the attitude of heading ψ and thrust axis ``u₁ = u(θ_from)``
+    rotates along the shortest arc to ``u₂ = u(θ_to)`` (roll and pitch rates only, no body yaw rate).
+
+    The attitude is PX4's body-z-to-attitude construction: body z = −u, body x = y_C × z_b / ‖·‖ with
+    ``y_C = (−sin ψ, cos ψ, 0)`` (its horizontal projection points along ψ). The arc is the rotation
+    about ``k = u₁ × u₂`` by the angle between them (Rodrigues, unnormalised:
+    ``x' = x c + k × x + k (k·x)/(1 + c)``, ``c = u₁·u₂``); the result is
+    ``wrap(atan2(x'_E, x'_N) − ψ)``. To first order it is the Euler kinematics with no body yaw rate,
+    ``ψ̇ = q sin φ / cos θ``: zero in a pure pitch or a pure roll, first order when a rolled vehicle
+    pitches (rolled 30°, 0.01 rad of pitch turns the heading by 0.005 rad).
+    """
+    u1, u2 = thrust_axis_ned(tilt_from_rad), thrust_axis_ned(tilt_to_rad)
+    c_yaw, s_yaw = np.cos(yaw_rad), np.sin(yaw_rad)
+    y_c = np.column_stack([-s_yaw, c_yaw, np.zeros_like(c_yaw)])
+    x = np.cross(y_c, -u1)
+    x /= np.maximum(np.linalg.norm(x, axis=1), 1e-12)[:, None]
+    k = np.cross(u1, u2)
+    c = np.sum(u1 * u2, axis=1)
+    x2 = x * c[:, None] + np.cross(k, x) + k * (np.sum(k * x, axis=1) / np.maximum(1.0 + c, 1e-12))[:, None]
+    d = np.arctan2(x2[:, 1], x2[:, 0]) - yaw_rad
+    return (d + np.pi) % (2 * np.pi) - np.pi
 
 
 def slew(prev: np.ndarray, target: np.ndarray, max_step: np.ndarray) -> np.ndarray:

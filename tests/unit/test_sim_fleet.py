@@ -1,11 +1,14 @@
-"""sim_bridge.world.dynamics.Fleet: skipping the step of a fleet at rest changes nothing (bit for bit)."""
+"""sim_bridge.world.dynamics.Fleet: the step of a fleet at rest skipped bit for bit; PX4's yaw loop
+and the tilt's heading change."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
 
-from sim_bridge.world.dynamics import Fleet
+from sim_bridge.world.dynamics import Fleet, ResponseModel
 
 
 def _fleet() -> Fleet:
@@ -50,20 +53,55 @@ def test_resting_fleet_skips_steps_with_identical_results():
     assert skipping.pos_ned_m[1, 2] < -0.1  # and it climbs
 
 
-def test_yaw_angle_setpoint_takes_the_rate_as_feed_forward():
-    """PX4 semantics (mc_att_control): ψ̇ = K wrap(ψ_sp − ψ) + ψ̇_sp; with the angle on target the
-    vehicle turns at the feed-forward rate; a rate alone is flown as it is."""
+def test_yaw_flies_px4s_slow_yaw_rate_loop():
+    """PX4 semantics (mc_att_control) on SIH's slow yaw-rate loop (fitted to PX4 SITL, docs/SIM.md): a
+    commanded rate arrives after the loop's latency and lagged; with the angle given, the rate is its
+    feed-forward and the vehicle turns at it on the angle; a rate alone is flown short (PX4 holds the
+    heading it last estimated as its yaw setpoint), and the angle lost is not recovered."""
+    r = ResponseModel()
     f = Fleet(np.array([[0.0, 0.0, -10.0], [0.0, 10.0, -10.0]]), np.zeros(2))
     f.motors_on[:] = True
     f.sp_pos_ned_m[:] = np.nan
     f.sp_vel_ned_m_s[:] = 0.0
-    f.sp_yaw_rad[:] = [0.0, np.nan]
     f.sp_yaw_rate_rad_s[:] = 0.2
-    f.step(0.01)
-    assert f.yaw_rate_rad_s == pytest.approx([0.2, 0.2])
-    f.sp_yaw_rad[0] = f.yaw_rad[0] + 0.1
-    f.step(0.01)
-    assert f.yaw_rate_rad_s[0] == pytest.approx(0.2 + f.response.kp_yaw_1_s * 0.1, rel=0.05)
+    t = 0.0
+    for _ in range(400):
+        f.sp_yaw_rad[:] = [0.2 * t, np.nan]
+        f.step(0.01)
+        t += 0.01
+        if abs(t - 0.1) < 1e-9:
+            assert np.all(np.abs(f.yaw_rate_rad_s) < 1e-9)  # nothing yet: the latency
+    assert f.yaw_rate_rad_s[0] == pytest.approx(0.2, rel=0.02)
+    assert abs(f.yaw_rad[0] - 0.2 * t) < 0.02                         # on the angle
+    short = 0.2 / (1.0 + r.kp_yaw_1_s * r.yaw_heading_lag_s)
+    assert f.yaw_rate_rad_s[1] == pytest.approx(short, rel=0.02)
+    assert 0.2 * t - f.yaw_rad[1] > 0.1                             # behind, for good
+
+
+def test_a_rolled_vehicle_that_pitches_turns_its_heading():
+    """PX4 tilts along the shortest arc (roll and pitch first): flying sideways at SIH's drag tilt, a
+    change of the forward speed turns the heading (ψ̇ = q sin φ / cos θ), and the rate loop takes it
+    back only slowly; a vehicle flying along its heading keeps it."""
+    def heading_swing(yaw_rad: float) -> float:
+        f = Fleet(np.array([[0.0, 0.0, -50.0]]), np.full(1, yaw_rad))
+        f.motors_on[:] = True
+        f.on_ground[:] = False
+        f.sp_shaped_xy[:] = False
+        f.sp_pos_ned_m[:] = np.nan
+        f.sp_yaw_rad[:] = np.nan
+        f.sp_yaw_rate_rad_s[:] = 0.0
+        f.sp_vel_ned_m_s[0] = (6.0, 0.0, 0.0)  # north at 6 m/s: ≈ 30° of tilt
+        for _ in range(800):
+            f.step(0.01)
+        psi0, swing = float(f.yaw_rad[0]), 0.0
+        f.sp_vel_ned_m_s[0] = (6.0, 3.0, 0.0)  # and sideways
+        for _ in range(200):
+            f.step(0.01)
+            swing = max(swing, abs(math.remainder(float(f.yaw_rad[0]) - psi0, 2 * math.pi)))
+        return swing
+
+    assert heading_swing(math.pi / 2) > 0.03   # facing east, rolled by the northward drag tilt
+    assert heading_swing(0.0) < 0.2 * heading_swing(math.pi / 2)
 
 
 def test_a_setpoint_slewed_at_5_m_s2_arrives_late_twice():
