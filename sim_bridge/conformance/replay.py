@@ -25,6 +25,8 @@ from sim_bridge.conformance.steps import FLIGHTS
 from sim_bridge.world.dynamics import Fleet, ResponseModel
 
 SAMPLE_S = 0.1
+#: OFFBOARD's yaw-rate limit: MC_YAWRATE_MAX (PX4's default 200 °/s; the commander sets it in OFFBOARD)
+OFFBOARD_YAW_RATE_MAX_RAD_S = math.radians(200.0)
 
 
 def replay_flight(flight: str, response: ResponseModel | None = None, physics_hz: float = 50.0) -> dict:
@@ -34,6 +36,7 @@ def replay_flight(flight: str, response: ResponseModel | None = None, physics_hz
     f.on_ground[:] = False
     f.motors_on[:] = True
     f.sp_shaped_xy[:] = False  # OFFBOARD
+    f.max_yaw_rate_rad_s[:] = OFFBOARD_YAW_RATE_MAX_RAD_S
     f.sp_pos_ned_m[:] = np.nan
     dt = 1.0 / physics_hz
     per_sample = max(1, round(SAMPLE_S / dt))
@@ -73,6 +76,7 @@ def replay_yaw_response(px4: dict, response: ResponseModel | None = None,
         f.on_ground[:] = False
         f.motors_on[:] = True
         f.sp_shaped_xy[:] = False
+        f.max_yaw_rate_rad_s[:] = OFFBOARD_YAW_RATE_MAX_RAD_S
         f.sp_pos_ned_m[:] = np.nan
         angle, rate = seg["mask"] in _YAW_ANGLE_MASKS, seg["mask"] in _YAW_RATE_MASKS
         n = int(t_s[-1] / dt) + 1

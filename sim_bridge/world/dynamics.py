@@ -27,7 +27,7 @@ Per vehicle i (arrays over i; NED world frame, metres, seconds, radians):
 * **Vertical**: one first-order lag ``v̇_z = (v_des,z − v_z)/τ_z`` (τ_z = 0.4 s), |a_z| ≤ 3 m/s².
 * **Yaw** (PX4's attitude loop on a slow yaw-rate loop, fitted to PX4 SITL's yaw response)::
 
-      r_cmd = clip(K_ψ (e_ψ − δ_rem) + ψ̇_sp, ±ψ̇_max),   ψ̇_r = r_cmd(t − τ_ψ,lat) lagged τ_ψ
+      r_cmd = clip(K_ψ (e_ψ − δ_rem) + ψ̇_sp, ±ψ̇_max),   ψ̇_r = r_cmd(t − τ_ψ,lat) lagged τ_ψ, |ψ̈_r| ≤ a_ψ
       ψ ← ψ + ψ̇_r dt + δ_tilt
 
   ``e_ψ = wrap(ψ_sp − ψ)`` when a yaw angle is given (the rate setpoint, 0 unless sent with it, is
@@ -93,12 +93,13 @@ class ResponseModel:
     kp_xy_1_s: float = 0.95  # MPC_XY_P
     kp_z_1_s: float = 1.0  # MPC_Z_P
     #: the yaw loop (fitted to PX4 SITL's yaw response, ``tools/px4_yaw_response.py``; MC_YAW_P is 2.8):
-    #: the angle gain, the yaw-rate loop's lag and latency, and the age of the heading PX4 holds as its
-    #: yaw setpoint when only a rate is sent
+    #: the angle gain, the yaw-rate loop's lag and latency, the age of the heading PX4 holds as its
+    #: yaw setpoint when only a rate is sent, and the airframe's yaw acceleration (its 90° step: ≈ 4 rad/s²)
     kp_yaw_1_s: float = 2.5
     yaw_rate_tau_s: float = 0.26
     yaw_latency_s: float = 0.15
     yaw_heading_lag_s: float = 0.05
+    yaw_accel_max_rad_s2: float = 5.0
     max_fall_m_s: float = 20.0
     wind_coupling: float = 0.05
     gust_tau_s: float = 3.0
@@ -106,11 +107,11 @@ class ResponseModel:
 
     def __post_init__(self) -> None:
         for name in ("vel_p_1_s", "att_p_1_s", "att_rate_max_deg_s", "rate_tau_s", "tau_z_s",
-                     "acc_z_max_m_s2", "gust_tau_s", "gps_tau_s"):
+                     "yaw_rate_tau_s", "yaw_accel_max_rad_s2", "acc_z_max_m_s2", "gust_tau_s", "gps_tau_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"response.{name}", f"must be a positive finite number, got {v!r}")
-        for name in ("vel_i_1_s2", "vel_d", "latency_s", "drag_1_s", "kp_yaw_1_s", "yaw_rate_tau_s",
+        for name in ("vel_i_1_s2", "vel_d", "latency_s", "drag_1_s", "kp_yaw_1_s",
                      "yaw_latency_s", "yaw_heading_lag_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -398,13 +399,13 @@ class Fleet:
         angle = np.isfinite(self.sp_yaw_rad)
         e_psi = np.where(angle, (_nan_to_zero(self.sp_yaw_rad) - psi + np.pi) % (2 * np.pi) - np.pi,
                          -r.yaw_heading_lag_s * self._yaw_rate_loop_rad_s)
-        d_tilt = mc.heading_change_of_tilt(psi, tilt_before, self._tilt_xy_rad)
-        d_rem = mc.heading_change_of_tilt(psi, self._tilt_xy_rad, self._tilt_sp_xy_rad)
+        d_tilt, d_rem = mc.heading_changes_along(psi, tilt_before, self._tilt_xy_rad, self._tilt_sp_xy_rad)
         cmd = np.clip(r.kp_yaw_1_s * (e_psi - d_rem) + _nan_to_zero(self.sp_yaw_rate_rad_s),
                       -self.max_yaw_rate_rad_s, self.max_yaw_rate_rad_s)
         cmd = self._yaw_cmd_delay(cmd, int(round(r.yaw_latency_s / dt)))
         w = self._yaw_rate_loop_rad_s
-        w = w + (cmd - w) * (1.0 - math.exp(-dt / r.yaw_rate_tau_s))
+        w = w + np.clip((cmd - w) * (1.0 - math.exp(-dt / r.yaw_rate_tau_s)),
+                        -r.yaw_accel_max_rad_s2 * dt, r.yaw_accel_max_rad_s2 * dt)
         w[idle] = 0.0
         d_tilt[idle] = 0.0
         self._yaw_rate_loop_rad_s = w

@@ -115,9 +115,32 @@ def airframe_step(vel_m_s: np.ndarray, acc_thrust_m_s2: np.ndarray, *, drag_1_s:
 def thrust_axis_ned(tilt_rad: np.ndarray) -> np.ndarray:
     """The unit thrust axis (N, 3, NED; pointing up and along the tilt) of a tilt vector (N, 2):
     ``u = (sin‖θ‖ · θ/‖θ‖, −cos‖θ‖)``."""
+    return np.column_stack(_axis(tilt_rad))
+
+
+def _axis(tilt_rad: np.ndarray) -> tuple:
+    """:func:`thrust_axis_ned` as a component triple of (N,) arrays."""
     n = _norm(tilt_rad)
     k = np.where(n > 1e-12, np.sin(n) / np.maximum(n, 1e-12), 1.0)
-    return np.column_stack([tilt_rad * k[:, None], -np.cos(n)])
+    return tilt_rad[:, 0] * k, tilt_rad[:, 1] * k, -np.cos(n)
+
+
+def _cross(a: tuple, b: tuple) -> tuple:
+    """Row-wise ``a × b`` of vectors given as component triples of (N,) arrays (cheaper than np.cross)."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _heading_change(c_yaw: np.ndarray, s_yaw: np.ndarray, u1: tuple, u2: tuple) -> np.ndarray:
+    """:func:`heading_change_of_tilt` from the heading's cos/sin and the two thrust axes (triples)."""
+    x = _cross((-s_yaw, c_yaw, 0.0), (-u1[0], -u1[1], -u1[2]))  # y_C × z_b, not normalised
+    k = _cross(u1, u2)
+    c = u1[0] * u2[0] + u1[1] * u2[1] + u1[2] * u2[2]
+    kx = _cross(k, x)
+    f = (k[0] * x[0] + k[1] * x[1] + k[2] * x[2]) / np.maximum(1.0 + c, 1e-12)
+    x2_n = x[0] * c + kx[0] + k[0] * f
+    x2_e = x[1] * c + kx[1] + k[1] * f
+    # the rotated x's heading relative to ψ: atan2(x' · (−sin ψ, cos ψ), x' · (cos ψ, sin ψ))
+    return np.arctan2(x2_e * c_yaw - x2_n * s_yaw, x2_n * c_yaw + x2_e * s_yaw)
 
 
 def heading_change_of_tilt(yaw_rad: np.ndarray, tilt_from_rad: np.ndarray,
@@ -133,16 +156,17 @@ def heading_change_of_tilt(yaw_rad: np.ndarray, tilt_from_rad: np.ndarray,
     ``ψ̇ = q sin φ / cos θ``: zero in a pure pitch or a pure roll, first order when a rolled vehicle
     pitches (rolled 30°, 0.01 rad of pitch turns the heading by 0.005 rad).
     """
-    u1, u2 = thrust_axis_ned(tilt_from_rad), thrust_axis_ned(tilt_to_rad)
+    return _heading_change(np.cos(yaw_rad), np.sin(yaw_rad), _axis(tilt_from_rad), _axis(tilt_to_rad))
+
+
+def heading_changes_along(yaw_rad: np.ndarray, tilt_a_rad: np.ndarray, tilt_b_rad: np.ndarray,
+                          tilt_c_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`heading_change_of_tilt` of a → b and of b → c, each axis computed once (the fleet's
+    step: the tilt's change over the step, and the arc still to go to the setpoint)."""
     c_yaw, s_yaw = np.cos(yaw_rad), np.sin(yaw_rad)
-    y_c = np.column_stack([-s_yaw, c_yaw, np.zeros_like(c_yaw)])
-    x = np.cross(y_c, -u1)
-    x /= np.maximum(np.linalg.norm(x, axis=1), 1e-12)[:, None]
-    k = np.cross(u1, u2)
-    c = np.sum(u1 * u2, axis=1)
-    x2 = x * c[:, None] + np.cross(k, x) + k * (np.sum(k * x, axis=1) / np.maximum(1.0 + c, 1e-12))[:, None]
-    d = np.arctan2(x2[:, 1], x2[:, 0]) - yaw_rad
-    return (d + np.pi) % (2 * np.pi) - np.pi
+    ub = _axis(tilt_b_rad)
+    return (_heading_change(c_yaw, s_yaw, _axis(tilt_a_rad), ub),
+            _heading_change(c_yaw, s_yaw, ub, _axis(tilt_c_rad)))
 
 
 def slew(prev: np.ndarray, target: np.ndarray, max_step: np.ndarray) -> np.ndarray:
