@@ -18,7 +18,8 @@ east 12 m/s (MPC_XY_VEL_MAX) held 15 s, then a stop — SIH's airframe tops out 
 
 ``--replay`` flies every recorded flight's setpoints through the emulator's vehicle model alone (no
 MAVLink, no real time; :mod:`sim_bridge.conformance.replay`) and prints the RMS of the horizontal
-velocity error against PX4's recording — the number the model's two fitted constants were chosen by.
+velocity error against PX4's recording — the number the model's two fitted constants were chosen by —
+and the yaw rate's against PX4's recorded yaw response (``tools/px4_yaw_response.py``), the yaw loop's.
 
 ``tests/integration/test_sim_calibration.py`` flies the same steps on the emulator (4× real time)
 and asserts the metrics against the recorded PX4 values (:func:`sim_bridge.conformance.steps.step_metrics`).
@@ -71,10 +72,15 @@ def main(argv: list[str] | None = None) -> int:
                     help="every recorded flight through the vehicle model alone: velocity RMS error")
     args = ap.parse_args(argv)
     if args.replay:
-        from sim_bridge.conformance.replay import replay_all
+        import json
+
+        from sim_bridge.conformance.reference import YAW_RESPONSE_DATA_PATH
+        from sim_bridge.conformance.replay import replay_all, replay_yaw_response, yaw_rate_rms_rad_s
 
         for name, rms in replay_all().items():
             print(f"{name:12s} horizontal velocity RMS error {rms:.3f} m/s")
+        yaw = json.loads(YAW_RESPONSE_DATA_PATH.read_text())
+        print(f"{'yaw':12s} yaw rate RMS error {yaw_rate_rms_rad_s(yaw, replay_yaw_response(yaw)):.3f} rad/s")
         return 0
     with tool_run(bench=True) as procs:
         return _run(args, procs)

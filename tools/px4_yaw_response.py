@@ -13,6 +13,10 @@ least squares over 0–0.5 s delays) and the RMS yaw error against the integrate
 
     SWARM_CTL_BENCH_LOCK=/path/to/lock .venv/bin/python tools/px4_yaw_response.py [--emulator] [--out FILE]
 
+The emulator's yaw loop is fitted to PX4's recording of this flight
+(``--out sim_bridge/conformance/data/px4_yaw_response.json``, thinned to every other sample;
+``tools/px4_calibrate.py --replay`` and ``tests/unit/test_replay.py`` replay it through the model).
+
 Real time: with ``SWARM_CTL_BENCH_LOCK`` set it holds that benchmark lock for the flight; interrupted,
 it stops PX4 (``tools/_procs.py``).
 """
