@@ -149,6 +149,10 @@ def core_sections(opts: DemoOptions, scenario) -> dict[str, Any]:
         # (docs/EST.md), so the reproduction keeps the paper case's CV model (other estimator
         # fields keep the mission defaults)
         sections["estimator"] = {"motion_model": paper.estimator.motion_model}
+        # the law's yaw rate goes to the gimbal's earth-frame yaw, as in missions: the emulated vehicle's
+        # own yaw is PX4's (0.4 s behind the command, and at the paper's 70° of tilt its heading wobbles
+        # by tenths of a radian), which does not converge on the paper's target (docs/DEMO.md)
+        sections["camera"]["gimbal_yaw_lock"] = True
     return sections
 
 
