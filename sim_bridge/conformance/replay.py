@@ -29,15 +29,21 @@ SAMPLE_S = 0.1
 OFFBOARD_YAW_RATE_MAX_RAD_S = math.radians(200.0)
 
 
-def replay_flight(flight: str, response: ResponseModel | None = None, physics_hz: float = 50.0) -> dict:
-    """The calibration flight ``flight`` (a key of :data:`FLIGHTS`) flown by the model (module doc)."""
-    steps, _, _, drag_ff = FLIGHTS[flight]
+def _offboard_vehicle(response: ResponseModel | None) -> Fleet:
+    """One airborne vehicle in OFFBOARD (setpoints flown as they come, MC_YAWRATE_MAX), no position term."""
     f = Fleet(np.array([[0.0, 0.0, -10.0]]), np.zeros(1), response=response)
     f.on_ground[:] = False
     f.motors_on[:] = True
-    f.sp_shaped_xy[:] = False  # OFFBOARD
+    f.sp_shaped_xy[:] = False
     f.max_yaw_rate_rad_s[:] = OFFBOARD_YAW_RATE_MAX_RAD_S
     f.sp_pos_ned_m[:] = np.nan
+    return f
+
+
+def replay_flight(flight: str, response: ResponseModel | None = None, physics_hz: float = 50.0) -> dict:
+    """The calibration flight ``flight`` (a key of :data:`FLIGHTS`) flown by the model (module doc)."""
+    steps, _, _, drag_ff = FLIGHTS[flight]
+    f = _offboard_vehicle(response)
     dt = 1.0 / physics_hz
     per_sample = max(1, round(SAMPLE_S / dt))
     rec: dict = {"steps": [], "physics_hz": physics_hz}
@@ -72,12 +78,7 @@ def replay_yaw_response(px4: dict, response: ResponseModel | None = None,
     for seg in px4["segments"]:
         rows = seg["rows"]
         t_s = (np.array([r[1] for r in rows], float) - rows[0][1]) / 1000.0
-        f = Fleet(np.array([[0.0, 0.0, -10.0]]), np.zeros(1), response=response)
-        f.on_ground[:] = False
-        f.motors_on[:] = True
-        f.sp_shaped_xy[:] = False
-        f.max_yaw_rate_rad_s[:] = OFFBOARD_YAW_RATE_MAX_RAD_S
-        f.sp_pos_ned_m[:] = np.nan
+        f = _offboard_vehicle(response)
         angle, rate = seg["mask"] in _YAW_ANGLE_MASKS, seg["mask"] in _YAW_RATE_MASKS
         n = int(t_s[-1] / dt) + 1
         flown = np.empty(n)

@@ -61,6 +61,7 @@ import numpy as np
 
 from sim_bridge.world import multicopter as mc
 from swarm_ctl.errors import ConfigError
+from swarm_ctl.geometry.frames import wrap_pi
 
 G_M_S2 = mc.G_M_S2
 
@@ -397,7 +398,7 @@ class Fleet:
         r = self.response
         psi = self.yaw_rad
         angle = np.isfinite(self.sp_yaw_rad)
-        e_psi = np.where(angle, (_nan_to_zero(self.sp_yaw_rad) - psi + np.pi) % (2 * np.pi) - np.pi,
+        e_psi = np.where(angle, wrap_pi(_nan_to_zero(self.sp_yaw_rad) - psi),
                          -r.yaw_heading_lag_s * self._yaw_rate_loop_rad_s)
         d_tilt, d_rem = mc.heading_changes_along(psi, tilt_before, self._tilt_xy_rad, self._tilt_sp_xy_rad)
         cmd = np.clip(r.kp_yaw_1_s * (e_psi - d_rem) + _nan_to_zero(self.sp_yaw_rate_rad_s),
@@ -410,7 +411,7 @@ class Fleet:
         d_tilt[idle] = 0.0
         self._yaw_rate_loop_rad_s = w
         self.yaw_rate_rad_s = w + d_tilt / dt
-        self.yaw_rad = (psi + w * dt + d_tilt + np.pi) % (2 * np.pi) - np.pi
+        self.yaw_rad = wrap_pi(psi + w * dt + d_tilt)
 
     def _step_gimbal(self, dt: float) -> None:
         lim = self.gimbal_rate_rad_s * dt
@@ -425,13 +426,13 @@ class Fleet:
         )
         # yaw: earth-frame target = sp (locked) or vehicle yaw + sp (follow)
         ytgt = np.where(self.gimbal_yaw_lock, self.gimbal_sp_yaw_rad, self.yaw_rad + self.gimbal_sp_yaw_rad)
-        yerr = (ytgt - self.gimbal_yaw_rad + np.pi) % (2 * np.pi) - np.pi
+        yerr = wrap_pi(ytgt - self.gimbal_yaw_rad)
         d_yaw = np.where(
             np.isfinite(ytgt),
             np.clip(_nan_to_zero(yerr), -lim, lim),
             np.clip(_nan_to_zero(self.gimbal_sp_yaw_rate_rad_s) * dt, -lim, lim),
         )
-        self.gimbal_yaw_rad = (self.gimbal_yaw_rad + d_yaw + np.pi) % (2 * np.pi) - np.pi
+        self.gimbal_yaw_rad = wrap_pi(self.gimbal_yaw_rad + d_yaw)
         fx = self.camera_fixed
         if fx.any():  # no gimbal: the camera looks along the heading (its pitch has no setpoints)
             self.gimbal_yaw_rad[fx] = self.yaw_rad[fx]

@@ -112,14 +112,9 @@ def airframe_step(vel_m_s: np.ndarray, acc_thrust_m_s2: np.ndarray, *, drag_1_s:
     return vel_m_s * e + acc_thrust_m_s2 * ((1.0 - e) / drag_1_s)
 
 
-def thrust_axis_ned(tilt_rad: np.ndarray) -> np.ndarray:
-    """The unit thrust axis (N, 3, NED; pointing up and along the tilt) of a tilt vector (N, 2):
-    ``u = (sin‖θ‖ · θ/‖θ‖, −cos‖θ‖)``."""
-    return np.column_stack(_axis(tilt_rad))
-
-
 def _axis(tilt_rad: np.ndarray) -> tuple:
-    """:func:`thrust_axis_ned` as a component triple of (N,) arrays."""
+    """The unit thrust axis (NED; pointing up and along the tilt) of a tilt vector (N, 2), as a
+    component triple of (N,) arrays: ``u = (sin‖θ‖ · θ/‖θ‖, −cos‖θ‖)``."""
     n = _norm(tilt_rad)
     k = np.where(n > 1e-12, np.sin(n) / np.maximum(n, 1e-12), 1.0)
     return tilt_rad[:, 0] * k, tilt_rad[:, 1] * k, -np.cos(n)
