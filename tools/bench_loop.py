@@ -39,6 +39,7 @@ from sim_bridge.world.target import target_from_config
 from swarm_ctl.agent.mount import GIMBAL_YAW_FOLLOW_GAIN_1_S
 from swarm_ctl.config import CoreConfig
 from swarm_ctl.config.mission import MISSION_SECTION_DEFAULTS
+from swarm_ctl.control.yaw import heading_follow_rate
 from swarm_ctl.report.judge import coverage_deg
 from swarm_ctl.sim import Scenario, simulate
 
@@ -53,10 +54,11 @@ class FleetVehicles:
     ``gimbal_yaw_lock``: the camera's yaw is a gimbal's held in the earth frame, as the agent flies a
     gimbal with ``camera.gimbal_yaw_lock`` (:class:`swarm_ctl.agent.mount.CameraMount`): each step the
     gimbal is set to the camera's yaw advanced by the law's yaw rate, and the vehicle turns after it
-    (the rate plus ``GIMBAL_YAW_FOLLOW_GAIN_1_S`` × the gimbal's offset) through PX4's slow yaw loop.
-    Without it the camera looks along the heading (a fixed camera)."""
+    (the agent's :func:`~swarm_ctl.control.yaw.heading_follow_rate`, within ``max_yaw_rate_rad_s``)
+    through PX4's slow yaw loop. Without it the camera looks along the heading (a fixed camera)."""
 
-    def __init__(self, pos_ned_m, yaw_rad, physics_hz: float = 100.0, gimbal_yaw_lock: bool = False) -> None:
+    def __init__(self, pos_ned_m, yaw_rad, physics_hz: float = 100.0, gimbal_yaw_lock: bool = False,
+                 max_yaw_rate_rad_s: float = math.inf) -> None:
         self.fleet = Fleet(np.asarray(pos_ned_m, float), np.asarray(yaw_rad, float))
         self.fleet.on_ground[:] = False
         self.fleet.motors_on[:] = True
@@ -67,6 +69,7 @@ class FleetVehicles:
         self.fleet.gimbal_yaw_lock[:] = gimbal_yaw_lock
         self.fleet.gimbal_sp_yaw_rad[:] = self.fleet.yaw_rad
         self.gimbal_yaw_lock = gimbal_yaw_lock
+        self.max_yaw_rate_rad_s = max_yaw_rate_rad_s
         self.physics_hz = physics_hz
 
     def step(self, vel_cmd_ned_m_s, yaw_rate_rad_s, dt_s: float, acc_ne_m_s2=None):
@@ -79,8 +82,8 @@ class FleetVehicles:
         if self.gimbal_yaw_lock:
             cam = f.gimbal_yaw_rad.copy()
             f.gimbal_sp_yaw_rad[:] = cam + rate * dt_s
-            offset = np.remainder(cam - f.yaw_rad + np.pi, 2 * np.pi) - np.pi
-            rate = rate + GIMBAL_YAW_FOLLOW_GAIN_1_S * offset
+            rate = heading_follow_rate(rate, cam, f.yaw_rad, GIMBAL_YAW_FOLLOW_GAIN_1_S,
+                                       self.max_yaw_rate_rad_s)
         f.sp_yaw_rate_rad_s[:] = rate
         n = max(1, round(dt_s * self.physics_hz))
         for _ in range(n):
@@ -144,7 +147,8 @@ def run_course(course: str, seed: int, overrides: list[str], duration_s: float =
     r = simulate(cfg, sc, estimator=estimator, pixel_noise_px=motion.camera.pixel_noise_px,
                  dropout_prob=motion.camera.miss_probability, share_detections=True,
                  vehicle_model=FleetVehicles(pos, yaw, gimbal_yaw_lock=cfg.camera.mount != "fixed"
-                                             and cfg.camera.gimbal_yaw_lock),
+                                             and cfg.camera.gimbal_yaw_lock,
+                                             max_yaw_rate_rad_s=cfg.limits.max_yaw_rate_rad_s),
                  estimate_truth=truth,
                  rng=np.random.default_rng([seed, 7]))
     w = r.t_s >= skip_s

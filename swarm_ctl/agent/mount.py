@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.config import CameraConfig, LimitsConfig
 from swarm_ctl.control.mount import MountKind, MountModel, gimbal_pitch_target, resolve_auto
-from swarm_ctl.control.yaw import IntegratedYaw
+from swarm_ctl.control.yaw import IntegratedYaw, heading_follow_rate
 from swarm_ctl.errors import CommandError, LinkTimeout
 
 log = logging.getLogger(__name__)
@@ -155,11 +155,11 @@ class CameraMount:
         return self.kind == "gimbal" and self.cfg.gimbal_yaw_lock and self.yaw_lock_capable is not False
 
     def vehicle_yaw_rate(self, yaw_rate_rad_s: float, camera_yaw_rad: float, vehicle_yaw_rad: float) -> float:
-        """Yaw-locked gimbal: the heading follows the camera, ``ψ̇ + k (ψ_cam − ψ)`` (k = 1/s), clipped to
-        the yaw-rate limit, so the gimbal stays near the middle of its yaw range."""
-        d = math.remainder(camera_yaw_rad - vehicle_yaw_rad, 2.0 * math.pi)
-        ymax = self.limits.max_yaw_rate_rad_s
-        return float(min(max(yaw_rate_rad_s + GIMBAL_YAW_FOLLOW_GAIN_1_S * d, -ymax), ymax))
+        """Yaw-locked gimbal: the heading follows the camera
+        (:func:`swarm_ctl.control.yaw.heading_follow_rate`, k = :data:`GIMBAL_YAW_FOLLOW_GAIN_1_S`),
+        within the yaw-rate limit."""
+        return float(heading_follow_rate(yaw_rate_rad_s, camera_yaw_rad, vehicle_yaw_rad,
+                                         GIMBAL_YAW_FOLLOW_GAIN_1_S, self.limits.max_yaw_rate_rad_s))
 
     # ---- output ----------------------------------------------------------------------------------
     def command(self, t_s: float, pitch_rad: float, pitch_rate_rad_s: float, dt_s: float,

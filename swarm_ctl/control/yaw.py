@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from swarm_ctl.geometry.frames import wrap_pi
 
 #: A pause longer than this (s) between two setpoints re-anchors the integrated yaw on the measured one.
@@ -44,6 +46,15 @@ def yaw_setpoint_sent(sp_rad: float, yaw_rate_rad_s: float, dt_s: float) -> floa
     return float(wrap_pi(sp_rad + 0.5 * yaw_rate_rad_s * dt_s))
 
 
+def heading_follow_rate(yaw_rate_rad_s, camera_yaw_rad, vehicle_yaw_rad, gain_1_s: float,
+                        max_rate_rad_s):
+    """Yaw-locked gimbal: the vehicle's yaw rate that lets its heading follow the camera,
+    ``clip(ψ̇ + k wrap(ψ_cam − ψ), ±ψ̇_max)`` (numbers or arrays), so the gimbal stays near the middle
+    of its yaw range."""
+    d = wrap_pi(np.asarray(camera_yaw_rad, float) - vehicle_yaw_rad)
+    return np.clip(yaw_rate_rad_s + gain_1_s * d, -max_rate_rad_s, max_rate_rad_s)
+
+
 class IntegratedYaw:
     """ψ_sp carried from one setpoint to the next (explicit times): :func:`yaw_setpoint_step` from the
     previous one, re-anchored on the measured yaw after a pause (> :data:`REANCHOR_AFTER_S`, or time
@@ -66,4 +77,5 @@ class IntegratedYaw:
         return yaw_setpoint_sent(self.sp_rad, yaw_rate_rad_s, dt_next_s)
 
 
-__all__ = ["REANCHOR_AFTER_S", "IntegratedYaw", "yaw_setpoint_sent", "yaw_setpoint_step"]
+__all__ = ["REANCHOR_AFTER_S", "IntegratedYaw", "heading_follow_rate", "yaw_setpoint_sent",
+           "yaw_setpoint_step"]
