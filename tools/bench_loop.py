@@ -136,7 +136,8 @@ def course_start(motion: CourseTarget) -> tuple[tuple, tuple]:
 
 
 def run_course(course: str, seed: int, overrides: list[str], duration_s: float = 130.0, skip_s: float = 30.0,
-               estimator: str = "ukf", truth: str | None = None, start: str = "ring") -> dict:
+               estimator: str = "ukf", truth: str | None = None, start: str = "ring",
+               ray_delay_steps: int = 0, detection_delay_steps: int = 0) -> dict:
     """One course and seed (module doc): range, centring, velocity-estimate p95 and coverage after
     ``skip_s``; ``start`` ``ring`` (:func:`ring_start`) or ``course`` (:func:`course_start`)."""
     motion = CourseTarget(course, seed)
@@ -149,7 +150,8 @@ def run_course(course: str, seed: int, overrides: list[str], duration_s: float =
                  vehicle_model=FleetVehicles(pos, yaw, gimbal_yaw_lock=cfg.camera.mount != "fixed"
                                              and cfg.camera.gimbal_yaw_lock,
                                              max_yaw_rate_rad_s=cfg.limits.max_yaw_rate_rad_s),
-                 estimate_truth=truth,
+                 estimate_truth=truth, ray_delay_steps=ray_delay_steps,
+                 detection_delay_steps=detection_delay_steps,
                  rng=np.random.default_rng([seed, 7]))
     w = r.t_s >= skip_s
     rng_err = r.e_z[w] * cfg.control.desired_distance_m  # e_z = |range − d_q| / d_q
@@ -177,6 +179,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="replace that half of the estimate by the truth")
     p.add_argument("--start", choices=("ring", "course"), default="ring",
                    help="ring: on the d_q ring, evenly spread; course: the course's own start, 50 m up")
+    p.add_argument("--ray-delay-steps", type=int, default=0,
+                   help="the neighbours' detections reach each filter this many control steps late")
+    p.add_argument("--detection-delay-steps", type=int, default=0,
+                   help="each vehicle's own detection reaches its filter and law this many steps late "
+                        "(a video stream's latency)")
     p.add_argument("--duration-s", type=float, default=130.0)
     p.add_argument("--skip-s", type=float, default=30.0)
     args = p.parse_args(argv if argv is not None else (sys.argv[1:] if __name__ == "__main__" else []))
@@ -189,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     for course in args.course or LOOP_COURSES:
         t0 = time.perf_counter()
         rs = [run_course(course, 10 + k, args.set, args.duration_s, args.skip_s, args.estimator, args.truth,
-                          args.start)
+                          args.start, args.ray_delay_steps, args.detection_delay_steps)
               for k in range(args.seeds)]
         med = {k: float(np.median([r[k] for r in rs])) for k in rs[0]}
         print(f"| {course} | {med['range_p95_m']:.2f} m | {med['centring_p95']:.4f} | {med['in_view']:.3f} "

@@ -267,6 +267,11 @@ class EstimatorConfig(Section):
         2.0, gt=0, description="'ca': 1-σ of the acceleration at initialisation")
     gate_chi2: float = Field(13.8, gt=0, description="Mahalanobis² gate (13.8 = 99.9% for 2 dof)")
     stale_after_s: float = Field(0.5, gt=0, description="detections older than this are rejected")
+    retrodiction_window_s: float = Field(
+        0.5, ge=0, le=5, description="a detection older than the estimate (a video frame's latency, a "
+        "neighbour's ray over the bus) is applied at the time it was taken: the filter keeps this much of "
+        "its past and re-applies what came after it (swarm_ctl.estimation.history); 0 = apply it at the "
+        "estimate's time")
     ground_prior: bool = Field(True, description="target on the ground plane (down = ground_down_m)")
     ground_down_m: float = 0.0
     ground_sigma_m: float = Field(0.5, gt=0)

@@ -24,10 +24,14 @@ Pure numpy; :class:`~swarm_ctl.estimation.target_ukf.TargetUKF` holds the models
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
-__all__ = ["combine", "gaussian_log_likelihood", "mix", "mode_probabilities", "switch_matrix"]
+from swarm_ctl.estimation.fusion import innovation, kalman_update
+
+__all__ = ["combine", "gaussian_log_likelihood", "mix", "mode_probabilities", "predict_models",
+           "switch_matrix", "update_models"]
 
 #: no mode probability falls below this (a model that never recovers is no model)
 MIN_MODE_PROBABILITY = 1e-3
@@ -49,6 +53,39 @@ def mix(xs: np.ndarray, Ps: np.ndarray, mu: np.ndarray, Pi: np.ndarray
     d = xs[:, None, :] - x0[None, :, :]             # (i, j, n)
     P0 = np.einsum("ij,ikl->jkl", w, Ps) + np.einsum("ij,ijk,ijl->jkl", w, d, d)
     return x0, P0, c
+
+
+def predict_models(xs: np.ndarray, Ps: np.ndarray, mu: np.ndarray, F: np.ndarray, Qs: Sequence[np.ndarray],
+                   Pi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mix (:func:`mix`), then each model j predicts ``x_j = F x0_j``, ``P_j = F P0_j Fᵀ + Q_j``:
+    ``(xs, Ps, c)`` with ``c`` the predicted mode probabilities."""
+    x0, P0, c = mix(xs, Ps, mu, Pi)
+    return x0 @ F.T, np.stack([F @ P0[j] @ F.T + Q for j, Q in enumerate(Qs)]), c
+
+
+def update_models(xs: np.ndarray, Ps: np.ndarray, c: np.ndarray, sigma_points: Callable, measure: Callable,
+                  z: np.ndarray, r_var: np.ndarray, rows: Sequence[int], wm: np.ndarray, wc: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each model's unscented update on the measurement ``rows`` that passed the gate, then
+    ``μ_j ∝ c_j N(y_j; 0, S_j)``: ``(xs, Ps, μ)`` (new arrays).  ``sigma_points(x, P)`` gives a model's
+    points, ``measure(points)`` their stacked measurements (NaN: part of the spread behind a camera —
+    that model is not updated); ``r_var`` is the measurement noise's diagonal."""
+    xs, Ps = xs.copy(), Ps.copy()
+    log_l = np.full(len(xs), -math.inf)
+    for j in range(len(xs)):
+        sig = sigma_points(xs[j], Ps[j])
+        Z = measure(sig)
+        if not np.isfinite(Z).all():
+            continue
+        y, S, Pxz = innovation(sig, xs[j], Z, z, r_var, wm, wc)
+        if len(rows) != Z.shape[1]:
+            S, Pxz, y = S[np.ix_(rows, rows)], Pxz[:, rows], y[rows]
+        post = kalman_update(xs[j], Ps[j], y, S, Pxz)
+        if post is None:
+            continue
+        xs[j], Ps[j] = post
+        log_l[j] = gaussian_log_likelihood(y, S)
+    return xs, Ps, mode_probabilities(c, log_l)
 
 
 def combine(xs: np.ndarray, Ps: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

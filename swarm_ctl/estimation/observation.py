@@ -30,6 +30,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swarm_ctl.errors import DegenerateGeometry, EstimatorError
+from swarm_ctl.estimation.results import (
+    REASON_FUTURE,
+    REASON_NONFINITE,
+    REASON_OUTSIDE_IMAGE,
+    REASON_STALE,
+    Rejection,
+)
 from swarm_ctl.geometry.camera import MIN_DEPTH_M, PinholeCamera
 from swarm_ctl.geometry.frames import ned_to_camera
 
@@ -201,3 +208,38 @@ def position_from_observations(seq: Sequence[CameraObservation], camera: Pinhole
     dist = min(float(np.linalg.norm(p + det_offset_ned_m - o.cam_pos_ned_m)) for o in seq)
     sigmas[:2] = np.minimum(sigmas[:2], max(INIT_SIGMA_RANGE_FRACTION * dist, 0.5))
     return p, sigmas
+
+
+def screen_observations(obs: Sequence[CameraObservation], t_s: float, stale_after_s: float,
+                        camera: PinholeCamera, same_time_s: float) -> tuple[list[int], list[Rejection]]:
+    """The indices of the usable detections, oldest first, and a :class:`Rejection` for each other one:
+    non-finite -> ``nonfinite``; ``t_s − obs.t_s > stale_after_s`` -> ``stale``; ``obs.t_s > t_s``
+    (by more than ``same_time_s``) -> ``future``; pixel outside the image -> ``outside_image``."""
+    good: list[int] = []
+    rejected: list[Rejection] = []
+    for i, o in enumerate(obs):
+        if not o.finite():
+            rejected.append(Rejection(i, REASON_NONFINITE))
+        elif t_s - o.t_s > stale_after_s:
+            rejected.append(Rejection(i, REASON_STALE, f"{t_s - o.t_s:.3f} s old"))
+        elif o.t_s > t_s + same_time_s:
+            rejected.append(Rejection(i, REASON_FUTURE, f"{o.t_s - t_s:.3f} s ahead"))
+        elif not (0.0 <= o.uv_px[0] <= camera.width_px and 0.0 <= o.uv_px[1] <= camera.height_px):
+            rejected.append(Rejection(i, REASON_OUTSIDE_IMAGE))
+        else:
+            good.append(i)
+    good.sort(key=lambda i: obs[i].t_s)
+    return good, rejected
+
+
+def time_groups(obs: Sequence[CameraObservation], indices: Sequence[int],
+                same_time_s: float) -> list[tuple[float, list[int]]]:
+    """``indices`` (sorted by time) split into runs of detections taken together (within
+    ``same_time_s`` of the run's first): ``[(t_s, [i, …]), …]``, oldest first."""
+    groups: list[tuple[float, list[int]]] = []
+    for i in indices:
+        if groups and obs[i].t_s - groups[-1][0] < same_time_s:
+            groups[-1][1].append(i)
+        else:
+            groups.append((obs[i].t_s, [i]))
+    return groups

@@ -35,7 +35,8 @@ class UpdateResult:
     statistic d² per index where it was computed (accepted and gated observations);
     ``initialised_now``: the filter was initialised from these observations (they were consumed
     by the initialisation, not applied as a measurement update); ``ground_prior``: the ground
-    pseudo-measurement was applied.
+    pseudo-measurement was applied; ``rewound_s``: how far the filter went back to apply a late
+    detection at its own time, re-applying ``reapplied`` later events (0: none was late).
     """
 
     t_s: float
@@ -44,6 +45,8 @@ class UpdateResult:
     mahalanobis2: dict[int, float] = field(default_factory=dict)
     initialised_now: bool = False
     ground_prior: bool = False
+    rewound_s: float = 0.0
+    reapplied: int = 0
 
     @property
     def reasons(self) -> dict[int, str]:

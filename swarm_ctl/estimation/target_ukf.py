@@ -3,8 +3,9 @@
 :class:`TargetUKF` is what the agent holds: it predicts with a motion model
 (:mod:`swarm_ctl.estimation.motion`), screens and groups the detections
 (:mod:`swarm_ctl.estimation.observation`), applies each group as one stacked update with per-camera
-gating and fuses neighbours' estimates (:mod:`swarm_ctl.estimation.fusion`), and reports what it did
-(:mod:`swarm_ctl.estimation.results`).
+gating and fuses neighbours' estimates (:mod:`swarm_ctl.estimation.fusion`), applies a late
+detection at the time it was taken by re-filtering its recent past (:mod:`swarm_ctl.estimation.history`),
+and reports what it did (:mod:`swarm_ctl.estimation.results`).
 
 State ``x = [p, v]`` (6, motion_model 'cv') or ``[p, v, a]`` (9, 'ca' and 'imm'), NED, m, m/s, m/s².
 With 'imm' the filter runs a smooth and a manoeuvring CA model side by side
@@ -12,8 +13,8 @@ With 'imm' the filter runs a smooth and a manoeuvring CA model side by side
 sigma points are filterpy's Merwe scaled points, generated and propagated in one matrix product each
 (the motion models are linear; :mod:`swarm_ctl.estimation.sigma_points`); the measurement update is
 done here rather than by filterpy's ``update`` so that cameras can be gated one by one inside a
-stacked update.  (≈ 550 lines: one class — screening, time grouping, the stacked update, the IMM's
-per-model update, fusion and re-initialisation share the filter's state.)
+stacked update.  (≈ 575 lines: one class — the stacked update, the IMM's per-model update, fusion,
+re-filtering and re-initialisation share the filter's state.)
 
 Per-camera Mahalanobis gating uses the 2×2 diagonal block ``S_k`` of the joint innovation
 covariance (which equals the single-camera innovation covariance because R is block diagonal)::
@@ -45,7 +46,8 @@ from swarm_ctl.estimation.fusion import (
     kalman_update,
     partial_covariance_intersection,
 )
-from swarm_ctl.estimation.imm import combine, gaussian_log_likelihood, mix, mode_probabilities, switch_matrix
+from swarm_ctl.estimation.history import SAME_TIME_S, Event, History, Snapshot
+from swarm_ctl.estimation.imm import combine, predict_models, switch_matrix, update_models
 from swarm_ctl.estimation.motion import (
     DIM_X,
     DIM_X_CA,
@@ -57,16 +59,15 @@ from swarm_ctl.estimation.observation import (
     CameraObservation,
     position_from_observations,
     project_sigma_points,
+    screen_observations,
+    time_groups,
 )
 from swarm_ctl.estimation.results import (
     REASON_BEHIND_CAMERA,
     REASON_DEPTH_UNCERTAIN,
-    REASON_FUTURE,
     REASON_GATED,
     REASON_NONFINITE,
     REASON_NOT_INITIALISED,
-    REASON_OUTSIDE_IMAGE,
-    REASON_STALE,
     Rejection,
     TargetEstimate,
     UpdateResult,
@@ -86,7 +87,7 @@ from swarm_ctl.geometry.camera import PinholeCamera
 log = logging.getLogger(__name__)
 
 #: Observations whose time stamps differ by less than this are processed as one stacked update.
-_SAME_TIME_S = 1e-6
+_SAME_TIME_S = SAME_TIME_S
 
 class TargetUKF:
     """UKF of a ground target's NED position and velocity from pixel detections (see module doc).
@@ -137,6 +138,8 @@ class TargetUKF:
         self._imm_mu = np.array([0.5, 0.5])
         self._imm_q = (self._process_noise,
                        lambda dt: ca_process_noise(dt, cfg.imm_agile_jerk_noise_m_s3))
+        #: the recent past, for late detections (None: applied at the estimate's time)
+        self._history = History(cfg.retrodiction_window_s) if cfg.retrodiction_window_s > 0 else None
 
     # --- state access -------------------------------------------------------------------------
     @property
@@ -236,6 +239,25 @@ class TargetUKF:
         if self.cfg.motion_model == "imm":  # every model starts from the given state
             self._imm_x = np.stack([self._ukf.x, self._ukf.x])
             self._imm_P = np.stack([self._ukf.P, self._ukf.P])
+        if self._history is not None:
+            self._history.reset(self._snapshot())
+
+    def _snapshot(self) -> Snapshot:
+        imm = self._imm_x is not None
+        return Snapshot(self._t_s, self._ukf.x.copy(), self._ukf.P.copy(),
+                        self._imm_x.copy() if imm else None, self._imm_P.copy() if imm else None,
+                        self._imm_mu.copy() if imm else None)
+
+    def _restore(self, s: Snapshot) -> None:
+        self._t_s, self._ukf.x, self._ukf.P = s.t_s, s.x.copy(), s.P.copy()
+        if s.imm_x is not None:
+            self._imm_x, self._imm_P, self._imm_mu = s.imm_x.copy(), s.imm_P.copy(), s.imm_mu.copy()
+        self._sigmas_fresh = False
+
+    def _record(self, observations: tuple[CameraObservation, ...],
+                fused: TargetEstimate | None = None) -> None:
+        if self._history is not None:
+            self._history.record(Event(self._t_s, observations, fused, self._snapshot()))
 
     @staticmethod
     def _sigma3(name: str, value) -> np.ndarray:
@@ -292,12 +314,9 @@ class TargetUKF:
 
     def _imm_predict(self, dt: float) -> None:
         """Mix the models (Π(Δt)), predict each with its own Q, and their mixture becomes ``x, P``."""
-        x0, P0, c = mix(self._imm_x, self._imm_P, self._imm_mu,
-                        switch_matrix(dt, self.cfg.imm_switch_rate_hz))
-        F = self._ukf.transition(dt)
-        self._imm_x = x0 @ F.T
-        self._imm_P = np.stack([F @ P0[j] @ F.T + q(dt) for j, q in enumerate(self._imm_q)])
-        self._imm_mu = c
+        self._imm_x, self._imm_P, self._imm_mu = predict_models(
+            self._imm_x, self._imm_P, self._imm_mu, self._ukf.transition(dt), [q(dt) for q in self._imm_q],
+            switch_matrix(dt, self.cfg.imm_switch_rate_hz))
         self._ukf.x, self._ukf.P = combine(self._imm_x, self._imm_P, self._imm_mu)
         self._sigmas_fresh = False
 
@@ -309,13 +328,15 @@ class TargetUKF:
     def update(self, observations: Sequence[CameraObservation], t_s: float) -> UpdateResult:
         """Predict to ``t_s`` and apply the valid detections; returns what was used and why not.
 
-        Observations are screened (non-finite -> ``nonfinite``; ``t_s − obs.t_s > stale_after_s`` ->
-        ``stale``; ``obs.t_s > t_s`` -> ``future``; pixel outside the image -> ``outside_image``),
-        grouped by time stamp and applied in time order (a group older than the current estimate is
-        applied at the estimate's time), each group as one stacked measurement plus the ground
-        prior; inside a group, cameras whose prediction is behind them (``behind_camera``,
-        ``depth_uncertain``) or whose d² exceeds ``gate_chi2`` (``gated``) are dropped.  An empty
-        sequence is a prediction plus (if enabled) the ground prior.
+        Observations are screened (:func:`~swarm_ctl.estimation.observation.screen_observations`:
+        ``nonfinite``, ``stale``, ``future``, ``outside_image``), grouped by time stamp and applied in
+        time order, each group as one stacked measurement plus the ground prior; inside a group,
+        cameras whose prediction is behind them (``behind_camera``, ``depth_uncertain``) or whose d²
+        exceeds ``gate_chi2`` (``gated``) are dropped.  A group older than the estimate is applied at
+        its own time: the filter rolls back to before it and re-applies what it applied since
+        (:mod:`~swarm_ctl.estimation.history`, ``retrodiction_window_s``; older than that, or with the
+        window 0, it is applied at the estimate's time).  An empty sequence is a prediction plus (if
+        enabled) the ground prior.
         """
         if isinstance(observations, CameraObservation):
             raise EstimatorError("update() takes a sequence of CameraObservation, not a single one")
@@ -329,39 +350,26 @@ class TargetUKF:
         if self._initialised and t_s < self._t_s - _SAME_TIME_S:
             raise EstimatorError(f"time went backwards: update at {t_s} s, estimate at {self._t_s} s")
 
-        rejected: list[Rejection] = []
-        good: list[int] = []
-        w_px, h_px = self.camera.width_px, self.camera.height_px
-        for i, o in enumerate(obs_list):
-            if not o.finite():
-                rejected.append(Rejection(i, REASON_NONFINITE))
-            elif t_s - o.t_s > self.cfg.stale_after_s:
-                rejected.append(Rejection(i, REASON_STALE, f"{t_s - o.t_s:.3f} s old"))
-            elif o.t_s > t_s + _SAME_TIME_S:
-                rejected.append(Rejection(i, REASON_FUTURE, f"{o.t_s - t_s:.3f} s ahead"))
-            elif not (0.0 <= o.uv_px[0] <= w_px and 0.0 <= o.uv_px[1] <= h_px):
-                rejected.append(Rejection(i, REASON_OUTSIDE_IMAGE))
-            else:
-                good.append(i)
-
+        good, rejected = screen_observations(obs_list, t_s, self.cfg.stale_after_s, self.camera, _SAME_TIME_S)
         if not self._initialised:
             return self._auto_initialise(obs_list, good, rejected, t_s)
 
+        groups = time_groups(obs_list, good, _SAME_TIME_S)
+        replay, rewound_s = self._rewind(groups[0][0]) if groups else ((), 0.0)
         accepted: list[int] = []
         d2: dict[int, float] = {}
         used_ground = False
-        # group by time stamp, oldest first
-        good.sort(key=lambda i: obs_list[i].t_s)
-        k = 0
-        while k < len(good):
-            t_group = obs_list[good[k]].t_s
-            group = [good[k]]
-            k += 1
-            while k < len(good) and obs_list[good[k]].t_s - t_group < _SAME_TIME_S:
-                group.append(good[k])
-                k += 1
-            self.predict(max(t_group, self._t_s))
+        # the re-applied events and the new groups in time order (at equal times the event first)
+        steps = sorted([(e.t_s, 0, k) for k, e in enumerate(replay)]
+                       + [(t, 1, k) for k, (t, _) in enumerate(groups)])
+        for t_step, new, k in steps:
+            self.predict(max(t_step, self._t_s))
+            if not new:
+                self._reapply(replay[k])
+                continue
+            group = groups[k][1]
             acc, rej, dd = self._update_group([obs_list[i] for i in group], group)
+            self._record(tuple(obs_list[i] for i in group))
             accepted += acc
             rejected += rej
             d2.update(dd)
@@ -369,6 +377,7 @@ class TargetUKF:
         self.predict(t_s)
         if not good and self.cfg.ground_prior:
             self._update_group([], [])
+            self._record(())
             used_ground = True
         rejected.sort(key=lambda r: r.index)
         # detections that disagree with the estimate, or whose predicted uncertainty straddles the
@@ -382,7 +391,30 @@ class TargetUKF:
                 result = self._reinitialise(obs_list, gated, rejected, d2, t_s)
                 if result is not None:
                     return result
-        return UpdateResult(t_s, tuple(sorted(accepted)), tuple(rejected), d2, False, used_ground)
+        return UpdateResult(t_s, tuple(sorted(accepted)), tuple(rejected), d2, False, used_ground,
+                            rewound_s, len(replay))
+
+    def _rewind(self, t_s: float) -> tuple[tuple[Event, ...], float]:
+        """For a detection taken at ``t_s``: roll the filter back to the state after its last event
+        before ``t_s`` and return the events to re-apply and how far it went back (nothing if the
+        estimate is not newer, or ``t_s`` is before the recorded past)."""
+        if self._history is None or t_s >= self._t_s - _SAME_TIME_S:
+            return (), 0.0
+        point = self._history.rewind(t_s)
+        if point is None:
+            return (), 0.0
+        state, later = point
+        rewound_s = self._t_s - state.t_s
+        self._restore(state)
+        return tuple(later), rewound_s
+
+    def _reapply(self, event: Event) -> None:
+        """Apply a recorded event again (the filter is at its time) and record it anew."""
+        if event.fused is not None:
+            self._fuse(event.fused)
+        else:
+            self._update_group(list(event.observations), list(range(len(event.observations))))
+        self._record(event.observations, event.fused)
 
     def _reinitialise(self, obs_list, gated, rejected, d2, t_s) -> UpdateResult | None:
         """The detections have disagreed with the estimate for ``reinit_after_gated`` updates in a
@@ -492,23 +524,13 @@ class TargetUKF:
     def _imm_update(self, cams: list[CameraObservation], keep_rows: list[int], z: np.ndarray,
                     r_var: np.ndarray) -> None:
         """Each model's own stacked update on the rows that passed the gate; μ from the likelihoods."""
-        points = self._ukf.points_fn
-        log_l = np.full(2, -math.inf)
-        for j in range(2):
-            sig = points.sigma_points(self._imm_x[j], self._imm_P[j])
+        def measure(sig: np.ndarray) -> np.ndarray:
             uv = project_sigma_points(sig, cams, self._det_offset_ned, self.camera)[0] if cams else ()
-            Z = self._measurement_sigmas(uv, sig)
-            if not np.isfinite(Z).all():  # part of this model's spread behind a camera: no update
-                continue
-            y, S, Pxz = innovation(sig, self._imm_x[j], Z, z, r_var, self._wm, self._wc)
-            if len(keep_rows) != Z.shape[1]:
-                S, Pxz, y = S[np.ix_(keep_rows, keep_rows)], Pxz[:, keep_rows], y[keep_rows]
-            post = kalman_update(self._imm_x[j], self._imm_P[j], y, S, Pxz)
-            if post is None:
-                continue
-            self._imm_x[j], self._imm_P[j] = post
-            log_l[j] = gaussian_log_likelihood(y, S)
-        self._imm_mu = mode_probabilities(self._imm_mu, log_l)
+            return self._measurement_sigmas(uv, sig)
+
+        self._imm_x, self._imm_P, self._imm_mu = update_models(
+            self._imm_x, self._imm_P, self._imm_mu, self._ukf.points_fn.sigma_points, measure, z, r_var,
+            keep_rows, self._wm, self._wc)
         self._ukf.x, self._ukf.P = combine(self._imm_x, self._imm_P, self._imm_mu)
         self._sigmas_fresh = False
 
@@ -525,6 +547,11 @@ class TargetUKF:
         self._require_initialised("fuse")
         if not isinstance(other, TargetEstimate):
             raise EstimatorError(f"fuse() needs a TargetEstimate, got {type(other).__name__}")
+        w = self._fuse(other)
+        self._record((), other)
+        return w
+
+    def _fuse(self, other: TargetEstimate) -> float:
         mean, cov = other.mean, other.cov
         if other.t_s > self._t_s:
             self.predict(other.t_s)

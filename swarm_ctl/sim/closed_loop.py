@@ -187,6 +187,7 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
              estimator: str = "truth", pixel_noise_px: float = 0.0, dropout_prob: float = 0.0,
              velocity_lag_s: float = 0.0, share_detections: bool = False,
              vehicle_model: VehicleModelLike | None = None, estimate_truth: str | None = None,
+             ray_delay_steps: int = 0, detection_delay_steps: int = 0,
              rng: np.random.Generator | None = None) -> SimResult:
     """Run the closed loop; see the module docstring. ``rng`` is required for noise or dropout.
 
@@ -197,6 +198,9 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
     ``tools/bench_loop.py``); the controller is then told the velocity it reports.
     ``estimate_truth`` (with ``estimator='ukf'``): ``'position'`` or ``'velocity'`` — that half of
     every estimate is replaced by the truth (an ablation: what each half of the estimate costs).
+    ``detection_delay_steps``: each UAV's own detection (pixel and filter input, stamped with its
+    capture time) arrives this many steps late (a video stream's latency); ``ray_delay_steps``: the
+    other UAVs' detections do (the bus's delay).
     """
     cfg = cfg if cfg is not None else paper_core_config()
     sc = scenario if scenario is not None else Scenario()
@@ -204,6 +208,8 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
         raise ConfigError("estimator", f"must be 'truth' or 'ukf', got {estimator!r}")
     if not (pixel_noise_px >= 0 and 0.0 <= dropout_prob <= 1.0 and velocity_lag_s >= 0):
         raise ConfigError("simulate", "pixel_noise_px >= 0, 0 <= dropout_prob <= 1, velocity_lag_s >= 0")
+    if ray_delay_steps < 0 or detection_delay_steps < 0:
+        raise ConfigError("simulate", "ray_delay_steps and detection_delay_steps must be >= 0")
     if (pixel_noise_px > 0 or dropout_prob > 0) and rng is None:
         raise ConfigError("rng", "an np.random.Generator is required for pixel noise or dropout")
     if estimate_truth not in (None, "position", "velocity") or (estimate_truth and estimator != "ukf"):
@@ -234,6 +240,9 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
     gamma2 = cfg.swarm.range_m**2
 
     ukfs = []
+    # the detections of the last steps (what arrives late): (pixels, in view, observations)
+    keep = 1 + max(ray_delay_steps, detection_delay_steps)
+    obs_hist: list[tuple] = []
     if estimator == "ukf":
         from swarm_ctl.estimation.observation import CameraObservation
         from swarm_ctl.estimation.target_ukf import TargetUKF
@@ -275,16 +284,24 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
         if dropout_prob > 0:
             have &= rng.random(N) >= dropout_prob
         have &= cam.in_fov(det)
+        obs_hist.append((det, have, [CameraObservation(det[j], pos[j], R_NC[j], t) if have[j] else None
+                                     for j in range(N)] if estimator == "ukf" else []))
+        del obs_hist[:-keep]
+        if detection_delay_steps:  # the own pixel the law servoes on is as late as the filter's
+            late = obs_hist[-1 - detection_delay_steps] if len(obs_hist) > detection_delay_steps else None
+            det, have = (late[0], late[1]) if late else (det, np.zeros(N, dtype=bool))
 
         if estimator == "ukf":
             est_p = np.zeros((N, 3))
             est_v = np.zeros((N, 3))
-            all_obs = [CameraObservation(det[j], pos[j], R_NC[j], t) if have[j] else None for j in range(N)]
+            def arrived(delay: int) -> list:
+                return obs_hist[-1 - delay][2] if len(obs_hist) > delay else [None] * N
+
+            own, rays = arrived(detection_delay_steps), arrived(ray_delay_steps)
             for i, f in enumerate(ukfs):
+                obs = [own[i]] if own[i] is not None else []
                 if share_detections:  # every UAV fuses the whole swarm's detections (swarm bus)
-                    obs = [o for o in all_obs if o is not None]
-                else:
-                    obs = [all_obs[i]] if all_obs[i] is not None else []
+                    obs += [o for j, o in enumerate(rays) if o is not None and j != i]
                 f.update(obs, t)
                 est_p[i], est_v[i] = f.pos_ned_m, f.vel_ned_m_s
             if estimate_truth == "position":
