@@ -256,6 +256,9 @@ class Perception:
                 pass
             else:
                 res = ukf.update(obs, t_upd)
+                if res.rewound_s > 0.0:
+                    self.stats.late_updates += 1
+                    self.stats.rewound_s_max = max(self.stats.rewound_s_max, res.rewound_s)
                 if obs and (res.accepted or res.initialised_now):
                     self._confirm()
             if rays:
@@ -276,7 +279,8 @@ class Perception:
             return []
         self._rays_t = max(r.t_s for _, r in rays)
         self.stats.neighbour_rays += len(rays)
-        return [ray_observation(r.origin_ned_m, r.point_ned_m, min(r.t_s, t), self.camera) for _, r in rays]
+        return [ray_observation(r.origin_ned_m, r.point_ned_m, min(r.taken_s, t), self.camera)
+                for _, r in rays]
 
     def own_ray(self, t: float, dt_s: float) -> np.ndarray | None:
         """This tick's own detection as a ray to share (camera → a point at the estimated range, NED m),

@@ -22,6 +22,8 @@ class AgentStats:
     detection_triggered_ticks: int = 0
     fused: int = 0
     neighbour_rays: int = 0  # neighbours' detection rays used (bus.share_detections)
+    late_updates: int = 0  # filter updates applied at their detections' (earlier) time by re-filtering
+    rewound_s_max: float = 0.0  # the furthest the filter went back for one (s)
     compute_s_total: float = 0.0
     latency_s: list[float] | None = None  # detection receipt → setpoint sent (wall s), if recording
 

@@ -39,7 +39,9 @@ def agent_status(agent) -> dict[str, Any]:
         est = {"pos_ned_m": _r(ukf.pos_ned_m), "vel_ned_m_s": _r(ukf.vel_ned_m_s),
                "cov_trace": round(float(ukf.trace_P), 3), "frozen": perception.frozen,
                "confirmed_pos_ned_m": None if perception.confirmed_pos_ned_m is None
-               else _r(perception.confirmed_pos_ned_m)}
+               else _r(perception.confirmed_pos_ned_m),
+               "late_updates": agent.stats.late_updates,
+               "rewound_ms_max": round(1e3 * agent.stats.rewound_s_max, 1)}
     return {
         "name": agent.name, "system_id": agent.vehicle.system_id, "url": agent.vehicle.url,
         "phase": agent.phase.value, "control_mode": agent.decision.mode.value, "link": link,

@@ -124,6 +124,9 @@ def test_the_image_path_flies_from_the_emulators_standard_video_stream(tmp_path)
             assert info.type == mavlink2.VIDEO_STREAM_TYPE_MPEG_TS
             assert info.encoding == mavlink2.VIDEO_STREAM_ENCODING_H264
             assert agent.perception._video.stats.frames > 10
+            # a frame reaches the filter after the tick has predicted past the time it was taken:
+            # it is applied at that time (the filter's re-filtering), not at the tick's
+            assert agent.stats.late_updates > 0 and agent.status()["target"]["rewound_ms_max"] > 0.0
             mission.request_stop("test")
             assert await asyncio.wait_for(task, 30) == 0
         finally:

@@ -298,6 +298,13 @@ def test_three_vehicles_one_process_track_share_and_land(tmp_path):
                              "every vehicle sees both neighbours on the bus")
             await wait_until(lambda: all(a.stats.fused > 0 for a in mission.agents), 10,
                              "CI fusion of shares")
+            # a neighbour's ray comes after the own frame of the same instant and the tick's prediction:
+            # each filter applies it at the time it was taken, going back a few tens of milliseconds
+            await wait_until(lambda: all(a.stats.neighbour_rays > 0 and a.stats.late_updates > 0
+                                         for a in mission.agents), 10, "rays applied at their time")
+            for a in mission.agents:
+                tgt = a.status()["target"]
+                assert tgt["late_updates"] > 0 and 0.0 < tgt["rewound_ms_max"] <= 500.0, tgt
 
             def consistent() -> bool:  # the three estimates agree (frames and fusion are right)
                 # each agent estimates in its own vehicle's local frame (PX4: one EKF origin per
