@@ -22,6 +22,10 @@ system id, source component = ``bus.component_id`` (191, onboard computer):
   filter with the ray (:func:`swarm_ctl.estimation.observation.ray_observation`): the cameras see the
   target from different sides, so one's poorly observed range is another's well observed bearing.
   ``h_acc``/``v_acc``/``vel_*``/``hdg`` are NaN (unknown).
+* Times: ``time_boot_ms`` / ``timestamp`` are the sender's vehicle time (ms). The receiver reads
+  them in its own clock (:class:`swarm_ctl.bus.peer_clock.PeerClock`: the smallest
+  ``received − sent`` of the last seconds), so a neighbour's ray and estimate carry the time they
+  were taken, not the time they arrived (a radio delivers them up to ≈ 0.7 s late).
 * ``HEARTBEAT`` (0) at 1 Hz — MAV_TYPE_ONBOARD_CONTROLLER; ``custom_mode`` = agent phase code,
   ``system_status`` = MAV_STATE (ACTIVE tracking, CRITICAL in a failsafe).
 
@@ -139,7 +143,8 @@ def decode_into(table: PeerTable, msg: mavlink2.MAVLink_message, home: Home | Lo
     mid = msg.get_msgId()
     if mid == mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
         pos = _local(home).to_ned(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0)
-        table.update_position(sid, now_s, pos, np.array([msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0]))
+        table.update_position(sid, now_s, pos, np.array([msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0]),
+                              sent_s=msg.time_boot_ms / 1000.0)
         return True
     if mid == mavlink2.MAVLINK_MSG_ID_FOLLOW_TARGET:
         if not msg.est_capabilities & FOLLOW_TARGET_POS:
@@ -153,7 +158,8 @@ def decode_into(table: PeerTable, msg: mavlink2.MAVLink_message, home: Home | Lo
         var = [min(max(v, 1e-6), 1e8) if math.isfinite(v) else (1e8 if v > 0 else 1e4)
                for v in (*msg.position_cov, *msg.acc)]
         cov = np.diag(var)
-        table.update_target(sid, TargetShare(now_s, pos, vel, cov, bool(msg.custom_state & 1)))
+        taken = table.taken_s(sid, msg.timestamp / 1000.0, now_s)  # the estimate's time, in ours
+        table.update_target(sid, TargetShare(taken, pos, vel, cov, bool(msg.custom_state & 1)))
         return True
     if mid == mavlink2.MAVLINK_MSG_ID_CAMERA_TRACKING_GEO_STATUS:
         if msg.tracking_status != mavlink2.CAMERA_TRACKING_STATUS_FLAGS_ACTIVE or not (

@@ -2,7 +2,9 @@
 
 Updates with explicit times (our clock's seconds), neighbours within range γ, stale peers dropped
 after a timeout (each drop returned so the caller can log it once). What a neighbour shares
-arrives decoded by :mod:`swarm_ctl.bus.codec`; the table never sees the wire.
+arrives decoded by :mod:`swarm_ctl.bus.codec`; the table never sees the wire. A position given
+with the time it was sent (the neighbour's clock) teaches the neighbour's :class:`PeerClock`; its
+ray and target estimate then carry the time they were taken, in ours (``taken_s``, ``t_s``).
 """
 
 from __future__ import annotations
@@ -11,6 +13,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from swarm_ctl.bus.peer_clock import PeerClock
 
 #: A shared ray's origin is the sender's position from the same datagram: at most this old (s).
 RAY_POSITION_MAX_AGE_S = 0.05
@@ -36,11 +40,13 @@ class TargetShare:
 @dataclass(frozen=True, slots=True)
 class RayShare:
     """A neighbour's detection ray in *our* NED frame: from ``origin_ned_m`` (its camera) through
-    ``point_ned_m``, received at ``t_s`` (our clock)."""
+    ``point_ned_m``, received at ``t_s`` and taken at ``taken_s`` (our clock; the receipt when the
+    neighbour's clock is not known)."""
 
     t_s: float
     origin_ned_m: np.ndarray
     point_ned_m: np.ndarray
+    taken_s: float
 
 
 @dataclass(slots=True)
@@ -58,6 +64,8 @@ class PeerState:
     status_t_s: float = 0.0
     system_status: int = 0
     ray: RayShare | None = None
+    clock: PeerClock | None = None  # the neighbour's clock in ours (from its positions' send times)
+    pos_taken_s: float = 0.0  # when its latest position was taken (our clock)
 
 
 class PeerTable:
@@ -77,16 +85,32 @@ class PeerTable:
     def all(self) -> list[PeerState]:
         return list(self._peers.values())
 
-    def update_position(self, system_id: int, t_s: float, pos_ned_m, vel_ned_m_s) -> None:
+    def update_position(self, system_id: int, t_s: float, pos_ned_m, vel_ned_m_s,
+                        sent_s: float | None = None) -> None:
+        """The neighbour's position, received at ``t_s``; ``sent_s``: its send time on its own clock."""
         if system_id == self.own_system_id:
             return
         old = self._peers.get(system_id)
         pos = np.asarray(pos_ned_m, float)
         vel = np.asarray(vel_ned_m_s, float)
         if old is None:
-            self._peers[system_id] = PeerState(system_id, t_s, pos, vel)
+            old = self._peers[system_id] = PeerState(system_id, t_s, pos, vel)
         else:
             old.t_s, old.pos_ned_m, old.vel_ned_m_s = t_s, pos, vel
+        old.pos_taken_s = t_s
+        if sent_s is not None and math.isfinite(sent_s):
+            if old.clock is None:
+                old.clock = PeerClock()
+            old.clock.observe(sent_s, t_s)
+            old.pos_taken_s = old.clock.to_local(sent_s)
+
+    def taken_s(self, system_id: int, sent_s: float | None, t_s: float) -> float:
+        """A time the neighbour sent (its clock) in ours; the receipt ``t_s`` when it cannot be read."""
+        p = self._peers.get(system_id)
+        if sent_s is None or p is None or p.clock is None or not math.isfinite(sent_s):
+            return t_s
+        local = p.clock.to_local(sent_s)
+        return t_s if local is None else min(local, t_s)
 
     def update_target(self, system_id: int, share: TargetShare) -> None:
         old = self._peers.get(system_id)
@@ -105,7 +129,8 @@ class PeerTable:
         d = math.dist(old.pos_ned_m, point)
         if not (d > 1.0 and abs(d - dist_m) <= RAY_DIST_TOLERANCE_M + 1e-3 * dist_m):
             return False
-        old.ray = RayShare(t_s, old.pos_ned_m.copy(), point)
+        # the ray is sent with the position of its datagram, at most half a control period after its frame
+        old.ray = RayShare(t_s, old.pos_ned_m.copy(), point, min(old.pos_taken_s, t_s))
         return True
 
     def rays(self, since_s: float, now_s: float, max_age_s: float) -> list[tuple[int, RayShare]]:
