@@ -11,9 +11,13 @@ The filter is told the scenario's pixel noise (``estimator.pixel_noise_px``, as 
 missions are). Reported per course, pooled over the cameras and the motion after its first
 ``--skip-s``: velocity error median / p95 (m/s), position error median / p95 (m), the worst position
 error while every camera is blind (the prediction alone; ``-`` on a course without such a blind) and
-the re-initialisations.
+the re-initialisations, and the median cost of an update. ``--late-s D``: the other two cameras'
+detections (the neighbours' rays) reach the fused filter ``D`` seconds after they were taken, as
+over the bus or a radio — with ``estimator.retrodiction_window_s`` the filter applies them at that
+time, re-filtering what came after (docs/EST.md, "Late detections").
 
     .venv/bin/python tools/bench_estimator.py
+    .venv/bin/python tools/bench_estimator.py --late-s 0.3 --set estimator.retrodiction_window_s=0
     .venv/bin/python tools/bench_estimator.py --set estimator.motion_model=cv --course wandering
 """
 
@@ -42,7 +46,7 @@ from swarm_ctl.geometry.frames import look_at_yaw_pitch, ned_to_camera, rot_ned_
 
 
 def run_course(course: str, est: dict, duration_s: float = 160.0, skip_s: float = 10.0,
-               seed: int | None = None, fused: bool = True) -> dict:
+               seed: int | None = None, fused: bool = True, late_s: float = 0.0) -> dict:
     """One course (module doc): errors of three single-camera filters against the truth."""
     sc = load_scenario(course_path(course))
     if seed is not None:
@@ -61,6 +65,8 @@ def run_course(course: str, est: dict, duration_s: float = 160.0, skip_s: float 
     system_ids = [i + 1 for i in range(len(slots))]
     ev, ep, e_blind = [], [], [0.0]
     reinits = 0
+    in_flight: list[tuple[float, CameraObservation]] = []  # (arrival, detection) of cameras 1, 2
+    cost_s: list[float] = []
     dt_phys = 0.02
     steps_per_frame = max(1, round(1.0 / (rate_hz * dt_phys)))
     for k in range(int(duration_s / dt_phys)):
@@ -79,11 +85,17 @@ def run_course(course: str, est: dict, duration_s: float = 160.0, skip_s: float 
                 uv = cam.project(ned_to_camera(p_det, cam_pos, R))
                 uv = uv + rng.normal(0.0, sc.camera.pixel_noise_px, 2)
                 frame.append((i, CameraObservation(uv, cam_pos, R, t)))
+        if late_s > 0 and fused:  # the neighbours' detections arrive late_s after they were taken
+            in_flight += [(t + late_s, o) for j, o in frame if j]
+            frame = [(j, o) for j, o in frame if not j] + [(1, o) for ta, o in in_flight if ta <= t + 1e-9]
+            in_flight = [(ta, o) for ta, o in in_flight if ta > t + 1e-9]
         for i, f in enumerate(filters):
             obs = [o for j, o in frame if fused or j == i]
             if not f.initialised and not obs:
                 continue
+            t0 = time.perf_counter()
             res = f.update(obs, t)
+            cost_s.append(time.perf_counter() - t0)
             reinits += int(res.initialised_now)
             if t >= skip_s and f.initialised:
                 ev.append(float(np.linalg.norm(f.vel_ned_m_s[:2] - st.vel_ned_m_s[:2])))
@@ -94,7 +106,8 @@ def run_course(course: str, est: dict, duration_s: float = 160.0, skip_s: float 
     return {"course": course, "vel_err_median_m_s": float(np.median(ev)),
             "vel_err_p95_m_s": float(np.percentile(ev, 95)),
             "pos_err_median_m": float(np.median(ep)), "pos_err_p95_m": float(np.percentile(ep, 95)),
-            "pos_err_blind_max_m": max(e_blind), "reinits": reinits - len(filters)}
+            "pos_err_blind_max_m": max(e_blind), "reinits": reinits - len(filters),
+            "update_us_median": 1e6 * float(np.median(cost_s))}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -103,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", action="append", default=[], help="estimator.KEY=VALUE (YAML value)")
     p.add_argument("--duration-s", type=float, default=160.0)
     p.add_argument("--single", action="store_true", help="each camera's filter sees only its own detections")
+    p.add_argument("--late-s", type=float, default=0.0,
+                   help="the other cameras' detections reach the fused filter this much later (s)")
     args = p.parse_args(argv if argv is not None else (sys.argv[1:] if __name__ == "__main__" else []))
     est = dict(MISSION_SECTION_DEFAULTS["estimator"])
     for item in args.set:
@@ -110,19 +125,21 @@ def main(argv: list[str] | None = None) -> int:
         est[key.removeprefix("estimator.")] = yaml.safe_load(val)
     logging.disable(logging.WARNING)  # the re-initialisations are counted in the table
     print(f"estimator {est}")
+    print(f"the other cameras' detections {args.late_s} s late" if args.late_s else "no detection late")
     print("| course | velocity error median / p95 | position error median / p95 | worst in a blind "
-          "| re-initialisations |")
-    print("|---|---|---|---|---|")
+          "| re-initialisations | update µs |")
+    print("|---|---|---|---|---|---|")
     for course in args.course or COURSES:
         t0 = time.perf_counter()
         try:
-            r = run_course(course, est, args.duration_s, fused=not args.single)
+            r = run_course(course, est, args.duration_s, fused=not args.single, late_s=args.late_s)
         except Exception as exc:  # noqa: BLE001 - a course the target model cannot build yet is reported
-            print(f"| {course} | failed: {type(exc).__name__}: {exc} | | | |")
+            print(f"| {course} | failed: {type(exc).__name__}: {exc} | | | | |")
             continue
         print(f"| {course} | {r['vel_err_median_m_s']:.2f} / {r['vel_err_p95_m_s']:.2f} m/s "
               f"| {r['pos_err_median_m']:.2f} / {r['pos_err_p95_m']:.2f} m "
-              f"| {f'{blind:.1f} m' if (blind := r['pos_err_blind_max_m']) else '-'} | {r['reinits']} |"
+              f"| {f'{blind:.1f} m' if (blind := r['pos_err_blind_max_m']) else '-'} | {r['reinits']} "
+              f"| {r['update_us_median']:.0f} |"
               f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
     return 0
 

@@ -2,10 +2,11 @@
 
 :class:`TargetUKF` is what the agent holds: it predicts with a motion model
 (:mod:`swarm_ctl.estimation.motion`), screens and groups the detections
-(:mod:`swarm_ctl.estimation.observation`), applies each group as one stacked update with per-camera
-gating and fuses neighbours' estimates (:mod:`swarm_ctl.estimation.fusion`), applies a late
-detection at the time it was taken by re-filtering its recent past (:mod:`swarm_ctl.estimation.history`),
-and reports what it did (:mod:`swarm_ctl.estimation.results`).
+(:mod:`swarm_ctl.estimation.observation`), applies each group as one stacked update, gated camera by
+camera (:mod:`swarm_ctl.estimation.camera_update`), fuses neighbours' estimates
+(:mod:`swarm_ctl.estimation.fusion`), applies a late detection at the time it was taken by
+re-filtering its recent past (:mod:`swarm_ctl.estimation.history`), and reports what it did
+(:mod:`swarm_ctl.estimation.results`).
 
 State ``x = [p, v]`` (6, motion_model 'cv') or ``[p, v, a]`` (9, 'ca' and 'imm'), NED, m, m/s, m/s².
 With 'imm' the filter runs a smooth and a manoeuvring CA model side by side
@@ -13,13 +14,8 @@ With 'imm' the filter runs a smooth and a manoeuvring CA model side by side
 sigma points are filterpy's Merwe scaled points, generated and propagated in one matrix product each
 (the motion models are linear; :mod:`swarm_ctl.estimation.sigma_points`); the measurement update is
 done here rather than by filterpy's ``update`` so that cameras can be gated one by one inside a
-stacked update.  (≈ 575 lines: one class — the stacked update, the IMM's per-model update, fusion,
-re-filtering and re-initialisation share the filter's state.)
-
-Per-camera Mahalanobis gating uses the 2×2 diagonal block ``S_k`` of the joint innovation
-covariance (which equals the single-camera innovation covariance because R is block diagonal)::
-
-    d²_k = (z_k − ẑ_k)ᵀ S_k⁻¹ (z_k − ẑ_k)  >  gate_chi2   ->  rejected ("gated")
+stacked update.  (≈ 520 lines: one class — the update's bookkeeping, fusion, re-filtering and
+re-initialisation share the filter's state.)
 
 Bad *data* never raises: non-finite values, stale or future time stamps, detections outside the
 image, predictions behind the camera (``behind_camera``; ``depth_uncertain`` when only part of the
@@ -38,11 +34,10 @@ import numpy as np
 
 from swarm_ctl.config import EstimatorConfig
 from swarm_ctl.errors import DegenerateGeometry, EstimatorError
+from swarm_ctl.estimation.camera_update import gate_group, measurement_sigmas
 from swarm_ctl.estimation.checks import check_cov, check_vec
 from swarm_ctl.estimation.fusion import (
-    camera_mahalanobis2,
     covariance_intersection,
-    innovation,
     kalman_update,
     partial_covariance_intersection,
 )
@@ -63,7 +58,6 @@ from swarm_ctl.estimation.observation import (
     time_groups,
 )
 from swarm_ctl.estimation.results import (
-    REASON_BEHIND_CAMERA,
     REASON_DEPTH_UNCERTAIN,
     REASON_GATED,
     REASON_NONFINITE,
@@ -448,85 +442,34 @@ class TargetUKF:
 
     def _update_group(self, group: list[CameraObservation], indices: list[int]
                       ) -> tuple[list[int], list[Rejection], dict[int, float]]:
-        """One stacked UKF update at the current time (all ``group`` observations taken now)."""
+        """One stacked UKF update at the current time (all ``group`` observations taken now), gated
+        camera by camera (:func:`~swarm_ctl.estimation.camera_update.gate_group`)."""
         ukf = self._ukf
-        x, P = ukf.x, ukf.P
         # sigma points of (x, P), shape (2n + 1, n); predict() already computed them
-        sigmas = ukf.sigmas_f if self._sigmas_fresh else ukf.points_fn.sigma_points(x, P)
-        n_cam = len(group)
-        rejected: list[Rejection] = []
-        d2: dict[int, float] = {}
-        if n_cam:
-            # pixels (K, 13, 2) and in-front flags (K, 13) of every camera k and sigma point j
-            uv, valid = project_sigma_points(sigmas, group, self._det_offset_ned, self.camera)
-            ok = valid.all(axis=1)
-        else:
-            ok = np.zeros(0, dtype=bool)
-        cams = [k for k in range(n_cam) if ok[k]]
-        for k in range(n_cam):
-            if not ok[k]:
-                if valid[k, 0]:  # sigma point 0 is the mean
-                    rejected.append(Rejection(indices[k], REASON_DEPTH_UNCERTAIN,
-                                              "part of the predicted uncertainty lies behind the camera"))
-                else:
-                    rejected.append(Rejection(indices[k], REASON_BEHIND_CAMERA,
-                                              "predicted target is behind the camera"))
-        if not cams and not self.cfg.ground_prior:
-            return [], rejected, d2
-
-        # stacked measurement sigma points Z (13, m), measurement z (m,), noise R (m, m)
-        Z = self._measurement_sigmas([uv[k] for k in cams], sigmas)
-        z_parts = [group[k].uv_px for k in cams]
-        r_diag = [np.full(2, (group[k].sigma_px or self.cfg.pixel_noise_px) ** 2) for k in cams]
-        if self.cfg.ground_prior:
-            z_parts.append(np.array([self.cfg.ground_down_m]))
-            r_diag.append(np.array([self.cfg.ground_sigma_m**2]))
-        z = np.concatenate(z_parts)
-        y, S, Pxz = innovation(sigmas, x, Z, z, np.concatenate(r_diag), self._wm, self._wc)
-
-        keep_rows: list[int] = []
-        accepted: list[int] = []
-        for slot, k in enumerate(cams):
-            dk = camera_mahalanobis2(S, y, slot)  # d² = y_kᵀ S_k⁻¹ y_k
-            d2[indices[k]] = dk
-            if dk > self.cfg.gate_chi2:
-                rejected.append(Rejection(indices[k], REASON_GATED, f"d2={dk:.1f} > {self.cfg.gate_chi2}"))
-            else:
-                keep_rows += [2 * slot, 2 * slot + 1]
-                accepted.append(indices[k])
-        if self.cfg.ground_prior:
-            keep_rows.append(Z.shape[1] - 1)
-        if not keep_rows:
-            return accepted, rejected, d2
+        sigmas = ukf.sigmas_f if self._sigmas_fresh else ukf.points_fn.sigma_points(ukf.x, ukf.P)
+        g = gate_group(sigmas, ukf.x, group, indices, self.cfg, self.camera, self._det_offset_ned,
+                       self._wm, self._wc)
+        if not g.rows:
+            return g.accepted, g.rejected, g.d2
         if self._imm_x is not None:
-            self._imm_update([group[k] for k in cams], keep_rows, z, np.concatenate(r_diag))
-            return accepted, rejected, d2
-        if len(keep_rows) != Z.shape[1]:
-            S = S[np.ix_(keep_rows, keep_rows)]
-            Pxz = Pxz[:, keep_rows]
-            y = y[keep_rows]
-        posterior = kalman_update(x, P, y, S, Pxz)  # K = P_xz S⁻¹;  x⁺ = x + K y;  P⁺ = P − K S Kᵀ
+            self._imm_update(g.cams, g.rows, g.z, g.r_var)
+            return g.accepted, g.rejected, g.d2
+        r = g.rows
+        # K = P_xz S⁻¹;  x⁺ = x + K y;  P⁺ = P − K S Kᵀ
+        posterior = kalman_update(ukf.x, ukf.P, g.y[r], g.S[np.ix_(r, r)], g.Pxz[:, r])
         if posterior is None:  # S not positive definite (cannot happen with R > 0 unless round-off): skip
             log.warning("innovation covariance not positive definite; update skipped")
-            return [], rejected + [Rejection(i, REASON_GATED, "singular S") for i in accepted], d2
+            return [], g.rejected + [Rejection(i, REASON_GATED, "singular S") for i in g.accepted], g.d2
         ukf.x, ukf.P = posterior
         self._sigmas_fresh = False
-        return accepted, rejected, d2
-
-    def _measurement_sigmas(self, uv_per_camera, sigmas: np.ndarray) -> np.ndarray:
-        """The stacked measurement sigma points (2n + 1, m): every camera's pixels (2n + 1, 2), then
-        the ground row (the sigma points' down coordinate) with the ground prior."""
-        cols = list(uv_per_camera)
-        if self.cfg.ground_prior:
-            cols.append(sigmas[:, 2:3])
-        return np.concatenate(cols, axis=1)
+        return g.accepted, g.rejected, g.d2
 
     def _imm_update(self, cams: list[CameraObservation], keep_rows: list[int], z: np.ndarray,
                     r_var: np.ndarray) -> None:
         """Each model's own stacked update on the rows that passed the gate; μ from the likelihoods."""
         def measure(sig: np.ndarray) -> np.ndarray:
             uv = project_sigma_points(sig, cams, self._det_offset_ned, self.camera)[0] if cams else ()
-            return self._measurement_sigmas(uv, sig)
+            return measurement_sigmas(uv, sig, self.cfg.ground_prior)
 
         self._imm_x, self._imm_P, self._imm_mu = update_models(
             self._imm_x, self._imm_P, self._imm_mu, self._ukf.points_fn.sigma_points, measure, z, r_var,

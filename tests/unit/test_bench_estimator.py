@@ -14,9 +14,15 @@ def test_the_filter_is_told_the_scenarios_noise_and_a_filter_told_less_does_wors
     detections and follows worse."""
     bench = load_tool("bench_estimator")
     ca = {**EST, "motion_model": "ca"}
-    told = bench.run_course("occlusions", ca, duration_s=45.0)
-    assert told == bench.run_course("occlusions", {**ca, "pixel_noise_px": 3.0}, duration_s=45.0)
-    assert told != bench.run_course("occlusions", {**ca, "pixel_noise_px": 2.0}, duration_s=45.0)
+
+    def run(est: dict) -> dict:  # the errors, not the update's cost (a timing)
+        r = bench.run_course("occlusions", est, duration_s=45.0)
+        assert r.pop("update_us_median") > 0
+        return r
+
+    told = run(ca)
+    assert told == run({**ca, "pixel_noise_px": 3.0})
+    assert told != run({**ca, "pixel_noise_px": 2.0})
     wrong = bench.run_course("occlusions", {**ca, "pixel_noise_px": 1.0}, duration_s=45.0)
     assert told["reinits"] == 0 and wrong["reinits"] > 0
     assert wrong["vel_err_median_m_s"] > 2.0 * told["vel_err_median_m_s"]
@@ -32,3 +38,15 @@ def test_a_blind_of_every_camera_is_reported_and_cv_coasts_worse_than_ca_through
     assert 0.3 < ca["pos_err_blind_max_m"] < 5.0
     assert cv["pos_err_blind_max_m"] > ca["pos_err_blind_max_m"] + 3.0
     assert bench.run_course("figure_eight", EST, duration_s=20.0)["pos_err_blind_max_m"] == 0.0
+
+
+def test_rays_that_arrive_late_are_applied_when_they_were_taken():
+    """The neighbours' detections 0.3 s late: applied at the estimate's time they drag it behind the
+    car; applied at their own time (the default window) the position error is a fraction of that."""
+    bench = load_tool("bench_estimator")
+    imm = {**EST, "motion_model": "imm"}
+    at_taken = bench.run_course("double_back", imm, duration_s=40.0, late_s=0.3)
+    at_estimate = bench.run_course("double_back", {**imm, "retrodiction_window_s": 0.0}, duration_s=40.0,
+                                   late_s=0.3)
+    assert at_taken["pos_err_median_m"] < 0.5 * at_estimate["pos_err_median_m"], (at_taken, at_estimate)
+    assert at_taken["reinits"] == 0
