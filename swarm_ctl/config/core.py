@@ -272,6 +272,10 @@ class EstimatorConfig(Section):
         "neighbour's ray over the bus) is applied at the time it was taken: the filter keeps this much of "
         "its past and re-applies what came after it (swarm_ctl.estimation.history); 0 = apply it at the "
         "estimate's time")
+    retrodiction_min_s: float = Field(
+        0.02, ge=0, le=1, description="detections at most this much older than the estimate are applied "
+        "at the estimate's time, stacked into one update (at 12 m/s 0.24 m, a fraction of 3 px at "
+        "100 m): no re-filtering for the milliseconds a ray or a frame takes on a LAN")
     ground_prior: bool = Field(True, description="target on the ground plane (down = ground_down_m)")
     ground_down_m: float = 0.0
     ground_sigma_m: float = Field(0.5, gt=0)

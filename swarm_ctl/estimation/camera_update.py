@@ -30,7 +30,7 @@ from swarm_ctl.geometry.camera import PinholeCamera
 __all__ = ["GatedGroup", "gate_group", "measurement_sigmas"]
 
 
-@dataclass(frozen=True, slots=True, eq=False)
+@dataclass(slots=True, eq=False)
 class GatedGroup:
     """The outcome of :func:`gate_group`. ``accepted`` / ``rejected`` / ``d2`` are keyed by the
     caller's indices. ``cams`` holds the cameras whose whole spread is in front, in row order. The

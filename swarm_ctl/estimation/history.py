@@ -34,7 +34,7 @@ __all__ = ["Event", "History", "Snapshot"]
 SAME_TIME_S = 1e-6
 
 
-@dataclass(frozen=True, slots=True, eq=False)
+@dataclass(slots=True, eq=False)  # not frozen: created with every event, and frozen init is slow
 class Snapshot:
     """The filter's state at ``t_s``: its mean and covariance, and with the IMM each model's."""
 
@@ -46,7 +46,7 @@ class Snapshot:
     imm_mu: np.ndarray | None = None
 
 
-@dataclass(frozen=True, slots=True, eq=False)
+@dataclass(slots=True, eq=False)
 class Event:
     """What the filter applied at ``t_s`` — ``observations`` as one group (``()`` with no ``fused``:
     the ground prior alone) or a neighbour's estimate ``fused`` — and the state it left (``after``)."""

@@ -232,14 +232,14 @@ def screen_observations(obs: Sequence[CameraObservation], t_s: float, stale_afte
     return good, rejected
 
 
-def time_groups(obs: Sequence[CameraObservation], indices: Sequence[int],
+def time_groups(times_s: Sequence[float], indices: Sequence[int],
                 same_time_s: float) -> list[tuple[float, list[int]]]:
-    """``indices`` (sorted by time) split into runs of detections taken together (within
-    ``same_time_s`` of the run's first): ``[(t_s, [i, …]), …]``, oldest first."""
+    """``indices`` split into runs taken together (within ``same_time_s`` of the run's first) by
+    their ``times_s[i]``: ``[(t_s, [i, …]), …]``, oldest first."""
     groups: list[tuple[float, list[int]]] = []
-    for i in indices:
-        if groups and obs[i].t_s - groups[-1][0] < same_time_s:
+    for i in sorted(indices, key=lambda i: times_s[i]):
+        if groups and times_s[i] - groups[-1][0] < same_time_s:
             groups[-1][1].append(i)
         else:
-            groups.append((obs[i].t_s, [i]))
+            groups.append((times_s[i], [i]))
     return groups

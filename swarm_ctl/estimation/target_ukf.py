@@ -237,10 +237,10 @@ class TargetUKF:
             self._history.reset(self._snapshot())
 
     def _snapshot(self) -> Snapshot:
-        imm = self._imm_x is not None
-        return Snapshot(self._t_s, self._ukf.x.copy(), self._ukf.P.copy(),
-                        self._imm_x.copy() if imm else None, self._imm_P.copy() if imm else None,
-                        self._imm_mu.copy() if imm else None)
+        """The state by reference: every step of the filter replaces its arrays (predict, update,
+        fusion, mixing), none writes into them, so a snapshot stays as it was taken (the
+        re-filtering tests would see it otherwise); :meth:`_restore` copies."""
+        return Snapshot(self._t_s, self._ukf.x, self._ukf.P, self._imm_x, self._imm_P, self._imm_mu)
 
     def _restore(self, s: Snapshot) -> None:
         self._t_s, self._ukf.x, self._ukf.P = s.t_s, s.x.copy(), s.P.copy()
@@ -329,8 +329,9 @@ class TargetUKF:
         exceeds ``gate_chi2`` (``gated``) are dropped.  A group older than the estimate is applied at
         its own time: the filter rolls back to before it and re-applies what it applied since
         (:mod:`~swarm_ctl.estimation.history`, ``retrodiction_window_s``; older than that, or with the
-        window 0, it is applied at the estimate's time).  An empty sequence is a prediction plus (if
-        enabled) the ground prior.
+        window 0, it is applied at the estimate's time).  Detections at most ``retrodiction_min_s``
+        older than the estimate are applied at the estimate's time, stacked into one update.  An empty
+        sequence is a prediction plus (if enabled) the ground prior.
         """
         if isinstance(observations, CameraObservation):
             raise EstimatorError("update() takes a sequence of CameraObservation, not a single one")
@@ -348,7 +349,10 @@ class TargetUKF:
         if not self._initialised:
             return self._auto_initialise(obs_list, good, rejected, t_s)
 
-        groups = time_groups(obs_list, good, _SAME_TIME_S)
+        # a detection only milliseconds older than the estimate is applied with the estimate's time
+        recent = self._t_s - self.cfg.retrodiction_min_s
+        times = [max(o.t_s, self._t_s) if o.t_s >= recent else o.t_s for o in obs_list]
+        groups = time_groups(times, good, _SAME_TIME_S)
         replay, rewound_s = self._rewind(groups[0][0]) if groups else ((), 0.0)
         accepted: list[int] = []
         d2: dict[int, float] = {}
@@ -454,9 +458,10 @@ class TargetUKF:
         if self._imm_x is not None:
             self._imm_update(g.cams, g.rows, g.z, g.r_var)
             return g.accepted, g.rejected, g.d2
-        r = g.rows
-        # K = P_xz S⁻¹;  x⁺ = x + K y;  P⁺ = P − K S Kᵀ
-        posterior = kalman_update(ukf.x, ukf.P, g.y[r], g.S[np.ix_(r, r)], g.Pxz[:, r])
+        y, S, Pxz, r = g.y, g.S, g.Pxz, g.rows
+        if len(r) != len(y):  # only the rows that passed the gate
+            y, S, Pxz = y[r], S[np.ix_(r, r)], Pxz[:, r]
+        posterior = kalman_update(ukf.x, ukf.P, y, S, Pxz)  # K = P_xz S⁻¹;  x⁺ = x + K y;  P⁺ = P − K S Kᵀ
         if posterior is None:  # S not positive definite (cannot happen with R > 0 unless round-off): skip
             log.warning("innovation covariance not positive definite; update skipped")
             return [], g.rejected + [Rejection(i, REASON_GATED, "singular S") for i in g.accepted], g.d2

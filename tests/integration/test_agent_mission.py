@@ -290,7 +290,8 @@ def test_three_vehicles_one_process_track_share_and_land(tmp_path):
     scen = write_scenario(tmp_path / "scen.yaml", n=3)
 
     async def main():
-        mission = _mission(tmp_path, ports)
+        # re-filter even for the milliseconds a ray is late on loopback (the default waits for 20 ms)
+        mission = _mission(tmp_path, ports, extra="estimator: {retrodiction_min_s: 0.0}")
         task = asyncio.create_task(mission.run())
         try:
             await wait_until(lambda: all(_tracking(a) for a in mission.agents), 60, "3 vehicles tracking")

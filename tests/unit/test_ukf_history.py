@@ -9,6 +9,7 @@ import pytest
 
 from swarm_ctl.config import EstimatorConfig
 from swarm_ctl.estimation.history import Event, History, Snapshot
+from swarm_ctl.estimation.observation import CameraObservation
 from swarm_ctl.estimation.results import TargetEstimate
 from swarm_ctl.estimation.target_ukf import TargetUKF
 from tests.unit.test_ukf import CAM, camera_offsets, cv_target, observe, turning_target
@@ -157,3 +158,22 @@ def test_a_video_stream_late_as_a_whole_no_longer_trails_the_target():
         errs[window] = np.median(np.linalg.norm(err, axis=1))
     assert errs[0.0] > 1.5  # ≈ 2.4 m behind
     assert errs[0.5] < 0.5
+
+
+def test_a_detection_milliseconds_late_is_stacked_at_the_estimates_time_without_refiltering():
+    """Rays 10 ms older than the estimate (a LAN's delay): with the default 20 ms they are applied at
+    the estimate's time in one stacked update with the fresh detection; with 0 the filter goes back."""
+    stream = _stream(7, steps=20)
+    t_now = stream[-1][0]
+    for min_s, rewound in ((0.02, False), (0.0, True)):
+        cfg = EstimatorConfig(motion_model="imm", pixel_noise_px=3.0, retrodiction_min_s=min_s)
+        ukf = TargetUKF(cfg, CAM)
+        p, v = turning_target(5.0)
+        ukf.initialise(p, v, 5.0, pos_sigma_m=2.0, vel_sigma_m_s=2.0)
+        for t, obs in stream[:-1]:
+            ukf.update(obs, t)
+        ukf.predict(t_now)
+        rays = [CameraObservation(o.uv_px, o.cam_pos_ned_m, o.R_NC, t_now - 0.01) for o in stream[-1][1][1:]]
+        res = ukf.update([stream[-1][1][0], *rays], t_now)
+        assert res.accepted == (0, 1, 2)
+        assert (res.rewound_s > 0.0) is rewound, res
