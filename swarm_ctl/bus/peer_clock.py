@@ -14,6 +14,11 @@ receipt is late by the whole latency, queue included. The window's minimum is a 
 (O(1) per sample). It forgets samples older than ``window_s``. A value above the minimum by more
 than ``reset_s`` means the neighbour's clock went back (it restarted, its time near zero again), so
 the clock starts afresh. A ``τ`` read in ours never lies after the newest receipt.
+
+The clocks are taken to run at one rate. Vehicle clocks do, to parts per million. A sender on
+another rate drifts against the window's minimum: one that runs slower than ours reads up to
+``window_s`` × the rate difference too old. An emulator at twice real time against a sender on the
+wall clock is such a case; its messages then look stale.
 """
 
 from __future__ import annotations

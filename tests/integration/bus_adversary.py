@@ -151,18 +151,21 @@ class BusAdversary:
             [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1e-4, 1e-4, 1e-4], 1)
 
     def tick(self) -> None:
-        """One round of every injection kind (those whose ingredients were heard already)."""
-        t_ms = int(time.monotonic() * 1000) & 0xFFFFFFFF
+        """One round of every injection kind (those whose ingredients were heard already). The fakes
+        carry the swarm's own time — the last time stamp heard from the victim, and from the target
+        estimate it copies — as an attacker who listens does: receivers read a neighbour's time
+        stamps in their own clock (swarm_ctl.bus.peer_clock), so a fake on another clock would only
+        look stale."""
         v = self.victim_gpi
         if v is not None:
-            fake = self._fake_position(v, t_ms)
+            fake = self._fake_position(v, v.time_boot_ms)
             self._send(self._pack(fake, self._unsigned[self.fake]), "unsigned")          # new neighbour
             self._send(self._pack(fake, self._unsigned[self.impersonate]), "unsigned")   # a real one, moved
             self._send(self._pack(fake, self._foreign), "bad signature")                # foreign key
             self._forger.signing.timestamp = 2**48 - 1000                               # lock-out attempt
             self._send(self._pack(fake, self._forger), "bad signature")
         if self.target_ft is not None:
-            fake_target = self._fake_target(self.target_ft, t_ms)
+            fake_target = self._fake_target(self.target_ft, self.target_ft.timestamp)
             self._send(self._pack(fake_target, self._unsigned[self.fake]), "unsigned")
         old = [r for r in self.recorded if time.monotonic() - r[0] > 0.3]
         if old:
@@ -170,7 +173,8 @@ class BusAdversary:
             self._send(data, "replay", n)
         self._send(_garbage(self.rng, int(self.rng.integers(8, 120))), "garbage")
         if v is not None:
-            self._send(self._pack(self._fake_position(v, t_ms), self._unsigned[self.fake])[:-5], "garbage")
+            self._send(self._pack(self._fake_position(v, v.time_boot_ms), self._unsigned[self.fake])[:-5],
+                       "garbage")
 
     async def run(self, duration_s: float) -> None:
         """Inject for ``duration_s`` wall seconds at ``rate_hz``."""
