@@ -97,12 +97,11 @@ class PeerTable:
             old = self._peers[system_id] = PeerState(system_id, t_s, pos, vel)
         else:
             old.t_s, old.pos_ned_m, old.vel_ned_m_s = t_s, pos, vel
-        old.pos_taken_s = t_s
         if sent_s is not None and math.isfinite(sent_s):
             if old.clock is None:
                 old.clock = PeerClock()
             old.clock.observe(sent_s, t_s)
-            old.pos_taken_s = old.clock.to_local(sent_s)
+        old.pos_taken_s = self.taken_s(system_id, sent_s, t_s)
 
     def taken_s(self, system_id: int, sent_s: float | None, t_s: float) -> float:
         """A time the neighbour sent (its clock) in ours; the receipt ``t_s`` when it cannot be read."""

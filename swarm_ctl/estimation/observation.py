@@ -212,7 +212,7 @@ def position_from_observations(seq: Sequence[CameraObservation], camera: Pinhole
 
 def screen_observations(obs: Sequence[CameraObservation], t_s: float, stale_after_s: float,
                         camera: PinholeCamera, same_time_s: float) -> tuple[list[int], list[Rejection]]:
-    """The indices of the usable detections, oldest first, and a :class:`Rejection` for each other one:
+    """The indices of the usable detections (in their order) and a :class:`Rejection` for each other one:
     non-finite -> ``nonfinite``; ``t_s − obs.t_s > stale_after_s`` -> ``stale``; ``obs.t_s > t_s``
     (by more than ``same_time_s``) -> ``future``; pixel outside the image -> ``outside_image``."""
     good: list[int] = []
@@ -228,7 +228,6 @@ def screen_observations(obs: Sequence[CameraObservation], t_s: float, stale_afte
             rejected.append(Rejection(i, REASON_OUTSIDE_IMAGE))
         else:
             good.append(i)
-    good.sort(key=lambda i: obs[i].t_s)
     return good, rejected
 
 

@@ -285,19 +285,17 @@ def simulate(cfg: CoreConfig | None = None, scenario: Scenario | None = None, *,
             have &= rng.random(N) >= dropout_prob
         have &= cam.in_fov(det)
         obs_hist.append((det, have, [CameraObservation(det[j], pos[j], R_NC[j], t) if have[j] else None
-                                     for j in range(N)] if estimator == "ukf" else []))
+                                     for j in range(N)] if estimator == "ukf" else [None] * N))
         del obs_hist[:-keep]
-        if detection_delay_steps:  # the own pixel the law servoes on is as late as the filter's
-            late = obs_hist[-1 - detection_delay_steps] if len(obs_hist) > detection_delay_steps else None
-            det, have = (late[0], late[1]) if late else (det, np.zeros(N, dtype=bool))
+        # what arrives now, `delay` steps after it was taken (nothing before the first such step)
+        arrived = [obs_hist[-1 - d] if len(obs_hist) > d else (det, np.zeros(N, dtype=bool), [None] * N)
+                   for d in (detection_delay_steps, ray_delay_steps)]
+        det, have = arrived[0][0], arrived[0][1]  # the law's own pixel is as late as the filter's
 
         if estimator == "ukf":
             est_p = np.zeros((N, 3))
             est_v = np.zeros((N, 3))
-            def arrived(delay: int) -> list:
-                return obs_hist[-1 - delay][2] if len(obs_hist) > delay else [None] * N
-
-            own, rays = arrived(detection_delay_steps), arrived(ray_delay_steps)
+            own, rays = arrived[0][2], arrived[1][2]
             for i, f in enumerate(ukfs):
                 obs = [own[i]] if own[i] is not None else []
                 if share_detections:  # every UAV fuses the whole swarm's detections (swarm bus)
